@@ -267,8 +267,9 @@ def make_jobs(args, problem, budgets):
         stage += [
             Job(m, s, b, problem, root) for (m, s), lb in longest.items() if m == "ppo" and lb == b
         ]
-        # Seed-major order: an interrupted stage leaves every method with the same seeds.
-        stage.sort(key=lambda j: (j.seed, order[j.method]))
+        # SB3 jobs (the longest) start first so the pool stays busy to the end; the black-box
+        # jobs follow seed-major, so an interrupted stage leaves them with the same seeds.
+        stage.sort(key=lambda j: (j.method not in ("ppo", "sac"), j.seed, order[j.method]))
         stages.append(stage)
         if i == 0 and sac_stage:
             stages.append(sac_stage)
