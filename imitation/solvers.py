@@ -260,8 +260,11 @@ class NystromKernelWeights(_KernelWeightsBase):
         q = self._check_queries(queries)
         kq, log_scale = rbf_kernel_rescaled(q, self.inducing_, self.kappa)
         phi_q = kq @ self.transform_
-        alpha = (self.train_features_ @ sla.cho_solve(self.cho_, phi_q.T, check_finite=False)).T
-        alpha *= self.sample_weight_[None, :]
+        # (Q, r) @ (r, N): the result is C-ordered, so row-wise consumers read it contiguously.
+        solved = sla.cho_solve(self.cho_, phi_q.T, check_finite=False).T
+        alpha = solved @ self.train_features_.T
+        if not np.all(self.sample_weight_ == 1.0):
+            alpha *= self.sample_weight_[None, :]
         return alpha if rescaled else alpha * np.exp(-log_scale)[:, None]
 
 

@@ -171,15 +171,27 @@ class ManifoldStructuredPredictionEstimator:
 
     def effective_weights(self, inputs) -> np.ndarray:
         """Normalised weights with bounded cancellation, ``(Q, N)``, rows summing to one."""
+        alpha, total, _ = self._bounded_weights(inputs)
+        return alpha / total[:, None]
+
+    def _bounded_weights(self, inputs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Row-rescaled weights with bounded cancellation, their row sums (all > 0) and
+        absolute row sums; every use normalises by the sum, so the ``(Q, N)`` division is
+        left to the caller."""
         self._check_fitted()
         alpha = self.weights_solver_.weights(self._queries(inputs), rescaled=True)
         return _bound_cancellation(alpha, self.max_cancellation)
 
     def predict_mean(self, inputs, return_result: bool = False):
         """Means ``(Q, A)`` by the weighted Frechet mean (8.6)."""
-        wbar = self.effective_weights(inputs)
+        alpha, total, l1 = self._bounded_weights(inputs)
         result = weighted_frechet_mean(
-            self.manifold, self.reference_.means, wbar, tol=self.tol, max_iter=self.max_iter
+            self.manifold,
+            self.reference_.means,
+            alpha,
+            tol=self.tol,
+            max_iter=self.max_iter,
+            row_sums=(total, l1),
         )
         self._check_means(result.means)
         return (result.means, result) if return_result else result.means
@@ -189,20 +201,26 @@ class ManifoldStructuredPredictionEstimator:
 
         With ``return_result=True`` also returns the :class:`FrechetResult` diagnostics.
         """
-        wbar = self.effective_weights(inputs)
+        alpha, total, l1 = self._bounded_weights(inputs)
         ref = self.reference_
         result: FrechetResult = weighted_frechet_mean(
-            self.manifold, ref.means, wbar, tol=self.tol, max_iter=self.max_iter
+            self.manifold,
+            ref.means,
+            alpha,
+            tol=self.tol,
+            max_iter=self.max_iter,
+            row_sums=(total, l1),
         )
         mu = result.means
         self._check_means(mu)
         m = self.manifold
-        cov = m.weighted_transported_covariance(mu, ref.means, ref.covariances, wbar)
+        cov = m.weighted_transported_covariance(mu, ref.means, ref.covariances, alpha)
         lo, hi = self.eig_bounds_
         if self.covariance == "full":
             logs = m.log(mu[:, None, :], ref.means[None])
-            cov = cov + np.einsum("qn,qna,qnb->qab", wbar, logs, logs)
+            cov = cov + np.einsum("qn,qna,qnb->qab", alpha, logs, logs)
             hi = np.inf
+        cov /= total[:, None, None]
         intrinsic = m.covariance_to_intrinsic(mu, cov)
         lam, vec = np.linalg.eigh(intrinsic)
         intrinsic = symmetrize((vec * np.clip(lam, lo, hi)[:, None, :]) @ np.swapaxes(vec, 1, 2))
@@ -296,8 +314,10 @@ class ManifoldStructuredPredictionEstimator:
         return new.fit(augmented, sample_weight=sample_weight)
 
 
-def _bound_cancellation(alpha: np.ndarray, rho: float) -> np.ndarray:
-    """Shrink negative weights so ``||alpha||_1 / sum(alpha) <= rho``, then normalise rows.
+def _bound_cancellation(alpha: np.ndarray, rho: float):
+    """Shrink negative weights so ``||alpha||_1 / sum(alpha) <= rho``; returns the weights
+    (``alpha`` itself, modified in place where the bound is violated), their row sums and
+    their absolute row sums.
 
     Same policy as :class:`imitation.estimator.StructuredPredictionEstimator`: with
     ``P = sum alpha^+`` and ``M = sum alpha^-`` the largest ``c in [0, 1]`` with
@@ -305,7 +325,6 @@ def _bound_cancellation(alpha: np.ndarray, rho: float) -> np.ndarray:
     total = alpha.sum(axis=1)
     l1 = np.abs(alpha).sum(axis=1)
     bad = ~(l1 <= rho * total)  # also catches total <= 0 and NaN
-    out = alpha / np.where(bad, 1.0, total)[:, None]
     if np.any(bad):
         a = alpha[bad]
         pos = np.maximum(a, 0.0)
@@ -314,8 +333,10 @@ def _bound_cancellation(alpha: np.ndarray, rho: float) -> np.ndarray:
         safe_m = np.where(m > 0, m, 1.0)
         c = np.where(m > 0, p * (rho - 1.0) / ((rho + 1.0) * safe_m), 1.0)
         bounded = pos - np.clip(c, 0.0, 1.0)[:, None] * neg
-        sums = bounded.sum(axis=1, keepdims=True)
+        sums = bounded.sum(axis=1)
         if not np.all(sums > 0):
             raise FloatingPointError("kernel weights vanished for some queries")
-        out[bad] = bounded / sums
-    return out
+        alpha[bad] = bounded
+        total[bad] = sums
+        l1[bad] = np.abs(bounded).sum(axis=1)
+    return alpha, total, l1

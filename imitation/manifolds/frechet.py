@@ -73,7 +73,8 @@ class FrechetResult:
     objective_history: np.ndarray
 
 
-def _normalised_weights(weights: np.ndarray) -> np.ndarray:
+def _weight_sums(weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row sums and ``||w||_1`` of ``weights``; a non-positive sum is a ``ValueError``."""
     total = weights.sum(axis=1)
     scale = np.abs(weights).sum(axis=1)
     bad = ~(total > 1e-12 * np.maximum(scale, 1e-300))
@@ -83,7 +84,7 @@ def _normalised_weights(weights: np.ndarray) -> np.ndarray:
             f"weights of queries {idx[:10].tolist()} sum to <= 0 ({total[idx[0]]:.3g}); the "
             "weighted Frechet mean (8.6) has no minimiser there"
         )
-    return weights / total[:, None]
+    return total, scale
 
 
 def weighted_frechet_mean(
@@ -96,6 +97,7 @@ def weighted_frechet_mean(
     max_iter: int = 100,
     armijo: float = 1e-4,
     warn: bool = True,
+    row_sums: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> FrechetResult:
     """Batched weighted Frechet mean (8.6) by safeguarded Karcher steps with retraction.
 
@@ -114,6 +116,11 @@ def weighted_frechet_mean(
     max_iter : int
     armijo : float
         Sufficient-decrease constant of the backtracking line search.
+    warn : bool
+        Raise a :class:`FrechetConvergenceWarning` for queries that did not converge.
+    row_sums : (sum, l1), optional
+        The row sums and absolute row sums of ``weights`` if the caller has them (each sum
+        must be positive); saves two passes over the ``(Q, N)`` weights.
 
     Returns
     -------
@@ -127,9 +134,12 @@ def weighted_frechet_mean(
         raise ValueError(
             f"weights must have shape (Q, N) = (Q, {points.shape[0]}), got {weights.shape}"
         )
-    wbar = _normalised_weights(weights)
+    total, scale = _weight_sums(weights) if row_sums is None else row_sums
+    # The normalised weights abar = w / sum(w) enter only through sums over n, so the rows
+    # are not divided: the (Q, A) steps and (Q,) objectives are scaled instead.
+    inv_total = 1.0 / total
     if init is None:
-        mu = manifold.initial_means(points, wbar)
+        mu = manifold.initial_means(points, weights)
     else:
         mu = manifold.check_points(init, "init", project=True)
         if mu.shape != (weights.shape[0], manifold.ambient_dim):
@@ -140,8 +150,15 @@ def weighted_frechet_mean(
     length = manifold.length_scale
     # F is evaluated in floating point with absolute error ~ eps * sum|abar| L^2; the line
     # search tolerates that much so it does not stall on rounding near the optimum.
-    noise = 64 * np.finfo(float).eps * np.abs(wbar).sum(axis=1) * length**2
-    step, obj = manifold.weighted_log_sum(mu, points, wbar)
+    noise = 64 * np.finfo(float).eps * scale * inv_total * length**2
+
+    def log_sum(x, rows):
+        w = weights if rows is None else weights[rows]
+        s, o = manifold.weighted_log_sum(x, points, w)
+        scale_rows = inv_total if rows is None else inv_total[rows]
+        return s * scale_rows[:, None], o * scale_rows
+
+    step, obj = log_sum(mu, None)
     history = [obj.copy()]
     t = np.ones(mu.shape[0])
     active = np.ones(mu.shape[0], dtype=bool)
@@ -157,8 +174,7 @@ def weighted_frechet_mean(
         trial = manifold.retract(mu[idx], t[idx, None] * step[idx])
         # Only active queries are evaluated (most converge after one or two steps); a full
         # batch avoids copying the weight matrix.
-        w_active = wbar if len(idx) == len(wbar) else wbar[idx]
-        t_step, t_obj = manifold.weighted_log_sum(trial, points, w_active)
+        t_step, t_obj = log_sum(trial, None if len(idx) == len(weights) else idx)
         # Fbar(R(t m)) <= Fbar - 2 armijo t |m|^2: the directional derivative along m is -2|m|^2.
         ok = t_obj <= obj[idx] - 2 * armijo * t[idx] * gnorm2[idx] + noise[idx]
         acc = idx[ok]

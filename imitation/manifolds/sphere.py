@@ -186,9 +186,12 @@ class Sphere(Manifold):
             ext = (weights * signs) @ up
         else:
             ext = weights @ up
-            heavy = up[np.argmax(weights, axis=1)]
+            heavy = None
         n = np.linalg.norm(ext, axis=1, keepdims=True)
-        x = np.where(n > 0.1, ext / np.where(n > 0, n, 1.0), heavy)
+        x = ext / np.where(n > 0, n, 1.0)
+        weak = n[:, 0] <= 0.1
+        if np.any(weak):
+            x[weak] = up[np.argmax(weights[weak], axis=1)] if heavy is None else heavy[weak]
         return self.center + self.radius * x
 
     def weighted_log_sum(self, mu, points, weights):
@@ -198,51 +201,60 @@ class Sphere(Manifold):
         instead of a ``(Q, N, A)`` tensor."""
         return self._blocked(mu, points, weights, signed=False)
 
-    #: queries per block of the (Q, N) hot loops: keeps the temporaries cache-sized and
-    #: avoids re-mapping fresh 8 MB buffers at every operation (about 1.5x faster at N = 1000)
+    #: queries per block of the (Q, N) hot loops: the temporaries (three ``block_rows x N``
+    #: buffers, allocated once per call and reused) stay cache-sized.
     block_rows = 64
 
     def _blocked(self, mu, points, weights, signed: bool):
         um, up = self._unit(mu), self._unit(points)
-        steps, objs = [], []
-        for start in range(0, len(um), self.block_rows):
-            sl = slice(start, start + self.block_rows)
-            c = um[sl] @ up.T
+        n_query = len(um)
+        steps = np.empty((n_query, self.ambient_dim))
+        objs = np.empty(n_query)
+        if n_query == 0:
+            return steps, objs
+        rows = min(self.block_rows, n_query)
+        up_t = np.ascontiguousarray(up.T)
+        work = np.empty((3, rows, len(up)))
+        for start in range(0, n_query, rows):
+            sl = slice(start, start + rows)
+            k = len(um[sl])
+            c = np.matmul(um[sl], up_t, out=work[0, :k])
             signs = None
             if signed:
                 signs = np.where(c < 0, -1.0, 1.0)
                 np.abs(c, out=c)
-            step, obj = self._log_sum_from_cosines(um[sl], up, c, weights[sl], signs=signs)
-            steps.append(step)
-            objs.append(obj)
-        if not steps:
-            return np.zeros((0, self.ambient_dim)), np.zeros(0)
-        return np.concatenate(steps), np.concatenate(objs)
+            steps[sl], objs[sl] = self._log_sum_from_cosines(
+                um[sl], up, c, weights[sl], signs=signs, work=work[1:, :k]
+            )
+        return steps, objs
 
-    def _log_sum_from_cosines(self, um, up, c, weights, signs=None):
+    def _log_sum_from_cosines(self, um, up, c, weights, signs=None, work=None):
+        """``(sum_n w_n Log_u(p_n), sum_n w_n dist^2(u, p_n))`` for a block of queries from
+        their cosines ``c`` (overwritten). ``work``: two scratch arrays shaped like ``c``."""
         if c.min() <= -1.0 + 1e-15:
             return self._log_sum_with_cut(um, up, c, weights, signs)
+        t, half = (np.empty_like(c), np.empty_like(c)) if work is None else work
         # With t = tan(theta/2) = sqrt((1-c)/(1+c)) (no cancellation for the given c):
-        # theta = 2 atan(t), sin(theta) = 2t/(1+t^2), so f = theta/sin(theta) =
-        # atan(t)(1+t^2)/t, which tends to 1 as t -> 0 (t is floored at 1e-300 so that
-        # coincident points give exactly 1). atan is about twice as fast as arccos in numpy
-        # and this is the (Q, N) hot loop, so every operation is done in place.
-        t = 1.0 - c
-        t /= 1.0 + c
+        # theta = 2 atan(t) and sin(theta) = (1+c) t, so f/2 = atan(t) / ((1+c) t) with
+        # f = theta/sin(theta). t is floored at 1e-150 so that coincident points give f = 1
+        # exactly. atan is about twice as fast as arccos in numpy, and this is the (Q, N)
+        # hot loop, so every operation is done in place.
+        np.subtract(1.0, c, out=t)
+        np.add(c, 1.0, out=c)
+        np.divide(t, c, out=t)
         np.maximum(t, 1e-300, out=t)
         np.sqrt(t, out=t)
-        half = np.arctan(t)
-        f = half / t
-        t *= t
-        t += 1.0
-        f *= t
-        f *= weights
+        np.arctan(t, out=half)
+        np.multiply(c, t, out=c)  # sin(theta)
+        np.divide(half, c, out=c)  # f / 2
+        np.multiply(c, weights, out=c)
         if signs is not None:
-            f *= signs
+            np.multiply(c, signs, out=c)
         # sum_n w f (p_n - c_n u) is the tangent projection of sum_n w f p_n.
-        step = f @ up
+        step = c @ up
+        step *= 2.0
         step -= np.sum(step * um, axis=1, keepdims=True) * um
-        half *= half
+        np.multiply(half, half, out=half)
         objective = 4.0 * self.radius**2 * np.einsum("qn,qn->q", half, weights)
         return self.radius * step, objective
 
@@ -264,63 +276,76 @@ class Sphere(Manifold):
         return self.radius * step, objective
 
     def weighted_transported_covariance(self, mu, points, covs, weights, signs=None):
-        """``sum_n w_qn Gamma_n S_n Gamma_n^T`` (eq. 8.9 numerator), in row blocks."""
-        out = np.empty((len(mu), self.ambient_dim, self.ambient_dim))
-        for start in range(0, len(mu), self.block_rows):
-            sl = slice(start, start + self.block_rows)
-            out[sl] = self._transported_block(
-                mu[sl], points, covs, weights[sl], None if signs is None else signs[sl]
-            )
-        return out
-
-    def _transported_block(self, mu, points, covs, weights, signs=None):
         """``sum_n w_qn Gamma_n S_n Gamma_n^T`` (eq. 8.9 numerator) by matrix products only.
 
         On ``T_p`` the transport along the great circle from ``p`` to ``u`` (unit vectors,
         ``c = p . u``) is ``Gamma = I - a u^T`` with ``a = (p + u) / (1 + c)``: it fixes vectors
         orthogonal to both and rotates the geodesic direction. Hence
         ``Gamma S Gamma^T = S - a (S u)^T - (S u) a^T + (u^T S u) a a^T``, and expanding ``a``
-        turns every sum over ``n`` into a ``(Q, N) @ (N, k)`` product with ``k <= 27``. Pairs at
+        turns every sum over ``n`` into a ``(Q, N) @ (N, k)`` product with ``k <= 36``. Pairs at
         (or within ``1e-12`` of) the cut locus ``c = -1`` use the per-pair transport instead.
+        ``signs`` (``+-1`` per pair) flips reference points into the query's hemisphere
+        (unit quaternions).
         """
-        a_dim = self.ambient_dim
-        um = self._unit(mu)
-        up = self._unit(points)
-        c = um @ up.T
-        if signs is not None:
-            c = c * signs
-        near_cut = c < -1.0 + 1e-12
-        np.clip(c, -1.0 + 1e-12, 1.0, out=c)
-        g = 1.0 / (1.0 + c)
-        wg = weights * g  # (Q, N)
-        wg_s = wg if signs is None else wg * signs
-        flat = covs.reshape(len(points), a_dim * a_dim)
-        su_q = (weights @ flat).reshape(-1, a_dim, a_dim)  # sum w S_n
-        # sum_n wg_n S_n u and sum_n (wg s)_n p_n (S_n u)^T
-        s_u = np.einsum("qab,qb->qa", (wg @ flat).reshape(-1, a_dim, a_dim), um)
-        ps = (up[:, :, None, None] * covs[:, None, :, :]).reshape(len(points), -1)
-        p_su = np.einsum("qabc,qc->qab", (wg_s @ ps).reshape(-1, a_dim, a_dim, a_dim), um)
-        cross = p_su + um[:, :, None] * s_u[:, None, :]  # sum w a (S u)^T
-        # (u^T S_n u) for every pair, then the a a^T term.
-        uu = (um[:, :, None] * um[:, None, :]).reshape(-1, a_dim * a_dim)
-        h = weights * g * g * (uu @ flat.T)
-        h_s = h if signs is None else h * signs
-        pp = (up[:, :, None] * up[:, None, :]).reshape(len(points), -1)
-        hp = h_s @ up
-        quad = (
-            (h @ pp).reshape(-1, a_dim, a_dim)
-            + hp[:, :, None] * um[:, None, :]
-            + um[:, :, None] * hp[:, None, :]
-            + h.sum(axis=1)[:, None, None] * um[:, :, None] * um[:, None, :]
-        )
-        out = su_q - cross - np.swapaxes(cross, 1, 2) + quad
-        if np.any(near_cut):
-            for q in np.flatnonzero(near_cut.any(axis=1)):
-                pts = (
-                    points
-                    if signs is None
-                    else self.center + signs[q][:, None] * (points - self.center)
-                )
-                moved = Manifold.transport_covariance(self, pts, mu[q][None], covs)
-                out[q] = np.einsum("n,nab->ab", weights[q], moved)
-        return 0.5 * (out + np.swapaxes(out, 1, 2))
+        a_dim, n = self.ambient_dim, len(points)
+        um, up = self._unit(mu), self._unit(points)
+        n_query = len(um)
+        out = np.empty((n_query, a_dim, a_dim))
+        if n_query == 0:
+            return out
+        flat = covs.reshape(n, a_dim * a_dim)
+        ps = (up[:, :, None, None] * covs[:, None, :, :]).reshape(n, -1)  # p_n (x) S_n
+        pp = (up[:, :, None] * up[:, None, :]).reshape(n, -1)  # p_n p_n^T
+        rhs_g = np.concatenate([flat, ps], axis=1)
+        rhs_h = np.concatenate([pp, up], axis=1)
+        up_t, flat_t = np.ascontiguousarray(up.T), np.ascontiguousarray(flat.T)
+        uu = (um[:, :, None] * um[:, None, :]).reshape(n_query, -1)
+        sum_s = (weights @ flat).reshape(-1, a_dim, a_dim)  # sum_n w S_n
+        rows = min(self.block_rows, n_query)
+        work = np.empty((3, rows, n))
+        k2 = a_dim * a_dim
+        for start in range(0, n_query, rows):
+            sl = slice(start, start + rows)
+            u, w = um[sl], weights[sl]
+            k = len(u)
+            c = np.matmul(u, up_t, out=work[0, :k])
+            sg = None if signs is None else signs[sl]
+            if sg is not None:
+                np.multiply(c, sg, out=c)
+            near_cut = None
+            if c.min() < -1.0 + 1e-12:
+                near_cut = c < -1.0 + 1e-12
+                np.maximum(c, -1.0 + 1e-12, out=c)
+            np.add(c, 1.0, out=c)
+            g = np.reciprocal(c, out=c)  # 1 / (1 + c)
+            wg = np.multiply(w, g, out=work[1, :k])
+            h = np.matmul(uu[sl], flat_t, out=work[2, :k])  # u^T S_n u
+            np.multiply(h, g, out=h)
+            np.multiply(h, wg, out=h)  # w (u^T S u) / (1 + c)^2
+            if sg is None:
+                big_g, big_h = wg @ rhs_g, h @ rhs_h
+                s_u, p_su = big_g[:, :k2], big_g[:, k2:]
+                hpp, hp = big_h[:, :k2], big_h[:, k2:]
+            else:
+                s_u, p_su = wg @ flat, (wg * sg) @ ps
+                hpp, hp = h @ pp, (h * sg) @ up
+            # sum_n w a (S_n u)^T with a = (p + u) g
+            s_u = np.einsum("qab,qb->qa", s_u.reshape(k, a_dim, a_dim), u)
+            p_su = np.einsum("qabc,qc->qab", p_su.reshape(k, a_dim, a_dim, a_dim), u)
+            cross = p_su + u[:, :, None] * s_u[:, None, :]
+            quad = (
+                hpp.reshape(k, a_dim, a_dim)
+                + hp[:, :, None] * u[:, None, :]
+                + u[:, :, None] * hp[:, None, :]
+                + h.sum(axis=1)[:, None, None] * u[:, :, None] * u[:, None, :]
+            )
+            block = sum_s[sl] - cross - np.swapaxes(cross, 1, 2) + quad
+            if near_cut is not None:
+                for i in np.flatnonzero(near_cut.any(axis=1)):
+                    pts = points
+                    if sg is not None:
+                        pts = self.center + sg[i][:, None] * (points - self.center)
+                    moved = Manifold.transport_covariance(self, pts, mu[start + i][None], covs)
+                    block[i] = np.einsum("n,nab->ab", w[i], moved)
+            out[sl] = 0.5 * (block + np.swapaxes(block, 1, 2))
+        return out
