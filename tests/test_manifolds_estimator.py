@@ -60,6 +60,24 @@ def test_frechet_matches_fixed_step_algorithm_3_loop():
         np.testing.assert_allclose(res.means[q], loop, atol=1e-8)
 
 
+@pytest.mark.parametrize("manifold", [Sphere(2, 0.5), UnitQuaternions()], ids=repr)
+def test_frechet_mean_depends_only_on_normalised_weights(manifold):
+    # (8.6) uses alpha / sum(alpha): scaling each row by a positive factor, or passing the
+    # row sums precomputed, must not change the mean, the gradient norm or the objective.
+    rng = np.random.default_rng(7)
+    base = np.tile(manifold.random_points(rng), (80, 1))
+    pts = manifold.exp(base, manifold.random_tangent(rng, base, 0.3 * manifold.length_scale))
+    w = rng.random((70, 80)) - 0.2
+    wbar = w / w.sum(1, keepdims=True)
+    ref = weighted_frechet_mean(manifold, pts, wbar)
+    scaled = w * rng.uniform(0.01, 100.0, (70, 1))
+    for kwargs in ({}, {"row_sums": (scaled.sum(1), np.abs(scaled).sum(1))}):
+        res = weighted_frechet_mean(manifold, pts, scaled, **kwargs)
+        assert res.converged.all()
+        np.testing.assert_allclose(res.means, ref.means, atol=1e-12 * manifold.length_scale)
+        np.testing.assert_allclose(res.objective_history[0], ref.objective_history[0], rtol=1e-12)
+
+
 @pytest.mark.parametrize("spread", ["local", "global"])
 @pytest.mark.parametrize(
     "manifold", [Sphere(2, 2.0), UnitQuaternions(), GeneralizedCylinder()], ids=repr
