@@ -117,14 +117,3 @@ class UnitQuaternions(Sphere):
         """The representative with a non-negative scalar part."""
         q = np.asarray(q, dtype=float)
         return np.where(q[..., :1] < 0, -q, q)
-
-    def weighted_log_sum(self, mu, points, weights):
-        return self._blocked(mu, points, weights, signed=True)
-
-    def weighted_transported_covariance(self, mu, points, covs, weights, signs=None):
-        # Gamma S Gamma^T is invariant under the sign of Gamma: flip every reference point
-        # into its query's hemisphere.
-        c = self._unit(mu) @ self._unit(points).T
-        return Sphere.weighted_transported_covariance(
-            self, mu, points, covs, weights, signs=np.where(c < 0, -1.0, 1.0)
-        )

@@ -180,7 +180,7 @@ class Sphere(Manifold):
         mean (one matrix product; close to the Frechet mean when the weights concentrate),
         or the heaviest point where the extrinsic mean nearly vanishes."""
         up = self._unit(points)
-        if getattr(self, "_antipodal_identified", False):
+        if self._antipodal_identified:
             heavy = up[np.argmax(weights, axis=1)]
             signs = np.where(heavy @ up.T < 0, -1.0, 1.0)
             ext = (weights * signs) @ up
@@ -199,34 +199,42 @@ class Sphere(Manifold):
         ``Log_u(s) = r theta/sin(theta) (s - c u)``, so the sum is
         ``r [(W f) S - (sum_n W f c) u]`` with ``f = theta / sin theta`` -- two matrix products
         instead of a ``(Q, N, A)`` tensor."""
-        return self._blocked(mu, points, weights, signed=False)
+        um, up = self._unit(mu), self._unit(points)
+        steps = np.empty((len(um), self.ambient_dim))
+        objs = np.empty(len(um))
+        for sl, c, signs, scratch in self._cosine_blocks(um, up, n_scratch=2):
+            steps[sl], objs[sl] = self._log_sum_from_cosines(
+                um[sl], up, c, weights[sl], signs=signs, work=scratch
+            )
+        return steps, objs
 
     #: queries per block of the (Q, N) hot loops: the temporaries (three ``block_rows x N``
     #: buffers, allocated once per call and reused) stay cache-sized.
     block_rows = 64
+    #: ``q`` and ``-q`` are the same point (unit quaternions): pairs are compared after
+    #: flipping each reference point into its query's hemisphere.
+    _antipodal_identified = False
 
-    def _blocked(self, mu, points, weights, signed: bool):
-        um, up = self._unit(mu), self._unit(points)
+    def _cosine_blocks(self, um, up, n_scratch: int):
+        """Yield ``(rows, c, signs, scratch)`` per block of queries: the cosines
+        ``c = um[rows] @ up^T`` (made non-negative by ``signs`` on antipodally identified
+        spheres, else ``signs`` is None) and ``n_scratch`` buffers shaped like ``c``. All
+        arrays are reused from block to block."""
         n_query = len(um)
-        steps = np.empty((n_query, self.ambient_dim))
-        objs = np.empty(n_query)
         if n_query == 0:
-            return steps, objs
+            return
         rows = min(self.block_rows, n_query)
         up_t = np.ascontiguousarray(up.T)
-        work = np.empty((3, rows, len(up)))
+        work = np.empty((1 + n_scratch, rows, len(up)))
         for start in range(0, n_query, rows):
             sl = slice(start, start + rows)
-            k = len(um[sl])
+            k = min(rows, n_query - start)
             c = np.matmul(um[sl], up_t, out=work[0, :k])
             signs = None
-            if signed:
+            if self._antipodal_identified:
                 signs = np.where(c < 0, -1.0, 1.0)
                 np.abs(c, out=c)
-            steps[sl], objs[sl] = self._log_sum_from_cosines(
-                um[sl], up, c, weights[sl], signs=signs, work=work[1:, :k]
-            )
-        return steps, objs
+            yield sl, c, signs, work[1:, :k]
 
     def _log_sum_from_cosines(self, um, up, c, weights, signs=None, work=None):
         """``(sum_n w_n Log_u(p_n), sum_n w_n dist^2(u, p_n))`` for a block of queries from
@@ -275,7 +283,7 @@ class Sphere(Manifold):
         objective = self.radius**2 * np.sum(weights * theta * theta, axis=1)
         return self.radius * step, objective
 
-    def weighted_transported_covariance(self, mu, points, covs, weights, signs=None):
+    def weighted_transported_covariance(self, mu, points, covs, weights):
         """``sum_n w_qn Gamma_n S_n Gamma_n^T`` (eq. 8.9 numerator) by matrix products only.
 
         On ``T_p`` the transport along the great circle from ``p`` to ``u`` (unit vectors,
@@ -284,8 +292,8 @@ class Sphere(Manifold):
         ``Gamma S Gamma^T = S - a (S u)^T - (S u) a^T + (u^T S u) a a^T``, and expanding ``a``
         turns every sum over ``n`` into a ``(Q, N) @ (N, k)`` product with ``k <= 36``. Pairs at
         (or within ``1e-12`` of) the cut locus ``c = -1`` use the per-pair transport instead.
-        ``signs`` (``+-1`` per pair) flips reference points into the query's hemisphere
-        (unit quaternions).
+        On antipodally identified spheres (unit quaternions) each reference point is first
+        flipped into its query's hemisphere; ``Gamma S Gamma^T`` does not depend on the sign.
         """
         a_dim, n = self.ambient_dim, len(points)
         um, up = self._unit(mu), self._unit(points)
@@ -298,28 +306,21 @@ class Sphere(Manifold):
         pp = (up[:, :, None] * up[:, None, :]).reshape(n, -1)  # p_n p_n^T
         rhs_g = np.concatenate([flat, ps], axis=1)
         rhs_h = np.concatenate([pp, up], axis=1)
-        up_t, flat_t = np.ascontiguousarray(up.T), np.ascontiguousarray(flat.T)
+        flat_t = np.ascontiguousarray(flat.T)
         uu = (um[:, :, None] * um[:, None, :]).reshape(n_query, -1)
         sum_s = (weights @ flat).reshape(-1, a_dim, a_dim)  # sum_n w S_n
-        rows = min(self.block_rows, n_query)
-        work = np.empty((3, rows, n))
         k2 = a_dim * a_dim
-        for start in range(0, n_query, rows):
-            sl = slice(start, start + rows)
+        for sl, c, sg, (wg_buf, h_buf) in self._cosine_blocks(um, up, n_scratch=2):
             u, w = um[sl], weights[sl]
             k = len(u)
-            c = np.matmul(u, up_t, out=work[0, :k])
-            sg = None if signs is None else signs[sl]
-            if sg is not None:
-                np.multiply(c, sg, out=c)
             near_cut = None
             if c.min() < -1.0 + 1e-12:
                 near_cut = c < -1.0 + 1e-12
                 np.maximum(c, -1.0 + 1e-12, out=c)
             np.add(c, 1.0, out=c)
             g = np.reciprocal(c, out=c)  # 1 / (1 + c)
-            wg = np.multiply(w, g, out=work[1, :k])
-            h = np.matmul(uu[sl], flat_t, out=work[2, :k])  # u^T S_n u
+            wg = np.multiply(w, g, out=wg_buf)
+            h = np.matmul(uu[sl], flat_t, out=h_buf)  # u^T S_n u
             np.multiply(h, g, out=h)
             np.multiply(h, wg, out=h)  # w (u^T S u) / (1 + c)^2
             if sg is None:
@@ -340,12 +341,9 @@ class Sphere(Manifold):
                 + h.sum(axis=1)[:, None, None] * u[:, :, None] * u[:, None, :]
             )
             block = sum_s[sl] - cross - np.swapaxes(cross, 1, 2) + quad
-            if near_cut is not None:
+            if near_cut is not None:  # only without signs: flipped cosines are >= 0
                 for i in np.flatnonzero(near_cut.any(axis=1)):
-                    pts = points
-                    if sg is not None:
-                        pts = self.center + sg[i][:, None] * (points - self.center)
-                    moved = Manifold.transport_covariance(self, pts, mu[start + i][None], covs)
+                    moved = Manifold.transport_covariance(self, points, mu[sl][i][None], covs)
                     block[i] = np.einsum("n,nab->ab", w[i], moved)
             out[sl] = 0.5 * (block + np.swapaxes(block, 1, 2))
         return out
