@@ -141,3 +141,23 @@ def test_help_explains_every_flag(name):
         if action.option_strings and action.dest != "help":
             assert action.help, f"{action.option_strings} has no help"
     assert "--seed" in parser.format_help() or "--seeds" in parser.format_help()
+
+
+def test_policy_class_floor_reaches_the_toy_optimum(tmp_path):
+    """On the convex toy cost the L-BFGS-B reference must find the closed-form optimum."""
+    from policy_search.toy import ToySequencingCost
+
+    floor = _load("policy_class_floor")
+    out = floor.main(["--env", "toy", "--n-basis", "5", "--json", str(tmp_path / "f.json")])
+    _, best = ToySequencingCost().optimum()
+    got = out["n_basis"]["5"]
+    assert got["best_cost"] == pytest.approx(best, rel=1e-4)
+    assert got["best_cost"] < out["plain_ik_cost"]
+    assert json.loads((tmp_path / "f.json").read_text())["n_basis"]["5"]["n_params"] == 35
+
+
+@pytest.mark.parametrize("bad", [["--n-basis", "x"], ["--n-basis", "0"], ["--max-iter", "0"]])
+def test_policy_class_floor_rejects_bad_flags(bad, tmp_path):
+    floor = _load("policy_class_floor")
+    with pytest.raises(SystemExit, match="must"):
+        floor.main(["--env", "toy", "--json", str(tmp_path / "f.json"), *bad])

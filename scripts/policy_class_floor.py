@@ -1,0 +1,126 @@
+"""How low can the open-loop basis policy go? A gradient-based reference for J_KL(Theta).
+
+PI^BB and CMA-ES search the open-loop basis policy ``a_t = Theta^T Phi(t)`` of (10.3)
+with ``O`` bases per joint (``n_basis``, 5 by default), while PPO and SAC learn a
+closed-loop policy that picks every step's null-space action. The two policy classes need
+not have the same best cost. This script estimates the best cost of the basis class by
+L-BFGS-B on the noise-free rollout cost, with finite-difference gradients (``n + 1``
+rollouts each). The rollout of ``spil/ICubSequencing-v0`` is deterministic, so the
+gradients are well defined except where an action touches its clip at +-1.
+
+The result is a local optimum from ``Theta = 0``, so it *over*-estimates the floor of the
+class. It is a white-box reference: it is not a competitor in the comparison, and the
+rollouts it spends are far above the comparison budgets.
+
+Usage::
+
+    python scripts/policy_class_floor.py [--n-basis 5,10] [--max-iter 100] [--json PATH]
+
+JSON: ``{"plain_ik_cost", "T", "n_basis": {"<O>": {"n_params", "best_cost",
+"n_rollouts", "n_iterations", "message", "theta_abs_max", "wall_s"}}, "ppo_10000_median"}``
+(the last read from ``results/compare_policy_search.json`` when it exists).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+from scipy.optimize import minimize  # noqa: E402
+
+from imitation.io import load_json, save_json  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def basis_floor(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
+    """L-BFGS-B from ``Theta = 0`` on ``problem``'s rollout (seed 0); see the module notes."""
+    rollout = problem.make_rollout()
+    n = int(np.prod(problem.theta_shape))
+    start = time.perf_counter()
+    res = minimize(
+        lambda theta: rollout(theta, 0),
+        np.zeros(n),
+        method="L-BFGS-B",
+        options={"maxiter": int(max_iter), "eps": fd_step},
+    )
+    if not np.isfinite(res.fun):
+        raise RuntimeError(f"L-BFGS-B ended at a non-finite cost ({res.fun})")
+    return {
+        "n_params": n,
+        "best_cost": float(res.fun),
+        "n_rollouts": int(res.nfev),
+        "n_iterations": int(res.nit),
+        "message": str(res.message),
+        "theta_abs_max": float(np.max(np.abs(res.x))),
+        "wall_s": time.perf_counter() - start,
+    }
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "--env",
+        default="spil/ICubSequencing-v0",
+        help="problem: a registered spil/ env id with an open-loop basis policy, or 'toy'",
+    )
+    p.add_argument("--n-basis", default="5,10", help="comma-separated bases per joint O")
+    p.add_argument("--max-iter", type=int, default=100, help="L-BFGS-B iterations per O")
+    p.add_argument(
+        "--json",
+        type=Path,
+        default=ROOT / "results" / "policy_class_floor.json",
+        help="where to write the JSON",
+    )
+    return p
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = build_parser().parse_args(argv)
+    from policy_search.problems import make_problem
+
+    try:
+        sizes = [int(s) for s in args.n_basis.split(",") if s.strip()]
+    except ValueError:
+        msg = f"--n-basis must be comma-separated integers, got {args.n_basis!r}"
+        raise SystemExit(msg) from None
+    if not sizes or min(sizes) < 1:
+        raise SystemExit(f"--n-basis must list positive integers, got {args.n_basis!r}")
+    if args.max_iter < 1:
+        raise SystemExit(f"--max-iter must be >= 1, got {args.max_iter}")
+    out: dict = {"env": args.env, "max_iter": args.max_iter, "n_basis": {}}
+    for n_basis in sizes:
+        kwargs = {} if args.env in ("toy", "toy_sequencing") else {"n_basis": n_basis}
+        problem = make_problem(args.env, kwargs)
+        if args.env not in ("toy", "toy_sequencing"):
+            out["T"] = int(problem.T)
+        out["plain_ik_cost"] = float(
+            problem.make_rollout()(np.zeros(int(np.prod(problem.theta_shape))), 0)
+        )
+        out["n_basis"][str(n_basis)] = basis_floor(problem, args.max_iter)
+        r = out["n_basis"][str(n_basis)]
+        print(
+            f"O = {n_basis}: J_KL {r['best_cost']:.1f} after {r['n_rollouts']} rollouts "
+            f"({r['n_iterations']} iterations, {r['wall_s']:.0f} s)",
+            flush=True,
+        )
+    compare = ROOT / "results" / "compare_policy_search.json"
+    if compare.exists():
+        ppo = load_json(compare).get("budgets", {}).get("10000", {}).get("ppo")
+        out["ppo_10000_median"] = None if not ppo else ppo.get("median")
+    save_json(args.json, out)
+    return out
+
+
+if __name__ == "__main__":
+    main()
