@@ -165,6 +165,20 @@ def policy_lines(d) -> list[str]:
     return lines
 
 
+def floor_lines(d) -> list[str]:
+    """Best J_KL of the open-loop basis policy found by L-BFGS-B (policy_class_floor.py)."""
+    cells = [
+        f"O = {o}: {r['best_cost']:.0f} ({r['n_rollouts']} rollouts)"
+        for o, r in d["n_basis"].items()
+    ]
+    ppo = d.get("ppo_10000_median")
+    tail = "" if ppo is None else f"; PPO at 10,000 rollouts: {ppo:.0f}"
+    return [
+        "Open-loop basis policy, gradient-based reference (`policy_class_floor.py`, "
+        "finite-difference L-BFGS-B from Theta = 0): " + ", ".join(cells) + tail + "."
+    ]
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--results", default="results", help="results directory")
@@ -188,6 +202,9 @@ def main(argv: list[str] | None = None) -> dict:
     )
     data = _load(results, "compare_policy_search")
     sections.append(policy_lines(data) if data else ["(compare_policy_search.json missing)"])
+    data = _load(results, "policy_class_floor")
+    if data:
+        sections.append(floor_lines(data))
     text = "\n\n".join("\n".join(s) for s in sections) + "\n"
     (results / "summary.md").write_text(text)
     print(text)

@@ -161,3 +161,19 @@ def test_policy_class_floor_rejects_bad_flags(bad, tmp_path):
     floor = _load("policy_class_floor")
     with pytest.raises(SystemExit, match="must"):
         floor.main(["--env", "toy", "--json", str(tmp_path / "f.json"), *bad])
+
+
+def test_summary_reports_the_policy_class_floor(tmp_path):
+    summarize = _load("summarize_results")
+    (tmp_path / "policy_class_floor.json").write_text(
+        json.dumps(
+            {
+                "n_basis": {"5": {"best_cost": 1712.4, "n_rollouts": 3600}},
+                "ppo_10000_median": 1438.2,
+            }
+        )
+    )
+    summarize.main(["--results", str(tmp_path)])
+    text = (tmp_path / "summary.md").read_text()
+    assert "O = 5: 1712 (3600 rollouts); PPO at 10,000 rollouts: 1438." in text
+    assert "(compare_policy_search.json missing)" in text
