@@ -59,7 +59,8 @@ def _block(lr):
     return {"kind": "block", "learning_rate": lr, "floor": 1e-4}
 
 
-#: PI^BB variants tried for "pi2_best" (all from Sigma_0 = 1e-2 I, L = 5, 100 rollouts).
+#: PI^BB variants tried for "pi2_best" (100 rollouts; Sigma_0 = 1e-2 I and L = 5 unless a
+#: variant sets "covariance" or "n_samples").
 VARIANTS = {
     "range_fixed": {"weighting": _range(), "exploration": {"kind": "fixed"}},
     "range_block_lr0.2": {"weighting": _range(), "exploration": _block(0.2)},
@@ -86,6 +87,29 @@ VARIANTS = {
         "weighting": _range(),
         "exploration": {"kind": "full", "learning_rate": 0.5, "floor": 1e-4},
     },
+    # Larger initial exploration (the optimum has |Theta| of order 1, see
+    # policy_class_floor.py) and more samples per update.
+    "range_block_lr0.5_cov0.04": {
+        "weighting": _range(),
+        "exploration": _block(0.5),
+        "covariance": 0.04,
+    },
+    "range_block_lr0.5_cov0.1": {
+        "weighting": _range(),
+        "exploration": _block(0.5),
+        "covariance": 0.1,
+    },
+    "range_block_lr1_cov0.04": {
+        "weighting": _range(),
+        "exploration": _block(1.0),
+        "covariance": 0.04,
+    },
+    "range_block_lr1_cov0.1": {
+        "weighting": _range(),
+        "exploration": _block(1.0),
+        "covariance": 0.1,
+    },
+    "range_block_lr0.5_L10": {"weighting": _range(), "exploration": _block(0.5), "n_samples": 10},
 }
 
 
