@@ -47,13 +47,15 @@ PI2_THESIS = {
 }
 
 #: Range-normalised weights (h = 10) and per-joint block covariance adaptation (learning
-#: rate 1, variance floor 1e-4): the best adaptive scheme of the variant study in
-#: scripts/compare_policy_search.py (VARIANTS; its JSON "pi2_variant_study" entry).
+#: rate 0.5, variance floor 1e-4), from the thesis's Sigma_0 = 1e-2 I and L = 5: the best
+#: weighting / covariance scheme of the variant study in scripts/compare_policy_search.py
+#: (VARIANTS; the JSON's "pi2_variant_study" entry), median 2432 over 5 seeds at 100
+#: rollouts against 2557 with learning rate 1 and 3022 without adaptation.
 PI2_BEST = {
     "covariance": 1e-2,
     "n_samples": 5,
     "weighting": {"kind": "range", "eliteness": 10.0},
-    "exploration": {"kind": "block", "learning_rate": 1.0, "floor": 1e-4},
+    "exploration": {"kind": "block", "learning_rate": 0.5, "floor": 1e-4},
 }
 
 CMA = {"sigma0": 0.1, "popsize": 5, "diagonal": False}
