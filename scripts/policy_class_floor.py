@@ -45,6 +45,7 @@ def basis_floor(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
     rollout = problem.make_rollout()
     n = int(np.prod(problem.theta_shape))
     start = time.perf_counter()
+    start_cost = float(rollout(np.zeros(n), 0))
     res = minimize(
         lambda theta: rollout(theta, 0),
         np.zeros(n),
@@ -61,6 +62,7 @@ def basis_floor(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
         "message": str(res.message),
         "theta_abs_max": float(np.max(np.abs(res.x))),
         "wall_s": time.perf_counter() - start,
+        "start_cost": start_cost,
     }
 
 
@@ -87,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
-    from policy_search.problems import make_problem
+    from policy_search.problems import ToyProblem, make_problem
 
     try:
         sizes = [int(s) for s in args.n_basis.split(",") if s.strip()]
@@ -100,15 +102,13 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(f"--max-iter must be >= 1, got {args.max_iter}")
     out: dict = {"env": args.env, "max_iter": args.max_iter, "n_basis": {}}
     for n_basis in sizes:
-        kwargs = {} if args.env in ("toy", "toy_sequencing") else {"n_basis": n_basis}
-        problem = make_problem(args.env, kwargs)
-        if args.env not in ("toy", "toy_sequencing"):
-            out["T"] = int(problem.T)
-        out["plain_ik_cost"] = float(
-            problem.make_rollout()(np.zeros(int(np.prod(problem.theta_shape))), 0)
-        )
-        out["n_basis"][str(n_basis)] = basis_floor(problem, args.max_iter)
-        r = out["n_basis"][str(n_basis)]
+        if args.env in ("toy", "toy_sequencing"):
+            problem = ToyProblem(n_basis=n_basis)
+        else:
+            problem = make_problem(args.env, {"n_basis": n_basis})
+        r = out["n_basis"][str(n_basis)] = basis_floor(problem, args.max_iter)
+        # Theta = 0 gives zero actions whatever O is: one plain-IK cost for all sizes.
+        out["plain_ik_cost"], out["T"] = r.pop("start_cost"), int(problem.T)
         print(
             f"O = {n_basis}: J_KL {r['best_cost']:.1f} after {r['n_rollouts']} rollouts "
             f"({r['n_iterations']} iterations, {r['wall_s']:.0f} s)",

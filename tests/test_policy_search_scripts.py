@@ -148,12 +148,14 @@ def test_policy_class_floor_reaches_the_toy_optimum(tmp_path):
     from policy_search.toy import ToySequencingCost
 
     floor = _load("policy_class_floor")
-    out = floor.main(["--env", "toy", "--n-basis", "5", "--json", str(tmp_path / "f.json")])
-    _, best = ToySequencingCost().optimum()
-    got = out["n_basis"]["5"]
-    assert got["best_cost"] == pytest.approx(best, rel=1e-4)
-    assert got["best_cost"] < out["plain_ik_cost"]
-    assert json.loads((tmp_path / "f.json").read_text())["n_basis"]["5"]["n_params"] == 35
+    out = floor.main(["--env", "toy", "--n-basis", "3,5", "--json", str(tmp_path / "f.json")])
+    for n_basis in (3, 5):
+        _, best = ToySequencingCost(n_basis=n_basis).optimum()
+        got = out["n_basis"][str(n_basis)]
+        assert got["best_cost"] == pytest.approx(best, rel=1e-4)
+        assert got["best_cost"] < out["plain_ik_cost"]
+    on_disk = json.loads((tmp_path / "f.json").read_text())
+    assert [on_disk["n_basis"][k]["n_params"] for k in ("3", "5")] == [21, 35]
 
 
 @pytest.mark.parametrize("bad", [["--n-basis", "x"], ["--n-basis", "0"], ["--max-iter", "0"]])
