@@ -76,6 +76,30 @@ class Manifold(ABC):
     def tangent_basis(self, p: np.ndarray) -> np.ndarray:
         """Orthonormal basis of ``T_p M`` as columns, shape ``(..., A, d)``."""
 
+    # ------------------------------------------------------------------ identity
+    def _identity(self) -> tuple:
+        """The parameters that define the manifold; ``==`` compares them exactly."""
+        return ()
+
+    def __eq__(self, other: object) -> bool:
+        return type(self) is type(other) and self._identity() == other._identity()
+
+    def __hash__(self) -> int:
+        return hash((type(self).__name__, self._identity()))
+
+    def _ambient(self, **arrays) -> tuple[np.ndarray, ...]:
+        """The keyword arrays as float64, each checked to be finite with a last axis of
+        length ``ambient_dim``; a ``ValueError`` names the offending argument."""
+        out = []
+        for name, value in arrays.items():
+            arr = as_float_array(value, name)
+            if arr.ndim < 1 or arr.shape[-1] != self.ambient_dim:
+                raise ValueError(
+                    f"{name} must have shape (..., {self.ambient_dim}) on {self!r}, got {arr.shape}"
+                )
+            out.append(arr)
+        return tuple(out)
+
     @property
     def length_scale(self) -> float:
         """Characteristic length used to make tolerances relative (sphere: its radius)."""

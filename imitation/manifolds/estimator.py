@@ -136,7 +136,7 @@ class ManifoldStructuredPredictionEstimator:
             raise TypeError(
                 f"reference must be a ManifoldReference, got {type(reference).__name__}"
             )
-        if repr(reference.manifold) != repr(self.manifold):
+        if reference.manifold != self.manifold:
             raise ValueError(
                 f"reference lives on {reference.manifold!r}, the estimator on {self.manifold!r}"
             )
@@ -278,9 +278,13 @@ class ManifoldStructuredPredictionEstimator:
         weight : float
             Repetition weight ``w_j`` of eq. (6.5). The residual at the via-point falls like
             ``1 / w_j``, while the rest of the reference is regularised with ``N' lambda``
-            (``N' = N + sum w_j``), so the far-field distortion grows with ``w_j lambda``:
-            ``reg = 1e-10`` with ``weight = 1e8`` gives residuals ~``1e-8 L`` and leaves the
-            trajectory away from the via-point within ``~2e-3 L`` of the unadapted one.
+            (``N' = N + sum w_j``), which distorts the far field once ``w_j lambda`` is
+            large. Measured on the sphere experiment of ``scripts/benchmark_manifolds.py``
+            (kappa = 200, N = 1000, a via-point 0.25 L from the reproduction): the
+            residual is 6e-4 / 7e-6 / 9e-8 L for ``weight = 1e4 / 1e6 / 1e8`` at
+            ``reg = 1e-10``, while more than 0.15 from the via input the trajectory moves
+            by about 9e-3 L at every weight (1.5e-2 L at ``reg = 1e-8, weight = 1e8``):
+            that is the Gaussian kernel's ringing, set by kappa rather than by the weight.
         """
         self._check_fitted()
         ref = self.reference_

@@ -25,11 +25,16 @@ class Euclidean(Manifold):
     def __repr__(self) -> str:
         return f"Euclidean({self.dim})"
 
+    def _identity(self) -> tuple:
+        return (self.dim,)
+
     def exp(self, p, v):
-        return np.asarray(p, dtype=float) + np.asarray(v, dtype=float)
+        p, v = self._ambient(p=p, v=v)
+        return p + v
 
     def log(self, p, q):
-        return np.asarray(q, dtype=float) - np.asarray(p, dtype=float)
+        p, q = self._ambient(p=p, q=q)
+        return q - p
 
     def dist(self, p, q):
         return np.linalg.norm(self.log(p, q), axis=-1)
@@ -38,25 +43,30 @@ class Euclidean(Manifold):
         return self.exp(p, v)
 
     def transport(self, p, q, v):
-        shape = np.broadcast_shapes(np.shape(p), np.shape(q), np.shape(v))
-        return np.broadcast_to(np.asarray(v, dtype=float), shape).copy()
+        p, q, v = self._ambient(p=p, q=q, v=v)
+        shape = np.broadcast_shapes(p.shape, q.shape, v.shape)
+        return np.broadcast_to(v, shape).copy()
 
     def transport_covariance(self, p, q, cov):
+        p, q = self._ambient(p=p, q=q)
         shape = np.broadcast_shapes(np.shape(p)[:-1], np.shape(q)[:-1], np.shape(cov)[:-2])
         return np.broadcast_to(np.asarray(cov, dtype=float), shape + np.shape(cov)[-2:]).copy()
 
     def project_tangent(self, p, v):
-        shape = np.broadcast_shapes(np.shape(p), np.shape(v))
-        return np.broadcast_to(np.asarray(v, dtype=float), shape).copy()
+        p, v = self._ambient(p=p, v=v)
+        return np.broadcast_to(v, np.broadcast_shapes(p.shape, v.shape)).copy()
 
     def project(self, x):
-        return np.array(x, dtype=float)
+        (x,) = self._ambient(x=x)
+        return x.copy()
 
     def on_manifold_error(self, p):
-        return np.zeros(np.shape(p)[:-1])
+        (p,) = self._ambient(p=p)
+        return np.zeros(p.shape[:-1])
 
     def tangent_basis(self, p):
-        return np.broadcast_to(np.eye(self.dim), np.shape(p)[:-1] + (self.dim, self.dim)).copy()
+        (p,) = self._ambient(p=p)
+        return np.broadcast_to(np.eye(self.dim), p.shape[:-1] + (self.dim, self.dim)).copy()
 
     def random_points(self, rng, size=()):
         size = (size,) if isinstance(size, int) else tuple(size)

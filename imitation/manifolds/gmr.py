@@ -18,13 +18,16 @@ its mean ``(mu_t, mu_y)``:
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from scipy.special import logsumexp
 
-from imitation._checks import as_float_array
+from imitation._checks import as_float_array, check_positive
 from imitation.linalg import symmetrize
 from imitation.manifolds.base import Manifold
 from imitation.manifolds.euclidean import Euclidean
+from imitation.manifolds.frechet import FrechetConvergenceWarning
 from imitation.manifolds.gmm import RiemannianGaussianMixture
 from imitation.manifolds.product import ProductManifold
 from imitation.manifolds.reference import ManifoldReference
@@ -57,8 +60,10 @@ class RiemannianGMR:
             raise ValueError("gmm must be fitted on ProductManifold([Euclidean(D_in), output])")
         if not hasattr(gmm, "means_"):
             raise RuntimeError("gmm is not fitted")
+        if isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 1:
+            raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
         self.gmm = gmm
-        self.tol = tol
+        self.tol = check_positive(tol, "tol")
         self.max_iter = int(max_iter)
         self.n_inputs = joint.factors[0].dim
         self.output_manifold = joint.factors[1]
@@ -94,8 +99,18 @@ class RiemannianGMR:
             logs = m.log(mean[:, None, :], mu_h)
             step = np.einsum("qh,qha->qa", w, logs)
             mean = m.exp(mean, step)
-            if np.max(np.linalg.norm(step, axis=1)) <= self.tol * m.length_scale:
+            step_norm = np.linalg.norm(step, axis=1)
+            if np.max(step_norm) <= self.tol * m.length_scale:
                 break
+        else:
+            warnings.warn(
+                f"the iterative GMR mean (2.22)-(2.23) did not reach |m| <= "
+                f"{self.tol * m.length_scale:.2g} in {self.max_iter} iterations for "
+                f"{int(np.sum(step_norm > self.tol * m.length_scale))} of {len(x)} inputs "
+                f"(max |m| {step_norm.max():.3g})",
+                FrechetConvergenceWarning,
+                stacklevel=2,
+            )
         logs = m.log(mean[:, None, :], mu_h)
         moved = m.transport_covariance(mu_h, mean[:, None, :], cov_h)
         cov = np.einsum("qh,qhab->qab", w, moved + logs[..., :, None] * logs[..., None, :])

@@ -34,50 +34,55 @@ class ProductManifold(Manifold):
     def __repr__(self) -> str:
         return "ProductManifold([" + ", ".join(map(repr, self.factors)) + "])"
 
+    def _identity(self) -> tuple:
+        return tuple(self.factors)
+
     @property
     def length_scale(self) -> float:
         return max(f.length_scale for f in self.factors)
 
-    def split(self, x: np.ndarray) -> list[np.ndarray]:
-        """Factor components of ambient arrays ``(..., A)``."""
-        return np.split(np.asarray(x, dtype=float), self._splits, axis=-1)
+    def split(self, x: np.ndarray, name: str = "x") -> list[np.ndarray]:
+        """Factor components of ambient arrays ``(..., A)`` (``name`` is used in errors)."""
+        (x,) = self._ambient(**{name: x})
+        return np.split(x, self._splits, axis=-1)
 
-    def _map(self, name: str, *arrays) -> np.ndarray:
-        parts = [self.split(a) for a in arrays]
+    def _map(self, name: str, **arrays) -> np.ndarray:
+        parts = [self.split(a, key) for key, a in arrays.items()]
         out = [getattr(f, name)(*(p[i] for p in parts)) for i, f in enumerate(self.factors)]
         shape = np.broadcast_shapes(*(o.shape[:-1] for o in out))
         return np.concatenate([np.broadcast_to(o, shape + o.shape[-1:]) for o in out], axis=-1)
 
     def exp(self, p, v):
-        return self._map("exp", p, v)
+        return self._map("exp", p=p, v=v)
 
     def log(self, p, q):
-        return self._map("log", p, q)
+        return self._map("log", p=p, q=q)
 
     def retract(self, p, v):
-        return self._map("retract", p, v)
+        return self._map("retract", p=p, v=v)
 
     def transport(self, p, q, v):
-        return self._map("transport", p, q, v)
+        return self._map("transport", p=p, q=q, v=v)
 
     def project_tangent(self, p, v):
-        return self._map("project_tangent", p, v)
+        return self._map("project_tangent", p=p, v=v)
 
     def project(self, x):
         return np.concatenate([f.project(c) for f, c in zip(self.factors, self.split(x))], -1)
 
     def dist(self, p, q):
-        d2 = sum(f.dist(a, b) ** 2 for f, a, b in zip(self.factors, self.split(p), self.split(q)))
+        pairs = zip(self.factors, self.split(p, "p"), self.split(q, "q"))
+        d2 = sum(f.dist(a, b) ** 2 for f, a, b in pairs)
         return np.sqrt(d2)
 
     def on_manifold_error(self, p):
-        errs = [f.on_manifold_error(c) for f, c in zip(self.factors, self.split(p))]
+        errs = [f.on_manifold_error(c) for f, c in zip(self.factors, self.split(p, "p"))]
         return np.max(np.stack(np.broadcast_arrays(*errs), axis=0), axis=0)
 
     def tangent_basis(self, p):
         """Block-diagonal basis ``(..., A, d)`` of the factors' bases."""
-        parts = self.split(p)
-        batch = np.shape(p)[:-1]
+        parts = self.split(p, "p")
+        batch = parts[0].shape[:-1]
         out = np.zeros(batch + (self.ambient_dim, self.dim))
         a0 = d0 = 0
         for f, c in zip(self.factors, parts):

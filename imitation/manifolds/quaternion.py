@@ -88,32 +88,35 @@ class UnitQuaternions(Sphere):
     def __repr__(self) -> str:
         return "UnitQuaternions()"
 
-    @staticmethod
-    def _sign(p, q) -> np.ndarray:
-        d = np.sum(np.asarray(p, dtype=float) * np.asarray(q, dtype=float), axis=-1, keepdims=True)
-        return np.where(d < 0, -1.0, 1.0)
+    def _signed(self, p, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(p, sign * q, sign)`` with ``sign = +-1`` putting ``q`` in the hemisphere of ``p``."""
+        p, q = self._ambient(p=p, q=q)
+        sign = np.where(np.sum(p * q, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+        return p, sign * q, sign
 
     def log(self, p, q):
-        return super().log(p, self._sign(p, q) * np.asarray(q, dtype=float))
+        p, q, _ = self._signed(p, q)
+        return super().log(p, q)
 
     def dist(self, p, q):
-        return super().dist(p, self._sign(p, q) * np.asarray(q, dtype=float))
+        p, q, _ = self._signed(p, q)
+        return super().dist(p, q)
 
     def transport(self, p, q, v):
-        sign = self._sign(p, q)
-        return sign * super().transport(p, sign * np.asarray(q, dtype=float), v)
+        p, q, sign = self._signed(p, q)
+        return sign * super().transport(p, q, v)
 
     def transport_map(self, p, q):
-        sign = self._sign(p, q)
-        return sign[..., None] * super().transport_map(p, sign * np.asarray(q, dtype=float))
+        p, q, sign = self._signed(p, q)
+        return sign[..., None] * super().transport_map(p, q)
 
     def tangent_basis(self, p):
-        p = np.asarray(p, dtype=float)
+        (p,) = self._ambient(p=p)
         eye = np.eye(4)[1:]  # pure unit quaternions (0, e_i)
         cols = quaternion_multiply(p[..., None, :], eye)  # (..., 3, 4)
         return np.swapaxes(cols, -1, -2)
 
     def canonical(self, q) -> np.ndarray:
         """The representative with a non-negative scalar part."""
-        q = np.asarray(q, dtype=float)
+        (q,) = self._ambient(q=q)
         return np.where(q[..., :1] < 0, -q, q)

@@ -15,9 +15,12 @@ Cut locus
 ---------
 The only cut point of ``p`` is its antipode ``-p`` (relative to the centre), reached by
 infinitely many geodesics of length ``pi r``. There ``Log_p`` returns a vector of length
-``pi r`` along a deterministic unit direction: the tangent projection of the coordinate axis
-least aligned with ``p`` (:meth:`Sphere.cut_direction`). Transport to the antipode uses the
-same geodesic. Nothing returns NaN.
+``pi r`` along a deterministic unit direction (:meth:`Sphere.cut_direction`): on ``S^1``
+the counter-clockwise tangent, otherwise the tangent projection of the coordinate axis
+least aligned with ``p``. Transport to the antipode uses the same geodesic. The batched
+sums of the Frechet solver and of the transported covariance compute pairs near the
+antipode from the vectors (``_NEAR_CUT``), where the cosine alone is not accurate enough.
+Nothing returns NaN; non-finite or wrongly shaped input is a ``ValueError``.
 """
 
 from __future__ import annotations
@@ -30,6 +33,21 @@ from imitation.manifolds.base import Manifold
 # Tangent parts shorter than this (relative to the radius) at a negative cosine are
 # treated as exactly antipodal: their direction is pure rounding noise.
 _CUT_TOL = 1e-15
+# The batched sums work from the cosines ``c = u . p`` alone. ``1 + c`` then carries an
+# absolute rounding error of a few eps, i.e. a relative error ``~eps / (1 + c)`` that enters
+# ``theta / sin(theta)`` and the transport factor ``1 / (1 + c)``. Pairs with
+# ``1 + c < _NEAR_CUT`` (within about 0.014 rad of the antipode) are therefore computed
+# from the vectors by the per-pair maps instead, which keeps the sums within ~1e-12 of them.
+_NEAR_CUT = 1e-4
+
+
+def _normalize(x: np.ndarray) -> np.ndarray:
+    """``x / ||x||`` along the last axis without overflow or underflow (scaled by the
+    largest entry first). Zero rows stay zero."""
+    scale = np.max(np.abs(x), axis=-1, keepdims=True)
+    y = x / np.where(scale > 0, scale, 1.0)
+    n = np.linalg.norm(y, axis=-1, keepdims=True)
+    return y / np.where(n > 0, n, 1.0)
 
 
 class Sphere(Manifold):
@@ -62,6 +80,9 @@ class Sphere(Manifold):
         c = "" if not np.any(self.center) else f", center={self.center.tolist()}"
         return f"Sphere(dim={self.dim}, radius={self.radius:g}{c})"
 
+    def _identity(self) -> tuple:
+        return (self.dim, self.radius, tuple(self.center.tolist()))
+
     @property
     def length_scale(self) -> float:
         return self.radius
@@ -71,8 +92,13 @@ class Sphere(Manifold):
         return (np.asarray(p, dtype=float) - self.center) / self.radius
 
     def cut_direction(self, u: np.ndarray) -> np.ndarray:
-        """Deterministic unit tangent at the unit vector ``u`` used at the cut locus."""
+        """Deterministic unit tangent at the unit vector ``u`` used at the cut locus: on
+        ``S^1`` the counter-clockwise tangent ``(-u_2, u_1)`` (so the signed angle to the
+        antipode is ``+pi``), otherwise the tangent projection of the coordinate axis least
+        aligned with ``u``."""
         u = np.asarray(u, dtype=float)
+        if self.dim == 1:
+            return np.stack([-u[..., 1], u[..., 0]], axis=-1)
         k = np.argmin(np.abs(u), axis=-1)
         e = np.zeros_like(u)
         np.put_along_axis(e, k[..., None], 1.0, axis=-1)
@@ -97,20 +123,27 @@ class Sphere(Manifold):
 
     # ------------------------------------------------------------ interface
     def exp(self, p, v):
+        p, v = self._ambient(p=p, v=v)
         u = self._unit(p)
-        w = np.asarray(v, dtype=float) / self.radius
-        theta = np.linalg.norm(w, axis=-1, keepdims=True)
-        # sin(theta)/theta through np.sinc keeps theta -> 0 exact.
-        x = np.cos(theta) * u + np.sinc(theta / np.pi) * w
+        # theta = ||v|| / r, with the norm taken after scaling by the largest entry so huge
+        # vectors do not overflow; an angle beyond the float range has no meaningful point.
+        scale = np.max(np.abs(v), axis=-1, keepdims=True)
+        unit_scale = np.where(scale > 0, scale, 1.0)
+        with np.errstate(over="ignore"):
+            theta = (scale / self.radius) * np.linalg.norm(v / unit_scale, axis=-1, keepdims=True)
+        if not np.all(np.isfinite(theta)):
+            raise ValueError("v is too long: its geodesic angle overflows float64")
+        x = np.cos(theta) * u + np.sin(theta) * _normalize(v)
         # Normalise away the O(eps) drift so results satisfy the constraint to rounding.
-        x = x / np.linalg.norm(x, axis=-1, keepdims=True)
-        return self.center + self.radius * x
+        return self.center + self.radius * _normalize(x)
 
     def log(self, p, q):
+        p, q = self._ambient(p=p, q=q)
         e, theta = self._direction_angle(self._unit(p), self._unit(q))
         return self.radius * theta * e
 
     def dist(self, p, q):
+        p, q = self._ambient(p=p, q=q)
         u, s = np.broadcast_arrays(self._unit(p), self._unit(q))
         # ||u - s|| = 2 sin(theta/2), ||u + s|| = 2 cos(theta/2): accurate at every angle.
         chord_minus = np.linalg.norm(u - s, axis=-1)
@@ -118,11 +151,17 @@ class Sphere(Manifold):
         return self.radius * 2.0 * np.arctan2(chord_minus, chord_plus)
 
     def retract(self, p, v):
-        """Table 8.1: ``R_p(v) = c + r (u + v/r) / ||u + v/r||`` (the metric projection)."""
-        x = self._unit(p) + np.asarray(v, dtype=float) / self.radius
-        return self.center + self.radius * x / np.linalg.norm(x, axis=-1, keepdims=True)
+        """Table 8.1: ``R_p(v) = c + r (u + v/r) / ||u + v/r||`` (the metric projection).
+
+        ``v`` is first projected onto ``T_p``, so ``||u + v/r|| >= 1`` and any finite ``v``
+        (even a normal one) gives a point on the sphere."""
+        p, v = self._ambient(p=p, v=v)
+        u = self._unit(p)
+        v = v - np.sum(u * v, axis=-1, keepdims=True) * u
+        return self.center + self.radius * _normalize(self.radius * u + v)
 
     def transport(self, p, q, v):
+        p, q, v = self._ambient(p=p, q=q, v=v)
         u = self._unit(p)
         v = self.project_tangent(p, v)
         e, theta = self._direction_angle(u, self._unit(q))
@@ -132,6 +171,7 @@ class Sphere(Manifold):
     def transport_map(self, p, q):
         """The linear map ``Gamma_{p->q}`` as an ``(..., A, A)`` matrix acting on ``T_p M``:
         ``I + w e^T`` with ``w = (cos theta - 1) e - sin theta u``."""
+        p, q = self._ambient(p=p, q=q)
         u = self._unit(p)
         e, theta = self._direction_angle(u, self._unit(q))
         w = (np.cos(theta) - 1.0) * e - np.sin(theta) * u
@@ -139,21 +179,20 @@ class Sphere(Manifold):
         return eye + w[..., :, None] * e[..., None, :]
 
     def project_tangent(self, p, v):
+        p, v = self._ambient(p=p, v=v)
         u = self._unit(p)
-        v = np.asarray(v, dtype=float)
         return v - np.sum(u * v, axis=-1, keepdims=True) * u
 
     def project(self, x):
-        d = np.asarray(x, dtype=float) - self.center
-        n = np.linalg.norm(d, axis=-1, keepdims=True)
-        if np.any(n == 0):
+        (x,) = self._ambient(x=x)
+        d = x - self.center
+        if np.any(np.all(d == 0, axis=-1)):
             raise ValueError("cannot project the centre of the sphere onto it")
-        return self.center + self.radius * d / n
+        return self.center + self.radius * _normalize(d)
 
     def on_manifold_error(self, p):
-        return np.abs(
-            np.linalg.norm(np.asarray(p, dtype=float) - self.center, axis=-1) - self.radius
-        )
+        (p,) = self._ambient(p=p)
+        return np.abs(np.linalg.norm(p - self.center, axis=-1) - self.radius)
 
     def tangent_basis(self, p):
         """Orthonormal tangent basis from a Householder reflection of ``u``.
@@ -162,6 +201,7 @@ class Sphere(Manifold):
         intrinsic coordinate of ``S^1`` is the angle increment). For ``n > 1`` the reflection
         ``H = I - 2 w w^T / ||w||^2`` with ``w = u +- e_A`` (sign chosen so ``||w|| >= sqrt 2``)
         maps ``e_A`` to ``-+u``; its first ``n`` columns span ``u^perp``."""
+        (p,) = self._ambient(p=p)
         u = self._unit(p)
         if self.dim == 1:
             return np.stack([-u[..., 1], u[..., 0]], axis=-1)[..., :, None]
@@ -236,11 +276,25 @@ class Sphere(Manifold):
                 np.abs(c, out=c)
             yield sl, c, signs, work[1:, :k]
 
+    def _split_near_cut(self, c, weights):
+        """Pairs of a block within ``_NEAR_CUT`` of the antipode: returns ``None`` (the
+        usual case, one reduction) or ``(rows, cols, their weights, weights with those
+        zeroed)``; their cosines are clamped in place so the fast formulas stay finite."""
+        if c.min() >= -1.0 + _NEAR_CUT:
+            return None
+        rows, cols = np.nonzero(c < -1.0 + _NEAR_CUT)
+        np.maximum(c, -1.0 + _NEAR_CUT, out=c)
+        fast = weights.copy()
+        fast[rows, cols] = 0.0
+        return rows, cols, weights[rows, cols], fast
+
     def _log_sum_from_cosines(self, um, up, c, weights, signs=None, work=None):
         """``(sum_n w_n Log_u(p_n), sum_n w_n dist^2(u, p_n))`` for a block of queries from
-        their cosines ``c`` (overwritten). ``work``: two scratch arrays shaped like ``c``."""
-        if c.min() <= -1.0 + 1e-15:
-            return self._log_sum_with_cut(um, up, c, weights, signs)
+        their cosines ``c`` (overwritten). ``work``: two scratch arrays shaped like ``c``.
+        Pairs near the cut locus are summed from the vectors (see ``_NEAR_CUT``)."""
+        near = self._split_near_cut(c, weights)
+        if near is not None:
+            weights = near[3]
         t, half = (np.empty_like(c), np.empty_like(c)) if work is None else work
         # With t = tan(theta/2) = sqrt((1-c)/(1+c)) (no cancellation for the given c):
         # theta = 2 atan(t) and sin(theta) = (1+c) t, so f/2 = atan(t) / ((1+c) t) with
@@ -261,27 +315,16 @@ class Sphere(Manifold):
         # sum_n w f (p_n - c_n u) is the tangent projection of sum_n w f p_n.
         step = c @ up
         step *= 2.0
-        step -= np.sum(step * um, axis=1, keepdims=True) * um
         np.multiply(half, half, out=half)
-        objective = 4.0 * self.radius**2 * np.einsum("qn,qn->q", half, weights)
-        return self.radius * step, objective
-
-    def _log_sum_with_cut(self, um, up, c, weights, signs):
-        """Slow path when some pair is antipodal: Log has length ``pi r`` along the
-        documented cut direction there."""
-        c = np.clip(c, -1.0, 1.0)
-        one_minus = 1.0 - c
-        sin = np.sqrt(one_minus * (1.0 + c))
-        theta = np.arctan2(sin, c)
-        tiny = one_minus < 1e-15
-        cut = (sin < 1e-15) & ~tiny
-        f = np.where(tiny | cut, 1.0, theta) / np.where(tiny | cut, 1.0, sin)
-        f = np.where(cut, 0.0, f) * weights
-        step = (f if signs is None else f * signs) @ up
-        step = step + np.pi * np.sum(weights * cut, axis=1, keepdims=True) * self.cut_direction(um)
+        objective = 4.0 * np.einsum("qn,qn->q", half, weights)
+        if near is not None:
+            rows, cols, w, _ = near
+            s = up[cols] if signs is None else up[cols] * signs[rows, cols, None]
+            e, theta = self._direction_angle(um[rows], s)
+            np.add.at(step, rows, (w * theta[:, 0])[:, None] * e)
+            objective += np.bincount(rows, w * theta[:, 0] ** 2, minlength=len(um))
         step -= np.sum(step * um, axis=1, keepdims=True) * um
-        objective = self.radius**2 * np.sum(weights * theta * theta, axis=1)
-        return self.radius * step, objective
+        return self.radius * step, self.radius**2 * objective
 
     def weighted_transported_covariance(self, mu, points, covs, weights):
         """``sum_n w_qn Gamma_n S_n Gamma_n^T`` (eq. 8.9 numerator) by matrix products only.
@@ -290,8 +333,9 @@ class Sphere(Manifold):
         ``c = p . u``) is ``Gamma = I - a u^T`` with ``a = (p + u) / (1 + c)``: it fixes vectors
         orthogonal to both and rotates the geodesic direction. Hence
         ``Gamma S Gamma^T = S - a (S u)^T - (S u) a^T + (u^T S u) a a^T``, and expanding ``a``
-        turns every sum over ``n`` into a ``(Q, N) @ (N, k)`` product with ``k <= 36``. Pairs at
-        (or within ``1e-12`` of) the cut locus ``c = -1`` use the per-pair transport instead.
+        turns every sum over ``n`` into a ``(Q, N) @ (N, k)`` product with ``k <= 36``. Pairs
+        within ``_NEAR_CUT`` of the cut locus ``c = -1``, where ``1 / (1 + c)`` from the cosine
+        alone loses accuracy, use the per-pair transport instead.
         On antipodally identified spheres (unit quaternions) each reference point is first
         flipped into its query's hemisphere; ``Gamma S Gamma^T`` does not depend on the sign.
         """
@@ -313,10 +357,9 @@ class Sphere(Manifold):
         for sl, c, sg, (wg_buf, h_buf) in self._cosine_blocks(um, up, n_scratch=2):
             u, w = um[sl], weights[sl]
             k = len(u)
-            near_cut = None
-            if c.min() < -1.0 + 1e-12:
-                near_cut = c < -1.0 + 1e-12
-                np.maximum(c, -1.0 + 1e-12, out=c)
+            near = self._split_near_cut(c, w)
+            if near is not None:
+                w = near[3]
             np.add(c, 1.0, out=c)
             g = np.reciprocal(c, out=c)  # 1 / (1 + c)
             wg = np.multiply(w, g, out=wg_buf)
@@ -340,10 +383,11 @@ class Sphere(Manifold):
                 + u[:, :, None] * hp[:, None, :]
                 + h.sum(axis=1)[:, None, None] * u[:, :, None] * u[:, None, :]
             )
+            # sum_s keeps every pair's S_n; near-cut pairs swap it for Gamma S_n Gamma^T.
             block = sum_s[sl] - cross - np.swapaxes(cross, 1, 2) + quad
-            if near_cut is not None:  # only without signs: flipped cosines are >= 0
-                for i in np.flatnonzero(near_cut.any(axis=1)):
-                    moved = Manifold.transport_covariance(self, points, mu[sl][i][None], covs)
-                    block[i] = np.einsum("n,nab->ab", w[i], moved)
+            if near is not None:
+                rows, cols, w_near, _ = near
+                moved = Manifold.transport_covariance(self, points[cols], mu[sl][rows], covs[cols])
+                np.add.at(block, rows, w_near[:, None, None] * (moved - covs[cols]))
             out[sl] = 0.5 * (block + np.swapaxes(block, 1, 2))
         return out
