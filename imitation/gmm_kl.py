@@ -48,7 +48,29 @@ __all__ = [
 _LOG_2PI_E = float(np.log(2.0 * np.pi) + 1.0)
 
 
+_SYMMETRY_RTOL = 1e-8  # allowed |A - A^T|, relative to max |A| of each matrix
+
+
+def _check_symmetric(cov: np.ndarray, name: str) -> None:
+    """Raise ``ValueError`` unless every matrix of ``cov`` (..., D, D) is symmetric.
+
+    ``numpy.linalg.cholesky`` reads one triangle only, so it accepts asymmetric input.
+    """
+    if cov.size == 0:
+        return
+    asym = np.abs(cov - np.swapaxes(cov, -1, -2)).max(axis=(-2, -1))
+    scale = np.abs(cov).max(axis=(-2, -1))
+    bad = asym > _SYMMETRY_RTOL * scale
+    if np.any(bad):
+        worst = float(np.max(np.divide(asym, scale, out=np.zeros_like(asym), where=bad)))
+        raise ValueError(
+            f"{name} must be symmetric (|A - A^T| <= {_SYMMETRY_RTOL:g} max|A|), "
+            f"got a relative asymmetry of {worst:.3g}"
+        )
+
+
 def _cholesky(cov: np.ndarray, name: str) -> np.ndarray:
+    _check_symmetric(cov, name)
     try:
         return np.linalg.cholesky(cov)
     except np.linalg.LinAlgError:

@@ -1,6 +1,7 @@
 """Constrained DMP in tanh space: the joint-limit guarantee as a property. Budget: < 10 s."""
 
 import os
+import warnings
 
 import numpy as np
 import pytest
@@ -9,7 +10,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from numpy.testing import assert_allclose
 
-from imitation.dmp import CDMP, DMP, GaussianObstacleCoupling, TanhJointMap
+from imitation.dmp import CDMP, DMP, GaussianObstacleCoupling, LimitClippingWarning, TanhJointMap
 
 Q_MIN = np.array([-0.6, -1.0])
 Q_MAX = np.array([0.6, 2.0])
@@ -120,12 +121,31 @@ def test_demonstration_touching_and_exceeding_limits_is_clipped():
     q = Q_DEMO.copy()
     q[100:140, 0] = Q_MAX[0] + 0.05  # exceeds
     q[200:, 1] = Q_MAX[1]  # touches and ends on the limit
-    cdmp = CDMP(Q_MIN, Q_MAX, n_basis=15, margin=1e-3).fit(T_DEMO, q)
+    with pytest.warns(LimitClippingWarning, match="clipped 141 demonstration sample") as record:
+        cdmp = CDMP(Q_MIN, Q_MAX, n_basis=15, margin=1e-3).fit(T_DEMO, q)
+    assert len(record) == 1
+    message = str(record[0].message)
+    assert "joint 0: 40 above the upper" in message and "joint 1: 101 above the upper" in message
+    assert "below" not in message
     assert cdmp.n_clipped_ == 40 + 101
     assert np.all(np.isfinite(cdmp.weights_))
     out = cdmp.rollout()
     assert strictly_inside(out.position)
     assert out.position[-1, 1] <= cdmp.joint_map.upper[1]
+
+
+def test_clipping_warning_names_the_lower_limit_and_silence_inside():
+    q = Q_DEMO.copy()
+    q[:10, 1] = Q_MIN[1] - 1.0
+    with pytest.warns(
+        LimitClippingWarning, match=r"joint 1: 10 below the lower band edge -0\.99985"
+    ):
+        cdmp = CDMP(Q_MIN, Q_MAX, n_basis=15).fit(T_DEMO, q)
+    assert cdmp.n_clipped_ == 10
+    assert issubclass(LimitClippingWarning, UserWarning)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a demonstration inside the band warns about nothing
+        assert CDMP(Q_MIN, Q_MAX, n_basis=15).fit(T_DEMO, Q_DEMO).n_clipped_ == 0
 
 
 def test_obstacle_in_tanh_space_is_still_safe():

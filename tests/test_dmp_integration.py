@@ -6,6 +6,7 @@ from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
 from imitation.dmp import DMP, GaussianObstacleCoupling, SpringDamperSystem, goal_trajectory
+from imitation.dmp.dmp import MAX_STEPS
 
 
 def minimum_jerk(t):
@@ -227,6 +228,17 @@ def test_dmp_bad_inputs(demo, dmp):
         dmp.rollout(params=np.zeros((2, dmp.n_params)), goal=np.zeros((3, 3)))
     with pytest.raises(ValueError, match="n_steps"):
         dmp.rollout(n_steps=0)
+
+
+def test_rollout_refuses_more_than_max_steps_before_allocating(dmp):
+    # 2 s at dt = 1e-9 would be 2e9 samples (tens of GB): refused up front, naming dt
+    with pytest.raises(ValueError, match=r"dt=1e-09 s is too small for tau=2.0 s.*MAX_STEPS"):
+        dmp.rollout(tau=2.0, dt=1e-9)
+    with pytest.raises(ValueError, match="dt=1e-12"):
+        dmp.rollout(dt=1e-12)
+    with pytest.raises(ValueError, match="n_steps must be at most MAX_STEPS"):
+        dmp.rollout(n_steps=MAX_STEPS + 1)
+    assert dmp.rollout(tau=2.0, dt=2e-4).t.size == 10_001  # a fine but sane dt still works
 
 
 def test_zero_forcing_dmp_is_the_analytic_spring_in_real_time(dmp):

@@ -95,6 +95,18 @@ def test_log_likelihood_matches_scipy(planar):
     assert track.log_likelihood(10, x) == pytest.approx(ref, rel=1e-10)
 
 
+def test_log_likelihood_is_the_cholesky_mahalanobis_at_every_step(planar):
+    track = planar.track(50)
+    rng = np.random.default_rng(0)
+    for k in range(len(track.times)):
+        x = track.means[k] + rng.normal(scale=5e-3, size=3)
+        d = x - track.means[k]
+        maha = d @ np.linalg.solve(track.covariances[k], d)
+        logdet = np.linalg.slogdet(track.covariances[k])[1]
+        ref = -0.5 * (3 * np.log(2 * np.pi) + logdet + maha)
+        assert track.log_likelihood(k, x) == pytest.approx(ref, rel=1e-12)
+
+
 def test_via_points_are_passed_and_the_prior_is_not_mutated(planar):
     before = planar.track(100).means.copy()
     target = planar.mean(0.5) + np.array([0.01, -0.005, 0.0])

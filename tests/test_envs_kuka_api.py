@@ -129,6 +129,83 @@ def test_metadata_is_a_constant(env_id):
         env.close()
 
 
+def test_render_fps_is_the_control_rate():
+    import inspect
+
+    from envs.core.env import RobotTaskEnv
+
+    default_hz = inspect.signature(RobotTaskEnv).parameters["control_hz"].default
+    assert RobotTaskEnv.metadata["render_fps"] == default_hz == 120.0
+    env = _make("spil/KukaWriting-v0", control_hz=60.0, render_mode="rgb_array")
+    try:
+        u = env.unwrapped
+        cls = type(u)
+        assert cls.metadata["render_fps"] == default_hz  # the class constant is untouched
+        assert u.metadata == {**cls.metadata, "render_fps": 60.0}
+        assert env.metadata["render_fps"] == 60.0  # what video recorders read
+        env.reset(seed=0, options={"control_hz": 40.0})
+        assert u.metadata["render_fps"] == 40.0
+        env.reset(seed=0, options={"control_hz": 120.0})
+        assert u.metadata is cls.metadata
+        env.reset(seed=0)  # back to the instance's own rate
+        assert u.metadata["render_fps"] == 60.0 and cls.metadata["render_fps"] == 120.0
+    finally:
+        env.close()
+
+
+def test_prior_and_track_caches_stay_bounded():
+    from envs.core.env import _CACHE_SIZE
+
+    env = _make("spil/KukaWriting-v0")
+    try:
+        u = env.unwrapped
+        for i in range(_CACHE_SIZE + 4):
+            env.reset(options={"duration": 0.1 + 0.01 * i})
+            env.reset(options={"duration": 0.1, "control_hz": 120.0 / (i + 1)})
+            assert len(u._base_priors) <= _CACHE_SIZE and len(u._base_tracks) <= _CACHE_SIZE
+        assert len(u._base_priors) == len(u._base_tracks) == _CACHE_SIZE
+        # least recently used goes first: the duration 0.1 prior, used at every step, stays
+        prior = u._base_priors[0.1]
+        env.reset(options={"duration": 0.1})
+        assert u.prior is prior
+    finally:
+        env.close()
+
+
+def test_external_forces_are_validated_and_keep_their_own_position():
+    env = _make("spil/KukaWriting-v0")
+    try:
+        u = env.unwrapped
+        env.reset(seed=0)
+        with pytest.raises(ValueError, match="position contains NaN or inf"):
+            u.apply_external_force([0.0, 0.0, 10.0], 0.1, position=[np.nan, 0.0, 0.5])
+        with pytest.raises(ValueError, match=r"position must have shape \(3,\)"):
+            u.apply_external_force([0.0, 0.0, 10.0], 0.1, position=[0.0, 0.5])
+        with pytest.raises(ValueError, match=r"force must have shape \(3,\)"):
+            u.apply_external_force(np.zeros((3, 1)), 0.1)
+        with pytest.raises(ValueError, match="force contains NaN"):
+            u.apply_external_force([np.nan, 0.0, 0.0], 0.1)
+        assert u._external == []  # nothing was queued by the refused calls
+        # a push at a point, then one at the link's centre of mass, both pending at once
+        u.apply_external_force([0.0, 0.0, 40.0], 0.05, position=u._x + [0.0, 0.0, 0.1])
+        u.apply_external_force([0.0, 0.0, 40.0], 0.1)
+        for _ in range(15):
+            obs, reward, *_ = env.step(np.zeros(3))
+            assert np.all(np.isfinite(obs)) and np.isfinite(reward)
+        assert u._external == []
+        # a finite push that the physics cannot integrate: an error, not NaN observations
+        u.apply_external_force([1e300, 0.0, 0.0], 0.1, position=[0.0, 1e300, 0.0])
+        with pytest.raises(FloatingPointError, match="non-finite joint state"):
+            for _ in range(5):
+                env.step(np.zeros(3))
+        obs, _ = env.reset(seed=0)  # reset restores a valid state
+        assert np.all(np.isfinite(obs)) and np.isfinite(env.step(np.zeros(3))[1])
+        with pytest.raises(FloatingPointError, match="observation is not finite"):
+            u._observation(np.full(7, np.nan), np.zeros(7), u._x)
+    finally:
+        env.close()
+
+
 @pytest.mark.parametrize("env_id", KUKA_IDS)
 def test_bad_actions_and_options_raise(env_id):
     env = _make(env_id)
@@ -140,6 +217,12 @@ def test_bad_actions_and_options_raise(env_id):
             env.step(np.array([np.inf, 0.0, 0.0]))
         with pytest.raises(ValueError, match="shape"):
             env.step(np.zeros(5))
+        # same size, other shape: refused, not reshaped
+        for bad in (np.zeros((3, 1)), np.zeros((1, 3)), [[0.0, 0.0, 0.0]], np.zeros((3, 1, 1))):
+            with pytest.raises(ValueError, match=r"action must have shape \(3,\), got"):
+                env.step(bad)
+        with pytest.raises(ValueError, match=r"action must have shape \(3,\), got \(\)"):
+            env.step(0.0)
         with pytest.raises(ValueError, match="unknown reset options"):
             env.reset(options={"via_point": None})
         with pytest.raises(ValueError, match="via_points"):

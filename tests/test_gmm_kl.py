@@ -144,3 +144,24 @@ def test_bad_inputs():
         kl_gmm_gaussian(w, mu, s, m * np.nan, c)
     with pytest.raises(ValueError, match="cov_q must end with"):
         gaussian_kl(np.zeros(3), np.eye(3), np.zeros(3), np.eye(2))
+
+
+def test_asymmetric_covariances_are_rejected():
+    # Cholesky reads one triangle only: this matrix factorises but is not a covariance.
+    asym = np.array([[1.0, 0.0, 5.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    zero, eye = np.zeros(3), np.eye(3)
+    with pytest.raises(ValueError, match=r"cov_p must be symmetric.*relative asymmetry of 1"):
+        gaussian_kl(zero, asym, zero, eye)
+    with pytest.raises(ValueError, match="cov_q must be symmetric"):
+        gaussian_kl(zero, eye, zero, np.stack([eye, asym]))  # one bad matrix in a batch
+    with pytest.raises(ValueError, match="cov must be symmetric"):
+        gaussian_entropy(asym)
+    w, mu = np.array([[0.5, 0.5]]), np.zeros((1, 2, 3))
+    with pytest.raises(ValueError, match="covariances must be symmetric"):
+        mixture_self_term(w, mu, np.stack([eye, asym])[None])
+    with pytest.raises(ValueError, match="covariance must be symmetric"):
+        kl_gmm_gaussian(w, mu, np.stack([eye, eye])[None], zero[None], asym[None])
+    # round-off asymmetry, relative to the matrix's scale, is accepted
+    for scale in (1e-6, 1.0, 1e6):
+        cov = scale * (eye + 1e-12 * np.triu(np.ones((3, 3)), 1))
+        assert gaussian_kl(zero, cov, zero, scale * eye) == pytest.approx(0.0, abs=1e-9)

@@ -134,3 +134,18 @@ def test_per_step_kl_matches_generic_variational_kl(task):
     singles = [task.kl_step(s, qi, ji) for s, qi, ji in zip(steps[:20], q, jac)]
     np.testing.assert_allclose(singles, generic[:20], rtol=1e-9)
     assert np.all(out["kl"] > 0)
+
+
+def test_kl_at_a_singular_jacobian_raises_instead_of_returning_nan(task):
+    q = task.q0
+    jac = task.jac0.copy()
+    assert np.isfinite(task.kl_step(1, q, jac))
+    singular = jac.copy()
+    singular[2] = singular[0]  # two equal rows: rank 2, |J J^T| = 0 up to round-off
+    flat = jac.copy()
+    flat[2] = 0.0  # exactly rank 2
+    for bad in (singular, flat):
+        with pytest.raises(FloatingPointError, match="rank deficient at step 1"):
+            task.kl_step(1, q, bad)
+    with pytest.raises(FloatingPointError, match="rank deficient at step 4"):
+        task.kl_terms(np.array([3, 4]), np.stack([q, q]), np.stack([jac, flat]))

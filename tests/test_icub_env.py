@@ -19,6 +19,7 @@ import pytest
 import envs  # noqa: F401  (registers the ids)
 from envs.icub.env import ICubSequencingEnv
 from envs.icub.robot import DEFAULT_ACTIVE_JOINTS, WRIST_JOINTS
+from imitation.io import save_npz
 from imitation.sequencing import ActivationSchedule
 
 ENV_ID = "spil/ICubSequencing-v0"
@@ -61,12 +62,26 @@ def test_gymnasium_and_sb3_checkers_without_warnings(env):
         sb3_check(env, warn=True)
 
 
+def test_gymnasium_checker_with_render_check_on_the_registered_env():
+    from gymnasium.utils.env_checker import check_env as gym_check
+
+    made = gymnasium.make(ENV_ID, render_mode="rgb_array")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            # renders this instance, then makes one env per declared render mode from the spec
+            gym_check(made.unwrapped)
+    finally:
+        made.close()
+
+
 def test_spaces_and_episode_length(env):
     assert env.action_space.dtype == np.float32 and env.observation_space.dtype == np.float32
     assert np.all(np.isfinite(env.observation_space.low))
     assert np.all(np.isfinite(env.observation_space.high))
     assert env.n_steps == 200  # 20 s at 10 Hz
     assert env.metadata is ICubSequencingEnv.metadata
+    assert env.metadata["render_fps"] == env.task.control_rate == 10.0  # one frame per step
     with pytest.raises(ValueError, match="options"):
         env.reset(options={"letter": "N"})
 
@@ -175,6 +190,9 @@ def test_render_frame_and_close_twice():
     assert frame.std() > 5  # not a blank image
     e.close()
     e.close()
+    for call in (e.reset, lambda: e.step(np.zeros(7, np.float32)), e.render, lambda: e.sim):
+        with pytest.raises(RuntimeError, match="the environment is closed"):
+            call()
 
 
 def test_options_plain_space_rate_schedule_and_wrist():
@@ -188,6 +206,8 @@ def test_options_plain_space_rate_schedule_and_wrist():
     )
     try:
         assert e.n_steps == 50 and e.action_space.shape == (10,) and e.n_parameters == 40
+        assert e.metadata == {**ICubSequencingEnv.metadata, "render_fps": 5.0}
+        assert ICubSequencingEnv.metadata["render_fps"] == 10.0
         _, rewards, infos = _episode(e, np.zeros((50, 10)))
         assert np.all(np.isfinite(rewards))
         assert max(i["cartesian_error"] for i in infos) < 1e-3
@@ -217,14 +237,37 @@ def test_vector_envs_smoke():
     asyn.close()
 
 
-def test_figure_script_smoke(tmp_path, monkeypatch):
+@pytest.fixture(scope="module")
+def figure_icub():
     path = Path(__file__).resolve().parents[1] / "scripts" / "figure_icub.py"
-    monkeypatch.syspath_prepend(str(path.parent))
-    spec = importlib.util.spec_from_file_location("figure_icub", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    theta = tmp_path / "theta.npy"
-    np.save(theta, np.zeros(35))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.syspath_prepend(str(path.parent))
+        spec = importlib.util.spec_from_file_location("figure_icub", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        yield module
+
+
+def test_figure_script_loads_theta_without_pickle(tmp_path, figure_icub):
+    theta = np.arange(35.0).reshape(5, 7)
+    save_npz(tmp_path / "theta.npz", theta=theta)  # what scripts/train_pi2.py writes
+    np.testing.assert_array_equal(figure_icub.load_theta(tmp_path / "theta.npz"), theta)
+    np.save(tmp_path / "theta.npy", theta.ravel())
+    np.testing.assert_array_equal(figure_icub.load_theta(tmp_path / "theta.npy"), theta.ravel())
+    np.save(tmp_path / "objects.npy", np.array([{"theta": 0}], dtype=object))
+    with pytest.raises(ValueError, match="pickle"):
+        figure_icub.load_theta(tmp_path / "objects.npy")
+    save_npz(tmp_path / "other.npz", mean=theta)
+    with pytest.raises(ValueError, match="'theta'"):
+        figure_icub.load_theta(tmp_path / "other.npz")
+    with pytest.raises(ValueError, match=r"\.npz"):
+        figure_icub.load_theta(tmp_path / "theta.txt")
+
+
+def test_figure_script_smoke(tmp_path, figure_icub):
+    module = figure_icub
+    theta = tmp_path / "theta.npz"
+    save_npz(theta, theta=np.zeros((5, 7)))  # the layout of train_pi2.py's theta.npz
     out = module.main(
         ["--out", str(tmp_path), "--json", str(tmp_path / "s.json"), "--theta", str(theta)]
     )

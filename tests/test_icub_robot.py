@@ -79,6 +79,9 @@ def test_inverse3():
     inv, det = inverse3(g)
     np.testing.assert_allclose(inv, np.linalg.inv(g), rtol=1e-10)
     assert det == pytest.approx(np.linalg.det(g))
+    for bad in (np.zeros((3, 3)), np.diag([1.0, 1.0, -1.0]), np.full((3, 3), np.nan)):
+        with pytest.raises(FloatingPointError, match="gram must be SPD"):
+            inverse3(bad)
 
 
 def test_regularised_covariance_keeps_cartesian_part_and_fills_null_space():

@@ -25,16 +25,28 @@ ACTION_TYPES = ("cartesian_residual", "joint_tanh")
 
 
 def validate_action(action, space: spaces.Box) -> np.ndarray:
-    """The action as float64 clipped to ``[-1, 1]``; NaN/inf or a bad shape raise ``ValueError``."""
+    """The action as float64 clipped to ``[-1, 1]``.
+
+    Parameters
+    ----------
+    action : array_like
+        Of exactly ``space.shape``; no reshaping is done (``(3, 1)`` or ``(1, 3)`` is not a
+        ``(3,)`` action).
+    space : gymnasium.spaces.Box
+
+    Raises
+    ------
+    TypeError
+        If ``action`` is not numeric.
+    ValueError
+        If its shape is not ``space.shape`` or it contains NaN or inf.
+    """
     try:
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise TypeError(f"action must be a numeric array of shape {space.shape}: {exc}") from None
     if a.shape != space.shape:
-        if a.size == int(np.prod(space.shape)):
-            a = a.reshape(space.shape)
-        else:
-            raise ValueError(f"action must have shape {space.shape}, got {a.shape}")
+        raise ValueError(f"action must have shape {space.shape}, got {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"action contains NaN or inf: {a}")
     return np.clip(a, -1.0, 1.0)

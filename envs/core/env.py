@@ -14,7 +14,10 @@ Physics runs at ``physics_hz`` (default 240 Hz). Torques are recomputed at every
 physics tick (the thesis's controller ran at 500 Hz on the real arm); the agent
 acts at ``control_hz`` (default 120 Hz, so 2 physics ticks per ``step``). An
 episode lasts ``duration`` seconds (default: the task's), i.e.
-``round(duration * control_hz)`` steps, then it is truncated.
+``round(duration * control_hz)`` steps, then it is truncated. One frame is
+rendered per step, so ``metadata["render_fps"]`` is the control rate: the class
+value is the default rate, and an instance running at another rate (constructor
+or ``reset`` option) carries its own ``metadata`` with that ``render_fps``.
 
 Control (``action_type="cartesian_residual"``, eqs. 9.1-9.2)
     ``xi_dot_d = v_prior + h (mu - xi) + v_push (-n) + max_speed * a``, where ``mu``
@@ -36,6 +39,10 @@ Observation (float32, finite bounds; values are clipped into them)
 
 Reward: :func:`envs.core.task.reward_terms`; every term is in ``info``.
 
+Numerical failure: if the physics produces a non-finite joint state (e.g. under an
+absurdly large external force), ``step`` raises ``FloatingPointError`` instead of
+returning NaN observations and rewards; ``reset`` restores a valid state.
+
 Info (every step): ``phase``, ``time``, ``tool_position`` (3,), ``prior_mean`` (3,),
 ``tracking_error`` (m, to the prior's mean now), ``surface_distance`` (m, signed),
 ``reward_log_likelihood``, ``reward_off_surface``, ``reward_penetration``,
@@ -49,7 +56,8 @@ start point); the same seed, options and actions give bit-identical rollouts.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections import OrderedDict
+from collections.abc import Callable, Hashable
 from typing import Any
 
 import gymnasium as gym
@@ -72,11 +80,14 @@ from envs.core.priors import PriorTrack, TrajectoryPrior, ViaPointSpec, parse_vi
 from envs.core.robot import ArmRobot
 from envs.core.sim import BulletSim
 from envs.core.task import RewardWeights, SurfaceTask, reward_terms
+from imitation._checks import as_float_array
 
 RESET_OPTIONS = ("via_points", "duration", "control_hz", "demonstrations")
 _TRIL = np.tril_indices(3)
 _POSITION_BOUND = 3.0  # m, every world position in the observation
 _CHOLESKY_BOUND = 1.0  # m, entries of the prior's Cholesky factor
+_DEFAULT_CONTROL_HZ = 120.0  # Hz, agent rate (and frame rate of rendered episodes)
+_CACHE_SIZE = 8  # un-adapted priors and tracks kept per env (the most recently used)
 
 
 class RobotTaskEnv(gym.Env):
@@ -107,7 +118,7 @@ class RobotTaskEnv(gym.Env):
     reward_weights : RewardWeights, optional
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": _DEFAULT_CONTROL_HZ}
 
     def __init__(
         self,
@@ -117,7 +128,7 @@ class RobotTaskEnv(gym.Env):
         render_mode: str | None = None,
         action_type: str = "cartesian_residual",
         duration: float | None = None,
-        control_hz: float = 120.0,
+        control_hz: float = _DEFAULT_CONTROL_HZ,
         physics_hz: float = 240.0,
         via_points=None,
         gains: PassiveDSGains | None = None,
@@ -155,8 +166,8 @@ class RobotTaskEnv(gym.Env):
         self._set_control_hz(control_hz)
         self._default_control_hz = self.control_hz
         self._last_custom: tuple | None = None
-        self._base_priors: dict[float, TrajectoryPrior] = {}
-        self._base_tracks: dict[tuple[float, int], PriorTrack] = {}
+        self._base_priors: OrderedDict[float, TrajectoryPrior] = OrderedDict()
+        self._base_tracks: OrderedDict[tuple[float, int], PriorTrack] = OrderedDict()
         self._default_via_points = via_points
         self.prior = self._base_prior(self._duration(None))
         if via_points is not None:  # validate early
@@ -187,7 +198,8 @@ class RobotTaskEnv(gym.Env):
                 self.action_map.map.lower, self.action_map.map.upper
             )
         self.track: PriorTrack | None = None
-        self._external: list[tuple[int, np.ndarray, int, int]] = []
+        # pending pushes: (link, force (3,), ticks left, world point (3,) or None)
+        self._external: list[tuple[int, np.ndarray, int, list[float] | None]] = []
 
     # ----------------------------------------------------------------- setup
     def _set_control_hz(self, control_hz: float) -> None:
@@ -199,6 +211,15 @@ class RobotTaskEnv(gym.Env):
             )
         self.control_hz = control_hz
         self.n_substeps = int(round(ratio))
+        self._sync_render_fps()
+
+    def _sync_render_fps(self) -> None:
+        """``metadata["render_fps"]`` is the current control rate (one frame per step)."""
+        default = type(self).metadata
+        if self.control_hz == default["render_fps"]:
+            self.__dict__.pop("metadata", None)  # the class constant again
+        else:
+            self.metadata = {**default, "render_fps": self.control_hz}
 
     def _duration(self, duration: float | None) -> float:
         if duration is None:
@@ -216,9 +237,7 @@ class RobotTaskEnv(gym.Env):
         return prior
 
     def _base_prior(self, duration: float) -> TrajectoryPrior:
-        if duration not in self._base_priors:
-            self._base_priors[duration] = self.task.prior(duration)
-        return self._base_priors[duration]
+        return _lru_get(self._base_priors, duration, lambda: self.task.prior(duration))
 
     # ----------------------------------------------------------------- reset
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -262,9 +281,7 @@ class RobotTaskEnv(gym.Env):
             self.track = prior.track(self.n_steps)
         else:  # the un-adapted prior's track depends on (duration, steps) only
             key = (duration, self.n_steps)
-            if key not in self._base_tracks:
-                self._base_tracks[key] = prior.track(self.n_steps)
-            self.track = self._base_tracks[key]
+            self.track = _lru_get(self._base_tracks, key, lambda: prior.track(self.n_steps))
         self._via_steps = [int(round(v.time * self.control_hz)) for v in vps]
         self.via_errors = [math.nan] * len(vps)
 
@@ -342,6 +359,7 @@ class RobotTaskEnv(gym.Env):
                 self.sim.step()
         self.k = k = k + 1
         q, dq = robot.joint_state()
+        _check_finite_state(q, dq)
         x = robot.tool_position()
         self._x = x
         d = self.task.signed_distance(x)
@@ -375,34 +393,45 @@ class RobotTaskEnv(gym.Env):
     def apply_external_force(
         self, force, duration: float, link: int | None = None, position=None
     ) -> None:
-        """Push the arm with ``force`` (3,) N (world frame) for ``duration`` s from the next tick.
+        """Push the arm with ``force`` for ``duration`` s from the next physics tick.
 
-        ``link`` defaults to the fourth movable link (the elbow), ``position`` to its
-        centre of mass. The force is re-applied at every physics tick (pybullet clears
-        external forces after each ``stepSimulation``).
+        Parameters
+        ----------
+        force : array_like, shape (3,)
+            Finite force (N, world frame).
+        duration : float
+            How long the push lasts (s).
+        link : int, optional
+            Link pushed; default the fourth movable link (the elbow).
+        position : array_like, shape (3,), optional
+            Finite world point the force is applied at (m); default the link's centre of
+            mass at each tick. Each push keeps its own point, so pushes with and without
+            one can overlap.
+
+        Notes
+        -----
+        The force is re-applied at every physics tick (pybullet clears external forces
+        after each ``stepSimulation``).
         """
         self._check_open()
-        f = np.asarray(force, dtype=float).reshape(3)
-        if not np.all(np.isfinite(f)):
-            raise ValueError("force contains NaN or inf")
+        f = as_float_array(force, "force", shape=(3,))
+        pos = None
+        if position is not None:
+            pos = as_float_array(position, "position", shape=(3,)).tolist()
         ticks = int(round(_positive(duration, "duration") * self.physics_hz))
         link = self.robot.joint_indices[3] if link is None else int(link)
-        self._external.append((link, f, ticks, 0 if position is None else 1))
-        self._external_position = position
+        self._external.append((link, f, ticks, pos))
 
     def _apply_external(self) -> None:
         if not self._external:
             return
         c = self.sim.client
         kept = []
-        for link, f, ticks, has_pos in self._external:
-            if has_pos:
-                pos = list(map(float, self._external_position))
-            else:
-                pos = list(c.getLinkState(self.robot.body, link)[0])
-            c.applyExternalForce(self.robot.body, link, f.tolist(), pos, c.WORLD_FRAME)
+        for link, f, ticks, pos in self._external:
+            at = pos if pos is not None else list(c.getLinkState(self.robot.body, link)[0])
+            c.applyExternalForce(self.robot.body, link, f.tolist(), at, c.WORLD_FRAME)
             if ticks > 1:
-                kept.append((link, f, ticks - 1, has_pos))
+                kept.append((link, f, ticks - 1, pos))
         self._external = kept
 
     # --------------------------------------------------------- observation
@@ -418,6 +447,8 @@ class RobotTaskEnv(gym.Env):
         obs = np.concatenate(
             [q, dq, x, [k / self.n_steps], tr.means[k], tr.cholesky[k][_TRIL], via]
         )
+        if not np.all(np.isfinite(obs)):  # np.clip would pass NaN through
+            raise FloatingPointError(f"observation is not finite: {obs}")
         return np.clip(obs.astype(np.float32), self._obs_low, self._obs_high)
 
     def _info(self, x: np.ndarray, terms: dict | None, d: float | None = None) -> dict:
@@ -460,6 +491,26 @@ class RobotTaskEnv(gym.Env):
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError("the environment is closed")
+
+
+def _lru_get(cache: OrderedDict, key: Hashable, build: Callable[[], Any]) -> Any:
+    """``cache[key]``, built by ``build()`` if absent; keeps the ``_CACHE_SIZE`` latest keys."""
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    value = build()
+    cache[key] = value
+    while len(cache) > _CACHE_SIZE:
+        cache.popitem(last=False)
+    return value
+
+
+def _check_finite_state(q: np.ndarray, dq: np.ndarray) -> None:
+    """Raise ``FloatingPointError`` if the simulated joint state is not finite."""
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+        raise FloatingPointError(
+            f"the physics produced a non-finite joint state (q = {q}, q_dot = {dq}); call reset()"
+        )
 
 
 def _positive(value, name: str) -> float:

@@ -41,6 +41,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import solve_triangular
 
 from imitation._checks import as_float_array, check_positive
 from imitation.linalg import symmetrize
@@ -124,16 +125,18 @@ class PriorTrack:
     cholesky: np.ndarray
 
     def __post_init__(self) -> None:
-        inv = np.linalg.inv(self.cholesky)  # 3x3 triangular factors, once per reset
         log_norm = -0.5 * (3 * _LOG_2PI) - np.log(np.diagonal(self.cholesky, axis1=1, axis2=2)).sum(
             axis=1
         )
-        object.__setattr__(self, "_inv_cholesky", inv)
         object.__setattr__(self, "_log_norm", log_norm)
 
     def log_likelihood(self, k: int, x: np.ndarray) -> float:
-        """``log N(x | mu_k, Sigma_k)`` for a tool position ``x`` (3,)."""
-        z = self._inv_cholesky[k] @ (x - self.means[k])
+        """``log N(x | mu_k, Sigma_k)`` for a tool position ``x`` (3,).
+
+        The Mahalanobis term is ``||z||^2`` with ``L_k z = x - mu_k`` solved by forward
+        substitution (no inverse is formed).
+        """
+        z = solve_triangular(self.cholesky[k], x - self.means[k], lower=True, check_finite=False)
         return float(self._log_norm[k] - 0.5 * (z @ z))
 
 

@@ -19,7 +19,12 @@ A step-wise MDP over the sequenced trajectory of thesis chapter 10 (Algorithm 4)
   (left arm, legs, head, and the wrist unless active) holds
   :data:`envs.icub.robot.NATURAL_POSE`;
 * ``truncated`` at the end of the sequence (``T = duration * control_rate`` steps, 200 at
-  the default 10 Hz); never ``terminated``.
+  the default 10 Hz); never ``terminated``;
+* rendering: one frame per step, so ``metadata["render_fps"]`` is the control rate (the class
+  value is the default 10 Hz; an instance at another ``control_rate`` carries its own
+  ``metadata``);
+* after :meth:`ICubSequencingEnv.close` (idempotent), ``reset``, ``step`` and ``render``
+  raise ``RuntimeError``.
 
 The rollout is kinematic (joint states are set, physics is never stepped; the pybullet body
 is brought to the IK configuration whenever the world is looked at, :attr:`sim` and
@@ -50,6 +55,7 @@ DEFAULT_CAMERA = Camera(
     target=(0.18, -0.12, 0.7), distance=0.95, yaw=55.0, pitch=-22.0, width=320, height=240
 )
 TABLE_TOP = 0.51
+_DEFAULT_CONTROL_RATE = 10.0  # Hz, steps per second (and frames per second of a video)
 _GRASP_TIME, _RELEASE_TIME = 4.5, 13.8  # s on the pick-and-place clock (see demonstrations)
 
 
@@ -66,7 +72,7 @@ class ICubSequencingEnv(gymnasium.Env):
         strong null-space commands can then break the tracking (``info["cartesian_error"]``
         shows it; with ``+-1`` actions held for the whole episode it reaches a few cm).
     control_rate : float
-        Steps per second (default 10 Hz).
+        Steps per second (default 10 Hz); also ``metadata["render_fps"]``.
     schedule : ActivationSchedule, optional
         Task activations (default: 20 s, cleaning from 7.5 s to 12.5 s).
     active_joints : sequence of str
@@ -80,14 +86,14 @@ class ICubSequencingEnv(gymnasium.Env):
     camera : envs.core.sim.Camera, optional
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": _DEFAULT_CONTROL_RATE}
 
     def __init__(
         self,
         render_mode: str | None = None,
         *,
         joint_space: str = "tanh",
-        control_rate: float = 10.0,
+        control_rate: float = _DEFAULT_CONTROL_RATE,
         schedule: ActivationSchedule | None = None,
         active_joints: Sequence[str] = DEFAULT_ACTIVE_JOINTS,
         null_std: float = 0.1,
@@ -111,6 +117,8 @@ class ICubSequencingEnv(gymnasium.Env):
             n_basis=n_basis,
         )
         task = self.task
+        if task.control_rate != type(self).metadata["render_fps"]:
+            self.metadata = {**type(self).metadata, "render_fps": task.control_rate}
         d, k = task.n_joints, len(TASKS)
         self.n_steps = task.n_steps
         self.action_space = spaces.Box(-1.0, 1.0, shape=(d,), dtype=np.float32)
@@ -144,9 +152,14 @@ class ICubSequencingEnv(gymnasium.Env):
         )
         self._obs_rows = np.clip(rows, low, high).astype(np.float32)
         self._sim = BulletSim(render_mode, camera=camera or DEFAULT_CAMERA)
-        self.robot = ICubBody(self._sim, task.active_joints)
-        self._build_scene()
-        self._sim.save_state()
+        self._closed = False
+        try:
+            self.robot = ICubBody(self._sim, task.active_joints)
+            self._build_scene()
+            self._sim.save_state()
+        except Exception:
+            self.close()
+            raise
         self._step = 0
         self._z = task.z0
         self._q = task.ik.to_joint(task.z0)
@@ -203,6 +216,7 @@ class ICubSequencingEnv(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        self._check_open()
         if options:
             raise ValueError(f"ICubSequencingEnv.reset takes no options, got {sorted(options)}")
         self._sim.restore_state()
@@ -216,6 +230,7 @@ class ICubSequencingEnv(gymnasium.Env):
         return self._observation(), self._info()
 
     def step(self, action):
+        self._check_open()
         if self._step >= self.n_steps:
             raise RuntimeError("the episode is over (truncated); call reset()")
         a = np.asarray(action, dtype=np.float64)
@@ -245,6 +260,7 @@ class ICubSequencingEnv(gymnasium.Env):
     @property
     def sim(self) -> BulletSim:
         """The pybullet world, with the robot in the current IK configuration."""
+        self._check_open()
         if self._sim_stale:
             self.robot.set_positions(self._q)
             self._sim_stale = False
@@ -262,9 +278,15 @@ class ICubSequencingEnv(gymnasium.Env):
         return None
 
     def close(self) -> None:
-        sim = getattr(self, "_sim", None)
-        if sim is not None:
-            sim.close()
+        """Disconnect the pybullet world; calling it again does nothing."""
+        if getattr(self, "_closed", True):
+            return
+        self._closed = True
+        self._sim.close()
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("the environment is closed")
 
     # -------------------------------------------------------------- policy-search interface
     @property

@@ -58,10 +58,18 @@ def inverse3(gram: np.ndarray) -> tuple[np.ndarray, float]:
     The hand-position Gram matrices ``J J^T`` are 3 x 3 and well conditioned along the
     sequencing paths; in the per-step loop ``numpy.linalg.solve``'s dispatch costs more than
     the arithmetic, so the closed form is used there. Tested against ``numpy.linalg.inv``.
+
+    Raises
+    ------
+    FloatingPointError
+        If the determinant is not positive (a singular or indefinite ``gram``, e.g. ``J J^T``
+        of a rank-deficient Jacobian): the matrix is not SPD and nothing is divided by it.
     """
     (a, b, c), (d, e, f), (g, h, i) = gram.tolist()
     co_a, co_b, co_c = e * i - f * h, f * g - d * i, d * h - e * g
     det = a * co_a + b * co_b + c * co_c
+    if not det > 0:  # also catches NaN
+        raise FloatingPointError(f"gram must be SPD, its determinant is {det!r}")
     adj = [
         [co_a, c * h - b * i, b * f - c * e],
         [co_b, a * i - c * g, c * d - a * f],

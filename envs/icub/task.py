@@ -211,6 +211,11 @@ class SequencingTask:
         closed-form ``A = J^T Sigma_x^{-1} J + (I - J^T G^{-1} J) / sigma_n^2``, ``G = J J^T``,
         everything reduces to 3 x 3 algebra on ``H = J (V + u u^T) J^T``. Tested against
         :func:`imitation.gmm_kl.kl_gmm_gaussian` with the explicit covariance.
+
+        The propagated Gaussian needs ``J`` of full row rank (:mod:`envs.icub.ik`): at a
+        singular configuration ``|G| = 0``, ``Sigma^C`` is degenerate and ``KL_t`` infinite.
+        No regularisation is added (it would change the cost everywhere); a step whose
+        Gram matrix is not positive definite raises ``FloatingPointError`` instead.
         """
         steps = np.asarray(steps)
         jt = np.swapaxes(jac, -1, -2)
@@ -218,23 +223,31 @@ class SequencingTask:
         ju = (jac @ u[:, :, None])[:, :, 0]
         h = jac @ self._mix_cov[steps] @ jt + ju[:, :, None] * ju[:, None, :]
         gram = jac @ jt
+        sign, logdet_gram = np.linalg.slogdet(gram)
+        if not np.all(sign > 0):  # before the solve, which would fail on a singular G
+            raise FloatingPointError(_singular_message(steps[np.argmin(sign > 0)]))
         range_part = np.sum(self._cart_precision[steps] * h, axis=(1, 2))
         null_trace = (
             self._mix_trace[steps]
             + np.sum(u * u, axis=1)
             - np.trace(np.linalg.solve(gram, h), axis1=1, axis2=2)
         )
-        logdet_gram = np.linalg.slogdet(gram)[1]
         return self._cost_offset[steps] + 0.5 * (
             range_part + null_trace / self.null_std**2 - logdet_gram
         )
 
     def kl_step(self, step: int, q: np.ndarray, jac: np.ndarray) -> float:
-        """:meth:`kl_terms` for one step (same algebra on 2-D arrays, for the env's loop)."""
+        """:meth:`kl_terms` for one step (same algebra on 2-D arrays, for the env's loop).
+
+        Raises ``FloatingPointError`` at a singular configuration (see :meth:`kl_terms`).
+        """
         u = q - self._mix_mean[step]
         ju = jac @ u
         h = jac @ self._mix_cov[step] @ jac.T + ju[:, None] * ju
-        gram_inv, gram_det = inverse3(jac @ jac.T)
+        try:  # inverse3 checks |G| > 0 before dividing by it; the cost takes log |G|
+            gram_inv, gram_det = inverse3(jac @ jac.T)
+        except FloatingPointError:
+            raise FloatingPointError(_singular_message(step)) from None
         null_trace = self._mix_trace[step] + u @ u - (gram_inv * h).sum()
         return float(
             self._cost_offset[step]
@@ -293,6 +306,13 @@ class SequencingTask:
         ``seed`` is accepted for the policy-search interface; the rollout has no noise.
         """
         return self.rollout(self.actions_from_parameters(theta))["J_KL"]
+
+
+def _singular_message(step) -> str:
+    return (
+        f"the hand Jacobian is rank deficient at step {int(step)} (J J^T is not positive "
+        "definite): the propagated covariance (10.4) and KL_t are undefined there"
+    )
 
 
 @lru_cache(maxsize=4)

@@ -6,7 +6,7 @@
 """
 
 from imitation.dmp.canonical import CanonicalSystem
-from imitation.dmp.cdmp import CDMP
+from imitation.dmp.cdmp import CDMP, LimitClippingWarning
 from imitation.dmp.coupling import GaussianObstacleCoupling
 from imitation.dmp.dmp import DMP, Rollout
 from imitation.dmp.forcing import NormalizedGaussianBasis, lwr_weights, ridge_weights
@@ -20,6 +20,7 @@ __all__ = [
     "CanonicalSystem",
     "GaussianObstacleCoupling",
     "IdentityMap",
+    "LimitClippingWarning",
     "NormalizedGaussianBasis",
     "Rollout",
     "SpringDamperSystem",

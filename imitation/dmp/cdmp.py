@@ -19,10 +19,16 @@ safe robot learning. (Thesis chapter 11.)
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from imitation.dmp.dmp import DMP
 from imitation.dmp.tanh_space import TanhJointMap
+
+
+class LimitClippingWarning(UserWarning):
+    """:meth:`CDMP.fit` clipped demonstration samples into the reachable joint band."""
 
 
 class CDMP(DMP):
@@ -42,7 +48,8 @@ class CDMP(DMP):
     ----------
     joint_map : TanhJointMap
     n_clipped_ : int
-        Number of demonstration samples (per joint, summed) clipped into the band by ``fit``.
+        Number of demonstration samples (per joint, summed) clipped into the band by ``fit``;
+        when it is not zero ``fit`` also emits a :class:`LimitClippingWarning`.
     """
 
     def __init__(self, q_min, q_max, *, margin: float = 1e-4, **kwargs):
@@ -55,10 +62,35 @@ class CDMP(DMP):
         super().__init__(output_map=self.joint_map, **kwargs)
 
     def fit(self, t, y) -> CDMP:
-        """Fit in tanh space; see :meth:`DMP.fit`.  Samples outside the band are clipped."""
+        """Fit in tanh space; see :meth:`DMP.fit`.
+
+        Samples outside the band ``q_o +- q_e (1 - margin)`` (at or beyond a limit) are
+        clipped into it; their number is ``n_clipped_`` and a :class:`LimitClippingWarning`
+        says how many there are per joint and limit.
+        """
         super().fit(t, y)
         q = np.asarray(y, dtype=float)
-        self.n_clipped_ = int(
-            np.count_nonzero((q > self.joint_map.upper) | (q < self.joint_map.lower))
-        )
+        above = np.count_nonzero(q > self.joint_map.upper, axis=0)
+        below = np.count_nonzero(q < self.joint_map.lower, axis=0)
+        self.n_clipped_ = int(above.sum() + below.sum())
+        if self.n_clipped_:
+            warnings.warn(_clipping_message(self.joint_map, above, below), LimitClippingWarning, 2)
         return self
+
+
+def _clipping_message(joint_map: TanhJointMap, above: np.ndarray, below: np.ndarray) -> str:
+    parts = []
+    for j in np.flatnonzero(above + below):
+        if above[j]:
+            parts.append(
+                f"joint {j}: {above[j]} above the upper band edge {joint_map.upper[j]:.6g}"
+            )
+        if below[j]:
+            parts.append(
+                f"joint {j}: {below[j]} below the lower band edge {joint_map.lower[j]:.6g}"
+            )
+    total = int(above.sum() + below.sum())
+    return (
+        f"CDMP.fit clipped {total} demonstration sample(s) into the reachable band "
+        f"q_o +- q_e (1 - margin), margin={joint_map.margin:g}: " + "; ".join(parts)
+    )

@@ -55,6 +55,9 @@ from imitation.dmp.transformation import SpringDamperSystem, goal_trajectory
 PARAM_LIMIT = 1e100
 """Weights are saturated at this magnitude before use so that no finite input overflows."""
 
+MAX_STEPS = 10_000_000
+"""Most samples one rollout may have: beyond it the arrays would not fit in memory."""
+
 _TAU_RANGE = (1e-6, 1e6)
 
 Coupling = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
@@ -334,9 +337,11 @@ class DMP:
         Parameters
         ----------
         n_steps : int, optional
-            Number of samples ``T`` (default: enough to cover ``tau``).
+            Number of samples ``T`` (default: enough to cover ``tau``), at most
+            :data:`MAX_STEPS`.
         dt : float, optional
-            Sampling step in seconds (default: the demonstration's).
+            Sampling step in seconds (default: the demonstration's).  Without
+            ``n_steps``, ``tau / dt + 1`` must not exceed :data:`MAX_STEPS`.
         tau : float, optional
             Temporal scaling = movement duration in seconds, in ``[1e-6, 1e6]``
             (default: the demonstration's duration).
@@ -362,6 +367,11 @@ class DMP:
         -------
         Rollout
             Arrays of shape ``(T, D)``, or ``(B, T, D)`` if any input is batched.
+
+        Raises
+        ------
+        ValueError
+            Among others, if the rollout would have more than :data:`MAX_STEPS` samples.
         """
         self._check_fitted()
         tau = self.tau_ if tau is None else check_positive(tau, "tau")
@@ -369,9 +379,18 @@ class DMP:
             raise ValueError(f"tau must lie in [{_TAU_RANGE[0]}, {_TAU_RANGE[1]}] s, got {tau!r}")
         dt = self.dt_ if dt is None else check_positive(dt, "dt")
         if n_steps is None:
+            n_float = tau / dt + 1.0  # checked before rounding: tau / dt may be huge
+            if not n_float <= MAX_STEPS:
+                raise ValueError(
+                    f"dt={dt!r} s is too small for tau={tau!r} s: the rollout would have "
+                    f"{n_float:.3g} steps, more than MAX_STEPS = {MAX_STEPS:.0e}; "
+                    "use a larger dt or pass n_steps"
+                )
             n_steps = int(round(tau / dt)) + 1
         elif isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
             raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
+        elif n_steps > MAX_STEPS:
+            raise ValueError(f"n_steps must be at most MAX_STEPS = {MAX_STEPS:.0e}, got {n_steps}")
         weights, goal_from_params = self._split_params(params)
         if goal_from_params is not None and goal is not None:
             raise ValueError("goal is part of params (learn_goal=True); do not pass goal as well")
