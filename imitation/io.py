@@ -1,7 +1,8 @@
 """Atomic ``.npz`` / JSON persistence for spil's own formats (no pickle anywhere).
 
 Files are written to a temporary sibling and moved into place with
-``os.replace`` so a crash never leaves a half-written model or checkpoint.
+``os.replace`` so a crash never leaves a half-written model or checkpoint. The same
+writer saves text reports (:func:`save_text`) and matplotlib figures (:func:`save_figure`).
 """
 
 from __future__ import annotations
@@ -56,6 +57,37 @@ def save_json(path: str | os.PathLike, obj) -> Path:
     """Write ``obj`` as indented JSON atomically."""
     text = json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n"
     return _atomic_write(path, lambda fh: fh.write(text.encode()))
+
+
+def save_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    if not isinstance(text, str):
+        raise TypeError(f"text must be a str, got {type(text).__name__}")
+    data = text.encode("utf-8")
+    return _atomic_write(path, lambda fh: fh.write(data))
+
+
+def save_figure(fig, path: str | os.PathLike, **savefig_kwargs) -> Path:
+    """Save the matplotlib figure ``fig`` to ``path`` atomically.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : path
+        The file format is taken from its suffix (``.png``, ``.pdf``, ...) unless
+        ``format=`` is given.
+    **savefig_kwargs
+        Passed to ``fig.savefig`` (``dpi``, ``bbox_inches``, ...).
+
+    Returns
+    -------
+    Path
+    """
+    path = Path(path)
+    fmt = savefig_kwargs.pop("format", None) or path.suffix.lstrip(".").lower()
+    if not fmt:
+        raise ValueError(f"cannot tell the figure format of {path}: give a suffix or format=")
+    return _atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, **savefig_kwargs))
 
 
 def load_json(path: str | os.PathLike):

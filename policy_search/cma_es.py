@@ -12,15 +12,36 @@ sequence of costs it was told, and our sampling goes through a seeded
 the told samples and costs (plain arrays), and :meth:`CMAES.set_state` *replays* them
 into a fresh strategy — no rollout is re-run — checking that every replayed ``ask``
 reproduces the stored samples bit for bit.
+
+Dependency
+----------
+pycma is a comparison peer, not a runtime dependency of spil: it comes with the ``bench``
+and ``test`` extras (``pip install -e ".[bench]"``). It is imported when a :class:`CMAES` is
+built, so the rest of :mod:`policy_search` works without it.
 """
 
 from __future__ import annotations
 
+from types import ModuleType
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array, check_positive
 
 __all__ = ["CMAES"]
+
+
+def _import_cma() -> ModuleType:
+    """pycma, or an ImportError that names the extras providing it."""
+    try:
+        import cma
+    except ImportError as exc:
+        raise ImportError(
+            "CMAES needs pycma (the 'cma' package), which spil installs only with its "
+            "'bench' or 'test' extra: pip install -e \".[bench]\" (or pip install 'cma>=3.3')"
+        ) from exc
+    return cma
 
 
 class CMAES:
@@ -53,14 +74,14 @@ class CMAES:
 
     def __init__(
         self,
-        theta0,
+        theta0: ArrayLike,
         sigma0: float = 0.1,
         *,
         popsize: int = 5,
         diagonal: bool = False,
         seed: int = 0,
         options: dict | None = None,
-    ):
+    ) -> None:
         theta0 = as_float_array(theta0, "theta0")
         if theta0.size < 2:
             raise ValueError("CMA-ES needs at least 2 parameters")
@@ -85,8 +106,7 @@ class CMAES:
         self._build()
 
     def _build(self) -> None:
-        import cma
-
+        cma = _import_cma()
         self._rng = np.random.default_rng(self.seed)
         rng = self._rng
         opts = {
@@ -114,6 +134,7 @@ class CMAES:
 
     @property
     def n_params(self) -> int:
+        """Number of parameters ``n``."""
         return self.theta0.size
 
     @property
@@ -133,9 +154,22 @@ class CMAES:
         """``popsize`` samples, shape ``(popsize, n)``."""
         return np.asarray(self._es.ask(), dtype=np.float64)
 
-    def tell(self, samples, costs) -> CMAES:
-        """Tell pycma the costs. NaN / +inf (failed rollouts) are ranked worst: they are
-        replaced by ``max(finite) + 1`` (CMA-ES only uses ranks, so the value is immaterial)."""
+    def tell(self, samples: ArrayLike, costs: ArrayLike) -> CMAES:
+        """Tell pycma the costs of ``samples``.
+
+        NaN / +inf (failed rollouts) are ranked worst: they are replaced by
+        ``max(finite) + 1`` (CMA-ES only uses ranks, so the value is immaterial).
+
+        Parameters
+        ----------
+        samples : array_like, shape (popsize, n)
+            The parameters that were evaluated (the output of :meth:`ask`).
+        costs : array_like, shape (popsize,)
+
+        Returns
+        -------
+        self
+        """
         samples = as_float_array(samples, "samples", shape=(self.popsize, self.n_params))
         costs = np.asarray(costs, dtype=np.float64)
         if costs.shape != (self.popsize,):
@@ -153,10 +187,12 @@ class CMAES:
         return self
 
     def mean_as_theta0_shape(self) -> np.ndarray:
+        """The current mean reshaped like ``theta0``."""
         return self.mean_.reshape(self.theta0_shape)
 
     # --- checkpointing -------------------------------------------------------------------
     def config(self) -> dict:
+        """JSON-safe hyperparameters; a checkpoint only resumes an optimiser with equal config."""
         return {
             "class": "CMAES",
             "theta0_shape": list(self.theta0_shape),
@@ -168,6 +204,7 @@ class CMAES:
         }
 
     def get_state(self) -> tuple[dict[str, np.ndarray], dict]:
+        """``(arrays, meta)``: the told samples and costs, and the iteration count."""
         n = self.n_params
         samples = (
             np.stack(self._history_samples)
@@ -179,7 +216,8 @@ class CMAES:
         )
         return {"told_samples": samples, "told_costs": costs}, {"iteration": self.iteration_}
 
-    def set_state(self, arrays: dict, meta: dict) -> CMAES:
+    def set_state(self, arrays: dict[str, np.ndarray], meta: dict) -> CMAES:
+        """Rebuild the strategy by replaying the told history of :meth:`get_state`."""
         samples = np.asarray(arrays["told_samples"], dtype=np.float64)
         costs = np.asarray(arrays["told_costs"], dtype=np.float64)
         if samples.shape[1:] != (self.popsize, self.n_params) or len(costs) != len(samples):

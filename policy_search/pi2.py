@@ -19,7 +19,10 @@ update (:mod:`.updates`). The thesis setting is ``Theta_0 = 0``, ``Sigma_eps = 1
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array
 from imitation.linalg import is_spd, symmetrize
@@ -72,7 +75,7 @@ def rng_from_json(state: dict) -> np.random.Generator:
     return np.random.Generator(bit_generator)
 
 
-def _as_covariance(covariance, n: int) -> np.ndarray:
+def _as_covariance(covariance: ArrayLike, n: int) -> np.ndarray:
     cov = np.asarray(covariance, dtype=np.float64) if not np.isscalar(covariance) else None
     if cov is None:
         value = float(covariance)
@@ -130,14 +133,14 @@ class PI2:
 
     def __init__(
         self,
-        theta0,
-        covariance=1e-2,
+        theta0: ArrayLike,
+        covariance: ArrayLike = 1e-2,
         *,
         n_samples: int = 5,
         weighting: CostWeighting | str | dict | None = None,
         exploration: ExplorationUpdate | str | dict = "fixed",
         seed: int | None = None,
-    ):
+    ) -> None:
         theta0 = as_float_array(theta0, "theta0")
         if theta0.size == 0:
             raise ValueError("theta0 must have at least one entry")
@@ -166,6 +169,7 @@ class PI2:
 
     @property
     def n_params(self) -> int:
+        """Number of parameters ``n``."""
         return self.mean_.size
 
     def ask(self) -> np.ndarray:
@@ -179,7 +183,7 @@ class PI2:
         z = self._rng.standard_normal((self.n_samples, self.n_params))
         return self.mean_ + z @ chol.T
 
-    def tell(self, samples, costs) -> PI2:
+    def tell(self, samples: ArrayLike, costs: ArrayLike) -> PI2:
         """Update mean and exploration from the costs of ``samples``.
 
         Parameters
@@ -235,7 +239,11 @@ class PI2:
         }
 
     def get_state(self) -> tuple[dict[str, np.ndarray], dict]:
-        """``(arrays, meta)``: arrays for an ``.npz``, a JSON-safe dict (RNG state included)."""
+        """``(arrays, meta)``: arrays for an ``.npz``, a JSON-safe dict (RNG state included).
+
+        ``meta["ess"]`` is ``None`` before the first update (the ESS is NaN then, and NaN is
+        not valid JSON).
+        """
         arrays = {
             "mean": self.mean_.copy(),
             "covariance": self.covariance_.copy(),
@@ -243,12 +251,12 @@ class PI2:
         }
         meta = {
             "iteration": self.iteration_,
-            "ess": self.ess_,
+            "ess": self.ess_ if math.isfinite(self.ess_) else None,
             "rng_state": rng_state_to_json(self._rng),
         }
         return arrays, meta
 
-    def set_state(self, arrays: dict, meta: dict) -> PI2:
+    def set_state(self, arrays: dict[str, np.ndarray], meta: dict) -> PI2:
         """Restore what :meth:`get_state` returned (bit-exactly)."""
         mean = np.asarray(arrays["mean"], dtype=np.float64)
         cov = np.asarray(arrays["covariance"], dtype=np.float64)
@@ -258,6 +266,7 @@ class PI2:
         self.covariance_ = cov.copy()
         self.weights_ = np.asarray(arrays["weights"], dtype=np.float64).copy()
         self.iteration_ = int(meta["iteration"])
-        self.ess_ = float(meta["ess"])
+        ess = meta.get("ess")
+        self.ess_ = float("nan") if ess is None else float(ess)
         self._rng = rng_from_json(meta["rng_state"])
         return self

@@ -4,23 +4,38 @@ A problem is a small picklable description (so it can be shipped to a process po
 Ray worker) that builds, *inside the worker*, the pure ``rollout(theta, seed) -> cost``
 function, and says how many parameters and steps per episode there are.
 
-:class:`EnvProblem` runs the env's open-loop basis policy ``a_t = Theta^T Phi(t)`` for one
+:class:`EnvProblem` runs an open-loop basis policy ``a_t = Theta^T Phi(t)`` for one
 episode and returns ``-return`` (``= J_KL`` on ``spil/ICubSequencing-v0``, whose reward is
-``-KL_t``). It uses the env's own ``rollout_cost(theta, seed)`` when it offers one, and
-otherwise steps the env with the basis policy returned by its ``basis_policy(theta)``.
+``-KL_t``). It uses the env's own ``rollout_cost(theta, seed)`` when it offers one,
+otherwise the actions of the env's ``basis_policy(theta)`` (with its ``theta_shape``), and
+for an env with neither (e.g. ``spil/KukaWriting-v0`` and ``spil/KukaPolishing-v0``) the
+generic :class:`GaussianBasisPolicy` over its ``Box`` action space.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from imitation._checks import as_float_array
+from imitation.sequencing import normalized_gaussian_basis
 from policy_search.toy import ToySequencingCost
 from policy_search.updates import joint_block_labels
 
-__all__ = ["ToyProblem", "ICubTaskProblem", "EnvProblem", "EnvRollout", "make_problem"]
+__all__ = [
+    "ToyProblem",
+    "ICubTaskProblem",
+    "EnvProblem",
+    "EnvRollout",
+    "GaussianBasisPolicy",
+    "Problem",
+    "make_problem",
+]
 
 
 @dataclass(frozen=True)
@@ -34,7 +49,8 @@ class ToyProblem:
     name: str = "toy_sequencing"
     env_id = None
 
-    def make_rollout(self):
+    def make_rollout(self) -> ToySequencingCost:
+        """The pure ``rollout(theta, seed) -> cost``."""
         return ToySequencingCost(self.n_basis, self.n_joints, self.T, seed=self.seed)
 
     @property
@@ -42,16 +58,17 @@ class ToyProblem:
         return (self.n_basis, self.n_joints)
 
     def block_labels(self) -> np.ndarray:
+        """Per-joint block labels of ``Theta`` (see :func:`joint_block_labels`)."""
         return joint_block_labels(self.n_basis, self.n_joints)
 
 
 class _ICubTaskRollout:
     """``envs.icub.task.rollout_cost`` with fixed task options (the task is cached per process)."""
 
-    def __init__(self, task_kwargs: dict):
+    def __init__(self, task_kwargs: dict) -> None:
         self.task_kwargs = dict(task_kwargs)
 
-    def __call__(self, theta, seed: int = 0) -> float:
+    def __call__(self, theta: ArrayLike, seed: int = 0) -> float:
         from envs.icub.task import rollout_cost
 
         return float(rollout_cost(np.asarray(theta, dtype=np.float64), seed, **self.task_kwargs))
@@ -68,7 +85,7 @@ class ICubTaskProblem:
     env_id: str = "spil/ICubSequencing-v0"
     name: str = ""
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not self.name:
             suffix = "".join(f"_{k}{v}" for k, v in sorted(self.task_kwargs))
             object.__setattr__(self, "name", "icub_sequencing" + suffix)
@@ -77,12 +94,14 @@ class ICubTaskProblem:
     def kwargs(self) -> dict:
         return dict(self.task_kwargs)
 
-    def task(self):
+    def task(self) -> Any:
+        """The (per-process cached) :class:`envs.icub.task.SequencingTask`."""
         from envs.icub.task import _cached_task
 
         return _cached_task(tuple(sorted(self.task_kwargs)))
 
-    def make_rollout(self):
+    def make_rollout(self) -> Callable[[ArrayLike, int], float]:
+        """The pure ``rollout(theta, seed) -> cost``."""
         return _ICubTaskRollout(self.kwargs)
 
     @property
@@ -95,24 +114,110 @@ class ICubTaskProblem:
         return int(self.task().n_steps)
 
     def block_labels(self) -> np.ndarray:
+        """Per-joint block labels of ``Theta`` (see :func:`joint_block_labels`)."""
         return joint_block_labels(*self.theta_shape)
 
 
-def _env_policy_api(unwrapped):
-    """Return ``(theta_shape, rollout_cost or None, basis_policy or None)`` of an env."""
+class GaussianBasisPolicy:
+    """Generic open-loop basis policy for an env without one of its own.
+
+    ``a_t = c + r * tanh(Theta^T Phi(t))`` with ``Phi(t)`` the ``O`` normalised Gaussian
+    bases of Eq. (10.3) (:func:`imitation.sequencing.normalized_gaussian_basis`) over the
+    episode's phase ``t / (T - 1)``, ``Theta`` of shape ``(O, action_dim)``, and ``c``, ``r``
+    the centre and half-width of the env's ``Box`` action space. Every action therefore lies
+    in the box, and ``Theta = 0`` gives its centre (the zero action of a symmetric box:
+    on the KUKA envs, the prior alone). A dimension with an infinite bound gets the
+    unsquashed ``Theta^T Phi(t)`` (clipped to its finite bound, if it has one).
+
+    Parameters
+    ----------
+    action_space : gymnasium.spaces.Box, shape (action_dim,)
+    n_basis : int
+        ``O``, bases per action dimension (5 as in the thesis).
+    """
+
+    def __init__(self, action_space: Any, n_basis: int = 5) -> None:
+        from gymnasium import spaces
+
+        if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 1:
+            raise TypeError(
+                "the generic open-loop basis policy needs a 1-D Box action space, "
+                f"got {action_space!r}"
+            )
+        if isinstance(n_basis, bool) or not isinstance(n_basis, (int, np.integer)) or n_basis < 1:
+            raise ValueError(f"n_basis must be an int >= 1, got {n_basis!r}")
+        self.n_basis = int(n_basis)
+        self.low = np.asarray(action_space.low, dtype=np.float64)
+        self.high = np.asarray(action_space.high, dtype=np.float64)
+        self._bounded = np.isfinite(self.low) & np.isfinite(self.high)
+        low = np.where(self._bounded, self.low, -1.0)
+        high = np.where(self._bounded, self.high, 1.0)
+        self._centre = 0.5 * (low + high)
+        self._half_width = 0.5 * (high - low)
+
+    @property
+    def theta_shape(self) -> tuple[int, int]:
+        """Shape ``(O, action_dim)`` of ``Theta``."""
+        return (self.n_basis, self.low.size)
+
+    def actions(self, theta: ArrayLike, n_steps: int) -> np.ndarray:
+        """The actions of a whole episode of ``n_steps`` steps, shape ``(n_steps, action_dim)``.
+
+        ``theta`` has shape ``(O, action_dim)`` or ``(O * action_dim,)``.
+        """
+        theta = as_float_array(theta, "theta")
+        if theta.size != self.n_basis * self.low.size:
+            n_basis, dim = self.theta_shape
+            raise ValueError(
+                f"theta must have O * action_dim = {n_basis} * {dim} entries, got shape "
+                f"{theta.shape}"
+            )
+        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
+            raise ValueError(f"n_steps must be an int >= 1, got {n_steps!r}")
+        phase = np.linspace(0.0, 1.0, int(n_steps))
+        raw = normalized_gaussian_basis(phase, self.n_basis, 1.0) @ theta.reshape(self.theta_shape)
+        squashed = self._centre + self._half_width * np.tanh(raw)
+        return np.clip(np.where(self._bounded, squashed, raw), self.low, self.high)
+
+
+def _episode_steps(env: Any) -> int:
+    """Steps of the episode just reset: ``max_episode_steps``, else the env's ``n_steps``/``T``."""
+    spec = env.spec
+    if spec is not None and spec.max_episode_steps:
+        return int(spec.max_episode_steps)
+    for name in ("n_steps", "T"):
+        value = getattr(env.unwrapped, name, None)
+        if isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value > 0:
+            return int(value)
+    raise TypeError(
+        f"{type(env.unwrapped).__name__} declares no episode length (max_episode_steps, "
+        "n_steps or T), which the generic open-loop basis policy needs"
+    )
+
+
+def _env_policy_api(
+    unwrapped: Any, n_basis: int
+) -> tuple[tuple[int, ...], Callable | None, Callable | None, GaussianBasisPolicy | None]:
+    """``(theta_shape, rollout_cost, basis_policy, generic)`` of an env (absent ones None).
+
+    The env's own policy (``theta_shape`` or ``n_basis``, with ``rollout_cost`` or
+    ``basis_policy``) wins; otherwise the generic :class:`GaussianBasisPolicy` is used.
+    """
+    cost = getattr(unwrapped, "rollout_cost", None)
+    basis = getattr(unwrapped, "basis_policy", None)
     shape = getattr(unwrapped, "theta_shape", None)
     if shape is None and hasattr(unwrapped, "n_basis"):
         shape = (int(unwrapped.n_basis), int(unwrapped.action_space.shape[0]))
-    if shape is None:
+    if shape is not None and (cost is not None or basis is not None):
+        return tuple(int(s) for s in shape), cost, basis, None
+    try:
+        generic = GaussianBasisPolicy(unwrapped.action_space, n_basis)
+    except TypeError as exc:
         raise TypeError(
-            f"{type(unwrapped).__name__} exposes no open-loop basis policy "
-            "(needs theta_shape and rollout_cost(theta, seed) or basis_policy(theta))"
-        )
-    return (
-        tuple(int(s) for s in shape),
-        getattr(unwrapped, "rollout_cost", None),
-        getattr(unwrapped, "basis_policy", None),
-    )
+            f"{type(unwrapped).__name__} exposes no open-loop basis policy (theta_shape with "
+            f"rollout_cost(theta, seed) or basis_policy(theta)), and {exc}"
+        ) from None
+    return generic.theta_shape, None, None, generic
 
 
 class EnvRollout:
@@ -120,36 +225,58 @@ class EnvRollout:
 
     The env instance is private to this object and never shared between threads; each
     call resets it with ``seed``, so calls are independent of each other and of order.
+
+    Parameters
+    ----------
+    env_id : str
+    env_kwargs : dict, optional
+    n_basis : int
+        Bases per action dimension of the generic :class:`GaussianBasisPolicy`, used only
+        when the env has no open-loop basis policy of its own.
     """
 
-    def __init__(self, env_id: str, env_kwargs: dict | None = None):
+    def __init__(self, env_id: str, env_kwargs: dict | None = None, n_basis: int = 5) -> None:
         self.env_id = env_id
         self.env_kwargs = dict(env_kwargs or {})
+        self.n_basis = n_basis
         self._env = None
 
-    def __getstate__(self):
-        return {"env_id": self.env_id, "env_kwargs": self.env_kwargs, "_env": None}
+    def __getstate__(self) -> dict:
+        return {
+            "env_id": self.env_id,
+            "env_kwargs": self.env_kwargs,
+            "n_basis": self.n_basis,
+            "_env": None,
+        }
 
-    def _ensure(self):
+    def _ensure(self) -> Any:
         if self._env is None:
             import gymnasium
 
             import envs  # noqa: F401  (registers the spil/ ids)
 
             self._env = gymnasium.make(self.env_id, **self.env_kwargs)
-            self.theta_shape, self._cost, self._basis = _env_policy_api(self._env.unwrapped)
+            try:
+                api = _env_policy_api(self._env.unwrapped, self.n_basis)
+            except Exception:
+                self.close()
+                raise
+            self.theta_shape, self._cost, self._basis, self._generic = api
         return self._env
 
-    def __call__(self, theta, seed: int = 0) -> float:
+    def __call__(self, theta: ArrayLike, seed: int = 0) -> float:
         env = self._ensure()
         theta = np.asarray(theta, dtype=np.float64).reshape(self.theta_shape)
         if self._cost is not None:
             return float(self._cost(theta, seed))
-        policy = self._basis(theta)
+        obs, _ = env.reset(seed=int(seed))
+        if self._generic is not None:
+            policy = self._generic.actions(theta, _episode_steps(env))
+        else:
+            policy = self._basis(theta)
         if not callable(policy):
             actions = np.asarray(policy)
             policy = actions.__getitem__
-        obs, _ = env.reset(seed=int(seed))
         total, t = 0.0, 0
         while True:
             obs, reward, terminated, truncated, _ = env.step(policy(t))
@@ -166,15 +293,22 @@ class EnvRollout:
 
 @dataclass(frozen=True)
 class EnvProblem:
-    """A registered spil env id (and kwargs) as an optimisation problem."""
+    """A registered spil env id (and kwargs) as an optimisation problem.
+
+    ``n_basis`` sets the bases per action dimension of the generic
+    :class:`GaussianBasisPolicy` (envs with their own basis policy ignore it).
+    """
 
     env_id: str
     env_kwargs: tuple = field(default=())
     name: str = ""
+    n_basis: int = 5
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not self.name:
             suffix = "".join(f"_{k}{v}" for k, v in sorted(self.env_kwargs))
+            if self.n_basis != 5:
+                suffix += f"_basis{self.n_basis}"
             object.__setattr__(self, "name", self.env_id.replace("/", "_") + suffix)
 
     @property
@@ -182,19 +316,21 @@ class EnvProblem:
         return dict(self.env_kwargs)
 
     def make_rollout(self) -> EnvRollout:
-        return EnvRollout(self.env_id, self.kwargs)
+        """The pure ``rollout(theta, seed) -> cost`` (builds its env on first call)."""
+        return EnvRollout(self.env_id, self.kwargs, n_basis=self.n_basis)
 
     @cached_property
-    def _info(self):
+    def _info(self) -> tuple[tuple[int, ...], int | None]:
         roll = self.make_rollout()
-        roll._ensure()
-        T = None
-        spec = roll._env.spec
-        if spec is not None and spec.max_episode_steps:
-            T = int(spec.max_episode_steps)
-        T = T or int(getattr(roll._env.unwrapped, "T", 0)) or None
-        shape = roll.theta_shape
-        roll.close()
+        env = roll._ensure()
+        try:
+            env.reset(seed=0)
+            T = _episode_steps(env)
+        except TypeError:
+            T = None
+        finally:
+            shape = roll.theta_shape
+            roll.close()
         return shape, T
 
     @property
@@ -202,20 +338,42 @@ class EnvProblem:
         return self._info[0]
 
     @property
-    def T(self) -> int:
+    def T(self) -> int | None:
+        """Steps per episode (``None`` if the env does not declare it)."""
         return self._info[1]
 
     def block_labels(self) -> np.ndarray:
+        """Per-action-dimension block labels of ``Theta`` (see :func:`joint_block_labels`)."""
         n_basis, n_joints = self.theta_shape
         return joint_block_labels(n_basis, n_joints)
 
 
-def make_problem(name: str, env_kwargs: dict | None = None):
-    """``"toy"``: :class:`ToyProblem`; ``"spil/ICubSequencing-v0"`` (or ``"icub"``):
-    :class:`ICubTaskProblem`; any other name is taken as a registered env id."""
+#: Anything :func:`make_problem` returns.
+Problem = ToyProblem | ICubTaskProblem | EnvProblem
+
+
+def make_problem(name: str, env_kwargs: dict | None = None, *, n_basis: int = 5) -> Problem:
+    """The problem called ``name``.
+
+    Parameters
+    ----------
+    name : str
+        ``"toy"``: :class:`ToyProblem`; ``"spil/ICubSequencing-v0"`` (or ``"icub"``):
+        :class:`ICubTaskProblem`; any other name is taken as a registered env id
+        (:class:`EnvProblem`, e.g. ``"spil/KukaWriting-v0"``).
+    env_kwargs : dict, optional
+        Options of the env (or of the iCub task, e.g. ``{"n_basis": 10}``).
+    n_basis : int
+        Bases per action dimension of the generic :class:`GaussianBasisPolicy`, for envs
+        without an open-loop basis policy of their own.
+
+    Returns
+    -------
+    ToyProblem, ICubTaskProblem or EnvProblem
+    """
     items = tuple(sorted((env_kwargs or {}).items()))
     if name in ("toy", "toy_sequencing"):
         return ToyProblem()
     if name in ("icub", "spil/ICubSequencing-v0"):
         return ICubTaskProblem(items)
-    return EnvProblem(name, items)
+    return EnvProblem(name, items, n_basis=n_basis)

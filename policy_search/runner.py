@@ -26,10 +26,16 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation.io import load_json, load_npz, save_json, save_npz
+
+if TYPE_CHECKING:
+    from policy_search.cma_es import CMAES
+    from policy_search.pi2 import PI2
 
 __all__ = ["SearchResult", "run_policy_search", "rollout_seed", "probe_theta", "CHECKPOINT_FORMAT"]
 
@@ -37,7 +43,7 @@ CHECKPOINT_FORMAT = "spil.policy_search/1"
 _JSON_NAME = "checkpoint.json"
 
 
-def probe_theta(theta0: np.ndarray) -> np.ndarray:
+def probe_theta(theta0: ArrayLike) -> np.ndarray:
     """A fixed perturbation of ``theta0`` whose cost fingerprints the problem.
 
     The cost at ``theta0`` alone cannot tell e.g. a changed action scale (``Theta = 0``
@@ -119,7 +125,7 @@ class SearchResult:
 
 
 class _Log:
-    def __init__(self, n_samples: int):
+    def __init__(self, n_samples: int) -> None:
         self.rollouts: list[int] = []
         self.mean_cost: list[float] = []
         self.costs: list[np.ndarray] = []
@@ -160,7 +166,7 @@ def _sample_mean(costs: np.ndarray) -> float:
     return float(finite.mean()) if finite.size else float("nan")
 
 
-def _save_checkpoint(directory: Path, optimizer, seed: int, log: _Log) -> None:
+def _save_checkpoint(directory: Path, optimizer: PI2 | CMAES, seed: int, log: _Log) -> None:
     opt_arrays, opt_meta = optimizer.get_state()
     iteration = int(opt_meta["iteration"])
     arrays = {f"opt__{k}": v for k, v in opt_arrays.items()}
@@ -192,7 +198,7 @@ def _read_pointer(directory: Path) -> dict | None:
     return load_json(path) if path.exists() else None
 
 
-def _restore(directory: Path, optimizer, seed: int) -> _Log | None:
+def _restore(directory: Path, optimizer: PI2 | CMAES, seed: int) -> _Log | None:
     pointer = _read_pointer(directory)
     if pointer is None:
         return None
@@ -227,7 +233,7 @@ def _evaluate(rollout, thetas: np.ndarray, seeds: list[int], map_fn) -> np.ndarr
 
 
 def run_policy_search(
-    optimizer,
+    optimizer: PI2 | CMAES,
     rollout: Callable[[np.ndarray, int], float],
     n_updates: int,
     *,

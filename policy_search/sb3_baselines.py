@@ -37,7 +37,9 @@ import importlib.util
 import os
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -142,7 +144,15 @@ def _policy_kwargs(raw: dict) -> dict:
     return out
 
 
-def _make_envs(env_id, env_kwargs, n_envs, seed, normalize, gamma, training):
+def _make_envs(
+    env_id: str,
+    env_kwargs: dict | None,
+    n_envs: int,
+    seed: int,
+    normalize: bool,
+    gamma: float,
+    training: bool,
+) -> Any:
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -154,15 +164,23 @@ def _make_envs(env_id, env_kwargs, n_envs, seed, normalize, gamma, training):
     return venv
 
 
-def _atomic_model_save(model, path: Path) -> None:
+def _fsync(path: Path) -> None:
+    """Flush ``path``'s data to disk (SB3 writes and closes the file itself)."""
+    with open(path, "rb") as fh:
+        os.fsync(fh.fileno())
+
+
+def _atomic_model_save(model: Any, path: Path) -> None:
     tmp = path.with_name(f".{path.stem}.tmp.zip")
     model.save(tmp)
+    _fsync(tmp)
     os.replace(tmp, path)
 
 
-def _atomic_pickle_save(save_fn, path: Path) -> None:
+def _atomic_pickle_save(save_fn: Callable[[Path], object], path: Path) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     save_fn(tmp)
+    _fsync(tmp)
     os.replace(tmp, path)
 
 

@@ -21,10 +21,16 @@ import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from imitation.io import load_json, save_json
+
+if TYPE_CHECKING:
+    from policy_search.cma_es import CMAES
+    from policy_search.pi2 import PI2
+    from policy_search.problems import Problem
 
 __all__ = [
     "METHODS",
@@ -47,10 +53,13 @@ PI2_THESIS = {
 }
 
 #: Range-normalised weights (h = 10) and per-joint block covariance adaptation (learning
-#: rate 0.5, variance floor 1e-4), from the thesis's Sigma_0 = 1e-2 I and L = 5: the best
-#: weighting / covariance scheme of the variant study in scripts/compare_policy_search.py
-#: (VARIANTS; the JSON's "pi2_variant_study" entry), median 2432 over 5 seeds at 100
-#: rollouts against 2557 with learning rate 1 and 3022 without adaptation.
+#: rate 0.5, variance floor 1e-4), from the thesis's Sigma_0 = 1e-2 I and L = 5. Chosen from
+#: the variant study in scripts/compare_policy_search.py (VARIANTS; the JSON's
+#: "pi2_variant_study" entry) as the lowest median J_KL at 100 rollouts over seeds 0-4 among
+#: the variants that keep Sigma_0 = 1e-2 I and L = 5: 2432, against 2557 with learning rate 1
+#: and 3022 without adaptation. It is not the study's lowest median overall: the same scheme
+#: with L = 10 reached 2343. Seeds 0-4 are also evaluation seeds of the comparison, so
+#: pi2_best's results on them are not held out.
 PI2_BEST = {
     "covariance": 1e-2,
     "n_samples": 5,
@@ -58,6 +67,9 @@ PI2_BEST = {
     "exploration": {"kind": "block", "learning_rate": 0.5, "floor": 1e-4},
 }
 
+#: pycma's CMA-ES with its default strategy parameters (termination off, see CMAES),
+#: sigma0 = 0.1 (the standard deviation of the thesis's Sigma_eps = 1e-2 I) and
+#: popsize = L = 5; not tuned (no variant study).
 CMA = {"sigma0": 0.1, "popsize": 5, "diagonal": False}
 
 
@@ -78,7 +90,9 @@ def method_options(method: str) -> dict:
     raise ValueError(f"method must be one of {sorted(set(METHODS) | {'cma_diag'})}, got {method!r}")
 
 
-def make_optimizer(method: str, problem, seed: int, options: dict | None = None):
+def make_optimizer(
+    method: str, problem: Problem, seed: int, options: dict | None = None
+) -> PI2 | CMAES:
     """The ask/tell optimiser of a black-box method, at ``Theta_0 = 0``."""
     from policy_search.cma_es import CMAES
     from policy_search.pi2 import PI2

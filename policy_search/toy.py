@@ -7,6 +7,7 @@ classes), so they also run in process pools and on Ray.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array, check_positive
 
@@ -26,7 +27,13 @@ class Quadratic:
         Standard deviation of additive Gaussian noise drawn from ``seed`` (0: deterministic).
     """
 
-    def __init__(self, center, scales=1.0, offset: float = 0.0, noise_std: float = 0.0):
+    def __init__(
+        self,
+        center: ArrayLike,
+        scales: ArrayLike = 1.0,
+        offset: float = 0.0,
+        noise_std: float = 0.0,
+    ) -> None:
         self.center = as_float_array(center, "center", ndim=1)
         self.scales = np.broadcast_to(
             as_float_array(scales, "scales", ndim=(0, 1)), self.center.shape
@@ -36,7 +43,7 @@ class Quadratic:
         self.offset = float(offset)
         self.noise_std = check_positive(noise_std, "noise_std", allow_zero=True)
 
-    def __call__(self, theta, seed: int = 0) -> float:
+    def __call__(self, theta: ArrayLike, seed: int = 0) -> float:
         theta = np.asarray(theta, dtype=np.float64)
         cost = self.offset + float(np.sum(self.scales * (theta - self.center) ** 2))
         if self.noise_std:
@@ -47,7 +54,7 @@ class Quadratic:
 class Rosenbrock:
     """The n-dimensional Rosenbrock function (minimum 0 at ``theta = 1``); ignores ``seed``."""
 
-    def __call__(self, theta, seed: int = 0) -> float:
+    def __call__(self, theta: ArrayLike, seed: int = 0) -> float:
         x = np.asarray(theta, dtype=np.float64)
         return float(np.sum(100.0 * (x[1:] - x[:-1] ** 2) ** 2 + (1.0 - x[:-1]) ** 2))
 
@@ -76,7 +83,7 @@ class ToySequencingCost:
 
     def __init__(
         self, n_basis: int = 5, n_joints: int = 7, T: int = 200, dt: float = 0.01, seed: int = 0
-    ):
+    ) -> None:
         if n_joints < 4:
             raise ValueError("n_joints must be >= 4 (3 task dimensions + a null space)")
         self.n_basis, self.n_joints, self.T, self.dt = int(n_basis), int(n_joints), int(T), dt
@@ -111,12 +118,12 @@ class ToySequencingCost:
     def n_params(self) -> int:
         return self.n_basis * self.n_joints
 
-    def trajectory(self, theta) -> np.ndarray:
+    def trajectory(self, theta: ArrayLike) -> np.ndarray:
         """``q (T, d)`` for parameters ``theta (O*d,)``."""
         theta = as_float_array(theta, "theta", shape=(self.n_params,))
         return self.q0 + (self._design @ theta).reshape(self.T, self.n_joints)
 
-    def __call__(self, theta, seed: int = 0) -> float:
+    def __call__(self, theta: ArrayLike, seed: int = 0) -> float:
         q = self.trajectory(theta)
         # KL(N(m, S) || N(q, C)) with S = C = s^2 I reduces to the Mahalanobis term.
         return float(0.5 * np.sum((q - self.ref_mean) ** 2) / self.pred_var)

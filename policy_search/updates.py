@@ -19,6 +19,7 @@ problem, collapses onto the span of a handful of samples after a few updates.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array, check_positive
 from imitation.linalg import floor_eigenvalues, symmetrize
@@ -36,7 +37,7 @@ __all__ = [
 ]
 
 
-def weighted_mean_update(mean, samples, weights) -> np.ndarray:
+def weighted_mean_update(mean: ArrayLike, samples: ArrayLike, weights: ArrayLike) -> np.ndarray:
     """Eq. (10.16): ``theta_new = theta + sum_l P_l (samples_l - theta)``.
 
     Parameters
@@ -58,7 +59,7 @@ def weighted_mean_update(mean, samples, weights) -> np.ndarray:
     return mean + weights @ (samples - mean)
 
 
-def _weighted_scatter(mean, samples, weights) -> np.ndarray:
+def _weighted_scatter(mean: np.ndarray, samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
     eps = samples - mean
     return symmetrize((eps * weights[:, None]).T @ eps)
 
@@ -70,7 +71,33 @@ class ExplorationUpdate:
     optimiser's checkpoint does not have to store them beyond their parameters.
     """
 
-    def update(self, covariance, mean, samples, weights, iteration: int) -> np.ndarray:
+    def update(
+        self,
+        covariance: ArrayLike,
+        mean: ArrayLike,
+        samples: ArrayLike,
+        weights: ArrayLike,
+        iteration: int,
+    ) -> np.ndarray:
+        """The next exploration covariance ``Sigma_{i+1}``.
+
+        Parameters
+        ----------
+        covariance : array_like, shape (n, n)
+            The current ``Sigma_i``.
+        mean : array_like, shape (n,)
+            The mean ``Theta_i`` the samples were drawn around (the *old* mean, before this
+            update's mean step).
+        samples : array_like, shape (L, n)
+        weights : array_like, shape (L,)
+            Normalised weights of the samples.
+        iteration : int
+            Number of updates done before this one.
+
+        Returns
+        -------
+        ndarray, shape (n, n)
+        """
         raise NotImplementedError  # pragma: no cover - interface
 
     def get_params(self) -> dict:
@@ -80,7 +107,14 @@ class ExplorationUpdate:
 class FixedExploration(ExplorationUpdate):
     """Keep ``Sigma_eps`` constant (the thesis: ``Sigma_eps = 1e-2 I`` throughout)."""
 
-    def update(self, covariance, mean, samples, weights, iteration):
+    def update(
+        self,
+        covariance: ArrayLike,
+        mean: ArrayLike,
+        samples: ArrayLike,
+        weights: ArrayLike,
+        iteration: int,
+    ) -> np.ndarray:
         return np.array(covariance, dtype=np.float64, copy=True)
 
     def get_params(self) -> dict:
@@ -98,13 +132,20 @@ class DecayingExploration(ExplorationUpdate):
         Smallest eigenvalue (a variance) allowed, > 0.
     """
 
-    def __init__(self, decay: float = 0.95, floor: float = 1e-4):
+    def __init__(self, decay: float = 0.95, floor: float = 1e-4) -> None:
         self.decay = check_positive(decay, "decay")
         if self.decay > 1:
             raise ValueError(f"decay must be in (0, 1], got {decay!r}")
         self.floor = check_positive(floor, "floor")
 
-    def update(self, covariance, mean, samples, weights, iteration):
+    def update(
+        self,
+        covariance: ArrayLike,
+        mean: ArrayLike,
+        samples: ArrayLike,
+        weights: ArrayLike,
+        iteration: int,
+    ) -> np.ndarray:
         return floor_eigenvalues(self.decay * np.asarray(covariance, dtype=float), self.floor)
 
     def get_params(self) -> dict:
@@ -114,16 +155,23 @@ class DecayingExploration(ExplorationUpdate):
 class _Adaptation(ExplorationUpdate):
     kind = ""
 
-    def __init__(self, learning_rate: float = 1.0, floor: float = 1e-4):
+    def __init__(self, learning_rate: float = 1.0, floor: float = 1e-4) -> None:
         self.learning_rate = check_positive(learning_rate, "learning_rate")
         if self.learning_rate > 1:
             raise ValueError(f"learning_rate must be in (0, 1], got {learning_rate!r}")
         self.floor = check_positive(floor, "floor")
 
-    def _estimate(self, mean, samples, weights) -> np.ndarray:
+    def _estimate(self, mean: np.ndarray, samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
         raise NotImplementedError  # pragma: no cover - interface
 
-    def update(self, covariance, mean, samples, weights, iteration):
+    def update(
+        self,
+        covariance: ArrayLike,
+        mean: ArrayLike,
+        samples: ArrayLike,
+        weights: ArrayLike,
+        iteration: int,
+    ) -> np.ndarray:
         cov = np.asarray(covariance, dtype=float)
         estimate = self._estimate(
             np.asarray(mean, float), np.asarray(samples, float), np.asarray(weights, float)
@@ -131,7 +179,7 @@ class _Adaptation(ExplorationUpdate):
         blended = (1.0 - self.learning_rate) * cov + self.learning_rate * estimate
         return self._floor(blended)
 
-    def _floor(self, cov):
+    def _floor(self, cov: np.ndarray) -> np.ndarray:
         return floor_eigenvalues(cov, self.floor)
 
     def get_params(self) -> dict:
@@ -154,7 +202,7 @@ class DiagonalAdaptation(_Adaptation):
 
     kind = "diagonal"
 
-    def _estimate(self, mean, samples, weights):
+    def _estimate(self, mean: np.ndarray, samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
         eps = samples - mean
         return np.diag(weights @ (eps**2))
 
@@ -164,7 +212,7 @@ class FullAdaptation(_Adaptation):
 
     kind = "full"
 
-    def _estimate(self, mean, samples, weights):
+    def _estimate(self, mean: np.ndarray, samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
         return _weighted_scatter(mean, samples, weights)
 
 
@@ -182,7 +230,7 @@ class BlockDiagonalAdaptation(_Adaptation):
 
     kind = "block"
 
-    def __init__(self, labels, learning_rate: float = 1.0, floor: float = 1e-4):
+    def __init__(self, labels: ArrayLike, learning_rate: float = 1.0, floor: float = 1e-4) -> None:
         super().__init__(learning_rate=learning_rate, floor=floor)
         lab = np.asarray(labels)
         if lab.ndim != 1 or lab.size == 0 or not np.issubdtype(lab.dtype, np.integer):
@@ -192,15 +240,22 @@ class BlockDiagonalAdaptation(_Adaptation):
     def _mask(self) -> np.ndarray:
         return self.labels[:, None] == self.labels[None, :]
 
-    def _check(self, n):
+    def _check(self, n: int) -> None:
         if self.labels.size != n:
             raise ValueError(f"labels has {self.labels.size} entries but theta has {n}")
 
-    def _estimate(self, mean, samples, weights):
+    def _estimate(self, mean: np.ndarray, samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
         self._check(mean.size)
         return np.where(self._mask(), _weighted_scatter(mean, samples, weights), 0.0)
 
-    def update(self, covariance, mean, samples, weights, iteration):
+    def update(
+        self,
+        covariance: ArrayLike,
+        mean: ArrayLike,
+        samples: ArrayLike,
+        weights: ArrayLike,
+        iteration: int,
+    ) -> np.ndarray:
         cov = np.asarray(covariance, dtype=float)
         self._check(cov.shape[0])
         estimate = self._estimate(
@@ -211,7 +266,7 @@ class BlockDiagonalAdaptation(_Adaptation):
         blended = np.where(self._mask(), (1.0 - self.learning_rate) * cov, 0.0)
         return self._floor(blended + self.learning_rate * estimate)
 
-    def _floor(self, cov):
+    def _floor(self, cov: np.ndarray) -> np.ndarray:
         out = np.zeros_like(cov)
         for block in np.unique(self.labels):
             idx = np.flatnonzero(self.labels == block)
@@ -237,7 +292,7 @@ def joint_block_labels(n_basis: int, n_joints: int) -> np.ndarray:
     return np.tile(np.arange(int(n_joints)), int(n_basis))
 
 
-def make_exploration(spec) -> ExplorationUpdate:
+def make_exploration(spec: ExplorationUpdate | str | dict) -> ExplorationUpdate:
     """Build an exploration update from an instance, a kind string or a ``{"kind": ...}`` dict.
 
     Kinds: ``"fixed"``, ``"decay"``, ``"diagonal"``, ``"block"`` (needs ``labels``), ``"full"``.

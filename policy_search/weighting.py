@@ -23,6 +23,7 @@ Numerical decisions (documented once here, relied on everywhere):
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import check_positive
 
@@ -35,7 +36,7 @@ __all__ = [
 ]
 
 
-def _validated_costs(costs) -> tuple[np.ndarray, np.ndarray]:
+def _validated_costs(costs: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Return ``(costs (L,), finite mask (L,))`` after the checks shared by every weighting."""
     if isinstance(costs, (str, bytes)) or costs is None:
         raise TypeError(f"costs must be a numeric array of shape (L,), got {type(costs).__name__}")
@@ -62,10 +63,11 @@ def _normalised_exp(exponents: np.ndarray, finite: np.ndarray) -> np.ndarray:
 class CostWeighting:
     """Base class: ``weights(costs (L,)) -> (L,)`` non-negative, summing to 1."""
 
-    def weights(self, costs) -> np.ndarray:  # pragma: no cover - interface
+    def weights(self, costs: ArrayLike) -> np.ndarray:  # pragma: no cover - interface
+        """Normalised weights ``P (L,)`` of the costs ``J (L,)``."""
         raise NotImplementedError
 
-    def __call__(self, costs) -> np.ndarray:
+    def __call__(self, costs: ArrayLike) -> np.ndarray:
         return self.weights(costs)
 
     def get_params(self) -> dict:
@@ -84,10 +86,10 @@ class ExponentialWeighting(CostWeighting):
         weight). See :class:`RangeNormalizedWeighting` for the scale-free variant.
     """
 
-    def __init__(self, temperature: float = 0.3):
+    def __init__(self, temperature: float = 0.3) -> None:
         self.temperature = check_positive(temperature, "temperature")
 
-    def weights(self, costs) -> np.ndarray:
+    def weights(self, costs: ArrayLike) -> np.ndarray:
         arr, finite = _validated_costs(costs)
         shift = arr[finite].min()
         exponents = np.where(finite, -(arr - shift) / self.temperature, 0.0)
@@ -109,10 +111,10 @@ class RangeNormalizedWeighting(CostWeighting):
         ``h > 0`` (default 10). Larger is greedier.
     """
 
-    def __init__(self, eliteness: float = 10.0):
+    def __init__(self, eliteness: float = 10.0) -> None:
         self.eliteness = check_positive(eliteness, "eliteness")
 
-    def weights(self, costs) -> np.ndarray:
+    def weights(self, costs: ArrayLike) -> np.ndarray:
         arr, finite = _validated_costs(costs)
         lo, hi = arr[finite].min(), arr[finite].max()
         if hi == lo:
@@ -125,7 +127,7 @@ class RangeNormalizedWeighting(CostWeighting):
         return {"kind": "range", "eliteness": self.eliteness}
 
 
-def effective_sample_size(weights) -> float:
+def effective_sample_size(weights: ArrayLike) -> float:
     """Kish's effective sample size ``(sum w)^2 / sum w^2`` of weights ``(L,)``.
 
     1 when one sample carries all the weight, ``L`` for uniform weights.
@@ -139,7 +141,7 @@ def effective_sample_size(weights) -> float:
     return float(total**2 / np.sum(w**2))
 
 
-def make_weighting(spec) -> CostWeighting:
+def make_weighting(spec: CostWeighting | str | dict) -> CostWeighting:
     """Build a weighting from an instance, or a dict ``{"kind": "exponential"|"range", ...}``."""
     if isinstance(spec, CostWeighting):
         return spec

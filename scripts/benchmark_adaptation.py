@@ -78,7 +78,7 @@ from imitation.baselines import KMP, ProMP
 from imitation.data import Demonstrations, load_lasa
 from imitation.estimator import StructuredPredictionEstimator
 from imitation.gmr import fit_reference
-from imitation.io import save_json
+from imitation.io import save_figure, save_json
 from imitation.linalg import is_spd
 from imitation.metrics import mean_error
 from imitation.reference import ReferenceTrajectory
@@ -439,7 +439,7 @@ def figure_c(plot: dict, path: Path) -> None:
     axes[0].legend(loc="best", fontsize=8)
     fig.suptitle("Position adaptation (thesis Fig. 9.2 analogue)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -470,7 +470,7 @@ def figure_j(plot: dict, path: Path) -> None:
     axv.set_ylabel("velocity [mm/s] (x solid, y dotted)")
     fig.suptitle("Position and velocity adaptation (thesis Fig. 9.3 analogue)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -499,7 +499,7 @@ def figure_transfer(plot: dict, path: Path) -> None:
     ax.legend(fontsize=8)
     ax.set_title("Probabilistic trajectory transfer (thesis Fig. 12.1 analogue)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 

@@ -33,7 +33,7 @@ from imitation.baselines import KMP, ProMP
 from imitation.data import load_lasa
 from imitation.estimator import StructuredPredictionEstimator
 from imitation.gmr import fit_reference
-from imitation.io import save_json
+from imitation.io import save_figure, save_json, save_text
 from imitation.linalg import is_spd
 from imitation.metrics import covariance_error, mean_error
 from imitation.reference import ReferenceTrajectory
@@ -213,7 +213,7 @@ def draw_figure(per_shape: dict, path: Path) -> None:
     fig.suptitle("Figure 9.1 analogue: mean and 1-sigma ellipses vs GMR reference (grey)")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -266,8 +266,7 @@ def main(argv: list[str] | None = None) -> dict:
         },
     }
     save_json(args.json, result)
-    (out / "table_9_1.md").parent.mkdir(parents=True, exist_ok=True)
-    (out / "table_9_1.md").write_text(markdown_table(table))
+    save_text(out / "table_9_1.md", markdown_table(table))
     draw_figure(per_shape, out / "figure_9_1.png")
     print(markdown_table(table))
     print(

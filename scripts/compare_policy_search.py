@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from imitation.io import save_json  # noqa: E402
+from imitation.io import save_figure, save_json  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 BLACK_BOX = ("pi2_thesis", "pi2_best", "cma")
@@ -87,8 +87,8 @@ VARIANTS = {
         "weighting": _range(),
         "exploration": {"kind": "full", "learning_rate": 0.5, "floor": 1e-4},
     },
-    # Larger initial exploration (the optimum has |Theta| of order 1, see
-    # policy_class_floor.py) and more samples per update.
+    # Larger initial exploration (the best parameters L-BFGS-B found in
+    # policy_class_floor.py have max |Theta| of 1.9-4.6) and more samples per update.
     "range_block_lr0.5_cov0.04": {
         "weighting": _range(),
         "exploration": _block(0.5),
@@ -405,7 +405,7 @@ def figure_learning_curves(curves, plain_cost, path: Path) -> None:
     ax.set_title("Median and IQR over the seeds that reached each budget", fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -479,7 +479,7 @@ def figure_joints(problem, theta, path: Path, label: str = "optimised") -> dict:
         fontsize=9,
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return {
         "mean_mahalanobis_plain_ik": float(m_plain.mean()),

@@ -33,7 +33,7 @@ import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
 
 from imitation.dmp import CDMP, DMP
-from imitation.io import save_json
+from imitation.io import save_figure, save_json
 
 N_BASIS = 15
 N_ROLLOUTS = 1000
@@ -171,7 +171,7 @@ def _plot_1d(path, title, t, demo, limit, curves):
     ax.set(xlabel="t [s]", ylabel="q [deg]", title=title)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -189,7 +189,7 @@ def _plot_exploration(path, t, plain, safe, limits, joint, n_show=60):
         ax.set(xlabel="t [s]", title=f"{name}: {n_show} perturbed rollouts, joint {joint + 1}")
     axes[0].set_ylabel("q [deg]")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 

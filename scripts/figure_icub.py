@@ -7,8 +7,9 @@
   (Gaussian product 10.2) and the activations ``pi_k(t)``.
 * ``icub_fig10_5_joints.png``: joint trajectories of plain IK (``Theta = 0``) and of a
   posture-feedback null-space policy against the two task references (mean +- 2 sd); with
-  ``--theta PATH`` (``.npy`` of shape (O, d) or (O * d,)) the open-loop policy of that
-  ``Theta`` is drawn as well (e.g. one found by PI^2).
+  ``--theta PATH`` the open-loop policy of that ``Theta`` (shape (O, d) or (O * d,)) is drawn
+  as well: the ``theta.npz`` that ``scripts/train_pi2.py`` writes (key ``"theta"``), or a
+  ``.npy`` holding the array alone (both loaded without pickle).
 * ``icub_fig10_7_frames.png``: rendered iCub frames along the sequence (plain IK row, and the
   posture-feedback / ``--theta`` row).
 
@@ -34,12 +35,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Ellipse  # noqa: E402
+from scipy.linalg import solve_triangular  # noqa: E402
 
 from envs.icub.demonstrations import TASKS, load_demonstrations  # noqa: E402
 from envs.icub.env import ICubSequencingEnv  # noqa: E402
 from envs.icub.robot import DEFAULT_ACTIVE_JOINTS  # noqa: E402
 from envs.icub.task import fit_task_models  # noqa: E402
-from imitation.io import save_json  # noqa: E402
+from imitation.io import load_npz, save_figure, save_json  # noqa: E402
 
 TASK_COLOURS = {"pick_and_place": "tab:blue", "cleaning": "tab:red"}
 FEEDBACK_GAIN = 2.0  # 1/s
@@ -51,6 +53,37 @@ def _ellipse(ax, mean, cov, colour):
     angle = np.degrees(np.arctan2(v[1, 1], v[0, 1]))
     width, height = 2 * 2 * np.sqrt(np.maximum(w[::-1], 0))
     ax.add_patch(Ellipse(mean, width, height, angle=angle, fc=colour, ec=colour, alpha=0.25, lw=1))
+
+
+def load_theta(path: Path) -> np.ndarray:
+    """``Theta`` from a ``.npz`` with key ``"theta"`` (``train_pi2.py``'s) or a ``.npy``.
+
+    Raises
+    ------
+    ValueError
+        If the suffix is neither or the ``.npz`` has no ``"theta"`` array.
+    """
+    path = Path(path)
+    if path.suffix == ".npz":
+        arrays = load_npz(path)
+        if "theta" not in arrays:
+            raise ValueError(f"--theta {path} must hold an array 'theta', found {sorted(arrays)}")
+        return arrays["theta"]
+    if path.suffix == ".npy":
+        return np.load(path, allow_pickle=False)
+    raise ValueError(
+        f"--theta must be a .npz (key 'theta', as train_pi2.py writes) or .npy, got {path}"
+    )
+
+
+def _mean_mahalanobis(diff: np.ndarray, cov: np.ndarray) -> float:
+    """Mean over rows of ``sqrt(d_t^T C_t^{-1} d_t)`` for ``diff`` (T, d), SPD ``cov`` (T, d, d).
+
+    ``C_t = L_t L_t^T``; ``||L_t^{-1} d_t||`` by a triangular solve (no inverse formed).
+    """
+    chol = np.linalg.cholesky(cov)
+    z = np.array([solve_triangular(c, v, lower=True) for c, v in zip(chol, diff)])
+    return float(np.mean(np.linalg.norm(z, axis=1)))
 
 
 def figure_gmm(demos, models, which: str, out: Path) -> Path:
@@ -85,7 +118,7 @@ def figure_gmm(demos, models, which: str, out: Path) -> Path:
             ax.set_title(f"{task.replace('_', ' ')}")
     name = "icub_fig10_1_cartesian_gmm.png" if which == "x" else "icub_fig10_2_joint_gmm.png"
     path = out / name
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
     return path
 
@@ -121,7 +154,7 @@ def figure_sequencing(task, out: Path) -> Path:
         ax2.set_ylabel("activation")
         ax2.set_xlabel("t (s)")
     path = out / "icub_fig10_4_sequencing.png"
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
     return path
 
@@ -178,7 +211,7 @@ def figure_joints(task, runs: dict, out: Path) -> Path:
     ax.set_title("activations")
     ax.set_xlabel("t (s)")
     path = out / "icub_fig10_5_joints.png"
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
     return path
 
@@ -206,7 +239,7 @@ def figure_frames(rows: dict, out: Path) -> Path:
         )
     fig.tight_layout()
     path = out / "icub_fig10_7_frames.png"
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -215,8 +248,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("results/icub"), help="figure directory")
     parser.add_argument("--json", type=Path, default=None, help="write the summary JSON here")
-    parser.add_argument("--theta", type=Path, default=None, help="optional Theta (.npy)")
+    parser.add_argument(
+        "--theta", type=Path, default=None, help="optional Theta (train_pi2's theta.npz, or .npy)"
+    )
     args = parser.parse_args(argv)
+    theta = None if args.theta is None else load_theta(args.theta)  # fail before the work
     args.out.mkdir(parents=True, exist_ok=True)
 
     demos = load_demonstrations()
@@ -236,7 +272,7 @@ def main(argv: list[str] | None = None) -> dict:
     runs = {"plain IK": (q_ik, cost_ik, err_ik), "posture feedback": (q_fb, cost_fb, err_fb)}
     rows = {"plain IK": frames_ik, "posture feedback": frames_fb}
     if args.theta is not None:
-        actions = env.parameter_actions(np.load(args.theta))
+        actions = env.parameter_actions(theta)
         q_th, cost_th, err_th, frames_th = run_episode(env, lambda o, i: actions[i], FRAME_TIMES)
         runs["Theta (--theta)"] = (q_th, cost_th, err_th)
         rows["Theta (--theta)"] = frames_th
@@ -251,9 +287,7 @@ def main(argv: list[str] | None = None) -> dict:
         # distance of q to the dominant task's joint reference, averaged over time
         k = np.argmax(mix.weights, axis=1)
         rows_ = np.arange(len(q))
-        diff = q - mix.means[rows_, k]
-        cov = mix.covariances[rows_, k]
-        return float(np.mean(np.sqrt(np.einsum("ti,tij,tj->t", diff, np.linalg.inv(cov), diff))))
+        return _mean_mahalanobis(q - mix.means[rows_, k], mix.covariances[rows_, k])
 
     summary = {
         "T": int(task.n_steps),

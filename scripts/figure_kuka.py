@@ -42,7 +42,7 @@ import numpy as np
 
 import envs  # noqa: F401  (registers the ids)
 from envs.core.sim import Camera
-from imitation.io import save_json
+from imitation.io import save_figure, save_json
 
 # (id, via-point offset from the prior, alternate the offset's sign between via-points).
 # On the ball the offsets point up the cap: pulled towards the base instead, the path runs
@@ -149,7 +149,7 @@ def plot_writing(runs: dict, base: np.ndarray, path: Path) -> None:
     axes[0].legend(fontsize=7, loc="lower left")
     fig.suptitle("KukaWriting-v0: marker tip on the board (zero action)")
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    save_figure(fig, path, dpi=130)
     plt.close(fig)
 
 
@@ -208,7 +208,7 @@ def plot_polishing(runs: dict, base: np.ndarray, path: Path) -> None:
     ax.set_axis_off()
     fig.suptitle("KukaPolishing-v0: finger tip on the ball (zero action)")
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    save_figure(fig, path, dpi=130)
     plt.close(fig)
 
 
@@ -235,7 +235,7 @@ def plot_tracking(all_runs: dict, pushes: dict, path: Path) -> None:
     for c in range(3):
         axes[1, c].set_xlabel("t (s)")
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    save_figure(fig, path, dpi=130)
     plt.close(fig)
 
 
@@ -268,7 +268,7 @@ def render_frames(env_id: str, camera: Camera, path: Path, phases=(0.0, 0.33, 0.
         ax.set_title(f"phase {s:.2f}", fontsize=9)
         ax.axis("off")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 

@@ -1,24 +1,30 @@
-"""How low can the open-loop basis policy go? A gradient-based reference for J_KL(Theta).
+"""Best open-loop cost found by gradient descent: an upper bound on the basis class's best.
 
 PI^BB and CMA-ES search the open-loop basis policy ``a_t = Theta^T Phi(t)`` of (10.3)
 with ``O`` bases per joint (``n_basis``, 5 by default), while PPO and SAC learn a
 closed-loop policy that picks every step's null-space action. The two policy classes need
-not have the same best cost. This script estimates the best cost of the basis class by
-L-BFGS-B on the noise-free rollout cost, with finite-difference gradients (``n + 1``
-rollouts each). The rollout of ``spil/ICubSequencing-v0`` is deterministic, so the
-gradients are well defined except where an action touches its clip at +-1.
+not have the same best cost. This script runs L-BFGS-B on the noise-free rollout cost from
+``Theta = 0``, with finite-difference gradients (``n + 1`` rollouts each), for at most
+``--max-iter`` iterations. The rollout of ``spil/ICubSequencing-v0`` is deterministic, so
+the gradients are well defined except where an action touches its clip at +-1.
 
-The result is a local optimum from ``Theta = 0``, so it *over*-estimates the floor of the
-class. It is a white-box reference: it is not a competitor in the comparison, and the
-rollouts it spends are far above the comparison budgets.
+``best_cost`` is the lowest cost L-BFGS-B reached within the iteration limit, so it is an
+*upper bound* on the best cost of the class, not a floor: a longer run, another start or
+another method can go lower. In ``results/policy_class_floor.json`` every run stopped at its
+limit of 100 iterations (``n_iterations == max_iter``; the ``message`` says so), and CMA-ES
+at 10,000 rollouts (1596, ``results/compare_policy_search.json``) is below the O = 5 value
+(1638). It is a white-box
+reference, not a competitor in the comparison; the rollouts it spends are far above the
+comparison budgets.
 
 Usage::
 
     python scripts/policy_class_floor.py [--n-basis 5,10] [--max-iter 100] [--json PATH]
 
-JSON: ``{"plain_ik_cost", "T", "n_basis": {"<O>": {"n_params", "best_cost",
-"n_rollouts", "n_iterations", "message", "theta_abs_max", "wall_s"}}, "ppo_10000_median"}``
-(the last read from ``results/compare_policy_search.json`` when it exists).
+JSON: ``{"description", "plain_ik_cost", "T", "max_iter", "n_basis": {"<O>": {"n_params",
+"best_cost", "n_rollouts", "n_iterations", "reached_iteration_limit", "message",
+"theta_abs_max", "wall_s"}}, "ppo_10000_median"}`` (the last read from
+``results/compare_policy_search.json`` when it exists).
 """
 
 from __future__ import annotations
@@ -39,8 +45,15 @@ from imitation.io import load_json, save_json  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
+DESCRIPTION = (
+    "best_cost: the lowest J_KL that finite-difference L-BFGS-B reached from Theta = 0 within "
+    "max_iter iterations; an upper bound on the best cost of the open-loop basis policy "
+    "class, not a floor (reached_iteration_limit: the run stopped at max_iter, not at "
+    "convergence)"
+)
 
-def basis_floor(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
+
+def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
     """L-BFGS-B from ``Theta = 0`` on ``problem``'s rollout (seed 0); see the module notes."""
     rollout = problem.make_rollout()
     n = int(np.prod(problem.theta_shape))
@@ -59,6 +72,7 @@ def basis_floor(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
         "best_cost": float(res.fun),
         "n_rollouts": int(res.nfev),
         "n_iterations": int(res.nit),
+        "reached_iteration_limit": bool(res.nit >= int(max_iter)),
         "message": str(res.message),
         "theta_abs_max": float(np.max(np.abs(res.x))),
         "wall_s": time.perf_counter() - start,
@@ -74,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--env",
         default="spil/ICubSequencing-v0",
-        help="problem: a registered spil/ env id with an open-loop basis policy, or 'toy'",
+        help="problem: a registered spil/ env id, or 'toy'",
     )
     p.add_argument("--n-basis", default="5,10", help="comma-separated bases per joint O")
     p.add_argument("--max-iter", type=int, default=100, help="L-BFGS-B iterations per O")
@@ -100,18 +114,26 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(f"--n-basis must list positive integers, got {args.n_basis!r}")
     if args.max_iter < 1:
         raise SystemExit(f"--max-iter must be >= 1, got {args.max_iter}")
-    out: dict = {"env": args.env, "max_iter": args.max_iter, "n_basis": {}}
+    out: dict = {
+        "env": args.env,
+        "description": DESCRIPTION,
+        "max_iter": args.max_iter,
+        "n_basis": {},
+    }
     for n_basis in sizes:
         if args.env in ("toy", "toy_sequencing"):
             problem = ToyProblem(n_basis=n_basis)
-        else:
+        elif args.env in ("icub", "spil/ICubSequencing-v0"):
             problem = make_problem(args.env, {"n_basis": n_basis})
-        r = out["n_basis"][str(n_basis)] = basis_floor(problem, args.max_iter)
+        else:  # envs without their own basis policy: the generic one with O bases
+            problem = make_problem(args.env, n_basis=n_basis)
+        r = out["n_basis"][str(n_basis)] = lbfgs_best_cost(problem, args.max_iter)
         # Theta = 0 gives zero actions whatever O is: one plain-IK cost for all sizes.
         out["plain_ik_cost"], out["T"] = r.pop("start_cost"), int(problem.T)
+        limit = ", iteration limit reached" if r["reached_iteration_limit"] else ""
         print(
             f"O = {n_basis}: J_KL {r['best_cost']:.1f} after {r['n_rollouts']} rollouts "
-            f"({r['n_iterations']} iterations, {r['wall_s']:.0f} s)",
+            f"({r['n_iterations']} iterations{limit}, {r['wall_s']:.0f} s)",
             flush=True,
         )
     compare = ROOT / "results" / "compare_policy_search.json"

@@ -14,6 +14,10 @@ import json
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from imitation.io import save_text  # noqa: E402
+
 
 def _load(results: Path, name: str):
     path = results / f"{name}.json"
@@ -165,17 +169,34 @@ def policy_lines(d) -> list[str]:
     return lines
 
 
-def floor_lines(d) -> list[str]:
-    """Best J_KL of the open-loop basis policy found by L-BFGS-B (policy_class_floor.py)."""
-    cells = [
-        f"O = {o}: {r['best_cost']:.0f} ({r['n_rollouts']} rollouts)"
-        for o, r in d["n_basis"].items()
-    ]
+def _hit_iteration_limit(r: dict, max_iter) -> bool | None:
+    """Whether an L-BFGS-B run stopped at its iteration limit (None: not recorded)."""
+    if "reached_iteration_limit" in r:
+        return bool(r["reached_iteration_limit"])
+    if max_iter is not None and "n_iterations" in r:
+        return int(r["n_iterations"]) >= int(max_iter)
+    return None
+
+
+def lbfgs_lines(d) -> list[str]:
+    """Best J_KL of the open-loop basis policy found by L-BFGS-B (policy_class_floor.py).
+
+    Reported as what it is: an upper bound on the best cost of the policy class, reached
+    by gradient descent within the iteration limit (not a floor of the class).
+    """
+    max_iter = d.get("max_iter")
+    cells = []
+    for o, r in d["n_basis"].items():
+        limit = _hit_iteration_limit(r, max_iter)
+        note = ", stopped at the iteration limit" if limit else ""
+        cells.append(f"O = {o}: {r['best_cost']:.0f} ({r['n_rollouts']} rollouts{note})")
     ppo = d.get("ppo_10000_median")
     tail = "" if ppo is None else f"; PPO at 10,000 rollouts: {ppo:.0f}"
+    within = "" if max_iter is None else f" within {max_iter} iterations"
     return [
-        "Open-loop basis policy, gradient-based reference (`policy_class_floor.py`, "
-        "finite-difference L-BFGS-B from Theta = 0): " + ", ".join(cells) + tail + "."
+        "Open-loop basis policy, best cost found by finite-difference L-BFGS-B from "
+        f"Theta = 0{within} (`policy_class_floor.py`; an upper bound on the best cost of the "
+        "policy class, not a floor): " + ", ".join(cells) + tail + "."
     ]
 
 
@@ -204,9 +225,9 @@ def main(argv: list[str] | None = None) -> dict:
     sections.append(policy_lines(data) if data else ["(compare_policy_search.json missing)"])
     data = _load(results, "policy_class_floor")
     if data:
-        sections.append(floor_lines(data))
+        sections.append(lbfgs_lines(data))
     text = "\n\n".join("\n".join(s) for s in sections) + "\n"
-    (results / "summary.md").write_text(text)
+    save_text(results / "summary.md", text)
     print(text)
     return {"summary": str(results / "summary.md")}
 

@@ -1,9 +1,16 @@
 """Optimise the open-loop basis policy of a spil env with PI^BB (Eq. 10.16) or CMA-ES.
 
+Any registered ``spil/`` id works: the iCub env brings its own basis policy (Eq. 10.3);
+an env without one (``spil/KukaWriting-v0``, ``spil/KukaPolishing-v0``) is driven by the
+generic ``policy_search.problems.GaussianBasisPolicy`` (5 normalised Gaussian bases in time
+per action dimension, squashed into the action box; ``Theta = 0`` is the zero action).
+
 Examples::
 
     # The thesis setting on the iCub sequencing task (20 updates of 5 rollouts):
     python scripts/train_pi2.py --env spil/ICubSequencing-v0 --budget 100 --seed 0
+    # The writing task, residual actions from 5 bases per Cartesian axis:
+    python scripts/train_pi2.py --env spil/KukaWriting-v0 --budget 50
     # Range-normalised weights and per-joint covariance adaptation, 1,000 rollouts:
     python scripts/train_pi2.py --weighting range --exploration block --budget 1000
     # pycma's CMA-ES through the same rollout function:
@@ -27,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from imitation.io import save_json, save_npz  # noqa: E402
+from imitation.io import save_figure, save_json, save_npz  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -41,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--env",
         default="spil/ICubSequencing-v0",
-        help="registered spil/ env id with an open-loop basis policy, or 'toy' "
+        help="any registered spil/ env id (envs.ENV_IDS), or 'toy' "
         "(synthetic linear-Gaussian cost) (default: %(default)s)",
     )
     p.add_argument(
@@ -205,13 +212,14 @@ def plot_curve(result, plain_cost, path: Path, title: str) -> None:
     upd = result.rollouts[1:]
     ax.plot(upd, result.sample_mean_cost, ".", ms=3, alpha=0.6, label="mean of the L rollouts")
     ax.axhline(plain_cost, color="k", ls="--", lw=1, label="Theta = 0")
-    ax.set_yscale("log")
+    if np.nanmin(result.mean_cost) > 0 and plain_cost > 0:  # e.g. KUKA costs are negative
+        ax.set_yscale("log")
     ax.set_xlabel("rollouts")
     ax.set_ylabel("cost")
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 

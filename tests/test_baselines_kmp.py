@@ -142,8 +142,9 @@ def test_velocity_mean_is_time_derivative_of_position_mean(jshape_2s):
 
 
 def test_benchmark_cases_pass_via_points(cshape_reference, jshape_2s):
-    """Issue 3 cases: C-shape via-points at t = 0, 0.5, 1 (each, and all at once); J-shape of
-    2 s with position + velocity at t = 1 s (normalised 0.5)."""
+    """The adaptation benchmark's cases (``scripts/benchmark_adaptation.py``): C-shape
+    via-points at t = 0, 0.5, 1 (each, and all at once); J-shape of 2 s with position +
+    velocity at t = 1 s (normalised 0.5)."""
     ref = cshape_reference
     kmp = KMP().fit(ref)
     extent = np.ptp(ref.means, axis=0).max()

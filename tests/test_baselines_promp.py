@@ -150,8 +150,9 @@ def test_conditioning_equals_closed_form_gaussian_conditional(cshape):
 
 
 def test_benchmark_cases_pass_via_points(cshape):
-    """Issue 3 cases: C-shape via-points at t = 0, 0.5, 1 (each and all at once); J-shape of
-    duration 2 s with position + velocity at t = 1 s (normalised 0.5)."""
+    """The adaptation benchmark's cases (``scripts/benchmark_adaptation.py``): C-shape
+    via-points at t = 0, 0.5, 1 (each and all at once); J-shape of duration 2 s with
+    position + velocity at t = 1 s (normalised 0.5)."""
     promp = ProMP().fit(cshape)
     extent = np.ptp(np.concatenate(cshape.positions), axis=0).max()
     times = np.array([0.0, 0.5, 1.0])

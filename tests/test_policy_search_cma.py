@@ -63,3 +63,16 @@ def test_cma_failed_rollouts_and_validation():
         CMAES(np.zeros(3), options={"not_an_option": 1})
     q = Quadratic(np.ones(3))
     assert q(np.ones(3)) == 0.0
+
+
+def test_missing_pycma_says_which_extra_to_install(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "cma", None)  # makes `import cma` raise ImportError
+    with pytest.raises(ImportError, match=r"'bench' or 'test' extra.*\.\[bench\]"):
+        CMAES(np.zeros(3))
+    # Everything else in policy_search works without pycma.
+    from policy_search import PI2
+
+    opt = PI2(np.zeros(3), seed=0)
+    opt.tell(opt.ask(), np.arange(5.0))

@@ -216,3 +216,132 @@ def test_parallel_rollouts_give_the_same_run():
         )
     np.testing.assert_array_equal(serial.costs, parallel.costs)
     np.testing.assert_array_equal(serial.mean, parallel.mean)
+
+
+@pytest.mark.parametrize("kind", ["diagonal", "block"])
+def test_covariance_adaptation_is_around_the_old_mean(kind):
+    """At learning rate 1 one tell gives ``sum_l P_l (theta_l - Theta_i)(theta_l - Theta_i)^T``
+    (diagonal, or restricted to the blocks) with ``Theta_i`` the mean the samples were drawn
+    around, not the updated mean."""
+    n_basis, n_joints = 3, 2
+    labels = joint_block_labels(n_basis, n_joints)
+    theta0 = np.array([0.3, -0.2, 0.5, 0.1, -0.4, 0.2])
+    floor = 1e-12
+    if kind == "diagonal":
+        exploration = {"kind": "diagonal", "learning_rate": 1.0, "floor": floor}
+    else:
+        exploration = BlockDiagonalAdaptation(labels, learning_rate=1.0, floor=floor)
+    opt = PI2(theta0, 1e-2, n_samples=5, weighting="range", exploration=exploration, seed=4)
+    thetas = opt.ask()
+    cost = Quadratic(np.ones(6))
+    opt.tell(thetas, [cost(t) for t in thetas])
+    weights = opt.weights_
+    assert np.all(weights > 0) and not np.allclose(opt.mean_, theta0)  # the mean moved
+
+    def literal(centre):
+        out = np.zeros((6, 6))
+        for l in range(len(thetas)):
+            for i in range(6):
+                for j in range(6):
+                    same = i == j if kind == "diagonal" else labels[i] == labels[j]
+                    if same:
+                        out[i, j] += (
+                            weights[l] * (thetas[l, i] - centre[i]) * (thetas[l, j] - centre[j])
+                        )
+        return out
+
+    expected = literal(theta0)
+    assert np.linalg.eigvalsh(expected).min() > 1e3 * floor  # the floor is not active
+    np.testing.assert_allclose(opt.covariance_, expected, rtol=1e-10, atol=1e-16)
+    # Centring on the updated mean gives a visibly different (smaller) covariance.
+    assert not np.allclose(literal(opt.mean_), expected, rtol=1e-3, atol=0.0)
+
+
+def _strict_json(text: str):
+    def refuse(constant):
+        raise ValueError(f"not strict JSON: {constant}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+@pytest.mark.parametrize("optimizer", ["pi2", "cma"])
+def test_checkpoint_json_is_strict_at_every_iteration_and_resumes(tmp_path, optimizer):
+    from policy_search.cma_es import CMAES
+
+    cost = ToySequencingCost(T=50)
+
+    def make():
+        if optimizer == "pi2":
+            return PI2(np.zeros(35), 1e-2, weighting="range", exploration="diagonal", seed=3)
+        return CMAES(np.zeros(35), seed=3)
+
+    reference = run_policy_search(make(), cost, 3, seed=1, progress=False)
+    # Iteration 0: no update yet, so the ESS is undefined.
+    run_policy_search(make(), cost, 0, seed=1, checkpoint_dir=tmp_path, progress=False)
+    pointer = _strict_json((tmp_path / "checkpoint.json").read_text())
+    assert pointer["iteration"] == 0
+    if optimizer == "pi2":
+        assert pointer["optimizer_meta"]["ess"] is None
+        restored = make().set_state(*make().get_state())
+        assert np.isnan(restored.ess_)
+    for n_updates in (1, 3):
+        resumed = run_policy_search(
+            make(), cost, n_updates, seed=1, checkpoint_dir=tmp_path, progress=False
+        )
+        pointer = _strict_json((tmp_path / "checkpoint.json").read_text())
+        assert pointer["iteration"] == n_updates
+    np.testing.assert_array_equal(resumed.mean, reference.mean)
+    np.testing.assert_array_equal(resumed.mean_cost, reference.mean_cost)
+    np.testing.assert_array_equal(resumed.ess, reference.ess)
+
+
+@pytest.mark.parametrize("crash_at_write", [1, 2, 5])
+def test_crash_between_the_npz_and_the_json_write_resumes_bit_identically(
+    tmp_path, monkeypatch, crash_at_write
+):
+    """A kill after an update's ``.npz`` is written but before ``checkpoint.json`` points to it
+    leaves the previous pointer in place; resuming redoes that update exactly."""
+    import policy_search.runner as runner
+
+    cost = ToySequencingCost(T=50)
+    labels = joint_block_labels(5, 7)
+
+    def make():
+        return PI2(
+            np.zeros(35),
+            1e-2,
+            weighting="range",
+            exploration=BlockDiagonalAdaptation(labels, learning_rate=0.5),
+            seed=11,
+        )
+
+    reference = run_policy_search(make(), cost, 6, seed=5, progress=False)
+    real_save_json = runner.save_json
+    writes = {"n": 0}
+
+    def crash_once(path, obj):
+        writes["n"] += 1
+        if writes["n"] == crash_at_write:
+            raise _Crash
+        return real_save_json(path, obj)
+
+    monkeypatch.setattr(runner, "save_json", crash_once)
+    with pytest.raises(_Crash):
+        run_policy_search(make(), cost, 6, seed=5, checkpoint_dir=tmp_path, progress=False)
+    monkeypatch.setattr(runner, "save_json", real_save_json)
+    # The interrupted update's state file exists; the pointer still names the one before.
+    crashed_iteration = crash_at_write - 1
+    assert (tmp_path / f"state_{crashed_iteration:06d}.npz").exists()
+    if crashed_iteration == 0:
+        assert not (tmp_path / "checkpoint.json").exists()
+    else:
+        assert json.loads((tmp_path / "checkpoint.json").read_text())["iteration"] == (
+            crashed_iteration - 1
+        )
+    resumed = run_policy_search(make(), cost, 6, seed=5, checkpoint_dir=tmp_path, progress=False)
+    assert resumed.resumed_from == max(crashed_iteration - 1, 0)
+    np.testing.assert_array_equal(resumed.mean, reference.mean)
+    np.testing.assert_array_equal(resumed.optimizer.covariance_, reference.optimizer.covariance_)
+    np.testing.assert_array_equal(resumed.mean_cost, reference.mean_cost)
+    np.testing.assert_array_equal(resumed.costs, reference.costs)
+    assert [p.name for p in tmp_path.glob("state_*.npz")] == ["state_000006.npz"]

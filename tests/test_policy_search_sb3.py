@@ -131,3 +131,75 @@ def test_spil_ids_resolve_in_a_fresh_process():
         cwd=str(Path(__file__).parents[1]),
     )
     assert out.stdout.strip() == "True"
+
+
+def test_ppo_smoke_run_on_kuka_writing_through_the_script(tmp_path):
+    """scripts/train_sb3.py on a spil env: 2 episodes of 120 steps (240 timesteps)."""
+    import importlib.util
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "train_sb3.py"
+    spec = importlib.util.spec_from_file_location("train_sb3", script)
+    train = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(train)
+    res = train.main(
+        [
+            "--env",
+            "spil/KukaWriting-v0",
+            "--env-kwargs",
+            "duration=1.0",
+            "--algo",
+            "ppo",
+            "--episodes",
+            "2",
+            "--eval-every",
+            "1",
+            "--hp",
+            "n_envs=1,n_steps=120,batch_size=60,n_epochs=1",
+            "--no-tensorboard",
+            "--no-progress",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    assert res["T"] == 120 and res["episodes"] == [0, 1, 2]
+    assert np.all(np.isfinite(res["cost"]))
+    assert (tmp_path / "model.zip").exists() and (tmp_path / "learning_curve.png").exists()
+
+
+def test_model_saves_are_fsynced_before_the_rename(tmp_path, monkeypatch):
+    import os
+
+    from policy_search import sb3_baselines
+
+    events = []
+    real_fsync, real_replace = os.fsync, os.replace
+
+    def fsync(fd):
+        events.append("fsync")
+        real_fsync(fd)
+
+    def replace(src, dst):
+        events.append(("replace", os.path.basename(dst)))
+        real_replace(src, dst)
+
+    def write(path, data):
+        with open(path, "wb") as fh:
+            fh.write(data)
+
+    class FakeModel:
+        def save(self, path):
+            write(path, b"model bytes")
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    monkeypatch.setattr(os, "replace", replace)
+    sb3_baselines._atomic_model_save(FakeModel(), tmp_path / "model.zip")
+    sb3_baselines._atomic_pickle_save(lambda p: write(p, b"stats"), tmp_path / "vecnormalize.pkl")
+    assert events == [
+        "fsync",
+        ("replace", "model.zip"),
+        "fsync",
+        ("replace", "vecnormalize.pkl"),
+    ]
+    assert (tmp_path / "model.zip").read_bytes() == b"model bytes"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.zip", "vecnormalize.pkl"]

@@ -47,7 +47,7 @@ def test_train_pi2_resumes_and_extends(tmp_path):
         train.main(args + ["--budget", "42"])
 
 
-def test_compare_writes_the_issue_schema(tmp_path):
+def test_compare_writes_the_documented_schema(tmp_path):
     compare = _load("compare_policy_search")
     out = compare.main(
         [
@@ -156,6 +156,9 @@ def test_policy_class_floor_reaches_the_toy_optimum(tmp_path):
         assert got["best_cost"] < out["plain_ik_cost"]
     on_disk = json.loads((tmp_path / "f.json").read_text())
     assert [on_disk["n_basis"][k]["n_params"] for k in ("3", "5")] == [21, 35]
+    assert "upper bound" in on_disk["description"] and "not a floor" in on_disk["description"]
+    # The convex toy problem converges well within the iteration limit.
+    assert [on_disk["n_basis"][k]["reached_iteration_limit"] for k in ("3", "5")] == [False] * 2
 
 
 @pytest.mark.parametrize("bad", [["--n-basis", "x"], ["--n-basis", "0"], ["--max-iter", "0"]])
@@ -165,17 +168,85 @@ def test_policy_class_floor_rejects_bad_flags(bad, tmp_path):
         floor.main(["--env", "toy", "--json", str(tmp_path / "f.json"), *bad])
 
 
-def test_summary_reports_the_policy_class_floor(tmp_path):
+def test_summary_reports_the_lbfgs_result_as_an_upper_bound(tmp_path):
     summarize = _load("summarize_results")
     (tmp_path / "policy_class_floor.json").write_text(
         json.dumps(
             {
-                "n_basis": {"5": {"best_cost": 1712.4, "n_rollouts": 3600}},
+                "max_iter": 100,
+                "n_basis": {
+                    "5": {"best_cost": 1712.4, "n_rollouts": 3600, "n_iterations": 100},
+                    "10": {"best_cost": 1500.2, "n_rollouts": 900, "n_iterations": 31},
+                },
                 "ppo_10000_median": 1438.2,
             }
         )
     )
     summarize.main(["--results", str(tmp_path)])
     text = (tmp_path / "summary.md").read_text()
-    assert "O = 5: 1712 (3600 rollouts); PPO at 10,000 rollouts: 1438." in text
+    assert "within 100 iterations" in text and "an upper bound" in text and "not a floor" in text
+    assert (
+        "O = 5: 1712 (3600 rollouts, stopped at the iteration limit), O = 10: 1500 "
+        "(900 rollouts); PPO at 10,000 rollouts: 1438." in text
+    )
     assert "(compare_policy_search.json missing)" in text
+
+
+def _refuse_replace(monkeypatch):
+    """Make every atomic write fail at its final rename (a crash just before it)."""
+    import imitation.io
+
+    def refuse(src, dst):
+        raise OSError("simulated crash before the rename")
+
+    monkeypatch.setattr(imitation.io.os, "replace", refuse)
+
+
+def test_summary_is_written_atomically(tmp_path, monkeypatch):
+    summarize = _load("summarize_results")
+    (tmp_path / "summary.md").write_text("previous summary\n")
+    _refuse_replace(monkeypatch)
+    with pytest.raises(OSError, match="simulated crash"):
+        summarize.main(["--results", str(tmp_path)])
+    assert (tmp_path / "summary.md").read_text() == "previous summary\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.md"]  # no temp file left
+
+
+def test_figures_are_written_atomically(tmp_path, monkeypatch):
+    train_sb3 = _load("train_sb3")
+    result = {"episodes": [0, 10], "cost": [3.0, 2.0], "algo": "ppo", "env_id": "x", "seed": 0}
+    path = tmp_path / "curve.png"
+    train_sb3.plot_curve(result, path)
+    before = path.read_bytes()
+    assert before.startswith(b"\x89PNG")
+    _refuse_replace(monkeypatch)
+    with pytest.raises(OSError, match="simulated crash"):
+        train_sb3.plot_curve({**result, "cost": [5.0, 1.0]}, path)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["curve.png"]
+
+
+def test_train_pi2_runs_on_kuka_writing_with_the_generic_basis_policy(tmp_path):
+    """A registered env without its own basis policy: two rollouts (one update of L = 2)."""
+    train = _load("train_pi2")
+    out = train.main(
+        [
+            "--env",
+            "spil/KukaWriting-v0",
+            "--budget",
+            "2",
+            "--samples",
+            "2",
+            "--exploration",
+            "block",
+            "--no-progress",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    assert out["curve"]["rollouts"] == [0, 2]
+    assert np.isfinite(out["plain_cost"]) and np.isfinite(out["final_cost"])
+    from imitation.io import load_npz
+
+    assert load_npz(tmp_path / "theta.npz")["theta"].shape == (5, 3)
+    assert (tmp_path / "learning_curve.png").stat().st_size > 0
