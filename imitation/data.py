@@ -79,8 +79,8 @@ class Demonstrations:
     ------
     ValueError
         On NaN/inf, fewer than 2 demonstrations, fewer than 2 samples in a demonstration,
-        ragged output dimensions, time/position length mismatch or non-increasing time; the
-        message names the argument and the demonstration index, e.g. ``times[3]``.
+        zero or ragged output dimensions, time/position length mismatch or non-increasing
+        time; the message names the argument and the demonstration index, e.g. ``times[3]``.
 
     Notes
     -----
@@ -341,6 +341,11 @@ def _split_demos(value, name: str) -> list:
 
 def _as_positions(value, name: str) -> np.ndarray:
     arr = as_float_array(value, name, ndim=(1, 2))
+    if arr.ndim == 2 and arr.shape[1] < 1:
+        raise ValueError(
+            f"{name} must have shape (T_m, D) with at least one output dimension D >= 1, "
+            f"got {arr.shape}"
+        )
     return arr[:, None] if arr.ndim == 1 else arr
 
 

@@ -15,6 +15,8 @@ Imitation modes
 a :class:`imitation.divergences.DivergenceSplit` (or ``"jeffreys"``): decoding
            (6.10)-(6.11) solved numerically with ``Sigma = L L^T`` (log-diagonal Cholesky
            parameterisation, so every iterate is SPD), alternating mean and covariance steps.
+           The objectives are separable over queries, so each step is a damped Newton
+           iteration per query (all queries vectorised together), linear in their number.
 
 Negative kernel weights (a decision; the thesis is silent)
 ----------------------------------------------------------
@@ -51,9 +53,8 @@ no minimiser. We therefore make four guarantees:
 from __future__ import annotations
 
 import numpy as np
-import scipy.optimize as sopt
 
-from imitation._checks import check_choice, check_positive
+from imitation._checks import check_choice, check_int, check_positive
 from imitation.divergences import BUILTIN, DivergenceSplit
 from imitation.kernels import DEFAULT_KAPPA, as_inputs
 from imitation.linalg import spd_inverse, symmetrize
@@ -61,6 +62,86 @@ from imitation.reference import ReferenceTrajectory
 from imitation.solvers import make_kernel_weights
 
 _CLOSED_FORM = ("kl", "rkl")
+
+# Numerical decoding (_minimize_separable). Relative forward-difference step of the Hessians.
+_FD_STEP = 1e-7
+# Rows whose Newton decrement g^T H^{-1} g (twice the predicted decrease) is below this,
+# relative to 1 + |f|, are in the quadratic regime: one last full step solves them.
+_DECREMENT_TOL = 1e-12
+_ARMIJO = 1e-4
+_MAX_HALVINGS = 40
+# Bound on the log-diagonal of the Cholesky parameterisation (keeps trial steps finite).
+_MAX_LOG_DIAG = 300.0
+
+
+def _minimize_separable(fun, x0: np.ndarray, max_iter: int) -> np.ndarray:
+    """Minimise ``sum_q f_q(x_q)`` whose terms depend on disjoint rows ``x_q`` of ``x0 (Q, k)``.
+
+    ``fun(x, idx)`` returns the losses ``f_q`` ``(len(idx),)`` and their gradients
+    ``(len(idx), k)`` of the rows ``idx`` evaluated at ``x (len(idx), k)``. Every row takes
+    its own damped Newton steps, all rows at once: the ``k x k`` Hessian of each row from
+    forward differences of its gradient (``k`` batched gradient evaluations), eigenvalues
+    replaced by their moduli (floored) so that the step descends, and a backtracking
+    (Armijo) line search per row. A row stops when its Newton decrement reaches the
+    rounding level or no step along its direction lowers its loss any more, or after
+    ``max_iter`` iterations. The number of iterations does not grow with ``Q`` (a single
+    quasi-Newton run over all rows would mix their curvature), so the cost is ``O(Q)``
+    objective evaluations times a ``Q``-independent count.
+    """
+    x = np.array(x0, dtype=float)
+    n_rows, k = x.shape
+    f, g = fun(x, np.arange(n_rows))
+    active = np.flatnonzero(np.isfinite(f))
+    eps = np.finfo(float).eps
+    for _ in range(max_iter):
+        if active.size == 0:
+            break
+        xa, fa, ga = x[active], f[active], g[active]
+        h = _FD_STEP * np.maximum(1.0, np.abs(xa))
+        hess = np.empty((active.size, k, k))
+        for i in range(k):
+            shifted = xa.copy()
+            shifted[:, i] += h[:, i]
+            hess[:, :, i] = (fun(shifted, active)[1] - ga) / h[:, i, None]
+        lam, vec = np.linalg.eigh(symmetrize(hess))
+        lam = np.abs(lam)
+        lam = np.maximum(lam, 1e-10 * lam.max(axis=1, keepdims=True) + 1e-300)
+        coords = np.einsum("aji,aj->ai", vec, ga) / lam
+        step = -np.einsum("aij,aj->ai", vec, coords)
+        decrement = np.einsum("ai,ai->a", coords * lam, coords)  # = -g^T step >= 0
+        solved = decrement <= _DECREMENT_TOL * (1.0 + np.abs(fa))
+        noise = 8.0 * eps * (1.0 + np.abs(fa))  # rounding level of the losses
+        t = np.ones(active.size)
+        pending = np.ones(active.size, dtype=bool)
+        moved = np.zeros(active.size, dtype=bool)
+        for _ in range(_MAX_HALVINGS):
+            rows = np.flatnonzero(pending)
+            if rows.size == 0:
+                break
+            with np.errstate(all="ignore"):
+                ft, gt = fun(xa[rows] + t[rows, None] * step[rows], active[rows])
+            fr = fa[rows]
+            armijo = (ft <= fr - _ARMIJO * t[rows] * decrement[rows]) & (ft < fr)
+            # A solved row is in the quadratic regime, where the loss may no longer resolve
+            # the decrease but the gradient does: its last step is taken if it lowers the
+            # gradient or does not raise the loss beyond rounding.
+            smaller = np.abs(gt).max(axis=1) < np.abs(ga[rows]).max(axis=1)
+            last = smaller | (ft <= fr + noise[rows])
+            ok = np.where(solved[rows], last, armijo) & np.isfinite(ft)
+            accept = rows[ok]
+            idx = active[accept]
+            x[idx] = xa[accept] + t[accept, None] * step[accept]
+            f[idx], g[idx] = ft[ok], gt[ok]
+            moved[accept] = True
+            pending[accept] = False
+            failed = rows[~ok]
+            t[failed] *= 0.5
+            # no decrease is resolvable any more: the row is at its rounding floor
+            hopeless = solved[failed] | (t[failed] * decrement[failed] < noise[failed])
+            pending[failed[hopeless]] = False
+        done = solved | ~moved
+        active = active[~done]
+    return x
 
 
 class StructuredPredictionEstimator:
@@ -79,9 +160,12 @@ class StructuredPredictionEstimator:
         KL mode only: eq. (7.5) (default) or its approximation (7.6).
     solver : {"auto", "exact", "nystrom"}
         Kernel-ridge solver, see :mod:`imitation.solvers` (``"auto"``: exact up to 200
-        reference points, Nystrom beyond).
+        reference points, Nystrom beyond unless the recording spans so many kernel widths
+        that Nystrom would need more than ``N / 4`` inducing points, see
+        :func:`imitation.solvers.make_kernel_weights`).
     n_inducing : int, optional
-        Nystrom inducing points (default 64).
+        Nystrom inducing points (default: chosen adaptively until they resolve the kernel,
+        see :class:`imitation.solvers.NystromKernelWeights`).
     max_cancellation : float
         Bound ``rho_max >= 1`` on ``||alpha||_1 / sum(alpha)`` (see the module docstring).
     eig_margin : float
@@ -92,6 +176,13 @@ class StructuredPredictionEstimator:
         training input) get the explicit cancellation check.
     random_state : int
         Seed for inducing-point selection with multi-dimensional inputs.
+    max_iter : int
+        Numerical decoding only: at most this many Newton iterations per query for each
+        mean and each covariance step (>= 1; convergence usually takes under ten).
+    n_alternations : int
+        Numerical decoding only: number of alternations between the mean step (6.10) at
+        fixed covariance and the covariance step (6.11) at fixed mean (>= 1; fewer when the
+        iterates stop changing).
 
     Attributes
     ----------
@@ -160,6 +251,8 @@ class StructuredPredictionEstimator:
         check_positive(self.gate, "gate", allow_zero=True)
         if not (np.isscalar(self.eig_margin) and self.eig_margin >= 1):
             raise ValueError(f"eig_margin must be >= 1, got {self.eig_margin!r}")
+        check_int(self.max_iter, "max_iter")
+        check_int(self.n_alternations, "n_alternations")
         self.mode_ = self._resolve_mode()
         solver = make_kernel_weights(
             self.solver,
@@ -168,6 +261,7 @@ class StructuredPredictionEstimator:
             self.reg,
             self.n_inducing,
             self.random_state,
+            inputs=reference.inputs,
         )
         self.weights_solver_ = solver.fit(reference.inputs, sample_weight)
         self.reference_ = reference
@@ -231,24 +325,38 @@ class StructuredPredictionEstimator:
     def _queries(self, inputs) -> np.ndarray:
         return as_inputs(inputs, "inputs", dim=self.reference_.input_dim)
 
+    def _shrink_factor(self, pos_sum: np.ndarray, neg_sum: np.ndarray) -> np.ndarray:
+        """The largest ``c in [0, 1]`` with ``||a^+ - c a^-||_1 / sum(a^+ - c a^-) <= rho_max``
+        for weights of positive part sum ``pos_sum`` and negative part sum ``neg_sum``."""
+        rho = float(self.max_cancellation)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = np.where(neg_sum > 0, pos_sum * (rho - 1.0) / ((rho + 1.0) * neg_sum), 1.0)
+        return np.clip(c, 0.0, 1.0)
+
     def _bounded(self, alpha: np.ndarray) -> np.ndarray:
         """Shrink the negative part so that ``||alpha||_1 / sum(alpha) <= max_cancellation``."""
-        rho = float(self.max_cancellation)
         pos = np.maximum(alpha, 0.0)
         neg = pos - alpha
-        p, m = pos.sum(axis=1), neg.sum(axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            c = np.where(m > 0, p * (rho - 1.0) / ((rho + 1.0) * m), 1.0)
-        return pos - np.clip(c, 0.0, 1.0)[:, None] * neg
+        c = self._shrink_factor(pos.sum(axis=1), neg.sum(axis=1))
+        return pos - c[:, None] * neg
 
     def _weighted_sums(self, q: np.ndarray) -> np.ndarray:
-        """Rescaled ``alpha(x)^T F`` for every query, with the cancellation bound applied."""
-        vals, _ = self.weights_solver_.evaluate(q, self.coef_, rescaled=True)
+        """Rescaled ``alpha(x)^T F`` for every query, with the cancellation bound applied.
+
+        The bounded sums ``(a^+ - c a^-)^T F = a^+ F - c a^- F`` only need the sums over the
+        positive and negative parts of ``alpha``, which the solver accumulates in blocks
+        (:meth:`~imitation.solvers.ExactKernelWeights.signed_sums`): memory stays bounded
+        however many checked queries and reference points there are.
+        """
+        # q is validated by the caller (predict)
+        vals, log_scale = self.weights_solver_._evaluate_checked(q, self.coef_, rescaled=True)
         check = ~(vals[:, 0] > 0)
-        check |= self.kappa * self.weights_solver_.nearest_sq_distance(q) > self.gate
-        if np.any(check):
-            alpha = self.weights_solver_.weights(q[check], rescaled=True)
-            vals[check] = self._bounded(alpha) @ self.features_
+        check |= self.kappa * self.weights_solver_.nearest_sq_distance(q, log_scale) > self.gate
+        if check.any():
+            pos_sum, neg_sum, pos_f, neg_f = self.weights_solver_.signed_sums(
+                q[check], self.features_
+            )
+            vals[check] = pos_f - self._shrink_factor(pos_sum, neg_sum)[:, None] * neg_f
         return vals
 
     def _effective_weights(self, q: np.ndarray) -> np.ndarray:
@@ -259,14 +367,18 @@ class StructuredPredictionEstimator:
     def predict(self, inputs, return_cov: bool = True):
         """Predict means ``(Q, D)`` and SPD covariances ``(Q, D, D)`` at ``(Q,)``/``(Q, D_in)``."""
         self._check_fitted()
-        q = self._queries(inputs)
+        mean, cov = self._predict(self._queries(inputs))
+        return (mean, cov) if return_cov else mean
+
+    def _predict(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`predict` at already validated queries ``q (Q, D_in)``."""
         if isinstance(self.mode_, DivergenceSplit):
             mean, cov = self._predict_generic(q)
         else:
             mean, cov = self._predict_closed_form(q)
-        if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))):
+        if not (np.isfinite(mean).all() and np.isfinite(cov).all()):
             raise FloatingPointError("prediction produced non-finite values")
-        return (mean, cov) if return_cov else mean
+        return mean, cov
 
     def _predict_closed_form(self, q: np.ndarray):
         d = self.reference_.output_dim
@@ -274,15 +386,18 @@ class StructuredPredictionEstimator:
         s = vals[:, :1]
         lo, hi = self.eig_bounds_
         if self.mode_ == "kl":
-            mean_c = vals[:, 1 : 1 + d] / s
-            mats = (vals[:, 1 + d :] / s).reshape(-1, d, d)
+            ratios = vals[:, 1:] / s
+            mean_c = ratios[:, :d]
+            mats = ratios[:, d:].reshape(-1, d, d)
             if self.covariance == "full":
                 mats = mats - mean_c[:, :, None] * mean_c[:, None, :]  # eq. (7.5)
                 hi = np.inf
             mats = symmetrize(mats)
             w = np.linalg.eigvalsh(mats)
-            outside = (w[:, 0] < lo) | (w[:, -1] > hi)
-            if not np.any(outside):  # the common case: no projection needed
+            outside = w[:, 0] < lo
+            if hi < np.inf:
+                outside |= w[:, -1] > hi
+            if not outside.any():  # the common case: no projection needed
                 return mean_c + self.center_, mats
             w, v = np.linalg.eigh(mats)
             w = np.clip(w, lo, hi)
@@ -302,7 +417,14 @@ class StructuredPredictionEstimator:
 
     # ----------------------------------------------------------- generic decoding
     def _predict_generic(self, q: np.ndarray):
-        """Solve (6.10)-(6.11) numerically for every query at once (separable objective)."""
+        """Solve (6.10)-(6.11) numerically for every query at once.
+
+        The objectives are separable: query ``q``'s terms depend on its own ``mu_q`` and
+        ``Sigma_q`` only. Each alternation minimises the mean objective (6.10) at fixed
+        covariances, then the covariance objective (6.11) at the new means, with one damped
+        Newton iteration per query run for all queries together
+        (:func:`_minimize_separable`), so the cost is linear in the number of queries.
+        """
         div: DivergenceSplit = self.mode_
         ref = self.reference_
         w = self._effective_weights(q)
@@ -310,7 +432,7 @@ class StructuredPredictionEstimator:
         mu_n = (ref.means - self.center_) / scale
         sig_n = ref.covariances / scale**2
         p_n = self.precisions_ * scale**2
-        nq, d = q.shape[0], ref.output_dim
+        d = ref.output_dim
         # Well-posedness screen. For the KL / reverse-KL / Jeffreys family the weighted
         # objectives are bounded below iff the weighted second moment
         # M = sum_n w_n (Sigma_n + d_n d_n^T) and the weighted precision sum_n w_n P_n are
@@ -338,57 +460,52 @@ class StructuredPredictionEstimator:
         diag_pos = np.flatnonzero(tril[0] == tril[1])
 
         def unpack(theta):
-            t = theta.reshape(nq, -1).copy()
-            t[:, diag_pos] = np.exp(t[:, diag_pos])
-            chol = np.zeros((nq, d, d))
+            t = theta.copy()
+            t[:, diag_pos] = np.exp(np.clip(t[:, diag_pos], -_MAX_LOG_DIAG, _MAX_LOG_DIAG))
+            chol = np.zeros((theta.shape[0], d, d))
             chol[:, tril[0], tril[1]] = t
             return chol
 
         def pack(chol):
             t = chol[:, tril[0], tril[1]].copy()
             t[:, diag_pos] = np.log(t[:, diag_pos])
-            return t.ravel()
+            return t
 
+        # Each query alternates until its own iterates stop changing, so a prediction does
+        # not depend on which other queries share the batch.
+        rows = np.arange(q.shape[0])
         for _ in range(self.n_alternations):
-            sig_inv = spd_inverse(sig)
+            sig_inv = spd_inverse(sig[rows])
 
-            def f_mean(x, sig=sig, sig_inv=sig_inv):
-                m = x.reshape(nq, d)
-                loss, grad = div.mean_loss(m, sig, sig_inv, mu_n, sig_n, p_n)
-                return float(np.sum(w * loss)), np.einsum("qn,qni->qi", w, grad).ravel()
+            def f_mean(x, idx, rows=rows, sig_inv=sig_inv):
+                r = rows[idx]
+                loss, grad = div.mean_loss(x, sig[r], sig_inv[idx], mu_n, sig_n, p_n)
+                return np.sum(w[r] * loss, axis=1), np.einsum("qn,qni->qi", w[r], grad)
 
-            res = sopt.minimize(
-                f_mean,
-                mu.ravel(),
-                jac=True,
-                method="L-BFGS-B",
-                options={"maxiter": self.max_iter, "gtol": 1e-13, "ftol": 0.0, "maxcor": 30},
-            )
-            mu_new = res.x.reshape(nq, d)
+            mu_new = _minimize_separable(f_mean, mu[rows], self.max_iter)
 
-            def f_cov(theta, mu_new=mu_new):
+            def f_cov(theta, idx, rows=rows, mu_new=mu_new):
+                r = rows[idx]
                 chol = unpack(theta)
                 s_ = chol @ np.swapaxes(chol, 1, 2)
-                s_inv = spd_inverse(s_)
-                loss, grad = div.cov_loss(mu_new, s_, s_inv, mu_n, sig_n, p_n)
-                g = symmetrize(np.einsum("qn,qnij->qij", w, grad))
+                linv = np.linalg.solve(chol, np.broadcast_to(np.eye(d), chol.shape))
+                s_inv = symmetrize(np.swapaxes(linv, 1, 2) @ linv)
+                loss, grad = div.cov_loss(mu_new[idx], s_, s_inv, mu_n, sig_n, p_n)
+                g = symmetrize(np.einsum("qn,qnij->qij", w[r], grad))
                 g_chol = 2.0 * g @ chol
                 gt = g_chol[:, tril[0], tril[1]]
                 gt[:, diag_pos] *= chol[:, tril[0][diag_pos], tril[1][diag_pos]]
-                return float(np.sum(w * loss)), gt.ravel()
+                return np.sum(w[r] * loss, axis=1), gt
 
-            res = sopt.minimize(
-                f_cov,
-                pack(np.linalg.cholesky(sig)),
-                jac=True,
-                method="L-BFGS-B",
-                options={"maxiter": self.max_iter, "gtol": 1e-13, "ftol": 0.0, "maxcor": 30},
-            )
-            chol = unpack(res.x)
+            theta = _minimize_separable(f_cov, pack(np.linalg.cholesky(sig[rows])), self.max_iter)
+            chol = unpack(theta)
             sig_new = symmetrize(chol @ np.swapaxes(chol, 1, 2))
-            change = max(np.max(np.abs(mu_new - mu)), np.max(np.abs(sig_new - sig)))
-            mu, sig = mu_new, sig_new
-            if change < 1e-12:
+            change = np.maximum(
+                np.abs(mu_new - mu[rows]).max(axis=1), np.abs(sig_new - sig[rows]).max(axis=(1, 2))
+            )
+            mu[rows], sig[rows] = mu_new, sig_new
+            rows = rows[change >= 1e-12]
+            if rows.size == 0:
                 break
         ev, evec = np.linalg.eigh(sig)
         sig = (evec * np.clip(ev, lo / scale**2, np.inf)[:, None, :]) @ np.swapaxes(evec, 1, 2)

@@ -32,11 +32,15 @@ def squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     precision near zero distance; higher ones use the Gram expansion (clipped at zero).
     """
     if a.shape[1] <= 3:
-        out = np.zeros((a.shape[0], b.shape[0]))
+        out = None
         for j in range(a.shape[1]):
             diff = a[:, j, None] - b[None, :, j]
-            out += diff * diff
-        return out
+            diff *= diff
+            if out is None:
+                out = diff
+            else:
+                out += diff
+        return np.zeros((a.shape[0], b.shape[0])) if out is None else out
     sq = np.einsum("ij,ij->i", a, a)[:, None] + np.einsum("ij,ij->i", b, b)[None, :]
     return np.maximum(sq - 2.0 * (a @ b.T), 0.0)
 
@@ -61,4 +65,7 @@ def rbf_kernel_rescaled(
     """
     d2 = squared_distances(a, b)
     d2_min = d2.min(axis=1)
-    return np.exp(-kappa * (d2 - d2_min[:, None])), kappa * d2_min
+    # in place: -kappa * (d2 - d2_min), then exp
+    d2 -= d2_min[:, None]
+    d2 *= -kappa
+    return np.exp(d2, out=d2), kappa * d2_min

@@ -15,6 +15,9 @@ import numpy as np
 from imitation._checks import as_float_array
 from imitation.linalg import batched_cholesky, symmetrize
 
+# Relative asymmetry ``max |M - M^T| / max |M|`` accepted in covariance inputs.
+SYMMETRY_RTOL = 1e-10
+
 
 def mean_error(predicted_means, reference_means) -> float:
     """``C_m`` between predicted ``(N, D)`` and reference ``(N, D)`` means."""
@@ -23,23 +26,60 @@ def mean_error(predicted_means, reference_means) -> float:
     return float(np.sqrt(np.sum((pred - ref) ** 2)))
 
 
+def _check_symmetric(m: np.ndarray, name: str) -> None:
+    """Raise unless every matrix of ``m (N, D, D)`` is symmetric to ``SYMMETRY_RTOL`` of its
+    largest entry (a non-symmetric "covariance" is an upstream bug, not rounding)."""
+    if m.shape[-1] != m.shape[-2]:
+        raise ValueError(f"{name} must have shape (N, D, D), got {m.shape}")
+    scale = np.abs(m).max(axis=(-2, -1), initial=0.0)
+    asym = np.abs(m - np.swapaxes(m, -1, -2)).max(axis=(-2, -1), initial=0.0)
+    bad = np.flatnonzero(asym > SYMMETRY_RTOL * scale)
+    if bad.size:
+        n = int(bad[0])
+        raise ValueError(
+            f"{name} must contain symmetric matrices, but {name}[{n}] has "
+            f"max |M - M^T| = {asym[n]:.3g} (relative {asym[n] / scale[n]:.3g} > {SYMMETRY_RTOL:g})"
+        )
+
+
 def spd_distances(a, b) -> np.ndarray:
     """Affine-invariant distances ``||log(B^{-1/2} A B^{-1/2})||_F`` for batches ``(N, D, D)``.
 
     Computed from the eigenvalues of ``L^{-1} A L^{-T}`` with ``B = L L^T`` (the same
     spectrum as ``B^{-1/2} A B^{-1/2}``).
+
+    Raises
+    ------
+    ValueError
+        If the shapes differ or are not ``(N, D, D)``, or if a matrix of ``a`` or ``b`` is
+        not symmetric to a relative ``SYMMETRY_RTOL`` (rounding-level asymmetry is accepted
+        and symmetrised away) or not positive definite.
     """
-    b = as_float_array(b, "b", ndim=3)
-    a = as_float_array(a, "a", shape=b.shape)
-    chol = batched_cholesky(b)
+    return _spd_distances(a, b, "a", "b")
+
+
+def _spd_distances(a, b, name_a: str, name_b: str) -> np.ndarray:
+    b = as_float_array(b, name_b, ndim=3)
+    a = as_float_array(a, name_a, shape=b.shape)
+    _check_symmetric(b, name_b)
+    _check_symmetric(a, name_a)
+    try:
+        chol = batched_cholesky(b)
+    except ValueError:
+        raise ValueError(f"{name_b} must contain positive definite matrices") from None
     x = np.linalg.solve(chol, a)  # L^{-1} A
     m = np.linalg.solve(chol, np.swapaxes(x, 1, 2))  # L^{-1} A^T L^{-T}, A symmetric
     w = np.linalg.eigvalsh(symmetrize(m))
     if np.any(w <= 0):
-        raise ValueError("a must contain positive definite matrices")
+        raise ValueError(f"{name_a} must contain positive definite matrices")
     return np.sqrt(np.sum(np.log(w) ** 2, axis=-1))
 
 
 def covariance_error(predicted_covariances, reference_covariances) -> float:
-    """``C_cov`` between predicted and reference covariances ``(N, D, D)``."""
-    return float(np.sqrt(np.sum(spd_distances(predicted_covariances, reference_covariances) ** 2)))
+    """``C_cov`` between predicted and reference covariances ``(N, D, D)``.
+
+    Both must hold symmetric positive definite matrices; see :func:`spd_distances`.
+    """
+    names = ("predicted_covariances", "reference_covariances")
+    dist = _spd_distances(predicted_covariances, reference_covariances, *names)
+    return float(np.sqrt(np.sum(dist**2)))

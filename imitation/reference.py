@@ -7,6 +7,7 @@ are fitted on it.
 
 from __future__ import annotations
 
+import numbers
 import os
 from dataclasses import dataclass
 
@@ -31,6 +32,14 @@ class ReferenceTrajectory:
         Covariances ``Sigma_n``; each must be symmetric positive definite.
     duration : float, optional
         Real duration in seconds when ``inputs`` is a normalised time.
+
+    Raises
+    ------
+    TypeError
+        If an array is not numeric or ``duration`` is not a real number.
+    ValueError
+        On wrong shapes (including zero input or output dimensions), NaN/inf, covariances
+        that are not SPD, or a ``duration`` that is not positive and finite.
     """
 
     inputs: np.ndarray
@@ -45,15 +54,21 @@ class ReferenceTrajectory:
         n = x.shape[0]
         if n < 1:
             raise ValueError("inputs must contain at least one point")
+        if x.shape[1] < 1:
+            raise ValueError(
+                f"inputs must have shape (N,) or (N, D_in) with D_in >= 1, got {x.shape}"
+            )
         mu = as_float_array(self.means, "means", ndim=2)
         if mu.shape[0] != n:
             raise ValueError(f"means must have shape (N, D) = ({n}, D), got {mu.shape}")
         d = mu.shape[1]
+        if d < 1:
+            raise ValueError(f"means must have shape (N, D) = ({n}, D) with D >= 1, got {mu.shape}")
         cov = as_float_array(self.covariances, "covariances", shape=(n, d, d))
         if not is_spd(cov):
             raise ValueError("covariances must all be symmetric positive definite")
-        if self.duration is not None and not (np.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(f"duration must be a positive finite number, got {self.duration!r}")
+        if self.duration is not None:
+            object.__setattr__(self, "duration", _check_duration(self.duration))
         for attr, value in (("inputs", x), ("means", mu), ("covariances", symmetrize(cov))):
             value.setflags(write=False)
             object.__setattr__(self, attr, value)
@@ -101,3 +116,15 @@ class ReferenceTrajectory:
         data = load_npz(path)
         duration = float(data["duration"]) if "duration" in data else None
         return cls(data["inputs"], data["means"], data["covariances"], duration)
+
+
+def _check_duration(duration) -> float:
+    """``duration`` as a float after checking it is a positive finite real number."""
+    if isinstance(duration, (bool, np.bool_)) or not isinstance(duration, numbers.Real):
+        raise TypeError(
+            f"duration must be a positive finite number (seconds) or None, "
+            f"got {type(duration).__name__}"
+        )
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a positive finite number, got {duration!r}")
+    return float(duration)

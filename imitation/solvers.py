@@ -22,16 +22,28 @@ matrix product: no linear solve per query.
   (Rudi, Carratino & Rosasco 2017, "FALKON"), ``O(N m^2)`` time and ``O(N m)``
   memory (the ``N x r`` feature matrix, ``r <= m`` the numerical rank). The Gaussian
   kernel on a trajectory's inputs has very low numerical rank,
-  so a few dozen inducing points reproduce the exact solve to many digits.
+  so a few dozen inducing points reproduce the exact solve to many digits. The rank grows
+  with the recording's length in kernel widths, and so does the adaptive inducing set;
+  the ``"auto"`` choice of :func:`make_kernel_weights` falls back to the exact solve where
+  Nystrom would no longer be cheaper.
 """
 
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 import scipy.linalg as sla
 
 from imitation._checks import as_float_array, as_sample_weight, check_positive
 from imitation.kernels import as_inputs, rbf_kernel_rescaled, squared_distances
+
+# Default bytes the adaptive Nystrom inducing set may use, and the least it may grow to.
+DEFAULT_MEMORY_BUDGET = float(2**30)
+MIN_INDUCING_CAP = 1024
+# Weights formed at a time by :meth:`signed_sums` (2 MB of float64), and its query chunk.
+DEFAULT_BLOCK_ELEMENTS = 2**18
+_QUERY_CHUNK = 1024
 
 
 class _KernelWeightsBase:
@@ -70,8 +82,14 @@ class _KernelWeightsBase:
             )
         return f
 
-    def nearest_sq_distance(self, queries) -> np.ndarray:
-        """Squared distance from each query to its nearest training input, shape ``(Q,)``."""
+    def nearest_sq_distance(self, queries, log_scale: np.ndarray | None = None) -> np.ndarray:
+        """Squared distance from each query to its nearest training input, shape ``(Q,)``.
+
+        ``log_scale``, the one :meth:`evaluate` returned for the same queries, lets solvers
+        whose kernel basis is the training inputs (:class:`ExactKernelWeights`) read the
+        distance off it (``log_scale = kappa d_min^2``) instead of searching; others
+        ignore it.
+        """
         q = self._check_queries(queries)
         x = self.inputs_
         if x.shape[1] == 1:
@@ -90,6 +108,28 @@ class _KernelWeightsBase:
         d, _ = self._tree.query(q)
         return d * d
 
+    def signed_sums(
+        self, queries, targets, max_elements: int = DEFAULT_BLOCK_ELEMENTS
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Sums over the positive and the negative part of the rescaled weights.
+
+        With ``alpha = weights(queries, rescaled=True)`` split as ``alpha = a^+ - a^-``
+        (both parts non-negative), returns ``(sum_n a^+_n, sum_n a^-_n, a^+ F, a^- F)`` of
+        shapes ``(Q,), (Q,), (Q, P), (Q, P)`` for ``F = targets (N, P)``. This is what a
+        rescaling of the negative part needs (the estimator's bounded cancellation),
+        computed without the ``(Q, N)`` weight matrix: queries are processed in chunks of
+        about ``max_elements`` weights, so the memory beyond the inputs is
+        ``O(max_elements + Q P)``.
+        """
+        q = self._check_queries(queries)
+        f = self._check_targets(targets)
+        step = max(1, int(max_elements) // self.n_points_)
+        out = _signed_accumulators(q.shape[0], f.shape[1])
+        for start in range(0, q.shape[0], step):
+            rows = slice(start, start + step)
+            _accumulate_signed(self.weights(q[rows], rescaled=True), f, out, rows)
+        return out
+
     def apply(self, queries, targets) -> np.ndarray:
         """``alpha(x_q)^T F`` for every query: shape ``(Q, P)``."""
         return self.evaluate(queries, self.coefficients(targets))[0] * 1.0
@@ -103,7 +143,10 @@ class _KernelWeightsBase:
         kernel entry of that row equal to one, so ratios of two outputs stay finite
         for queries far outside the training inputs (where the plain kernel underflows).
         """
-        q = self._check_queries(queries)
+        return self._evaluate_checked(self._check_queries(queries), coef, rescaled)
+
+    def _evaluate_checked(self, q: np.ndarray, coef: np.ndarray, rescaled: bool):
+        """:meth:`evaluate` at already validated queries ``q (Q, D_in)``."""
         kq, log_scale = rbf_kernel_rescaled(q, self._basis_inputs(), self.kappa)
         values = self._features_to_output(kq) @ coef
         if not rescaled:
@@ -136,6 +179,13 @@ class ExactKernelWeights(_KernelWeightsBase):
 
     def _features_to_output(self, kq: np.ndarray) -> np.ndarray:
         return kq
+
+    def nearest_sq_distance(self, queries, log_scale: np.ndarray | None = None) -> np.ndarray:
+        """Squared distance from each query to its nearest training input, shape ``(Q,)``
+        (``log_scale / kappa`` when the ``log_scale`` of :meth:`evaluate` is given)."""
+        if log_scale is None:
+            return super().nearest_sq_distance(queries)
+        return np.asarray(log_scale, dtype=float) / self.kappa
 
     def coefficients(self, targets) -> np.ndarray:
         """``(K + N' lambda W^{-1})^{-1} F``, shape ``(N, P)``."""
@@ -170,12 +220,39 @@ class NystromKernelWeights(_KernelWeightsBase):
         Number of inducing inputs ``m`` (capped at ``N``). ``None`` (default) chooses it
         adaptively: start at 64 and double until the numerical rank of ``K_mm`` is below
         0.8 ``m`` (the inducing set then resolves every direction the kernel can represent
-        at this precision), up to 1024.
+        at this precision). The ``m`` this needs grows with the extent of the inputs in
+        kernel widths: about ``4.4 T sqrt(kappa)`` for a recording of duration ``T``
+        (``rank_tol = 1e-13``), so a few dozen for a 5-s letter but several thousand for a
+        400-s recording. The growth stops at ``N`` (all inputs are inducing, the solve is
+        then the exact kernel ridge regression) or at the largest ``m`` allowed by
+        ``memory_budget``, whichever is smaller, but never below 1024. If it stops there
+        with the kernel still unresolved, a :class:`UserWarning` naming ``n_inducing`` is
+        emitted: predictions are then a coarser approximation of the exact solve. An
+        explicit ``n_inducing`` is used as given, without the check.
     random_state : int
         Seed for choosing inducing inputs when the input dimension exceeds one (for 1-D
         inputs they are the ``m`` evenly spaced order statistics, endpoints included).
     rank_tol : float
         Relative eigenvalue threshold below which directions of ``K_mm`` are dropped.
+    block_size : int
+        Rows of the kernel matrix against the inducing inputs formed at a time.
+    memory_budget : float
+        Bytes the adaptive choice of ``m`` may spend on the ``N x m`` feature matrix and the
+        ``m x m`` eigendecomposition, ``8 (N m + 3 m^2)`` (default 1 GiB).
+
+    Attributes
+    ----------
+    inducing_ : ndarray, shape (m, D_in)
+        The inducing inputs.
+    saturated_ : bool
+        Whether the inducing set resolves the kernel (numerical rank of ``K_mm`` below
+        0.8 ``m``, or every training input inducing).
+
+    Notes
+    -----
+    When the adaptive ``m`` approaches ``N`` (long recordings at a narrow kernel) the
+    ``O(m^3)`` eigendecomposition costs more than the exact ``O(N^3)`` Cholesky solve:
+    :class:`ExactKernelWeights` is then both exact and faster.
     """
 
     def __init__(
@@ -186,6 +263,7 @@ class NystromKernelWeights(_KernelWeightsBase):
         random_state: int = 0,
         rank_tol: float = 1e-13,
         block_size: int = 16384,
+        memory_budget: float = DEFAULT_MEMORY_BUDGET,
     ) -> None:
         super().__init__(kappa, reg)
         if n_inducing is not None and (int(n_inducing) != n_inducing or n_inducing < 1):
@@ -194,6 +272,14 @@ class NystromKernelWeights(_KernelWeightsBase):
         self.random_state = random_state
         self.rank_tol = check_positive(rank_tol, "rank_tol")
         self.block_size = int(block_size)
+        self.memory_budget = check_positive(memory_budget, "memory_budget")
+
+    def max_inducing(self, n: int) -> int:
+        """Largest adaptive ``m`` for ``n`` training inputs: ``min(n, max(1024, m_mem))``,
+        ``m_mem`` the largest ``m`` with ``8 (n m + 3 m^2) <= memory_budget``."""
+        elems = self.memory_budget / 8.0
+        m_mem = int((np.sqrt(n * n + 12.0 * elems) - n) / 6.0)
+        return min(n, max(MIN_INDUCING_CAP, m_mem))
 
     def _choose_inducing(self, x: np.ndarray, m: int) -> np.ndarray:
         n = x.shape[0]
@@ -209,34 +295,47 @@ class NystromKernelWeights(_KernelWeightsBase):
         self._prepare(inputs, sample_weight)
         n = self.n_points_
         m = 64 if self.n_inducing is None else self.n_inducing
+        m_max = self.max_inducing(n)
         while True:
             z = self._choose_inducing(self.inputs_, m)
             kmm = np.exp(-self.kappa * squared_distances(z, z))
             s, u = sla.eigh(kmm, check_finite=False)
             keep = s > self.rank_tol * s.max()
             saturated = keep.sum() < 0.8 * z.shape[0]
-            if self.n_inducing is not None or saturated or z.shape[0] >= min(n, 1024):
+            if self.n_inducing is not None or saturated or m >= m_max:
                 break
-            m *= 2
+            m = min(2 * m, m_max)
+        if self.n_inducing is None and not saturated and z.shape[0] < n:
+            warnings.warn(
+                f"NystromKernelWeights: n_inducing={z.shape[0]} inducing inputs do not resolve "
+                f"the kernel (numerical rank {int(keep.sum())} of K_mm is not below 0.8 m; "
+                f"kappa={self.kappa:g}) and memory_budget={self.memory_budget:.3g} bytes "
+                "allows no more: predictions only approximate the exact kernel ridge solve. "
+                "Pass a larger memory_budget or n_inducing, or use the exact solver.",
+                UserWarning,
+                stacklevel=2,
+            )
+        self.saturated_ = bool(saturated or z.shape[0] >= n)
         # phi(x) = transform_^T k_m(x)
         self.inducing_ = z
         self.transform_ = u[:, keep] / np.sqrt(s[keep])
         # Phi (N, r): stored, O(N r) memory, so coefficients/weights need no recomputation.
-        self.train_features_ = np.concatenate(
-            [phi for phi, _ in self._feature_blocks(self.inputs_, self.sample_weight_)]
-        )
-        phi = self.train_features_
+        # Filled block by block: no second copy of it is ever held.
+        phi = np.empty((n, self.transform_.shape[1]))
+        for start, block in self._feature_blocks(self.inputs_):
+            phi[start : start + block.shape[0]] = block
+        self.train_features_ = phi
         gram = (phi * self.sample_weight_[:, None]).T @ phi
         gram[np.diag_indices_from(gram)] += self.reg_scale_ * self.reg
         self.feature_gram_ = gram  # Phi^T W Phi + N' lambda I  (kept for rank-J updates)
         self.cho_ = sla.cho_factor(gram, lower=True, check_finite=False)
         return self
 
-    def _feature_blocks(self, x, w):
+    def _feature_blocks(self, x):
         for start in range(0, x.shape[0], self.block_size):
             stop = start + self.block_size
             k = np.exp(-self.kappa * squared_distances(x[start:stop], self.inducing_))
-            yield k @ self.transform_, w[start:stop]
+            yield start, k @ self.transform_
 
     def features(self, queries) -> np.ndarray:
         """Nystrom features ``phi(x_q)``, shape ``(Q, r)``."""
@@ -255,6 +354,30 @@ class NystromKernelWeights(_KernelWeightsBase):
         rhs = (self.train_features_ * self.sample_weight_[:, None]).T @ f
         return sla.cho_solve(self.cho_, rhs, check_finite=False)
 
+    def signed_sums(
+        self, queries, targets, max_elements: int = DEFAULT_BLOCK_ELEMENTS
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """As :meth:`ExactKernelWeights.signed_sums`; the weights ``W Phi G^{-1} phi(x_q)``
+        are formed in ``(queries, training inputs)`` blocks of about ``max_elements``."""
+        q = self._check_queries(queries)
+        f = self._check_targets(targets)
+        weighted = not np.all(self.sample_weight_ == 1.0)
+        n_rows = max(1, min(q.shape[0], _QUERY_CHUNK))
+        width = max(1, int(max_elements) // n_rows)
+        out = _signed_accumulators(q.shape[0], f.shape[1])
+        for start in range(0, q.shape[0], n_rows):
+            rows = slice(start, start + n_rows)
+            kq, _ = rbf_kernel_rescaled(q[rows], self.inducing_, self.kappa)
+            phi_q = kq @ self.transform_
+            solved = sla.cho_solve(self.cho_, phi_q.T, check_finite=False).T
+            for col in range(0, self.n_points_, width):
+                cols = slice(col, col + width)
+                alpha = solved @ self.train_features_[cols].T
+                if weighted:
+                    alpha *= self.sample_weight_[None, cols]
+                _accumulate_signed(alpha, f, out, rows, cols)
+        return out
+
     def weights(self, queries, rescaled: bool = False) -> np.ndarray:
         """The (approximate) weights ``alpha(x_q)``, shape ``(Q, N)``: ``W Phi G^{-1} phi(x_q)``."""
         q = self._check_queries(queries)
@@ -268,17 +391,71 @@ class NystromKernelWeights(_KernelWeightsBase):
         return alpha if rescaled else alpha * np.exp(-log_scale)[:, None]
 
 
+def _signed_accumulators(n_queries: int, n_targets: int):
+    return (
+        np.zeros(n_queries),
+        np.zeros(n_queries),
+        np.zeros((n_queries, n_targets)),
+        np.zeros((n_queries, n_targets)),
+    )
+
+
+def _accumulate_signed(alpha: np.ndarray, f: np.ndarray, out, rows, cols=slice(None)) -> None:
+    """Add a block ``alpha (q, b)`` of weights to the sums of :meth:`signed_sums` (in place;
+    ``alpha`` is overwritten)."""
+    pos_sum, neg_sum, pos_f, neg_f = out
+    pos = np.maximum(alpha, 0.0)
+    alpha -= pos  # now -a^-
+    pos_sum[rows] += pos.sum(axis=1)
+    neg_sum[rows] -= alpha.sum(axis=1)
+    pos_f[rows] += pos @ f[cols]
+    neg_f[rows] -= alpha @ f[cols]
+
+
+def expected_inducing(inputs, kappa: float) -> float | None:
+    """The inducing-set size the adaptive Nystrom solver is expected to need, or ``None``.
+
+    For 1-D inputs (time, phase) the numerical rank of the Gaussian kernel at the default
+    ``rank_tol`` is about ``3.5 sqrt(kappa) L`` on an interval of length ``L``, and the
+    saturation test (rank below 0.8 ``m``) then needs ``m ~ 4.4 sqrt(kappa) L``. ``L`` is the
+    covered length: gaps between consecutive inputs count up to two kernel widths
+    ``1 / sqrt(kappa)``, so separated clusters do not count the empty space between them.
+    No estimate (``None``) for multi-dimensional inputs.
+    """
+    x = as_inputs(inputs, "inputs")
+    if x.shape[1] != 1:
+        return None
+    root = np.sqrt(check_positive(kappa, "kappa"))
+    gaps = np.diff(np.sort(x[:, 0]))
+    return float(4.4 * root * np.minimum(gaps, 2.0 / root).sum())
+
+
 def make_kernel_weights(
-    solver: str, n_points: int, kappa: float, reg: float, n_inducing: int | None, random_state: int
+    solver: str,
+    n_points: int,
+    kappa: float,
+    reg: float,
+    n_inducing: int | None,
+    random_state: int,
+    inputs=None,
 ):
     """Factory used by the estimators: ``"exact"``, ``"nystrom"`` or ``"auto"``.
 
-    ``"auto"`` picks the exact solve up to 200 points and Nystrom beyond.
+    ``"auto"`` picks the exact solve up to 200 points and Nystrom beyond, except when
+    ``inputs`` are given, 1-D, and the adaptive Nystrom solver would need more than ``N / 4``
+    inducing inputs (:func:`expected_inducing`; long recordings at a narrow kernel): there
+    its ``O(m^3)`` setup costs more than the exact ``O(N^3)`` solve, so the exact solve is
+    used as long as its ``N x N`` matrix fits :data:`DEFAULT_MEMORY_BUDGET`.
     """
     if solver not in ("auto", "exact", "nystrom"):
         raise ValueError(f"solver must be one of ['auto', 'exact', 'nystrom'], got {solver!r}")
     if solver == "auto":
         solver = "exact" if n_points <= 200 else "nystrom"
+        if solver == "nystrom" and n_inducing is None and inputs is not None:
+            m = expected_inducing(inputs, kappa)
+            fits = 8.0 * n_points * n_points <= DEFAULT_MEMORY_BUDGET
+            if m is not None and m > n_points / 4 and fits:
+                solver = "exact"
     if solver == "exact":
         return ExactKernelWeights(kappa, reg)
     return NystromKernelWeights(kappa, reg, n_inducing=n_inducing, random_state=random_state)

@@ -145,6 +145,45 @@ def test_default_covariance_keeps_the_predicted_uncertainty():
     )
 
 
+@pytest.mark.parametrize(
+    "mode, solver", [("kl", "exact"), ("rkl", "exact"), ("kl", "nystrom"), ("jeffreys", "exact")]
+)
+def test_default_covariance_equals_passing_the_prediction(mode, solver):
+    est = _est(mode, solver=solver)
+    t = np.array([0.31, 0.77, 1.3])  # the last one outside the data
+    mean, cov = est.predict(t)
+    pos = mean + np.array([[4.0, -3.0], [-2.0, 5.0], [1.0, 1.0]])
+    default = [ViaPoint(ti, position=p) for ti, p in zip(t, pos)]
+    given = [ViaPoint(ti, position=p, covariance=c) for ti, p, c in zip(t, pos, cov)]
+    mixed = [given[0], default[1], default[2]]
+    q = np.linspace(-0.1, 1.4, 16)
+    m_given, c_given = with_via_points(est, given).predict(q)
+    for vias in (default, mixed):
+        m, c = with_via_points(est, vias).predict(q)
+        assert_allclose(m, m_given, rtol=1e-13, atol=1e-13 * np.abs(m_given).max())
+        assert_allclose(c, c_given, rtol=1e-13, atol=1e-13 * np.abs(c_given).max())
+
+
+def test_default_covariance_predicts_only_at_the_via_inputs(monkeypatch):
+    est = _est()
+    expected = est.predict([0.4])[1]
+    seen = []
+    original = est._predict
+
+    def spy(q):
+        seen.append(q.shape)
+        return original(q)
+
+    def no_full_predict(*args, **kwargs):
+        raise AssertionError("the public predict (with its input validation) was called")
+
+    monkeypatch.setattr(est, "_predict", spy)
+    monkeypatch.setattr(est, "predict", no_full_predict)
+    adapted = with_via_points(est, ViaPoint(0.4, position=[1.0, 2.0]))
+    assert seen == [(1, 1)]
+    assert_allclose(adapted.reference_.covariances[-1], expected[0], rtol=1e-15)
+
+
 def test_via_points_on_multidimensional_inputs():
     rng = np.random.default_rng(5)
     x = rng.uniform(-1, 1, size=(150, 2))

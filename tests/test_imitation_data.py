@@ -159,6 +159,8 @@ def test_caller_arrays_not_aliased():
         (lambda p, t: ([p[0], p[1][:1]], [t[0], t[1][:1]]), r"positions\[1\].*at least 2"),
         (lambda p, t: (np.zeros((3, 4)), None), r"\(M, T, D\)"),
         (lambda p, t: ([p[0], np.zeros((2, 2, 2))], None), r"positions\[1\]"),
+        (lambda p, t: ([q[:, :0] for q in p], t), r"positions\[0\].*D >= 1"),
+        (lambda p, t: (np.zeros((3, 5, 0)), None), r"positions\[0\].*D >= 1"),
     ],
 )
 def test_bad_inputs(mutate, match):

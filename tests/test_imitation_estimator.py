@@ -258,3 +258,111 @@ def test_with_via_points_method_passes_the_point(ref):
     assert adapted is not est
     assert_allclose(adapted.predict(ref.inputs[150])[0][0], target, atol=1e-4)
     assert_allclose(est.predict(ref.inputs[150])[0][0], ref.means[150], atol=0.5)
+
+
+# ------------------------------------------------------------- bounded cancellation
+@pytest.mark.parametrize("solver", ["exact", "nystrom"])
+def test_blocked_cancellation_bound_equals_the_explicit_weights(ref, solver):
+    est = SP(mode="kl", solver=solver).fit(ref)
+    q = est._queries(np.r_[np.linspace(-3.0, -0.3, 20), np.linspace(1.3, 4.0, 20), 1e4])
+    explicit = est._bounded(est.weights_solver_.weights(q, rescaled=True)) @ est.features_
+    blocked = est._weighted_sums(q)
+    assert_allclose(blocked, explicit, rtol=1e-12, atol=1e-12 * np.abs(explicit).max())
+
+
+def test_cancellation_bound_for_far_queries_does_not_form_the_weight_matrix():
+    import tracemalloc
+
+    big = smooth_reference(20_000)
+    est = SP(mode="kl").fit(big)
+    assert isinstance(est.weights_solver_, NystromKernelWeights)
+    q = np.r_[np.linspace(-3.0, -0.5, 100), np.linspace(1.5, 4.0, 100)]
+    est.predict(q[:2])  # caches
+    tracemalloc.start()
+    try:
+        m, c = est.predict(q)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 0.25 * q.size * big.n_points * 8  # the (Q, N) matrix would be 32 MB
+    assert np.all(np.isfinite(m)) and is_spd(c)
+
+
+# ------------------------------------------------------------- numerical decoding
+@pytest.mark.parametrize(
+    "params, error, match",
+    [
+        ({"max_iter": 0}, ValueError, "max_iter"),
+        ({"max_iter": -1}, ValueError, "max_iter"),
+        ({"max_iter": 2.5}, TypeError, "max_iter"),
+        ({"max_iter": True}, TypeError, "max_iter"),
+        ({"n_alternations": 0}, ValueError, "n_alternations"),
+        ({"n_alternations": "5"}, TypeError, "n_alternations"),
+    ],
+)
+def test_decoding_iteration_counts_are_validated(compact_ref, params, error, match):
+    with pytest.raises(error, match=match):
+        SP(mode="jeffreys", **params).fit(compact_ref)
+
+
+def test_numerical_decoding_is_separable_over_queries():
+    from imitation.divergences import DivergenceSplit
+
+    calls = [0]
+
+    def counted(fn):
+        def wrapped(*args):
+            calls[0] += 1
+            return fn(*args)
+
+        return wrapped
+
+    div = DivergenceSplit("counted", counted(JEFFREYS.mean_loss), counted(JEFFREYS.cov_loss))
+    ref = smooth_reference(100)
+    est = SP(mode=div).fit(ref)
+    q = np.r_[np.linspace(0.05, 0.95, 62), -0.4, 1.3]
+    m, c = est.predict(q)
+    joint_calls = calls[0]
+    calls[0] = 0
+    m1, c1 = est.predict(q[7:8])
+    # the evaluation count does not grow with the number of queries (each evaluation is
+    # vectorised over them), so the cost is linear in Q
+    assert joint_calls <= 2 * calls[0]
+    # and a query's decoding does not depend on the other queries of the batch
+    singles = [est.predict(q[i : i + 1]) for i in (0, 30, 62, 63)]
+    for i, (mi, ci) in zip((0, 30, 62, 63), singles):
+        assert_allclose(mi[0], m[i], rtol=1e-9, atol=1e-9 * np.abs(ref.means).max())
+        assert_allclose(ci[0], c[i], rtol=1e-8, atol=1e-9 * np.abs(c).max())
+    assert_allclose(m1[0], m[7], rtol=1e-9, atol=1e-9 * np.abs(ref.means).max())
+
+
+# ------------------------------------------------------------- validation and solvers
+@pytest.mark.parametrize(
+    "kwargs, error, match",
+    [
+        ({"means": np.zeros((5, 0)), "covariances": np.zeros((5, 0, 0))}, ValueError, "D >= 1"),
+        ({"inputs": np.zeros((5, 0))}, ValueError, "D_in >= 1"),
+        ({"duration": "x"}, TypeError, "duration"),
+        ({"duration": True}, TypeError, "duration"),
+        ({"duration": 0.0}, ValueError, "duration"),
+        ({"duration": np.nan}, ValueError, "duration"),
+    ],
+)
+def test_reference_rejects_empty_dimensions_and_bad_durations(kwargs, error, match):
+    base = {
+        "inputs": np.linspace(0, 1, 5),
+        "means": np.zeros((5, 2)),
+        "covariances": np.tile(np.eye(2), (5, 1, 1)),
+    }
+    with pytest.raises(error, match=match):
+        ReferenceTrajectory(**{**base, **kwargs})
+    assert ReferenceTrajectory(**base, duration=np.float32(2.5)).duration == 2.5
+
+
+def test_auto_solver_is_exact_on_long_recordings():
+    t = np.linspace(0.0, 110.0, 1100)
+    mu = np.c_[np.sin(0.4 * t), np.cos(0.3 * t)]
+    long_ref = ReferenceTrajectory(t, mu, np.tile(0.1 * np.eye(2), (t.size, 1, 1)))
+    est = SP(mode="kl", reg=1e-8).fit(long_ref)
+    assert isinstance(est.weights_solver_, ExactKernelWeights)
+    assert_allclose(est.predict(t[::37])[0], mu[::37], atol=1e-3)

@@ -115,19 +115,20 @@ class BorderedSystem:
         c_old = np.asarray(border_old, dtype=float).reshape(self.n_border, j_new)
         corner = np.asarray(corner, dtype=float).reshape(j_new, j_new)
         m_new = self.base_solve(b_new)
-        s12 = c_old - self.solved_border_.T @ b_new
         s22 = corner - b_new.T @ m_new
         if self.n_border:
+            s12 = c_old - self.solved_border_.T @ b_new
             l21 = dtrsm(1.0, np.asfortranarray(self.schur_chol_), s12, lower=1).T
+            s22 = s22 - l21 @ l21.T
         else:
             l21 = np.zeros((j_new, 0))
-        s22 = s22 - l21 @ l21.T
         # A pivot at rounding level means the new rows repeat old ones (e.g. two hard
         # constraints at one input): refuse rather than return a meaningless solve.
-        tiny = 1e-12 * max(float(np.abs(np.diag(corner)).max(initial=0.0)), 1e-300)
+        scale = float(np.abs(corner.diagonal()).max()) if j_new else 0.0
+        tiny = 1e-12 * max(scale, 1e-300)
         try:
             l22 = np.linalg.cholesky(0.5 * (s22 + s22.T))
-            if np.any(np.diag(l22) ** 2 <= tiny):
+            if (l22.diagonal() ** 2 <= tiny).any():
                 raise np.linalg.LinAlgError
         except np.linalg.LinAlgError:
             raise ValueError(

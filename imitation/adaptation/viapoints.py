@@ -98,7 +98,7 @@ class ViaPointKernelWeights(ExactKernelWeights):
         out.system_ = system.extend(border[:n_base], border[n_base:], corner)
         out.n_base_ = n_base
         out.inputs_ = np.vstack([x_all, x_new])
-        out.row_reg_ = np.r_[getattr(solver, "row_reg_", np.zeros(0)), row_reg]
+        out.row_reg_ = np.concatenate([getattr(solver, "row_reg_", np.zeros(0)), row_reg])
         out.n_points_ = out.inputs_.shape[0]
         return out
 
@@ -212,7 +212,8 @@ def _validate(estimator, vps: list[ViaPoint]) -> tuple[np.ndarray, np.ndarray]:
             raise ValueError(
                 f"via-point positions must have dimension D = {ref.output_dim}, got {v.output_dim}"
             )
-    return np.stack([v.input for v in vps]), np.stack([v.position for v in vps])
+    # (shapes are checked above: np.array stacks them like np.stack, with less overhead)
+    return np.array([v.input for v in vps]), np.array([v.position for v in vps])
 
 
 def with_via_points(estimator, via_points):
@@ -246,12 +247,17 @@ def with_via_points(estimator, via_points):
     vps = as_via_points(via_points)
     x_new, mu_new = _validate(estimator, vps)
     missing = [i for i, v in enumerate(vps) if v.covariance is None]
-    cov_new = np.empty((len(vps), mu_new.shape[1], mu_new.shape[1]))
-    if missing:
-        cov_new[missing] = estimator.predict(x_new[missing])[1]
-    for i, v in enumerate(vps):
-        if v.covariance is not None:
-            cov_new[i] = v.covariance
+    # A missing covariance is the estimator's prediction at the via input: one query per
+    # such via-point, predicted without re-validating the (already checked) inputs.
+    if len(missing) == len(vps):
+        cov_new = estimator._predict(x_new)[1]
+    else:
+        cov_new = np.empty((len(vps), mu_new.shape[1], mu_new.shape[1]))
+        if missing:
+            cov_new[missing] = estimator._predict(x_new[missing])[1]
+        for i, v in enumerate(vps):
+            if v.covariance is not None:
+                cov_new[i] = v.covariance
     solver = estimator.weights_solver_
     ref = estimator.reference_
     base_coef = getattr(estimator, "via_base_coef_", estimator.coef_)
