@@ -19,6 +19,9 @@ Reported per experiment (keys of the JSON):
   (sphere: | ||p - c|| - r |; quaternion: | ||q|| - 1 |; cylinder: | ||(cos, sin)|| - 1 |);
 * ``via_geodesic_err_rel``: geodesic distance of the adapted mean at the via input to the
   via-point, divided by the length scale (radius; 1 for the others);
+* ``via_far_field_dev_rel`` (extra): the largest geodesic distance, relative to the length
+  scale, between the adapted and the unadapted means at queries more than 0.15 s from the
+  via input: the Gaussian kernel's ringing, which the via weight hardly changes;
 * ``C_m``: sqrt(sum_n dist^2(s_m(x_n), mu_n)) against the Riemannian GMR reference (9.1.1
   with the geodesic distance);
 * ``predict_1000_s``: batched prediction (weights, Frechet means, transported covariances)
@@ -49,7 +52,7 @@ from pathlib import Path
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
 
-from imitation.io import save_json
+from imitation.io import save_figure, save_json
 from imitation.manifolds import (
     GeneralizedCylinder,
     ManifoldStructuredPredictionEstimator,
@@ -103,6 +106,9 @@ def _experiment(
     adapted = est.with_via_points([via_input], via, weight=VIA_WEIGHT)
     mu_ad, cov_ad = adapted.predict(np.r_[via_input, queries])
     via_err = float(manifold.dist(mu_ad[0], via[0]) / manifold.length_scale)
+    far = np.abs(queries - via_input) > 0.15
+    far_dev = manifold.dist(mu_ad[1:][far], est.predict_mean(queries[far]))
+    far_dev = float(np.max(far_dev) / manifold.length_scale)
     means = np.concatenate([mu_rep, mu_ad])
     covs = np.concatenate([cov_rep, cov_ad])
     lam_min, leak = manifold.tangent_spd_error(means, covs)
@@ -138,6 +144,7 @@ def _experiment(
     metrics = {
         "max_on_manifold_err": float(np.max(manifold.on_manifold_error(means))),
         "via_geodesic_err_rel": via_err,
+        "via_far_field_dev_rel": far_dev,
         "C_m": c_m,
         "predict_1000_s": predict_s,
         "predict_loop_s": loop_s,
@@ -190,7 +197,7 @@ def _sphere_figure(sphere, a, path):
         if k:
             ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -230,7 +237,7 @@ def _cylinder_figure(cyl, a, path):
         if k:
             ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -260,7 +267,7 @@ def _orientation_figure(a, path):
         ax.set_title(name)
         ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 

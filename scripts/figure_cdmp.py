@@ -32,7 +32,7 @@ from pathlib import Path
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
 
-from imitation.dmp import CDMP, DMP
+from imitation.dmp import CDMP, DMP, GaussianObstacleCoupling
 from imitation.io import save_figure, save_json
 
 N_BASIS = 15
@@ -143,6 +143,14 @@ def run_speed(repeats: int) -> tuple[dict, dict]:
     t, q, limits = seven_joint_demo()
     cdmp = CDMP(-limits, limits, n_basis=N_BASIS).fit(t, q)
     ours = _bench.median_time(lambda: cdmp.rollout(n_steps=1000), repeats=repeats, warmup=3)
+    # A coupling term is state feedback, so that rollout steps in a Python loop: reported
+    # beside the target (which is about the open-loop rollout an env step uses).
+    obstacle = GaussianObstacleCoupling(np.zeros(7), strength=1.0, width=0.2)
+    coupled = _bench.median_time(
+        lambda: cdmp.rollout(n_steps=1000, coupling=obstacle),
+        repeats=max(3, repeats // 20),
+        warmup=1,
+    )
     peer = None
     try:
         from movement_primitives.dmp import DMP as PeerDMP
@@ -153,7 +161,11 @@ def run_speed(repeats: int) -> tuple[dict, dict]:
         peer = _bench.median_time(peer_dmp.open_loop, repeats=max(3, repeats // 50), warmup=1)
     except ImportError:
         pass
-    notes = {"peer_movement_primitives_open_loop_s": peer, **_bench.machine_notes()}
+    notes = {
+        "peer_movement_primitives_open_loop_s": peer,
+        "rollout_7dof_1000_with_coupling_s": coupled,
+        **_bench.machine_notes(),
+    }
     return {"rollout_7dof_1000_s": ours}, notes
 
 
@@ -225,6 +237,8 @@ def main(argv: list[str] | None = None) -> dict:
     line = f"speed: 7-DoF CDMP rollout of 1000 steps {ours * 1e3:.3f} ms (median of {args.repeats})"
     if peer is not None:
         line += f"; movement_primitives DMP open_loop {peer * 1e3:.1f} ms ({peer / ours:.0f}x ours)"
+    coupled = notes["rollout_7dof_1000_with_coupling_s"]
+    line += f"; with an obstacle coupling term {coupled * 1e3:.1f} ms"
     print(line + f"; OPENBLAS_NUM_THREADS={notes['blas_threads']}")
     print(f"wrote {json_path}")
     return result

@@ -81,7 +81,8 @@ def adaptation_lines(d) -> list[str]:
     lines += [
         "",
         f"Online via-point at N = {o['n_ref']}: {1e3 * o['add_via_point_s']:.2f} ms per point "
-        f"(target 1 ms) vs {1e3 * o['refit_s']:.1f} ms for a full refit.",
+        f"with a given covariance, {1e3 * o['add_via_point_default_covariance_s']:.2f} ms with "
+        f"the default one (target 1 ms), vs {1e3 * o['refit_s']:.1f} ms for a full refit.",
     ]
     return lines
 
@@ -100,6 +101,16 @@ def manifold_lines(d) -> list[str]:
             f"| {name} | {_fmt(r['max_on_manifold_err'], 2)} | {_fmt(r['via_geodesic_err_rel'], 2)}"
             f" | {_fmt(r['C_m'])} | {1e3 * r['predict_1000_s']:.0f} | {r['predict_loop_s']:.0f} |"
         )
+    if all("via_far_field_dev_rel" in d[name] for name in ("sphere", "cylinder", "quaternion")):
+        far = " / ".join(
+            _fmt(d[name]["via_far_field_dev_rel"], 2)
+            for name in ("sphere", "cylinder", "quaternion")
+        )
+        lines += [
+            "",
+            f"More than 0.15 s from the via input the adapted trajectory moves by up to {far} of "
+            "the length scale (sphere / cylinder / quaternion): the Gaussian kernel's ringing.",
+        ]
     return lines
 
 

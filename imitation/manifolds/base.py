@@ -92,7 +92,12 @@ class Manifold(ABC):
         length ``ambient_dim``; a ``ValueError`` names the offending argument."""
         out = []
         for name, value in arrays.items():
-            arr = as_float_array(value, name)
+            if type(value) is np.ndarray and value.dtype == np.float64:
+                arr = value  # the common case on hot paths: skip the conversion
+                if not np.isfinite(arr).all():
+                    raise ValueError(f"{name} contains NaN or inf")
+            else:
+                arr = as_float_array(value, name)
             if arr.ndim < 1 or arr.shape[-1] != self.ambient_dim:
                 raise ValueError(
                     f"{name} must have shape (..., {self.ambient_dim}) on {self!r}, got {arr.shape}"

@@ -42,8 +42,14 @@ _NEAR_CUT = 1e-4
 
 
 def _normalize(x: np.ndarray) -> np.ndarray:
-    """``x / ||x||`` along the last axis without overflow or underflow (scaled by the
-    largest entry first). Zero rows stay zero."""
+    """``x / ||x||`` along the last axis without overflow or underflow. Zero rows stay zero.
+
+    The plain quotient is used when every norm is a normal positive float (the usual case,
+    one pass); otherwise rows are first scaled by their largest entry."""
+    with np.errstate(over="ignore", under="ignore"):
+        n = np.linalg.norm(x, axis=-1, keepdims=True)
+    if n.size and n.min() > 1e-150 and n.max() < 1e150:
+        return x / n
     scale = np.max(np.abs(x), axis=-1, keepdims=True)
     y = x / np.where(scale > 0, scale, 1.0)
     n = np.linalg.norm(y, axis=-1, keepdims=True)
@@ -127,12 +133,17 @@ class Sphere(Manifold):
         u = self._unit(p)
         # theta = ||v|| / r, with the norm taken after scaling by the largest entry so huge
         # vectors do not overflow; an angle beyond the float range has no meaningful point.
-        scale = np.max(np.abs(v), axis=-1, keepdims=True)
-        unit_scale = np.where(scale > 0, scale, 1.0)
         with np.errstate(over="ignore"):
-            theta = (scale / self.radius) * np.linalg.norm(v / unit_scale, axis=-1, keepdims=True)
-        if not np.all(np.isfinite(theta)):
-            raise ValueError("v is too long: its geodesic angle overflows float64")
+            theta = np.linalg.norm(v, axis=-1, keepdims=True) / self.radius
+        if not np.all(theta < 1e150):
+            scale = np.max(np.abs(v), axis=-1, keepdims=True)
+            unit_scale = np.where(scale > 0, scale, 1.0)
+            with np.errstate(over="ignore"):
+                theta = (scale / self.radius) * np.linalg.norm(
+                    v / unit_scale, axis=-1, keepdims=True
+                )
+            if not np.all(np.isfinite(theta)):
+                raise ValueError("v is too long: its geodesic angle overflows float64")
         x = np.cos(theta) * u + np.sin(theta) * _normalize(v)
         # Normalise away the O(eps) drift so results satisfy the constraint to rounding.
         return self.center + self.radius * _normalize(x)
