@@ -182,8 +182,15 @@ def draw_figure(per_shape: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    shown = ("promp", "kmp", "sp_kl", "sp_rkl")
-    colors = {"promp": "goldenrod", "kmp": "tab:blue", "sp_kl": "tab:green", "sp_rkl": "seagreen"}
+    available = next(iter(per_shape.values()))["curves"]
+    shown = [m for m in ("promp", "promp_peer", "kmp", "sp_kl", "sp_rkl") if m in available]
+    colors = {
+        "promp": "goldenrod",
+        "promp_peer": "darkorange",
+        "kmp": "tab:blue",
+        "sp_kl": "tab:green",
+        "sp_rkl": "seagreen",
+    }
     shapes = list(per_shape)
     fig, axes = plt.subplots(len(shapes), len(shown), figsize=(3 * len(shown), 3 * len(shapes)))
     axes = np.atleast_2d(axes)
@@ -221,16 +228,21 @@ def markdown_table(shapes: dict) -> str:
     names = list(next(iter(shapes.values())))
     lines = [
         "| method | "
-        + " | ".join(f"{s} C_m | {s} C_cov | {s} fit+predict (ms)" for s in shapes)
+        + " | ".join(f"{s} C_m | {s} C_cov | {s} fit (ms) | {s} predict (ms)" for s in shapes)
         + " |",
-        "|---|" + "---|" * (3 * len(shapes)),
+        "|---|" + "---|" * (4 * len(shapes)),
     ]
     for name in names:
         cells = []
         for rows in shapes.values():
             r = rows[name]
             cov = "n/a" if r["C_cov"] is None else f"{r['C_cov']:.2f}"
-            cells += [f"{r['C_m']:.2f}", cov, f"{1e3 * (r['fit_s'] + r['predict_s']):.1f}"]
+            cells += [
+                f"{r['C_m']:.2f}",
+                cov,
+                f"{1e3 * r['fit_s']:.1f}",
+                f"{1e3 * r['predict_s']:.1f}",
+            ]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
