@@ -10,10 +10,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def as_float_array(
-    value,
+    value: ArrayLike,
     name: str,
     *,
     ndim: int | Sequence[int] | None = None,
@@ -69,7 +70,7 @@ def as_float_array(
     return arr
 
 
-def as_sample_weight(sample_weight, n: int) -> np.ndarray:
+def as_sample_weight(sample_weight: ArrayLike, n: int) -> np.ndarray:
     """Per-point weights ``(n,)``, all strictly positive; ``None`` means ones (eq. 6.5)."""
     if sample_weight is None:
         return np.ones(n)
@@ -79,7 +80,7 @@ def as_sample_weight(sample_weight, n: int) -> np.ndarray:
     return w
 
 
-def check_positive(value, name: str, *, allow_zero: bool = False) -> float:
+def check_positive(value: object, name: str, *, allow_zero: bool = False) -> float:
     """Return ``value`` as a float after checking it is finite and (strictly) positive."""
     if isinstance(value, bool) or not np.isscalar(value):
         raise TypeError(f"{name} must be a real scalar, got {type(value).__name__}")
@@ -90,7 +91,7 @@ def check_positive(value, name: str, *, allow_zero: bool = False) -> float:
     return v
 
 
-def check_int(value, name: str, minimum: int = 1) -> int:
+def check_int(value: object, name: str, minimum: int = 1) -> int:
     """Return ``value`` as an int after checking it is an integer ``>= minimum``."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         raise TypeError(f"{name} must be an int >= {minimum}, got {type(value).__name__}")
@@ -99,7 +100,7 @@ def check_int(value, name: str, minimum: int = 1) -> int:
     return int(value)
 
 
-def check_choice(value, name: str, choices: Sequence[str]) -> str:
+def check_choice(value: object, name: str, choices: Sequence[str]) -> str:
     """Check that ``value`` is one of ``choices``."""
     if value not in choices:
         raise ValueError(f"{name} must be one of {sorted(choices)}, got {value!r}")

@@ -24,6 +24,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.interpolate import CubicSpline
 
 from imitation._checks import as_float_array
@@ -87,7 +88,13 @@ class Demonstrations:
     The stored arrays are read-only; methods that change the data return new objects.
     """
 
-    def __init__(self, positions, times=None, *, name: str | None = None) -> None:
+    def __init__(
+        self,
+        positions: ArrayLike | Sequence[ArrayLike],
+        times: ArrayLike | Sequence[ArrayLike] | None = None,
+        *,
+        name: str | None = None,
+    ) -> None:
         pos_list = _split_demos(positions, "positions")
         if len(pos_list) < 2:
             raise ValueError(f"positions must hold at least 2 demonstrations, got {len(pos_list)}")

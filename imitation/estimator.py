@@ -52,7 +52,11 @@ no minimiser. We therefore make four guarantees:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import check_choice, check_int, check_positive
 from imitation.divergences import BUILTIN, DivergenceSplit
@@ -60,6 +64,9 @@ from imitation.kernels import DEFAULT_KAPPA, as_inputs
 from imitation.linalg import spd_inverse, symmetrize
 from imitation.reference import ReferenceTrajectory
 from imitation.solvers import make_kernel_weights
+
+if TYPE_CHECKING:
+    from imitation.adaptation.via_point import ViaPoint
 
 _CLOSED_FORM = ("kl", "rkl")
 
@@ -237,7 +244,9 @@ class StructuredPredictionEstimator:
             return mode if mode in _CLOSED_FORM else BUILTIN[mode]
         raise TypeError(f"mode must be a string or a DivergenceSplit, got {type(mode).__name__}")
 
-    def fit(self, reference: ReferenceTrajectory, sample_weight=None):
+    def fit(
+        self, reference: ReferenceTrajectory, sample_weight: ArrayLike | None = None
+    ) -> StructuredPredictionEstimator:
         """Fit on a reference trajectory; ``sample_weight (N,)`` weighs points as in eq. (6.4)."""
         if not isinstance(reference, ReferenceTrajectory):
             raise TypeError(
@@ -281,7 +290,9 @@ class StructuredPredictionEstimator:
         self.coef_ = self.weights_solver_.coefficients(self.features_)
         return self
 
-    def reference_features(self, means, covariances, precisions=None) -> np.ndarray:
+    def reference_features(
+        self, means: ArrayLike, covariances: ArrayLike, precisions: ArrayLike | None = None
+    ) -> np.ndarray:
         """The per-point features ``F (N, P)`` whose ``alpha``-weighted sums decode a prediction.
 
         KL: ``[1, mu_c, Sigma (+ mu_c mu_c^T for eq. 7.5)]``; RKL: ``[1, P, P mu_c]`` with
@@ -302,7 +313,9 @@ class StructuredPredictionEstimator:
             feats = [np.ones((n, 1)), mu_c, cov.reshape(n, d * d)]
         return np.concatenate(feats, axis=1)
 
-    def with_via_points(self, via_points):
+    def with_via_points(
+        self, via_points: ViaPoint | Sequence[ViaPoint]
+    ) -> StructuredPredictionEstimator:
         """A new estimator that also passes ``via_points`` (eqs. 6.4-6.6), updated online.
 
         See :func:`imitation.adaptation.with_via_points`; ``via_points`` is a
@@ -317,7 +330,7 @@ class StructuredPredictionEstimator:
             raise RuntimeError("StructuredPredictionEstimator is not fitted; call fit() first")
 
     # --------------------------------------------------------------- prediction
-    def weights(self, inputs) -> np.ndarray:
+    def weights(self, inputs: ArrayLike) -> np.ndarray:
         """Kernel-ridge weights ``alpha(x)`` of eq. (4.9)/(6.6), shape ``(Q, N)``."""
         self._check_fitted()
         return self.weights_solver_.weights(self._queries(inputs))
@@ -364,7 +377,9 @@ class StructuredPredictionEstimator:
         alpha = self._bounded(self.weights_solver_.weights(q, rescaled=True))
         return alpha / alpha.sum(axis=1, keepdims=True)
 
-    def predict(self, inputs, return_cov: bool = True):
+    def predict(
+        self, inputs: ArrayLike, return_cov: bool = True
+    ) -> tuple[np.ndarray, np.ndarray] | np.ndarray:
         """Predict means ``(Q, D)`` and SPD covariances ``(Q, D, D)`` at ``(Q,)``/``(Q, D_in)``."""
         self._check_fitted()
         mean, cov = self._predict(self._queries(inputs))

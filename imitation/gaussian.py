@@ -8,6 +8,7 @@ because Gaussian mixture regression reuses it for the conditional mean (eq. 2.18
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.linalg import solve_triangular
 
 from imitation._checks import as_float_array
@@ -69,7 +70,7 @@ def log_density_from_whitened(z: np.ndarray, chols: np.ndarray) -> np.ndarray:
     return -0.5 * (d * LOG_2PI + maha) - half_logdet
 
 
-def log_gaussian(x, mean, covariance) -> np.ndarray:
+def log_gaussian(x: ArrayLike, mean: ArrayLike, covariance: ArrayLike) -> np.ndarray:
     """Log-density of one Gaussian ``N(mean, covariance)`` at the rows of ``x``.
 
     Parameters

@@ -36,6 +36,7 @@ import os
 import warnings
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.special import logsumexp
 
 from imitation._checks import as_float_array, check_choice, check_positive
@@ -106,10 +107,10 @@ class GaussianMixture:
         max_iter: int = 100,
         n_init: int = 1,
         init_params: str = "kmeans",
-        weights_init=None,
-        means_init=None,
-        covariances_init=None,
-        random_state=None,
+        weights_init: ArrayLike | None = None,
+        means_init: ArrayLike | None = None,
+        covariances_init: ArrayLike | None = None,
+        random_state: int | np.random.Generator | None = None,
     ) -> None:
         self.n_components = n_components
         self.tol = tol
@@ -124,7 +125,9 @@ class GaussianMixture:
 
     # -- construction from known parameters ---------------------------------------------
     @classmethod
-    def from_parameters(cls, weights, means, covariances) -> GaussianMixture:
+    def from_parameters(
+        cls, weights: ArrayLike, means: ArrayLike, covariances: ArrayLike
+    ) -> GaussianMixture:
         """A fitted-looking mixture with the given parameters (no EM is run).
 
         Parameters
@@ -144,7 +147,7 @@ class GaussianMixture:
         return gmm
 
     # -- fitting ------------------------------------------------------------------------
-    def fit(self, X, sample_weight=None) -> GaussianMixture:
+    def fit(self, X: ArrayLike, sample_weight: ArrayLike | None = None) -> GaussianMixture:
         """Fit the mixture to the rows of ``X`` by EM.
 
         Parameters
@@ -253,26 +256,28 @@ class GaussianMixture:
         z = whiten(X, self.means_, self._chols)
         return log_density_from_whitened(z, self._chols) + np.log(self.weights_)
 
-    def score_samples(self, X) -> np.ndarray:
+    def score_samples(self, X: ArrayLike) -> np.ndarray:
         """Log-density ``log p(x)`` of eq. (2.11) at every row, shape ``(N,)``."""
         return logsumexp(self._weighted_log_prob(self._check_X(X)), axis=1)
 
-    def score(self, X, sample_weight=None) -> float:
+    def score(self, X: ArrayLike, sample_weight: ArrayLike | None = None) -> float:
         """(Weighted) mean log-likelihood of the rows of ``X``."""
         log_p = self.score_samples(X)
         w = _check_sample_weight(sample_weight, log_p.shape[0])
         return float(np.dot(w, log_p) / w.sum())
 
-    def predict_proba(self, X) -> np.ndarray:
+    def predict_proba(self, X: ArrayLike) -> np.ndarray:
         """Responsibilities ``pi_ij`` of eq. (2.14), shape ``(N, K)``; rows sum to 1."""
         log_prob = self._weighted_log_prob(self._check_X(X))
         return np.exp(log_prob - logsumexp(log_prob, axis=1, keepdims=True))
 
-    def predict(self, X) -> np.ndarray:
+    def predict(self, X: ArrayLike) -> np.ndarray:
         """Most responsible component of every row, shape ``(N,)``."""
         return np.argmax(self._weighted_log_prob(self._check_X(X)), axis=1)
 
-    def sample(self, n_samples: int, random_state=None) -> tuple[np.ndarray, np.ndarray]:
+    def sample(
+        self, n_samples: int, random_state: int | np.random.Generator | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Draw ``n_samples`` points from the mixture.
 
         Returns
@@ -296,12 +301,12 @@ class GaussianMixture:
         k, d = self.means_.shape
         return k * d + k * d * (d + 1) // 2 + k - 1
 
-    def bic(self, X) -> float:
+    def bic(self, X: ArrayLike) -> float:
         """Bayesian information criterion on ``X`` (lower is better)."""
         X = self._check_X(X)
         return -2.0 * self.score(X) * X.shape[0] + self.n_parameters() * np.log(X.shape[0])
 
-    def aic(self, X) -> float:
+    def aic(self, X: ArrayLike) -> float:
         """Akaike information criterion on ``X`` (lower is better)."""
         X = self._check_X(X)
         return -2.0 * self.score(X) * X.shape[0] + 2.0 * self.n_parameters()
@@ -420,7 +425,13 @@ def _sq_distances(X, centers):
     return np.maximum(d2, 0.0)
 
 
-def kmeans_plusplus(X, n_clusters: int, rng, sample_weight=None, n_local_trials=None):
+def kmeans_plusplus(
+    X: np.ndarray,
+    n_clusters: int,
+    rng: np.random.Generator,
+    sample_weight: np.ndarray | None = None,
+    n_local_trials: int | None = None,
+) -> np.ndarray:
     """Greedy k-means++ seeding (Arthur and Vassilvitskii, 2007).
 
     Each new center is the best (lowest potential) of ``n_local_trials`` candidates drawn

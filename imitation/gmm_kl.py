@@ -33,6 +33,7 @@ ICASSP 2012.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.special import logsumexp
 
 from imitation._checks import as_float_array
@@ -93,7 +94,9 @@ def _kl_from_factors(mean_p, chol_p, mean_q, chol_q) -> np.ndarray:
     return 0.5 * (trace + maha + logdet_ratio - d)
 
 
-def gaussian_kl(mean_p, cov_p, mean_q, cov_q) -> np.ndarray:
+def gaussian_kl(
+    mean_p: ArrayLike, cov_p: ArrayLike, mean_q: ArrayLike, cov_q: ArrayLike
+) -> np.ndarray:
     """Closed-form ``KL(N(mean_p, cov_p) || N(mean_q, cov_q))`` (eq. 10.15), batched.
 
     Parameters
@@ -121,7 +124,7 @@ def gaussian_kl(mean_p, cov_p, mean_q, cov_q) -> np.ndarray:
     return _kl_from_factors(mean_p, _cholesky(cov_p, "cov_p"), mean_q, _cholesky(cov_q, "cov_q"))
 
 
-def gaussian_entropy(cov) -> np.ndarray:
+def gaussian_entropy(cov: ArrayLike) -> np.ndarray:
     """Differential entropy ``1/2 log |2 pi e Sigma|`` (eq. 10.13) of covariances (..., D, D)."""
     cov = as_float_array(cov, "cov", ndim=range(2, 9))
     d = cov.shape[-1]
@@ -151,7 +154,7 @@ def _self_term_from_factors(weights, means, chols) -> np.ndarray:
     return np.sum(np.where(weights > 0, weights * inner, 0.0), axis=1)
 
 
-def mixture_self_term(weights, means, covariances) -> np.ndarray:
+def mixture_self_term(weights: ArrayLike, means: ArrayLike, covariances: ArrayLike) -> np.ndarray:
     """``S_t = sum_k pi_k log sum_k' pi_k' exp(-KL(f_k || f_k'))``, the ``g``-free part of (10.8).
 
     Parameters
@@ -170,7 +173,15 @@ def mixture_self_term(weights, means, covariances) -> np.ndarray:
     return _self_term_from_factors(weights, means, _cholesky(covariances, "covariances"))
 
 
-def kl_gmm_gaussian(weights, means, covariances, mean, covariance, *, self_term=None) -> np.ndarray:
+def kl_gmm_gaussian(
+    weights: ArrayLike,
+    means: ArrayLike,
+    covariances: ArrayLike,
+    mean: ArrayLike,
+    covariance: ArrayLike,
+    *,
+    self_term: ArrayLike | None = None,
+) -> np.ndarray:
     """Variational approximation of ``KL(sum_k pi_k N(mu_k, Sigma_k) || N(mu, Sigma))``, eq. (10.8).
 
     Vectorised over time steps.
@@ -209,7 +220,15 @@ def kl_gmm_gaussian(weights, means, covariances, mean, covariance, *, self_term=
     return self_term + np.sum(weights * cross, axis=1)
 
 
-def kl_objective(weights, means, covariances, mean, covariance, *, self_term=None) -> float:
+def kl_objective(
+    weights: ArrayLike,
+    means: ArrayLike,
+    covariances: ArrayLike,
+    mean: ArrayLike,
+    covariance: ArrayLike,
+    *,
+    self_term: ArrayLike | None = None,
+) -> float:
     """``J_KL = sum_t D_var(p(q_t^J) || p(q_t^C))``, eq. (10.6) with (10.8); same arguments as
     :func:`kl_gmm_gaussian`."""
     return float(

@@ -39,8 +39,10 @@ Intelligent Service Robotics 9(1), 2016.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.linalg import solve_triangular
 from scipy.special import logsumexp
 
@@ -78,7 +80,12 @@ class GaussianMixtureRegression:
         ``min_h lambda_min(S_h)``, the lower eigenvalue bound of every predicted covariance.
     """
 
-    def __init__(self, gmm, input_dims: Sequence[int] = (0,), output_dims=None) -> None:
+    def __init__(
+        self,
+        gmm: GaussianMixture,
+        input_dims: Sequence[int] = (0,),
+        output_dims: Sequence[int] | None = None,
+    ) -> None:
         weights, means, covs = _mixture_parameters(gmm)
         d = means.shape[1]
         self.gmm = gmm
@@ -173,15 +180,15 @@ class GaussianMixtureRegression:
             raise _overflow_error()
         return log_w, np.swapaxes(means, 0, 1)
 
-    def log_activations(self, X) -> np.ndarray:
+    def log_activations(self, X: ArrayLike) -> np.ndarray:
         """``log w_h(x)`` of eq. (2.17), shape ``(Q, K)``; finite for any finite query."""
         return self._conditional(self._check_inputs(X))[0]
 
-    def activations(self, X) -> np.ndarray:
+    def activations(self, X: ArrayLike) -> np.ndarray:
         """Activations ``w_h(x)`` of eq. (2.17), shape ``(Q, K)``; rows sum to one."""
         return np.exp(self.log_activations(X))
 
-    def conditional_mixture(self, X) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def conditional_mixture(self, X: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The full conditional mixture of eq. (2.16) at every query.
 
         Parameters
@@ -200,7 +207,7 @@ class GaussianMixtureRegression:
         log_w, means = self._conditional(self._check_inputs(X))
         return np.exp(log_w), means, self.conditional_covariances_
 
-    def predict(self, X) -> tuple[np.ndarray, np.ndarray]:
+    def predict(self, X: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Moment-matched conditional Gaussian, eqs. (2.20)-(2.21).
 
         Parameters
@@ -241,7 +248,7 @@ class GaussianMixtureRegression:
         covs[bad] = floor_eigenvalues(covs[bad], self.covariance_floor_)
         return covs
 
-    def reference(self, inputs, duration: float | None = None) -> ReferenceTrajectory:
+    def reference(self, inputs: ArrayLike, duration: float | None = None) -> ReferenceTrajectory:
         """GMR reference trajectory ``{x_n, (mu_n, Sigma_n)}`` (eq. 2.10) at ``inputs``.
 
         Parameters
@@ -261,7 +268,7 @@ def fit_gmr(
     *,
     reg_covar: float = 1e-6,
     init_params: str = "slices",
-    random_state=0,
+    random_state: int | np.random.Generator | None = 0,
     tol: float = 1e-4,
     max_iter: int = 500,
     n_init: int = 1,
@@ -301,8 +308,8 @@ def fit_reference(
     demos: Demonstrations,
     n_components: int = 10,
     n_points: int = 1000,
-    random_state=0,
-    **gmm_options,
+    random_state: int | np.random.Generator | None = 0,
+    **gmm_options: Any,
 ) -> ReferenceTrajectory:
     """GMM on ``[t, x]`` then GMR at ``n_points`` uniform normalised times (eq. 2.10).
 

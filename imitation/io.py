@@ -11,8 +11,13 @@ import json
 import os
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def _atomic_write(path: str | os.PathLike, write) -> Path:
@@ -36,7 +41,7 @@ def _atomic_write(path: str | os.PathLike, write) -> Path:
     return path
 
 
-def save_npz(path: str | os.PathLike, **arrays) -> Path:
+def save_npz(path: str | os.PathLike, **arrays: ArrayLike) -> Path:
     """Write ``arrays`` to ``path`` (an ``.npz``) atomically. Object arrays are refused."""
     clean = {}
     for key, value in arrays.items():
@@ -53,7 +58,7 @@ def load_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
         return {key: data[key] for key in data.files}
 
 
-def save_json(path: str | os.PathLike, obj) -> Path:
+def save_json(path: str | os.PathLike, obj: Any) -> Path:
     """Write ``obj`` as indented JSON atomically."""
     text = json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n"
     return _atomic_write(path, lambda fh: fh.write(text.encode()))
@@ -67,7 +72,7 @@ def save_text(path: str | os.PathLike, text: str) -> Path:
     return _atomic_write(path, lambda fh: fh.write(data))
 
 
-def save_figure(fig, path: str | os.PathLike, **savefig_kwargs) -> Path:
+def save_figure(fig: Figure, path: str | os.PathLike, **savefig_kwargs: Any) -> Path:
     """Save the matplotlib figure ``fig`` to ``path`` atomically.
 
     Parameters
@@ -90,7 +95,7 @@ def save_figure(fig, path: str | os.PathLike, **savefig_kwargs) -> Path:
     return _atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, **savefig_kwargs))
 
 
-def load_json(path: str | os.PathLike):
+def load_json(path: str | os.PathLike) -> Any:
     with open(path, encoding="utf-8") as fh:
         return json.load(fh)
 

@@ -7,13 +7,14 @@ The structured-prediction estimator uses the Gaussian (RBF) kernel
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array, check_positive
 
 DEFAULT_KAPPA = 6.0
 
 
-def as_inputs(x, name: str = "inputs", dim: int | None = None) -> np.ndarray:
+def as_inputs(x: ArrayLike, name: str = "inputs", dim: int | None = None) -> np.ndarray:
     """Validate kernel inputs: ``(N,)`` or ``(N, D_in)`` -> ``(N, D_in)`` float64."""
     arr = as_float_array(x, name, ndim=(0, 1, 2))
     if arr.ndim == 0:
@@ -45,7 +46,7 @@ def squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.maximum(sq - 2.0 * (a @ b.T), 0.0)
 
 
-def rbf_kernel(a, b, kappa: float = DEFAULT_KAPPA) -> np.ndarray:
+def rbf_kernel(a: ArrayLike, b: ArrayLike, kappa: float = DEFAULT_KAPPA) -> np.ndarray:
     """Gaussian kernel matrix ``exp(-kappa ||a_i - b_j||^2)``, shape ``(n, m)``."""
     kappa = check_positive(kappa, "kappa")
     a = as_inputs(a, "a")

@@ -11,6 +11,7 @@ the ``1/N``; we follow the definition.)
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array
 from imitation.linalg import batched_cholesky, symmetrize
@@ -19,7 +20,7 @@ from imitation.linalg import batched_cholesky, symmetrize
 SYMMETRY_RTOL = 1e-10
 
 
-def mean_error(predicted_means, reference_means) -> float:
+def mean_error(predicted_means: ArrayLike, reference_means: ArrayLike) -> float:
     """``C_m`` between predicted ``(N, D)`` and reference ``(N, D)`` means."""
     ref = as_float_array(reference_means, "reference_means", ndim=2)
     pred = as_float_array(predicted_means, "predicted_means", shape=ref.shape)
@@ -42,7 +43,7 @@ def _check_symmetric(m: np.ndarray, name: str) -> None:
         )
 
 
-def spd_distances(a, b) -> np.ndarray:
+def spd_distances(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     """Affine-invariant distances ``||log(B^{-1/2} A B^{-1/2})||_F`` for batches ``(N, D, D)``.
 
     Computed from the eigenvalues of ``L^{-1} A L^{-T}`` with ``B = L L^T`` (the same
@@ -75,7 +76,7 @@ def _spd_distances(a, b, name_a: str, name_b: str) -> np.ndarray:
     return np.sqrt(np.sum(np.log(w) ** 2, axis=-1))
 
 
-def covariance_error(predicted_covariances, reference_covariances) -> float:
+def covariance_error(predicted_covariances: ArrayLike, reference_covariances: ArrayLike) -> float:
     """``C_cov`` between predicted and reference covariances ``(N, D, D)``.
 
     Both must hold symmetric positive definite matrices; see :func:`spd_distances`.

@@ -25,6 +25,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array, check_positive
 from imitation.linalg import batched_cholesky, spd_inverse, symmetrize
@@ -98,7 +99,7 @@ class ActivationSchedule:
     def _times(self, t) -> np.ndarray:
         return as_float_array(t, "t", ndim=(0, 1)).reshape(-1)
 
-    def weights(self, t) -> np.ndarray:
+    def weights(self, t: ArrayLike) -> np.ndarray:
         """Activations ``pi_k(t)``, shape (T, K), rows summing to one."""
         t = self._times(t)
         w = self.transition
@@ -120,7 +121,7 @@ class ActivationSchedule:
         out[:, self.base_task] = t - out.sum(axis=1)
         return out
 
-    def task_times(self, t, task_durations: Sequence[float]) -> np.ndarray:
+    def task_times(self, t: ArrayLike, task_durations: Sequence[float]) -> np.ndarray:
         """Each task's own clock ``s_k(t) = D_k int_0^t pi_k / int_0^T pi_k``, shape (T, K).
 
         Monotone, from ``0`` at ``t = 0`` to ``D_k`` at ``t = T``.
@@ -133,7 +134,9 @@ class ActivationSchedule:
         return d * self._integrals(t) / total
 
 
-def blend_gaussians(weights, means, covariances) -> tuple[np.ndarray, np.ndarray]:
+def blend_gaussians(
+    weights: ArrayLike, means: ArrayLike, covariances: ArrayLike
+) -> tuple[np.ndarray, np.ndarray]:
     """Gaussian product ``prod_k N(mu_k, Sigma_k)^{pi_k}`` per time step (eqs. 10.1-10.2).
 
     In precisions, ``Lambda = sum_k pi_k Sigma_k^{-1}``, ``mu = Lambda^{-1} sum_k pi_k
@@ -219,7 +222,9 @@ class TimeVaryingMixture:
         return mean, symmetrize(cov)
 
 
-def normalized_gaussian_basis(times, n_basis: int, duration: float, h=None) -> np.ndarray:
+def normalized_gaussian_basis(
+    times: ArrayLike, n_basis: int, duration: float, h: float | None = None
+) -> np.ndarray:
     """Normalised Gaussian bases ``Phi_i(t) = exp(-h_i (t - c_i)^2) / sum_j exp(-h_j (t - c_j)^2)``.
 
     The centres ``c_i`` are equally spaced on ``[0, duration]`` (eq. 10.3). The default width
@@ -255,7 +260,7 @@ def normalized_gaussian_basis(times, n_basis: int, duration: float, h=None) -> n
     return phi / phi.sum(axis=1, keepdims=True)
 
 
-def null_space_velocities(theta, basis) -> np.ndarray:
+def null_space_velocities(theta: ArrayLike, basis: ArrayLike) -> np.ndarray:
     """``N(Theta)_t = Theta^T Phi(t)`` (eq. 10.3), shape (T, d).
 
     Parameters
@@ -312,7 +317,7 @@ Predictor = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 def sequence_references(
     schedule: ActivationSchedule,
-    times,
+    times: ArrayLike,
     task_durations: Sequence[float],
     cartesian: Sequence[Predictor],
     joint: Sequence[Predictor],

@@ -34,6 +34,7 @@ import warnings
 
 import numpy as np
 import scipy.linalg as sla
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array, as_sample_weight, check_positive
 from imitation.kernels import as_inputs, rbf_kernel_rescaled, squared_distances
@@ -82,7 +83,9 @@ class _KernelWeightsBase:
             )
         return f
 
-    def nearest_sq_distance(self, queries, log_scale: np.ndarray | None = None) -> np.ndarray:
+    def nearest_sq_distance(
+        self, queries: ArrayLike, log_scale: np.ndarray | None = None
+    ) -> np.ndarray:
         """Squared distance from each query to its nearest training input, shape ``(Q,)``.
 
         ``log_scale``, the one :meth:`evaluate` returned for the same queries, lets solvers
@@ -109,7 +112,7 @@ class _KernelWeightsBase:
         return d * d
 
     def signed_sums(
-        self, queries, targets, max_elements: int = DEFAULT_BLOCK_ELEMENTS
+        self, queries: ArrayLike, targets: ArrayLike, max_elements: int = DEFAULT_BLOCK_ELEMENTS
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Sums over the positive and the negative part of the rescaled weights.
 
@@ -130,11 +133,13 @@ class _KernelWeightsBase:
             _accumulate_signed(self.weights(q[rows], rescaled=True), f, out, rows)
         return out
 
-    def apply(self, queries, targets) -> np.ndarray:
+    def apply(self, queries: ArrayLike, targets: ArrayLike) -> np.ndarray:
         """``alpha(x_q)^T F`` for every query: shape ``(Q, P)``."""
         return self.evaluate(queries, self.coefficients(targets))[0] * 1.0
 
-    def evaluate(self, queries, coef: np.ndarray, rescaled: bool = False):
+    def evaluate(
+        self, queries: ArrayLike, coef: np.ndarray, rescaled: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Evaluate precomputed coefficients at queries.
 
         Returns ``(values, log_scale)``. With ``rescaled=False`` the values are
@@ -166,7 +171,7 @@ class ExactKernelWeights(_KernelWeightsBase):
         Ridge parameter ``lambda``; the system is ``K + N' lambda W^{-1}``.
     """
 
-    def fit(self, inputs, sample_weight=None) -> ExactKernelWeights:
+    def fit(self, inputs: ArrayLike, sample_weight: ArrayLike | None = None) -> ExactKernelWeights:
         self._prepare(inputs, sample_weight)
         x = self.inputs_
         gram = np.exp(-self.kappa * squared_distances(x, x))
@@ -180,18 +185,20 @@ class ExactKernelWeights(_KernelWeightsBase):
     def _features_to_output(self, kq: np.ndarray) -> np.ndarray:
         return kq
 
-    def nearest_sq_distance(self, queries, log_scale: np.ndarray | None = None) -> np.ndarray:
+    def nearest_sq_distance(
+        self, queries: ArrayLike, log_scale: np.ndarray | None = None
+    ) -> np.ndarray:
         """Squared distance from each query to its nearest training input, shape ``(Q,)``
         (``log_scale / kappa`` when the ``log_scale`` of :meth:`evaluate` is given)."""
         if log_scale is None:
             return super().nearest_sq_distance(queries)
         return np.asarray(log_scale, dtype=float) / self.kappa
 
-    def coefficients(self, targets) -> np.ndarray:
+    def coefficients(self, targets: ArrayLike) -> np.ndarray:
         """``(K + N' lambda W^{-1})^{-1} F``, shape ``(N, P)``."""
         return sla.cho_solve(self.cho_, self._check_targets(targets), check_finite=False)
 
-    def weights(self, queries, rescaled: bool = False) -> np.ndarray:
+    def weights(self, queries: ArrayLike, rescaled: bool = False) -> np.ndarray:
         """The weights ``alpha(x_q)`` of eq. (4.9)/(6.6), shape ``(Q, N)``."""
         q = self._check_queries(queries)
         kq, log_scale = rbf_kernel_rescaled(q, self.inputs_, self.kappa)
@@ -291,7 +298,9 @@ class NystromKernelWeights(_KernelWeightsBase):
             idx = np.random.default_rng(self.random_state).choice(n, size=m, replace=False)
         return x[np.unique(idx)]
 
-    def fit(self, inputs, sample_weight=None) -> NystromKernelWeights:
+    def fit(
+        self, inputs: ArrayLike, sample_weight: ArrayLike | None = None
+    ) -> NystromKernelWeights:
         self._prepare(inputs, sample_weight)
         n = self.n_points_
         m = 64 if self.n_inducing is None else self.n_inducing
@@ -337,7 +346,7 @@ class NystromKernelWeights(_KernelWeightsBase):
             k = np.exp(-self.kappa * squared_distances(x[start:stop], self.inducing_))
             yield start, k @ self.transform_
 
-    def features(self, queries) -> np.ndarray:
+    def features(self, queries: ArrayLike) -> np.ndarray:
         """Nystrom features ``phi(x_q)``, shape ``(Q, r)``."""
         q = self._check_queries(queries)
         return np.exp(-self.kappa * squared_distances(q, self.inducing_)) @ self.transform_
@@ -348,14 +357,14 @@ class NystromKernelWeights(_KernelWeightsBase):
     def _features_to_output(self, kq: np.ndarray) -> np.ndarray:
         return kq @ self.transform_
 
-    def coefficients(self, targets) -> np.ndarray:
+    def coefficients(self, targets: ArrayLike) -> np.ndarray:
         """``beta = (Phi^T W Phi + N' lambda I)^{-1} Phi^T W F``, shape ``(r, P)``."""
         f = self._check_targets(targets)
         rhs = (self.train_features_ * self.sample_weight_[:, None]).T @ f
         return sla.cho_solve(self.cho_, rhs, check_finite=False)
 
     def signed_sums(
-        self, queries, targets, max_elements: int = DEFAULT_BLOCK_ELEMENTS
+        self, queries: ArrayLike, targets: ArrayLike, max_elements: int = DEFAULT_BLOCK_ELEMENTS
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """As :meth:`ExactKernelWeights.signed_sums`; the weights ``W Phi G^{-1} phi(x_q)``
         are formed in ``(queries, training inputs)`` blocks of about ``max_elements``."""
@@ -378,7 +387,7 @@ class NystromKernelWeights(_KernelWeightsBase):
                 _accumulate_signed(alpha, f, out, rows, cols)
         return out
 
-    def weights(self, queries, rescaled: bool = False) -> np.ndarray:
+    def weights(self, queries: ArrayLike, rescaled: bool = False) -> np.ndarray:
         """The (approximate) weights ``alpha(x_q)``, shape ``(Q, N)``: ``W Phi G^{-1} phi(x_q)``."""
         q = self._check_queries(queries)
         kq, log_scale = rbf_kernel_rescaled(q, self.inducing_, self.kappa)
@@ -412,7 +421,7 @@ def _accumulate_signed(alpha: np.ndarray, f: np.ndarray, out, rows, cols=slice(N
     neg_f[rows] -= alpha @ f[cols]
 
 
-def expected_inducing(inputs, kappa: float) -> float | None:
+def expected_inducing(inputs: ArrayLike, kappa: float) -> float | None:
     """The inducing-set size the adaptive Nystrom solver is expected to need, or ``None``.
 
     For 1-D inputs (time, phase) the numerical rank of the Gaussian kernel at the default
@@ -437,8 +446,8 @@ def make_kernel_weights(
     reg: float,
     n_inducing: int | None,
     random_state: int,
-    inputs=None,
-):
+    inputs: ArrayLike | None = None,
+) -> ExactKernelWeights | NystromKernelWeights:
     """Factory used by the estimators: ``"exact"``, ``"nystrom"`` or ``"auto"``.
 
     ``"auto"`` picks the exact solve up to 200 points and Nystrom beyond, except when

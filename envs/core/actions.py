@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import numpy as np
 from gymnasium import spaces
+from numpy.typing import ArrayLike
 
 from envs.core.robot import JointLimits
 
 ACTION_TYPES = ("cartesian_residual", "joint_tanh")
 
 
-def validate_action(action, space: spaces.Box) -> np.ndarray:
+def validate_action(action: ArrayLike, space: spaces.Box) -> np.ndarray:
     """The action as float64 clipped to ``[-1, 1]``.
 
     Parameters

@@ -32,6 +32,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.linalg.lapack import dgesv as _gesv
 from scipy.linalg.lapack import dposv as _posv
 
@@ -82,7 +83,7 @@ def damping_matrix(desired_velocity: np.ndarray, gains: PassiveDSGains) -> np.nd
     return gains.d2 * _EYE3 + ((gains.d1 - gains.d2) * s / (speed * speed)) * (v @ v.T)
 
 
-def quat_multiply(a, b) -> np.ndarray:
+def quat_multiply(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     """Hamilton product of quaternions ``(x, y, z, w)``."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
@@ -96,11 +97,11 @@ def quat_multiply(a, b) -> np.ndarray:
     )
 
 
-def quat_conjugate(q) -> np.ndarray:
+def quat_conjugate(q: ArrayLike) -> np.ndarray:
     return np.array([-q[0], -q[1], -q[2], q[3]])
 
 
-def quat_log(q) -> np.ndarray:
+def quat_log(q: ArrayLike) -> np.ndarray:
     """Rotation vector ``(3,)`` of a unit quaternion (shortest way)."""
     x, y, z, w = (float(c) for c in q)
     if w < 0.0:
@@ -110,7 +111,7 @@ def quat_log(q) -> np.ndarray:
     return np.array([scale * x, scale * y, scale * z])
 
 
-def rotation_error(q_ref, q) -> np.ndarray:
+def rotation_error(q_ref: ArrayLike, q: ArrayLike) -> np.ndarray:
     """``log(q_ref q^-1)`` (3,), the world-frame rotation vector from ``q`` to ``q_ref``."""
     ax, ay, az, aw = (float(c) for c in q_ref)
     bx, by, bz, bw = -float(q[0]), -float(q[1]), -float(q[2]), float(q[3])
@@ -124,7 +125,7 @@ def rotation_error(q_ref, q) -> np.ndarray:
     )
 
 
-def slerp(q0, q1, w: float) -> np.ndarray:
+def slerp(q0: ArrayLike, q1: ArrayLike, w: float) -> np.ndarray:
     """Spherical linear interpolation ``q0 -> q1`` at ``w in [0, 1]`` (shortest arc)."""
     a = [float(c) for c in q0]
     b = [float(c) for c in q1]
@@ -143,7 +144,7 @@ def slerp(q0, q1, w: float) -> np.ndarray:
     return np.array([c / n for c in q])
 
 
-def frame_quaternion(z_axis, x_hint) -> np.ndarray:
+def frame_quaternion(z_axis: ArrayLike, x_hint: ArrayLike) -> np.ndarray:
     """Quaternion ``(x, y, z, w)`` of the frame with z along ``z_axis``, x closest to ``x_hint``."""
     zx, zy, zz = (float(c) for c in z_axis)
     n = math.sqrt(zx * zx + zy * zy + zz * zz)
@@ -161,7 +162,7 @@ def frame_quaternion(z_axis, x_hint) -> np.ndarray:
     return matrix_quaternion(((xx, yx, zx), (xy, yy, zy), (xz, yz, zz)))
 
 
-def matrix_quaternion(r) -> np.ndarray:
+def matrix_quaternion(r: ArrayLike) -> np.ndarray:
     """Unit quaternion ``(x, y, z, w)`` of a rotation matrix (Shepperd's method)."""
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = ((float(c) for c in row) for row in r)
     tr = r00 + r11 + r22

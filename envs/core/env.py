@@ -57,12 +57,13 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from numpy.typing import ArrayLike
 
 from envs.core.actions import (
     ACTION_TYPES,
@@ -130,7 +131,11 @@ class RobotTaskEnv(gym.Env):
         duration: float | None = None,
         control_hz: float = _DEFAULT_CONTROL_HZ,
         physics_hz: float = 240.0,
-        via_points=None,
+        via_points: ViaPointSpec
+        | tuple
+        | dict
+        | Sequence[ViaPointSpec | tuple | dict]
+        | None = None,
         gains: PassiveDSGains | None = None,
         push_speed: float = 0.01,
         max_residual_speed: float = 0.05,
@@ -240,7 +245,9 @@ class RobotTaskEnv(gym.Env):
         return _lru_get(self._base_priors, duration, lambda: self.task.prior(duration))
 
     # ----------------------------------------------------------------- reset
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict]:
         """Restore the initial state and start an episode.
 
         Options (each for this episode only; absent ones take the constructor's values)
@@ -305,7 +312,7 @@ class RobotTaskEnv(gym.Env):
         self.robot.inverse_kinematics(target, self.task.target_orientation(target))
 
     # ------------------------------------------------------------------ step
-    def step(self, action):
+    def step(self, action: ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict]:
         self._check_open()
         if self.track is None:
             raise RuntimeError("call reset() before step()")
@@ -391,7 +398,11 @@ class RobotTaskEnv(gym.Env):
 
     # ---------------------------------------------------------- perturbation
     def apply_external_force(
-        self, force, duration: float, link: int | None = None, position=None
+        self,
+        force: ArrayLike,
+        duration: float,
+        link: int | None = None,
+        position: ArrayLike | None = None,
     ) -> None:
         """Push the arm with ``force`` for ``duration`` s from the next physics tick.
 
@@ -476,7 +487,7 @@ class RobotTaskEnv(gym.Env):
         return info
 
     # --------------------------------------------------------------- render
-    def render(self):
+    def render(self) -> np.ndarray | None:
         if self.render_mode == "rgb_array":
             self._check_open()
             return self.sim.render()

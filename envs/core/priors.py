@@ -39,6 +39,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.linalg import solve_triangular
@@ -46,6 +47,11 @@ from scipy.linalg import solve_triangular
 from imitation._checks import as_float_array, check_positive
 from imitation.linalg import symmetrize
 from imitation.reference import ReferenceTrajectory
+
+if TYPE_CHECKING:
+    from imitation.estimator import StructuredPredictionEstimator
+    from imitation.manifolds.estimator import ManifoldStructuredPredictionEstimator
+    from imitation.manifolds.reference import ManifoldReference
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
 
@@ -59,7 +65,10 @@ class ViaPointSpec:
     velocity: np.ndarray | None = None
 
 
-def parse_via_points(via_points, duration: float) -> tuple[ViaPointSpec, ...]:
+def parse_via_points(
+    via_points: ViaPointSpec | tuple | dict | Sequence[ViaPointSpec | tuple | dict] | None,
+    duration: float,
+) -> tuple[ViaPointSpec, ...]:
     """Accept ``None``, one via-point or a sequence of them.
 
     Each via-point is a :class:`ViaPointSpec`, a tuple ``(time, position[, velocity])``
@@ -162,7 +171,9 @@ class TrajectoryPrior(ABC):
         """World means ``(Q, 3)`` and covariances ``(Q, 3, 3)`` at phases ``(Q,)``."""
 
     @abstractmethod
-    def with_via_points(self, via_points) -> TrajectoryPrior:
+    def with_via_points(
+        self, via_points: ViaPointSpec | tuple | dict | Sequence[ViaPointSpec | tuple | dict] | None
+    ) -> TrajectoryPrior:
         """A new prior adapted to ``via_points`` (see :func:`parse_via_points`)."""
 
     @abstractmethod
@@ -305,8 +316,8 @@ class EuclideanEstimatorPrior(TrajectoryPrior):
         covariance_floor: float = 2e-3,
         velocity_delta: float = 0.02,
         _via_points: tuple[ViaPointSpec, ...] = (),
-        _estimator=None,
-        _base_estimator=None,
+        _estimator: StructuredPredictionEstimator | None = None,
+        _base_estimator: StructuredPredictionEstimator | None = None,
     ) -> None:
         from imitation.estimator import StructuredPredictionEstimator
 
@@ -361,7 +372,9 @@ class EuclideanEstimatorPrior(TrajectoryPrior):
         )
         return base.with_via_points(self.via_points) if self.via_points else base
 
-    def with_via_points(self, via_points) -> EuclideanEstimatorPrior:
+    def with_via_points(
+        self, via_points: ViaPointSpec | tuple | dict | Sequence[ViaPointSpec | tuple | dict] | None
+    ) -> EuclideanEstimatorPrior:
         from imitation.adaptation.via_point import ViaPoint
 
         vps = parse_via_points(via_points, self.duration)
@@ -410,7 +423,7 @@ class ManifoldEstimatorPrior(TrajectoryPrior):
 
     def __init__(
         self,
-        reference,
+        reference: ManifoldReference,
         duration: float,
         *,
         estimator_params: dict | None = None,
@@ -419,8 +432,8 @@ class ManifoldEstimatorPrior(TrajectoryPrior):
         covariance_floor: float = 2e-3,
         velocity_delta: float = 0.02,
         _via_points: tuple[ViaPointSpec, ...] = (),
-        _estimator=None,
-        _base_estimator=None,
+        _estimator: ManifoldStructuredPredictionEstimator | None = None,
+        _base_estimator: ManifoldStructuredPredictionEstimator | None = None,
     ) -> None:
         from imitation.manifolds.estimator import ManifoldStructuredPredictionEstimator
         from imitation.manifolds.reference import ManifoldReference
@@ -482,7 +495,9 @@ class ManifoldEstimatorPrior(TrajectoryPrior):
         )
         return base.with_via_points(self.via_points) if self.via_points else base
 
-    def with_via_points(self, via_points) -> ManifoldEstimatorPrior:
+    def with_via_points(
+        self, via_points: ViaPointSpec | tuple | dict | Sequence[ViaPointSpec | tuple | dict] | None
+    ) -> ManifoldEstimatorPrior:
         vps = parse_via_points(via_points, self.duration)
         if not vps:
             return self

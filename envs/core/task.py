@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -79,7 +80,7 @@ class SurfaceTask(ABC):
         """Create the scene bodies (once, before the initial state is saved)."""
 
     @abstractmethod
-    def prior(self, duration: float, demonstrations=None) -> TrajectoryPrior:
+    def prior(self, duration: float, demonstrations: Any = None) -> TrajectoryPrior:
         """The base (not adapted) prior played over ``duration`` seconds.
 
         ``demonstrations`` replaces the task's own demonstration set for this prior.

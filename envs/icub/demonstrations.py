@@ -26,6 +26,8 @@ suite checks that this is bit-identical).
 from __future__ import annotations
 
 import argparse
+import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -108,7 +110,7 @@ class TaskDemonstrations:
     def duration(self) -> float:
         return float(self.times[-1])
 
-    def joint_columns(self, names) -> np.ndarray:
+    def joint_columns(self, names: Sequence[str]) -> np.ndarray:
         """Joint positions of the joints ``names`` only, shape (M, N, len(names))."""
         idx = [self.joint_names.index(n) for n in names]
         return self.joints[:, :, idx]
@@ -181,7 +183,9 @@ def generate_demonstrations(seed: int = 0, n_demos: int = 5) -> dict[str, TaskDe
     return out
 
 
-def save_demonstrations(demos: dict[str, TaskDemonstrations], path=DATA_FILE) -> Path:
+def save_demonstrations(
+    demos: dict[str, TaskDemonstrations], path: str | os.PathLike = DATA_FILE
+) -> Path:
     """Write demonstrations as ``.npz`` (no pickle)."""
     arrays = {"joint_names": np.array(ALL_CHAIN_JOINTS)}
     for task, d in demos.items():
@@ -191,7 +195,7 @@ def save_demonstrations(demos: dict[str, TaskDemonstrations], path=DATA_FILE) ->
     return save_npz(path, **arrays)
 
 
-def load_demonstrations(path=DATA_FILE) -> dict[str, TaskDemonstrations]:
+def load_demonstrations(path: str | os.PathLike = DATA_FILE) -> dict[str, TaskDemonstrations]:
     """Read the shipped (or a regenerated) demonstration file."""
     data = load_npz(path)
     names = tuple(str(n) for n in data["joint_names"])

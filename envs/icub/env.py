@@ -42,6 +42,7 @@ from collections.abc import Sequence
 import gymnasium
 import numpy as np
 from gymnasium import spaces
+from numpy.typing import ArrayLike
 
 from envs.core.sim import BulletSim, Camera
 from envs.icub.demonstrations import _KEYPOINTS, TASKS
@@ -214,7 +215,9 @@ class ICubSequencingEnv(gymnasium.Env):
             "joint_limit_margin": float(margins.min()),
         }
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict | None = None
+    ) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
         self._check_open()
         if options:
@@ -229,7 +232,7 @@ class ICubSequencingEnv(gymnasium.Env):
         self._sim_stale = True
         return self._observation(), self._info()
 
-    def step(self, action):
+    def step(self, action: ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict]:
         self._check_open()
         if self._step >= self.n_steps:
             raise RuntimeError("the episode is over (truncated); call reset()")
@@ -266,7 +269,7 @@ class ICubSequencingEnv(gymnasium.Env):
             self._sim_stale = False
         return self._sim
 
-    def render(self):
+    def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             gymnasium.logger.warn("render() called with render_mode=None")
             return None
@@ -304,11 +307,11 @@ class ICubSequencingEnv(gymnasium.Env):
         """Shape ``(O, d)`` of ``Theta``."""
         return (self.task.n_basis, self.task.n_joints)
 
-    def basis_policy(self, theta) -> np.ndarray:
+    def basis_policy(self, theta: ArrayLike) -> np.ndarray:
         """Alias of :meth:`parameter_actions`."""
         return self.parameter_actions(theta)
 
-    def parameter_actions(self, theta) -> np.ndarray:
+    def parameter_actions(self, theta: ArrayLike) -> np.ndarray:
         """Open-loop actions ``a_t = Theta^T Phi(t)`` for the whole episode, shape (T, d).
 
         ``theta`` has shape (O, d) or (O * d,); the env clips the actions to [-1, 1]. Returned
@@ -316,6 +319,6 @@ class ICubSequencingEnv(gymnasium.Env):
         """
         return self.task.actions_from_parameters(theta)
 
-    def rollout_cost(self, theta, seed=None) -> float:
+    def rollout_cost(self, theta: ArrayLike, seed: int | None = None) -> float:
         """``J_KL(Theta)`` of the open-loop policy, computed without stepping this env."""
         return self.task.rollout_cost(theta, seed)

@@ -35,10 +35,16 @@ conditioning of ``J J^T``).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import check_choice, check_positive
 from imitation.dmp.tanh_space import TanhJointMap
+
+if TYPE_CHECKING:
+    from envs.icub.kinematics import SerialChainKinematics
 
 __all__ = ["NullSpaceIK", "inverse3", "null_space_covariance", "null_space_precision"]
 
@@ -93,7 +99,9 @@ def _damped_pinv(jac: np.ndarray) -> np.ndarray:
     return np.linalg.solve(gram, jac).T
 
 
-def null_space_covariance(jac, cartesian_covariance, null_std: float) -> np.ndarray:
+def null_space_covariance(
+    jac: np.ndarray, cartesian_covariance: np.ndarray, null_std: float
+) -> np.ndarray:
     """``Sigma^C = J^+ Sigma_x J^+T + sigma_n^2 (I - J^+ J)`` (eq. 10.4, regularised).
 
     Parameters
@@ -118,7 +126,7 @@ def null_space_covariance(jac, cartesian_covariance, null_std: float) -> np.ndar
 
 
 def null_space_precision(
-    jac, cartesian_precision, cartesian_logdet, null_std: float
+    jac: np.ndarray, cartesian_precision: np.ndarray, cartesian_logdet: np.ndarray, null_std: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Inverse and log-determinant of :func:`null_space_covariance` in closed form.
 
@@ -168,7 +176,7 @@ class NullSpaceIK:
 
     def __init__(
         self,
-        kinematics,
+        kinematics: SerialChainKinematics,
         joint_space: str = "tanh",
         *,
         tol: float = 1e-4,
@@ -216,7 +224,16 @@ class NullSpaceIK:
             return np.minimum(np.maximum(z, -self.xi_clip), self.xi_clip)
         return np.minimum(np.maximum(z, self.lower), self.upper)
 
-    def step(self, z, x, jac, target, null_velocity, dt: float, q=None):
+    def step(
+        self,
+        z: np.ndarray,
+        x: np.ndarray,
+        jac: np.ndarray,
+        target: np.ndarray,
+        null_velocity: np.ndarray,
+        dt: float,
+        q: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
         """One control step.
 
         Parameters
@@ -257,7 +274,15 @@ class NullSpaceIK:
             n += 1
         return z, q, x, jac, n
 
-    def solve(self, q0, target, posture=None, *, gain: float = 0.5, iterations: int = 200):
+    def solve(
+        self,
+        q0: ArrayLike,
+        target: ArrayLike,
+        posture: ArrayLike | None = None,
+        *,
+        gain: float = 0.5,
+        iterations: int = 200,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Static IK: move from ``q0`` to a configuration reaching ``target``.
 
         With ``posture`` the null space is pulled towards it (gradient of

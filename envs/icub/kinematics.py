@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array
 
@@ -130,9 +131,9 @@ class SerialChainKinematics:
         chain: Sequence[JointSpec],
         active_joints: Sequence[str],
         frozen_positions: Mapping[str, float] | None = None,
-        base_position=(0.0, 0.0, 0.0),
-        base_rotation=None,
-        tip_offset=(0.0, 0.0, 0.0),
+        base_position: ArrayLike = (0.0, 0.0, 0.0),
+        base_rotation: ArrayLike | None = None,
+        tip_offset: ArrayLike = (0.0, 0.0, 0.0),
     ) -> None:
         frozen = dict(frozen_positions or {})
         names = [j.name for j in chain]
@@ -204,7 +205,7 @@ class SerialChainKinematics:
     def n_joints(self) -> int:
         return len(self.joint_names)
 
-    def forward(self, q) -> tuple[np.ndarray, np.ndarray]:
+    def forward(self, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Tip position (3,) and positional Jacobian (3, d) at configuration ``q`` (d,).
 
         Column ``i`` of the Jacobian is ``z_i x (p_tip - p_i)`` with ``z_i`` the world axis of
@@ -236,11 +237,11 @@ class SerialChainKinematics:
         jac = (outer.reshape(d, 9) @ _LEVI_CIVITA).T
         return tip.copy(), jac
 
-    def position(self, q) -> np.ndarray:
+    def position(self, q: ArrayLike) -> np.ndarray:
         """Tip position (3,) at ``q`` (d,)."""
         return self.forward(q)[0]
 
-    def positions(self, q) -> np.ndarray:
+    def positions(self, q: ArrayLike) -> np.ndarray:
         """Tip positions (T, 3) of a batch of configurations ``q`` (T, d)."""
         q = as_float_array(q, "q", shape=(None, self.n_joints))
         return np.array([self.forward(qi)[0] for qi in q]).reshape(len(q), 3)

@@ -25,10 +25,15 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from envs.icub.kinematics import SerialChainKinematics, read_urdf_chain
+
+if TYPE_CHECKING:
+    from envs.core.sim import BulletSim
 
 ICUB_MODEL = "iCubGazeboV2_5"
 BASE_POSITION = (0.0, 0.0, 0.6)
@@ -124,7 +129,12 @@ class ICubBody:
         Body name inside ``sim``.
     """
 
-    def __init__(self, sim, active_joints: Sequence[str] = DEFAULT_ACTIVE_JOINTS, name="icub"):
+    def __init__(
+        self,
+        sim: BulletSim,
+        active_joints: Sequence[str] = DEFAULT_ACTIVE_JOINTS,
+        name: str = "icub",
+    ) -> None:
         import pybullet
 
         self.sim = sim
@@ -157,7 +167,7 @@ class ICubBody:
         self._reset_states = c.resetJointStatesMultiDof
         self._get_states = c.getJointStates
 
-    def set_positions(self, q) -> None:
+    def set_positions(self, q: ArrayLike) -> None:
         """Set the active joints to ``q`` (d,) (kinematic rollout: no physics step)."""
         self._reset_states(self.body_id, self.indices, np.reshape(q, (-1, 1)).tolist())
 
@@ -216,7 +226,7 @@ class PybulletHandKinematics:
     def n_joints(self) -> int:
         return len(self.joint_names)
 
-    def forward(self, q) -> tuple[np.ndarray, np.ndarray]:
+    def forward(self, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         c, b = self._client, self.body.body_id
         self.body.set_positions(q)
         state = c.getLinkState(b, self._link, computeForwardKinematics=True)
@@ -227,5 +237,5 @@ class PybulletHandKinematics:
         lin, _ = c.calculateJacobian(b, self._link, self._local, positions, zeros, zeros)
         return tip, self._base_rotation @ np.array(lin)[:, self._active_cols]
 
-    def position(self, q) -> np.ndarray:
+    def position(self, q: ArrayLike) -> np.ndarray:
         return self.forward(q)[0]

@@ -21,8 +21,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from envs.icub.demonstrations import TASK_DURATIONS, TASKS, load_demonstrations
 from envs.icub.ik import NullSpaceIK, inverse3
@@ -197,7 +199,7 @@ class SequencingTask:
         self.x0, self.jac0 = self.kinematics.forward(self.ik.to_joint(self.z0))
 
     # ------------------------------------------------------------------- cost
-    def kl_terms(self, steps, q, jac) -> np.ndarray:
+    def kl_terms(self, steps: ArrayLike, q: ArrayLike, jac: ArrayLike) -> np.ndarray:
         """Per-step cost ``KL_t`` (10.8 with 10.15) at grid indices ``steps`` (n,).
 
         ``q`` (n, d) and ``jac`` (n, 3, d) are the IK configuration and hand Jacobian; the
@@ -256,7 +258,7 @@ class SequencingTask:
         )
 
     # ---------------------------------------------------------------- rollout
-    def actions_from_parameters(self, theta) -> np.ndarray:
+    def actions_from_parameters(self, theta: ArrayLike) -> np.ndarray:
         """Open-loop actions ``a_t = Theta^T Phi(t_t)``, shape (T, d) (not yet clipped).
 
         ``theta`` has shape (O, d) or (O * d,) (basis-major).
@@ -269,11 +271,11 @@ class SequencingTask:
             )
         return self.basis @ theta.reshape(self.n_basis, self.n_joints)
 
-    def null_velocity(self, action) -> np.ndarray:
+    def null_velocity(self, action: ArrayLike) -> np.ndarray:
         """Null-space velocity of a normalised action (clipped to [-1, 1])."""
         return np.minimum(np.maximum(action, -1.0), 1.0) * self.max_null_speed
 
-    def rollout(self, actions) -> dict[str, np.ndarray]:
+    def rollout(self, actions: ArrayLike) -> dict[str, np.ndarray]:
         """Run the IK over the whole grid with ``actions`` (T, d).
 
         Returns ``q`` (T+1, d), ``x`` (T+1, 3), ``kl`` (T,), ``cartesian_error`` (T+1,) and
@@ -300,7 +302,7 @@ class SequencingTask:
             "J_KL": float(kl.sum()),
         }
 
-    def rollout_cost(self, theta, seed=None) -> float:
+    def rollout_cost(self, theta: ArrayLike, seed: int | None = None) -> float:
         """``J_KL(Theta)`` (10.6) of the open-loop basis policy; pure and deterministic.
 
         ``seed`` is accepted for the policy-search interface; the rollout has no noise.
@@ -320,12 +322,12 @@ def _cached_task(items: tuple) -> SequencingTask:
     return SequencingTask(**dict(items))
 
 
-def cached_task(**task_kwargs) -> SequencingTask:
+def cached_task(**task_kwargs: Any) -> SequencingTask:
     """A per-process shared :class:`SequencingTask` for these options (built on first use)."""
     return _cached_task(tuple(sorted(task_kwargs.items())))
 
 
-def rollout_cost(theta, seed=None, **task_kwargs) -> float:
+def rollout_cost(theta: ArrayLike, seed: int | None = None, **task_kwargs: Any) -> float:
     """``J_KL(Theta)`` with a per-process cached :class:`SequencingTask` (for process pools).
 
     Examples
@@ -337,6 +339,6 @@ def rollout_cost(theta, seed=None, **task_kwargs) -> float:
     return _cached_task(tuple(sorted(task_kwargs.items()))).rollout_cost(theta, seed)
 
 
-def n_parameters(**task_kwargs) -> int:
+def n_parameters(**task_kwargs: Any) -> int:
     """Number of entries of ``Theta`` for the given task options (35 by default)."""
     return _cached_task(tuple(sorted(task_kwargs.items()))).n_parameters

@@ -18,8 +18,15 @@ back within 5 mm of it less than 0.1 s after a 120 N, 0.5 s lift of the elbow
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
+from numpy.typing import ArrayLike
+
 from envs.core.env import RobotTaskEnv
 from envs.kuka.robot import KukaIiwa
+
+if TYPE_CHECKING:
+    from imitation.data import Demonstrations
 
 
 def _kuka(sim, tool: str) -> KukaIiwa:
@@ -42,7 +49,13 @@ class KukaWritingEnv(RobotTaskEnv):
         ``duration``, ``control_hz``, ``via_points``, ...).
     """
 
-    def __init__(self, letter: str = "N", demonstrations=None, scale: float = 0.15, **kwargs):
+    def __init__(
+        self,
+        letter: str = "N",
+        demonstrations: Demonstrations | None = None,
+        scale: float = 0.15,
+        **kwargs: Any,
+    ) -> None:
         from envs.kuka.writing import WritingTask
 
         task = WritingTask(letter=letter, demonstrations=demonstrations, scale=scale)
@@ -61,7 +74,7 @@ class KukaPolishingEnv(RobotTaskEnv):
         Of :class:`~envs.core.env.RobotTaskEnv`.
     """
 
-    def __init__(self, demonstrations=None, **kwargs):
+    def __init__(self, demonstrations: ArrayLike | None = None, **kwargs: Any) -> None:
         from envs.kuka.polishing import PolishingTask
 
         task = PolishingTask(demonstrations=demonstrations)

@@ -27,12 +27,17 @@ The finger points at the ball's centre.
 from __future__ import annotations
 
 import functools
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from envs.core.priors import ManifoldEstimatorPrior
 from envs.core.sim import BulletSim, Camera
 from envs.core.task import SurfaceTask
+
+if TYPE_CHECKING:
+    from imitation.manifolds.reference import ManifoldReference
 
 BALL_CENTRE = np.array([0.7631, 0.0271, 0.0698])  # m, world = iiwa base frame
 BALL_RADIUS = 0.3  # m
@@ -70,7 +75,9 @@ def _sphere():
     return Sphere(dim=2, radius=BALL_RADIUS, center=BALL_CENTRE)
 
 
-def sphere_reference(demos: np.ndarray, n_components: int = 8, n_points: int = 200):
+def sphere_reference(
+    demos: np.ndarray, n_components: int = 8, n_points: int = 200
+) -> ManifoldReference:
     """Riemannian GMM/GMR reference on the ball from demonstrations (thesis 9.1.3 pipeline).
 
     Parameters
@@ -126,7 +133,9 @@ class PolishingTask(SurfaceTask):
 
     tool = "finger"
 
-    def __init__(self, demonstrations=None, duration: float = DEMO_DURATION) -> None:
+    def __init__(
+        self, demonstrations: ArrayLike | None = None, duration: float = DEMO_DURATION
+    ) -> None:
         if demonstrations is None:
             self.reference = _default_reference()
         else:
@@ -147,7 +156,9 @@ class PolishingTask(SurfaceTask):
             collision=False,
         )
 
-    def prior(self, duration: float, demonstrations=None) -> ManifoldEstimatorPrior:
+    def prior(
+        self, duration: float, demonstrations: ArrayLike | None = None
+    ) -> ManifoldEstimatorPrior:
         """Manifold SP prior; ``demonstrations`` (M, T, 3) on the ball replace the default."""
         reference = (
             self.reference

@@ -24,6 +24,7 @@ import hashlib
 import os
 import re
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -117,7 +118,11 @@ class KukaIiwa(ArmRobot):
     """The iiwa with ``tool`` ("marker" or "finger"); joints 0-6 movable, the tool is link 7."""
 
     def __init__(
-        self, sim: BulletSim, tool: str = "marker", home=KUKA_HOME, name: str = "robot"
+        self,
+        sim: BulletSim,
+        tool: str = "marker",
+        home: Sequence[float] = KUKA_HOME,
+        name: str = "robot",
     ) -> None:
         path = tool_urdf_path(tool)
         self.tool = TOOLS[tool]

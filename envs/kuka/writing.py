@@ -18,6 +18,7 @@ along the board normal (:class:`~envs.core.priors.AffineEmbedding`).
 from __future__ import annotations
 
 import functools
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,6 +26,10 @@ from envs.core.control import frame_quaternion
 from envs.core.priors import AffineEmbedding, EuclideanEstimatorPrior
 from envs.core.sim import BulletSim, Camera
 from envs.core.task import SurfaceTask
+
+if TYPE_CHECKING:
+    from imitation.data import Demonstrations
+    from imitation.reference import ReferenceTrajectory
 
 BOARD_CENTRE = np.array([0.55, 0.0, 0.20])  # centre of the board's top surface (m)
 BOARD_HALF_EXTENTS = np.array([0.18, 0.18, 0.01])  # m
@@ -44,7 +49,7 @@ def lasa_shape_name(letter: str) -> str:
 
 
 @functools.lru_cache(maxsize=16)
-def lasa_reference(shape: str, n_components: int = 10, n_points: int = 200):
+def lasa_reference(shape: str, n_components: int = 10, n_points: int = 200) -> ReferenceTrajectory:
     """GMR reference of a LASA shape (cached: references are immutable)."""
     from imitation.data import load_lasa
     from imitation.gmr import fit_reference
@@ -75,7 +80,7 @@ class WritingTask(SurfaceTask):
     def __init__(
         self,
         letter: str = "N",
-        demonstrations=None,
+        demonstrations: Demonstrations | None = None,
         scale: float = 0.15,
         duration: float | None = None,
     ) -> None:
@@ -134,7 +139,9 @@ class WritingTask(SurfaceTask):
         origin = BOARD_CENTRE - basis @ (0.5 * (lo + hi))
         return AffineEmbedding(origin, basis, normal_std=1e-3)
 
-    def prior(self, duration: float, demonstrations=None) -> EuclideanEstimatorPrior:
+    def prior(
+        self, duration: float, demonstrations: str | Demonstrations | None = None
+    ) -> EuclideanEstimatorPrior:
         """SP prior on the board; ``demonstrations`` (a letter or a Demonstrations set)
         replaces the task's own, scaled and placed the same way."""
         if demonstrations is None:

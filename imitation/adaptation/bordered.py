@@ -49,7 +49,7 @@ class BorderedSystem:
         Lower Cholesky factor of ``S = C - B^T M``.
     """
 
-    def __init__(self, base_cho) -> None:
+    def __init__(self, base_cho: tuple[np.ndarray, bool]) -> None:
         self.base_cho = base_cho
         n = base_cho[0].shape[0]
         self.n_base = n
@@ -91,7 +91,9 @@ class BorderedSystem:
         z = dtrsm(1.0, tri, rhs, lower=int(low), trans_a=first)
         return dtrsm(1.0, tri, z, lower=int(low), trans_a=second, overwrite_b=1)
 
-    def extend(self, border_base, border_old, corner) -> BorderedSystem:
+    def extend(
+        self, border_base: np.ndarray, border_old: np.ndarray, corner: np.ndarray
+    ) -> BorderedSystem:
         """A new system with ``J_new`` more rows.
 
         Parameters
@@ -154,7 +156,7 @@ class BorderedSystem:
         z = dtrsm(1.0, chol, np.asfortranarray(rhs), lower=1, trans_a=0)
         return dtrsm(1.0, chol, z, lower=1, trans_a=1, overwrite_b=1)
 
-    def solve(self, rhs, base_solution=None) -> np.ndarray:
+    def solve(self, rhs: np.ndarray, base_solution: np.ndarray | None = None) -> np.ndarray:
         """``A'^{-1} rhs`` for ``rhs (N + J, P)``.
 
         Parameters

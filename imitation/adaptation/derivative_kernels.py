@@ -18,6 +18,7 @@ error is ``O(delta^2)``).
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.special import comb
 
 from imitation._checks import as_float_array, check_positive
@@ -61,7 +62,12 @@ def _times(t, name: str) -> np.ndarray:
 
 
 def rbf_derivative_kernel(
-    t, s, kappa: float, order_t=0, order_s=0, row_log_scale=None
+    t: ArrayLike,
+    s: ArrayLike,
+    kappa: float,
+    order_t: int | ArrayLike = 0,
+    order_s: int | ArrayLike = 0,
+    row_log_scale: ArrayLike | None = None,
 ) -> np.ndarray:
     """Mixed derivatives ``d^a/dt^a d^b/ds^b exp(-kappa (t - s)^2)`` (Table 7.2, analytic).
 
@@ -104,7 +110,12 @@ def _central_stencil(order: int, delta: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def finite_difference_kernel(
-    t, s, kappa: float, order_t=0, order_s=0, delta: float = 1e-3
+    t: ArrayLike,
+    s: ArrayLike,
+    kappa: float,
+    order_t: int = 0,
+    order_s: int = 0,
+    delta: float = 1e-3,
 ) -> np.ndarray:
     """Table 7.2 literally: nested central differences of the kernel with step ``delta``.
 

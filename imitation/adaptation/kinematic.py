@@ -41,14 +41,16 @@ Decisions on loose spots
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
 
 import numpy as np
 import scipy.linalg as sla
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array, as_sample_weight, check_choice, check_positive
 from imitation.adaptation.bordered import BorderedSystem
 from imitation.adaptation.derivative_kernels import finite_difference_kernel, rbf_derivative_kernel
-from imitation.adaptation.via_point import as_via_points
+from imitation.adaptation.via_point import ViaPoint, as_via_points
 from imitation.linalg import floor_eigenvalues, symmetrize
 from imitation.reference import ReferenceTrajectory
 
@@ -134,7 +136,12 @@ class KinematicEstimator:
         return out
 
     # ---------------------------------------------------------------------- fit
-    def fit(self, reference: ReferenceTrajectory, velocities=None, sample_weight=None):
+    def fit(
+        self,
+        reference: ReferenceTrajectory,
+        velocities: ArrayLike | None = None,
+        sample_weight: ArrayLike | None = None,
+    ) -> KinematicEstimator:
         """Fit on a time-indexed reference.
 
         Parameters
@@ -223,7 +230,7 @@ class KinematicEstimator:
         return np.atleast_1d(x)
 
     # ------------------------------------------------------------------ predict
-    def predict_derivative(self, inputs, order: int = 0) -> np.ndarray:
+    def predict_derivative(self, inputs: ArrayLike, order: int = 0) -> np.ndarray:
         """The ``order``-th time derivative of the predicted mean, shape ``(Q, D)``."""
         if isinstance(order, bool) or int(order) != order or order < 0:
             raise ValueError(f"order must be a non-negative integer, got {order!r}")
@@ -231,7 +238,7 @@ class KinematicEstimator:
         k = self._kernel(t, self.row_inputs_, int(order), self.row_orders_)
         return k @ self.coef_
 
-    def predict_covariance(self, inputs) -> np.ndarray:
+    def predict_covariance(self, inputs: ArrayLike) -> np.ndarray:
         """Position covariances by the KL decoding (7.6) of the position rows, ``(Q, D, D)``."""
         t = self._times(inputs)
         d = self.output_dim_
@@ -248,11 +255,11 @@ class KinematicEstimator:
         cov = out[:, 1:].reshape(-1, d, d) / total[:, None, None]
         return floor_eigenvalues(symmetrize(cov), self.covariance_floor_)
 
-    def predict(self, inputs) -> tuple[np.ndarray, np.ndarray]:
+    def predict(self, inputs: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Mean positions ``(Q, D)`` and covariances ``(Q, D, D)``."""
         return self.predict_derivative(inputs, 0), self.predict_covariance(inputs)
 
-    def predict_kinematics(self, inputs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def predict_kinematics(self, inputs: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions ``(Q, D)``, velocities ``(Q, D)`` and position covariances ``(Q, D, D)``."""
         return (
             self.predict_derivative(inputs, 0),
@@ -261,7 +268,7 @@ class KinematicEstimator:
         )
 
     # --------------------------------------------------------------- adaptation
-    def with_via_points(self, via_points) -> KinematicEstimator:
+    def with_via_points(self, via_points: ViaPoint | Sequence[ViaPoint]) -> KinematicEstimator:
         """A new estimator whose trajectory also passes through ``via_points`` (eqs. 6.6, 7.24).
 
         A via-point with a position adds a position row (and its covariance, default the
@@ -340,7 +347,7 @@ class KinematicEstimator:
         )
 
 
-def integrated_squared_jerk(estimator: KinematicEstimator, inputs) -> float:
+def integrated_squared_jerk(estimator: KinematicEstimator, inputs: ArrayLike) -> float:
     """``int ||d^3 mu / dt^3||^2 dt`` by the trapezoidal rule over ``inputs (Q,)``."""
     t = np.asarray(inputs, dtype=float).reshape(-1)
     jerk = estimator.predict_derivative(t, 3)

@@ -9,8 +9,10 @@ time-varying rates need no refit. A constant rate ``r`` replays the motion ``r``
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array, check_positive
 
@@ -28,10 +30,10 @@ class LinearPhase:
         self.rate = check_positive(rate, "rate")
         self.offset = float(offset)
 
-    def __call__(self, t) -> np.ndarray:
+    def __call__(self, t: ArrayLike) -> np.ndarray:
         return self.offset + self.rate * _times(t)
 
-    def derivative(self, t, order: int = 1) -> np.ndarray:
+    def derivative(self, t: ArrayLike, order: int = 1) -> np.ndarray:
         t = _times(t)
         return np.full_like(t, self.rate) if order == 1 else np.zeros_like(t)
 
@@ -52,7 +54,7 @@ class RatePhase:
         ``z(times[0])``.
     """
 
-    def __init__(self, times, rates, start: float = 0.0) -> None:
+    def __init__(self, times: ArrayLike, rates: ArrayLike, start: float = 0.0) -> None:
         t = as_float_array(times, "times", ndim=1)
         r = as_float_array(rates, "rates", shape=t.shape)
         if t.size < 2 or np.any(np.diff(t) <= 0):
@@ -64,7 +66,7 @@ class RatePhase:
         self.start = float(start)
         self._cum = self.start + np.r_[0.0, np.cumsum(0.5 * (r[1:] + r[:-1]) * np.diff(t))]
 
-    def __call__(self, t) -> np.ndarray:
+    def __call__(self, t: ArrayLike) -> np.ndarray:
         t = _times(t)
         g, r = self.times, self.rates
         k = np.clip(np.searchsorted(g, t, side="right") - 1, 0, g.size - 2)
@@ -75,7 +77,7 @@ class RatePhase:
         after = self._cum[-1] + r[-1] * (t - g[-1])
         return np.where(t < g[0], before, np.where(t > g[-1], after, inside))
 
-    def derivative(self, t, order: int = 1) -> np.ndarray:
+    def derivative(self, t: ArrayLike, order: int = 1) -> np.ndarray:
         t = _times(t)
         if order == 1:
             return np.interp(t, self.times, self.rates)
@@ -100,10 +102,10 @@ class FunctionPhase:
         self.rate = rate
         self.rate_derivative = rate_derivative
 
-    def __call__(self, t) -> np.ndarray:
+    def __call__(self, t: ArrayLike) -> np.ndarray:
         return np.asarray(self.phase(_times(t)), dtype=float)
 
-    def derivative(self, t, order: int = 1) -> np.ndarray:
+    def derivative(self, t: ArrayLike, order: int = 1) -> np.ndarray:
         t = _times(t)
         if order == 1:
             return np.asarray(self.rate(t), dtype=float)
@@ -126,7 +128,7 @@ class PhaseModulated:
         ``z(t)``, strictly increasing.
     """
 
-    def __init__(self, estimator, phase) -> None:
+    def __init__(self, estimator: Any, phase: LinearPhase | RatePhase | FunctionPhase) -> None:
         if not hasattr(estimator, "predict"):
             raise TypeError("estimator must have a predict(inputs) method")
         if not (callable(phase) and hasattr(phase, "derivative")):
@@ -144,7 +146,7 @@ class PhaseModulated:
             raise ValueError("the phase map must be strictly increasing (dz/dt > 0)")
         return t, z, rate
 
-    def predict(self, times) -> tuple[np.ndarray, np.ndarray]:
+    def predict(self, times: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Means ``(Q, D)`` and covariances ``(Q, D, D)`` at real times ``(Q,)``."""
         _, z, _ = self._phase(times)
         return self.estimator.predict(z)
@@ -156,13 +158,13 @@ class PhaseModulated:
             )
         return self.estimator.predict_derivative
 
-    def predict_velocity(self, times) -> np.ndarray:
+    def predict_velocity(self, times: ArrayLike) -> np.ndarray:
         """``d/dt mu(z(t)) = mu'(z) dz/dt``, shape ``(Q, D)``."""
         deriv = self._derivatives()
         _, z, rate = self._phase(times)
         return deriv(z, 1) * rate[:, None]
 
-    def predict_acceleration(self, times) -> np.ndarray:
+    def predict_acceleration(self, times: ArrayLike) -> np.ndarray:
         """``mu''(z) (dz/dt)^2 + mu'(z) d^2z/dt^2``, shape ``(Q, D)``."""
         deriv = self._derivatives()
         t, z, rate = self._phase(times)

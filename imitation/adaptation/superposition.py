@@ -23,6 +23,7 @@ import inspect
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array
 from imitation.estimator import StructuredPredictionEstimator
@@ -32,7 +33,9 @@ from imitation.reference import ReferenceTrajectory
 __all__ = ["normalize_priorities", "blend_references", "superpose"]
 
 
-def normalize_priorities(priorities, inputs: np.ndarray, n_references: int) -> np.ndarray:
+def normalize_priorities(
+    priorities: ArrayLike, inputs: np.ndarray, n_references: int
+) -> np.ndarray:
     """Priorities as an ``(H, N)`` array normalised over ``h`` at every input.
 
     ``priorities`` is ``(H,)`` constants, an ``(H, N)`` array, or a sequence of ``H``
@@ -59,7 +62,7 @@ def normalize_priorities(priorities, inputs: np.ndarray, n_references: int) -> n
 
 def blend_references(
     references: Sequence[ReferenceTrajectory],
-    priorities,
+    priorities: ArrayLike | Sequence[Callable],
     mode: str = "kl",
     covariance: str = "full",
 ) -> ReferenceTrajectory:

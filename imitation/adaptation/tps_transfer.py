@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg as sla
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array, check_choice, check_positive
 from imitation.linalg import floor_eigenvalues, is_spd, symmetrize
@@ -133,7 +134,9 @@ class ProbabilisticThinPlateSpline:
         self.smoothing = smoothing
         self.kernel = kernel
 
-    def fit(self, sources, targets, covariances=None) -> ProbabilisticThinPlateSpline:
+    def fit(
+        self, sources: ArrayLike, targets: ArrayLike, covariances: ArrayLike | None = None
+    ) -> ProbabilisticThinPlateSpline:
         """Fit the warp that moves ``sources`` onto ``targets``.
 
         Parameters
@@ -218,7 +221,7 @@ class ProbabilisticThinPlateSpline:
         d = self.sources_.shape[1]
         return as_float_array(points, name, shape=(None, d))
 
-    def transform(self, points) -> np.ndarray:
+    def transform(self, points: ArrayLike) -> np.ndarray:
         """Warp points, ``f(x)`` of eq. (12.3).
 
         Parameters
@@ -237,14 +240,16 @@ class ProbabilisticThinPlateSpline:
             + self.affine_[-1]
         )
 
-    def jacobian(self, points) -> np.ndarray:
+    def jacobian(self, points: ArrayLike) -> np.ndarray:
         """Jacobian ``J[q, a, b] = d f_a / d x_b`` of the warp, shape ``(Q, D, D)``."""
         x = self._check_points(points, "points")
         diff, dist = _pairwise(x, self.sources_)
         g = _radial_derivative_over_r(self.kernel_, dist)
         return np.einsum("qj,ja,qjb->qab", g, self.coefficients_, diff) + self.affine_[:-1].T
 
-    def transform_gaussians(self, means, covariances) -> tuple[np.ndarray, np.ndarray]:
+    def transform_gaussians(
+        self, means: ArrayLike, covariances: ArrayLike
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Push Gaussians through the warp: ``(f(mu), J Sigma J^T)`` (first-order, i.e. exact
         for the affine part and a linearisation of the non-affine one).
 
@@ -279,11 +284,11 @@ class ProbabilisticThinPlateSpline:
 
 def transfer_reference(
     reference: ReferenceTrajectory,
-    landmark_indices,
-    targets,
+    landmark_indices: ArrayLike,
+    targets: ArrayLike,
     smoothing: float = 0.0,
     kernel: str = "auto",
-    landmark_covariances=None,
+    landmark_covariances: ArrayLike | None = None,
 ) -> tuple[ReferenceTrajectory, ProbabilisticThinPlateSpline]:
     """Transfer a probabilistic trajectory onto new landmark positions (ch. 12, Fig. 12.1).
 

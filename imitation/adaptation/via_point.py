@@ -19,6 +19,7 @@ estimator's current prediction at ``x_j`` is used, so the uncertainty profile is
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -94,7 +95,7 @@ class ViaPoint:
         return 0.0 if np.isinf(self.weight) else 1.0 / self.weight
 
 
-def as_via_points(via_points) -> list[ViaPoint]:
+def as_via_points(via_points: ViaPoint | Sequence[ViaPoint]) -> list[ViaPoint]:
     """Accept one :class:`ViaPoint` or a non-empty sequence of them."""
     if isinstance(via_points, ViaPoint):
         return [via_points]

@@ -24,9 +24,12 @@ and ``reg = lambda N / N'`` (tested).
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, NoReturn
 
 import numpy as np
 import scipy.linalg as sla
+from numpy.typing import ArrayLike
 
 from imitation.adaptation.bordered import BorderedSystem
 from imitation.adaptation.via_point import ViaPoint, as_via_points
@@ -35,6 +38,9 @@ from imitation.kernels import rbf_kernel_rescaled, squared_distances
 from imitation.linalg import spd_inverse
 from imitation.reference import ReferenceTrajectory
 from imitation.solvers import ExactKernelWeights, NystromKernelWeights
+
+if TYPE_CHECKING:
+    from imitation.adaptation.kinematic import KinematicEstimator
 
 __all__ = [
     "with_via_points",
@@ -75,11 +81,15 @@ class ViaPointKernelWeights(ExactKernelWeights):
         ``N``, the number of rows of the originally fitted system.
     """
 
-    def fit(self, inputs, sample_weight=None):  # noqa: D102
+    def fit(  # noqa: D102
+        self, inputs: ArrayLike, sample_weight: ArrayLike | None = None
+    ) -> NoReturn:
         raise TypeError("ViaPointKernelWeights is built with from_solver(), not fitted")
 
     @classmethod
-    def from_solver(cls, solver: ExactKernelWeights, inputs, row_reg) -> ViaPointKernelWeights:
+    def from_solver(
+        cls, solver: ExactKernelWeights, inputs: ArrayLike, row_reg: ArrayLike
+    ) -> ViaPointKernelWeights:
         """Grow a fitted exact solver by rows at ``inputs (J, D_in)`` with regularisers
         ``row_reg (J,)``."""
         x_new = np.asarray(inputs, dtype=float)
@@ -102,13 +112,15 @@ class ViaPointKernelWeights(ExactKernelWeights):
         out.n_points_ = out.inputs_.shape[0]
         return out
 
-    def coefficients(self, targets, base_solution=None) -> np.ndarray:
+    def coefficients(
+        self, targets: ArrayLike, base_solution: ArrayLike | None = None
+    ) -> np.ndarray:
         """``A'^{-1} F`` for ``F (N + J, P)``; ``base_solution = A^{-1} F[:N]`` makes it
         ``O(N J P)``."""
         f = self._check_targets(targets)
         return self.system_.solve(f, base_solution=base_solution)
 
-    def weights(self, queries, rescaled: bool = False) -> np.ndarray:
+    def weights(self, queries: ArrayLike, rescaled: bool = False) -> np.ndarray:
         """The weights ``alpha'(x_q)`` of eq. (6.6), shape ``(Q, N + J)``."""
         q = self._check_queries(queries)
         kq, log_scale = rbf_kernel_rescaled(q, self.inputs_, self.kappa)
@@ -116,7 +128,9 @@ class ViaPointKernelWeights(ExactKernelWeights):
         return alpha if rescaled else alpha * np.exp(-log_scale)[:, None]
 
 
-def extend_nystrom(solver: NystromKernelWeights, inputs, weights) -> NystromKernelWeights:
+def extend_nystrom(
+    solver: NystromKernelWeights, inputs: ArrayLike, weights: ArrayLike
+) -> NystromKernelWeights:
     """A new Nystrom solver with via-point rows at ``inputs (J, D_in)`` weighted ``weights (J,)``.
 
     Each via-point input whose kernel section is not yet in the span of the inducing inputs
@@ -171,7 +185,9 @@ def extend_nystrom(solver: NystromKernelWeights, inputs, weights) -> NystromKern
     return out
 
 
-def estimator_features(estimator: StructuredPredictionEstimator, means, covariances):
+def estimator_features(
+    estimator: StructuredPredictionEstimator, means: ArrayLike, covariances: ArrayLike
+) -> np.ndarray:
     """The decoding features of ``(mu, Sigma)`` rows in the fitted estimator's layout."""
     return estimator.reference_features(means, covariances)
 
@@ -216,7 +232,10 @@ def _validate(estimator, vps: list[ViaPoint]) -> tuple[np.ndarray, np.ndarray]:
     return np.array([v.input for v in vps]), np.array([v.position for v in vps])
 
 
-def with_via_points(estimator, via_points):
+def with_via_points(
+    estimator: StructuredPredictionEstimator | KinematicEstimator,
+    via_points: ViaPoint | Sequence[ViaPoint],
+) -> StructuredPredictionEstimator | KinematicEstimator:
     """A new estimator adapted to pass through ``via_points`` (Algorithm 1, eqs. 6.4-6.6).
 
     Parameters

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array
 from imitation.linalg import floor_eigenvalues, is_spd, symmetrize
@@ -47,11 +48,11 @@ class ViaPoints:
 
 
 def parse_via_points(
-    times,
-    positions,
-    velocities,
-    position_covariances,
-    velocity_covariances,
+    times: ArrayLike,
+    positions: ArrayLike | None,
+    velocities: ArrayLike | None,
+    position_covariances: float | ArrayLike | None,
+    velocity_covariances: float | ArrayLike | None,
     *,
     dim: int,
     input_dim: int = 1,

@@ -54,6 +54,7 @@ The International Journal of Robotics Research 38(7), 833-852, 2019.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
 from imitation._checks import check_positive
@@ -208,7 +209,7 @@ class KMP:
         return self
 
     # -- prediction ---------------------------------------------------------------------
-    def predict(self, t) -> tuple[np.ndarray, np.ndarray]:
+    def predict(self, t: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """KMP mean and covariance at the queries.
 
         Parameters
@@ -243,11 +244,11 @@ class KMP:
     # -- adaptation ---------------------------------------------------------------------
     def with_via_points(
         self,
-        times,
-        positions=None,
-        velocities=None,
-        position_covariances=None,
-        velocity_covariances=None,
+        times: ArrayLike,
+        positions: ArrayLike | None = None,
+        velocities: ArrayLike | None = None,
+        position_covariances: float | ArrayLike | None = None,
+        velocity_covariances: float | ArrayLike | None = None,
     ) -> KMP:
         """Insert via-points into the reference and refit; returns a NEW ``KMP``.
 

@@ -39,8 +39,11 @@ Advances in Neural Information Processing Systems 26, 2013.
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.linalg import cho_factor, cho_solve
 
 from imitation._checks import as_float_array, check_positive
@@ -50,6 +53,9 @@ from imitation.baselines._common import (
     parse_via_points,
 )
 from imitation.linalg import symmetrize
+
+if TYPE_CHECKING:
+    from imitation.data import Demonstrations
 
 __all__ = ["ProMP"]
 
@@ -106,7 +112,7 @@ class ProMP:
         self.cov_reg = cov_reg
 
     # -- fitting ------------------------------------------------------------------------
-    def fit(self, demos) -> ProMP:
+    def fit(self, demos: Demonstrations | Sequence[tuple[ArrayLike, ArrayLike]]) -> ProMP:
         """Fit the weight distribution to demonstrations.
 
         Parameters
@@ -148,19 +154,19 @@ class ProMP:
         return self
 
     # -- prediction ---------------------------------------------------------------------
-    def basis(self, t) -> np.ndarray:
+    def basis(self, t: ArrayLike) -> np.ndarray:
         """Normalised RBF features ``phi(z)``, shape ``(Q, n_basis)``, rows sum to one."""
         self._check_fitted()
         z = as_float_array(t, "t", ndim=(0, 1)).reshape(-1)
         return _normalized_rbf(z, self.centers_, self.width_)
 
-    def basis_derivative(self, t) -> np.ndarray:
+    def basis_derivative(self, t: ArrayLike) -> np.ndarray:
         """``d phi / d t`` in real time (``(1/duration_) d phi / dz``), shape ``(Q, n_basis)``."""
         self._check_fitted()
         z = as_float_array(t, "t", ndim=(0, 1)).reshape(-1)
         return _normalized_rbf_derivative(z, self.centers_, self.width_) / self.duration_
 
-    def predict(self, t, *, velocity: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def predict(self, t: ArrayLike, *, velocity: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Per-time marginal of the trajectory distribution.
 
         Parameters
@@ -199,11 +205,11 @@ class ProMP:
     # -- adaptation ---------------------------------------------------------------------
     def with_via_points(
         self,
-        times,
-        positions=None,
-        velocities=None,
-        position_covariances=None,
-        velocity_covariances=None,
+        times: ArrayLike,
+        positions: ArrayLike | None = None,
+        velocities: ArrayLike | None = None,
+        position_covariances: float | ArrayLike | None = None,
+        velocity_covariances: float | ArrayLike | None = None,
     ) -> ProMP:
         """Condition the weight distribution on via-points; returns a NEW ``ProMP``.
 

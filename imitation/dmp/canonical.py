@@ -17,6 +17,7 @@ transformation system (11.3).  Ijspeert et al. (2013) use a separate constant
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array, check_positive
 
@@ -36,15 +37,15 @@ class CanonicalSystem:
     primitives: learning attractor models for motor behaviors. Neural Computation 25(2).
     """
 
-    def __init__(self, alpha_s: float = 25.0 / 3.0):
+    def __init__(self, alpha_s: float = 25.0 / 3.0) -> None:
         self.alpha_s = check_positive(alpha_s, "alpha_s")
 
-    def phase(self, u) -> np.ndarray:
+    def phase(self, u: ArrayLike) -> np.ndarray:
         """Phase at normalised times ``u`` (any shape, ``u >= 0``), same shape."""
         u = as_float_array(u, "u")
         return np.exp(-self.alpha_s * u)
 
-    def normalised_time(self, s) -> np.ndarray:
+    def normalised_time(self, s: ArrayLike) -> np.ndarray:
         """Inverse map: normalised time at which the phase equals ``s`` in (0, 1]."""
         s = as_float_array(s, "s")
         if np.any(s <= 0) or np.any(s > 1):

@@ -20,8 +20,10 @@ safe robot learning. (Thesis chapter 11.)
 from __future__ import annotations
 
 import warnings
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation.dmp.dmp import DMP
 from imitation.dmp.tanh_space import TanhJointMap
@@ -52,7 +54,9 @@ class CDMP(DMP):
         when it is not zero ``fit`` also emits a :class:`LimitClippingWarning`.
     """
 
-    def __init__(self, q_min, q_max, *, margin: float = 1e-4, **kwargs):
+    def __init__(
+        self, q_min: ArrayLike, q_max: ArrayLike, *, margin: float = 1e-4, **kwargs: Any
+    ) -> None:
         if "output_map" in kwargs:
             raise TypeError("CDMP fixes its output map to the tanh joint map; use DMP instead")
         self.q_min = q_min
@@ -61,7 +65,7 @@ class CDMP(DMP):
         self.joint_map = TanhJointMap(q_min, q_max, margin=margin)
         super().__init__(output_map=self.joint_map, **kwargs)
 
-    def fit(self, t, y) -> CDMP:
+    def fit(self, t: ArrayLike, y: ArrayLike) -> CDMP:
         """Fit in tanh space; see :meth:`DMP.fit`.
 
         Samples outside the band ``q_o +- q_e (1 - margin)`` (at or beyond a limit) are

@@ -8,6 +8,7 @@ finite push is still safe).  This module gives a standard example.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array, check_positive
 
@@ -29,12 +30,12 @@ class GaussianObstacleCoupling:
         Length scale of the potential (> 0).
     """
 
-    def __init__(self, center, strength: float, width: float):
+    def __init__(self, center: ArrayLike, strength: float, width: float) -> None:
         self.center = as_float_array(center, "center", ndim=1)
         self.strength = check_positive(strength, "strength", allow_zero=True)
         self.width = check_positive(width, "width")
 
-    def __call__(self, t: float, y, yd) -> np.ndarray:
+    def __call__(self, t: float, y: ArrayLike, yd: ArrayLike) -> np.ndarray:
         """Coupling acceleration (normalised-time units) at position ``y`` ``(..., D)``."""
         diff = np.asarray(y, dtype=float) - self.center
         sq = np.sum(diff * diff, axis=-1, keepdims=True) / self.width**2

@@ -43,14 +43,19 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array, check_choice, check_positive
 from imitation.dmp.canonical import CanonicalSystem
 from imitation.dmp.forcing import NormalizedGaussianBasis, lwr_weights, ridge_weights
 from imitation.dmp.output_map import IdentityMap
 from imitation.dmp.transformation import SpringDamperSystem, goal_trajectory
+
+if TYPE_CHECKING:
+    from imitation.dmp.tanh_space import TanhJointMap
 
 PARAM_LIMIT = 1e100
 """Weights are saturated at this magnitude before use so that no finite input overflows."""
@@ -160,8 +165,8 @@ class DMP:
         reg: float = 1e-8,
         amplitude_tol: float = 1e-3,
         learn_goal: bool = False,
-        output_map=None,
-    ):
+        output_map: IdentityMap | TanhJointMap | None = None,
+    ) -> None:
         self.n_basis = n_basis
         self.alpha = alpha
         self.beta = beta
@@ -192,7 +197,7 @@ class DMP:
             raise RuntimeError(f"this {name} is not fitted yet; call fit(t, y) first")
 
     # ------------------------------------------------------------------ learning
-    def fit(self, t, y) -> DMP:
+    def fit(self, t: ArrayLike, y: ArrayLike) -> DMP:
         """Learn the forcing weights from one demonstration by linear regression.
 
         Velocities and accelerations are estimated with second-order finite
@@ -276,7 +281,7 @@ class DMP:
             theta = np.concatenate([theta, self.internal_goal_])
         return theta.copy()
 
-    def with_params(self, params) -> DMP:
+    def with_params(self, params: ArrayLike) -> DMP:
         """A new primitive with the parameter vector ``params`` ``(n_params,)``."""
         self._check_fitted()
         params = as_float_array(params, "params", shape=(self.n_params,))
@@ -325,11 +330,11 @@ class DMP:
         *,
         dt: float | None = None,
         tau: float | None = None,
-        start=None,
-        goal=None,
-        goal_start=None,
-        start_velocity=None,
-        params=None,
+        start: ArrayLike | None = None,
+        goal: ArrayLike | None = None,
+        goal_start: ArrayLike | None = None,
+        start_velocity: ArrayLike | None = None,
+        params: ArrayLike | None = None,
         coupling: Coupling | None = None,
     ) -> Rollout:
         """Integrate the primitive from any start, goal and temporal scaling.

@@ -22,6 +22,7 @@ Two estimators are provided:
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import linalg
 
 from imitation._checks import as_float_array, check_positive
@@ -51,7 +52,9 @@ class NormalizedGaussianBasis:
         The ``h_j`` of Eq. (11.7).
     """
 
-    def __init__(self, n_basis: int = 20, alpha_s: float = 25.0 / 3.0, overlap: float = 0.5):
+    def __init__(
+        self, n_basis: int = 20, alpha_s: float = 25.0 / 3.0, overlap: float = 0.5
+    ) -> None:
         if isinstance(n_basis, bool) or not isinstance(n_basis, (int, np.integer)) or n_basis < 1:
             raise ValueError(f"n_basis must be an integer >= 1, got {n_basis!r}")
         self.n_basis = int(n_basis)
@@ -69,12 +72,12 @@ class NormalizedGaussianBasis:
             gaps = np.append(gaps, gaps[-1])
         self.widths = -2.0 * np.log(overlap) / gaps**2
 
-    def kernels(self, s) -> np.ndarray:
+    def kernels(self, s: ArrayLike) -> np.ndarray:
         """Unnormalised kernels ``Psi_j(s)``, Eq. (11.7): ``(T,)`` -> ``(T, p)``."""
         s = as_float_array(s, "s", ndim=1)
         return np.exp(-0.5 * self.widths * (s[:, None] - self.centers) ** 2)
 
-    def features(self, s) -> np.ndarray:
+    def features(self, s: ArrayLike) -> np.ndarray:
         """Regressors ``Psi_j(s) s / sum_k Psi_k(s)`` of Eq. (11.6) without the goal factor.
 
         Parameters
@@ -102,7 +105,7 @@ class NormalizedGaussianBasis:
         )
 
 
-def ridge_weights(features, targets, reg: float = 1e-10) -> np.ndarray:
+def ridge_weights(features: ArrayLike, targets: ArrayLike, reg: float = 1e-10) -> np.ndarray:
     """Least-squares weights of the linear forcing model, ``argmin |A W - F|^2 + reg |W|^2``.
 
     Parameters
@@ -132,7 +135,9 @@ def ridge_weights(features, targets, reg: float = 1e-10) -> np.ndarray:
     return linalg.solve(gram, A.T @ F, assume_a="pos").T
 
 
-def lwr_weights(kernels, regressor, targets, reg: float = 1e-10) -> np.ndarray:
+def lwr_weights(
+    kernels: ArrayLike, regressor: ArrayLike, targets: ArrayLike, reg: float = 1e-10
+) -> np.ndarray:
     """Locally weighted regression weights (Ijspeert et al., 2013, eq. 2.14).
 
     For each kernel ``j`` independently,

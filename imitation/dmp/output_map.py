@@ -10,6 +10,7 @@ one it has.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array
 
@@ -19,20 +20,24 @@ class IdentityMap:
 
     n_dims = None  # any number of degrees of freedom
 
-    def to_output(self, y) -> np.ndarray:
+    def to_output(self, y: ArrayLike) -> np.ndarray:
         return as_float_array(y, "y")
 
-    def to_internal(self, q) -> np.ndarray:
+    def to_internal(self, q: ArrayLike) -> np.ndarray:
         return as_float_array(q, "q")
 
-    def velocity_to_internal(self, y, qd) -> np.ndarray:
+    def velocity_to_internal(self, y: ArrayLike, qd: ArrayLike) -> np.ndarray:
         return as_float_array(qd, "qd")
 
-    def derivatives(self, y, yd, ydd) -> tuple[np.ndarray, np.ndarray]:
+    def derivatives(
+        self, y: ArrayLike, yd: ArrayLike, ydd: ArrayLike
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Output velocity and acceleration from the internal ones (unchanged here)."""
         return yd, ydd
 
-    def forward(self, y, yd, ydd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def forward(
+        self, y: ArrayLike, yd: ArrayLike, ydd: ArrayLike
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Output positions, velocities and accelerations from the internal ones."""
         return y, yd, ydd
 

@@ -26,6 +26,7 @@ takes an unbounded action in R^d, :meth:`TanhJointMap.action_to_joint` the
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array, check_positive
 
@@ -66,7 +67,7 @@ class TanhJointMap:
     >>> xi = m.to_tanh(q)                        # back, e.g. from a demonstration
     """
 
-    def __init__(self, q_min, q_max, margin: float = 1e-4):
+    def __init__(self, q_min: ArrayLike, q_max: ArrayLike, margin: float = 1e-4) -> None:
         q_min = as_float_array(q_min, "q_min", ndim=1)
         q_max = as_float_array(q_max, "q_max", shape=q_min.shape)
         if q_min.size == 0:
@@ -106,7 +107,7 @@ class TanhJointMap:
         return arr
 
     # --- R^d <-> joints -----------------------------------------------------------
-    def to_joint(self, xi) -> np.ndarray:
+    def to_joint(self, xi: ArrayLike) -> np.ndarray:
         """Joint positions ``q = q_e tanh(xi) + q_o``, Eq. (11.1), strictly inside the limits.
 
         Parameters
@@ -125,7 +126,7 @@ class TanhJointMap:
         t = np.clip(np.tanh(xi), -self.t_max, self.t_max)
         return self.q_o + self.q_e * t
 
-    def to_tanh(self, q) -> np.ndarray:
+    def to_tanh(self, q: ArrayLike) -> np.ndarray:
         """Tanh-space point of ``q``, Eq. (11.2), after clipping ``q`` into the band.
 
         Parameters
@@ -142,7 +143,7 @@ class TanhJointMap:
         t = np.clip((q - self.q_o) / self.q_e, -self.t_max, self.t_max)
         return np.arctanh(t)
 
-    def jacobian(self, xi) -> np.ndarray:
+    def jacobian(self, xi: ArrayLike) -> np.ndarray:
         """Diagonal of ``dq/dxi = q_e sech^2(xi)`` (zero where the cap is active).
 
         Parameters
@@ -162,7 +163,7 @@ class TanhJointMap:
         return np.where(inside, self.q_e * _sech(xi) ** 2, 0.0)
 
     # --- Box(-1, 1) actions <-> joints ---------------------------------------------
-    def action_to_joint(self, action) -> np.ndarray:
+    def action_to_joint(self, action: ArrayLike) -> np.ndarray:
         """Joint targets from a ``Box(-1, 1)`` action.
 
         The action is the normalised tanh coordinate ``a = tanh(xi) / t_max``
@@ -181,7 +182,7 @@ class TanhJointMap:
         a = np.clip(self._check(action, "action"), -1.0, 1.0)
         return self.q_o + self.q_e * (self.t_max * a)
 
-    def joint_to_action(self, q) -> np.ndarray:
+    def joint_to_action(self, q: ArrayLike) -> np.ndarray:
         """Inverse of :meth:`action_to_joint` (positions outside the band are clipped)."""
         q = np.clip(self._check(q, "q"), self.lower, self.upper)
         return np.clip((q - self.q_o) / (self.q_e * self.t_max), -1.0, 1.0)
@@ -191,20 +192,22 @@ class TanhJointMap:
         return -np.ones(self.n_dims), np.ones(self.n_dims)
 
     # --- output-map interface used by the DMP ---------------------------------------
-    def to_output(self, y) -> np.ndarray:
+    def to_output(self, y: ArrayLike) -> np.ndarray:
         return self.to_joint(y)
 
-    def to_internal(self, q) -> np.ndarray:
+    def to_internal(self, q: ArrayLike) -> np.ndarray:
         return self.to_tanh(q)
 
-    def velocity_to_internal(self, y, qd) -> np.ndarray:
+    def velocity_to_internal(self, y: ArrayLike, qd: ArrayLike) -> np.ndarray:
         """``dxi/dt = qd / (q_e sech^2(xi))``."""
         y = self._check(y, "y")
         qd = self._check(qd, "qd")
         with np.errstate(over="ignore"):
             return np.clip(qd / (self.q_e * _sech(y) ** 2), -1e300, 1e300)
 
-    def derivatives(self, y, yd, ydd) -> tuple[np.ndarray, np.ndarray]:
+    def derivatives(
+        self, y: ArrayLike, yd: ArrayLike, ydd: ArrayLike
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Joint velocity and acceleration by the chain rule, inputs of shape ``(..., d)``.
 
         ``qd = q_e sech^2(xi) xid`` and ``qdd = q_e sech^2(xi) (xidd - 2 tanh(xi) xid^2)``,
@@ -212,7 +215,9 @@ class TanhJointMap:
         """
         return self.forward(y, yd, ydd)[1:]
 
-    def forward(self, y, yd, ydd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def forward(
+        self, y: ArrayLike, yd: ArrayLike, ydd: ArrayLike
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions, velocities and accelerations in joint space from tanh-space ones.
 
         One ``tanh`` serves all three (``sech^2 = (1 - tanh)(1 + tanh)``, accurate to

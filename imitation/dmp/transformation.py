@@ -43,6 +43,7 @@ from collections.abc import Callable
 from functools import lru_cache
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import linalg, signal
 
 from imitation._checks import check_positive
@@ -71,7 +72,9 @@ def _transition(alpha: float, beta: float, du: float) -> tuple[np.ndarray, np.nd
     return phi, gamma
 
 
-def goal_trajectory(u, goal, goal_start, alpha_g: float) -> np.ndarray:
+def goal_trajectory(
+    u: np.ndarray, goal: np.ndarray, goal_start: np.ndarray, alpha_g: float
+) -> np.ndarray:
     """Closed-form solution of the goal dynamics, Eq. (11.4).
 
     ``g(u) = g_o + (g(0) - g_o) exp(-alpha_g u)``.
@@ -100,7 +103,7 @@ class SpringDamperSystem:
         Gains (> 0); ``beta = alpha / 4`` is critical damping.
     """
 
-    def __init__(self, alpha: float = 25.0, beta: float = 25.0 / 4.0):
+    def __init__(self, alpha: float = 25.0, beta: float = 25.0 / 4.0) -> None:
         self.alpha = check_positive(alpha, "alpha")
         self.beta = check_positive(beta, "beta")
 
@@ -113,11 +116,15 @@ class SpringDamperSystem:
         du = check_positive(du, "du")
         return _transition(self.alpha, self.beta, du)
 
-    def acceleration(self, y, z, goal, drive_extra) -> np.ndarray:
+    def acceleration(
+        self, y: ArrayLike, z: ArrayLike, goal: ArrayLike, drive_extra: ArrayLike
+    ) -> np.ndarray:
         """``dz/du = alpha (beta (g - y) - z) + f + P`` (normalised time), broadcasting."""
         return self.alpha * (self.beta * (goal - y) - z) + drive_extra
 
-    def simulate(self, drive, y0, z0, du: float) -> tuple[np.ndarray, np.ndarray]:
+    def simulate(
+        self, drive: np.ndarray, y0: np.ndarray, z0: np.ndarray, du: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Integrate with a drive known in advance.
 
         Parameters
@@ -151,9 +158,9 @@ class SpringDamperSystem:
 
     def simulate_coupled(
         self,
-        drive,
-        y0,
-        z0,
+        drive: ArrayLike,
+        y0: ArrayLike,
+        z0: ArrayLike,
         du: float,
         coupling: Callable[[int, np.ndarray, np.ndarray], np.ndarray],
     ) -> tuple[np.ndarray, np.ndarray]:

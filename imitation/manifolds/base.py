@@ -24,6 +24,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array
 from imitation.linalg import symmetrize
@@ -220,7 +221,7 @@ class Manifold(ABC):
 
     # ---------------------------------------------------------------- validation
     def check_points(
-        self, p, name: str = "points", *, project: bool = False, tol: float | None = None
+        self, p: ArrayLike, name: str = "points", *, project: bool = False, tol: float | None = None
     ) -> np.ndarray:
         """Validate an array of manifold points ``(..., A)``.
 
@@ -249,7 +250,9 @@ class Manifold(ABC):
         size = (size,) if isinstance(size, int) else tuple(size)
         return self.project(rng.standard_normal(size + (self.ambient_dim,)) * self.length_scale)
 
-    def random_tangent(self, rng: np.random.Generator, p: np.ndarray, scale: float = 1.0):
+    def random_tangent(
+        self, rng: np.random.Generator, p: np.ndarray, scale: float = 1.0
+    ) -> np.ndarray:
         """Random tangent vectors at ``p`` with isotropic Gaussian intrinsic coordinates."""
         c = rng.standard_normal(np.shape(p)[:-1] + (self.dim,)) * scale
         return self.from_intrinsic(p, c)

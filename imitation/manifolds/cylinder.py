@@ -29,6 +29,7 @@ flat and parallel transport is the identity, which makes transported covariances
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array
 from imitation.linalg import symmetrize
@@ -47,7 +48,7 @@ class GeneralizedCylinder(ProductManifold):
         return "GeneralizedCylinder()"
 
     @staticmethod
-    def from_cylindrical(rzphi) -> np.ndarray:
+    def from_cylindrical(rzphi: ArrayLike) -> np.ndarray:
         """Ambient points ``(..., 4)`` from cylindrical coordinates ``(..., 3) = (r, z, phi)``."""
         c = as_float_array(rzphi, "rzphi")
         if c.ndim < 1 or c.shape[-1] != 3:
@@ -55,21 +56,28 @@ class GeneralizedCylinder(ProductManifold):
         return np.concatenate([c[..., :2], np.cos(c[..., 2:]), np.sin(c[..., 2:])], axis=-1)
 
     @staticmethod
-    def to_cylindrical(points) -> np.ndarray:
+    def to_cylindrical(points: ArrayLike) -> np.ndarray:
         """``(r, z, phi)`` with ``phi`` in ``(-pi, pi]``, shape ``(..., 3)``."""
         p = np.asarray(points, dtype=float)
         return np.concatenate([p[..., :2], np.arctan2(p[..., 3:4], p[..., 2:3])], axis=-1)
 
     @staticmethod
-    def to_cartesian(points) -> np.ndarray:
+    def to_cartesian(points: ArrayLike) -> np.ndarray:
         """Cartesian ``(x, y, z) = (r cos phi, r sin phi, z)`` of ambient points, ``(..., 3)``."""
         p = np.asarray(points, dtype=float)
         return np.stack([p[..., 0] * p[..., 2], p[..., 0] * p[..., 3], p[..., 1]], axis=-1)
 
-    def weighted_transported_covariance(self, mu, points, covs, weights, chunk: int = 0):
+    def weighted_transported_covariance(
+        self,
+        mu: np.ndarray,
+        points: np.ndarray,
+        covs: np.ndarray,
+        weights: np.ndarray,
+        chunk: int = 0,
+    ) -> np.ndarray:
         intrinsic = self.covariance_to_intrinsic(points, covs)
         summed = np.einsum("qn,nab->qab", weights, intrinsic)
         return self.covariance_from_intrinsic(mu, summed)
 
-    def transport_covariance(self, p, q, cov):
+    def transport_covariance(self, p: np.ndarray, q: np.ndarray, cov: np.ndarray) -> np.ndarray:
         return symmetrize(self.covariance_from_intrinsic(q, self.covariance_to_intrinsic(p, cov)))

@@ -33,6 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array, as_sample_weight, check_choice, check_positive
 from imitation.linalg import symmetrize
@@ -130,7 +131,9 @@ class ManifoldStructuredPredictionEstimator:
             )
         }  # fmt: skip
 
-    def fit(self, reference: ManifoldReference, sample_weight=None):
+    def fit(
+        self, reference: ManifoldReference, sample_weight: ArrayLike | None = None
+    ) -> ManifoldStructuredPredictionEstimator:
         """Fit the kernel-ridge weights on ``reference`` (weights ``w_n`` of eq. 6.5 optional)."""
         if not isinstance(reference, ManifoldReference):
             raise TypeError(
@@ -164,12 +167,12 @@ class ManifoldStructuredPredictionEstimator:
         return x
 
     # -------------------------------------------------------------- prediction
-    def weights(self, inputs) -> np.ndarray:
+    def weights(self, inputs: ArrayLike) -> np.ndarray:
         """Kernel-ridge weights ``alpha(x)`` (eq. 4.9/6.6), shape ``(Q, N)``."""
         self._check_fitted()
         return self.weights_solver_.weights(self._queries(inputs))
 
-    def effective_weights(self, inputs) -> np.ndarray:
+    def effective_weights(self, inputs: ArrayLike) -> np.ndarray:
         """Normalised weights with bounded cancellation, ``(Q, N)``, rows summing to one."""
         alpha, total, _ = self._bounded_weights(inputs)
         return alpha / total[:, None]
@@ -182,7 +185,9 @@ class ManifoldStructuredPredictionEstimator:
         alpha = self.weights_solver_.weights(self._queries(inputs), rescaled=True)
         return _bound_cancellation(alpha, self.max_cancellation)
 
-    def predict_mean(self, inputs, return_result: bool = False):
+    def predict_mean(
+        self, inputs: ArrayLike, return_result: bool = False
+    ) -> np.ndarray | tuple[np.ndarray, FrechetResult]:
         """Means ``(Q, A)`` by the weighted Frechet mean (8.6)."""
         alpha, total, l1 = self._bounded_weights(inputs)
         result = weighted_frechet_mean(
@@ -196,7 +201,9 @@ class ManifoldStructuredPredictionEstimator:
         self._check_means(result.means)
         return (result.means, result) if return_result else result.means
 
-    def predict(self, inputs, return_result: bool = False):
+    def predict(
+        self, inputs: ArrayLike, return_result: bool = False
+    ) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, FrechetResult]:
         """Predict means ``(Q, A)`` and tangent covariances ``(Q, A, A)`` (Algorithm 3).
 
         With ``return_result=True`` also returns the :class:`FrechetResult` diagnostics.
@@ -237,7 +244,7 @@ class ManifoldStructuredPredictionEstimator:
         ):
             raise FloatingPointError("predicted means left the manifold")
 
-    def trajectory(self, inputs, step: float = 1e-4) -> ManifoldTrajectory:
+    def trajectory(self, inputs: ArrayLike, step: float = 1e-4) -> ManifoldTrajectory:
         """Means, covariances and velocities ``d mu/dx`` at ``inputs``.
 
         Velocities are central differences of the mean along the manifold,
@@ -259,9 +266,9 @@ class ManifoldStructuredPredictionEstimator:
     # -------------------------------------------------------------- adaptation
     def with_via_points(
         self,
-        inputs,
-        points,
-        covariances=None,
+        inputs: ArrayLike,
+        points: ArrayLike,
+        covariances: ArrayLike | None = None,
         weight: float = 1e6,
         project: bool = False,
     ) -> ManifoldStructuredPredictionEstimator:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.special import logsumexp
 
 from imitation._checks import check_positive
@@ -103,7 +104,7 @@ class RiemannianGaussianMixture:
         return symmetrize(cov) + reg * np.eye(self.manifold.dim)
 
     # ------------------------------------------------------------------- fit
-    def fit(self, data) -> RiemannianGaussianMixture:
+    def fit(self, data: ArrayLike) -> RiemannianGaussianMixture:
         """Fit on manifold points ``data (N, A)``."""
         m = self.manifold
         x = m.check_points(data, "data")
@@ -149,7 +150,7 @@ class RiemannianGaussianMixture:
         self.n_iter_, self.lower_bound_ = it, ll
         return self
 
-    def score_samples(self, data) -> np.ndarray:
+    def score_samples(self, data: ArrayLike) -> np.ndarray:
         """Log-density (8.1 mixture) of points ``(N, A)``, shape ``(N,)``."""
         x = self.manifold.check_points(data, "data")
         chols = np.linalg.cholesky(self.covariances_)

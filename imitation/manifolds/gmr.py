@@ -21,6 +21,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.special import logsumexp
 
 from imitation._checks import as_float_array, check_positive
@@ -50,7 +51,9 @@ class RiemannianGMR:
     max_iter : int
     """
 
-    def __init__(self, gmm: RiemannianGaussianMixture, tol: float = 1e-12, max_iter: int = 100):
+    def __init__(
+        self, gmm: RiemannianGaussianMixture, tol: float = 1e-12, max_iter: int = 100
+    ) -> None:
         joint = gmm.manifold
         if not (
             isinstance(joint, ProductManifold)
@@ -77,7 +80,7 @@ class RiemannianGMR:
         cond = symmetrize(syy - self._gain @ np.swapaxes(syt, 1, 2))
         self._cond_cov = self.output_manifold.covariance_from_intrinsic(self._mu_y, cond)
 
-    def predict(self, inputs) -> tuple[np.ndarray, np.ndarray]:
+    def predict(self, inputs: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Means ``(Q, A)`` on ``M_out`` and tangent covariances ``(Q, A, A)``."""
         x = as_float_array(inputs, "inputs", ndim=(1, 2))
         if x.ndim == 1:
@@ -116,7 +119,7 @@ class RiemannianGMR:
         cov = np.einsum("qh,qhab->qab", w, moved + logs[..., :, None] * logs[..., None, :])
         return mean, m.project_covariance(mean, cov)
 
-    def reference(self, inputs, duration: float | None = None) -> ManifoldReference:
+    def reference(self, inputs: ArrayLike, duration: float | None = None) -> ManifoldReference:
         """The probabilistic reference ``{x_n, (mu_n, Sigma_n)}`` at ``inputs``."""
         mean, cov = self.predict(inputs)
         return ManifoldReference(self.output_manifold, inputs, mean, cov, duration)
@@ -124,9 +127,9 @@ class RiemannianGMR:
 
 def fit_manifold_reference(
     output: Manifold,
-    inputs,
-    points,
-    query_inputs,
+    inputs: ArrayLike,
+    points: ArrayLike,
+    query_inputs: ArrayLike,
     n_components: int = 8,
     reg_covar: float = 1e-6,
     duration: float | None = None,

@@ -10,6 +10,7 @@ adapts to via-points (:meth:`~ManifoldStructuredPredictionEstimator.with_via_poi
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array
 from imitation.manifolds.base import Manifold
@@ -19,8 +20,8 @@ from imitation.manifolds.gmr import fit_manifold_reference
 
 def learn_manifold_prior(
     manifold: Manifold,
-    phases,
-    points,
+    phases: ArrayLike,
+    points: ArrayLike,
     n_components: int = 8,
     n_reference: int = 200,
     kappa: float = 200.0,

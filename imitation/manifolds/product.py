@@ -52,34 +52,34 @@ class ProductManifold(Manifold):
         shape = np.broadcast_shapes(*(o.shape[:-1] for o in out))
         return np.concatenate([np.broadcast_to(o, shape + o.shape[-1:]) for o in out], axis=-1)
 
-    def exp(self, p, v):
+    def exp(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
         return self._map("exp", p=p, v=v)
 
-    def log(self, p, q):
+    def log(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         return self._map("log", p=p, q=q)
 
-    def retract(self, p, v):
+    def retract(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
         return self._map("retract", p=p, v=v)
 
-    def transport(self, p, q, v):
+    def transport(self, p: np.ndarray, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         return self._map("transport", p=p, q=q, v=v)
 
-    def project_tangent(self, p, v):
+    def project_tangent(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
         return self._map("project_tangent", p=p, v=v)
 
-    def project(self, x):
+    def project(self, x: np.ndarray) -> np.ndarray:
         return np.concatenate([f.project(c) for f, c in zip(self.factors, self.split(x))], -1)
 
-    def dist(self, p, q):
+    def dist(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         pairs = zip(self.factors, self.split(p, "p"), self.split(q, "q"))
         d2 = sum(f.dist(a, b) ** 2 for f, a, b in pairs)
         return np.sqrt(d2)
 
-    def on_manifold_error(self, p):
+    def on_manifold_error(self, p: np.ndarray) -> np.ndarray:
         errs = [f.on_manifold_error(c) for f, c in zip(self.factors, self.split(p, "p"))]
         return np.max(np.stack(np.broadcast_arrays(*errs), axis=0), axis=0)
 
-    def tangent_basis(self, p):
+    def tangent_basis(self, p: np.ndarray) -> np.ndarray:
         """Block-diagonal basis ``(..., A, d)`` of the factors' bases."""
         parts = self.split(p, "p")
         batch = parts[0].shape[:-1]
@@ -91,10 +91,12 @@ class ProductManifold(Manifold):
             d0 += f.dim
         return out
 
-    def random_points(self, rng, size=()):
+    def random_points(self, rng: np.random.Generator, size: int | tuple = ()) -> np.ndarray:
         return np.concatenate([f.random_points(rng, size) for f in self.factors], axis=-1)
 
-    def weighted_log_sum(self, mu, points, weights):
+    def weighted_log_sum(
+        self, mu: np.ndarray, points: np.ndarray, weights: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         steps, objective = [], 0.0
         for f, m, p in zip(self.factors, self.split(mu), self.split(points)):
             s, o = f.weighted_log_sum(m, p, weights)
@@ -102,7 +104,7 @@ class ProductManifold(Manifold):
             objective = objective + o
         return np.concatenate(steps, axis=-1), objective
 
-    def initial_means(self, points, weights):
+    def initial_means(self, points: np.ndarray, weights: np.ndarray) -> np.ndarray:
         return np.concatenate(
             [f.initial_means(p, weights) for f, p in zip(self.factors, self.split(points))], -1
         )

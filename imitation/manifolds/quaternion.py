@@ -25,6 +25,7 @@ body frame (``Exp_q(q (0, omega/2))`` is ``q`` rotated by ``|omega|`` about ``om
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation.manifolds.sphere import Sphere
 
@@ -94,29 +95,29 @@ class UnitQuaternions(Sphere):
         sign = np.where(np.sum(p * q, axis=-1, keepdims=True) < 0, -1.0, 1.0)
         return p, sign * q, sign
 
-    def log(self, p, q):
+    def log(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         p, q, _ = self._signed(p, q)
         return super().log(p, q)
 
-    def dist(self, p, q):
+    def dist(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         p, q, _ = self._signed(p, q)
         return super().dist(p, q)
 
-    def transport(self, p, q, v):
+    def transport(self, p: np.ndarray, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         p, q, sign = self._signed(p, q)
         return sign * super().transport(p, q, v)
 
-    def transport_map(self, p, q):
+    def transport_map(self, p: ArrayLike, q: ArrayLike) -> np.ndarray:
         p, q, sign = self._signed(p, q)
         return sign[..., None] * super().transport_map(p, q)
 
-    def tangent_basis(self, p):
+    def tangent_basis(self, p: np.ndarray) -> np.ndarray:
         (p,) = self._ambient(p=p)
         eye = np.eye(4)[1:]  # pure unit quaternions (0, e_i)
         cols = quaternion_multiply(p[..., None, :], eye)  # (..., 3, 4)
         return np.swapaxes(cols, -1, -2)
 
-    def canonical(self, q) -> np.ndarray:
+    def canonical(self, q: ArrayLike) -> np.ndarray:
         """The representative with a non-negative scalar part."""
         (q,) = self._ambient(q=q)
         return np.where(q[..., :1] < 0, -q, q)

@@ -26,6 +26,7 @@ Nothing returns NaN; non-finite or wrongly shaped input is a ``ValueError``.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from imitation._checks import check_positive
 from imitation.manifolds.base import Manifold
@@ -69,7 +70,7 @@ class Sphere(Manifold):
         Centre ``c`` (default the origin).
     """
 
-    def __init__(self, dim: int = 2, radius: float = 1.0, center=None) -> None:
+    def __init__(self, dim: int = 2, radius: float = 1.0, center: ArrayLike | None = None) -> None:
         if int(dim) != dim or dim < 1:
             raise ValueError(f"dim must be a positive integer, got {dim!r}")
         self.dim = int(dim)
@@ -128,7 +129,7 @@ class Sphere(Manifold):
         return e, theta
 
     # ------------------------------------------------------------ interface
-    def exp(self, p, v):
+    def exp(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
         p, v = self._ambient(p=p, v=v)
         u = self._unit(p)
         # theta = ||v|| / r, with the norm taken after scaling by the largest entry so huge
@@ -148,12 +149,12 @@ class Sphere(Manifold):
         # Normalise away the O(eps) drift so results satisfy the constraint to rounding.
         return self.center + self.radius * _normalize(x)
 
-    def log(self, p, q):
+    def log(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         p, q = self._ambient(p=p, q=q)
         e, theta = self._direction_angle(self._unit(p), self._unit(q))
         return self.radius * theta * e
 
-    def dist(self, p, q):
+    def dist(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         p, q = self._ambient(p=p, q=q)
         u, s = np.broadcast_arrays(self._unit(p), self._unit(q))
         # ||u - s|| = 2 sin(theta/2), ||u + s|| = 2 cos(theta/2): accurate at every angle.
@@ -161,7 +162,7 @@ class Sphere(Manifold):
         chord_plus = np.linalg.norm(u + s, axis=-1)
         return self.radius * 2.0 * np.arctan2(chord_minus, chord_plus)
 
-    def retract(self, p, v):
+    def retract(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Table 8.1: ``R_p(v) = c + r (u + v/r) / ||u + v/r||`` (the metric projection).
 
         ``v`` is first projected onto ``T_p``, so ``||u + v/r|| >= 1`` and any finite ``v``
@@ -171,7 +172,7 @@ class Sphere(Manifold):
         v = v - np.sum(u * v, axis=-1, keepdims=True) * u
         return self.center + self.radius * _normalize(self.radius * u + v)
 
-    def transport(self, p, q, v):
+    def transport(self, p: np.ndarray, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         p, q, v = self._ambient(p=p, q=q, v=v)
         u = self._unit(p)
         v = self.project_tangent(p, v)
@@ -179,7 +180,7 @@ class Sphere(Manifold):
         a = np.sum(e * v, axis=-1, keepdims=True)
         return v + a * ((np.cos(theta) - 1.0) * e - np.sin(theta) * u)
 
-    def transport_map(self, p, q):
+    def transport_map(self, p: ArrayLike, q: ArrayLike) -> np.ndarray:
         """The linear map ``Gamma_{p->q}`` as an ``(..., A, A)`` matrix acting on ``T_p M``:
         ``I + w e^T`` with ``w = (cos theta - 1) e - sin theta u``."""
         p, q = self._ambient(p=p, q=q)
@@ -189,23 +190,23 @@ class Sphere(Manifold):
         eye = np.eye(self.ambient_dim)
         return eye + w[..., :, None] * e[..., None, :]
 
-    def project_tangent(self, p, v):
+    def project_tangent(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
         p, v = self._ambient(p=p, v=v)
         u = self._unit(p)
         return v - np.sum(u * v, axis=-1, keepdims=True) * u
 
-    def project(self, x):
+    def project(self, x: np.ndarray) -> np.ndarray:
         (x,) = self._ambient(x=x)
         d = x - self.center
         if np.any(np.all(d == 0, axis=-1)):
             raise ValueError("cannot project the centre of the sphere onto it")
         return self.center + self.radius * _normalize(d)
 
-    def on_manifold_error(self, p):
+    def on_manifold_error(self, p: np.ndarray) -> np.ndarray:
         (p,) = self._ambient(p=p)
         return np.abs(np.linalg.norm(p - self.center, axis=-1) - self.radius)
 
-    def tangent_basis(self, p):
+    def tangent_basis(self, p: np.ndarray) -> np.ndarray:
         """Orthonormal tangent basis from a Householder reflection of ``u``.
 
         For ``n = 1`` it is the counter-clockwise unit tangent ``(-u_2, u_1)`` (so the
@@ -245,7 +246,9 @@ class Sphere(Manifold):
             x[weak] = up[np.argmax(weights[weak], axis=1)] if heavy is None else heavy[weak]
         return self.center + self.radius * x
 
-    def weighted_log_sum(self, mu, points, weights):
+    def weighted_log_sum(
+        self, mu: np.ndarray, points: np.ndarray, weights: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Closed form of ``sum_n w_n Log_mu(p_n)`` through one ``(Q, N)`` cosine matrix:
         ``Log_u(s) = r theta/sin(theta) (s - c u)``, so the sum is
         ``r [(W f) S - (sum_n W f c) u]`` with ``f = theta / sin theta`` -- two matrix products
@@ -337,7 +340,9 @@ class Sphere(Manifold):
         step -= np.sum(step * um, axis=1, keepdims=True) * um
         return self.radius * step, self.radius**2 * objective
 
-    def weighted_transported_covariance(self, mu, points, covs, weights):
+    def weighted_transported_covariance(
+        self, mu: np.ndarray, points: np.ndarray, covs: np.ndarray, weights: np.ndarray
+    ) -> np.ndarray:
         """``sum_n w_qn Gamma_n S_n Gamma_n^T`` (eq. 8.9 numerator) by matrix products only.
 
         On ``T_p`` the transport along the great circle from ``p`` to ``u`` (unit vectors,
