@@ -8,7 +8,9 @@ times (median of repeats, one BLAS thread). Also measures
 * ``speed``: fit + predict at N = 1000 reference points and 1000 queries for SP-KL, SP-RKL
   (Nystrom), SP-KL with the exact dense solve, and both ProMPs;
 * ``scale``: SP-KL fit + 1000-query predict at N = 100,000 reference points, with the
-  peak traced memory.
+  peak traced memory;
+* ``generic_decoding`` (extra): seconds of the numerical decoding (Jeffreys mode) for 10,
+  40 and 160 queries at N = 1000, to show it grows linearly with the queries.
 
 Time convention: the estimators see time in seconds (LASA recordings last about 5 s), so
 the thesis's kernel parameter kappa = 6 applies to seconds. ProMP works on normalised
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 import tracemalloc
 from pathlib import Path
 
@@ -158,6 +161,21 @@ def exact_vs_nystrom() -> dict:
     return out
 
 
+def generic_scaling(query_counts=(10, 40, 160)) -> dict:
+    """Seconds of the generic (numerical) decoding, Jeffreys mode, against the number of
+    queries at N = 1000 (Sshape): per-query Newton solves, so the cost grows linearly."""
+    demos = load_lasa("Sshape", n_points=N_DEMO_POINTS)
+    ref = reference_in_seconds(fit_reference(demos, n_components=N_STATES, n_points=N_REF))
+    est = StructuredPredictionEstimator(mode="jeffreys", **SP_PARAMS).fit(ref)
+    seconds = []
+    for n_query in query_counts:
+        queries = np.linspace(0.0, ref.duration, n_query)
+        start = time.perf_counter()
+        est.predict(queries)
+        seconds.append(time.perf_counter() - start)
+    return {"n_ref": N_REF, "mode": "jeffreys", "n_query": list(query_counts), "seconds": seconds}
+
+
 def scale_section(n_ref: int = 100_000, repeats: int = 3) -> dict:
     demos = load_lasa("NShape", n_points=N_DEMO_POINTS)
     ref = reference_in_seconds(fit_reference(demos, n_components=N_STATES, n_points=n_ref))
@@ -268,6 +286,7 @@ def main(argv: list[str] | None = None) -> dict:
         "speed": speed_section(args.repeats),
         "scale": None if args.no_scale else scale_section(),
         "nystrom_vs_exact": exact_vs_nystrom(),
+        "generic_decoding": generic_scaling(),
         "settings": {
             "gmm_states": N_STATES,
             "n_ref": N_REF,
@@ -286,6 +305,11 @@ def main(argv: list[str] | None = None) -> dict:
         {k: round(v, 5) if isinstance(v, float) else v for k, v in result["speed"].items()},
     )
     print("scale:", result["scale"])
+    g = result["generic_decoding"]
+    print(
+        "generic (Jeffreys) decoding:",
+        ", ".join(f"{q} queries {t:.2f} s" for q, t in zip(g["n_query"], g["seconds"])),
+    )
     print("BLAS threads:", _bench.machine_notes()["blas_threads"])
     return result
 

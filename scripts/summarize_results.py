@@ -58,6 +58,15 @@ def imitation_lines(d) -> list[str]:
             f"N = {sc['n_ref']:,}: SP-KL fit + 1000-query predict {sc['sp_kl_s']:.2f} s "
             f"(target 1 s), peak traced memory {sc['peak_mb']:.0f} MB."
         )
+    g = d.get("generic_decoding")
+    if g:
+        lines.append(
+            f"Generic decoding ({g['mode']}, N = {g['n_ref']}): "
+            + " / ".join(str(q) for q in g["n_query"])
+            + " queries in "
+            + " / ".join(f"{t:.2f}" for t in g["seconds"])
+            + " s."
+        )
     return lines
 
 
