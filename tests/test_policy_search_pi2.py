@@ -86,19 +86,22 @@ class _CrashingCost:
         return self.inner(theta, seed)
 
 
+def _resumable_pi2() -> PI2:
+    """The optimiser of the resume tests: block adaptation, so the checkpoint carries a
+    covariance that changes every update."""
+    return PI2(
+        np.zeros(35),
+        1e-2,
+        weighting="range",
+        exploration=BlockDiagonalAdaptation(joint_block_labels(5, 7), learning_rate=0.5),
+        seed=11,
+    )
+
+
 @pytest.mark.parametrize("crash_at", [1, 8, 17, 40])
 def test_killed_run_resumes_bit_identically(tmp_path, crash_at):
     cost = ToySequencingCost(T=50)
-    labels = joint_block_labels(5, 7)
-
-    def make():
-        return PI2(
-            np.zeros(35),
-            1e-2,
-            weighting="range",
-            exploration=BlockDiagonalAdaptation(labels, learning_rate=0.5),
-            seed=11,
-        )
+    make = _resumable_pi2
 
     reference = run_policy_search(make(), cost, 10, seed=5, progress=False)
     with pytest.raises(_Crash):
@@ -304,16 +307,7 @@ def test_crash_between_the_npz_and_the_json_write_resumes_bit_identically(
     import policy_search.runner as runner
 
     cost = ToySequencingCost(T=50)
-    labels = joint_block_labels(5, 7)
-
-    def make():
-        return PI2(
-            np.zeros(35),
-            1e-2,
-            weighting="range",
-            exploration=BlockDiagonalAdaptation(labels, learning_rate=0.5),
-            seed=11,
-        )
+    make = _resumable_pi2
 
     reference = run_policy_search(make(), cost, 6, seed=5, progress=False)
     real_save_json = runner.save_json
