@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike
 
 from imitation._checks import as_float_array, as_sample_weight, check_choice, check_positive
 from imitation.linalg import symmetrize
+from imitation.manifolds._fused import signed_row_sums
 from imitation.manifolds.base import Manifold
 from imitation.manifolds.frechet import FrechetResult, weighted_frechet_mean
 from imitation.manifolds.reference import ManifoldReference
@@ -333,8 +334,7 @@ def _bound_cancellation(alpha: np.ndarray, rho: float):
     Same policy as :class:`imitation.estimator.StructuredPredictionEstimator`: with
     ``P = sum alpha^+`` and ``M = sum alpha^-`` the largest ``c in [0, 1]`` with
     ``(P + c M) <= rho (P - c M)`` is ``c = P (rho - 1) / ((rho + 1) M)``."""
-    total = alpha.sum(axis=1)
-    l1 = np.abs(alpha).sum(axis=1)
+    total, l1 = signed_row_sums(alpha)
     bad = ~(l1 <= rho * total)  # also catches total <= 0 and NaN
     if np.any(bad):
         a = alpha[bad]

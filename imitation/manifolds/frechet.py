@@ -46,6 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from imitation._checks import as_float_array
+from imitation.manifolds._fused import signed_row_sums
 from imitation.manifolds.base import Manifold
 
 
@@ -73,10 +74,17 @@ class FrechetResult:
     objective_history: np.ndarray
 
 
+def _check_finite(abs_row_sums: np.ndarray) -> None:
+    """The absolute row sums are finite iff every weight is (one pass fewer than a check of
+    the ``(Q, N)`` weights themselves)."""
+    if not np.all(np.isfinite(abs_row_sums)):
+        raise ValueError("weights must be finite (got NaN or inf)")
+
+
 def _weight_sums(weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Row sums and ``||w||_1`` of ``weights``; a non-positive sum is a ``ValueError``."""
-    total = weights.sum(axis=1)
-    scale = np.abs(weights).sum(axis=1)
+    total, scale = signed_row_sums(weights)
+    _check_finite(scale)
     bad = ~(total > 1e-12 * np.maximum(scale, 1e-300))
     if np.any(bad):
         idx = np.flatnonzero(bad)
@@ -129,12 +137,16 @@ def weighted_frechet_mean(
     points = manifold.check_points(points, "points")
     if points.ndim != 2:
         raise ValueError(f"points must have shape (N, {manifold.ambient_dim}), got {points.shape}")
-    weights = as_float_array(weights, "weights")
+    weights = as_float_array(weights, "weights", finite=False)
     if weights.ndim != 2 or weights.shape[1] != points.shape[0]:
         raise ValueError(
             f"weights must have shape (Q, N) = (Q, {points.shape[0]}), got {weights.shape}"
         )
-    total, scale = _weight_sums(weights) if row_sums is None else row_sums
+    if row_sums is None:
+        total, scale = _weight_sums(weights)
+    else:
+        total, scale = row_sums
+        _check_finite(scale)
     # The normalised weights abar = w / sum(w) enter only through sums over n, so the rows
     # are not divided: the (Q, A) steps and (Q,) objectives are scaled instead.
     inv_total = 1.0 / total

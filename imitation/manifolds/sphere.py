@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from imitation._checks import check_positive
+from imitation.manifolds import _fused
 from imitation.manifolds.base import Manifold
 
 # Tangent parts shorter than this (relative to the radius) at a negative cosine are
@@ -40,6 +41,9 @@ _CUT_TOL = 1e-15
 # ``1 + c < _NEAR_CUT`` (within about 0.014 rad of the antipode) are therefore computed
 # from the vectors by the per-pair maps instead, which keeps the sums within ~1e-12 of them.
 _NEAR_CUT = 1e-4
+# The fused kernel flags a row when one of its cosines is below this; it is then summed by
+# the blocked path, which treats the pairs below ``-1 + _NEAR_CUT`` exactly.
+_FUSED_CUT = -1.0 + _NEAR_CUT
 
 
 def _normalize(x: np.ndarray) -> np.ndarray:
@@ -55,6 +59,14 @@ def _normalize(x: np.ndarray) -> np.ndarray:
     y = x / np.where(scale > 0, scale, 1.0)
     n = np.linalg.norm(y, axis=-1, keepdims=True)
     return y / np.where(n > 0, n, 1.0)
+
+
+def _unpack_symmetric(packed: np.ndarray, a_dim: int, iu: np.ndarray, il: np.ndarray):
+    """``(..., A, A)`` symmetric matrices from their upper triangles ``(..., len(iu))``."""
+    out = np.empty(packed.shape[:-1] + (a_dim, a_dim))
+    out[..., iu, il] = packed
+    out[..., il, iu] = packed
+    return out
 
 
 class Sphere(Manifold):
@@ -254,6 +266,20 @@ class Sphere(Manifold):
         ``r [(W f) S - (sum_n W f c) u]`` with ``f = theta / sin theta`` -- two matrix products
         instead of a ``(Q, N, A)`` tensor."""
         um, up = self._unit(mu), self._unit(points)
+        if _fused.enabled() and len(um):
+            steps, objs, flagged = _fused.sphere_log_sum(
+                um, np.ascontiguousarray(up.T), weights, self._antipodal_identified, _FUSED_CUT
+            )
+            steps -= np.sum(steps * um, axis=1, keepdims=True) * um
+            steps *= self.radius
+            objs *= self.radius**2
+            if np.any(flagged):  # pairs near the cut locus: the exact blocked path
+                idx = np.flatnonzero(flagged)
+                steps[idx], objs[idx] = self._blocked_log_sum(um[idx], up, weights[idx])
+            return steps, objs
+        return self._blocked_log_sum(um, up, weights)
+
+    def _blocked_log_sum(self, um, up, weights):
         steps = np.empty((len(um), self.ambient_dim))
         objs = np.empty(len(um))
         for sl, c, signs, scratch in self._cosine_blocks(um, up, n_scratch=2):
@@ -264,7 +290,7 @@ class Sphere(Manifold):
 
     #: queries per block of the (Q, N) hot loops: the temporaries (three ``block_rows x N``
     #: buffers, allocated once per call and reused) stay cache-sized.
-    block_rows = 64
+    block_rows = 128
     #: ``q`` and ``-q`` are the same point (unit quaternions): pairs are compared after
     #: flipping each reference point into its query's hemisphere.
     _antipodal_identified = False
@@ -348,10 +374,19 @@ class Sphere(Manifold):
         On ``T_p`` the transport along the great circle from ``p`` to ``u`` (unit vectors,
         ``c = p . u``) is ``Gamma = I - a u^T`` with ``a = (p + u) / (1 + c)``: it fixes vectors
         orthogonal to both and rotates the geodesic direction. Hence
-        ``Gamma S Gamma^T = S - a (S u)^T - (S u) a^T + (u^T S u) a a^T``, and expanding ``a``
-        turns every sum over ``n`` into a ``(Q, N) @ (N, k)`` product with ``k <= 36``. Pairs
-        within ``_NEAR_CUT`` of the cut locus ``c = -1``, where ``1 / (1 + c)`` from the cosine
-        alone loses accuracy, use the per-pair transport instead.
+        ``Gamma S Gamma^T = S - a (S u)^T - (S u) a^T + (u^T S u) a a^T``, which lies in
+        ``T_u``, so it equals its projection ``P (.) P`` with ``P = I - u u^T``; as ``P u = 0``
+        the ``u`` part of ``a`` drops out and, with ``g = 1 / (1 + c)``,
+
+            sum_n w Gamma S_n Gamma^T
+              = P [sum_n w S_n - X - X^T + sum_n w g^2 (u^T S_n u) p_n p_n^T] P,
+            X = sum_n w g p_n (S_n u)^T,
+
+        three ``(Q, N) @ (N, k)`` products of total width ``k = A (A + 1) (A + 2) / 2``
+        (symmetric matrices packed as upper triangles; 30 on ``S^2``). The ``S_n`` are
+        tangent at ``p_n`` (as reference covariances are). Pairs within ``_NEAR_CUT`` of the
+        cut locus ``c = -1``, where ``1 / (1 + c)`` from the cosine alone loses accuracy, use
+        the per-pair transport instead.
         On antipodally identified spheres (unit quaternions) each reference point is first
         flipped into its query's hemisphere; ``Gamma S Gamma^T`` does not depend on the sign.
         """
@@ -361,49 +396,46 @@ class Sphere(Manifold):
         out = np.empty((n_query, a_dim, a_dim))
         if n_query == 0:
             return out
-        flat = covs.reshape(n, a_dim * a_dim)
-        ps = (up[:, :, None, None] * covs[:, None, :, :]).reshape(n, -1)  # p_n (x) S_n
-        pp = (up[:, :, None] * up[:, None, :]).reshape(n, -1)  # p_n p_n^T
-        rhs_g = np.concatenate([flat, ps], axis=1)
-        rhs_h = np.concatenate([pp, up], axis=1)
+        iu, il = np.triu_indices(a_dim)
+        k2 = len(iu)
+        flat = covs[:, iu, il]  # S_n packed
+        ps = (up[:, :, None] * flat[:, None, :]).reshape(n, -1)  # p_n (x) S_n packed
+        pp = up[:, iu] * up[:, il]  # p_n p_n^T packed
         flat_t = np.ascontiguousarray(flat.T)
-        uu = (um[:, :, None] * um[:, None, :]).reshape(n_query, -1)
-        sum_s = (weights @ flat).reshape(-1, a_dim, a_dim)  # sum_n w S_n
-        k2 = a_dim * a_dim
+        # u^T S u = sum over the packed entries, off-diagonal ones counted twice
+        uu = um[:, iu] * um[:, il] * np.where(iu == il, 1.0, 2.0)
+        sum_s = _unpack_symmetric(weights @ flat, a_dim, iu, il)  # sum_n w S_n
         for sl, c, sg, (wg_buf, h_buf) in self._cosine_blocks(um, up, n_scratch=2):
             u, w = um[sl], weights[sl]
             k = len(u)
             near = self._split_near_cut(c, w)
             if near is not None:
                 w = near[3]
-            np.add(c, 1.0, out=c)
-            g = np.reciprocal(c, out=c)  # 1 / (1 + c)
-            wg = np.multiply(w, g, out=wg_buf)
-            h = np.matmul(uu[sl], flat_t, out=h_buf)  # u^T S_n u
-            np.multiply(h, g, out=h)
-            np.multiply(h, wg, out=h)  # w (u^T S u) / (1 + c)^2
-            if sg is None:
-                big_g, big_h = wg @ rhs_g, h @ rhs_h
-                s_u, p_su = big_g[:, :k2], big_g[:, k2:]
-                hpp, hp = big_h[:, :k2], big_h[:, k2:]
+            if _fused.enabled():
+                wg, h = c, h_buf
+                _fused.transport_terms(c, w, uu[sl], flat_t, h)
             else:
-                s_u, p_su = wg @ flat, (wg * sg) @ ps
-                hpp, hp = h @ pp, (h * sg) @ up
-            # sum_n w a (S_n u)^T with a = (p + u) g
-            s_u = np.einsum("qab,qb->qa", s_u.reshape(k, a_dim, a_dim), u)
-            p_su = np.einsum("qabc,qc->qab", p_su.reshape(k, a_dim, a_dim, a_dim), u)
-            cross = p_su + u[:, :, None] * s_u[:, None, :]
-            quad = (
-                hpp.reshape(k, a_dim, a_dim)
-                + hp[:, :, None] * u[:, None, :]
-                + u[:, :, None] * hp[:, None, :]
-                + h.sum(axis=1)[:, None, None] * u[:, :, None] * u[:, None, :]
+                np.add(c, 1.0, out=c)
+                g = np.reciprocal(c, out=c)  # 1 / (1 + c)
+                wg = np.multiply(w, g, out=wg_buf)
+                h = np.matmul(uu[sl], flat_t, out=h_buf)  # u^T S_n u
+                np.multiply(h, g, out=h)
+                np.multiply(h, wg, out=h)  # w (u^T S u) / (1 + c)^2
+            if sg is not None:
+                np.multiply(wg, sg, out=wg)  # the sign of p_n; p_n p_n^T has none
+            x = np.einsum(
+                "qabc,qc->qab", _unpack_symmetric((wg @ ps).reshape(k, a_dim, k2), a_dim, iu, il), u
             )
-            # sum_s keeps every pair's S_n; near-cut pairs swap it for Gamma S_n Gamma^T.
-            block = sum_s[sl] - cross - np.swapaxes(cross, 1, 2) + quad
+            block = sum_s[sl] - x - np.swapaxes(x, 1, 2) + _unpack_symmetric(h @ pp, a_dim, iu, il)
             if near is not None:
+                # sum_s keeps every pair's S_n; near-cut pairs swap it for Gamma S_n Gamma^T.
                 rows, cols, w_near, _ = near
                 moved = Manifold.transport_covariance(self, points[cols], mu[sl][rows], covs[cols])
                 np.add.at(block, rows, w_near[:, None, None] * (moved - covs[cols]))
+            # P block P with P = I - u u^T, symmetrised
+            bu = np.einsum("qab,qb->qa", block, u)
+            ubu = np.einsum("qa,qa->q", bu, u)
+            block -= u[:, :, None] * bu[:, None, :] + bu[:, :, None] * u[:, None, :]
+            block += ubu[:, None, None] * u[:, :, None] * u[:, None, :]
             out[sl] = 0.5 * (block + np.swapaxes(block, 1, 2))
         return out
