@@ -25,7 +25,10 @@ Reported per experiment (keys of the JSON):
 * ``C_m``: sqrt(sum_n dist^2(s_m(x_n), mu_n)) against the Riemannian GMR reference (9.1.1
   with the geodesic distance);
 * ``predict_1000_s``: batched prediction (weights, Frechet means, transported covariances)
-  of 1000 queries from N = 1000 reference points, median of repeats, one BLAS thread;
+  of 1000 queries from N = 1000 reference points, median of repeats, one BLAS thread, with
+  the sphere's compiled loops when numba is installed (``compiled_loops``; the ``fast``
+  extra, part of ``bench``); ``predict_1000_numpy_s`` (extra) is the same prediction on
+  the numpy path, in the same run;
 * ``predict_loop_s``: the per-query loop of Algorithm 3 as written (weights per query,
   fixed step eta = 0.01 on the raw weights, covariance per query), timed on
   ``loop_queries_timed`` evenly spaced queries and extrapolated to 1000
@@ -58,6 +61,7 @@ from imitation.manifolds import (
     ManifoldStructuredPredictionEstimator,
     Sphere,
     UnitQuaternions,
+    _fused,
     fit_manifold_reference,
     quaternion_from_rotvec,
     quaternion_multiply,
@@ -114,6 +118,12 @@ def _experiment(
     lam_min, leak = manifold.tangent_spd_error(means, covs)
 
     predict_s = _bench.median_time(lambda: est.predict(queries), repeats=repeats)
+    compiled = _fused.enabled()
+    _fused.USE_NUMBA = False  # the same prediction on the numpy path, for comparison
+    try:
+        predict_numpy_s = _bench.median_time(lambda: est.predict(queries), repeats=repeats)
+    finally:
+        _fused.USE_NUMBA = True
     wbar = est.effective_weights(queries)
     mean_q = weighted_frechet_mean(manifold, reference.means, wbar).means
     breakdown = {
@@ -147,6 +157,8 @@ def _experiment(
         "via_far_field_dev_rel": far_dev,
         "C_m": c_m,
         "predict_1000_s": predict_s,
+        "predict_1000_numpy_s": predict_numpy_s,
+        "compiled_loops": compiled,
         "predict_loop_s": loop_s,
         "predict_breakdown_s": breakdown,
         "loop_extrapolated": bool(len(loop_idx) < n_query),
@@ -154,6 +166,7 @@ def _experiment(
         "loop_vs_batched_max_dist": loop_gap,
         "speedup_loop_over_batched": loop_s / predict_s,
         "n_reference": int(n_ref),
+        "n_inducing": int(len(getattr(est.weights_solver_, "inducing_", est.reference_.inputs))),
         "n_queries": int(n_query),
         "frechet_iterations": int(res.n_iter),
         "frechet_max_grad_norm": float(res.grad_norm.max()),
@@ -320,9 +333,11 @@ def main(argv: list[str] | None = None) -> dict:
         "reg": REG,
         "via_weight": VIA_WEIGHT,
         "loop_eta": ETA,
-        "solver": "auto (exact Cholesky up to N = 200, Nystrom with 64 inducing inputs beyond)",
+        "solver": "auto (exact Cholesky up to N = 200, adaptive Nystrom beyond: n_inducing)",
         "frechet_tol": "||grad Fbar|| <= 2e-10 L (normalised weights)",
-        "predict_1000_s": "est.predict(1000 queries): weights + Frechet means + covariances",
+        "predict_1000_s": "est.predict(1000 queries): weights + Frechet means + covariances, "
+        "with the compiled loops when compiled_loops (numba), else numpy",
+        "predict_1000_numpy_s": "the same prediction on the numpy path",
         "predict_loop_s": "Algorithm 3 per query (eta = 0.01), timed on loop_queries_timed "
         "queries and extrapolated to n_queries",
         "quick": bool(args.quick),
@@ -334,6 +349,7 @@ def main(argv: list[str] | None = None) -> dict:
             f"{name:10s} on-manifold {r['max_on_manifold_err']:.1e}"
             f"  via {r['via_geodesic_err_rel']:.1e}"
             f"  C_m {r['C_m']:.2e}  predict {r['predict_1000_s'] * 1e3:.1f} ms"
+            f" (numpy path {r['predict_1000_numpy_s'] * 1e3:.1f} ms)"
             f"  loop {r['predict_loop_s']:.1f} s"
         )
     return result

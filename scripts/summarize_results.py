@@ -101,15 +101,27 @@ def manifold_lines(d) -> list[str]:
         "### Manifolds, Figure 9.4 analogue (`benchmark_manifolds.py`)",
         "",
         "| manifold | on-manifold err | via err (rel.) | C_m | predict 1000 (ms) "
-        "| eta=0.01 loop (s) |",
-        "|---|---|---|---|---|---|",
+        "| numpy path (ms) | eta=0.01 loop (s) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for name in ("sphere", "cylinder", "quaternion"):
         r = d[name]
+        numpy_ms = r.get("predict_1000_numpy_s")
         lines.append(
             f"| {name} | {_fmt(r['max_on_manifold_err'], 2)} | {_fmt(r['via_geodesic_err_rel'], 2)}"
-            f" | {_fmt(r['C_m'])} | {1e3 * r['predict_1000_s']:.0f} | {r['predict_loop_s']:.0f} |"
+            f" | {_fmt(r['C_m'])} | {1e3 * r['predict_1000_s']:.0f}"
+            f" | {'-' if numpy_ms is None else f'{1e3 * numpy_ms:.0f}'}"
+            f" | {r['predict_loop_s']:.0f} |"
         )
+    if "compiled_loops" in d["sphere"]:
+        backend = "numba's compiled loops" if d["sphere"]["compiled_loops"] else "numpy"
+        lines += [
+            "",
+            f"predict 1000: 1000 queries from N = 1000 reference points, one BLAS thread, with "
+            f"{backend} (the `fast` extra; target 50 ms on the sphere); the numpy path column is "
+            "the same prediction "
+            "without them, in the same run.",
+        ]
     if all("via_far_field_dev_rel" in d[name] for name in ("sphere", "cylinder", "quaternion")):
         far = " / ".join(
             _fmt(d[name]["via_far_field_dev_rel"], 2)
