@@ -195,3 +195,20 @@ def test_a_broken_numba_falls_back_with_a_warning(monkeypatch):
         assert np.all(np.isfinite(step))
     finally:
         _fused._kernels.cache_clear()
+
+
+@pytest.mark.parametrize("manifold", [Sphere(2), UnitQuaternions()], ids=repr)
+def test_batched_sums_reject_mismatched_shapes(manifold):
+    m = manifold
+    mu, pts, w, covs = _problem(m, np.random.default_rng(4), antipodal_row=False)
+    a = m.ambient_dim
+    with pytest.raises(ValueError, match=r"weights must have shape \(Q, N\) = \(9, 40\)"):
+        m.weighted_log_sum(mu, pts, w[:, :-1])
+    with pytest.raises(ValueError, match=r"weights must have shape"):
+        m.weighted_transported_covariance(mu, pts, covs, w[:-1])
+    with pytest.raises(ValueError, match=rf"covs must have shape \(N, A, A\) = \(40, {a}, {a}\)"):
+        m.weighted_transported_covariance(mu, pts, covs[:-1], w)
+    with pytest.raises(ValueError, match=rf"mu must have shape \(Q, {a}\)"):
+        m.weighted_log_sum(mu[0], pts, w)
+    with pytest.raises(ValueError, match=rf"points must have shape \(N, {a}\)"):
+        Manifold.weighted_log_sum(m, mu, pts[:, :-1], w)

@@ -178,6 +178,31 @@ class Manifold(ABC):
         return symmetrize(full)
 
     # ------------------------------------------------------------ batched sums
+    def _check_sum_args(self, mu, points, weights, covs=None):
+        """Float arrays ``mu (Q, A)``, ``points (N, A)``, ``weights (Q, N)`` (and ``covs
+        (N, A, A)``) for the batched sums, or a ``ValueError`` naming the wrong shape (the
+        compiled loops do not check bounds)."""
+        a = self.ambient_dim
+        mu = np.asarray(mu, dtype=float)
+        points = np.asarray(points, dtype=float)
+        weights = np.asarray(weights, dtype=float)
+        if mu.ndim != 2 or mu.shape[1] != a:
+            raise ValueError(f"mu must have shape (Q, {a}), got {mu.shape}")
+        if points.ndim != 2 or points.shape[1] != a:
+            raise ValueError(f"points must have shape (N, {a}), got {points.shape}")
+        if weights.shape != (len(mu), len(points)):
+            raise ValueError(
+                f"weights must have shape (Q, N) = ({len(mu)}, {len(points)}), got {weights.shape}"
+            )
+        if covs is None:
+            return mu, points, weights
+        covs = np.asarray(covs, dtype=float)
+        if covs.shape != (len(points), a, a):
+            raise ValueError(
+                f"covs must have shape (N, A, A) = ({len(points)}, {a}, {a}), got {covs.shape}"
+            )
+        return mu, points, weights, covs
+
     def initial_means(self, points: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """Starting points ``(Q, A)`` for weighted Frechet means: the heaviest point."""
         return np.asarray(points, dtype=float)[np.argmax(weights, axis=1)]
@@ -198,6 +223,7 @@ class Manifold(ABC):
         step : (Q, A)
         objective : (Q,)
         """
+        mu, points, weights = self._check_sum_args(mu, points, weights)
         logs = self.log(mu[:, None, :], points[None, :, :])
         step = np.einsum("qn,qna->qa", weights, logs)
         objective = np.einsum("qn,qn->q", weights, np.sum(logs * logs, axis=-1))
@@ -212,6 +238,7 @@ class Manifold(ABC):
         chunk: int = 64,
     ) -> np.ndarray:
         """``sum_n w_qn Gamma_{p_n -> mu_q} S_n Gamma^T``, ``(Q, A, A)`` (eq. 8.9 numerator)."""
+        mu, points, weights, covs = self._check_sum_args(mu, points, weights, covs)
         out = np.empty((mu.shape[0], self.ambient_dim, self.ambient_dim))
         for start in range(0, mu.shape[0], chunk):
             sl = slice(start, start + chunk)

@@ -265,6 +265,7 @@ class Sphere(Manifold):
         ``Log_u(s) = r theta/sin(theta) (s - c u)``, so the sum is
         ``r [(W f) S - (sum_n W f c) u]`` with ``f = theta / sin theta`` -- two matrix products
         instead of a ``(Q, N, A)`` tensor."""
+        mu, points, weights = self._check_sum_args(mu, points, weights)
         um, up = self._unit(mu), self._unit(points)
         if _fused.enabled() and len(um):
             steps, objs, flagged = _fused.sphere_log_sum(
@@ -390,6 +391,7 @@ class Sphere(Manifold):
         On antipodally identified spheres (unit quaternions) each reference point is first
         flipped into its query's hemisphere; ``Gamma S Gamma^T`` does not depend on the sign.
         """
+        mu, points, weights, covs = self._check_sum_args(mu, points, weights, covs)
         a_dim, n = self.ambient_dim, len(points)
         um, up = self._unit(mu), self._unit(points)
         n_query = len(um)
