@@ -264,7 +264,8 @@ class Sphere(Manifold):
         """Closed form of ``sum_n w_n Log_mu(p_n)`` through one ``(Q, N)`` cosine matrix:
         ``Log_u(s) = r theta/sin(theta) (s - c u)``, so the sum is
         ``r [(W f) S - (sum_n W f c) u]`` with ``f = theta / sin theta`` -- two matrix products
-        instead of a ``(Q, N, A)`` tensor."""
+        instead of a ``(Q, N, A)`` tensor. With numba the cosines, the factors and both sums
+        run as one compiled loop per query (:mod:`imitation.manifolds._fused`)."""
         mu, points, weights = self._check_sum_args(mu, points, weights)
         um, up = self._unit(mu), self._unit(points)
         if _fused.enabled() and len(um):
@@ -289,8 +290,9 @@ class Sphere(Manifold):
             )
         return steps, objs
 
-    #: queries per block of the (Q, N) hot loops: the temporaries (three ``block_rows x N``
-    #: buffers, allocated once per call and reused) stay cache-sized.
+    #: queries per block of the numpy (Q, N) loops: the temporaries (three ``block_rows x N``
+    #: buffers, allocated once per call and reused) stay in cache (128 measured fastest for
+    #: the transported covariance at N = 1000).
     block_rows = 128
     #: ``q`` and ``-q`` are the same point (unit quaternions): pairs are compared after
     #: flipping each reference point into its query's hemisphere.
