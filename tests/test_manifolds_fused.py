@@ -21,7 +21,9 @@ from imitation.manifolds.base import Manifold
 from imitation.manifolds.demos import sphere_u_demos
 from imitation.manifolds.frechet import weighted_frechet_mean
 
-needs_numba = pytest.mark.skipif(not _fused.enabled(), reason="numba not available")
+needs_numba = pytest.mark.skipif(
+    not _fused.enabled(), reason="compiled loops off (numba missing or SPIL_DISABLE_NUMBA)"
+)
 
 SPHERES = [
     Sphere(1, radius=2.0, center=[1.0, -1.0]),
