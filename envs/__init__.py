@@ -3,7 +3,7 @@
 Importing this package registers every id of :data:`ENV_IDS` under ``spil/``.
 """
 
-from envs.registration import ENV_IDS, register_envs
+from spil.envs.registration import ENV_IDS, register_envs
 
 register_envs()
 

@@ -10,9 +10,9 @@ import gymnasium
 
 # (id, entry point, default kwargs)
 _TABLE: list[tuple[str, str, dict]] = [
-    ("spil/ICubSequencing-v0", "envs.icub.env:ICubSequencingEnv", {}),
-    ("spil/KukaWriting-v0", "envs.kuka.envs:KukaWritingEnv", {}),
-    ("spil/KukaPolishing-v0", "envs.kuka.envs:KukaPolishingEnv", {}),
+    ("spil/ICubSequencing-v0", "spil.envs.icub.env:ICubSequencingEnv", {}),
+    ("spil/KukaWriting-v0", "spil.envs.kuka.envs:KukaWritingEnv", {}),
+    ("spil/KukaPolishing-v0", "spil.envs.kuka.envs:KukaPolishingEnv", {}),
 ]
 
 ENV_IDS: list[str] = [row[0] for row in _TABLE]

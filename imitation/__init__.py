@@ -1,16 +1,16 @@
 """spil.imitation: demonstrations -> GMM/GMR reference -> structured-prediction estimators.
 
 The most used names are re-exported here; subpackages hold the rest:
-:mod:`imitation.adaptation` (via-points, phase, derivatives, transfer),
-:mod:`imitation.manifolds` (Riemannian outputs), :mod:`imitation.dmp` (DMP / CDMP),
-:mod:`imitation.baselines` (ProMP, KMP).
+:mod:`spil.imitation.adaptation` (via-points, phase, derivatives, transfer),
+:mod:`spil.imitation.manifolds` (Riemannian outputs), :mod:`spil.imitation.dmp` (DMP / CDMP),
+:mod:`spil.imitation.baselines` (ProMP, KMP).
 """
 
-from imitation.data import Demonstrations, load_lasa
-from imitation.estimator import StructuredPredictionEstimator
-from imitation.gmm import GaussianMixture
-from imitation.gmr import GaussianMixtureRegression, fit_reference
-from imitation.reference import ReferenceTrajectory
+from spil.imitation.data import Demonstrations, load_lasa
+from spil.imitation.estimator import StructuredPredictionEstimator
+from spil.imitation.gmm import GaussianMixture
+from spil.imitation.gmr import GaussianMixtureRegression, fit_reference
+from spil.imitation.reference import ReferenceTrajectory
 
 __all__ = [
     "Demonstrations",

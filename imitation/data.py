@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.interpolate import CubicSpline
 
-from imitation._checks import as_float_array
+from spil.imitation._checks import as_float_array
 
 __all__ = ["Demonstration", "Demonstrations", "lasa_names", "load_lasa"]
 

@@ -4,7 +4,7 @@ Given a probabilistic reference ``D_N = {x_n, (mu_n, Sigma_n)}`` (eq. 2.10), the
 estimator predicts a Gaussian ``N(mu(x), Sigma(x))`` at any query ``x`` by
 
 1. *surrogate learning*: kernel-ridge weights ``alpha(x) = (K + N lambda I)^{-1} k_x``
-   (eq. 4.9; weighted form 6.6), see :mod:`imitation.solvers`;
+   (eq. 4.9; weighted form 6.6), see :mod:`spil.imitation.solvers`;
 2. *decoding*: minimising the ``alpha``-weighted f-divergence between the learner's
    Gaussian and the experts' (eqs. 6.3, 6.9-6.11).
 
@@ -12,7 +12,7 @@ Imitation modes
 ---------------
 ``"kl"``   eq. (7.4) mean, eq. (7.5) covariance (``covariance="approx"`` gives (7.6)).
 ``"rkl"``  eq. (7.10) mean, eq. (7.11) covariance.
-a :class:`imitation.divergences.DivergenceSplit` (or ``"jeffreys"``): decoding
+a :class:`spil.imitation.divergences.DivergenceSplit` (or ``"jeffreys"``): decoding
            (6.10)-(6.11) solved numerically with ``Sigma = L L^T`` (log-diagonal Cholesky
            parameterisation, so every iterate is SPD), alternating mean and covariance steps.
            The objectives are separable over queries, so each step is a damped Newton
@@ -31,7 +31,7 @@ extrapolating, and ``sum(alpha)`` may even reach zero or below, where (6.10)-(6.
 no minimiser. We therefore make four guarantees:
 
 * *No underflow.* Weighted sums are evaluated with the row-rescaled kernel of
-  :func:`imitation.kernels.rbf_kernel_rescaled` (a positive per-query factor cancels in
+  :func:`spil.imitation.kernels.rbf_kernel_rescaled` (a positive per-query factor cancels in
   every ratio), so queries arbitrarily far from the data give finite results, not 0/0.
 * *Bounded cancellation.* Where ``rho(x)`` would exceed ``max_cancellation`` (default 5),
   the negative part is shrunk: ``alpha^+ - c alpha^-`` with the largest ``c in [0, 1]``
@@ -58,15 +58,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import check_choice, check_int, check_positive
-from imitation.divergences import BUILTIN, DivergenceSplit
-from imitation.kernels import DEFAULT_KAPPA, as_inputs
-from imitation.linalg import spd_inverse, symmetrize
-from imitation.reference import ReferenceTrajectory
-from imitation.solvers import make_kernel_weights
+from spil.imitation._checks import check_choice, check_int, check_positive
+from spil.imitation.divergences import BUILTIN, DivergenceSplit
+from spil.imitation.kernels import DEFAULT_KAPPA, as_inputs
+from spil.imitation.linalg import spd_inverse, symmetrize
+from spil.imitation.reference import ReferenceTrajectory
+from spil.imitation.solvers import make_kernel_weights
 
 if TYPE_CHECKING:
-    from imitation.adaptation.via_point import ViaPoint
+    from spil.imitation.adaptation.via_point import ViaPoint
 
 _CLOSED_FORM = ("kl", "rkl")
 
@@ -166,13 +166,13 @@ class StructuredPredictionEstimator:
     covariance : {"full", "approx"}
         KL mode only: eq. (7.5) (default) or its approximation (7.6).
     solver : {"auto", "exact", "nystrom"}
-        Kernel-ridge solver, see :mod:`imitation.solvers` (``"auto"``: exact up to 200
+        Kernel-ridge solver, see :mod:`spil.imitation.solvers` (``"auto"``: exact up to 200
         reference points, Nystrom beyond unless the recording spans so many kernel widths
         that Nystrom would need more than ``N / 4`` inducing points, see
-        :func:`imitation.solvers.make_kernel_weights`).
+        :func:`spil.imitation.solvers.make_kernel_weights`).
     n_inducing : int, optional
         Nystrom inducing points (default: chosen adaptively until they resolve the kernel,
-        see :class:`imitation.solvers.NystromKernelWeights`).
+        see :class:`spil.imitation.solvers.NystromKernelWeights`).
     max_cancellation : float
         Bound ``rho_max >= 1`` on ``||alpha||_1 / sum(alpha)`` (see the module docstring).
     eig_margin : float
@@ -318,10 +318,10 @@ class StructuredPredictionEstimator:
     ) -> StructuredPredictionEstimator:
         """A new estimator that also passes ``via_points`` (eqs. 6.4-6.6), updated online.
 
-        See :func:`imitation.adaptation.with_via_points`; ``via_points`` is a
-        :class:`imitation.adaptation.ViaPoint` or a sequence of them.
+        See :func:`spil.imitation.adaptation.with_via_points`; ``via_points`` is a
+        :class:`spil.imitation.adaptation.ViaPoint` or a sequence of them.
         """
-        from imitation.adaptation.viapoints import with_via_points
+        from spil.imitation.adaptation.viapoints import with_via_points
 
         return with_via_points(self, via_points)
 
@@ -358,7 +358,7 @@ class StructuredPredictionEstimator:
 
         The bounded sums ``(a^+ - c a^-)^T F = a^+ F - c a^- F`` only need the sums over the
         positive and negative parts of ``alpha``, which the solver accumulates in blocks
-        (:meth:`~imitation.solvers.ExactKernelWeights.signed_sums`): memory stays bounded
+        (:meth:`~spil.imitation.solvers.ExactKernelWeights.signed_sums`): memory stays bounded
         however many checked queries and reference points there are.
         """
         # q is validated by the caller (predict)

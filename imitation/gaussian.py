@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import solve_triangular
 
-from imitation._checks import as_float_array
+from spil.imitation._checks import as_float_array
 
 __all__ = ["LOG_2PI", "cholesky_factors", "whiten", "log_density_from_whitened", "log_gaussian"]
 

@@ -39,10 +39,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import logsumexp
 
-from imitation._checks import as_float_array, check_choice, check_positive
-from imitation.gaussian import cholesky_factors, log_density_from_whitened, whiten
-from imitation.io import load_npz, save_npz
-from imitation.linalg import symmetrize
+from spil.imitation._checks import as_float_array, check_choice, check_positive
+from spil.imitation.gaussian import cholesky_factors, log_density_from_whitened, whiten
+from spil.imitation.io import load_npz, save_npz
+from spil.imitation.linalg import symmetrize
 
 __all__ = ["ConvergenceWarning", "GaussianMixture", "NotFittedError", "kmeans_plusplus"]
 
@@ -154,7 +154,7 @@ class GaussianMixture:
         ----------
         X : array_like, shape (N, D)
             Data points ``xi_i`` (e.g. rows ``[t, x]`` from
-            :meth:`imitation.data.Demonstrations.stack`).
+            :meth:`spil.imitation.data.Demonstrations.stack`).
         sample_weight : array_like, shape (N,), optional
             Non-negative weights ``w_i``; integer weights are equivalent to repeating rows.
 

@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import logsumexp
 
-from imitation._checks import as_float_array
+from spil.imitation._checks import as_float_array
 
 __all__ = [
     "gaussian_entropy",

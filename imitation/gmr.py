@@ -46,12 +46,12 @@ from numpy.typing import ArrayLike
 from scipy.linalg import solve_triangular
 from scipy.special import logsumexp
 
-from imitation._checks import as_float_array
-from imitation.data import Demonstrations
-from imitation.gaussian import LOG_2PI
-from imitation.gmm import GaussianMixture
-from imitation.linalg import floor_eigenvalues, symmetrize
-from imitation.reference import ReferenceTrajectory
+from spil.imitation._checks import as_float_array
+from spil.imitation.data import Demonstrations
+from spil.imitation.gaussian import LOG_2PI
+from spil.imitation.gmm import GaussianMixture
+from spil.imitation.linalg import floor_eigenvalues, symmetrize
+from spil.imitation.reference import ReferenceTrajectory
 
 __all__ = ["GaussianMixtureRegression", "fit_gmr", "fit_reference"]
 
@@ -281,7 +281,7 @@ def fit_gmr(
     n_components : int
         GMM states ``H`` (eq. 2.11).
     reg_covar, init_params, random_state, tol, max_iter, n_init
-        Passed to :class:`imitation.gmm.GaussianMixture`. The default initialisation
+        Passed to :class:`spil.imitation.gmm.GaussianMixture`. The default initialisation
         ``"slices"`` starts from consecutive time segments (deterministic); ``"kmeans"``
         uses ``random_state``.
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array, check_positive
+from spil.imitation._checks import as_float_array, check_positive
 
 DEFAULT_KAPPA = 6.0
 

@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array
-from imitation.linalg import batched_cholesky, symmetrize
+from spil.imitation._checks import as_float_array
+from spil.imitation.linalg import batched_cholesky, symmetrize
 
 # Relative asymmetry ``max |M - M^T| / max |M|`` accepted in covariance inputs.
 SYMMETRY_RTOL = 1e-10

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imitation._checks import as_float_array
-from imitation.io import load_npz, save_npz
-from imitation.linalg import is_spd, symmetrize
+from spil.imitation._checks import as_float_array
+from spil.imitation.io import load_npz, save_npz
+from spil.imitation.linalg import is_spd, symmetrize
 
 
 @dataclass(frozen=True)

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array, check_positive
-from imitation.linalg import batched_cholesky, spd_inverse, symmetrize
+from spil.imitation._checks import as_float_array, check_positive
+from spil.imitation.linalg import batched_cholesky, spd_inverse, symmetrize
 
 __all__ = [
     "ActivationSchedule",

@@ -36,8 +36,8 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array, as_sample_weight, check_positive
-from imitation.kernels import as_inputs, rbf_kernel_rescaled, squared_distances
+from spil.imitation._checks import as_float_array, as_sample_weight, check_positive
+from spil.imitation.kernels import as_inputs, rbf_kernel_rescaled, squared_distances
 
 # Default bytes the adaptive Nystrom inducing set may use, and the least it may grow to.
 DEFAULT_MEMORY_BUDGET = float(2**30)

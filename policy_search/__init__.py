@@ -3,13 +3,13 @@
 Ask/tell optimisers (:class:`PI2`, :class:`CMAES`) are driven by
 :func:`run_policy_search` with a pure ``rollout(theta, seed) -> cost`` function; the cost
 weighting, mean update and exploration update are separate pieces
-(:mod:`policy_search.weighting`, :mod:`policy_search.updates`).
+(:mod:`spil.policy_search.weighting`, :mod:`spil.policy_search.updates`).
 """
 
-from policy_search.cma_es import CMAES
-from policy_search.pi2 import PI2
-from policy_search.runner import SearchResult, rollout_seed, run_policy_search
-from policy_search.updates import (
+from spil.policy_search.cma_es import CMAES
+from spil.policy_search.pi2 import PI2
+from spil.policy_search.runner import SearchResult, rollout_seed, run_policy_search
+from spil.policy_search.updates import (
     BlockDiagonalAdaptation,
     DecayingExploration,
     DiagonalAdaptation,
@@ -18,7 +18,7 @@ from policy_search.updates import (
     joint_block_labels,
     weighted_mean_update,
 )
-from policy_search.weighting import (
+from spil.policy_search.weighting import (
     ExponentialWeighting,
     RangeNormalizedWeighting,
     effective_sample_size,

@@ -1,4 +1,5 @@
-"""pycma's CMA-ES behind the ask/tell + checkpoint interface of :class:`~policy_search.pi2.PI2`.
+"""pycma's CMA-ES behind the ask/tell + checkpoint interface of
+:class:`~spil.policy_search.pi2.PI2`.
 
 This is what a user would reach for instead of PI^BB, so the comparison runs it through
 exactly the same rollout function and budget accounting.
@@ -27,7 +28,7 @@ from types import ModuleType
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array, check_positive
+from spil.imitation._checks import as_float_array, check_positive
 
 __all__ = ["CMAES"]
 

@@ -24,10 +24,10 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array
-from imitation.linalg import is_spd, symmetrize
-from policy_search.updates import ExplorationUpdate, make_exploration, weighted_mean_update
-from policy_search.weighting import (
+from spil.imitation._checks import as_float_array
+from spil.imitation.linalg import is_spd, symmetrize
+from spil.policy_search.updates import ExplorationUpdate, make_exploration, weighted_mean_update
+from spil.policy_search.weighting import (
     CostWeighting,
     ExponentialWeighting,
     effective_sample_size,

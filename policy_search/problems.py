@@ -22,10 +22,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array
-from imitation.sequencing import normalized_gaussian_basis
-from policy_search.toy import ToySequencingCost
-from policy_search.updates import joint_block_labels
+from spil.imitation._checks import as_float_array
+from spil.imitation.sequencing import normalized_gaussian_basis
+from spil.policy_search.toy import ToySequencingCost
+from spil.policy_search.updates import joint_block_labels
 
 __all__ = [
     "ToyProblem",
@@ -40,7 +40,7 @@ __all__ = [
 
 @dataclass(frozen=True)
 class ToyProblem:
-    """:class:`~policy_search.toy.ToySequencingCost` as a problem (no env: PI^BB / CMA-ES only)."""
+    """:class:`~spil.policy_search.toy.ToySequencingCost` as a problem (PI^BB / CMA-ES only)."""
 
     n_basis: int = 5
     n_joints: int = 7
@@ -63,13 +63,13 @@ class ToyProblem:
 
 
 class _ICubTaskRollout:
-    """``envs.icub.task.rollout_cost`` with fixed task options (the task is cached per process)."""
+    """``spil.envs.icub.task.rollout_cost`` with fixed task options (cached per process)."""
 
     def __init__(self, task_kwargs: dict) -> None:
         self.task_kwargs = dict(task_kwargs)
 
     def __call__(self, theta: ArrayLike, seed: int = 0) -> float:
-        from envs.icub.task import rollout_cost
+        from spil.envs.icub.task import rollout_cost
 
         return float(rollout_cost(np.asarray(theta, dtype=np.float64), seed, **self.task_kwargs))
 
@@ -77,7 +77,7 @@ class _ICubTaskRollout:
 @dataclass(frozen=True)
 class ICubTaskProblem:
     """The iCub sequencing cost ``J_KL(Theta)`` of ``spil/ICubSequencing-v0``, evaluated by
-    its numpy rollout (:mod:`envs.icub.task`, no pybullet) for the black-box methods; SB3
+    its numpy rollout (:mod:`spil.envs.icub.task`, no pybullet) for the black-box methods; SB3
     methods run on the registered env ``env_id`` with the same options.
     """
 
@@ -95,8 +95,8 @@ class ICubTaskProblem:
         return dict(self.task_kwargs)
 
     def task(self) -> Any:
-        """The (per-process cached) :class:`envs.icub.task.SequencingTask`."""
-        from envs.icub.task import _cached_task
+        """The (per-process cached) :class:`spil.envs.icub.task.SequencingTask`."""
+        from spil.envs.icub.task import _cached_task
 
         return _cached_task(tuple(sorted(self.task_kwargs)))
 
@@ -122,7 +122,7 @@ class GaussianBasisPolicy:
     """Generic open-loop basis policy for an env without one of its own.
 
     ``a_t = c + r * tanh(Theta^T Phi(t))`` with ``Phi(t)`` the ``O`` normalised Gaussian
-    bases of Eq. (10.3) (:func:`imitation.sequencing.normalized_gaussian_basis`) over the
+    bases of Eq. (10.3) (:func:`spil.imitation.sequencing.normalized_gaussian_basis`) over the
     episode's phase ``t / (T - 1)``, ``Theta`` of shape ``(O, action_dim)``, and ``c``, ``r``
     the centre and half-width of the env's ``Box`` action space. Every action therefore lies
     in the box, and ``Theta = 0`` gives its centre (the zero action of a symmetric box:
@@ -253,7 +253,7 @@ class EnvRollout:
         if self._env is None:
             import gymnasium
 
-            import envs  # noqa: F401  (registers the spil/ ids)
+            import spil.envs  # noqa: F401  (registers the spil/ ids)
 
             self._env = gymnasium.make(self.env_id, **self.env_kwargs)
             try:

@@ -12,7 +12,7 @@ Per update the loop
 3. evaluates the noise-free mean once more (logged apart: it does **not** count towards
    the budget),
 4. logs costs, mean cost, ESS of the weights and ``trace(Sigma)``, and
-5. checkpoints atomically (``.npz`` + JSON through :mod:`imitation.io`).
+5. checkpoints atomically (``.npz`` + JSON through :mod:`spil.imitation.io`).
 
 Checkpoint layout in ``checkpoint_dir``: ``state_<iteration>.npz`` holds every array, and
 ``checkpoint.json`` (written *after* it, atomically) names the ``.npz`` of the last complete
@@ -31,11 +31,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation.io import load_json, load_npz, save_json, save_npz
+from spil.imitation.io import load_json, load_npz, save_json, save_npz
 
 if TYPE_CHECKING:
-    from policy_search.cma_es import CMAES
-    from policy_search.pi2 import PI2
+    from spil.policy_search.cma_es import CMAES
+    from spil.policy_search.pi2 import PI2
 
 __all__ = ["SearchResult", "run_policy_search", "rollout_seed", "probe_theta", "CHECKPOINT_FORMAT"]
 

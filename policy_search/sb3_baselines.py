@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from imitation.io import load_json, save_json
+from spil.imitation.io import load_json, save_json
 
 __all__ = ["HYPERPARAMS", "episode_length", "train_sb3"]
 
@@ -92,7 +92,7 @@ HYPERPARAMS: dict[str, dict] = {
 
 def _register(env_id: str) -> None:
     if env_id.startswith("spil/"):
-        import envs  # noqa: F401  (registers the spil/ ids in this process)
+        import spil.envs  # noqa: F401  (registers the spil/ ids in this process)
 
 
 def episode_length(env_id: str, env_kwargs: dict | None = None) -> int:

@@ -1,7 +1,7 @@
 """Seeds x methods sweeps: one resumable job per (method, seed), run on local cores or Ray.
 
 Each job writes into its own directory ``<root>/<problem>/<method>/seed_<s>/``:
-the optimiser checkpoint (PI^BB / CMA-ES, see :mod:`policy_search.runner`) or the SB3
+the optimiser checkpoint (PI^BB / CMA-ES, see :mod:`spil.policy_search.runner`) or the SB3
 checkpoint, and ``curve.json`` — the learning curve of the deterministic policy, updated
 as the job runs. An interrupted sweep therefore loses at most one update per job, and a
 re-run skips finished jobs and resumes the others.
@@ -25,12 +25,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from imitation.io import load_json, save_json
+from spil.imitation.io import load_json, save_json
 
 if TYPE_CHECKING:
-    from policy_search.cma_es import CMAES
-    from policy_search.pi2 import PI2
-    from policy_search.problems import Problem
+    from spil.policy_search.cma_es import CMAES
+    from spil.policy_search.pi2 import PI2
+    from spil.policy_search.problems import Problem
 
 __all__ = [
     "METHODS",
@@ -84,7 +84,7 @@ def method_options(method: str) -> dict:
     if method in table:
         return {k: (dict(v) if isinstance(v, dict) else v) for k, v in table[method].items()}
     if method in ("ppo", "sac"):
-        from policy_search.sb3_baselines import HYPERPARAMS
+        from spil.policy_search.sb3_baselines import HYPERPARAMS
 
         return dict(HYPERPARAMS[method])
     raise ValueError(f"method must be one of {sorted(set(METHODS) | {'cma_diag'})}, got {method!r}")
@@ -94,8 +94,8 @@ def make_optimizer(
     method: str, problem: Problem, seed: int, options: dict | None = None
 ) -> PI2 | CMAES:
     """The ask/tell optimiser of a black-box method, at ``Theta_0 = 0``."""
-    from policy_search.cma_es import CMAES
-    from policy_search.pi2 import PI2
+    from spil.policy_search.cma_es import CMAES
+    from spil.policy_search.pi2 import PI2
 
     opts = method_options(method) if options is None else dict(options)
     theta0 = np.zeros(problem.theta_shape)
@@ -152,7 +152,7 @@ def read_curve(directory: str | Path) -> dict | None:
             return curve
     pointer = directory / "checkpoint" / "checkpoint.json"
     if pointer.exists():
-        from imitation.io import load_npz
+        from spil.imitation.io import load_npz
 
         meta = load_json(pointer)
         arrays = load_npz(directory / "checkpoint" / meta["arrays_file"])
@@ -177,7 +177,7 @@ def read_curve(directory: str | Path) -> dict | None:
 
 
 def _run_blackbox(job: Job) -> dict:
-    from policy_search.runner import run_policy_search
+    from spil.policy_search.runner import run_policy_search
 
     options = method_options(job.method)
     options.update(dict(job.options))
@@ -215,7 +215,7 @@ def _run_blackbox(job: Job) -> dict:
 
 
 def _run_sb3(job: Job) -> dict:
-    from policy_search.sb3_baselines import train_sb3
+    from spil.policy_search.sb3_baselines import train_sb3
 
     if job.problem.env_id is None:
         raise ValueError(f"{job.method} needs an env; {job.problem.name} has none")
@@ -261,7 +261,7 @@ def run_job(job: Job) -> dict:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     existing = read_curve(job.directory)
     if existing and job.method not in ("ppo", "sac"):
-        from policy_search.runner import probe_theta, rollout_seed
+        from spil.policy_search.runner import probe_theta, rollout_seed
 
         theta0 = np.zeros(int(np.prod(job.problem.theta_shape)))
         rollout = job.problem.make_rollout()

@@ -1,7 +1,7 @@
 """Mean and covariance updates of reward-weighted averaging (pieces two and three of PI^BB).
 
 Given the current mean ``theta (n,)``, the sampled parameters ``samples (L, n)`` and the
-weights ``P (L,)`` of :mod:`policy_search.weighting`:
+weights ``P (L,)`` of :mod:`spil.policy_search.weighting`:
 
 * :func:`weighted_mean_update` is Eq. (10.16): ``theta + sum_l P_l eps_l`` with
   ``eps_l = samples_l - theta``, i.e. ``sum_l P_l samples_l``.
@@ -21,8 +21,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array, check_positive
-from imitation.linalg import floor_eigenvalues, symmetrize
+from spil.imitation._checks import as_float_array, check_positive
+from spil.imitation.linalg import floor_eigenvalues, symmetrize
 
 __all__ = [
     "weighted_mean_update",

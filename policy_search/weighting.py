@@ -1,7 +1,7 @@
 """Cost-to-weight mappings of reward-weighted averaging (the first piece of a PI^BB update).
 
 Each weighting turns the costs ``J_l`` of ``L`` perturbed rollouts into normalised,
-non-negative weights ``P_l`` (summing to one) that :mod:`policy_search.updates` then
+non-negative weights ``P_l`` (summing to one) that :mod:`spil.policy_search.updates` then
 uses for the mean and covariance updates.
 
 Numerical decisions (documented once here, relied on everywhere):
@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import check_positive
+from spil.imitation._checks import check_positive
 
 __all__ = [
     "CostWeighting",

@@ -1,13 +1,13 @@
 """Trajectory adaptation: thesis Figures 9.2, 9.3 and 12.1 analogues and online via-point timing.
 
 Cases (``cases`` in the JSON), each with ProMP (Gaussian conditioning), KMP (via-point
-insertion) and SP-KL (weighted via-point rows, :func:`imitation.adaptation.with_via_points`):
+insertion) and SP-KL (weighted via-point rows, :func:`spil.imitation.adaptation.with_via_points`):
 
 * ``cshape_start`` / ``cshape_mid`` / ``cshape_end`` (Fig. 9.2): LASA CShape, a position
   via-point at t = 0, 0.5, 1.0 s (the thesis's [5 6], [-5 0], [10 -9] cm; the C lasts 1 s).
 * ``jshape_pos_vel`` (Fig. 9.3): LASA JShape lasting 2 s, at t = 1 s the position [5 -12] cm
   and the velocity [-25 -30] cm/s. SP uses the position+velocity estimator with derivative
-  kernels (:class:`imitation.adaptation.KinematicEstimator`), KMP its position+velocity
+  kernels (:class:`spil.imitation.adaptation.KinematicEstimator`), KMP its position+velocity
   form, ProMP conditions on position and velocity features.
 
 Scaling the thesis's via-points to LASA. LASA is in millimetres with its own frame, and the
@@ -19,9 +19,10 @@ Velocities scale by the same ``s`` (cm/s -> mm/s on the 2-s clock).
 
 Metrics. ``via_pos_err_rel`` = ``||mu(t_v) - p_v|| / extent``; ``via_vel_err_rel`` =
 ``||dmu/dt(t_v) - v_v|| / extent_vel`` with ``extent_vel`` the larger side of the reference
-velocities' bounding box; ``fidelity_outside`` = ``C_m`` (thesis 9.1.1, :mod:`imitation.metrics`)
-between the adapted mean and the *unadapted GMR reference* on the reference grid restricted
-to ``|z - z_v| > 0.1`` in normalised time (= seconds for the C, +-0.2 s for the J).
+velocities' bounding box; ``fidelity_outside`` = ``C_m`` (thesis 9.1.1,
+:mod:`spil.imitation.metrics`) between the adapted mean and the *unadapted GMR reference*
+on the reference grid restricted to ``|z - z_v| > 0.1`` in normalised time (= seconds for
+the C, +-0.2 s for the J).
 
 Hyperparameters. SP: the thesis's ``kappa = 6`` on time in seconds (9.1.1) and
 ``lambda = 1e-8`` (as in ``benchmark_imitation.py``), hard via-points (``weight = inf``). For
@@ -49,7 +50,7 @@ times the same without one (the estimator's prediction at ``t_v`` is then comput
 
 Figure 12.1 analogue (``transfer``): a 3-D probabilistic trajectory (GMR on synthetic
 demonstrations of a helix) bent by moving four control points with the covariance-weighted
-thin-plate spline (:func:`imitation.adaptation.transfer_reference`, kernel ``-r``). Five
+thin-plate spline (:func:`spil.imitation.adaptation.transfer_reference`, kernel ``-r``). Five
 more landmarks stay in place: in 3-D four landmarks alone fix an affine map exactly, which
 would not bend anything.
 
@@ -67,21 +68,21 @@ from pathlib import Path
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
 
-from imitation.adaptation import (
+from spil.imitation.adaptation import (
     KinematicEstimator,
     ViaPoint,
     integrated_squared_jerk,
     transfer_reference,
     with_via_points,
 )
-from imitation.baselines import KMP, ProMP
-from imitation.data import Demonstrations, load_lasa
-from imitation.estimator import StructuredPredictionEstimator
-from imitation.gmr import fit_reference
-from imitation.io import save_figure, save_json
-from imitation.linalg import is_spd
-from imitation.metrics import mean_error
-from imitation.reference import ReferenceTrajectory
+from spil.imitation.baselines import KMP, ProMP
+from spil.imitation.data import Demonstrations, load_lasa
+from spil.imitation.estimator import StructuredPredictionEstimator
+from spil.imitation.gmr import fit_reference
+from spil.imitation.io import save_figure, save_json
+from spil.imitation.linalg import is_spd
+from spil.imitation.metrics import mean_error
+from spil.imitation.reference import ReferenceTrajectory
 
 THESIS_BOX_CM = 20.0
 C_CASES = {

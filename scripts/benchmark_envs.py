@@ -1,6 +1,6 @@
 """Throughput of the spil environments, with panda-gym's PandaReach-v3 measured beside them.
 
-For every registered id (``envs.ENV_IDS``) and for ``PandaReach-v3`` (panda-gym 3.0.7, a
+For every registered id (``spil.envs.ENV_IDS``) and for ``PandaReach-v3`` (panda-gym 3.0.7, a
 bench-only dependency imported here only), all through ``gymnasium.make`` with the
 default wrappers:
 
@@ -38,8 +38,8 @@ import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import gymnasium as gym
 import numpy as np
 
-import envs
-from imitation.io import save_json
+import spil.envs
+from spil.imitation.io import save_json
 
 PANDA_ID = "PandaReach-v3"
 
@@ -112,8 +112,8 @@ def benchmark_kuka(env_id: str, runner: _Runner, repeats: int = 7) -> dict:
 
 
 def benchmark_icub_episode(env_id: str, runner: _Runner) -> dict:
-    """Whole-episode timings of the iCub sequencing env (see :mod:`envs.icub.benchmark`)."""
-    from envs.icub.benchmark import benchmark_icub
+    """Whole-episode timings of the iCub sequencing env (see :mod:`spil.envs.icub.benchmark`)."""
+    from spil.envs.icub.benchmark import benchmark_icub
 
     return benchmark_icub()
 
@@ -129,7 +129,7 @@ BENCHMARKS: dict[str, Callable[[str, _Runner], dict]] = {
 def _make_panda() -> gym.Env:
     import panda_gym  # noqa: F401  (bench-only dependency: registers PandaReach-v3)
 
-    from envs.core.sim import silenced_c_output
+    from spil.envs.core.sim import silenced_c_output
 
     with silenced_c_output():  # panda-gym's client prints its argv from C
         return gym.make(PANDA_ID)
@@ -147,10 +147,10 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     if args.quick:
         args.steps, args.repeats = 300, 3
-    ids = [i for i in args.ids.split(",") if i] or list(envs.ENV_IDS)
-    unknown = set(ids) - set(envs.ENV_IDS)
+    ids = [i for i in args.ids.split(",") if i] or list(spil.envs.ENV_IDS)
+    unknown = set(ids) - set(spil.envs.ENV_IDS)
     if unknown:
-        parser.error(f"unknown ids {sorted(unknown)}; registered: {envs.ENV_IDS}")
+        parser.error(f"unknown ids {sorted(unknown)}; registered: {spil.envs.ENV_IDS}")
 
     runners = [_Runner(i, lambda i=i: gym.make(i), args.seed) for i in ids]
     if not args.no_panda:

@@ -32,14 +32,14 @@ from pathlib import Path
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
 
-from imitation.baselines import KMP, ProMP
-from imitation.data import load_lasa
-from imitation.estimator import StructuredPredictionEstimator
-from imitation.gmr import fit_reference
-from imitation.io import save_figure, save_json, save_text
-from imitation.linalg import is_spd
-from imitation.metrics import covariance_error, mean_error
-from imitation.reference import ReferenceTrajectory
+from spil.imitation.baselines import KMP, ProMP
+from spil.imitation.data import load_lasa
+from spil.imitation.estimator import StructuredPredictionEstimator
+from spil.imitation.gmr import fit_reference
+from spil.imitation.io import save_figure, save_json, save_text
+from spil.imitation.linalg import is_spd
+from spil.imitation.metrics import covariance_error, mean_error
+from spil.imitation.reference import ReferenceTrajectory
 
 DEFAULT_SHAPES = ("NShape", "Sshape", "WShape", "PShape")
 N_STATES = 10  # GMM states per letter (the thesis does not say); same for every shape

@@ -55,8 +55,8 @@ from pathlib import Path
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
 
-from imitation.io import save_figure, save_json
-from imitation.manifolds import (
+from spil.imitation.io import save_figure, save_json
+from spil.imitation.manifolds import (
     GeneralizedCylinder,
     ManifoldStructuredPredictionEstimator,
     Sphere,
@@ -67,8 +67,8 @@ from imitation.manifolds import (
     quaternion_multiply,
     quaternion_to_matrix,
 )
-from imitation.manifolds.demos import cylinder_demos, orientation_demos, sphere_u_demos
-from imitation.manifolds.frechet import frechet_mean_fixed_step, weighted_frechet_mean
+from spil.imitation.manifolds.demos import cylinder_demos, orientation_demos, sphere_u_demos
+from spil.imitation.manifolds.frechet import frechet_mean_fixed_step, weighted_frechet_mean
 
 KAPPA, REG, VIA_WEIGHT, ETA = 200.0, 1e-10, 1e8, 0.01
 

@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from imitation.io import save_figure, save_json  # noqa: E402
+from spil.imitation.io import save_figure, save_json  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 BLACK_BOX = ("pi2_thesis", "pi2_best", "cma")
@@ -115,7 +115,7 @@ VARIANTS = {
 
 def variant_study(args, problem, n_seeds: int = 5, budget: int = 100) -> dict:
     """Run every :data:`VARIANTS` entry for ``budget`` rollouts x ``n_seeds`` seeds."""
-    from policy_search.sweep import Job, run_sweep
+    from spil.policy_search.sweep import Job, run_sweep
 
     root = str(args.runs_dir / "variant_study")
     jobs = [
@@ -269,7 +269,7 @@ def make_jobs(args, problem, budgets):
     is scheduled once, straight to its longest budget, in the stage of that budget. Order:
     the smallest budget (black-box, then PPO), SAC, then each larger budget.
     """
-    from policy_search.sweep import Job
+    from spil.policy_search.sweep import Job
 
     root = str(args.runs_dir)
     order = {"pi2_thesis": 0, "pi2_best": 1, "cma": 2, "cma_diag": 3, "ppo": 4, "sac": 5}
@@ -330,7 +330,7 @@ def aggregate(
     """Per-budget statistics and the curves used. Black-box runs whose first point (the cost
     at Theta = 0) differs from ``plain_cost`` were made with another version of the cost
     and are left out (listed in ``stale``)."""
-    from policy_search.sweep import read_curve
+    from spil.policy_search.sweep import read_curve
 
     curves: dict[str, dict[int, dict]] = {}
     for b in budgets:
@@ -497,8 +497,8 @@ def main(argv: list[str] | None = None) -> dict:
         args.json = ROOT / "results" / f"compare_policy_search{suffix}.json"
     if args.runs_dir is None:
         args.runs_dir = ROOT / "results" / f"policy_search_runs{suffix}"
-    from policy_search.problems import make_problem
-    from policy_search.sweep import run_sweep
+    from spil.policy_search.problems import make_problem
+    from spil.policy_search.sweep import run_sweep
 
     problem = make_problem(args.env, _parse_kwargs(args.env_kwargs))
     budgets = plan(args)
@@ -522,7 +522,7 @@ def main(argv: list[str] | None = None) -> dict:
     rollout = problem.make_rollout()
     plain_cost = float(rollout(np.zeros(int(np.prod(problem.theta_shape))), 0))
     stale: list = []
-    from policy_search.runner import probe_theta, rollout_seed
+    from spil.policy_search.runner import probe_theta, rollout_seed
 
     probe_cost = float(
         rollout(probe_theta(np.zeros(problem.theta_shape)).ravel(), rollout_seed(0, 0, -1))
@@ -559,7 +559,7 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 def _load_study(runs_dir: Path, problem):
-    from imitation.io import load_json
+    from spil.imitation.io import load_json
 
     path = runs_dir / "variant_study" / f"{problem.name}_summary.json"
     return load_json(path) if path.exists() else None
@@ -578,7 +578,7 @@ def _best_theta(curves):
 
 
 def _describe(method: str):
-    from policy_search.sweep import method_options
+    from spil.policy_search.sweep import method_options
 
     return repr(method_options(method))
 

@@ -32,8 +32,8 @@ from pathlib import Path
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
 
-from imitation.dmp import CDMP, DMP, GaussianObstacleCoupling
-from imitation.io import save_figure, save_json
+from spil.imitation.dmp import CDMP, DMP, GaussianObstacleCoupling
+from spil.imitation.io import save_figure, save_json
 
 N_BASIS = 15
 N_ROLLOUTS = 1000

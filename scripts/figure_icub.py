@@ -37,11 +37,11 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Ellipse  # noqa: E402
 from scipy.linalg import solve_triangular  # noqa: E402
 
-from envs.icub.demonstrations import TASKS, load_demonstrations  # noqa: E402
-from envs.icub.env import ICubSequencingEnv  # noqa: E402
-from envs.icub.robot import DEFAULT_ACTIVE_JOINTS  # noqa: E402
-from envs.icub.task import fit_task_models  # noqa: E402
-from imitation.io import load_npz, save_figure, save_json  # noqa: E402
+from spil.envs.icub.demonstrations import TASKS, load_demonstrations  # noqa: E402
+from spil.envs.icub.env import ICubSequencingEnv  # noqa: E402
+from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS  # noqa: E402
+from spil.envs.icub.task import fit_task_models  # noqa: E402
+from spil.imitation.io import load_npz, save_figure, save_json  # noqa: E402
 
 TASK_COLOURS = {"pick_and_place": "tab:blue", "cleaning": "tab:red"}
 FEEDBACK_GAIN = 2.0  # 1/s

@@ -40,9 +40,9 @@ import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import gymnasium as gym
 import numpy as np
 
-import envs  # noqa: F401  (registers the ids)
-from envs.core.sim import Camera
-from imitation.io import save_figure, save_json
+import spil.envs  # noqa: F401  (registers the ids)
+from spil.envs.core.sim import Camera
+from spil.imitation.io import save_figure, save_json
 
 # (id, via-point offset from the prior, alternate the offset's sign between via-points).
 # On the ball the offsets point up the cap: pulled towards the base instead, the path runs
@@ -178,7 +178,7 @@ def _sphere_patch(ax, centre, radius, points, margin=0.03):
 def plot_polishing(runs: dict, base: np.ndarray, path: Path) -> None:
     import matplotlib.pyplot as plt
 
-    from envs.kuka.polishing import BALL_CENTRE, BALL_RADIUS
+    from spil.envs.kuka.polishing import BALL_CENTRE, BALL_RADIUS
 
     n = len(runs) + 1
     everything = np.vstack([base] + [r["tool"] for r in runs.values()])

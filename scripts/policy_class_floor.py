@@ -41,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 from scipy.optimize import minimize  # noqa: E402
 
-from imitation.io import load_json, save_json  # noqa: E402
+from spil.imitation.io import load_json, save_json  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -103,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
-    from policy_search.problems import ToyProblem, make_problem
+    from spil.policy_search.problems import ToyProblem, make_problem
 
     try:
         sizes = [int(s) for s in args.n_basis.split(",") if s.strip()]

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 
-from imitation.io import save_json
+from spil.imitation.io import save_json
 
 HERE = Path(__file__).resolve().parent
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from imitation.io import save_text  # noqa: E402
+from spil.imitation.io import save_text  # noqa: E402
 
 
 def _load(results: Path, name: str):

@@ -2,7 +2,7 @@
 
 Any registered ``spil/`` id works: the iCub env brings its own basis policy (Eq. 10.3);
 an env without one (``spil/KukaWriting-v0``, ``spil/KukaPolishing-v0``) is driven by the
-generic ``policy_search.problems.GaussianBasisPolicy`` (5 normalised Gaussian bases in time
+generic ``spil.policy_search.problems.GaussianBasisPolicy`` (5 normalised Gaussian bases in time
 per action dimension, squashed into the action box; ``Theta = 0`` is the zero action).
 
 Examples::
@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from imitation.io import save_figure, save_json, save_npz  # noqa: E402
+from spil.imitation.io import save_figure, save_json, save_npz  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--env",
         default="spil/ICubSequencing-v0",
-        help="any registered spil/ env id (envs.ENV_IDS), or 'toy' "
+        help="any registered spil/ env id (spil.envs.ENV_IDS), or 'toy' "
         "(synthetic linear-Gaussian cost) (default: %(default)s)",
     )
     p.add_argument(
@@ -166,8 +166,8 @@ def _parse_kwargs(text: str) -> dict:
 
 
 def make_optimizer(args, problem):
-    from policy_search.cma_es import CMAES
-    from policy_search.pi2 import PI2
+    from spil.policy_search.cma_es import CMAES
+    from spil.policy_search.pi2 import PI2
 
     theta0 = np.zeros(problem.theta_shape)
     if args.algo == "cma":
@@ -225,8 +225,8 @@ def plot_curve(result, plain_cost, path: Path, title: str) -> None:
 
 def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
-    from policy_search.problems import make_problem
-    from policy_search.runner import run_policy_search
+    from spil.policy_search.problems import make_problem
+    from spil.policy_search.runner import run_policy_search
 
     problem = make_problem(args.env, _parse_kwargs(args.env_kwargs))
     if args.budget < 1 or args.budget % args.samples:

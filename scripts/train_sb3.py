@@ -8,7 +8,7 @@ Examples::
     tensorboard --logdir results/train_sb3        # needs the 'bench' extra (tensorboard)
 
 Hyperparameters are rl-baselines3-zoo's tuned pybullet settings (see
-``policy_search.sb3_baselines.HYPERPARAMS`` for the values and the two documented changes).
+``spil.policy_search.sb3_baselines.HYPERPARAMS`` for the values and the two documented changes).
 Training runs on the CPU with one torch thread. The deterministic policy is evaluated in a
 separate env every ``--eval-every`` episodes (SB3 ``EvalCallback``); each evaluation also
 checkpoints, and re-running the same command resumes from the checkpoint (statistically,
@@ -32,7 +32,7 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from imitation.io import save_figure, save_json  # noqa: E402
+from spil.imitation.io import save_figure, save_json  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--env",
         default="spil/ICubSequencing-v0",
         help="any registered Gymnasium id; 'import envs' registers the spil/ ones "
-        "(envs.ENV_IDS) (default: %(default)s)",
+        "(spil.envs.ENV_IDS) (default: %(default)s)",
     )
     p.add_argument("--env-kwargs", default="", help="env options as key=value,key=value")
     p.add_argument(
@@ -132,8 +132,8 @@ def plot_curve(result: dict, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
-    import envs  # noqa: F401  (registers the spil/ ids)
-    from policy_search.sb3_baselines import train_sb3
+    import spil.envs  # noqa: F401  (registers the spil/ ids)
+    from spil.policy_search.sb3_baselines import train_sb3
 
     out = args.out or (
         ROOT / "results" / "train_sb3" / f"{args.env.replace('/', '_')}_{args.algo}_seed{args.seed}"

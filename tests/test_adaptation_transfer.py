@@ -5,9 +5,9 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.interpolate import RBFInterpolator
 
-from imitation.adaptation.tps_transfer import ProbabilisticThinPlateSpline, transfer_reference
-from imitation.linalg import is_spd
-from imitation.reference import ReferenceTrajectory
+from spil.imitation.adaptation.tps_transfer import ProbabilisticThinPlateSpline, transfer_reference
+from spil.imitation.linalg import is_spd
+from spil.imitation.reference import ReferenceTrajectory
 
 
 def _landmarks(rng, p, d):
@@ -55,7 +55,7 @@ def test_solution_minimises_the_weighted_energy_with_full_covariances(d):
     warp = ProbabilisticThinPlateSpline(lam).fit(x, y, cov)
     poly = np.hstack([x, np.ones((10, 1))])
     null = np.linalg.svd(poly.T)[2][d + 1 :].T  # basis of {C : P^T C = 0}
-    from imitation.adaptation.tps_transfer import _pairwise, _radial
+    from spil.imitation.adaptation.tps_transfer import _pairwise, _radial
 
     gram = _radial(warp.kernel_, _pairwise(x, x)[1])
     prec = np.linalg.inv(cov)

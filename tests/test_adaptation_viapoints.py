@@ -5,14 +5,14 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from imitation.adaptation.kinematic import KinematicEstimator
-from imitation.adaptation.phase import FunctionPhase, LinearPhase, PhaseModulated, RatePhase
-from imitation.adaptation.superposition import blend_references, superpose
-from imitation.adaptation.via_point import ViaPoint
-from imitation.adaptation.viapoints import estimator_features, with_via_points
-from imitation.estimator import StructuredPredictionEstimator
-from imitation.linalg import is_spd
-from imitation.reference import ReferenceTrajectory
+from spil.imitation.adaptation.kinematic import KinematicEstimator
+from spil.imitation.adaptation.phase import FunctionPhase, LinearPhase, PhaseModulated, RatePhase
+from spil.imitation.adaptation.superposition import blend_references, superpose
+from spil.imitation.adaptation.via_point import ViaPoint
+from spil.imitation.adaptation.viapoints import estimator_features, with_via_points
+from spil.imitation.estimator import StructuredPredictionEstimator
+from spil.imitation.linalg import is_spd
+from spil.imitation.reference import ReferenceTrajectory
 
 N = 200
 

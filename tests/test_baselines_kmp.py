@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from imitation.baselines import KMP
-from imitation.data import Demonstrations, load_lasa
-from imitation.linalg import is_spd
-from imitation.reference import ReferenceTrajectory
+from spil.imitation.baselines import KMP
+from spil.imitation.data import Demonstrations, load_lasa
+from spil.imitation.linalg import is_spd
+from spil.imitation.reference import ReferenceTrajectory
 
 
 def _random_spd(rng, n, d, scale=1.0):

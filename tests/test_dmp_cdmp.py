@@ -10,7 +10,13 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from numpy.testing import assert_allclose
 
-from imitation.dmp import CDMP, DMP, GaussianObstacleCoupling, LimitClippingWarning, TanhJointMap
+from spil.imitation.dmp import (
+    CDMP,
+    DMP,
+    GaussianObstacleCoupling,
+    LimitClippingWarning,
+    TanhJointMap,
+)
 
 Q_MIN = np.array([-0.6, -1.0])
 Q_MAX = np.array([0.6, 2.0])

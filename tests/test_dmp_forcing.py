@@ -5,7 +5,7 @@ import pytest
 from numpy.testing import assert_allclose
 from sklearn.linear_model import Ridge
 
-from imitation.dmp import CanonicalSystem, NormalizedGaussianBasis, lwr_weights, ridge_weights
+from spil.imitation.dmp import CanonicalSystem, NormalizedGaussianBasis, lwr_weights, ridge_weights
 
 
 def test_phase_solves_canonical_ode_and_inverts():

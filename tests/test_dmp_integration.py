@@ -5,8 +5,8 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
-from imitation.dmp import DMP, GaussianObstacleCoupling, SpringDamperSystem, goal_trajectory
-from imitation.dmp.dmp import MAX_STEPS
+from spil.imitation.dmp import DMP, GaussianObstacleCoupling, SpringDamperSystem, goal_trajectory
+from spil.imitation.dmp.dmp import MAX_STEPS
 
 
 def minimum_jerk(t):

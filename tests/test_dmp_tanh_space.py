@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from numpy.testing import assert_allclose
 
-from imitation.dmp import TanhJointMap
+from spil.imitation.dmp import TanhJointMap
 
 Q_MIN = np.radians([-170.0, -120.0, -10.0])
 Q_MAX = np.radians([170.0, 120.0, 95.0])

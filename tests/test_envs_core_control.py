@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
-from envs.core.control import (
+from spil.envs.core.control import (
     JointServoController,
     PassiveDSController,
     PassiveDSGains,
@@ -20,8 +20,8 @@ from envs.core.control import (
     rotation_error,
     slerp,
 )
-from envs.core.sim import BulletSim
-from envs.kuka.robot import KUKA_HOME, KukaIiwa, tool_urdf_path
+from spil.envs.core.sim import BulletSim
+from spil.envs.kuka.robot import KUKA_HOME, KukaIiwa, tool_urdf_path
 
 RNG = np.random.default_rng(0)
 

@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
-from envs.core.priors import (
+from spil.envs.core.priors import (
     AffineEmbedding,
     EuclideanEstimatorPrior,
     ManifoldEstimatorPrior,
     ViaPointSpec,
     parse_via_points,
 )
-from imitation.linalg import is_spd
-from imitation.reference import ReferenceTrajectory
+from spil.imitation.linalg import is_spd
+from spil.imitation.reference import ReferenceTrajectory
 
 DURATION = 4.0
 
@@ -138,7 +138,7 @@ def test_duration_changes_speed_not_shape(planar):
 
 
 def test_manifold_prior_on_a_sphere():
-    from envs.kuka.polishing import BALL_CENTRE, BALL_RADIUS, _default_reference
+    from spil.envs.kuka.polishing import BALL_CENTRE, BALL_RADIUS, _default_reference
 
     prior = ManifoldEstimatorPrior(_default_reference(), 6.0)
     track = prior.track(120)

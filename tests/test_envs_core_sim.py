@@ -10,7 +10,7 @@ import numpy as np
 import pybullet
 import pytest
 
-from envs.core.sim import BulletSim, Camera, flush_c_streams, silenced_c_output
+from spil.envs.core.sim import BulletSim, Camera, flush_c_streams, silenced_c_output
 
 KUKA = "kuka_iiwa/model.urdf"
 

@@ -12,8 +12,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs
-from envs.registration import ENV_IDS
+import spil.envs
+from spil.envs.registration import ENV_IDS
 
 KUKA_IDS = [env_id for env_id in ENV_IDS if env_id.startswith("spil/Kuka")]
 ACTION_TYPES = ["cartesian_residual", "joint_tanh"]
@@ -22,7 +22,7 @@ SHORT = 0.5  # s: 60 steps at 120 Hz, enough for every contract check
 
 def test_ids_are_registered():
     assert KUKA_IDS == ["spil/KukaWriting-v0", "spil/KukaPolishing-v0"]
-    assert set(KUKA_IDS) <= set(envs.ENV_IDS)
+    assert set(KUKA_IDS) <= set(spil.envs.ENV_IDS)
     for env_id in KUKA_IDS:
         assert env_id in gym.registry
 
@@ -132,7 +132,7 @@ def test_metadata_is_a_constant(env_id):
 def test_render_fps_is_the_control_rate():
     import inspect
 
-    from envs.core.env import RobotTaskEnv
+    from spil.envs.core.env import RobotTaskEnv
 
     default_hz = inspect.signature(RobotTaskEnv).parameters["control_hz"].default
     assert RobotTaskEnv.metadata["render_fps"] == default_hz == 120.0
@@ -154,7 +154,7 @@ def test_render_fps_is_the_control_rate():
 
 
 def test_prior_and_track_caches_stay_bounded():
-    from envs.core.env import _CACHE_SIZE
+    from spil.envs.core.env import _CACHE_SIZE
 
     env = _make("spil/KukaWriting-v0")
     try:
@@ -330,13 +330,13 @@ def test_sync_vector_env_smoke():
 
 
 def _make_writing():
-    import envs  # noqa: F401  (registers the ids in the spawned process)
+    import spil.envs  # noqa: F401  (registers the ids in the spawned process)
 
     return gym.make("spil/KukaWriting-v0", duration=SHORT)
 
 
 def _make_polishing():
-    import envs  # noqa: F401
+    import spil.envs  # noqa: F401
 
     return gym.make("spil/KukaPolishing-v0", duration=SHORT)
 
@@ -354,7 +354,7 @@ def test_async_vector_env_spawn_smoke():
 
 
 def test_reset_options_apply_to_one_episode():
-    from envs.kuka.polishing import default_demonstrations
+    from spil.envs.kuka.polishing import default_demonstrations
 
     env = _make("spil/KukaWriting-v0")
     try:

@@ -13,8 +13,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs  # noqa: F401
-from envs.registration import ENV_IDS
+import spil.envs  # noqa: F401
+from spil.envs.registration import ENV_IDS
 
 KUKA_IDS = [env_id for env_id in ENV_IDS if env_id.startswith("spil/Kuka")]
 SURFACE_TOL = 2e-3

@@ -5,7 +5,7 @@ import pytest
 import torch
 from scipy.stats import multivariate_normal
 
-from imitation.gmm_kl import (
+from spil.imitation.gmm_kl import (
     gaussian_entropy,
     gaussian_kl,
     kl_gmm_gaussian,

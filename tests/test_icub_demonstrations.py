@@ -4,16 +4,16 @@ Budget: < 15 s (regenerating the shipped file is most of it)."""
 import numpy as np
 import pytest
 
-from envs.icub.demonstrations import (
+from spil.envs.icub.demonstrations import (
     DATA_FILE,
     TASK_DURATIONS,
     TASKS,
     generate_demonstrations,
     load_demonstrations,
 )
-from envs.icub.robot import DEFAULT_ACTIVE_JOINTS, hand_kinematics
-from envs.icub.task import SequencingTask, fit_task_models
-from imitation.linalg import is_spd
+from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS, hand_kinematics
+from spil.envs.icub.task import SequencingTask, fit_task_models
+from spil.imitation.linalg import is_spd
 
 
 @pytest.fixture(scope="module")
@@ -101,7 +101,7 @@ def test_sequenced_reference_and_plain_ik_misses_the_postures(task):
 
 
 def test_rollout_cost_interface(task):
-    from envs.icub.task import cached_task, n_parameters, rollout_cost
+    from spil.envs.icub.task import cached_task, n_parameters, rollout_cost
 
     assert n_parameters() == task.n_parameters == 35
     theta = np.random.default_rng(0).normal(scale=0.1, size=35)
@@ -119,8 +119,8 @@ def test_rollout_cost_interface(task):
 
 
 def test_per_step_kl_matches_generic_variational_kl(task):
-    from envs.icub.ik import null_space_covariance
-    from imitation.gmm_kl import kl_gmm_gaussian
+    from spil.envs.icub.ik import null_space_covariance
+    from spil.imitation.gmm_kl import kl_gmm_gaussian
 
     actions = np.random.default_rng(1).uniform(-0.5, 0.5, size=(task.n_steps, 7))
     out = task.rollout(actions)

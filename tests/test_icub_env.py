@@ -16,11 +16,11 @@ import gymnasium
 import numpy as np
 import pytest
 
-import envs  # noqa: F401  (registers the ids)
-from envs.icub.env import ICubSequencingEnv
-from envs.icub.robot import DEFAULT_ACTIVE_JOINTS, WRIST_JOINTS
-from imitation.io import save_npz
-from imitation.sequencing import ActivationSchedule
+import spil.envs  # noqa: F401  (registers the ids)
+from spil.envs.icub.env import ICubSequencingEnv
+from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS, WRIST_JOINTS
+from spil.imitation.io import save_npz
+from spil.imitation.sequencing import ActivationSchedule
 
 ENV_ID = "spil/ICubSequencing-v0"
 
@@ -228,7 +228,7 @@ def test_vector_envs_smoke():
     sync.close()
     # "module:id" makes the spawned subprocesses import envs (which registers the ids) first.
     asyn = gymnasium.vector.AsyncVectorEnv(
-        [lambda: gymnasium.make("envs:" + ENV_ID)] * 2, context="spawn"
+        [lambda: gymnasium.make("spil.envs:" + ENV_ID)] * 2, context="spawn"
     )
     obs, _ = asyn.reset(seed=0)
     obs2, rewards, *_ = asyn.step(np.zeros((2, 7), np.float32))

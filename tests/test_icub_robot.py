@@ -4,9 +4,9 @@ regularised covariance propagation of eq. (10.4). Budget: < 10 s."""
 import numpy as np
 import pytest
 
-from envs.core.sim import BulletSim
-from envs.icub.ik import NullSpaceIK, inverse3, null_space_covariance, null_space_precision
-from envs.icub.robot import (
+from spil.envs.core.sim import BulletSim
+from spil.envs.icub.ik import NullSpaceIK, inverse3, null_space_covariance, null_space_precision
+from spil.envs.icub.robot import (
     ALL_CHAIN_JOINTS,
     DEFAULT_ACTIVE_JOINTS,
     NATURAL_POSE,
@@ -15,7 +15,7 @@ from envs.icub.robot import (
     hand_kinematics,
     natural_configuration,
 )
-from imitation.linalg import is_spd
+from spil.imitation.linalg import is_spd
 
 
 @pytest.fixture(scope="module")

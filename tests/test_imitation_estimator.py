@@ -2,11 +2,11 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from imitation.divergences import JEFFREYS
-from imitation.estimator import StructuredPredictionEstimator as SP
-from imitation.linalg import is_spd
-from imitation.reference import ReferenceTrajectory
-from imitation.solvers import ExactKernelWeights, NystromKernelWeights
+from spil.imitation.divergences import JEFFREYS
+from spil.imitation.estimator import StructuredPredictionEstimator as SP
+from spil.imitation.linalg import is_spd
+from spil.imitation.reference import ReferenceTrajectory
+from spil.imitation.solvers import ExactKernelWeights, NystromKernelWeights
 
 
 def smooth_reference(n=300, seed=0, extent=40.0):
@@ -100,7 +100,7 @@ def test_rkl_closed_form(compact_ref):
 
 @pytest.mark.parametrize("mode", ["kl", "rkl"])
 def test_generic_decoding_reproduces_closed_forms(compact_ref, mode):
-    from imitation.divergences import BUILTIN
+    from spil.imitation.divergences import BUILTIN
 
     ref = compact_ref
     q = np.linspace(0.0, 1.0, 7)
@@ -225,8 +225,8 @@ def test_in_seconds_scales_inputs_only():
 
 @pytest.fixture(scope="module")
 def lasa_references():
-    from imitation.data import lasa_names, load_lasa
-    from imitation.gmr import fit_reference
+    from spil.imitation.data import lasa_names, load_lasa
+    from spil.imitation.gmr import fit_reference
 
     return {
         name: fit_reference(
@@ -250,7 +250,7 @@ def test_all_lasa_shapes_finite_spd_for_random_and_extrapolated_queries(lasa_ref
 
 
 def test_with_via_points_method_passes_the_point(ref):
-    from imitation.adaptation import ViaPoint
+    from spil.imitation.adaptation import ViaPoint
 
     est = SP(mode="kl", reg=1e-8).fit(ref)
     target = ref.means[150] + np.array([3.0, -2.0])
@@ -306,7 +306,7 @@ def test_decoding_iteration_counts_are_validated(compact_ref, params, error, mat
 
 
 def test_numerical_decoding_is_separable_over_queries():
-    from imitation.divergences import DivergenceSplit
+    from spil.imitation.divergences import DivergenceSplit
 
     calls = [0]
 

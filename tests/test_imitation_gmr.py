@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
-from imitation.data import load_lasa
-from imitation.gmm import GaussianMixture
-from imitation.gmr import GaussianMixtureRegression, fit_gmr, fit_reference
-from imitation.linalg import is_spd
-from imitation.reference import ReferenceTrajectory
+from spil.imitation.data import load_lasa
+from spil.imitation.gmm import GaussianMixture
+from spil.imitation.gmr import GaussianMixtureRegression, fit_gmr, fit_reference
+from spil.imitation.linalg import is_spd
+from spil.imitation.reference import ReferenceTrajectory
 
 
 def _random_spd(d, rng, scale=1.0):

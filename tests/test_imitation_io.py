@@ -1,4 +1,4 @@
-"""Atomic writers of imitation.io: text reports and matplotlib figures."""
+"""Atomic writers of spil.imitation.io: text reports and matplotlib figures."""
 
 import matplotlib
 
@@ -7,8 +7,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pytest  # noqa: E402
 
-import imitation.io  # noqa: E402
-from imitation.io import save_figure, save_text  # noqa: E402
+import spil.imitation.io  # noqa: E402
+from spil.imitation.io import save_figure, save_text  # noqa: E402
 
 
 def _figure():
@@ -51,7 +51,7 @@ def test_a_failed_write_leaves_the_previous_file(tmp_path, monkeypatch):
         def crash(src, dst):
             raise OSError("simulated crash before the rename")
 
-        monkeypatch.setattr(imitation.io.os, "replace", crash)
+        monkeypatch.setattr(spil.imitation.io.os, "replace", crash)
         with pytest.raises(OSError, match="simulated"):
             save_figure(fig, path, dpi=30)
         with pytest.raises(OSError, match="simulated"):

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from imitation.manifolds import Euclidean, GeneralizedCylinder, Sphere, UnitQuaternions
-from imitation.manifolds.demos import cylinder_demos, orientation_demos, sphere_u_demos
-from imitation.manifolds.estimator import ManifoldStructuredPredictionEstimator
-from imitation.manifolds.frechet import frechet_mean_fixed_step, weighted_frechet_mean
-from imitation.manifolds.gmm import RiemannianGaussianMixture
-from imitation.manifolds.gmr import RiemannianGMR, fit_manifold_reference, joint_manifold
-from imitation.manifolds.prior import learn_manifold_prior
-from imitation.manifolds.reference import ManifoldReference
+from spil.imitation.manifolds import Euclidean, GeneralizedCylinder, Sphere, UnitQuaternions
+from spil.imitation.manifolds.demos import cylinder_demos, orientation_demos, sphere_u_demos
+from spil.imitation.manifolds.estimator import ManifoldStructuredPredictionEstimator
+from spil.imitation.manifolds.frechet import frechet_mean_fixed_step, weighted_frechet_mean
+from spil.imitation.manifolds.gmm import RiemannianGaussianMixture
+from spil.imitation.manifolds.gmr import RiemannianGMR, fit_manifold_reference, joint_manifold
+from spil.imitation.manifolds.prior import learn_manifold_prior
+from spil.imitation.manifolds.reference import ManifoldReference
 
 
 # ------------------------------------------------------------------ Frechet means

@@ -10,16 +10,16 @@ import sys
 import numpy as np
 import pytest
 
-from imitation.manifolds import (
+from spil.imitation.manifolds import (
     ManifoldStructuredPredictionEstimator,
     Sphere,
     UnitQuaternions,
     _fused,
     fit_manifold_reference,
 )
-from imitation.manifolds.base import Manifold
-from imitation.manifolds.demos import sphere_u_demos
-from imitation.manifolds.frechet import weighted_frechet_mean
+from spil.imitation.manifolds.base import Manifold
+from spil.imitation.manifolds.demos import sphere_u_demos
+from spil.imitation.manifolds.frechet import weighted_frechet_mean
 
 needs_numba = pytest.mark.skipif(
     not _fused.enabled(), reason="compiled loops off (numba missing or SPIL_DISABLE_NUMBA)"
@@ -170,7 +170,7 @@ def test_estimator_prediction_is_the_same_on_both_paths(monkeypatch):
 
 def test_environment_variable_disables_the_compiled_loops():
     code = (
-        "from imitation.manifolds import _fused, Sphere; import numpy as np, sys;"
+        "from spil.imitation.manifolds import _fused, Sphere; import numpy as np, sys;"
         "s = Sphere(2); p = s.random_points(np.random.default_rng(0), 5);"
         "s.weighted_log_sum(p, p, np.ones((5, 5)));"
         "print(_fused.enabled(), 'numba' in sys.modules)"
@@ -184,7 +184,7 @@ def test_environment_variable_disables_the_compiled_loops():
 
 def test_a_broken_numba_falls_back_with_a_warning(monkeypatch):
     _fused._kernels.cache_clear()
-    monkeypatch.setitem(sys.modules, "imitation.manifolds._sphere_kernels", None)
+    monkeypatch.setitem(sys.modules, "spil.imitation.manifolds._sphere_kernels", None)
     try:
         if _fused.importlib.util.find_spec("numba") is None:
             assert not _fused.enabled()

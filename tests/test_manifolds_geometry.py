@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from imitation.manifolds import (
+from spil.imitation.manifolds import (
     Euclidean,
     GeneralizedCylinder,
     ProductManifold,

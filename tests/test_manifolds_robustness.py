@@ -8,18 +8,18 @@ import numpy as np
 import pytest
 from scipy.stats import norm
 
-from imitation.manifolds import (
+from spil.imitation.manifolds import (
     Euclidean,
     GeneralizedCylinder,
     ProductManifold,
     Sphere,
     UnitQuaternions,
 )
-from imitation.manifolds.base import Manifold
-from imitation.manifolds.demos import sphere_u_demos
-from imitation.manifolds.estimator import ManifoldStructuredPredictionEstimator
-from imitation.manifolds.frechet import FrechetConvergenceWarning
-from imitation.manifolds.gmr import RiemannianGMR, fit_manifold_reference
+from spil.imitation.manifolds.base import Manifold
+from spil.imitation.manifolds.demos import sphere_u_demos
+from spil.imitation.manifolds.estimator import ManifoldStructuredPredictionEstimator
+from spil.imitation.manifolds.frechet import FrechetConvergenceWarning
+from spil.imitation.manifolds.gmr import RiemannianGMR, fit_manifold_reference
 
 
 def _near_antipodal(m, p, gap, rng):

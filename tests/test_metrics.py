@@ -5,7 +5,7 @@ import pytest
 import scipy.linalg as sla
 from numpy.testing import assert_allclose
 
-from imitation.metrics import covariance_error, mean_error, spd_distances
+from spil.imitation.metrics import covariance_error, mean_error, spd_distances
 
 
 def _random_spd(rng, n, d):

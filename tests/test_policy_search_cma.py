@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from policy_search.cma_es import CMAES
-from policy_search.runner import run_policy_search
-from policy_search.toy import Quadratic, ToySequencingCost
+from spil.policy_search.cma_es import CMAES
+from spil.policy_search.runner import run_policy_search
+from spil.policy_search.toy import Quadratic, ToySequencingCost
 
 
 @pytest.mark.parametrize("diagonal", [False, True])
@@ -72,7 +72,7 @@ def test_missing_pycma_says_which_extra_to_install(monkeypatch):
     with pytest.raises(ImportError, match=r"'bench' or 'test' extra.*\.\[bench\]"):
         CMAES(np.zeros(3))
     # Everything else in policy_search works without pycma.
-    from policy_search import PI2
+    from spil.policy_search import PI2
 
     opt = PI2(np.zeros(3), seed=0)
     opt.tell(opt.ask(), np.arange(5.0))

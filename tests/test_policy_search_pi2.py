@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from imitation.linalg import is_spd
-from policy_search.pi2 import PI2, rng_from_json, rng_state_to_json
-from policy_search.runner import rollout_seed, run_policy_search
-from policy_search.toy import Quadratic, Rosenbrock, ToySequencingCost
-from policy_search.updates import BlockDiagonalAdaptation, joint_block_labels
+from spil.imitation.linalg import is_spd
+from spil.policy_search.pi2 import PI2, rng_from_json, rng_state_to_json
+from spil.policy_search.runner import rollout_seed, run_policy_search
+from spil.policy_search.toy import Quadratic, Rosenbrock, ToySequencingCost
+from spil.policy_search.updates import BlockDiagonalAdaptation, joint_block_labels
 
 
 def test_one_update_is_eq_10_16_with_the_thesis_settings():
@@ -269,7 +269,7 @@ def _strict_json(text: str):
 
 @pytest.mark.parametrize("optimizer", ["pi2", "cma"])
 def test_checkpoint_json_is_strict_at_every_iteration_and_resumes(tmp_path, optimizer):
-    from policy_search.cma_es import CMAES
+    from spil.policy_search.cma_es import CMAES
 
     cost = ToySequencingCost(T=50)
 
@@ -304,7 +304,7 @@ def test_crash_between_the_npz_and_the_json_write_resumes_bit_identically(
 ):
     """A kill after an update's ``.npz`` is written but before ``checkpoint.json`` points to it
     leaves the previous pointer in place; resuming redoes that update exactly."""
-    import policy_search.runner as runner
+    import spil.policy_search.runner as runner
 
     cost = ToySequencingCost(T=50)
     make = _resumable_pi2

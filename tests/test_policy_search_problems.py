@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
-from imitation.sequencing import normalized_gaussian_basis
-from policy_search.problems import EnvProblem, GaussianBasisPolicy, make_problem
+from spil.imitation.sequencing import normalized_gaussian_basis
+from spil.policy_search.problems import EnvProblem, GaussianBasisPolicy, make_problem
 
 
 def test_gaussian_basis_policy_is_squashed_into_the_box():
@@ -39,7 +39,7 @@ def test_gaussian_basis_policy_rejects_bad_input():
 def test_kuka_writing_is_a_problem_with_the_generic_policy():
     import gymnasium
 
-    import envs  # noqa: F401
+    import spil.envs  # noqa: F401
 
     problem = make_problem("spil/KukaWriting-v0", {"duration": 1.0})
     assert isinstance(problem, EnvProblem)

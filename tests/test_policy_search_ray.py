@@ -7,8 +7,8 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from policy_search.problems import ToyProblem  # noqa: E402
-from policy_search.sweep import Job, run_sweep  # noqa: E402
+from spil.policy_search.problems import ToyProblem  # noqa: E402
+from spil.policy_search.sweep import Job, run_sweep  # noqa: E402
 
 
 def test_ray_sweep_matches_serial(tmp_path):

@@ -7,7 +7,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from policy_search.sb3_baselines import HYPERPARAMS, episode_length, train_sb3  # noqa: E402
+from spil.policy_search.sb3_baselines import HYPERPARAMS, episode_length, train_sb3  # noqa: E402
 
 TINY_PPO = {
     "n_envs": 2,
@@ -120,7 +120,7 @@ def test_spil_ids_resolve_in_a_fresh_process():
 
     env_id = "spil/ICubSequencing-v0"
     code = (
-        "import gymnasium; from policy_search.sb3_baselines import _register; "
+        "import gymnasium; from spil.policy_search.sb3_baselines import _register; "
         f"_register({env_id!r}); print({env_id!r} in gymnasium.registry)"
     )
     out = subprocess.run(
@@ -170,7 +170,7 @@ def test_ppo_smoke_run_on_kuka_writing_through_the_script(tmp_path):
 def test_model_saves_are_fsynced_before_the_rename(tmp_path, monkeypatch):
     import os
 
-    from policy_search import sb3_baselines
+    from spil.policy_search import sb3_baselines
 
     events = []
     real_fsync, real_replace = os.fsync, os.replace

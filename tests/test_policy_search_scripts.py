@@ -38,7 +38,7 @@ def test_train_pi2_resumes_and_extends(tmp_path):
     assert longer["curve"]["resumed_from"] == 4
     assert longer["final_cost"] < longer["plain_cost"]
     assert (tmp_path / "learning_curve.png").stat().st_size > 0
-    from imitation.io import load_npz
+    from spil.imitation.io import load_npz
 
     assert load_npz(tmp_path / "theta.npz")["theta"].shape == (5, 7)
     with pytest.raises(SystemExit):
@@ -145,7 +145,7 @@ def test_help_explains_every_flag(name):
 
 def test_policy_class_floor_reaches_the_toy_optimum(tmp_path):
     """On the convex toy cost the L-BFGS-B reference must find the closed-form optimum."""
-    from policy_search.toy import ToySequencingCost
+    from spil.policy_search.toy import ToySequencingCost
 
     floor = _load("policy_class_floor")
     out = floor.main(["--env", "toy", "--n-basis", "3,5", "--json", str(tmp_path / "f.json")])
@@ -194,12 +194,12 @@ def test_summary_reports_the_lbfgs_result_as_an_upper_bound(tmp_path):
 
 def _refuse_replace(monkeypatch):
     """Make every atomic write fail at its final rename (a crash just before it)."""
-    import imitation.io
+    import spil.imitation.io
 
     def refuse(src, dst):
         raise OSError("simulated crash before the rename")
 
-    monkeypatch.setattr(imitation.io.os, "replace", refuse)
+    monkeypatch.setattr(spil.imitation.io.os, "replace", refuse)
 
 
 def test_summary_is_written_atomically(tmp_path, monkeypatch):
@@ -246,7 +246,7 @@ def test_train_pi2_runs_on_kuka_writing_with_the_generic_basis_policy(tmp_path):
     )
     assert out["curve"]["rollouts"] == [0, 2]
     assert np.isfinite(out["plain_cost"]) and np.isfinite(out["final_cost"])
-    from imitation.io import load_npz
+    from spil.imitation.io import load_npz
 
     assert load_npz(tmp_path / "theta.npz")["theta"].shape == (5, 3)
     assert (tmp_path / "learning_curve.png").stat().st_size > 0

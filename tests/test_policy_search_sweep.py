@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from policy_search.problems import ToyProblem
-from policy_search.sweep import Job, make_optimizer, read_curve, run_job, run_sweep
+from spil.policy_search.problems import ToyProblem
+from spil.policy_search.sweep import Job, make_optimizer, read_curve, run_job, run_sweep
 
 PROBLEM = ToyProblem(T=40)
 
@@ -38,7 +38,7 @@ def test_extending_a_job_equals_running_it_long(tmp_path):
 
 
 def test_partial_curve_is_readable_from_the_checkpoint(tmp_path):
-    from policy_search.runner import run_policy_search
+    from spil.policy_search.runner import run_policy_search
 
     job = Job("pi2_thesis", 0, 50, PROBLEM, str(tmp_path))
     opt = make_optimizer("pi2_thesis", PROBLEM, 0)

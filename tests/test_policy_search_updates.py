@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from imitation.linalg import is_spd
-from policy_search.updates import (
+from spil.imitation.linalg import is_spd
+from spil.policy_search.updates import (
     BlockDiagonalAdaptation,
     DecayingExploration,
     DiagonalAdaptation,

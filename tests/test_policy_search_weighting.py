@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from policy_search.weighting import (
+from spil.policy_search.weighting import (
     ExponentialWeighting,
     RangeNormalizedWeighting,
     effective_sample_size,

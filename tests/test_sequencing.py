@@ -6,8 +6,8 @@ import pytest
 from scipy.integrate import cumulative_trapezoid
 from scipy.stats import multivariate_normal
 
-from imitation.linalg import is_spd
-from imitation.sequencing import (
+from spil.imitation.linalg import is_spd
+from spil.imitation.sequencing import (
     ActivationSchedule,
     TimeVaryingMixture,
     blend_gaussians,

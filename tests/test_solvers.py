@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from imitation.adaptation.viapoints import ViaPointKernelWeights
-from imitation.solvers import (
+from spil.imitation.adaptation.viapoints import ViaPointKernelWeights
+from spil.imitation.solvers import (
     ExactKernelWeights,
     NystromKernelWeights,
     expected_inducing,

@@ -11,7 +11,7 @@
     step from the current configuration). Whatever the action (even 1e6 before
     clipping), ``q_t`` lies strictly inside the URDF limits, inside a band of
     ``margin`` times the half range; the tanh map is
-    :class:`imitation.dmp.tanh_space.TanhJointMap`. Zero action: the prior alone.
+    :class:`spil.imitation.dmp.tanh_space.TanhJointMap`. Zero action: the prior alone.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
-from envs.core.robot import JointLimits
+from spil.envs.core.robot import JointLimits
 
 ACTION_TYPES = ("cartesian_residual", "joint_tanh")
 
@@ -85,7 +85,7 @@ class JointTanhAction:
     name = "joint_tanh"
 
     def __init__(self, limits: JointLimits, margin: float = 0.05, scale: float = 0.5) -> None:
-        from imitation.dmp.tanh_space import TanhJointMap
+        from spil.imitation.dmp.tanh_space import TanhJointMap
 
         self.map = TanhJointMap(limits.lower, limits.upper, margin=margin)
         self.scale = float(scale)

@@ -1,8 +1,8 @@
 """The generic environment: one sim, one torque-controlled arm, one surface task, one prior.
 
-:class:`RobotTaskEnv` composes a :class:`~envs.core.sim.BulletSim`, an
-:class:`~envs.core.robot.ArmRobot`, a :class:`~envs.core.task.SurfaceTask` and the
-task's :class:`~envs.core.priors.TrajectoryPrior`. Everything is loaded once in
+:class:`RobotTaskEnv` composes a :class:`~spil.envs.core.sim.BulletSim`, an
+:class:`~spil.envs.core.robot.ArmRobot`, a :class:`~spil.envs.core.task.SurfaceTask` and the
+task's :class:`~spil.envs.core.priors.TrajectoryPrior`. Everything is loaded once in
 ``__init__`` and snapshotted; ``reset`` restores the snapshot, adapts the prior to
 the episode's via-points, evaluates it on the episode's whole phase grid (one
 batched estimator call), and places the tool on the prior's start point by
@@ -28,8 +28,8 @@ Control (``action_type="cartesian_residual"``, eqs. 9.1-9.2)
 Control (``action_type="joint_tanh"``, eqs. 11.1-11.2)
     The prior's next point is turned into a joint reference by one damped
     resolved-rate step (6-D, tool axis included) from the current configuration,
-    offset in tanh space by the action (:class:`envs.core.actions.JointTanhAction`),
-    and tracked by :class:`envs.core.control.JointServoController` (computed-torque
+    offset in tanh space by the action (:class:`spil.envs.core.actions.JointTanhAction`),
+    and tracked by :class:`spil.envs.core.control.JointServoController` (computed-torque
     cascade with the prior's velocity fed forward, unable to command the joints out
     of the tanh map's band).
 
@@ -37,7 +37,7 @@ Observation (float32, finite bounds; values are clipped into them)
     ``[q (n), q_dot (n), x (3), phase (1), mu_t (3), chol(Sigma_t) lower triangle (6),
     next via-point position (3), its time to go / duration (1), via-point flag (1)]``.
 
-Reward: :func:`envs.core.task.reward_terms`; every term is in ``info``.
+Reward: :func:`spil.envs.core.task.reward_terms`; every term is in ``info``.
 
 Numerical failure: if the physics produces a non-finite joint state (e.g. under an
 absurdly large external force), ``step`` raises ``FloatingPointError`` instead of
@@ -65,23 +65,23 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
-from envs.core.actions import (
+from spil.envs.core.actions import (
     ACTION_TYPES,
     CartesianResidualAction,
     JointTanhAction,
     validate_action,
 )
-from envs.core.control import (
+from spil.envs.core.control import (
     JointServoController,
     PassiveDSController,
     PassiveDSGains,
     rotation_error,
 )
-from envs.core.priors import PriorTrack, TrajectoryPrior, ViaPointSpec, parse_via_points
-from envs.core.robot import ArmRobot
-from envs.core.sim import BulletSim
-from envs.core.task import RewardWeights, SurfaceTask, reward_terms
-from imitation._checks import as_float_array
+from spil.envs.core.priors import PriorTrack, TrajectoryPrior, ViaPointSpec, parse_via_points
+from spil.envs.core.robot import ArmRobot
+from spil.envs.core.sim import BulletSim
+from spil.envs.core.task import RewardWeights, SurfaceTask, reward_terms
+from spil.imitation._checks import as_float_array
 
 RESET_OPTIONS = ("via_points", "duration", "control_hz", "demonstrations")
 _TRIL = np.tril_indices(3)
@@ -110,7 +110,7 @@ class RobotTaskEnv(gym.Env):
         Physics and torque rate (Hz).
     via_points : optional
         Default via-points of every episode (``reset(options={"via_points": ...})``
-        overrides them), see :func:`envs.core.priors.parse_via_points`.
+        overrides them), see :func:`spil.envs.core.priors.parse_via_points`.
     gains : PassiveDSGains, optional
     push_speed : float
         Constant desired speed into the surface (m/s).
@@ -253,11 +253,11 @@ class RobotTaskEnv(gym.Env):
         Options (each for this episode only; absent ones take the constructor's values)
         -------
         via_points : via-points of this episode (replacing the constructor's), see
-            :func:`envs.core.priors.parse_via_points`.
+            :func:`spil.envs.core.priors.parse_via_points`.
         duration : episode duration (s).
         control_hz : agent rate (Hz).
         demonstrations : a demonstration set for the prior of this episode, in the form
-            the task accepts (:meth:`envs.core.task.SurfaceTask.prior`); the prior is
+            the task accepts (:meth:`spil.envs.core.task.SurfaceTask.prior`); the prior is
             refitted (GMR + estimator) unless the same object was used last time.
         """
         super().reset(seed=seed)

@@ -9,13 +9,13 @@ in one batched estimator call, so that no estimator runs inside ``step``.
 Two adapters:
 
 * :class:`EuclideanEstimatorPrior` wraps
-  :class:`imitation.estimator.StructuredPredictionEstimator` fitted on a
-  :class:`~imitation.reference.ReferenceTrajectory` (``D``-dimensional outputs),
+  :class:`spil.imitation.estimator.StructuredPredictionEstimator` fitted on a
+  :class:`~spil.imitation.reference.ReferenceTrajectory` (``D``-dimensional outputs),
   optionally mapped into the world by an :class:`AffineEmbedding` (a planar letter
   placed on a board).
 * :class:`ManifoldEstimatorPrior` wraps
-  :class:`imitation.manifolds.estimator.ManifoldStructuredPredictionEstimator`
-  on a :class:`~imitation.manifolds.sphere.Sphere` given in world coordinates.
+  :class:`spil.imitation.manifolds.estimator.ManifoldStructuredPredictionEstimator`
+  on a :class:`~spil.imitation.manifolds.sphere.Sphere` given in world coordinates.
 
 Phase and time: the estimators' input is the normalised time ``s in [0, 1]`` of
 the reference; an episode of duration ``T`` plays it at ``t = s T``, so
@@ -44,14 +44,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.linalg import solve_triangular
 
-from imitation._checks import as_float_array, check_positive
-from imitation.linalg import symmetrize
-from imitation.reference import ReferenceTrajectory
+from spil.imitation._checks import as_float_array, check_positive
+from spil.imitation.linalg import symmetrize
+from spil.imitation.reference import ReferenceTrajectory
 
 if TYPE_CHECKING:
-    from imitation.estimator import StructuredPredictionEstimator
-    from imitation.manifolds.estimator import ManifoldStructuredPredictionEstimator
-    from imitation.manifolds.reference import ManifoldReference
+    from spil.imitation.estimator import StructuredPredictionEstimator
+    from spil.imitation.manifolds.estimator import ManifoldStructuredPredictionEstimator
+    from spil.imitation.manifolds.reference import ManifoldReference
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
 
@@ -285,7 +285,7 @@ class EuclideanEstimatorPrior(TrajectoryPrior):
     duration : float
         Episode duration (s).
     estimator_params : dict, optional
-        Keyword arguments of :class:`~imitation.estimator.StructuredPredictionEstimator`
+        Keyword arguments of :class:`~spil.imitation.estimator.StructuredPredictionEstimator`
         (default KL mode, ``reg = 1e-6`` and ``kappa = 6 T_ref^2``: the thesis's
         ``kappa = 6`` applies to time in seconds, and the reference's input is the phase
         ``t / T_ref``; ``kappa = 6`` on the phase would smooth a 5 s letter away).
@@ -300,7 +300,7 @@ class EuclideanEstimatorPrior(TrajectoryPrior):
     Notes
     -----
     Via-points go through :meth:`StructuredPredictionEstimator.with_via_points`
-    (:mod:`imitation.adaptation.viapoints`: the fitted kernel system is bordered by
+    (:mod:`spil.imitation.adaptation.viapoints`: the fitted kernel system is bordered by
     the via rows, no refit), always from the un-adapted estimator, so adapting twice
     equals adapting once to all via-points. ``self`` is left untouched.
     """
@@ -319,7 +319,7 @@ class EuclideanEstimatorPrior(TrajectoryPrior):
         _estimator: StructuredPredictionEstimator | None = None,
         _base_estimator: StructuredPredictionEstimator | None = None,
     ) -> None:
-        from imitation.estimator import StructuredPredictionEstimator
+        from spil.imitation.estimator import StructuredPredictionEstimator
 
         if not isinstance(reference, ReferenceTrajectory):
             raise TypeError(
@@ -375,7 +375,7 @@ class EuclideanEstimatorPrior(TrajectoryPrior):
     def with_via_points(
         self, via_points: ViaPointSpec | tuple | dict | Sequence[ViaPointSpec | tuple | dict] | None
     ) -> EuclideanEstimatorPrior:
-        from imitation.adaptation.via_point import ViaPoint
+        from spil.imitation.adaptation.via_point import ViaPoint
 
         vps = parse_via_points(via_points, self.duration)
         if not vps:
@@ -405,8 +405,8 @@ class ManifoldEstimatorPrior(TrajectoryPrior):
 
     Parameters
     ----------
-    reference : imitation.manifolds.reference.ManifoldReference
-        Reference on a :class:`~imitation.manifolds.sphere.Sphere` whose centre and
+    reference : spil.imitation.manifolds.reference.ManifoldReference
+        Reference on a :class:`~spil.imitation.manifolds.sphere.Sphere` whose centre and
         radius are the ball's, in world coordinates (m); inputs are normalised time.
     duration : float
         Episode duration (s).
@@ -435,8 +435,8 @@ class ManifoldEstimatorPrior(TrajectoryPrior):
         _estimator: ManifoldStructuredPredictionEstimator | None = None,
         _base_estimator: ManifoldStructuredPredictionEstimator | None = None,
     ) -> None:
-        from imitation.manifolds.estimator import ManifoldStructuredPredictionEstimator
-        from imitation.manifolds.reference import ManifoldReference
+        from spil.imitation.manifolds.estimator import ManifoldStructuredPredictionEstimator
+        from spil.imitation.manifolds.reference import ManifoldReference
 
         if not isinstance(reference, ManifoldReference):
             raise TypeError(

@@ -1,7 +1,7 @@
 """What an environment asks of a task: scene, surface geometry, prior, reward terms.
 
 A :class:`SurfaceTask` builds its static scene once into a
-:class:`~envs.core.sim.BulletSim`, describes the surface the tool works on
+:class:`~spil.envs.core.sim.BulletSim`, describes the surface the tool works on
 (signed distance, outward normal, desired tool axis) and supplies the base
 trajectory prior for a given episode duration. The reward of
 :class:`RewardWeights` is computed by :func:`reward_terms` from the tool
@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from envs.core.control import frame_quaternion
-from envs.core.priors import PriorTrack, TrajectoryPrior
-from envs.core.sim import BulletSim, Camera
+from spil.envs.core.control import frame_quaternion
+from spil.envs.core.priors import PriorTrack, TrajectoryPrior
+from spil.envs.core.sim import BulletSim, Camera
 
 
 @dataclass(frozen=True)

@@ -41,9 +41,9 @@ def benchmark_icub(repeats: int = 7, seed: int = 0) -> dict:
     """Run the measurements listed in the module docstring and return them as a dict."""
     import gymnasium
 
-    import envs  # noqa: F401  (registers the ids)
-    from envs.icub.robot import PybulletHandKinematics
-    from envs.icub.task import SequencingTask
+    import spil.envs  # noqa: F401  (registers the ids)
+    from spil.envs.icub.robot import PybulletHandKinematics
+    from spil.envs.icub.task import SequencingTask
 
     start = time.perf_counter()
     env = gymnasium.make("spil/ICubSequencing-v0")
@@ -92,7 +92,7 @@ def benchmark_icub(repeats: int = 7, seed: int = 0) -> dict:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    """``python -m envs.icub.benchmark [--json PATH] [--repeats N]``."""
+    """``python -m spil.envs.icub.benchmark [--json PATH] [--repeats N]``."""
     import argparse
     import json
 
@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> dict:
     result = benchmark_icub(repeats=args.repeats)
     print(json.dumps(result, indent=2))
     if args.json:
-        from imitation.io import save_json
+        from spil.imitation.io import save_json
 
         save_json(args.json, result)
     return result

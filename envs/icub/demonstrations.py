@@ -4,7 +4,7 @@ No recording of the thesis's demonstrations is public, so they are generated the
 teacher would give them: the hand follows a task path (minimum-jerk segments through
 keypoints, each demonstration with its own keypoint jitter) while the body keeps the
 task's characteristic posture (a null-space pull towards a per-demonstration posture
-target), computed with the real iCub kinematics (:func:`envs.icub.robot.hand_kinematics`)
+target), computed with the real iCub kinematics (:func:`spil.envs.icub.robot.hand_kinematics`)
 inside the URDF joint limits.
 
 * ``pick_and_place`` (15 s): take a sponge handed over in front of the chest, carry it to
@@ -19,7 +19,7 @@ Plain IK of the blended path does not reproduce these postures (the minimum-norm
 reason to lean forward or raise the elbow when the cleaning task takes over; tested).
 
 The shipped file ``data/icub_demonstrations.npz`` is :func:`generate_demonstrations` with
-the default arguments; regenerate it with ``python -m envs.icub.demonstrations`` (the test
+the default arguments; regenerate it with ``python -m spil.envs.icub.demonstrations`` (the test
 suite checks that this is bit-identical).
 """
 
@@ -33,9 +33,14 @@ from pathlib import Path
 
 import numpy as np
 
-from envs.icub.ik import NullSpaceIK
-from envs.icub.robot import ALL_CHAIN_JOINTS, DEFAULT_ACTIVE_JOINTS, NATURAL_POSE, hand_kinematics
-from imitation.io import load_npz, save_npz
+from spil.envs.icub.ik import NullSpaceIK
+from spil.envs.icub.robot import (
+    ALL_CHAIN_JOINTS,
+    DEFAULT_ACTIVE_JOINTS,
+    NATURAL_POSE,
+    hand_kinematics,
+)
+from spil.imitation.io import load_npz, save_npz
 
 DATA_FILE = Path(__file__).parent / "data" / "icub_demonstrations.npz"
 TASKS = ("pick_and_place", "cleaning")
@@ -92,7 +97,7 @@ class TaskDemonstrations:
     positions : ndarray, shape (M, N, 3)
         Hand positions in the world frame (m).
     joints : ndarray, shape (M, N, 10)
-        Joint positions of :data:`envs.icub.robot.ALL_CHAIN_JOINTS` (rad).
+        Joint positions of :data:`spil.envs.icub.robot.ALL_CHAIN_JOINTS` (rad).
     joint_names : tuple of str
     """
 

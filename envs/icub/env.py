@@ -17,7 +17,7 @@ A step-wise MDP over the sequenced trajectory of thesis chapter 10 (Algorithm 4)
 * start: the hand on the blended path at ``t = 0``, in the posture closest to the
   pick-and-place joint reference there (static IK from that reference); the rest of the body
   (left arm, legs, head, and the wrist unless active) holds
-  :data:`envs.icub.robot.NATURAL_POSE`;
+  :data:`spil.envs.icub.robot.NATURAL_POSE`;
 * ``truncated`` at the end of the sequence (``T = duration * control_rate`` steps, 200 at
   the default 10 Hz); never ``terminated``;
 * rendering: one frame per step, so ``metadata["render_fps"]`` is the control rate (the class
@@ -32,7 +32,7 @@ is brought to the IK configuration whenever the world is looked at, :attr:`sim` 
 the cost's constant terms and the bases are computed once at construction; an episode is
 the IK loop plus the closed-form KL per step. The open-loop basis policy
 ``a_t = Theta^T Phi(t)`` of (10.3) is :meth:`ICubSequencingEnv.parameter_actions`, and
-:func:`envs.icub.task.rollout_cost` evaluates ``J_KL(Theta)`` without pybullet.
+:func:`spil.envs.icub.task.rollout_cost` evaluates ``J_KL(Theta)`` without pybullet.
 """
 
 from __future__ import annotations
@@ -44,11 +44,11 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
-from envs.core.sim import BulletSim, Camera
-from envs.icub.demonstrations import _KEYPOINTS, TASKS
-from envs.icub.robot import DEFAULT_ACTIVE_JOINTS, ICubBody
-from envs.icub.task import SequencingTask
-from imitation.sequencing import ActivationSchedule
+from spil.envs.core.sim import BulletSim, Camera
+from spil.envs.icub.demonstrations import _KEYPOINTS, TASKS
+from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS, ICubBody
+from spil.envs.icub.task import SequencingTask
+from spil.imitation.sequencing import ActivationSchedule
 
 __all__ = ["ICubSequencingEnv", "DEFAULT_CAMERA"]
 
@@ -77,14 +77,14 @@ class ICubSequencingEnv(gymnasium.Env):
     schedule : ActivationSchedule, optional
         Task activations (default: 20 s, cleaning from 7.5 s to 12.5 s).
     active_joints : sequence of str
-        Default torso + right arm (7); add ``envs.icub.robot.WRIST_JOINTS`` for 10.
+        Default torso + right arm (7); add ``spil.envs.icub.robot.WRIST_JOINTS`` for 10.
     null_std : float
         Null-space standard deviation (rad) completing the propagated covariance.
     max_null_speed : float
         Speed of a unit action.
     n_basis : int
         Bases ``O`` of the open-loop basis policy.
-    camera : envs.core.sim.Camera, optional
+    camera : spil.envs.core.sim.Camera, optional
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": _DEFAULT_CONTROL_RATE}

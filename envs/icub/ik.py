@@ -9,7 +9,7 @@ target; the null-space motion of a step is therefore never paid for in tracking 
 
 Tanh space. With ``q = q_e tanh(xi) + q_o`` the same step is taken on ``xi`` with the
 Jacobian ``J_xi = J diag(q_e sech^2 xi)``; whatever the null-space command, ``q`` stays
-inside the joint limits (:class:`imitation.dmp.tanh_space.TanhJointMap` caps ``|tanh|`` at
+inside the joint limits (:class:`spil.imitation.dmp.tanh_space.TanhJointMap` caps ``|tanh|`` at
 ``1 - margin``). Near a limit ``sech^2 xi -> 0`` and that joint stops contributing, which is
 the intended behaviour.
 
@@ -40,11 +40,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import check_choice, check_positive
-from imitation.dmp.tanh_space import TanhJointMap
+from spil.imitation._checks import check_choice, check_positive
+from spil.imitation.dmp.tanh_space import TanhJointMap
 
 if TYPE_CHECKING:
-    from envs.icub.kinematics import SerialChainKinematics
+    from spil.envs.icub.kinematics import SerialChainKinematics
 
 __all__ = ["NullSpaceIK", "inverse3", "null_space_covariance", "null_space_precision"]
 

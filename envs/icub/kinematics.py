@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array
+from spil.imitation._checks import as_float_array
 
 # _LEVI_CIVITA[3 j + k, l] = eps_ljk, so (a r^T).ravel() @ _LEVI_CIVITA = a x r.
 _LEVI_CIVITA = np.zeros((9, 3))

@@ -6,7 +6,7 @@
 * Loaded once with ``URDF_MERGE_FIXED_LINKS``: the raw model has 212 links, most of them
   massless skin and sensor frames that break pybullet's state queries; merged, 32 revolute
   joints remain. The loader's warnings are silenced at the file-descriptor level
-  (:func:`envs.core.sim.silenced_c_output`).
+  (:func:`spil.envs.core.sim.silenced_c_output`).
 * The rollout is kinematic: joint positions are set every step (``resetJointStatesMultiDof``)
   and physics is never stepped, as in the thesis's use of the robot, so the model's
   placeholder masses and inertias (pybullet warns "No inertial data ... using mass=1")
@@ -30,10 +30,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from envs.icub.kinematics import SerialChainKinematics, read_urdf_chain
+from spil.envs.icub.kinematics import SerialChainKinematics, read_urdf_chain
 
 if TYPE_CHECKING:
-    from envs.core.sim import BulletSim
+    from spil.envs.core.sim import BulletSim
 
 ICUB_MODEL = "iCubGazeboV2_5"
 BASE_POSITION = (0.0, 0.0, 0.6)
@@ -119,7 +119,7 @@ def natural_configuration(active_joints: Sequence[str] = DEFAULT_ACTIVE_JOINTS) 
 
 
 class ICubBody:
-    """The iCub loaded into a :class:`~envs.core.sim.BulletSim`, driven kinematically.
+    """The iCub loaded into a :class:`~spil.envs.core.sim.BulletSim`, driven kinematically.
 
     Parameters
     ----------
@@ -215,7 +215,7 @@ class PybulletHandKinematics:
         self._movable = [j for j in range(n_joints) if c.getJointInfo(body.body_id, j)[2] != fixed]
         self._active_cols = [self._movable.index(j) for j in body.indices]
         self._client = c
-        from envs.core.sim import silenced_c_output
+        from spil.envs.core.sim import silenced_c_output
 
         # The first Jacobian builds pybullet's inverse-dynamics tree, which warns from C
         # about the model's non-unit joint axes; it normalises them, as the URDF reader does.

@@ -26,15 +26,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from envs.icub.demonstrations import TASK_DURATIONS, TASKS, load_demonstrations
-from envs.icub.ik import NullSpaceIK, inverse3
-from envs.icub.robot import DEFAULT_ACTIVE_JOINTS, check_active_joints, hand_kinematics
-from imitation._checks import as_float_array, check_positive
-from imitation.gmm import GaussianMixture
-from imitation.gmm_kl import mixture_self_term
-from imitation.gmr import GaussianMixtureRegression
-from imitation.linalg import logdet_spd, spd_inverse
-from imitation.sequencing import (
+from spil.envs.icub.demonstrations import TASK_DURATIONS, TASKS, load_demonstrations
+from spil.envs.icub.ik import NullSpaceIK, inverse3
+from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS, check_active_joints, hand_kinematics
+from spil.imitation._checks import as_float_array, check_positive
+from spil.imitation.gmm import GaussianMixture
+from spil.imitation.gmm_kl import mixture_self_term
+from spil.imitation.gmr import GaussianMixtureRegression
+from spil.imitation.linalg import logdet_spd, spd_inverse
+from spil.imitation.sequencing import (
     ActivationSchedule,
     SequencedReference,
     normalized_gaussian_basis,
@@ -106,7 +106,7 @@ class SequencingTask:
         GMM states per task model (thesis: 5).
     null_std : float
         ``sigma_n`` of the null-space covariance completing eq. (10.4) (rad); see
-        :mod:`envs.icub.ik`.
+        :mod:`spil.envs.icub.ik`.
     max_null_speed : float
         Null-space speed of a unit action (default 0.25 rad/s). With the thesis's exploration
         ``Sigma_eps = 1e-2 I`` on ``Theta`` about 40 % of random perturbations of ``Theta = 0``
@@ -212,9 +212,9 @@ class SequencingTask:
         is ``tr(A (V + u u^T))`` with ``u = q - m`` and ``A = Sigma^C^{-1}``), and with the
         closed-form ``A = J^T Sigma_x^{-1} J + (I - J^T G^{-1} J) / sigma_n^2``, ``G = J J^T``,
         everything reduces to 3 x 3 algebra on ``H = J (V + u u^T) J^T``. Tested against
-        :func:`imitation.gmm_kl.kl_gmm_gaussian` with the explicit covariance.
+        :func:`spil.imitation.gmm_kl.kl_gmm_gaussian` with the explicit covariance.
 
-        The propagated Gaussian needs ``J`` of full row rank (:mod:`envs.icub.ik`): at a
+        The propagated Gaussian needs ``J`` of full row rank (:mod:`spil.envs.icub.ik`): at a
         singular configuration ``|G| = 0``, ``Sigma^C`` is degenerate and ``KL_t`` infinite.
         No regularisation is added (it would change the cost everywhere); a step whose
         Gram matrix is not positive definite raises ``FloatingPointError`` instead.
@@ -333,7 +333,7 @@ def rollout_cost(theta: ArrayLike, seed: int | None = None, **task_kwargs: Any) 
     Examples
     --------
     >>> import numpy as np
-    >>> from envs.icub.task import n_parameters, rollout_cost
+    >>> from spil.envs.icub.task import n_parameters, rollout_cost
     >>> cost = rollout_cost(np.zeros(n_parameters()))   # plain IK (Theta = 0)
     """
     return _cached_task(tuple(sorted(task_kwargs.items()))).rollout_cost(theta, seed)

@@ -1,11 +1,11 @@
 """``spil/KukaWriting-v0`` and ``spil/KukaPolishing-v0``: the KUKA iiwa tasks of thesis 9.2.
 
-Both are :class:`envs.core.env.RobotTaskEnv` with the iiwa of :mod:`envs.kuka.robot`;
+Both are :class:`spil.envs.core.env.RobotTaskEnv` with the iiwa of :mod:`spil.envs.kuka.robot`;
 see that class for timing, control, observation and reward, and
-:mod:`envs.kuka.writing` / :mod:`envs.kuka.polishing` for the scenes and priors.
+:mod:`spil.envs.kuka.writing` / :mod:`spil.envs.kuka.polishing` for the scenes and priors.
 
 Physics 240 Hz, torques at 240 Hz, agent at 120 Hz by default. Controller gains
-(:class:`envs.core.control.PassiveDSGains`): damping ``d1 = 300 N s/m`` along the
+(:class:`spil.envs.core.control.PassiveDSGains`): damping ``d1 = 300 N s/m`` along the
 desired velocity and ``d2 = 200 N s/m`` across it, ``h = 25 1/s`` (stiffness
 ``h d = 5000-7500 N/m``), orientation ``K_o = 100 N m/rad``, ``D_o = 5 N m s/rad``,
 slerp rate 10 1/s, null-space posture 20 N m/rad and 8 N m s/rad about the
@@ -22,11 +22,11 @@ from typing import TYPE_CHECKING, Any
 
 from numpy.typing import ArrayLike
 
-from envs.core.env import RobotTaskEnv
-from envs.kuka.robot import KukaIiwa
+from spil.envs.core.env import RobotTaskEnv
+from spil.envs.kuka.robot import KukaIiwa
 
 if TYPE_CHECKING:
-    from imitation.data import Demonstrations
+    from spil.imitation.data import Demonstrations
 
 
 def _kuka(sim, tool: str) -> KukaIiwa:
@@ -40,12 +40,12 @@ class KukaWritingEnv(RobotTaskEnv):
     ----------
     letter : str
         LASA shape, default ``"N"``.
-    demonstrations : imitation.data.Demonstrations, optional
+    demonstrations : spil.imitation.data.Demonstrations, optional
         Planar demonstrations replacing the letter.
     scale : float
         Letter size on the board (m), default 0.15.
     **kwargs
-        Of :class:`~envs.core.env.RobotTaskEnv` (``render_mode``, ``action_type``,
+        Of :class:`~spil.envs.core.env.RobotTaskEnv` (``render_mode``, ``action_type``,
         ``duration``, ``control_hz``, ``via_points``, ...).
     """
 
@@ -56,7 +56,7 @@ class KukaWritingEnv(RobotTaskEnv):
         scale: float = 0.15,
         **kwargs: Any,
     ) -> None:
-        from envs.kuka.writing import WritingTask
+        from spil.envs.kuka.writing import WritingTask
 
         task = WritingTask(letter=letter, demonstrations=demonstrations, scale=scale)
         super().__init__(_kuka, task, **kwargs)
@@ -69,13 +69,13 @@ class KukaPolishingEnv(RobotTaskEnv):
     ----------
     demonstrations : sequence of (T, 3) arrays, optional
         Demonstrated tool paths on the ball surface (world frame, m); default the
-        synthetic strokes of :func:`envs.kuka.polishing.default_demonstrations`.
+        synthetic strokes of :func:`spil.envs.kuka.polishing.default_demonstrations`.
     **kwargs
-        Of :class:`~envs.core.env.RobotTaskEnv`.
+        Of :class:`~spil.envs.core.env.RobotTaskEnv`.
     """
 
     def __init__(self, demonstrations: ArrayLike | None = None, **kwargs: Any) -> None:
-        from envs.kuka.polishing import PolishingTask
+        from spil.envs.kuka.polishing import PolishingTask
 
         task = PolishingTask(demonstrations=demonstrations)
         super().__init__(_kuka, task, **kwargs)

@@ -16,11 +16,11 @@ makes one arch from 50 to 36 and back to 50 degrees, 6 s per stroke, each
 demonstration with its own small random offsets, amplitude and timing (seeded).
 
 Prior. Riemannian GMM (8 components on ``R x S^2``) and GMR give a reference of 200
-points on the sphere (:func:`imitation.manifolds.gmr.fit_manifold_reference`); the
+points on the sphere (:func:`spil.imitation.manifolds.gmr.fit_manifold_reference`); the
 manifold structured-prediction estimator
-(:class:`imitation.manifolds.estimator.ManifoldStructuredPredictionEstimator`,
+(:class:`spil.imitation.manifolds.estimator.ManifoldStructuredPredictionEstimator`,
 Algorithm 3, ``kappa = 6 s^-2``, i.e. ``6 T^2`` on the phase) fitted on it is the prior,
-on a :class:`~imitation.manifolds.sphere.Sphere` with the ball's centre and radius.
+on a :class:`~spil.imitation.manifolds.sphere.Sphere` with the ball's centre and radius.
 The finger points at the ball's centre.
 """
 
@@ -32,12 +32,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from envs.core.priors import ManifoldEstimatorPrior
-from envs.core.sim import BulletSim, Camera
-from envs.core.task import SurfaceTask
+from spil.envs.core.priors import ManifoldEstimatorPrior
+from spil.envs.core.sim import BulletSim, Camera
+from spil.envs.core.task import SurfaceTask
 
 if TYPE_CHECKING:
-    from imitation.manifolds.reference import ManifoldReference
+    from spil.imitation.manifolds.reference import ManifoldReference
 
 BALL_CENTRE = np.array([0.7631, 0.0271, 0.0698])  # m, world = iiwa base frame
 BALL_RADIUS = 0.3  # m
@@ -70,7 +70,7 @@ def default_demonstrations(n_demos: int = 5, n_points: int = 200, seed: int = 0)
 
 
 def _sphere():
-    from imitation.manifolds.sphere import Sphere
+    from spil.imitation.manifolds.sphere import Sphere
 
     return Sphere(dim=2, radius=BALL_RADIUS, center=BALL_CENTRE)
 
@@ -92,9 +92,9 @@ def sphere_reference(
 
     Returns
     -------
-    imitation.manifolds.reference.ManifoldReference
+    spil.imitation.manifolds.reference.ManifoldReference
     """
-    from imitation.manifolds.gmr import fit_manifold_reference
+    from spil.imitation.manifolds.gmr import fit_manifold_reference
 
     demos = np.asarray(demos, dtype=float)
     if demos.ndim != 3 or demos.shape[0] < 2 or demos.shape[2] != 3 or demos.shape[1] < 2:

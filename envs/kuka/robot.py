@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from envs.core.robot import ArmRobot
-from envs.core.sim import BulletSim
+from spil.envs.core.robot import ArmRobot
+from spil.envs.core.sim import BulletSim
 
 FLANGE_OFFSET = 0.045  # link-7 frame to flange face (m), from the link_7 mesh
 

@@ -5,14 +5,14 @@ Scene: a horizontal white board, top surface at ``z = 0.20 m``, centred at
 frame), 36 cm x 36 cm. The marker points straight down (tool axis = -z).
 
 Prior: GMR on the chosen LASA shape (7 demonstrations, 10 components, 200
-reference points, :func:`imitation.gmr.fit_reference`) gives the reference; the
-structured-prediction estimator (:class:`imitation.estimator.StructuredPredictionEstimator`,
+reference points, :func:`spil.imitation.gmr.fit_reference`) gives the reference; the
+structured-prediction estimator (:class:`spil.imitation.estimator.StructuredPredictionEstimator`,
 KL mode, ``kappa = 6``) fitted on it is the prior. The letter is mapped onto the
 board plane by a similarity: its larger side becomes ``scale`` (default 15 cm),
 its centre the board centre, the letter's x axis the world -y axis and its y axis
 the world +x axis (upright for someone standing at the robot, looking along +x).
 Covariances scale by ``scale / extent`` squared; 1 mm standard deviation is added
-along the board normal (:class:`~envs.core.priors.AffineEmbedding`).
+along the board normal (:class:`~spil.envs.core.priors.AffineEmbedding`).
 """
 
 from __future__ import annotations
@@ -22,14 +22,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from envs.core.control import frame_quaternion
-from envs.core.priors import AffineEmbedding, EuclideanEstimatorPrior
-from envs.core.sim import BulletSim, Camera
-from envs.core.task import SurfaceTask
+from spil.envs.core.control import frame_quaternion
+from spil.envs.core.priors import AffineEmbedding, EuclideanEstimatorPrior
+from spil.envs.core.sim import BulletSim, Camera
+from spil.envs.core.task import SurfaceTask
 
 if TYPE_CHECKING:
-    from imitation.data import Demonstrations
-    from imitation.reference import ReferenceTrajectory
+    from spil.imitation.data import Demonstrations
+    from spil.imitation.reference import ReferenceTrajectory
 
 BOARD_CENTRE = np.array([0.55, 0.0, 0.20])  # centre of the board's top surface (m)
 BOARD_HALF_EXTENTS = np.array([0.18, 0.18, 0.01])  # m
@@ -37,7 +37,7 @@ BOARD_HALF_EXTENTS = np.array([0.18, 0.18, 0.01])  # m
 
 def lasa_shape_name(letter: str) -> str:
     """LASA shape for a letter: ``"N"`` -> ``"NShape"``; full shape names pass through."""
-    from imitation.data import lasa_names
+    from spil.imitation.data import lasa_names
 
     names = lasa_names()
     if not isinstance(letter, str):
@@ -51,8 +51,8 @@ def lasa_shape_name(letter: str) -> str:
 @functools.lru_cache(maxsize=16)
 def lasa_reference(shape: str, n_components: int = 10, n_points: int = 200) -> ReferenceTrajectory:
     """GMR reference of a LASA shape (cached: references are immutable)."""
-    from imitation.data import load_lasa
-    from imitation.gmr import fit_reference
+    from spil.imitation.data import load_lasa
+    from spil.imitation.gmr import fit_reference
 
     return fit_reference(
         load_lasa(shape), n_components=n_components, n_points=n_points, random_state=0
@@ -66,7 +66,7 @@ class WritingTask(SurfaceTask):
     ----------
     letter : str
         LASA shape ("N", "S", "W", ..., or a full LASA name such as "Sshape").
-    demonstrations : imitation.data.Demonstrations, optional
+    demonstrations : spil.imitation.data.Demonstrations, optional
         Planar demonstrations to use instead of the LASA shape (any length unit; they
         are scaled like the letter).
     scale : float
@@ -119,7 +119,7 @@ class WritingTask(SurfaceTask):
     @staticmethod
     def _reference(source):
         """(name, GMR reference) from a letter / LASA name or a Demonstrations set."""
-        from imitation.gmr import fit_reference
+        from spil.imitation.gmr import fit_reference
 
         if isinstance(source, str):
             name = lasa_shape_name(source)

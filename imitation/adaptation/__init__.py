@@ -11,12 +11,12 @@
   :class:`ProbabilisticThinPlateSpline`, :func:`transfer_reference`.
 """
 
-from imitation.adaptation.kinematic import KinematicEstimator, integrated_squared_jerk
-from imitation.adaptation.phase import FunctionPhase, LinearPhase, PhaseModulated, RatePhase
-from imitation.adaptation.superposition import blend_references, superpose
-from imitation.adaptation.tps_transfer import ProbabilisticThinPlateSpline, transfer_reference
-from imitation.adaptation.via_point import ViaPoint
-from imitation.adaptation.viapoints import with_via_points
+from spil.imitation.adaptation.kinematic import KinematicEstimator, integrated_squared_jerk
+from spil.imitation.adaptation.phase import FunctionPhase, LinearPhase, PhaseModulated, RatePhase
+from spil.imitation.adaptation.superposition import blend_references, superpose
+from spil.imitation.adaptation.tps_transfer import ProbabilisticThinPlateSpline, transfer_reference
+from spil.imitation.adaptation.via_point import ViaPoint
+from spil.imitation.adaptation.viapoints import with_via_points
 
 __all__ = [
     "FunctionPhase",

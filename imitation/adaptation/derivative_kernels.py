@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import comb
 
-from imitation._checks import as_float_array, check_positive
+from spil.imitation._checks import as_float_array, check_positive
 
 __all__ = ["rbf_derivative_kernel", "finite_difference_kernel", "hermite_derivatives"]
 

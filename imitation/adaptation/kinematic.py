@@ -11,7 +11,7 @@ time derivative of its position. In kernel form (7.19)-(7.21)
 where ``K`` stacks the derivative kernels of Table 7.2 over the rows (position, velocity and,
 with jerk minimisation, zero-acceleration rows, 7.25-7.29) and ``k^(a)(t)`` are the kernels
 against the ``a``-th derivative at the query. The derivative kernels are analytic
-(:mod:`imitation.adaptation.derivative_kernels`); ``derivatives="finite_difference"`` keeps
+(:mod:`spil.imitation.adaptation.derivative_kernels`); ``derivatives="finite_difference"`` keeps
 the thesis's central differences with step ``delta``.
 
 Decisions on loose spots
@@ -47,12 +47,15 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array, as_sample_weight, check_choice, check_positive
-from imitation.adaptation.bordered import BorderedSystem
-from imitation.adaptation.derivative_kernels import finite_difference_kernel, rbf_derivative_kernel
-from imitation.adaptation.via_point import ViaPoint, as_via_points
-from imitation.linalg import floor_eigenvalues, symmetrize
-from imitation.reference import ReferenceTrajectory
+from spil.imitation._checks import as_float_array, as_sample_weight, check_choice, check_positive
+from spil.imitation.adaptation.bordered import BorderedSystem
+from spil.imitation.adaptation.derivative_kernels import (
+    finite_difference_kernel,
+    rbf_derivative_kernel,
+)
+from spil.imitation.adaptation.via_point import ViaPoint, as_via_points
+from spil.imitation.linalg import floor_eigenvalues, symmetrize
+from spil.imitation.reference import ReferenceTrajectory
 
 __all__ = ["KinematicEstimator", "integrated_squared_jerk"]
 
@@ -274,7 +277,7 @@ class KinematicEstimator:
         A via-point with a position adds a position row (and its covariance, default the
         current prediction, to the covariance decoding); one with a velocity adds a velocity
         row; each row has regulariser ``N lambda / w_j``. The fitted factorisation is reused
-        (:class:`~imitation.adaptation.bordered.BorderedSystem`); ``self`` is not modified.
+        (:class:`~spil.imitation.adaptation.bordered.BorderedSystem`); ``self`` is not modified.
 
         Parameters
         ----------

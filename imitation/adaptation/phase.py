@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array, check_positive
+from spil.imitation._checks import as_float_array, check_positive
 
 __all__ = ["LinearPhase", "RatePhase", "FunctionPhase", "PhaseModulated"]
 
@@ -122,7 +122,7 @@ class PhaseModulated:
     estimator
         Anything with ``predict(z) -> (means, covariances)``; if it also has
         ``predict_derivative(z, order)`` (a
-        :class:`~imitation.adaptation.kinematic.KinematicEstimator`),
+        :class:`~spil.imitation.adaptation.kinematic.KinematicEstimator`),
         velocities and accelerations are available.
     phase : LinearPhase, RatePhase or FunctionPhase
         ``z(t)``, strictly increasing.

@@ -25,10 +25,10 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array
-from imitation.estimator import StructuredPredictionEstimator
-from imitation.linalg import spd_inverse, symmetrize
-from imitation.reference import ReferenceTrajectory
+from spil.imitation._checks import as_float_array
+from spil.imitation.estimator import StructuredPredictionEstimator
+from spil.imitation.linalg import spd_inverse, symmetrize
+from spil.imitation.reference import ReferenceTrajectory
 
 __all__ = ["normalize_priorities", "blend_references", "superpose"]
 
@@ -76,7 +76,7 @@ def blend_references(
         See :func:`normalize_priorities`.
     mode : {"kl", "rkl"}
     covariance : {"full", "approx"}
-        KL only, as in :class:`~imitation.estimator.StructuredPredictionEstimator`.
+        KL only, as in :class:`~spil.imitation.estimator.StructuredPredictionEstimator`.
 
     Returns
     -------

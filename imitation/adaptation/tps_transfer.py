@@ -54,9 +54,9 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array, check_choice, check_positive
-from imitation.linalg import floor_eigenvalues, is_spd, symmetrize
-from imitation.reference import ReferenceTrajectory
+from spil.imitation._checks import as_float_array, check_choice, check_positive
+from spil.imitation.linalg import floor_eigenvalues, is_spd, symmetrize
+from spil.imitation.reference import ReferenceTrajectory
 
 __all__ = ["ProbabilisticThinPlateSpline", "transfer_reference", "KERNELS"]
 

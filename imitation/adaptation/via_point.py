@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imitation._checks import as_float_array
-from imitation.linalg import is_spd, symmetrize
+from spil.imitation._checks import as_float_array
+from spil.imitation.linalg import is_spd, symmetrize
 
 __all__ = ["ViaPoint", "DEFAULT_VIA_WEIGHT"]
 
@@ -46,7 +46,7 @@ class ViaPoint:
         Desired mean ``y_j``.
     velocity : array_like, shape (D,), optional
         Desired time derivative of the mean (only for estimators with derivative outputs,
-        :class:`imitation.adaptation.kinematic.KinematicEstimator`).
+        :class:`spil.imitation.adaptation.kinematic.KinematicEstimator`).
     covariance : array_like, shape (D, D), optional
         ``Sigma_j``, SPD; see the module docstring for how it enters.
     weight : float

@@ -5,7 +5,7 @@ via-point is one extra weighted row of the kernel system (eqs. 6.4-6.6), so the 
 ``(N + J) x (N + J)`` and never to ``N' x N'``. Nothing is refitted from scratch:
 
 - exact solver: the fitted Cholesky factor is bordered by the ``J`` new rows
-  (:class:`~imitation.adaptation.bordered.BorderedSystem`), ``O(N^2 J)`` for the one solve
+  (:class:`~spil.imitation.adaptation.bordered.BorderedSystem`), ``O(N^2 J)`` for the one solve
   with the fitted factor; the estimator's precomputed coefficients are updated in
   ``O(N J P)`` from the ones it already has. Adding via-points to an adapted estimator
   borders again.
@@ -13,7 +13,7 @@ via-point is one extra weighted row of the kernel system (eqs. 6.4-6.6), so the 
   the feature map in the RKHS, so the approximation can represent the local deviation) and a
   weighted data row; only the small ``r x r`` feature Gram matrix is updated and refactorised.
 
-See :mod:`imitation.adaptation.via_point` for how a via-point's weight and covariance enter.
+See :mod:`spil.imitation.adaptation.via_point` for how a via-point's weight and covariance enter.
 Regulariser decision: the via rows get ``c / w_j`` with ``c`` the fitted model's regulariser
 (``N lambda`` for an unweighted fit), not ``N' lambda`` with ``N' = N + sum_j w_j`` as (6.6)
 reads, which would re-regularise the whole reference (and makes ``w_j = inf`` meaningless).
@@ -31,16 +31,16 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike
 
-from imitation.adaptation.bordered import BorderedSystem
-from imitation.adaptation.via_point import ViaPoint, as_via_points
-from imitation.estimator import StructuredPredictionEstimator
-from imitation.kernels import rbf_kernel_rescaled, squared_distances
-from imitation.linalg import spd_inverse
-from imitation.reference import ReferenceTrajectory
-from imitation.solvers import ExactKernelWeights, NystromKernelWeights
+from spil.imitation.adaptation.bordered import BorderedSystem
+from spil.imitation.adaptation.via_point import ViaPoint, as_via_points
+from spil.imitation.estimator import StructuredPredictionEstimator
+from spil.imitation.kernels import rbf_kernel_rescaled, squared_distances
+from spil.imitation.linalg import spd_inverse
+from spil.imitation.reference import ReferenceTrajectory
+from spil.imitation.solvers import ExactKernelWeights, NystromKernelWeights
 
 if TYPE_CHECKING:
-    from imitation.adaptation.kinematic import KinematicEstimator
+    from spil.imitation.adaptation.kinematic import KinematicEstimator
 
 __all__ = [
     "with_via_points",
@@ -70,7 +70,7 @@ class ViaPointKernelWeights(ExactKernelWeights):
     """Exact kernel-ridge weights of a fitted system grown by via-point rows (eq. 6.6).
 
     Built by :meth:`from_solver`; it has the interface of
-    :class:`~imitation.solvers.ExactKernelWeights` over the ``N + J`` inputs
+    :class:`~spil.imitation.solvers.ExactKernelWeights` over the ``N + J`` inputs
     (``coefficients``, ``weights``, ``evaluate``, ``apply``, ``nearest_sq_distance``) but
     solves through the fitted factor and a ``J x J`` Schur complement.
 
@@ -218,7 +218,7 @@ def _validate(estimator, vps: list[ViaPoint]) -> tuple[np.ndarray, np.ndarray]:
         if v.velocity is not None:
             raise ValueError(
                 "StructuredPredictionEstimator predicts positions only; use "
-                "imitation.adaptation.kinematic.KinematicEstimator for via-velocities"
+                "spil.imitation.adaptation.kinematic.KinematicEstimator for via-velocities"
             )
         if v.input.shape != (ref.input_dim,):
             raise ValueError(
@@ -253,7 +253,7 @@ def with_via_points(
     estimator
         Same class, predicting from ``D u D_v``. Its ``via_points_`` lists all via-points.
     """
-    from imitation.adaptation.kinematic import KinematicEstimator
+    from spil.imitation.adaptation.kinematic import KinematicEstimator
 
     if isinstance(estimator, KinematicEstimator):
         return estimator.with_via_points(via_points)

@@ -1,6 +1,6 @@
 """Baselines of thesis chapter 9: ProMP (Paraschos et al., 2013) and KMP (Huang et al., 2019)."""
 
-from imitation.baselines.kmp import KMP
-from imitation.baselines.promp import ProMP
+from spil.imitation.baselines.kmp import KMP
+from spil.imitation.baselines.promp import ProMP
 
 __all__ = ["KMP", "ProMP"]

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array
-from imitation.linalg import floor_eigenvalues, is_spd, symmetrize
+from spil.imitation._checks import as_float_array
+from spil.imitation.linalg import floor_eigenvalues, is_spd, symmetrize
 
 # Relative eigenvalue floor of every returned covariance: lambda_min >= SPD_FLOOR * trace / d.
 # It only engages where round-off (or a degenerate direction, e.g. the velocity block of a

@@ -57,14 +57,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
-from imitation._checks import check_positive
-from imitation.baselines._common import (
+from spil.imitation._checks import check_positive
+from spil.imitation.baselines._common import (
     default_via_covariance,
     floor_covariances,
     parse_via_points,
 )
-from imitation.linalg import symmetrize
-from imitation.reference import ReferenceTrajectory
+from spil.imitation.linalg import symmetrize
+from spil.imitation.reference import ReferenceTrajectory
 
 __all__ = ["KMP"]
 
@@ -159,7 +159,7 @@ class KMP:
         """
         if not isinstance(reference, ReferenceTrajectory):
             raise TypeError(
-                "reference must be an imitation.reference.ReferenceTrajectory, got "
+                "reference must be an spil.imitation.reference.ReferenceTrajectory, got "
                 f"{type(reference).__name__}"
             )
         self._check_hyperparameters()

@@ -46,16 +46,16 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import cho_factor, cho_solve
 
-from imitation._checks import as_float_array, check_positive
-from imitation.baselines._common import (
+from spil.imitation._checks import as_float_array, check_positive
+from spil.imitation.baselines._common import (
     DEFAULT_VIA_POINT_RELATIVE_VARIANCE,
     floor_covariances,
     parse_via_points,
 )
-from imitation.linalg import symmetrize
+from spil.imitation.linalg import symmetrize
 
 if TYPE_CHECKING:
-    from imitation.data import Demonstrations
+    from spil.imitation.data import Demonstrations
 
 __all__ = ["ProMP"]
 
@@ -93,7 +93,7 @@ class ProMP:
 
     Examples
     --------
-    >>> from imitation.data import load_lasa
+    >>> from spil.imitation.data import load_lasa
     >>> promp = ProMP(n_basis=30).fit(load_lasa("CShape"))
     >>> means, covs = promp.predict(np.linspace(0, 1, 100))  # (100, 2), (100, 2, 2)
     >>> adapted = promp.with_via_points([0.5], positions=[[-50.0, 0.0]])
@@ -117,7 +117,7 @@ class ProMP:
 
         Parameters
         ----------
-        demos : imitation.data.Demonstrations or sequence of (times, positions)
+        demos : spil.imitation.data.Demonstrations or sequence of (times, positions)
             At least 2 demonstrations; ``times`` ``(T_m,)`` strictly increasing (any unit,
             mapped per demonstration onto ``[0, 1]``), ``positions`` ``(T_m, D)``.
 
@@ -346,7 +346,7 @@ def _demonstration_arrays(demos):
         return norm_times, positions, durations
     if isinstance(demos, (str, bytes)) or not hasattr(demos, "__len__"):
         raise TypeError(
-            "demos must be an imitation.data.Demonstrations or a sequence of "
+            "demos must be an spil.imitation.data.Demonstrations or a sequence of "
             f"(times (T_m,), positions (T_m, D)) pairs, got {type(demos).__name__}"
         )
     if len(demos) < 2:

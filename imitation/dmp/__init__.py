@@ -1,18 +1,18 @@
 """Dynamic movement primitives and constrained (tanh-space) DMPs, thesis chapter 11.
 
->>> from imitation.dmp import CDMP
+>>> from spil.imitation.dmp import CDMP
 >>> cdmp = CDMP(q_min, q_max, n_basis=20).fit(t, q_demo)      # q_demo (T, D)
 >>> out = cdmp.rollout(goal=new_goal)                        # out.position strictly inside
 """
 
-from imitation.dmp.canonical import CanonicalSystem
-from imitation.dmp.cdmp import CDMP, LimitClippingWarning
-from imitation.dmp.coupling import GaussianObstacleCoupling
-from imitation.dmp.dmp import DMP, Rollout
-from imitation.dmp.forcing import NormalizedGaussianBasis, lwr_weights, ridge_weights
-from imitation.dmp.output_map import IdentityMap
-from imitation.dmp.tanh_space import TanhJointMap
-from imitation.dmp.transformation import SpringDamperSystem, goal_trajectory
+from spil.imitation.dmp.canonical import CanonicalSystem
+from spil.imitation.dmp.cdmp import CDMP, LimitClippingWarning
+from spil.imitation.dmp.coupling import GaussianObstacleCoupling
+from spil.imitation.dmp.dmp import DMP, Rollout
+from spil.imitation.dmp.forcing import NormalizedGaussianBasis, lwr_weights, ridge_weights
+from spil.imitation.dmp.output_map import IdentityMap
+from spil.imitation.dmp.tanh_space import TanhJointMap
+from spil.imitation.dmp.transformation import SpringDamperSystem, goal_trajectory
 
 __all__ = [
     "CDMP",

@@ -5,7 +5,7 @@ and autonomous, so it is never integrated numerically: its closed form
 ``s = exp(-alpha_s * t / tau)`` is evaluated for a whole time grid at once.
 
 Working in *normalised time* ``u = t / tau`` removes ``tau`` from every equation
-of the primitive (see :mod:`imitation.dmp.transformation`); the phase is then
+of the primitive (see :mod:`spil.imitation.dmp.transformation`); the phase is then
 ``s(u) = exp(-alpha_s * u)`` and a demonstration of duration ``tau`` spans
 ``u in [0, 1]``.
 
@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array, check_positive
+from spil.imitation._checks import as_float_array, check_positive
 
 
 class CanonicalSystem:

@@ -1,14 +1,14 @@
 """Constrained DMP (CDMP): the DMP integrated in tanh space, Eqs. (11.1)-(11.2).
 
-A CDMP is a :class:`~imitation.dmp.dmp.DMP` whose output map is
-:class:`~imitation.dmp.tanh_space.TanhJointMap`: the demonstration is mapped
+A CDMP is a :class:`~spil.imitation.dmp.dmp.DMP` whose output map is
+:class:`~spil.imitation.dmp.tanh_space.TanhJointMap`: the demonstration is mapped
 into tanh space with Eq. (11.2) (after clipping into the band
 ``q_o +- q_e (1 - margin)``, since ``arctanh`` diverges at the limits), the
 forcing term is fitted and the transformation system integrated there, and
 every produced position goes back through Eq. (11.1).  Goal changes, weight
 perturbations and coupling terms therefore all act in tanh space, and whatever
 finite values they take the joint positions stay strictly inside
-``(q_min, q_max)`` (see :mod:`imitation.dmp.tanh_space` for why "strictly" holds
+``(q_min, q_max)`` (see :mod:`spil.imitation.dmp.tanh_space` for why "strictly" holds
 in float64 too).
 
 References
@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation.dmp.dmp import DMP
-from imitation.dmp.tanh_space import TanhJointMap
+from spil.imitation.dmp.dmp import DMP
+from spil.imitation.dmp.tanh_space import TanhJointMap
 
 
 class LimitClippingWarning(UserWarning):
@@ -42,9 +42,9 @@ class CDMP(DMP):
         Joint limits.
     margin : float
         Fraction of the half range kept free at each limit (see
-        :class:`~imitation.dmp.tanh_space.TanhJointMap`).
+        :class:`~spil.imitation.dmp.tanh_space.TanhJointMap`).
     **kwargs
-        Hyperparameters of :class:`~imitation.dmp.dmp.DMP` (``n_basis``, ``alpha``, ...).
+        Hyperparameters of :class:`~spil.imitation.dmp.dmp.DMP` (``n_basis``, ``alpha``, ...).
 
     Attributes
     ----------

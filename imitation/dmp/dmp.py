@@ -2,16 +2,16 @@
 
 The primitive is assembled from four separate pieces, as in dmpbbo:
 
-* the canonical system (:class:`~imitation.dmp.canonical.CanonicalSystem`, Eq. 11.8),
+* the canonical system (:class:`~spil.imitation.dmp.canonical.CanonicalSystem`, Eq. 11.8),
   one for all degrees of freedom;
 * the forcing-term function approximator
-  (:class:`~imitation.dmp.forcing.NormalizedGaussianBasis`, Eqs. 11.5-11.7);
+  (:class:`~spil.imitation.dmp.forcing.NormalizedGaussianBasis`, Eqs. 11.5-11.7);
 * the transformation system with goal dynamics
-  (:class:`~imitation.dmp.transformation.SpringDamperSystem`, Eqs. 11.3-11.4),
+  (:class:`~spil.imitation.dmp.transformation.SpringDamperSystem`, Eqs. 11.3-11.4),
   one spring-damper per degree of freedom, vectorised;
 * an output map from the integration space to the commanded space: the identity
   for the DMP, the tanh joint map of Eq. (11.1) for the CDMP
-  (:class:`~imitation.dmp.cdmp.CDMP` is this class with that map).
+  (:class:`~spil.imitation.dmp.cdmp.CDMP` is this class with that map).
 
 Goal scaling and the ``g == y0`` degeneracy
 -------------------------------------------
@@ -48,14 +48,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array, check_choice, check_positive
-from imitation.dmp.canonical import CanonicalSystem
-from imitation.dmp.forcing import NormalizedGaussianBasis, lwr_weights, ridge_weights
-from imitation.dmp.output_map import IdentityMap
-from imitation.dmp.transformation import SpringDamperSystem, goal_trajectory
+from spil.imitation._checks import as_float_array, check_choice, check_positive
+from spil.imitation.dmp.canonical import CanonicalSystem
+from spil.imitation.dmp.forcing import NormalizedGaussianBasis, lwr_weights, ridge_weights
+from spil.imitation.dmp.output_map import IdentityMap
+from spil.imitation.dmp.transformation import SpringDamperSystem, goal_trajectory
 
 if TYPE_CHECKING:
-    from imitation.dmp.tanh_space import TanhJointMap
+    from spil.imitation.dmp.tanh_space import TanhJointMap
 
 PARAM_LIMIT = 1e100
 """Weights are saturated at this magnitude before use so that no finite input overflows."""
@@ -112,7 +112,7 @@ class DMP:
     overlap : float
         Height at which neighbouring kernels cross.
     method : {"ridge", "lwr"}
-        Weight estimator (see :mod:`imitation.dmp.forcing`).
+        Weight estimator (see :mod:`spil.imitation.dmp.forcing`).
     reg : float
         Regularisation per demonstration sample.
     amplitude_tol : float
@@ -121,7 +121,7 @@ class DMP:
     learn_goal : bool
         Append the goal (integration space) to the parameter vector.
     output_map : object, optional
-        Output map (``IdentityMap`` by default); see :mod:`imitation.dmp.output_map`.
+        Output map (``IdentityMap`` by default); see :mod:`spil.imitation.dmp.output_map`.
 
     Attributes
     ----------
@@ -141,7 +141,7 @@ class DMP:
     Notes
     -----
     Integration is exact for the spring-damper and second order for the forcing
-    term; see :mod:`imitation.dmp.transformation`.  Without a coupling term a
+    term; see :mod:`spil.imitation.dmp.transformation`.  Without a coupling term a
     rollout is one vectorised filter call (any batch size); with one it runs
     step by step.
 

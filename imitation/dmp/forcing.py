@@ -6,7 +6,7 @@ The forcing term is linear in its weights,
 
 so fitting it to one demonstration is a linear regression.  This module only
 knows about the phase ``s``; the goal-amplitude factor ``(g - y0)`` of
-Eq. (11.6) is applied by the primitive (:mod:`imitation.dmp.dmp`), which keeps
+Eq. (11.6) is applied by the primitive (:mod:`spil.imitation.dmp.dmp`), which keeps
 the function approximator reusable and independent of the dynamics.
 
 Two estimators are provided:
@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import linalg
 
-from imitation._checks import as_float_array, check_positive
+from spil.imitation._checks import as_float_array, check_positive
 
 
 class NormalizedGaussianBasis:

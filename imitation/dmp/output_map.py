@@ -2,7 +2,7 @@
 
 A DMP integrates its transformation system in an *internal* space ``y`` and
 hands out ``q = h(y)``.  The plain DMP uses the identity; the CDMP uses the
-tanh joint map of Eq. (11.1) (:class:`imitation.dmp.tanh_space.TanhJointMap`).
+tanh joint map of Eq. (11.1) (:class:`spil.imitation.dmp.tanh_space.TanhJointMap`).
 Both expose the same four methods, so the primitive never needs to know which
 one it has.
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array
+from spil.imitation._checks import as_float_array
 
 
 class IdentityMap:

@@ -46,7 +46,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import linalg, signal
 
-from imitation._checks import check_positive
+from spil.imitation._checks import check_positive
 
 DRIVE_LIMIT = 1e100
 """Saturation of the drive ``alpha*beta*g + f + P`` (normalised-time units)."""

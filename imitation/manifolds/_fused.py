@@ -1,12 +1,12 @@
 """Fused loops for the sphere's batched sums (optional numba acceleration).
 
-Each Karcher step of :func:`imitation.manifolds.frechet.weighted_frechet_mean` on a sphere
+Each Karcher step of :func:`spil.imitation.manifolds.frechet.weighted_frechet_mean` on a sphere
 needs, for every (query, reference point) pair with cosine ``c = u . p``, the factor
 ``f = theta / sin(theta)`` of ``Log_u(p) = r f (p - c u)`` and the squared angle
 ``theta^2`` of the objective. numpy evaluates them operation by operation: about a dozen
 passes over each block plus a libm ``arctan`` at roughly 10 ns per entry, which dominates
 the prediction time. With numba installed (``pip install spil[fast]``) the sphere instead
-runs the compiled loops of :mod:`imitation.manifolds._sphere_kernels`: cosines, both
+runs the compiled loops of :mod:`spil.imitation.manifolds._sphere_kernels`: cosines, both
 terms and the sums over ``n`` in one vectorised pass per query, from one square root, one
 division and a polynomial (2.3x faster per Frechet pass at ``N = Q = 1000``). The two
 paths agree to about ``1e-15`` relative (tested). Without numba (or with
@@ -92,7 +92,7 @@ def _kernels():
     if importlib.util.find_spec("numba") is None:
         return None
     try:
-        kernels = importlib.import_module("imitation.manifolds._sphere_kernels")
+        kernels = importlib.import_module("spil.imitation.manifolds._sphere_kernels")
     except ImportError as exc:  # e.g. a numba release too old for this numpy
         warnings.warn(
             f"numba is installed but failed to import ({exc}); using the numpy path",

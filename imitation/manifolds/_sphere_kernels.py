@@ -1,4 +1,4 @@
-"""Compiled loops behind :mod:`imitation.manifolds._fused` (imported only with numba).
+"""Compiled loops behind :mod:`spil.imitation.manifolds._fused` (imported only with numba).
 
 ``error_model="numpy"`` drops Python's zero-division check, whose branch would stop the
 loops from vectorising (every divisor here is bounded away from zero). ``reassoc`` lets the
@@ -13,7 +13,7 @@ import functools
 import numba
 import numpy as np
 
-from imitation.manifolds._fused import _A
+from spil.imitation.manifolds._fused import _A
 
 _jit = functools.partial(numba.njit, error_model="numpy", cache=True)
 _FAST = {"nnan", "ninf", "nsz", "contract", "reassoc"}
@@ -22,7 +22,7 @@ _FAST = {"nnan", "ninf", "nsz", "contract", "reassoc"}
 @_jit(fastmath=_FAST, inline="always")
 def _pair_terms(x: float) -> tuple[float, float]:
     """``(theta / sin theta, theta^2)`` from a cosine ``x`` in ``(-1, 1]`` (module
-    :mod:`imitation.manifolds._fused` derives the formula)."""
+    :mod:`spil.imitation.manifolds._fused` derives the formula)."""
     h = np.sqrt(0.5 + 0.5 * x)
     inv = 1.0 / ((1.0 + h) * h)
     r = h * inv
@@ -54,7 +54,7 @@ def _pair_terms(x: float) -> tuple[float, float]:
 
 @_jit(fastmath=_FAST)
 def log_sum(um, up_t, w, flip, cut):
-    """See :func:`imitation.manifolds._fused.sphere_log_sum`. One query at a time: its
+    """See :func:`spil.imitation.manifolds._fused.sphere_log_sum`. One query at a time: its
     cosines into a length-N row, the per-pair terms in place, then the sums over ``n``."""
     n_query, a_dim = um.shape
     n = up_t.shape[1]
@@ -90,7 +90,7 @@ def log_sum(um, up_t, w, flip, cut):
 
 @_jit(fastmath={"nnan", "ninf", "nsz", "contract"})
 def transport_terms(c, w, uu, flat_t, h):
-    """See :func:`imitation.manifolds._fused.transport_terms`."""
+    """See :func:`spil.imitation.manifolds._fused.transport_terms`."""
     k, n = c.shape
     for q in range(k):
         for j in range(n):
@@ -108,7 +108,7 @@ def transport_terms(c, w, uu, flat_t, h):
 
 @_jit(fastmath={"contract", "reassoc"})
 def row_sums(a):
-    """See :func:`imitation.manifolds._fused.signed_row_sums` (no finite-math flags: NaN
+    """See :func:`spil.imitation.manifolds._fused.signed_row_sums` (no finite-math flags: NaN
     must reach the sums, where callers detect it)."""
     k, n = a.shape
     total = np.empty(k)

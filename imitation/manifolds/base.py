@@ -26,8 +26,8 @@ from abc import ABC, abstractmethod
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array
-from imitation.linalg import symmetrize
+from spil.imitation._checks import as_float_array
+from spil.imitation.linalg import symmetrize
 
 
 class Manifold(ABC):

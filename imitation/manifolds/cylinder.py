@@ -31,11 +31,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array
-from imitation.linalg import symmetrize
-from imitation.manifolds.euclidean import Euclidean
-from imitation.manifolds.product import ProductManifold
-from imitation.manifolds.sphere import Sphere
+from spil.imitation._checks import as_float_array
+from spil.imitation.linalg import symmetrize
+from spil.imitation.manifolds.euclidean import Euclidean
+from spil.imitation.manifolds.product import ProductManifold
+from spil.imitation.manifolds.sphere import Sphere
 
 
 class GeneralizedCylinder(ProductManifold):

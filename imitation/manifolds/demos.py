@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from imitation.manifolds.cylinder import GeneralizedCylinder
-from imitation.manifolds.quaternion import (
+from spil.imitation.manifolds.cylinder import GeneralizedCylinder
+from spil.imitation.manifolds.quaternion import (
     align_signs,
     quaternion_from_rotvec,
     quaternion_multiply,
 )
-from imitation.manifolds.sphere import Sphere
+from spil.imitation.manifolds.sphere import Sphere
 
 #: radians of geodesic arc per millimetre of LASA handwriting
 LASA_SCALE = 0.045
@@ -43,7 +43,7 @@ def sphere_u_demos(
     times : (n_demos, n_points)  in ``[0, 1]`` s
     points : (n_demos, n_points, 3)
     """
-    from imitation.data import load_lasa
+    from spil.imitation.data import load_lasa
 
     sphere = Sphere(2, radius=1.0) if sphere is None else sphere
     if sphere.dim != 2:

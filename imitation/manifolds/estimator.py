@@ -1,21 +1,21 @@
 """Imitation with manifold-valued outputs by structured prediction (chapter 8, Algorithm 3).
 
 Given a reference ``{x_n, (mu_n, Sigma_n)}`` with ``mu_n`` on a manifold ``M`` (for example
-from :class:`imitation.manifolds.gmr.RiemannianGMR`), predict at a query ``x``
+from :class:`spil.imitation.manifolds.gmr.RiemannianGMR`), predict at a query ``x``
 
 - the mean: the ``alpha(x)``-weighted Frechet mean (8.6), solved for all queries at once by
-  :func:`imitation.manifolds.frechet.weighted_frechet_mean` (safeguarded Karcher steps with
+  :func:`spil.imitation.manifolds.frechet.weighted_frechet_mean` (safeguarded Karcher steps with
   retraction; see that module for the step-size choice and the behaviour under negative
   weights);
 - the covariance: the weighted average (8.9) of the reference covariances parallel-
   transported to the predicted mean (8.10)-(8.11), or (8.8) with ``covariance="full"``.
 
 The weights are the kernel-ridge weights ``alpha(x) = (K + N' lambda W^{-1})^{-1} k_x``
-(eqs. 4.9, 6.6) of :mod:`imitation.solvers`; via-points are weighted extra data (6.4-6.6).
+(eqs. 4.9, 6.6) of :mod:`spil.imitation.solvers`; via-points are weighted extra data (6.4-6.6).
 
 Decisions on loose spots
 ------------------------
-* Negative weights. As in :class:`imitation.estimator.StructuredPredictionEstimator`, the
+* Negative weights. As in :class:`spil.imitation.estimator.StructuredPredictionEstimator`, the
   cancellation ratio ``||alpha||_1 / sum(alpha)`` is bounded by ``max_cancellation`` (the
   negative part is shrunk only where the bound is violated, i.e. far outside the data), so
   every query has a positive weight sum and (8.6) is well posed; the Frechet solver is
@@ -35,13 +35,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array, as_sample_weight, check_choice, check_positive
-from imitation.linalg import symmetrize
-from imitation.manifolds._fused import signed_row_sums
-from imitation.manifolds.base import Manifold
-from imitation.manifolds.frechet import FrechetResult, weighted_frechet_mean
-from imitation.manifolds.reference import ManifoldReference
-from imitation.solvers import make_kernel_weights
+from spil.imitation._checks import as_float_array, as_sample_weight, check_choice, check_positive
+from spil.imitation.linalg import symmetrize
+from spil.imitation.manifolds._fused import signed_row_sums
+from spil.imitation.manifolds.base import Manifold
+from spil.imitation.manifolds.frechet import FrechetResult, weighted_frechet_mean
+from spil.imitation.manifolds.reference import ManifoldReference
+from spil.imitation.solvers import make_kernel_weights
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,7 @@ class ManifoldStructuredPredictionEstimator:
     reg : float
         Ridge parameter ``lambda`` of (4.9)/(6.6).
     solver : {"auto", "exact", "nystrom"}
-        Kernel-ridge solver of :mod:`imitation.solvers` (``"auto"``: exact up to 200
+        Kernel-ridge solver of :mod:`spil.imitation.solvers` (``"auto"``: exact up to 200
         reference points, Nystrom beyond).
     n_inducing : int, optional
         Inducing points for the Nystrom solver.
@@ -331,7 +331,7 @@ def _bound_cancellation(alpha: np.ndarray, rho: float):
     (``alpha`` itself, modified in place where the bound is violated), their row sums and
     their absolute row sums.
 
-    Same policy as :class:`imitation.estimator.StructuredPredictionEstimator`: with
+    Same policy as :class:`spil.imitation.estimator.StructuredPredictionEstimator`: with
     ``P = sum alpha^+`` and ``M = sum alpha^-`` the largest ``c in [0, 1]`` with
     ``(P + c M) <= rho (P - c M)`` is ``c = P (rho - 1) / ((rho + 1) M)``."""
     total, l1 = signed_row_sums(alpha)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from imitation.manifolds.base import Manifold
+from spil.imitation.manifolds.base import Manifold
 
 
 class Euclidean(Manifold):

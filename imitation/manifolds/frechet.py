@@ -45,9 +45,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imitation._checks import as_float_array
-from imitation.manifolds._fused import signed_row_sums
-from imitation.manifolds.base import Manifold
+from spil.imitation._checks import as_float_array
+from spil.imitation.manifolds._fused import signed_row_sums
+from spil.imitation.manifolds.base import Manifold
 
 
 class FrechetConvergenceWarning(UserWarning):

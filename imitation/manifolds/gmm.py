@@ -2,7 +2,7 @@
 
 Component ``k`` is a Riemannian Gaussian (8.1) with mean ``mu_k`` on the (joint) manifold
 and covariance ``Sigma_k`` expressed in intrinsic coordinates of ``T_{mu_k} M`` (the
-manifold's :meth:`~imitation.manifolds.base.Manifold.tangent_basis`). EM alternates
+manifold's :meth:`~spil.imitation.manifolds.base.Manifold.tangent_basis`). EM alternates
 
 - E-step: ``gamma_ik ~ pi_k N(B_k^T Log_{mu_k}(xi_i); 0, Sigma_k)`` (log-sum-exp);
 - M-step: ``pi_k = sum_i gamma_ik / N``; ``mu_k`` the ``gamma``-weighted Karcher mean
@@ -29,10 +29,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import logsumexp
 
-from imitation._checks import check_positive
-from imitation.linalg import symmetrize
-from imitation.manifolds.base import Manifold
-from imitation.manifolds.frechet import weighted_frechet_mean
+from spil.imitation._checks import check_positive
+from spil.imitation.linalg import symmetrize
+from spil.imitation.manifolds.base import Manifold
+from spil.imitation.manifolds.frechet import weighted_frechet_mean
 
 
 class RiemannianGaussianMixture:

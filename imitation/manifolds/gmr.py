@@ -24,14 +24,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import logsumexp
 
-from imitation._checks import as_float_array, check_positive
-from imitation.linalg import symmetrize
-from imitation.manifolds.base import Manifold
-from imitation.manifolds.euclidean import Euclidean
-from imitation.manifolds.frechet import FrechetConvergenceWarning
-from imitation.manifolds.gmm import RiemannianGaussianMixture
-from imitation.manifolds.product import ProductManifold
-from imitation.manifolds.reference import ManifoldReference
+from spil.imitation._checks import as_float_array, check_positive
+from spil.imitation.linalg import symmetrize
+from spil.imitation.manifolds.base import Manifold
+from spil.imitation.manifolds.euclidean import Euclidean
+from spil.imitation.manifolds.frechet import FrechetConvergenceWarning
+from spil.imitation.manifolds.gmm import RiemannianGaussianMixture
+from spil.imitation.manifolds.product import ProductManifold
+from spil.imitation.manifolds.reference import ManifoldReference
 
 
 def joint_manifold(output: Manifold, n_inputs: int = 1) -> ProductManifold:

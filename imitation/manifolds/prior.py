@@ -1,7 +1,7 @@
 """One-call construction of a manifold trajectory prior from demonstrations.
 
 Demonstrations ``->`` Riemannian GMM/GMR reference (thesis 2.3, Zeestraten et al. 2017b)
-``->`` :class:`~imitation.manifolds.estimator.ManifoldStructuredPredictionEstimator`
+``->`` :class:`~spil.imitation.manifolds.estimator.ManifoldStructuredPredictionEstimator`
 (Algorithm 3). The returned estimator gives means on the manifold, tangent covariances and
 velocities at any phase (:meth:`~ManifoldStructuredPredictionEstimator.trajectory`) and
 adapts to via-points (:meth:`~ManifoldStructuredPredictionEstimator.with_via_points`).
@@ -12,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import as_float_array
-from imitation.manifolds.base import Manifold
-from imitation.manifolds.estimator import ManifoldStructuredPredictionEstimator
-from imitation.manifolds.gmr import fit_manifold_reference
+from spil.imitation._checks import as_float_array
+from spil.imitation.manifolds.base import Manifold
+from spil.imitation.manifolds.estimator import ManifoldStructuredPredictionEstimator
+from spil.imitation.manifolds.gmr import fit_manifold_reference
 
 
 def learn_manifold_prior(

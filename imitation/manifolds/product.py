@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from imitation.manifolds.base import Manifold
+from spil.imitation.manifolds.base import Manifold
 
 
 class ProductManifold(Manifold):

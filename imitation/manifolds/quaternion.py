@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation.manifolds.sphere import Sphere
+from spil.imitation.manifolds.sphere import Sphere
 
 
 def quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -1,5 +1,5 @@
 """Reference trajectories with manifold-valued means: ``{x_n, (mu_n, Sigma_n)}`` (Algorithm 3,
-line 2), the manifold counterpart of :class:`imitation.reference.ReferenceTrajectory`."""
+line 2), the manifold counterpart of :class:`spil.imitation.reference.ReferenceTrajectory`."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imitation._checks import as_float_array
-from imitation.linalg import symmetrize
-from imitation.manifolds.base import Manifold
+from spil.imitation._checks import as_float_array
+from spil.imitation.linalg import symmetrize
+from spil.imitation.manifolds.base import Manifold
 
 
 @dataclass(frozen=True)

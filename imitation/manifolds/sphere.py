@@ -28,9 +28,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from imitation._checks import check_positive
-from imitation.manifolds import _fused
-from imitation.manifolds.base import Manifold
+from spil.imitation._checks import check_positive
+from spil.imitation.manifolds import _fused
+from spil.imitation.manifolds.base import Manifold
 
 # Tangent parts shorter than this (relative to the radius) at a negative cosine are
 # treated as exactly antipodal: their direction is pure rounding noise.
@@ -265,7 +265,7 @@ class Sphere(Manifold):
         ``Log_u(s) = r theta/sin(theta) (s - c u)``, so the sum is
         ``r [(W f) S - (sum_n W f c) u]`` with ``f = theta / sin theta`` -- two matrix products
         instead of a ``(Q, N, A)`` tensor. With numba the cosines, the factors and both sums
-        run as one compiled loop per query (:mod:`imitation.manifolds._fused`)."""
+        run as one compiled loop per query (:mod:`spil.imitation.manifolds._fused`)."""
         mu, points, weights = self._check_sum_args(mu, points, weights)
         um, up = self._unit(mu), self._unit(points)
         if _fused.enabled() and len(um):
