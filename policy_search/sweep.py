@@ -11,8 +11,9 @@ depend on the budget, so the first ``B`` rollouts of a longer run are the run of
 ``B`` (bit-identically for PI^BB and CMA-ES; for SB3 too unless the job was resumed).
 
 Backends: ``"serial"``, ``"process"`` (``concurrent.futures.ProcessPoolExecutor`` with
-the ``spawn`` start method, one job per worker; call it under ``if __name__ ==
-"__main__":``) and ``"ray"`` (``ray.remote`` tasks with ``num_cpus=1``; optional extra).
+the ``spawn`` start method, one job per worker and one BLAS thread per worker through
+threadpoolctl; call it under ``if __name__ == "__main__":``) and ``"ray"`` (``ray.remote``
+tasks with ``num_cpus=1``; optional extra).
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ __all__ = [
     "run_job",
     "run_sweep",
     "read_curve",
+    "limit_blas_threads",
+    "worker_pool",
 ]
 
 METHODS = ("pi2_thesis", "pi2_best", "cma", "ppo", "sac")
@@ -298,6 +301,40 @@ def run_job(job: Job) -> dict:
     return curve
 
 
+_BLAS_LIMIT = None
+
+
+def limit_blas_threads(n_threads: int = 1) -> None:
+    """Cap this process's BLAS / OpenMP thread pools at ``n_threads`` (threadpoolctl).
+
+    Environment variables such as ``OPENBLAS_NUM_THREADS`` are read when the BLAS library
+    loads, so setting them in a process that has imported numpy has no effect; the
+    libraries' own APIs, which threadpoolctl calls, do. Sweep workers run one job a core
+    and call this first, so that jobs do not oversubscribe the cores.
+    """
+    global _BLAS_LIMIT
+    from threadpoolctl import threadpool_limits
+
+    _BLAS_LIMIT = threadpool_limits(limits=int(n_threads))
+
+
+def worker_pool(n_workers: int):
+    """The ``"process"`` backend's pool: ``spawn`` workers with one BLAS thread each."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(
+        max_workers=n_workers,
+        mp_context=mp.get_context("spawn"),
+        initializer=limit_blas_threads,
+    )
+
+
+def _run_job_one_blas_thread(job: Job) -> dict:
+    limit_blas_threads()
+    return run_job(job)
+
+
 def run_sweep(
     jobs: list[Job],
     *,
@@ -344,12 +381,9 @@ def run_sweep(
                 results[i] = {**skipped, "method": job.method} if too_late() else run_job(job)
                 bar.update(1)
         elif backend == "process":
-            import multiprocessing as mp
-            from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+            from concurrent.futures import FIRST_COMPLETED, wait
 
-            with ProcessPoolExecutor(
-                max_workers=n_workers, mp_context=mp.get_context("spawn")
-            ) as pool:
+            with worker_pool(n_workers) as pool:
                 # Submit lazily, n_workers in flight, so the priority order and the
                 # deadline are honoured.
                 queue = list(enumerate(jobs))
@@ -372,7 +406,7 @@ def run_sweep(
 
             if not ray.is_initialized():
                 ray.init(num_cpus=max(n_workers, 1), include_dashboard=False, log_to_driver=False)
-            remote = ray.remote(num_cpus=1)(run_job)
+            remote = ray.remote(num_cpus=1)(_run_job_one_blas_thread)
             refs = [remote.remote(job) for job in jobs]
             index = {ref: i for i, ref in enumerate(refs)}
             pending = list(refs)
