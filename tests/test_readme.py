@@ -1,4 +1,4 @@
-"""The README's Python snippets run, in order, in one namespace (they are the quickstart)."""
+"""Every Python snippet of the README runs on its own, in a fresh namespace."""
 
 import re
 from pathlib import Path
@@ -13,15 +13,15 @@ def python_blocks() -> list[str]:
 
 
 def test_readme_has_quickstart_blocks():
-    assert len(python_blocks()) >= 5
+    assert len(python_blocks()) >= 6
 
 
-def test_readme_snippets_run():
-    namespace: dict = {}
-    for i, block in enumerate(python_blocks()):
-        try:
-            exec(compile(block, f"README.md block {i}", "exec"), namespace)
-        except Exception as exc:  # pragma: no cover - the failure message is the point
-            pytest.fail(f"README block {i} failed: {exc!r}\n{block}")
-    assert namespace["means"].shape == (200, 2)
-    assert namespace["out"].position.max() < namespace["q_max"][0]
+@pytest.mark.parametrize("index", range(len(python_blocks())))
+def test_readme_snippet_runs_on_its_own(index):
+    block = python_blocks()[index]
+    namespace: dict = {"__name__": f"readme_block_{index}"}
+    exec(compile(block, f"README.md block {index}", "exec"), namespace)
+    if "means, covs = est.predict(t)" in block:
+        assert namespace["means"].shape == (200, 2)
+    if "cdmp.rollout" in block:
+        assert namespace["out"].position.max() < namespace["q_max"][0]
