@@ -155,3 +155,25 @@ def test_wheel_holds_only_the_spil_namespace(tmp_path):
     assert "spil/imitation/estimator.py" in names
     assert "spil/envs/icub/data/icub_demonstrations.npz" in names
     assert "spil/policy_search/pi2.py" in names
+
+    # A regular (non-editable) install of that wheel imports and registers the ids.
+    target = tmp_path / "installed"
+    out = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target)]
+        + [str(wheel)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert out.returncode == 0, out.stderr
+    code = (
+        "import json, gymnasium, spil.envs, spil.imitation\n"
+        "print(json.dumps([spil.envs.__file__, spil.imitation.__file__,"
+        " 'spil/KukaWriting-v0' in gymnasium.registry]))\n"
+    )
+    run = _run(code, cwd=tmp_path, pythonpath=str(target))
+    assert run.returncode == 0, run.stderr
+    envs_file, imitation_file, registered = json.loads(run.stdout.strip().splitlines()[-1])
+    assert envs_file.startswith(str(target)) and imitation_file.startswith(str(target))
+    assert registered
