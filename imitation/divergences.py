@@ -21,6 +21,12 @@ Shipped splits:
   form: the mean is a precision-weighted average whose weights depend on the learner's
   own covariance, and the covariance solves a matrix Riccati equation.
 
+Decoding from moments: a split that is a non-negative combination ``a KL + b RKL`` (the
+three above, or any :func:`kl_rkl_combination`) carries ``kl_rkl_weights = (a, b)``. The
+estimator then decodes it from a few ``alpha``-weighted moments with closed-form block
+minimisers (:mod:`spil.imitation.moment_decoding`), ``O(N)`` per query; any other split is
+minimised numerically through its loss callables.
+
 All functions are batched: ``mu (Q, D)``, ``Sigma (Q, D, D)``, expert statistics
 ``mu_n (N, D)``, ``Sigma_n (N, D, D)``, ``P_n = Sigma_n^{-1}``; losses are ``(Q, N)``.
 """
@@ -30,6 +36,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from spil.imitation._checks import check_positive
 
 
 def _mahalanobis(diff: np.ndarray, prec: np.ndarray) -> np.ndarray:
@@ -47,11 +55,29 @@ class DivergenceSplit:
     and returns ``(loss (Q, N), grad)`` where ``grad`` is ``(Q, N, D)`` for the mean
     loss (w.r.t. ``mu``) and ``(Q, N, D, D)`` symmetric for the covariance loss
     (w.r.t. ``Sigma``).
+
+    ``kl_rkl_weights = (a, b)`` declares that the two losses are ``a`` times KL's plus
+    ``b`` times reverse KL's (``a, b >= 0``, not both zero); the estimator then decodes from
+    weighted moments instead of calling the losses. ``None`` (default): numerical decoding.
     """
 
     name: str
     mean_loss: object
     cov_loss: object
+    kl_rkl_weights: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.kl_rkl_weights is None:
+            return
+        if not isinstance(self.kl_rkl_weights, tuple) or len(self.kl_rkl_weights) != 2:
+            raise TypeError(
+                f"kl_rkl_weights must be a pair (a, b) or None, got {self.kl_rkl_weights!r}"
+            )
+        a = check_positive(self.kl_rkl_weights[0], "kl_rkl_weights[0]", allow_zero=True)
+        b = check_positive(self.kl_rkl_weights[1], "kl_rkl_weights[1]", allow_zero=True)
+        if a == 0 and b == 0:
+            raise ValueError("kl_rkl_weights must not both be zero, got (0, 0)")
+        object.__setattr__(self, "kl_rkl_weights", (a, b))
 
     def __repr__(self) -> str:
         return f"DivergenceSplit({self.name!r})"
@@ -102,8 +128,34 @@ def _jeffreys_cov(mu, sigma, sigma_inv, mu_n, sigma_n, p_n):
     return l1 + l2, g1 + g2
 
 
-KL = DivergenceSplit("kl", _kl_mean, _kl_cov)
-REVERSE_KL = DivergenceSplit("rkl", _rkl_mean, _rkl_cov)
-JEFFREYS = DivergenceSplit("jeffreys", _jeffreys_mean, _jeffreys_cov)
+def kl_rkl_combination(
+    kl_weight: float, rkl_weight: float, name: str | None = None
+) -> DivergenceSplit:
+    """The split ``kl_weight KL + rkl_weight RKL`` (eqs. 7.1, 7.7), decoded from moments.
+
+    ``(1, 1)`` is Jeffreys; ``(1 - t, t)`` interpolates between the two modes of chapter 7.
+    """
+    a = check_positive(kl_weight, "kl_weight", allow_zero=True)
+    b = check_positive(rkl_weight, "rkl_weight", allow_zero=True)
+
+    def mean_loss(*args):
+        return _combine(a, _kl_mean(*args) if a else None, b, _rkl_mean(*args) if b else None)
+
+    def cov_loss(*args):
+        return _combine(a, _kl_cov(*args) if a else None, b, _rkl_cov(*args) if b else None)
+
+    return DivergenceSplit(name or f"{a:g} kl + {b:g} rkl", mean_loss, cov_loss, (a, b))
+
+
+def _combine(a, kl, b, rkl):
+    parts = [(c, lg) for c, lg in ((a, kl), (b, rkl)) if lg is not None]
+    loss = sum(c * lg[0] for c, lg in parts)
+    grad = sum(c * lg[1] for c, lg in parts)
+    return loss, grad
+
+
+KL = DivergenceSplit("kl", _kl_mean, _kl_cov, (1.0, 0.0))
+REVERSE_KL = DivergenceSplit("rkl", _rkl_mean, _rkl_cov, (0.0, 1.0))
+JEFFREYS = DivergenceSplit("jeffreys", _jeffreys_mean, _jeffreys_cov, (1.0, 1.0))
 
 BUILTIN = {"kl": KL, "rkl": REVERSE_KL, "jeffreys": JEFFREYS}

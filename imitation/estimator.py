@@ -17,6 +17,8 @@ a :class:`spil.imitation.divergences.DivergenceSplit` (or ``"jeffreys"``): decod
            parameterisation, so every iterate is SPD), alternating mean and covariance steps.
            The objectives are separable over queries, so each step is a damped Newton
            iteration per query (all queries vectorised together), linear in their number.
+           Splits that are ``a KL + b RKL`` (``"jeffreys"`` among them) are decoded from a
+           few weighted moments in closed form instead (:mod:`spil.imitation.moment_decoding`).
 
 Negative kernel weights (a decision; the thesis is silent)
 ----------------------------------------------------------
@@ -62,6 +64,7 @@ from spil.imitation._checks import check_choice, check_int, check_positive
 from spil.imitation.divergences import BUILTIN, DivergenceSplit
 from spil.imitation.kernels import DEFAULT_KAPPA, as_inputs
 from spil.imitation.linalg import spd_inverse, symmetrize
+from spil.imitation.moment_decoding import decode_from_moments, weighted_moments
 from spil.imitation.reference import ReferenceTrajectory
 from spil.imitation.solvers import make_kernel_weights
 
@@ -453,16 +456,15 @@ class StructuredPredictionEstimator:
         # M = sum_n w_n (Sigma_n + d_n d_n^T) and the weighted precision sum_n w_n P_n are
         # positive definite. Signed weights can break that; such queries use the convex
         # (positive-part) weights instead, for which both always hold.
-        mu0 = w @ mu_n
-        diff = mu0[:, None, :] - mu_n[None]
-        second = np.einsum("qn,qnij->qij", w, diff[..., :, None] * diff[..., None, :] + sig_n)
-        prec_sum = np.einsum("qn,nij->qij", w, p_n)
-        ill = (np.linalg.eigvalsh(symmetrize(second))[:, 0] <= 0) | (
-            np.linalg.eigvalsh(symmetrize(prec_sum))[:, 0] <= 0
+        moments = weighted_moments(w, mu_n, sig_n, p_n)
+        second = moments.spread(moments.mean)
+        ill = (np.linalg.eigvalsh(second)[:, 0] <= 0) | (
+            np.linalg.eigvalsh(moments.precision)[:, 0] <= 0
         )
         if np.any(ill):
             convex = np.maximum(w[ill], 0.0)
             w[ill] = convex / convex.sum(axis=1, keepdims=True)
+            moments = weighted_moments(w, mu_n, sig_n, p_n)
         # start from the convex-combination (KL, eq. 7.6) solution
         mu = w @ mu_n
         sig = np.einsum("qn,nij->qij", w, sig_n)
@@ -471,6 +473,12 @@ class StructuredPredictionEstimator:
         sig = (evec * np.clip(ev, lo / scale**2, hi / scale**2)[:, None, :]) @ np.swapaxes(
             evec, 1, 2
         )
+        if div.kl_rkl_weights is not None:
+            # a KL + b RKL: closed-form block minimisers from the moments
+            mu, sig = decode_from_moments(
+                *div.kl_rkl_weights, moments, mu, sig, self.n_alternations
+            )
+            return self._finish_generic(mu, sig, scale)
         tril = np.tril_indices(d)
         diag_pos = np.flatnonzero(tril[0] == tril[1])
 
@@ -522,6 +530,11 @@ class StructuredPredictionEstimator:
             rows = rows[change >= 1e-12]
             if rows.size == 0:
                 break
+        return self._finish_generic(mu, sig, scale)
+
+    def _finish_generic(self, mu: np.ndarray, sig: np.ndarray, scale: float):
+        """Undo the scaling of the generic decoding and floor the covariances' eigenvalues."""
         ev, evec = np.linalg.eigh(sig)
-        sig = (evec * np.clip(ev, lo / scale**2, np.inf)[:, None, :]) @ np.swapaxes(evec, 1, 2)
+        floor = self.eig_bounds_[0] / scale**2
+        sig = (evec * np.maximum(ev, floor)[:, None, :]) @ np.swapaxes(evec, 1, 2)
         return mu * scale + self.center_, symmetrize(sig) * scale**2

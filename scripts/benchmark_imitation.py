@@ -9,8 +9,9 @@ times (median of repeats, one BLAS thread). Also measures
   (Nystrom), SP-KL with the exact dense solve, and both ProMPs;
 * ``scale``: SP-KL fit + 1000-query predict at N = 100,000 reference points, with the
   peak traced memory;
-* ``generic_decoding`` (extra): seconds of the numerical decoding (Jeffreys mode) for 10,
-  40 and 160 queries at N = 1000, to show it grows linearly with the queries.
+* ``generic_decoding`` (extra): seconds of the generic decoding (Jeffreys mode) for 10,
+  40, 160 and 1000 queries at N = 1000, to show it grows linearly with the queries, and
+  ``ratio_vs_kl``: its 1000-query time over the KL closed form's in the same run.
 
 Time convention: the estimators see time in seconds (LASA recordings last about 5 s), so
 the thesis's kernel parameter kappa = 6 applies to seconds. ProMP works on normalised
@@ -25,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 import tracemalloc
 from pathlib import Path
 
@@ -161,19 +161,29 @@ def exact_vs_nystrom() -> dict:
     return out
 
 
-def generic_scaling(query_counts=(10, 40, 160)) -> dict:
-    """Seconds of the generic (numerical) decoding, Jeffreys mode, against the number of
-    queries at N = 1000 (Sshape): per-query Newton solves, so the cost grows linearly."""
+def generic_scaling(query_counts=(10, 40, 160, 1000), repeats: int = 5) -> dict:
+    """Seconds of the generic decoding, Jeffreys mode, against the number of queries at
+    N = 1000 (Sshape): it grows linearly. ``ratio_vs_kl`` divides the 1000-query time by the
+    KL closed form's on the same estimator settings and queries (medians of ``repeats``)."""
     demos = load_lasa("Sshape", n_points=N_DEMO_POINTS)
     ref = reference_in_seconds(fit_reference(demos, n_components=N_STATES, n_points=N_REF))
     est = StructuredPredictionEstimator(mode="jeffreys", **SP_PARAMS).fit(ref)
-    seconds = []
-    for n_query in query_counts:
-        queries = np.linspace(0.0, ref.duration, n_query)
-        start = time.perf_counter()
-        est.predict(queries)
-        seconds.append(time.perf_counter() - start)
-    return {"n_ref": N_REF, "mode": "jeffreys", "n_query": list(query_counts), "seconds": seconds}
+    kl = StructuredPredictionEstimator(mode="kl", **SP_PARAMS).fit(ref)
+    seconds = [
+        _median_time(lambda n=n: est.predict(np.linspace(0.0, ref.duration, n)), repeats)
+        for n in query_counts
+    ]
+    queries = np.linspace(0.0, ref.duration, 1000)
+    kl_s = _median_time(lambda: kl.predict(queries), repeats)
+    jeffreys_s = _median_time(lambda: est.predict(queries), repeats)
+    return {
+        "n_ref": N_REF,
+        "mode": "jeffreys",
+        "n_query": list(query_counts),
+        "seconds": seconds,
+        "kl_closed_form_1000_s": kl_s,
+        "ratio_vs_kl": jeffreys_s / kl_s,
+    }
 
 
 def scale_section(n_ref: int = 100_000, repeats: int = 3) -> dict:
@@ -286,7 +296,7 @@ def main(argv: list[str] | None = None) -> dict:
         "speed": speed_section(args.repeats),
         "scale": None if args.no_scale else scale_section(),
         "nystrom_vs_exact": exact_vs_nystrom(),
-        "generic_decoding": generic_scaling(),
+        "generic_decoding": generic_scaling(repeats=args.repeats),
         "settings": {
             "gmm_states": N_STATES,
             "n_ref": N_REF,
@@ -308,7 +318,8 @@ def main(argv: list[str] | None = None) -> dict:
     g = result["generic_decoding"]
     print(
         "generic (Jeffreys) decoding:",
-        ", ".join(f"{q} queries {t:.2f} s" for q, t in zip(g["n_query"], g["seconds"])),
+        ", ".join(f"{q} queries {t:.4f} s" for q, t in zip(g["n_query"], g["seconds"])),
+        f"({g['ratio_vs_kl']:.1f}x the KL closed form at 1000 queries)",
     )
     print("BLAS threads:", _bench.machine_notes()["blas_threads"])
     return result

@@ -64,8 +64,9 @@ def imitation_lines(d) -> list[str]:
             f"Generic decoding ({g['mode']}, N = {g['n_ref']}): "
             + " / ".join(str(q) for q in g["n_query"])
             + " queries in "
-            + " / ".join(f"{t:.2f}" for t in g["seconds"])
-            + " s."
+            + " / ".join(f"{1e3 * t:.1f}" for t in g["seconds"])
+            + " ms"
+            + (f" ({g['ratio_vs_kl']:.0f}x the KL closed form)." if "ratio_vs_kl" in g else ".")
         )
     return lines
 
