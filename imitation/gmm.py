@@ -48,6 +48,7 @@ __all__ = ["ConvergenceWarning", "GaussianMixture", "NotFittedError", "kmeans_pl
 
 _INIT_CHOICES = ("kmeans", "k-means++", "random", "slices")
 _EPS = 10.0 * np.finfo(float).eps
+_LOG_2PI = float(np.log(2.0 * np.pi))
 
 
 class ConvergenceWarning(UserWarning):
@@ -362,25 +363,51 @@ class GaussianMixture:
 
 
 # -- EM steps ---------------------------------------------------------------------------
+# Both steps are written for speed (EM spends its time here): one batched product with the
+# inverse Cholesky factors instead of a triangular solve per component, a hand-written
+# log-sum-exp (scipy's checks and broadcasting cost three times the arithmetic at these
+# sizes) and a component-major layout (K, D, N) so that every reduction and product runs
+# over a long contiguous axis. Residuals are formed before the product, not after it, so
+# data far from the origin loses no digits to cancellation.
 def _e_step(X, weights, means, chols):
     """Eq. (2.14) in log-space: returns ``log p(x_i)`` (N,) and ``log pi_ij`` (N, K)."""
-    log_prob = log_density_from_whitened(whiten(X, means, chols), chols) + np.log(weights)
-    log_norm = logsumexp(log_prob, axis=1)
-    return log_norm, log_prob - log_norm[:, None]
+    log_prob = _weighted_log_density(np.ascontiguousarray(X.T), weights, means, chols)
+    log_norm = _logsumexp_columns(log_prob)
+    return log_norm, (log_prob - log_norm).T
+
+
+def _weighted_log_density(XT, weights, means, chols):
+    """``log eta_k + log N(x_i | mu_k, L_k L_k^T)`` from ``XT (D, N)``, shape ``(K, N)``."""
+    d = means.shape[1]
+    inv = np.tril(np.linalg.solve(chols, np.broadcast_to(np.eye(d), chols.shape)))
+    # z_k = L_k^{-1} (x - mu_k) for all components in one batched product, (K, D, N)
+    z = inv @ (XT[None, :, :] - means[:, :, None])
+    maha = np.einsum("kdn,kdn->kn", z, z)
+    half_logdet = np.sum(np.log(np.diagonal(chols, axis1=1, axis2=2)), axis=1)
+    return (np.log(weights) - half_logdet)[:, None] - 0.5 * (d * _LOG_2PI + maha)
+
+
+def _logsumexp_columns(a):
+    """``log sum_k exp(a_ki)`` per column of a finite ``(K, N)`` array, without overflow."""
+    top = np.max(a, axis=0)
+    return top + np.log(np.sum(np.exp(a - top), axis=0))
 
 
 def _m_step(X, w, resp, reg_covar):
     """Eq. (2.15) with sample weights and ``reg_covar`` on the diagonal."""
-    wr = resp * w[:, None]
+    wr = np.ascontiguousarray((resp * w[:, None]).T)  # (K, N)
     # The tiny floor keeps an emptied component's statistics defined (0 / 0 otherwise).
-    nk = wr.sum(axis=0) + _EPS
-    means = (wr.T @ X) / nk[:, None]
+    nk = wr.sum(axis=1) + _EPS
+    means = (wr @ X) / nk[:, None]
     k, d = means.shape
+    XT = np.ascontiguousarray(X.T)
     covs = np.empty((k, d, d))
+    # a (D, N) x (N, D) BLAS product per component: numpy's stacked matmul of these
+    # shapes does not reach BLAS and is several times slower
     for j in range(k):
-        diff = X - means[j]
-        covs[j] = (wr[:, j] * diff.T) @ diff / nk[j]
-    covs = symmetrize(covs)
+        diff = XT - means[j][:, None]
+        covs[j] = (diff * wr[j]) @ diff.T
+    covs = symmetrize(covs / nk[:, None, None])
     covs[:, np.arange(d), np.arange(d)] += reg_covar
     return nk / nk.sum(), means, covs
 
