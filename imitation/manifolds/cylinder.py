@@ -76,7 +76,9 @@ class GeneralizedCylinder(ProductManifold):
         chunk: int = 0,
     ) -> np.ndarray:
         intrinsic = self.covariance_to_intrinsic(points, covs)
-        summed = np.einsum("qn,nab->qab", weights, intrinsic)
+        d = self.dim
+        # one (Q, N) x (N, d^2) BLAS product (einsum does not reach BLAS for this pattern)
+        summed = (weights @ intrinsic.reshape(len(points), d * d)).reshape(-1, d, d)
         return self.covariance_from_intrinsic(mu, summed)
 
     def transport_covariance(self, p: np.ndarray, q: np.ndarray, cov: np.ndarray) -> np.ndarray:

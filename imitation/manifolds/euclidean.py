@@ -73,19 +73,18 @@ class Euclidean(Manifold):
         return rng.standard_normal(size + (self.dim,))
 
     def initial_means(self, points: np.ndarray, weights: np.ndarray) -> np.ndarray:
-        return (weights @ points) / weights.sum(axis=1, keepdims=True)
+        sums = weights @ _augmented(points)
+        return sums[:, :-2] / sums[:, -1:]
 
     def weighted_log_sum(
         self, mu: np.ndarray, points: np.ndarray, weights: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        total = weights.sum(axis=1, keepdims=True)
-        step = weights @ points - total * mu
+        # sum_n w_n p_n, sum_n w_n ||p_n||^2 and sum_n w_n in one pass over the weights
+        sums = weights @ _augmented(points)
+        first, second, total = sums[:, :-2], sums[:, -2], sums[:, -1]
+        step = first - total[:, None] * mu
         # sum_n w_n ||p_n - mu||^2 expanded; exact enough for line-search comparisons.
-        sq = (
-            weights @ np.sum(points * points, axis=1)
-            - 2.0 * np.sum((weights @ points) * mu, axis=1)
-            + total[:, 0] * np.sum(mu * mu, axis=1)
-        )
+        sq = second - 2.0 * np.sum(first * mu, axis=1) + total * np.sum(mu * mu, axis=1)
         return step, sq
 
     def weighted_transported_covariance(
@@ -96,4 +95,12 @@ class Euclidean(Manifold):
         weights: np.ndarray,
         chunk: int = 0,
     ) -> np.ndarray:
-        return np.einsum("qn,nab->qab", weights, covs)
+        n, d = len(points), self.dim
+        return (weights @ np.asarray(covs, dtype=float).reshape(n, d * d)).reshape(-1, d, d)
+
+
+def _augmented(points: np.ndarray) -> np.ndarray:
+    """``[p_n, ||p_n||^2, 1]`` rows, ``(N, d + 2)``: the weighted sums of a flat factor are
+    one ``(Q, N) x (N, d + 2)`` product."""
+    points = np.asarray(points, dtype=float)
+    return np.column_stack([points, np.sum(points * points, axis=1), np.ones(len(points))])

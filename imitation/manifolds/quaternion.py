@@ -117,6 +117,20 @@ class UnitQuaternions(Sphere):
         cols = quaternion_multiply(p[..., None, :], eye)  # (..., 3, 4)
         return np.swapaxes(cols, -1, -2)
 
+    def initial_means(self, points: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """Starting points for the weighted Frechet mean: the leading eigenvector of the
+        weighted scatter ``sum_n w_n p_n p_n^T`` (sign-free, so no hemisphere alignment is
+        needed; it is the quaternion mean of Markley et al. 2007 and close to the Frechet
+        mean when the weights concentrate). One ``(Q, N) x (N, 10)`` product and a batched
+        ``4 x 4`` eigendecomposition, instead of several passes over the ``(Q, N)`` weights."""
+        up = self._unit(points)
+        iu, il = np.triu_indices(4)
+        scatter = np.empty((len(weights), 4, 4))
+        packed = weights @ (up[:, iu] * up[:, il])
+        scatter[:, iu, il] = packed
+        scatter[:, il, iu] = packed
+        return self.canonical(np.linalg.eigh(scatter)[1][:, :, -1])
+
     def canonical(self, q: ArrayLike) -> np.ndarray:
         """The representative with a non-negative scalar part."""
         (q,) = self._ambient(q=q)
