@@ -6,11 +6,22 @@ The most used names are re-exported here; subpackages hold the rest:
 :mod:`spil.imitation.baselines` (ProMP, KMP).
 """
 
-from spil.imitation.data import Demonstrations, load_lasa
-from spil.imitation.estimator import StructuredPredictionEstimator
-from spil.imitation.gmm import GaussianMixture
-from spil.imitation.gmr import GaussianMixtureRegression, fit_reference
-from spil.imitation.reference import ReferenceTrajectory
+from __future__ import annotations
+
+from importlib import import_module
+from typing import TYPE_CHECKING
+
+# Re-exports are resolved on first access (PEP 562): importing a submodule such as
+# ``spil.imitation._checks`` must not load scipy.interpolate, GMMs and estimators.
+_EXPORTS = {
+    "Demonstrations": "spil.imitation.data",
+    "GaussianMixture": "spil.imitation.gmm",
+    "GaussianMixtureRegression": "spil.imitation.gmr",
+    "ReferenceTrajectory": "spil.imitation.reference",
+    "StructuredPredictionEstimator": "spil.imitation.estimator",
+    "fit_reference": "spil.imitation.gmr",
+    "load_lasa": "spil.imitation.data",
+}
 
 __all__ = [
     "Demonstrations",
@@ -21,3 +32,23 @@ __all__ = [
     "fit_reference",
     "load_lasa",
 ]
+
+if TYPE_CHECKING:
+    from spil.imitation.data import Demonstrations, load_lasa
+    from spil.imitation.estimator import StructuredPredictionEstimator
+    from spil.imitation.gmm import GaussianMixture
+    from spil.imitation.gmr import GaussianMixtureRegression, fit_reference
+    from spil.imitation.reference import ReferenceTrajectory
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(import_module(module), name)
+    globals()[name] = value  # later lookups skip this hook
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -25,7 +25,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.interpolate import CubicSpline
 
 from spil.imitation._checks import as_float_array
 
@@ -251,6 +250,8 @@ class Demonstrations:
         for d in self._demos:
             t = np.linspace(d.times[0], d.times[-1], n_points)
             if kind == "cubic" and d.times.shape[0] >= 4:
+                from scipy.interpolate import CubicSpline  # slow to import: on first use
+
                 p = CubicSpline(d.times, d.positions, axis=0)(t)
             else:
                 p = np.column_stack(

@@ -37,7 +37,6 @@ import warnings
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.special import logsumexp
 
 from spil.imitation._checks import as_float_array, check_choice, check_positive
 from spil.imitation.gaussian import cholesky_factors, log_density_from_whitened, whiten
@@ -259,7 +258,7 @@ class GaussianMixture:
 
     def score_samples(self, X: ArrayLike) -> np.ndarray:
         """Log-density ``log p(x)`` of eq. (2.11) at every row, shape ``(N,)``."""
-        return logsumexp(self._weighted_log_prob(self._check_X(X)), axis=1)
+        return _logsumexp_columns(self._weighted_log_prob(self._check_X(X)).T)
 
     def score(self, X: ArrayLike, sample_weight: ArrayLike | None = None) -> float:
         """(Weighted) mean log-likelihood of the rows of ``X``."""
@@ -270,7 +269,7 @@ class GaussianMixture:
     def predict_proba(self, X: ArrayLike) -> np.ndarray:
         """Responsibilities ``pi_ij`` of eq. (2.14), shape ``(N, K)``; rows sum to 1."""
         log_prob = self._weighted_log_prob(self._check_X(X))
-        return np.exp(log_prob - logsumexp(log_prob, axis=1, keepdims=True))
+        return np.exp(log_prob - _logsumexp_columns(log_prob.T)[:, None])
 
     def predict(self, X: ArrayLike) -> np.ndarray:
         """Most responsible component of every row, shape ``(N,)``."""

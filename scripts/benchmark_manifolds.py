@@ -118,7 +118,7 @@ def _experiment(
     lam_min, leak = manifold.tangent_spd_error(means, covs)
 
     predict_s = _bench.median_time(lambda: est.predict(queries), repeats=repeats)
-    compiled = _fused.enabled()
+    compiled = _fused.enabled(n_query * n_ref)
     _fused.USE_NUMBA = False  # the same prediction on the numpy path, for comparison
     try:
         predict_numpy_s = _bench.median_time(lambda: est.predict(queries), repeats=repeats)

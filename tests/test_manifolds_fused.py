@@ -4,6 +4,7 @@ dimensions, radii and centres (quaternions included), rows near the cut locus, t
 sums, and the fallback when numba is off or broken. Budget: ~5 s (plus numba's compile on
 a cold cache)."""
 
+import os
 import subprocess
 import sys
 
@@ -32,6 +33,13 @@ SPHERES = [
     UnitQuaternions(),
     Sphere(4, radius=3.0),
 ]
+
+
+@pytest.fixture(autouse=True)
+def compiled_at_every_size(monkeypatch):
+    """The small problems here take the compiled loops too (not only batches of at least
+    ``MIN_COMPILED_PAIRS`` pairs, as outside these tests)."""
+    monkeypatch.setattr(_fused, "MIN_COMPILED_PAIRS", 0)
 
 
 @pytest.fixture
@@ -180,6 +188,28 @@ def test_environment_variable_disables_the_compiled_loops():
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
     )
     assert out.stdout.split() == ["False", "False"]
+
+
+def test_small_batches_do_not_import_numba():
+    # an environment's prior at reset (721 x 200 pairs) must not pay numba's import
+    code = (
+        "from spil.imitation.manifolds import _fused, Sphere; import numpy as np, sys;"
+        "s = Sphere(2); rng = np.random.default_rng(0);"
+        "p, q = s.random_points(rng, 200), s.random_points(rng, 721);"
+        "s.weighted_log_sum(q, p, np.ones((721, 200)));"
+        "_fused.signed_row_sums(np.ones((721, 200)));"
+        "print('numba' in sys.modules, _fused.enabled(721 * 200));"
+        "s.weighted_log_sum(q[:1], p, np.ones((1, 200)));"
+        "big = s.random_points(rng, 600);"
+        "s.weighted_log_sum(big, big, np.ones((600, 600)) / 600);"
+        "print('numba' in sys.modules, _fused.enabled(600 * 600))"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "SPIL_DISABLE_NUMBA"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
+    )
+    has_numba = _fused.importlib.util.find_spec("numba") is not None
+    assert out.stdout.split() == ["False", "False", str(has_numba), str(has_numba)]
 
 
 def test_a_broken_numba_falls_back_with_a_warning(monkeypatch):

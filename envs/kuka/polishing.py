@@ -116,7 +116,14 @@ def sphere_reference(
 
 @functools.lru_cache(maxsize=4)
 def _default_reference():
-    return sphere_reference(default_demonstrations())
+    # the GMM fit costs seconds: fitted once per machine and release (spil.imitation.disk_cache)
+    from spil.imitation.disk_cache import cached_reference
+
+    demos = default_demonstrations()
+    inputs = {"demos": demos, "n_components": 8, "n_points": 200, "duration": DEMO_DURATION}
+    return cached_reference(
+        "kuka-polishing-reference", inputs, lambda: sphere_reference(demos), _sphere()
+    )
 
 
 class PolishingTask(SurfaceTask):

@@ -50,13 +50,20 @@ def lasa_shape_name(letter: str) -> str:
 
 @functools.lru_cache(maxsize=16)
 def lasa_reference(shape: str, n_components: int = 10, n_points: int = 200) -> ReferenceTrajectory:
-    """GMR reference of a LASA shape (cached: references are immutable)."""
-    from spil.imitation.data import load_lasa
-    from spil.imitation.gmr import fit_reference
+    """GMR reference of a LASA shape (cached in memory, and on disk per machine and release
+    by :func:`spil.imitation.disk_cache.cached_reference`: references are immutable)."""
+    from spil.imitation.disk_cache import cached_reference
 
-    return fit_reference(
-        load_lasa(shape), n_components=n_components, n_points=n_points, random_state=0
-    )
+    def fit():
+        from spil.imitation.data import load_lasa
+        from spil.imitation.gmr import fit_reference
+
+        return fit_reference(
+            load_lasa(shape), n_components=n_components, n_points=n_points, random_state=0
+        )
+
+    inputs = {"shape": shape, "n_components": n_components, "n_points": n_points}
+    return cached_reference("kuka-writing-reference", inputs, fit)
 
 
 class WritingTask(SurfaceTask):
@@ -119,12 +126,12 @@ class WritingTask(SurfaceTask):
     @staticmethod
     def _reference(source):
         """(name, GMR reference) from a letter / LASA name or a Demonstrations set."""
-        from spil.imitation.gmr import fit_reference
-
         if isinstance(source, str):
             name = lasa_shape_name(source)
             reference = lasa_reference(name)
         else:
+            from spil.imitation.gmr import fit_reference
+
             name = getattr(source, "name", None) or "custom"
             reference = fit_reference(source, n_components=10, n_points=200, random_state=0)
         if reference.output_dim != 2:

@@ -44,7 +44,7 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import linalg, signal
+from scipy import linalg
 
 from spil.imitation._checks import check_positive
 
@@ -152,6 +152,8 @@ class SpringDamperSystem:
         next_z = phi[1, 0] * y0 + phi[1, 1] * z0
         zi_y = np.stack([y0, next_y + a[1] * y0], axis=1)
         zi_z = np.stack([z0, next_z + a[1] * z0], axis=1)
+        from scipy import signal  # 1-2 s to import: only when a DMP is integrated
+
         y, _ = signal.lfilter(b_y, a, drive, axis=1, zi=zi_y)
         z, _ = signal.lfilter(b_z, a, drive, axis=1, zi=zi_z)
         return y, z

@@ -11,7 +11,8 @@ terms and the sums over ``n`` in one vectorised pass per query, from one square 
 division and a polynomial (2.3x faster per Frechet pass at ``N = Q = 1000``). The two
 paths agree to about ``1e-15`` relative (tested). Without numba (or with
 ``SPIL_DISABLE_NUMBA=1``, or :data:`USE_NUMBA` set to ``False``) :func:`enabled` is false
-and the numpy path runs; numba is imported on first use only.
+and the numpy path runs; numba is imported on first use only, and only for batches of at
+least :data:`MIN_COMPILED_PAIRS` pairs.
 
 The formula. With ``h = cos(theta/2) = sqrt((1 + c) / 2)`` and ``tau = tan(theta/4)``,
 
@@ -103,8 +104,19 @@ def _kernels():
     return kernels
 
 
-def enabled() -> bool:
-    """Whether the sphere uses the compiled loops (:data:`USE_NUMBA` and numba works)."""
+#: Smallest batch (queries x reference points) given to the compiled loops. Importing numba
+#: and loading the cached loops costs about a second per process, which the loops only win
+#: back on large batches; smaller ones (an environment's prior at reset: 721 x 200) take the
+#: numpy path, so short-lived processes never import numba. The choice depends on the batch
+#: size alone, so a given call always takes the same path.
+MIN_COMPILED_PAIRS = 1 << 18
+
+
+def enabled(pairs: int | None = None) -> bool:
+    """Whether the sphere uses the compiled loops (:data:`USE_NUMBA` and numba works), for a
+    batch of ``pairs`` (query, point) pairs if given (see :data:`MIN_COMPILED_PAIRS`)."""
+    if pairs is not None and pairs < MIN_COMPILED_PAIRS:
+        return False
     return USE_NUMBA and _kernels() is not None
 
 
@@ -131,7 +143,7 @@ def transport_terms(
 def signed_row_sums(a: np.ndarray, block_rows: int = 64) -> tuple[np.ndarray, np.ndarray]:
     """Row sums and absolute row sums ``||a_q||_1`` of a ``(Q, N)`` array in one pass
     (compiled when :func:`enabled`, else in cache-sized row blocks). NaN propagates."""
-    if a.dtype == np.float64 and a.ndim == 2 and enabled():
+    if a.dtype == np.float64 and a.ndim == 2 and enabled(a.size):
         return _kernels().row_sums(a)
     total = a.sum(axis=1)
     l1 = np.empty(len(a))

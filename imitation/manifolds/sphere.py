@@ -268,7 +268,7 @@ class Sphere(Manifold):
         run as one compiled loop per query (:mod:`spil.imitation.manifolds._fused`)."""
         mu, points, weights = self._check_sum_args(mu, points, weights)
         um, up = self._unit(mu), self._unit(points)
-        if _fused.enabled() and len(um):
+        if len(um) and _fused.enabled(len(um) * len(up)):
             steps, objs, flagged = _fused.sphere_log_sum(
                 um, np.ascontiguousarray(up.T), weights, self._antipodal_identified, _FUSED_CUT
             )
@@ -409,13 +409,14 @@ class Sphere(Manifold):
         # u^T S u = sum over the packed entries, off-diagonal ones counted twice
         uu = um[:, iu] * um[:, il] * np.where(iu == il, 1.0, 2.0)
         sum_s = _unpack_symmetric(weights @ flat, a_dim, iu, il)  # sum_n w S_n
+        compiled = _fused.enabled(n_query * n)
         for sl, c, sg, (wg_buf, h_buf) in self._cosine_blocks(um, up, n_scratch=2):
             u, w = um[sl], weights[sl]
             k = len(u)
             near = self._split_near_cut(c, w)
             if near is not None:
                 w = near[3]
-            if _fused.enabled():
+            if compiled:
                 wg, h = c, h_buf
                 _fused.transport_terms(c, w, uu[sl], flat_t, h)
             else:
