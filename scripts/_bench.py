@@ -29,6 +29,20 @@ def median_time(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) -> 
     return statistics.median(times)
 
 
+def median_cpu_time(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) -> float:
+    """Median CPU seconds of this process (``time.process_time``) over ``repeats`` runs of
+    ``fn()``: unlike wall time it does not count the time other processes hold the cores,
+    so it is the steadier figure on a loaded machine."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.process_time()
+        fn()
+        times.append(time.process_time() - start)
+    return statistics.median(times)
+
+
 def machine_notes() -> dict:
     """What the timings were measured on."""
     return {

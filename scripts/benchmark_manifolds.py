@@ -29,6 +29,8 @@ Reported per experiment (keys of the JSON):
   the sphere's compiled loops when numba is installed (``compiled_loops``; the ``fast``
   extra, part of ``bench``); ``predict_1000_numpy_s`` (extra) is the same prediction on
   the numpy path, in the same run;
+* ``predict_1000_cpu_s`` (extra): the same prediction in CPU seconds of the process
+  (median), the steadier figure when other processes load the machine;
 * ``predict_loop_s``: the per-query loop of Algorithm 3 as written (weights per query,
   fixed step eta = 0.01 on the raw weights, covariance per query), timed on
   ``loop_queries_timed`` evenly spaced queries and extrapolated to 1000
@@ -118,6 +120,7 @@ def _experiment(
     lam_min, leak = manifold.tangent_spd_error(means, covs)
 
     predict_s = _bench.median_time(lambda: est.predict(queries), repeats=repeats)
+    predict_cpu_s = _bench.median_cpu_time(lambda: est.predict(queries), repeats=repeats)
     compiled = _fused.enabled(n_query * n_ref)
     _fused.USE_NUMBA = False  # the same prediction on the numpy path, for comparison
     try:
@@ -158,6 +161,7 @@ def _experiment(
         "C_m": c_m,
         "predict_1000_s": predict_s,
         "predict_1000_numpy_s": predict_numpy_s,
+        "predict_1000_cpu_s": predict_cpu_s,
         "compiled_loops": compiled,
         "predict_loop_s": loop_s,
         "predict_breakdown_s": breakdown,
@@ -349,6 +353,7 @@ def main(argv: list[str] | None = None) -> dict:
             f"{name:10s} on-manifold {r['max_on_manifold_err']:.1e}"
             f"  via {r['via_geodesic_err_rel']:.1e}"
             f"  C_m {r['C_m']:.2e}  predict {r['predict_1000_s'] * 1e3:.1f} ms"
+            f" (cpu {r['predict_1000_cpu_s'] * 1e3:.1f} ms)"
             f" (numpy path {r['predict_1000_numpy_s'] * 1e3:.1f} ms)"
             f"  loop {r['predict_loop_s']:.1f} s"
         )

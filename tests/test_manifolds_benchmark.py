@@ -32,7 +32,7 @@ def test_benchmark_manifolds_quick(tmp_path, benchmark_manifolds):
         assert r["max_on_manifold_err"] < 1e-12
         assert r["via_geodesic_err_rel"] < 1e-6
         assert 0 < r["C_m"] < 0.05
-        assert r["predict_1000_s"] > 0 and r["predict_loop_s"] > 0
+        assert r["predict_1000_s"] > 0 and r["predict_loop_s"] > 0 and r["predict_1000_cpu_s"] > 0
         assert r["loop_vs_batched_max_dist"] < 1e-7  # the loop and the batch agree
         assert r["min_tangent_eigenvalue"] > 0 and r["max_normal_leak"] < 1e-12
     for name in ("figure_9_4_sphere", "figure_9_4_cylinder", "figure_manifold_orientation"):
