@@ -17,7 +17,8 @@ stores the fitted arrays in one ``.npz`` per key under :func:`cache_dir`:
   without being stored.
 
 The directory is ``$SPIL_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/spil``, else
-``~/.cache/spil``. ``SPIL_CACHE_DIR=off`` disables the cache. The cache does not track
+``~/.cache/spil`` (no cache without a home directory). ``SPIL_CACHE_DIR=off`` disables
+the cache. The cache does not track
 source edits between releases: while changing a fitting routine, clear the directory
 (:func:`clear_cache`) or point ``SPIL_CACHE_DIR`` elsewhere.
 """
@@ -59,13 +60,17 @@ _NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
 
 def cache_dir() -> Path | None:
-    """The cache directory, or ``None`` when ``SPIL_CACHE_DIR=off`` (see the module notes)."""
+    """The cache directory, or ``None`` when the cache is off (see the module notes)."""
     override = os.environ.get(CACHE_ENV)
     if override is not None and override.strip():
         return None if override.strip().lower() == "off" else Path(override).expanduser()
     xdg = os.environ.get("XDG_CACHE_HOME", "").strip()
-    base = Path(xdg) if xdg else Path.home() / ".cache"
-    return base / "spil"
+    if xdg:
+        return Path(xdg) / "spil"
+    try:
+        return Path.home() / ".cache" / "spil"
+    except RuntimeError:  # no home directory (some containers): no cache
+        return None
 
 
 def cache_key(name: str, inputs: Mapping[str, object]) -> str:

@@ -114,6 +114,16 @@ def test_cache_directory_resolution(tmp_path, monkeypatch):
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     assert cache_dir() == tmp_path / "home" / ".cache" / "spil"
 
+    def no_home():
+        raise RuntimeError("Could not determine home directory.")
+
+    monkeypatch.setattr(disk_cache.Path, "home", staticmethod(no_home))
+    assert cache_dir() is None
+    build = Counter()
+    cached_arrays("test-entry", {"n": 1}, build)
+    cached_arrays("test-entry", {"n": 1}, build)
+    assert build.calls == 2
+
 
 def test_clear_cache(cache):
     cached_arrays("test-a", {"n": 1}, Counter())
