@@ -244,3 +244,22 @@ def test_batched_sums_reject_mismatched_shapes(manifold):
         m.weighted_log_sum(mu[0], pts, w)
     with pytest.raises(ValueError, match=rf"points must have shape \(N, {a}\)"):
         Manifold.weighted_log_sum(m, mu, pts[:, :-1], w)
+
+
+@needs_numba
+def test_signed_transport_terms_match_the_numpy_formula():
+    rng = np.random.default_rng(7)
+    k, n, m = 5, 37, 10
+    c = rng.uniform(-1.0, 1.0, (k, n))
+    c[0, :3] = [0.0, -0.0, -1e-300]  # the representative of a zero cosine is the one given
+    w = rng.normal(size=(k, n))
+    uu, flat_t = rng.normal(size=(k, m)), rng.normal(size=(m, n))
+    sign = np.where(c < 0, -1.0, 1.0)
+    g = 1.0 / (1.0 + np.abs(c))
+    expected_c = sign * w * g
+    expected_h = (uu @ flat_t) * g * (w * g)
+    h = np.empty((k, n))
+    _fused.transport_terms_signed(c, w, uu, flat_t, h)
+    np.testing.assert_allclose(c, expected_c, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(h, expected_h, rtol=1e-12, atol=1e-14)
+    assert np.array_equal(np.sign(c[0, :3]), np.sign(w[0, :3]) * [1.0, 1.0, -1.0])

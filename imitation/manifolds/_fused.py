@@ -140,6 +140,16 @@ def transport_terms(
     _kernels().transport_terms(c, w, uu, flat_t, h)
 
 
+def transport_terms_signed(
+    c: np.ndarray, w: np.ndarray, uu: np.ndarray, flat_t: np.ndarray, h: np.ndarray
+) -> None:
+    """:func:`transport_terms` for antipodally identified spheres from the raw cosines
+    ``c (k, N)``: each pair is first flipped into one hemisphere (``s = -1`` where ``c < 0``,
+    ``c <- |c|``), and ``c <- s w / (1 + |c|)`` carries the sign of the flipped point
+    (``h`` has none, as ``p p^T`` does not change). Saves three passes over the block."""
+    _kernels().transport_terms_signed(c, w, uu, flat_t, h)
+
+
 def signed_row_sums(a: np.ndarray, block_rows: int = 64) -> tuple[np.ndarray, np.ndarray]:
     """Row sums and absolute row sums ``||a_q||_1`` of a ``(Q, N)`` array in one pass
     (compiled when :func:`enabled`, else in cache-sized row blocks). NaN propagates."""

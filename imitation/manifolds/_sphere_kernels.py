@@ -106,6 +106,27 @@ def transport_terms(c, w, uu, flat_t, h):
             h[q, j] *= g * wg
 
 
+@_jit(fastmath={"nnan", "ninf", "contract"})
+def transport_terms_signed(c, w, uu, flat_t, h):
+    """See :func:`spil.imitation.manifolds._fused.transport_terms_signed` (no ``nsz``: the
+    sign of a zero cosine decides the representative)."""
+    k, n = c.shape
+    for q in range(k):
+        for j in range(n):
+            h[q, j] = 0.0
+        for m in range(flat_t.shape[0]):
+            coef = uu[q, m]
+            for j in range(n):
+                h[q, j] += coef * flat_t[m, j]
+        for j in range(n):
+            x = c[q, j]
+            s = -1.0 if x < 0.0 else 1.0
+            g = 1.0 / (1.0 + x * s)
+            wg = w[q, j] * g
+            c[q, j] = wg * s
+            h[q, j] *= g * wg
+
+
 @_jit(fastmath={"contract", "reassoc"})
 def row_sums(a):
     """See :func:`spil.imitation.manifolds._fused.signed_row_sums` (no finite-math flags: NaN

@@ -298,11 +298,11 @@ class Sphere(Manifold):
     #: flipping each reference point into its query's hemisphere.
     _antipodal_identified = False
 
-    def _cosine_blocks(self, um, up, n_scratch: int):
+    def _cosine_blocks(self, um, up, n_scratch: int, fold_signs: bool = True):
         """Yield ``(rows, c, signs, scratch)`` per block of queries: the cosines
         ``c = um[rows] @ up^T`` (made non-negative by ``signs`` on antipodally identified
-        spheres, else ``signs`` is None) and ``n_scratch`` buffers shaped like ``c``. All
-        arrays are reused from block to block."""
+        spheres when ``fold_signs``, else ``signs`` is None) and ``n_scratch`` buffers shaped
+        like ``c``. All arrays are reused from block to block."""
         n_query = len(um)
         if n_query == 0:
             return
@@ -314,7 +314,7 @@ class Sphere(Manifold):
             k = min(rows, n_query - start)
             c = np.matmul(um[sl], up_t, out=work[0, :k])
             signs = None
-            if self._antipodal_identified:
+            if self._antipodal_identified and fold_signs:
                 signs = np.where(c < 0, -1.0, 1.0)
                 np.abs(c, out=c)
             yield sl, c, signs, work[1:, :k]
@@ -410,13 +410,20 @@ class Sphere(Manifold):
         uu = um[:, iu] * um[:, il] * np.where(iu == il, 1.0, 2.0)
         sum_s = _unpack_symmetric(weights @ flat, a_dim, iu, il)  # sum_n w S_n
         compiled = _fused.enabled(n_query * n)
-        for sl, c, sg, (wg_buf, h_buf) in self._cosine_blocks(um, up, n_scratch=2):
+        # the compiled loop folds the antipodal signs itself (flipped cosines are >= 0, so
+        # such spheres have no near-cut pairs)
+        fused_signs = compiled and self._antipodal_identified
+        blocks = self._cosine_blocks(um, up, n_scratch=2, fold_signs=not fused_signs)
+        for sl, c, sg, (wg_buf, h_buf) in blocks:
             u, w = um[sl], weights[sl]
             k = len(u)
-            near = self._split_near_cut(c, w)
+            near = None if fused_signs else self._split_near_cut(c, w)
             if near is not None:
                 w = near[3]
-            if compiled:
+            if fused_signs:
+                wg, h = c, h_buf
+                _fused.transport_terms_signed(c, w, uu[sl], flat_t, h)
+            elif compiled:
                 wg, h = c, h_buf
                 _fused.transport_terms(c, w, uu[sl], flat_t, h)
             else:
