@@ -46,21 +46,22 @@ def test_warm_process_resets_kuka_envs_without_fitting_or_numba(tmp_path, monkey
     assert names == ["kuka-polishing-reference", "kuka-writing-reference"]
     assert _loaded_after(make, env) == []  # no spline resampling, no GMM fit, no numba
 
-    # in this process: a hit does not refit and gives the fitted reference
+    # in this process: a miss fits and stores, a hit does not refit, and both give
+    # bit-identical references (resumed runs stay bit-identical)
     from spil.envs.kuka import polishing
 
-    monkeypatch.setenv("SPIL_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("SPIL_CACHE_DIR", str(tmp_path / "in-process"))
     polishing._default_reference.cache_clear()
-    fitted = polishing.sphere_reference(polishing.default_demonstrations())
     try:
+        miss = polishing._default_reference()
+        polishing._default_reference.cache_clear()
         monkeypatch.setattr(polishing, "sphere_reference", lambda *a: pytest.fail("refit"))
         hit = polishing._default_reference()
     finally:
         polishing._default_reference.cache_clear()
-    np.testing.assert_allclose(hit.means, fitted.means, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(hit.covariances, fitted.covariances, rtol=0, atol=1e-15)
-    np.testing.assert_array_equal(hit.inputs, fitted.inputs)
-    assert hit.manifold == fitted.manifold and hit.duration == fitted.duration
+    for field in ("inputs", "means", "covariances"):
+        np.testing.assert_array_equal(getattr(hit, field), getattr(miss, field))
+    assert hit.manifold == miss.manifold and hit.duration == miss.duration == 6.0
 
 
 def test_benchmark_startup_helpers():
