@@ -188,7 +188,8 @@ class StructuredPredictionEstimator:
         Seed for inducing-point selection with multi-dimensional inputs.
     max_iter : int
         Numerical decoding only: at most this many Newton iterations per query for each
-        mean and each covariance step (>= 1; convergence usually takes under ten).
+        mean and each covariance step (>= 1; convergence usually takes under ten). Splits
+        decoded from moments solve each step exactly and ignore it.
     n_alternations : int
         Numerical decoding only: number of alternations between the mean step (6.10) at
         fixed covariance and the covariance step (6.11) at fixed mean (>= 1; fewer when the
