@@ -4,6 +4,7 @@ dimensions, radii and centres (quaternions included), rows near the cut locus, t
 sums, and the fallback when numba is off or broken. Budget: ~5 s (plus numba's compile on
 a cold cache)."""
 
+import os
 import subprocess
 import sys
 
@@ -32,6 +33,13 @@ SPHERES = [
     UnitQuaternions(),
     Sphere(4, radius=3.0),
 ]
+
+
+@pytest.fixture(autouse=True)
+def compiled_at_every_size(monkeypatch):
+    """The small problems here take the compiled loops too (not only batches of at least
+    ``MIN_COMPILED_PAIRS`` pairs, as outside these tests)."""
+    monkeypatch.setattr(_fused, "MIN_COMPILED_PAIRS", 0)
 
 
 @pytest.fixture
@@ -182,6 +190,28 @@ def test_environment_variable_disables_the_compiled_loops():
     assert out.stdout.split() == ["False", "False"]
 
 
+def test_small_batches_do_not_import_numba():
+    # an environment's prior at reset (721 x 200 pairs) must not pay numba's import
+    code = (
+        "from spil.imitation.manifolds import _fused, Sphere; import numpy as np, sys;"
+        "s = Sphere(2); rng = np.random.default_rng(0);"
+        "p, q = s.random_points(rng, 200), s.random_points(rng, 721);"
+        "s.weighted_log_sum(q, p, np.ones((721, 200)));"
+        "_fused.signed_row_sums(np.ones((721, 200)));"
+        "print('numba' in sys.modules, _fused.enabled(721 * 200));"
+        "s.weighted_log_sum(q[:1], p, np.ones((1, 200)));"
+        "big = s.random_points(rng, 600);"
+        "s.weighted_log_sum(big, big, np.ones((600, 600)) / 600);"
+        "print('numba' in sys.modules, _fused.enabled(600 * 600))"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "SPIL_DISABLE_NUMBA"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
+    )
+    has_numba = _fused.importlib.util.find_spec("numba") is not None
+    assert out.stdout.split() == ["False", "False", str(has_numba), str(has_numba)]
+
+
 def test_a_broken_numba_falls_back_with_a_warning(monkeypatch):
     _fused._kernels.cache_clear()
     monkeypatch.setitem(sys.modules, "spil.imitation.manifolds._sphere_kernels", None)
@@ -214,3 +244,22 @@ def test_batched_sums_reject_mismatched_shapes(manifold):
         m.weighted_log_sum(mu[0], pts, w)
     with pytest.raises(ValueError, match=rf"points must have shape \(N, {a}\)"):
         Manifold.weighted_log_sum(m, mu, pts[:, :-1], w)
+
+
+@needs_numba
+def test_signed_transport_terms_match_the_numpy_formula():
+    rng = np.random.default_rng(7)
+    k, n, m = 5, 37, 10
+    c = rng.uniform(-1.0, 1.0, (k, n))
+    c[0, :3] = [0.0, -0.0, -1e-300]  # the representative of a zero cosine is the one given
+    w = rng.normal(size=(k, n))
+    uu, flat_t = rng.normal(size=(k, m)), rng.normal(size=(m, n))
+    sign = np.where(c < 0, -1.0, 1.0)
+    g = 1.0 / (1.0 + np.abs(c))
+    expected_c = sign * w * g
+    expected_h = (uu @ flat_t) * g * (w * g)
+    h = np.empty((k, n))
+    _fused.transport_terms_signed(c, w, uu, flat_t, h)
+    np.testing.assert_allclose(c, expected_c, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(h, expected_h, rtol=1e-12, atol=1e-14)
+    assert np.array_equal(np.sign(c[0, :3]), np.sign(w[0, :3]) * [1.0, 1.0, -1.0])
