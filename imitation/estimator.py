@@ -36,17 +36,32 @@ no minimiser. We therefore make four guarantees:
 * *Bounded cancellation.* Where ``rho(x)`` would exceed ``max_cancellation`` (default 5),
   the negative part is shrunk: ``alpha^+ - c alpha^-`` with the largest ``c in [0, 1]``
   meeting the bound. This is continuous in ``x`` and leaves the estimator untouched where
-  the bound holds (everywhere inside the data in practice). It keeps the weight sum
-  positive, so the decoding is well posed. The check needs the explicit ``alpha(x)`` and
-  is made for queries farther than ``sqrt(gate / kappa)`` from every training input and
-  for any query whose fast-path weight sum is not positive.
+  the bound holds. It keeps the weight sum positive, so the decoding is well posed. The
+  modes whose mean is *precision* weighted (reverse KL, eq. 7.10, and the numerical
+  decodings) also bound the cancellation of the matrix weights ``alpha_n P_n`` in the
+  Loewner order: the scalar bound alone does not stop a via-point with a tiny covariance
+  (a huge precision) and a negative weight from sending the mean kilometres away
+  (derivation in :mod:`spil.imitation.cancellation`). The decoded mean then satisfies,
+  for any point ``z``, ``||mu(x) - z|| <= rho max_n ||mu_n - z||`` (KL) and
+  ``<= rho sqrt(kappa_Sigma) max_n ||mu_n - z||`` (reverse KL; ``kappa_Sigma`` the largest
+  condition number of the reference covariances, 1 if they are isotropic), whatever the
+  scales of the covariances. The bound needs the signs of the explicit ``alpha(x)``, which
+  the solver accumulates blockwise; the precision-weighted modes apply it at every query
+  by default. The KL mode (whose mean never sees a covariance) checks queries farther
+  than ``sqrt(gate / kappa)`` from every training input and any query whose weight sum
+  is not positive; ``gate=0`` checks every query.
 * *SPD covariances.* A convex combination of the reference covariances (KL, eq. 7.6) or
   precisions (RKL, eq. 7.11) has its eigenvalues inside the interval spanned by the
   reference's eigenvalues. Signed weights can leave it (even to indefinite matrices), so
   predictions are projected back onto that interval widened by a factor ``eig_margin``
   (default 2) by eigenvalue clipping (for eq. 7.5 only the lower bound applies, because
   the spread term legitimately inflates the covariance). Inside the data the projection
-  is inactive in practice.
+  is inactive in practice. Every eigenvalue is also kept at least
+  ``REL_EIG_FLOOR = 1e-12`` times the largest (condition number at most ``1e12``), the
+  least that survives rounding: every returned covariance passes Cholesky, also with
+  via covariances of ``1e-16`` beside a reference in metres. The spread term of (7.5) is a
+  difference of second moments and resolves variances only down to about
+  ``eps * extent^2``; use ``covariance="approx"`` (7.6) for tiny variances on a wide path.
 * *Finite outputs.* ``predict`` raises ``FloatingPointError`` rather than return NaN/inf.
 """
 
@@ -59,9 +74,18 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spil.imitation._checks import check_choice, check_int, check_positive
+from spil.imitation.cancellation import (
+    REL_EIG_FLOOR,
+    blend_to_bound,
+    cap_factors,
+    exceeds,
+    precision_cap,
+    precision_target,
+    scalar_shrink,
+)
 from spil.imitation.divergences import BUILTIN, DivergenceSplit
 from spil.imitation.kernels import DEFAULT_KAPPA, as_inputs
-from spil.imitation.linalg import spd_inverse, symmetrize
+from spil.imitation.linalg import clip_spectrum, spd_inverse, symmetrize
 from spil.imitation.reference import ReferenceTrajectory
 from spil.imitation.solvers import make_kernel_weights
 
@@ -69,6 +93,10 @@ if TYPE_CHECKING:
     from spil.imitation.adaptation.via_point import ViaPoint
 
 _CLOSED_FORM = ("kl", "rkl")
+# How much the precisions may amplify the scalar cancellation ratio (cancellation module).
+_AMPLIFY = 2.0
+# Default gate of the KL mode (see the ``gate`` parameter).
+_KL_GATE = 1e-2
 
 # Numerical decoding (_minimize_separable). Relative forward-difference step of the Hessians.
 _FD_STEP = 1e-7
@@ -178,9 +206,13 @@ class StructuredPredictionEstimator:
     eig_margin : float
         Predicted covariances are kept within ``[l / eig_margin, u * eig_margin]`` where
         ``l, u`` are the extreme eigenvalues of the reference covariances (module docstring).
-    gate : float
-        Queries with ``kappa * d_min^2 > gate`` (``d_min``: distance to the nearest
-        training input) get the explicit cancellation check.
+    gate : float, optional
+        Queries with ``kappa * d_min^2 >= gate`` (``d_min``: distance to the nearest
+        training input) get the explicit cancellation check. Default (``None``): 0 for the
+        precision-weighted modes (every query is checked: the bound of the module
+        docstring holds everywhere), ``1e-2`` for ``"kl"`` (whose mean does not depend on
+        the covariances; inside the data its scalar ratio is about 1.5-3, and checking
+        every query would cost a ``(Q, N)`` weight pass instead of ``(Q, m)``).
     random_state : int
         Seed for inducing-point selection with multi-dimensional inputs.
     max_iter : int
@@ -215,7 +247,7 @@ class StructuredPredictionEstimator:
         solver: str = "auto",
         n_inducing: int | None = None,
         max_cancellation: float = 5.0,
-        gate: float = 1e-2,
+        gate: float | None = None,
         eig_margin: float = 2.0,
         random_state: int = 0,
         max_iter: int = 500,
@@ -257,7 +289,11 @@ class StructuredPredictionEstimator:
         check_choice(self.covariance, "covariance", ("full", "approx"))
         if not (np.isscalar(self.max_cancellation) and self.max_cancellation >= 1):
             raise ValueError(f"max_cancellation must be >= 1, got {self.max_cancellation!r}")
-        check_positive(self.gate, "gate", allow_zero=True)
+        self.gate_ = (
+            (_KL_GATE if self.mode == "kl" else 0.0)
+            if self.gate is None
+            else check_positive(self.gate, "gate", allow_zero=True)
+        )
         if not (np.isscalar(self.eig_margin) and self.eig_margin >= 1):
             raise ValueError(f"eig_margin must be >= 1, got {self.eig_margin!r}")
         check_int(self.max_iter, "max_iter")
@@ -338,43 +374,80 @@ class StructuredPredictionEstimator:
     def _queries(self, inputs) -> np.ndarray:
         return as_inputs(inputs, "inputs", dim=self.reference_.input_dim)
 
-    def _shrink_factor(self, pos_sum: np.ndarray, neg_sum: np.ndarray) -> np.ndarray:
-        """The largest ``c in [0, 1]`` with ``||a^+ - c a^-||_1 / sum(a^+ - c a^-) <= rho_max``
-        for weights of positive part sum ``pos_sum`` and negative part sum ``neg_sum``."""
-        rho = float(self.max_cancellation)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            c = np.where(neg_sum > 0, pos_sum * (rho - 1.0) / ((rho + 1.0) * neg_sum), 1.0)
-        return np.clip(c, 0.0, 1.0)
+    def _precision_block(self, f: np.ndarray) -> np.ndarray:
+        """The ``sum alpha_n P_n`` block ``(Q, D, D)`` of reverse-KL feature sums ``(Q, P)``."""
+        d = self.reference_.output_dim
+        return f[:, 1 : 1 + d * d].reshape(-1, d, d)
 
-    def _bounded(self, alpha: np.ndarray) -> np.ndarray:
-        """Shrink the negative part so that ``||alpha||_1 / sum(alpha) <= max_cancellation``."""
-        pos = np.maximum(alpha, 0.0)
-        neg = pos - alpha
-        c = self._shrink_factor(pos.sum(axis=1), neg.sum(axis=1))
-        return pos - c[:, None] * neg
+    def _precision_tops(self) -> np.ndarray:
+        """``u_n = lambda_max(P_n)`` of every reference row (via-points included), ``(N,)``."""
+        return np.linalg.eigvalsh(self.precisions_)[:, -1]
 
     def _weighted_sums(self, q: np.ndarray) -> np.ndarray:
-        """Rescaled ``alpha(x)^T F`` for every query, with the cancellation bound applied.
+        """Rescaled ``alpha(x)^T F`` for every query, with the cancellation bounds applied.
 
         The bounded sums ``(a^+ - c a^-)^T F = a^+ F - c a^- F`` only need the sums over the
         positive and negative parts of ``alpha``, which the solver accumulates in blocks
         (:meth:`~spil.imitation.solvers.ExactKernelWeights.signed_sums`): memory stays bounded
-        however many checked queries and reference points there are.
+        however many queries and reference points there are. Summing the parts separately
+        is also the accurate way: no large positive and negative terms cancel inside the
+        precomputed coefficients when the features span many decades (a via-point
+        precision next to the reference's). In the reverse-KL mode, queries where the
+        precisions amplify the cancellation get a second pass with the precision cap of
+        :mod:`spil.imitation.cancellation`.
         """
         # q is validated by the caller (predict)
-        vals, log_scale = self.weights_solver_._evaluate_checked(q, self.coef_, rescaled=True)
+        solver = self.weights_solver_
+        vals, log_scale = solver._evaluate_checked(q, self.coef_, rescaled=True)
         check = ~(vals[:, 0] > 0)
-        check |= self.kappa * self.weights_solver_.nearest_sq_distance(q, log_scale) > self.gate
-        if check.any():
-            pos_sum, neg_sum, pos_f, neg_f = self.weights_solver_.signed_sums(
-                q[check], self.features_
-            )
-            vals[check] = pos_f - self._shrink_factor(pos_sum, neg_sum)[:, None] * neg_f
+        check |= self.kappa * solver.nearest_sq_distance(q, log_scale) >= self.gate_
+        if not check.any():
+            return vals
+        qc = q[check]
+        pos_sum, neg_sum, pos_f, neg_f = solver.signed_sums(qc, self.features_)
+        c = scalar_shrink(pos_sum, neg_sum, float(self.max_cancellation))
+        if self.mode_ == "rkl":
+            a_pos = self._precision_block(pos_f)
+            target = precision_target(pos_sum, neg_sum, c, self.max_cancellation, _AMPLIFY)
+            bad = exceeds(a_pos, c[:, None, None] * self._precision_block(neg_f), target)
+            if bad.any():
+                cap = (precision_cap(a_pos[bad], pos_sum[bad]), self._precision_tops())
+                capped = solver.signed_sums(qc[bad], self.features_, neg_cap=cap)[3]
+                theta = blend_to_bound(
+                    a_pos[bad],
+                    c[bad, None, None] * self._precision_block(neg_f[bad]),
+                    c[bad, None, None] * self._precision_block(capped),
+                    target[bad],
+                )[:, None]
+                neg_f[bad] = (1.0 - theta) * neg_f[bad] + theta * capped
+        vals[check] = pos_f - c[:, None] * neg_f
         return vals
 
     def _effective_weights(self, q: np.ndarray) -> np.ndarray:
-        """Normalised, cancellation-bounded weights, shape ``(Q, N)``."""
-        alpha = self._bounded(self.weights_solver_.weights(q, rescaled=True))
+        """Normalised, cancellation-bounded weights, shape ``(Q, N)`` (scalar bound and
+        precision cap of :mod:`spil.imitation.cancellation`)."""
+        alpha = self.weights_solver_.weights(q, rescaled=True)
+        pos = np.maximum(alpha, 0.0)
+        neg = pos - alpha
+        pos_sum, neg_sum = pos.sum(axis=1), neg.sum(axis=1)
+        c = scalar_shrink(pos_sum, neg_sum, float(self.max_cancellation))
+        p_n = self.precisions_
+        a_pos = np.einsum("qn,nij->qij", pos, p_n)
+        target = precision_target(pos_sum, neg_sum, c, self.max_cancellation, _AMPLIFY)
+        a_neg = c[:, None, None] * np.einsum("qn,nij->qij", neg, p_n)
+        bad = exceeds(a_pos, a_neg, target)
+        if bad.any():
+            capped = neg[bad] * cap_factors(
+                precision_cap(a_pos[bad], pos_sum[bad]), self._precision_tops()
+            )
+            theta = blend_to_bound(
+                a_pos[bad],
+                a_neg[bad],
+                c[bad, None, None] * np.einsum("qn,nij->qij", capped, p_n),
+                target[bad],
+            )[:, None]
+            neg[bad] = (1.0 - theta) * neg[bad] + theta * capped
+        alpha = pos - c[:, None] * neg
         return alpha / alpha.sum(axis=1, keepdims=True)
 
     def predict(
@@ -407,26 +480,19 @@ class StructuredPredictionEstimator:
             if self.covariance == "full":
                 mats = mats - mean_c[:, :, None] * mean_c[:, None, :]  # eq. (7.5)
                 hi = np.inf
-            mats = symmetrize(mats)
-            w = np.linalg.eigvalsh(mats)
-            outside = w[:, 0] < lo
-            if hi < np.inf:
-                outside |= w[:, -1] > hi
-            if not outside.any():  # the common case: no projection needed
-                return mean_c + self.center_, mats
-            w, v = np.linalg.eigh(mats)
-            w = np.clip(w, lo, hi)
-        else:
-            # eq. (7.10)-(7.11). The covariance is the inverse averaged precision clipped to
-            # the reference's eigenvalue range. The mean only needs the precision bounded
-            # away from singular (a lower clip at 1/hi keeps it bounded when weights cancel),
-            # so it is exactly (7.10) wherever the averaged precision is well conditioned.
-            prec = (vals[:, 1 : 1 + d * d] / s).reshape(-1, d, d)
-            pw, v = np.linalg.eigh(symmetrize(prec))
-            pm = vals[:, 1 + d * d :] / s
-            inv_mean = (v / np.maximum(pw, 1.0 / hi)[:, None, :]) @ np.swapaxes(v, 1, 2)
-            mean_c = np.einsum("qij,qj->qi", inv_mean, pm)
+            return mean_c + self.center_, clip_spectrum(mats, lo, hi, REL_EIG_FLOOR)
+        # eq. (7.10)-(7.11) with the precision-weighted cancellation bounded, so the averaged
+        # precision S / s is positive definite: the mean is exactly S^{-1} sum alpha_n P_n mu_n,
+        # the covariance its inverse projected onto the reference's eigenvalue range.
+        prec = self._precision_block(vals) / s[:, :, None]
+        pw, v = np.linalg.eigh(symmetrize(prec))
+        pm = vals[:, 1 + d * d :] / s
+        pw_mean = np.maximum(pw, np.finfo(float).tiny + 1e-300 * pw[:, -1:])
+        inv_mean = (v / pw_mean[:, None, :]) @ np.swapaxes(v, 1, 2)
+        mean_c = np.einsum("qij,qj->qi", inv_mean, pm)
+        with np.errstate(divide="ignore"):
             w = 1.0 / np.clip(pw, 1.0 / hi, 1.0 / lo)
+        w = np.maximum(w, REL_EIG_FLOOR * w.max(axis=1, keepdims=True))
         cov = symmetrize((v * w[:, None, :]) @ np.swapaxes(v, 1, 2))
         return mean_c + self.center_, cov
 
@@ -467,10 +533,7 @@ class StructuredPredictionEstimator:
         mu = w @ mu_n
         sig = np.einsum("qn,nij->qij", w, sig_n)
         lo, hi = self.eig_bounds_
-        ev, evec = np.linalg.eigh(symmetrize(sig))
-        sig = (evec * np.clip(ev, lo / scale**2, hi / scale**2)[:, None, :]) @ np.swapaxes(
-            evec, 1, 2
-        )
+        sig = clip_spectrum(sig, lo / scale**2, hi / scale**2, REL_EIG_FLOOR)
         tril = np.tril_indices(d)
         diag_pos = np.flatnonzero(tril[0] == tril[1])
 
@@ -522,6 +585,5 @@ class StructuredPredictionEstimator:
             rows = rows[change >= 1e-12]
             if rows.size == 0:
                 break
-        ev, evec = np.linalg.eigh(sig)
-        sig = (evec * np.clip(ev, lo / scale**2, np.inf)[:, None, :]) @ np.swapaxes(evec, 1, 2)
-        return mu * scale + self.center_, symmetrize(sig) * scale**2
+        sig = clip_spectrum(sig, lo / scale**2, np.inf, REL_EIG_FLOOR)
+        return mu * scale + self.center_, sig * scale**2

@@ -72,3 +72,25 @@ def spd_logm(a: np.ndarray) -> np.ndarray:
     if np.any(w <= 0):
         raise ValueError("spd_logm needs positive definite matrices")
     return (v * np.log(w)[..., None, :]) @ np.swapaxes(v, -1, -2)
+
+
+def clip_spectrum(
+    a: np.ndarray, lo: float, hi: float = np.inf, rel_floor: float = 1e-12
+) -> np.ndarray:
+    """Project symmetric matrices onto eigenvalues in ``[max(lo, rel_floor lambda_max), hi]``.
+
+    The relative floor keeps every result positive definite *in floating point*: the
+    reassembled ``V diag(w) V^T`` carries rounding of about ``D eps lambda_max`` on each
+    eigenvalue, so an eigenvalue below ``~1e-15 lambda_max`` would not pass Cholesky.
+    Matrices already inside the interval are returned unchanged (symmetrised).
+    """
+    a = symmetrize(np.asarray(a, dtype=float))
+    w, v = np.linalg.eigh(a)
+    top = np.minimum(w[..., -1:], hi)
+    floor = np.maximum(lo, rel_floor * np.maximum(top, 0.0))
+    inside = (w[..., 0] >= floor[..., 0]) & (w[..., -1] <= hi)
+    if inside.all():
+        return a
+    w = np.clip(w, floor, hi)
+    out = symmetrize((v * w[..., None, :]) @ np.swapaxes(v, -1, -2))
+    return np.where(inside[..., None, None], a, out)

@@ -112,7 +112,11 @@ class _KernelWeightsBase:
         return d * d
 
     def signed_sums(
-        self, queries: ArrayLike, targets: ArrayLike, max_elements: int = DEFAULT_BLOCK_ELEMENTS
+        self,
+        queries: ArrayLike,
+        targets: ArrayLike,
+        max_elements: int = DEFAULT_BLOCK_ELEMENTS,
+        neg_cap: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Sums over the positive and the negative part of the rescaled weights.
 
@@ -123,6 +127,10 @@ class _KernelWeightsBase:
         computed without the ``(Q, N)`` weight matrix: queries are processed in chunks of
         about ``max_elements`` weights, so the memory beyond the inputs is
         ``O(max_elements + Q P)``.
+
+        ``neg_cap = (ell (Q,), u (N,))`` multiplies each negative weight by
+        ``min(1, ell_q / u_n)`` before summing (the precision cap of
+        :mod:`spil.imitation.cancellation`).
         """
         q = self._check_queries(queries)
         f = self._check_targets(targets)
@@ -130,7 +138,7 @@ class _KernelWeightsBase:
         out = _signed_accumulators(q.shape[0], f.shape[1])
         for start in range(0, q.shape[0], step):
             rows = slice(start, start + step)
-            _accumulate_signed(self.weights(q[rows], rescaled=True), f, out, rows)
+            _accumulate_signed(self.weights(q[rows], rescaled=True), f, out, rows, neg_cap=neg_cap)
         return out
 
     def apply(self, queries: ArrayLike, targets: ArrayLike) -> np.ndarray:
@@ -364,7 +372,11 @@ class NystromKernelWeights(_KernelWeightsBase):
         return sla.cho_solve(self.cho_, rhs, check_finite=False)
 
     def signed_sums(
-        self, queries: ArrayLike, targets: ArrayLike, max_elements: int = DEFAULT_BLOCK_ELEMENTS
+        self,
+        queries: ArrayLike,
+        targets: ArrayLike,
+        max_elements: int = DEFAULT_BLOCK_ELEMENTS,
+        neg_cap: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """As :meth:`ExactKernelWeights.signed_sums`; the weights ``W Phi G^{-1} phi(x_q)``
         are formed in ``(queries, training inputs)`` blocks of about ``max_elements``."""
@@ -384,7 +396,7 @@ class NystromKernelWeights(_KernelWeightsBase):
                 alpha = solved @ self.train_features_[cols].T
                 if weighted:
                     alpha *= self.sample_weight_[None, cols]
-                _accumulate_signed(alpha, f, out, rows, cols)
+                _accumulate_signed(alpha, f, out, rows, cols, neg_cap)
         return out
 
     def weights(self, queries: ArrayLike, rescaled: bool = False) -> np.ndarray:
@@ -409,12 +421,17 @@ def _signed_accumulators(n_queries: int, n_targets: int):
     )
 
 
-def _accumulate_signed(alpha: np.ndarray, f: np.ndarray, out, rows, cols=slice(None)) -> None:
+def _accumulate_signed(
+    alpha: np.ndarray, f: np.ndarray, out, rows, cols=slice(None), neg_cap=None
+) -> None:
     """Add a block ``alpha (q, b)`` of weights to the sums of :meth:`signed_sums` (in place;
     ``alpha`` is overwritten)."""
     pos_sum, neg_sum, pos_f, neg_f = out
     pos = np.maximum(alpha, 0.0)
     alpha -= pos  # now -a^-
+    if neg_cap is not None:
+        ell, u = neg_cap
+        alpha *= np.minimum(1.0, ell[rows, None] / u[None, cols])
     pos_sum[rows] += pos.sum(axis=1)
     neg_sum[rows] -= alpha.sum(axis=1)
     pos_f[rows] += pos @ f[cols]

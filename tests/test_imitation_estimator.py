@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from spil.imitation.cancellation import scalar_shrink
 from spil.imitation.divergences import JEFFREYS
 from spil.imitation.estimator import StructuredPredictionEstimator as SP
 from spil.imitation.linalg import is_spd
@@ -265,7 +266,10 @@ def test_with_via_points_method_passes_the_point(ref):
 def test_blocked_cancellation_bound_equals_the_explicit_weights(ref, solver):
     est = SP(mode="kl", solver=solver).fit(ref)
     q = est._queries(np.r_[np.linspace(-3.0, -0.3, 20), np.linspace(1.3, 4.0, 20), 1e4])
-    explicit = est._bounded(est.weights_solver_.weights(q, rescaled=True)) @ est.features_
+    alpha = est.weights_solver_.weights(q, rescaled=True)
+    pos = np.maximum(alpha, 0.0)
+    c = scalar_shrink(pos.sum(axis=1), (pos - alpha).sum(axis=1), est.max_cancellation)
+    explicit = (pos - c[:, None] * (pos - alpha)) @ est.features_
     blocked = est._weighted_sums(q)
     assert_allclose(blocked, explicit, rtol=1e-12, atol=1e-12 * np.abs(explicit).max())
 
