@@ -326,3 +326,22 @@ def test_phase_on_the_position_only_estimator_and_bad_phases():
         LinearPhase(rate=0.0)
     with pytest.raises(TypeError, match="phase"):
         PhaseModulated(est, 2.0)
+
+
+@pytest.mark.parametrize("solver", ["exact", "nystrom", "auto"])
+@pytest.mark.parametrize("second", [[1.0, 1.0], [0.0, 0.0]])
+def test_both_solvers_refuse_two_hard_via_points_at_one_input(solver, second):
+    t = np.linspace(0, 2, 300)
+    ref = ReferenceTrajectory(
+        t, np.c_[np.sin(t), np.cos(t)], np.tile(0.01 * np.eye(2), (300, 1, 1))
+    )
+    est = StructuredPredictionEstimator(solver=solver).fit(ref)
+    first = ViaPoint(1.0, position=[0.0, 0.0])
+    for x in (1.0, 1.0 + 1e-9):
+        with pytest.raises(ValueError, match="two hard via-points"):
+            est.with_via_points([first, ViaPoint(x, position=second)])
+    with pytest.raises(ValueError, match="two hard via-points"):
+        est.with_via_points(first).with_via_points(ViaPoint(1.0, position=second))
+    # apart by a resolvable distance, both pass through both points
+    m = est.with_via_points([first, ViaPoint(1.01, position=second)]).predict([1.0, 1.01])[0]
+    np.testing.assert_allclose(m, [[0.0, 0.0], second], atol=1e-3)

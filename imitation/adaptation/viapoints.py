@@ -232,6 +232,35 @@ def _validate(estimator, vps: list[ViaPoint]) -> tuple[np.ndarray, np.ndarray]:
     return np.array([v.input for v in vps]), np.array([v.position for v in vps])
 
 
+# Two hard via-points closer than this in ``kappa ||x_i - x_j||^2`` sit at numerically the
+# same input: their kernel rows agree to ~1e-8, and the exact system is singular to rounding.
+HARD_PAIR_TOL = 1e-8
+
+
+def _check_hard_pairs(old: Sequence[ViaPoint], new: Sequence[ViaPoint], kappa: float) -> None:
+    """Refuse two hard via-points at (numerically) the same input, whatever the solver.
+
+    Two hard constraints at one input either contradict each other or repeat each other;
+    the exact solve has no solution (a singular system), and the Nystrom solver, whose hard
+    rows are only very heavy, would silently average them. Both solvers refuse the same way.
+    """
+    hard = [v for v in (*old, *new) if np.isinf(v.weight)]
+    n_old = sum(np.isinf(v.weight) for v in old)
+    if len(hard) < 2:
+        return
+    x = np.array([v.input for v in hard])
+    close = kappa * squared_distances(x, x) < HARD_PAIR_TOL
+    close[np.tril_indices(len(hard))] = False
+    close[:n_old, :n_old] = False  # pairs already accepted before
+    if close.any():
+        i, j = map(int, np.argwhere(close)[0])
+        raise ValueError(
+            f"two hard via-points (weight=inf) at the same input {hard[i].input.tolist()} and "
+            f"{hard[j].input.tolist()}: hard constraints there contradict or repeat each other; "
+            "merge them or give one a finite weight"
+        )
+
+
 def with_via_points(
     estimator: StructuredPredictionEstimator | KinematicEstimator,
     via_points: ViaPoint | Sequence[ViaPoint],
@@ -265,6 +294,7 @@ def with_via_points(
     estimator._check_fitted()
     vps = as_via_points(via_points)
     x_new, mu_new = _validate(estimator, vps)
+    _check_hard_pairs(tuple(getattr(estimator, "via_points_", ())), vps, estimator.kappa)
     missing = [i for i, v in enumerate(vps) if v.covariance is None]
     # A missing covariance is the estimator's prediction at the via input: one query per
     # such via-point, predicted without re-validating the (already checked) inputs.
