@@ -73,7 +73,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil.imitation._checks import check_choice, check_int, check_positive
+from spil.imitation._checks import check_choice, check_int, check_positive, check_real
 from spil.imitation.cancellation import (
     REL_EIG_FLOOR,
     blend_to_bound,
@@ -287,17 +287,18 @@ class StructuredPredictionEstimator:
         check_positive(self.kappa, "kappa")
         check_positive(self.reg, "reg")
         check_choice(self.covariance, "covariance", ("full", "approx"))
-        if not (np.isscalar(self.max_cancellation) and self.max_cancellation >= 1):
-            raise ValueError(f"max_cancellation must be >= 1, got {self.max_cancellation!r}")
+        check_real(self.max_cancellation, "max_cancellation", minimum=1.0)
         self.gate_ = (
             (_KL_GATE if self.mode == "kl" else 0.0)
             if self.gate is None
             else check_positive(self.gate, "gate", allow_zero=True)
         )
-        if not (np.isscalar(self.eig_margin) and self.eig_margin >= 1):
-            raise ValueError(f"eig_margin must be >= 1, got {self.eig_margin!r}")
+        check_real(self.eig_margin, "eig_margin", minimum=1.0)
         check_int(self.max_iter, "max_iter")
         check_int(self.n_alternations, "n_alternations")
+        check_int(self.random_state, "random_state", minimum=0)
+        if self.n_inducing is not None:
+            check_int(self.n_inducing, "n_inducing")
         self.mode_ = self._resolve_mode()
         solver = make_kernel_weights(
             self.solver,

@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import logsumexp
 
-from spil.imitation._checks import as_float_array, check_choice, check_positive
+from spil.imitation._checks import as_float_array, check_choice, check_int, check_positive
 from spil.imitation.gaussian import cholesky_factors, log_density_from_whitened, whiten
 from spil.imitation.io import load_npz, save_npz
 from spil.imitation.linalg import symmetrize
@@ -488,11 +488,7 @@ def _lloyd(X, centers, w, max_iter=100):
 
 # -- validation -------------------------------------------------------------------------
 def _check_int(value, name, minimum):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an int >= {minimum}, got {type(value).__name__}")
-    if value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value}")
-    return int(value)
+    return check_int(value, name, minimum)
 
 
 def _check_sample_weight(sample_weight, n):

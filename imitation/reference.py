@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spil.imitation._checks import as_float_array
+from spil.imitation._checks import as_float_array, check_int
 from spil.imitation.io import load_npz, save_npz
 from spil.imitation.linalg import is_spd, symmetrize
 
@@ -101,7 +101,8 @@ class ReferenceTrajectory:
 
     def subsample(self, step: int) -> ReferenceTrajectory:
         """Every ``step``-th point (always keeping the last one)."""
-        idx = np.unique(np.r_[np.arange(0, self.n_points, int(step)), self.n_points - 1])
+        step = check_int(step, "step")
+        idx = np.unique(np.r_[np.arange(0, self.n_points, step), self.n_points - 1])
         return ReferenceTrajectory(
             self.inputs[idx], self.means[idx], self.covariances[idx], self.duration
         )

@@ -36,7 +36,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike
 
-from spil.imitation._checks import as_float_array, as_sample_weight, check_positive
+from spil.imitation._checks import as_float_array, as_sample_weight, check_int, check_positive
 from spil.imitation.kernels import as_inputs, rbf_kernel_rescaled, squared_distances
 
 # Default bytes the adaptive Nystrom inducing set may use, and the least it may grow to.
@@ -281,12 +281,10 @@ class NystromKernelWeights(_KernelWeightsBase):
         memory_budget: float = DEFAULT_MEMORY_BUDGET,
     ) -> None:
         super().__init__(kappa, reg)
-        if n_inducing is not None and (int(n_inducing) != n_inducing or n_inducing < 1):
-            raise ValueError(f"n_inducing must be a positive integer or None, got {n_inducing!r}")
-        self.n_inducing = None if n_inducing is None else int(n_inducing)
+        self.n_inducing = None if n_inducing is None else check_int(n_inducing, "n_inducing")
         self.random_state = random_state
         self.rank_tol = check_positive(rank_tol, "rank_tol")
-        self.block_size = int(block_size)
+        self.block_size = check_int(block_size, "block_size")
         self.memory_budget = check_positive(memory_budget, "memory_budget")
 
     def max_inducing(self, n: int) -> int:

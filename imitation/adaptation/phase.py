@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil.imitation._checks import as_float_array, check_positive
+from spil.imitation._checks import as_float_array, check_positive, check_real
 
 __all__ = ["LinearPhase", "RatePhase", "FunctionPhase", "PhaseModulated"]
 
@@ -28,7 +28,7 @@ class LinearPhase:
 
     def __init__(self, rate: float = 1.0, offset: float = 0.0) -> None:
         self.rate = check_positive(rate, "rate")
-        self.offset = float(offset)
+        self.offset = check_real(offset, "offset")
 
     def __call__(self, t: ArrayLike) -> np.ndarray:
         return self.offset + self.rate * _times(t)
@@ -63,7 +63,7 @@ class RatePhase:
             raise ValueError("rates must be strictly positive (z(t) must increase)")
         self.times = t
         self.rates = r
-        self.start = float(start)
+        self.start = check_real(start, "start")
         self._cum = self.start + np.r_[0.0, np.cumsum(0.5 * (r[1:] + r[:-1]) * np.diff(t))]
 
     def __call__(self, t: ArrayLike) -> np.ndarray:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spil.imitation._checks import as_float_array
+from spil.imitation._checks import as_float_array, check_real
 from spil.imitation.linalg import is_spd, symmetrize
 
 __all__ = ["ViaPoint", "DEFAULT_VIA_WEIGHT"]
@@ -80,10 +80,8 @@ class ViaPoint:
             if not is_spd(cov):
                 raise ValueError("covariance must be symmetric positive definite")
             object.__setattr__(self, "covariance", symmetrize(cov))
-        w = self.weight
-        if isinstance(w, bool) or not np.isscalar(w) or not (float(w) > 0) or np.isnan(w):
-            raise ValueError(f"weight must be a positive number or inf, got {w!r}")
-        object.__setattr__(self, "weight", float(w))
+        w = check_real(self.weight, "weight", minimum=0.0, strict=True, allow_inf=True)
+        object.__setattr__(self, "weight", w)
 
     @property
     def output_dim(self) -> int:

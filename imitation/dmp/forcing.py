@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import linalg
 
-from spil.imitation._checks import as_float_array, check_positive
+from spil.imitation._checks import as_float_array, check_int, check_positive
 
 
 class NormalizedGaussianBasis:
@@ -55,9 +55,7 @@ class NormalizedGaussianBasis:
     def __init__(
         self, n_basis: int = 20, alpha_s: float = 25.0 / 3.0, overlap: float = 0.5
     ) -> None:
-        if isinstance(n_basis, bool) or not isinstance(n_basis, (int, np.integer)) or n_basis < 1:
-            raise ValueError(f"n_basis must be an integer >= 1, got {n_basis!r}")
-        self.n_basis = int(n_basis)
+        self.n_basis = check_int(n_basis, "n_basis")
         self.alpha_s = check_positive(alpha_s, "alpha_s")
         overlap = check_positive(overlap, "overlap")
         if overlap >= 1:

@@ -35,7 +35,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil.imitation._checks import as_float_array, as_sample_weight, check_choice, check_positive
+from spil.imitation._checks import (
+    as_float_array,
+    as_sample_weight,
+    check_choice,
+    check_int,
+    check_positive,
+)
 from spil.imitation.linalg import symmetrize
 from spil.imitation.manifolds._fused import signed_row_sums
 from spil.imitation.manifolds.base import Manifold
@@ -116,7 +122,7 @@ class ManifoldStructuredPredictionEstimator:
         self.n_inducing = n_inducing
         self.covariance = check_choice(covariance, "covariance", ("transported", "full"))
         self.tol = check_positive(tol, "tol")
-        self.max_iter = int(max_iter)
+        self.max_iter = check_int(max_iter, "max_iter")
         self.max_cancellation = check_positive(max_cancellation, "max_cancellation")
         if self.max_cancellation < 1:
             raise ValueError("max_cancellation must be >= 1")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from spil.imitation._checks import check_int
 from spil.imitation.manifolds.base import Manifold
 
 
@@ -17,9 +18,7 @@ class Euclidean(Manifold):
     """
 
     def __init__(self, dim: int) -> None:
-        if int(dim) != dim or dim < 1:
-            raise ValueError(f"dim must be a positive integer, got {dim!r}")
-        self.dim = int(dim)
+        self.dim = check_int(dim, "dim")
         self.ambient_dim = self.dim
 
     def __repr__(self) -> str:

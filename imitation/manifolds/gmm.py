@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import logsumexp
 
-from spil.imitation._checks import check_positive
+from spil.imitation._checks import check_int, check_positive
 from spil.imitation.linalg import symmetrize
 from spil.imitation.manifolds.base import Manifold
 from spil.imitation.manifolds.frechet import weighted_frechet_mean
@@ -66,13 +66,11 @@ class RiemannianGaussianMixture:
     ) -> None:
         if not isinstance(manifold, Manifold):
             raise TypeError(f"manifold must be a Manifold, got {type(manifold).__name__}")
-        if int(n_components) != n_components or n_components < 1:
-            raise ValueError(f"n_components must be a positive integer, got {n_components!r}")
         if init not in ("input_bins", "random"):
             raise ValueError(f"init must be 'input_bins' or 'random', got {init!r}")
         self.manifold = manifold
-        self.n_components = int(n_components)
-        self.max_iter = int(max_iter)
+        self.n_components = check_int(n_components, "n_components")
+        self.max_iter = check_int(max_iter, "max_iter")
         self.tol = check_positive(tol, "tol")
         self.reg_covar = check_positive(reg_covar, "reg_covar", allow_zero=True)
         self.init = init

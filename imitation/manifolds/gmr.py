@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import logsumexp
 
-from spil.imitation._checks import as_float_array, check_positive
+from spil.imitation._checks import as_float_array, check_int, check_positive
 from spil.imitation.linalg import symmetrize
 from spil.imitation.manifolds.base import Manifold
 from spil.imitation.manifolds.euclidean import Euclidean
@@ -63,11 +63,9 @@ class RiemannianGMR:
             raise ValueError("gmm must be fitted on ProductManifold([Euclidean(D_in), output])")
         if not hasattr(gmm, "means_"):
             raise RuntimeError("gmm is not fitted")
-        if isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 1:
-            raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
         self.gmm = gmm
         self.tol = check_positive(tol, "tol")
-        self.max_iter = int(max_iter)
+        self.max_iter = check_int(max_iter, "max_iter")
         self.n_inputs = joint.factors[0].dim
         self.output_manifold = joint.factors[1]
         di = self.n_inputs

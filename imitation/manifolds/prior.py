@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil.imitation._checks import as_float_array
+from spil.imitation._checks import as_float_array, check_int
 from spil.imitation.manifolds.base import Manifold
 from spil.imitation.manifolds.estimator import ManifoldStructuredPredictionEstimator
 from spil.imitation.manifolds.gmr import fit_manifold_reference
@@ -59,7 +59,7 @@ def learn_manifold_prior(
     y = y.reshape(-1, y.shape[-1])
     if y.shape[0] != x.shape[0]:
         raise ValueError(f"points must hold one sample per phase ({x.shape[0]}), got {y.shape[0]}")
-    queries = np.linspace(x.min(), x.max(), int(n_reference))
+    queries = np.linspace(x.min(), x.max(), check_int(n_reference, "n_reference", minimum=2))
     reference, _ = fit_manifold_reference(
         manifold, x, y, queries, n_components=n_components, duration=duration
     )

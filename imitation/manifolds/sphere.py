@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil.imitation._checks import check_positive
+from spil.imitation._checks import check_int, check_positive
 from spil.imitation.manifolds import _fused
 from spil.imitation.manifolds.base import Manifold
 
@@ -83,9 +83,7 @@ class Sphere(Manifold):
     """
 
     def __init__(self, dim: int = 2, radius: float = 1.0, center: ArrayLike | None = None) -> None:
-        if int(dim) != dim or dim < 1:
-            raise ValueError(f"dim must be a positive integer, got {dim!r}")
-        self.dim = int(dim)
+        self.dim = check_int(dim, "dim")
         self.ambient_dim = self.dim + 1
         self.radius = check_positive(radius, "radius")
         if center is None:
