@@ -41,7 +41,7 @@ from scipy.special import logsumexp
 
 from spil.imitation._checks import as_float_array, check_choice, check_int, check_positive
 from spil.imitation.gaussian import cholesky_factors, log_density_from_whitened, whiten
-from spil.imitation.io import load_npz, save_npz
+from spil.imitation.io import FileFormatError, load_npz, save_npz
 from spil.imitation.linalg import symmetrize
 
 __all__ = ["ConvergenceWarning", "GaussianMixture", "NotFittedError", "kmeans_plusplus"]
@@ -340,7 +340,16 @@ class GaussianMixture:
     @classmethod
     def load(cls, path: str | os.PathLike) -> GaussianMixture:
         """Load a mixture written by :meth:`save`."""
-        data = load_npz(path)
+        keys = ("weights", "means", "covariances", "n_components", "tol", "reg_covar")
+        keys += ("max_iter", "n_init", "init_params", "converged", "n_iter", "lower_bound")
+        data = load_npz(path, required=keys)
+        try:
+            return cls._from_arrays(data)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise FileFormatError(path, f"is not a valid Gaussian mixture ({exc})") from None
+
+    @classmethod
+    def _from_arrays(cls, data: dict) -> GaussianMixture:
         gmm = cls(
             n_components=int(data["n_components"]),
             tol=float(data["tol"]),

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from spil.imitation._checks import as_float_array, check_int
-from spil.imitation.io import load_npz, save_npz
+from spil.imitation.io import FileFormatError, load_npz, save_npz
 from spil.imitation.linalg import is_spd, symmetrize
 
 
@@ -114,9 +114,14 @@ class ReferenceTrajectory:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> ReferenceTrajectory:
-        data = load_npz(path)
-        duration = float(data["duration"]) if "duration" in data else None
-        return cls(data["inputs"], data["means"], data["covariances"], duration)
+        """Load a reference written by :meth:`save`; :class:`~spil.imitation.io.FileFormatError`
+        naming the file if it is not one (or its arrays are not a valid reference)."""
+        data = load_npz(path, required=("inputs", "means", "covariances"))
+        try:
+            duration = float(data["duration"]) if "duration" in data else None
+            return cls(data["inputs"], data["means"], data["covariances"], duration)
+        except (TypeError, ValueError) as exc:
+            raise FileFormatError(path, f"is not a valid reference trajectory ({exc})") from None
 
 
 def _check_duration(duration) -> float:
