@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.interpolate import CubicSpline
 
-from spil.imitation._checks import as_float_array
+from spil.imitation._checks import as_float_array, check_int, check_size
 
 __all__ = ["Demonstration", "Demonstrations", "lasa_names", "load_lasa"]
 
@@ -245,6 +245,11 @@ class Demonstrations:
             New set; each demonstration spans the same real interval as before.
         """
         n_points = _check_n_points(n_points)
+        # times, positions and the spline's work arrays: about (2 + 3 D) floats per sample
+        check_size(
+            8.0 * n_points * self.n_demos * (2 + 3 * self.dim),
+            f"resampling {self.n_demos} demonstrations to n_points={n_points}",
+        )
         if kind not in _INTERPOLATION_KINDS:
             raise ValueError(f"kind must be one of {list(_INTERPOLATION_KINDS)}, got {kind!r}")
         new_t, new_p = [], []
@@ -326,11 +331,7 @@ def _lasa_module():
 
 
 def _check_n_points(n_points) -> int:
-    if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)):
-        raise TypeError(f"n_points must be an int >= 2, got {type(n_points).__name__}")
-    if n_points < 2:
-        raise ValueError(f"n_points must be >= 2, got {n_points}")
-    return int(n_points)
+    return check_int(n_points, "n_points", minimum=2)
 
 
 def _split_demos(value, name: str) -> list:

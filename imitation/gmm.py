@@ -39,7 +39,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import logsumexp
 
-from spil.imitation._checks import as_float_array, check_choice, check_int, check_positive
+from spil.imitation._checks import (
+    as_float_array,
+    check_choice,
+    check_int,
+    check_positive,
+    check_size,
+)
 from spil.imitation.gaussian import cholesky_factors, log_density_from_whitened, whiten
 from spil.imitation.io import FileFormatError, load_npz, save_npz
 from spil.imitation.linalg import symmetrize
@@ -289,6 +295,8 @@ class GaussianMixture:
         """
         self._check_fitted()
         n = _check_int(n_samples, "n_samples", 1)
+        d = self.means_.shape[1]
+        check_size(8.0 * n * (2 * d + 2), f"sampling n_samples={n} points of dimension {d}")
         rng = np.random.default_rng(random_state)
         labels = rng.choice(self.weights_.shape[0], size=n, p=self.weights_ / self.weights_.sum())
         noise = rng.standard_normal((n, self.means_.shape[1]))

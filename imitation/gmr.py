@@ -46,7 +46,7 @@ from numpy.typing import ArrayLike
 from scipy.linalg import solve_triangular
 from scipy.special import logsumexp
 
-from spil.imitation._checks import as_float_array
+from spil.imitation._checks import as_float_array, check_int, check_size
 from spil.imitation.data import Demonstrations
 from spil.imitation.gaussian import LOG_2PI
 from spil.imitation.gmm import GaussianMixture
@@ -332,10 +332,9 @@ def fit_reference(
         Means ``(N, D)``, SPD covariances ``(N, D, D)``, ``duration`` the demonstrations'
         mean real duration.
     """
-    if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)):
-        raise TypeError(f"n_points must be an int >= 1, got {type(n_points).__name__}")
-    if n_points < 1:
-        raise ValueError(f"n_points must be >= 1, got {n_points}")
+    n_points = check_int(n_points, "n_points")
+    d = demos.dim if hasattr(demos, "dim") else 2
+    check_size(8.0 * n_points * (1 + d + 3 * d * d), f"a reference of n_points={n_points}")
     gmr = fit_gmr(demos, n_components, random_state=random_state, **gmm_options)
     t = np.linspace(0.0, 1.0, int(n_points))[:, None]
     return gmr.reference(t, duration=demos.duration)

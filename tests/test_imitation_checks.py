@@ -67,3 +67,16 @@ def test_scalar_validators_bounds_and_messages():
 def _ref():
     t = np.linspace(0.0, 1.0, 20)
     return ReferenceTrajectory(t, np.c_[t, t**2], np.tile(np.eye(2), (20, 1, 1)))
+
+
+def test_sizes_beyond_the_limit_are_refused_with_the_estimate():
+    from spil.imitation import GaussianMixture, fit_reference, load_lasa
+
+    with pytest.raises(ValueError, match=r"n_points=1000000000 would need about \d+ GiB"):
+        load_lasa("NShape", n_points=10**9)
+    demos = load_lasa("NShape", n_points=50)
+    with pytest.raises(ValueError, match="GiB"):
+        fit_reference(demos, n_components=2, n_points=10**10)
+    gmm = GaussianMixture(2).fit(np.random.default_rng(0).normal(size=(50, 2)))
+    with pytest.raises(ValueError, match="n_samples=10000000000"):
+        gmm.sample(10**10)
