@@ -180,6 +180,23 @@ def check_int(value: object, name: str, minimum: int = 1, maximum: int | None = 
     return int(value)
 
 
+# Largest |value| accepted where values are squared (kernel inputs, times, data whose
+# covariances are formed): (1e150)^2 = 1e300 still fits float64, 1e155^2 does not.
+MAX_MAGNITUDE = 1e150
+
+
+def check_magnitude(arr: np.ndarray, name: str, limit: float = MAX_MAGNITUDE) -> np.ndarray:
+    """Refuse values beyond ``+-limit``: their squares would overflow to inf and NaN."""
+    if arr.size:
+        top = float(np.max(np.abs(arr)))
+        if top > limit:
+            raise ValueError(
+                f"{name} has a value of magnitude {top:.3g}, beyond {limit:.0e}: its square "
+                "would overflow float64; rescale the data (e.g. other units)"
+            )
+    return arr
+
+
 # Memory a single array may take before a size is refused (check_size): 4 GiB.
 MAX_ARRAY_BYTES = 4 * 2**30
 

@@ -43,6 +43,7 @@ from spil.imitation._checks import (
     as_float_array,
     check_choice,
     check_int,
+    check_magnitude,
     check_positive,
     check_size,
 )
@@ -170,6 +171,9 @@ class GaussianMixture:
         """
         k = self._check_hyperparameters()
         X = as_float_array(X, "X", ndim=2)
+        # covariances are second moments: data beyond 1e150 (after centring) would make
+        # them inf and the EM NaN, so it is refused with a message naming X
+        check_magnitude(X - X.mean(axis=0) if X.size else X, "X (centred)")
         n, d = X.shape
         if n < k:
             raise ValueError(f"X must have at least n_components = {k} rows, got shape {X.shape}")

@@ -9,14 +9,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil.imitation._checks import as_float_array, check_positive
+from spil.imitation._checks import as_float_array, check_magnitude, check_positive
 
 DEFAULT_KAPPA = 6.0
 
 
 def as_inputs(x: ArrayLike, name: str = "inputs", dim: int | None = None) -> np.ndarray:
     """Validate kernel inputs: ``(N,)`` or ``(N, D_in)`` -> ``(N, D_in)`` float64."""
-    arr = as_float_array(x, name, ndim=(0, 1, 2))
+    arr = check_magnitude(as_float_array(x, name, ndim=(0, 1, 2)), name)
     if arr.ndim == 0:
         arr = arr.reshape(1, 1)
     elif arr.ndim == 1:

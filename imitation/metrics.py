@@ -24,7 +24,17 @@ def mean_error(predicted_means: ArrayLike, reference_means: ArrayLike) -> float:
     """``C_m`` between predicted ``(N, D)`` and reference ``(N, D)`` means."""
     ref = as_float_array(reference_means, "reference_means", ndim=2)
     pred = as_float_array(predicted_means, "predicted_means", shape=ref.shape)
-    return float(np.sqrt(np.sum((pred - ref) ** 2)))
+    diff = pred - ref
+    if not np.isfinite(diff).all():
+        raise FloatingPointError("predicted_means - reference_means overflows float64")
+    # scaled sum of squares: data near 1e300 would overflow when squared
+    top = float(np.abs(diff).max(initial=0.0))
+    if top == 0.0:
+        return 0.0
+    value = top * float(np.sqrt(np.sum((diff / top) ** 2)))
+    if not np.isfinite(value):
+        raise FloatingPointError("C_m overflows float64")
+    return value
 
 
 def _check_symmetric(m: np.ndarray, name: str) -> None:
@@ -64,6 +74,13 @@ def _spd_distances(a, b, name_a: str, name_b: str) -> np.ndarray:
     a = as_float_array(a, name_a, shape=b.shape)
     _check_symmetric(b, name_b)
     _check_symmetric(a, name_a)
+    # each matrix divided by its largest entry: the generalised eigenvalues of a 1e300 and a
+    # 1e-300 covariance (ratio 1e600) are then formed as log-ratio + log of O(1) numbers
+    sa = np.abs(a).max(axis=(-2, -1), initial=0.0)
+    sb = np.abs(b).max(axis=(-2, -1), initial=0.0)
+    if np.any(sa == 0) or np.any(sb == 0):
+        raise ValueError(f"{name_a} and {name_b} must contain positive definite matrices")
+    a, b = a / sa[:, None, None], b / sb[:, None, None]
     try:
         chol = batched_cholesky(b)
     except ValueError:
@@ -71,9 +88,10 @@ def _spd_distances(a, b, name_a: str, name_b: str) -> np.ndarray:
     x = np.linalg.solve(chol, a)  # L^{-1} A
     m = np.linalg.solve(chol, np.swapaxes(x, 1, 2))  # L^{-1} A^T L^{-T}, A symmetric
     w = np.linalg.eigvalsh(symmetrize(m))
-    if np.any(w <= 0):
+    if np.any(w <= 0) or not np.all(np.isfinite(w)):
         raise ValueError(f"{name_a} must contain positive definite matrices")
-    return np.sqrt(np.sum(np.log(w) ** 2, axis=-1))
+    logw = np.log(w) + (np.log(sa) - np.log(sb))[:, None]
+    return np.sqrt(np.sum(logw**2, axis=-1))
 
 
 def covariance_error(predicted_covariances: ArrayLike, reference_covariances: ArrayLike) -> float:

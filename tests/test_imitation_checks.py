@@ -80,3 +80,32 @@ def test_sizes_beyond_the_limit_are_refused_with_the_estimate():
     gmm = GaussianMixture(2).fit(np.random.default_rng(0).normal(size=(50, 2)))
     with pytest.raises(ValueError, match="n_samples=10000000000"):
         gmm.sample(10**10)
+
+
+def test_overflow_is_refused_or_computed_right():
+    from spil.imitation import GaussianMixture, fit_reference, load_lasa, metrics
+    from spil.imitation.adaptation import KinematicEstimator
+    from spil.imitation.baselines.promp import ProMP
+
+    x = np.random.default_rng(0).normal(size=(60, 2))
+    with pytest.raises(ValueError, match="X .centred. has a value of magnitude"):
+        GaussianMixture(3).fit(x * 1e300)
+    demos = load_lasa("NShape", n_points=40)
+    ref = fit_reference(demos, n_components=3, n_points=60).in_seconds()
+    with pytest.raises(ValueError, match="inputs has a value of magnitude"):
+        KinematicEstimator().fit(ref).predict_derivative([1e200], 1)
+    with pytest.raises(ValueError, match="t has a value of magnitude"):
+        ProMP().fit(demos).predict([1e200])
+    # far but representable: finite, features saturate on the last basis function
+    m, c = ProMP().fit(demos).predict([1e140])
+    assert np.isfinite(m).all() and np.isfinite(c).all()
+    # metrics: scaled sums, exact closed forms at 1e300 and across 600 decades
+    assert metrics.mean_error(x * 1e300, -x * 1e300) == pytest.approx(
+        2e300 * np.sqrt(np.sum(x**2)), rel=1e-12
+    )
+    eye = np.tile(np.eye(2), (5, 1, 1))
+    assert metrics.covariance_error(eye * 1e300, eye * 1e-300) == pytest.approx(
+        np.sqrt(10) * 600 * np.log(10), rel=1e-12
+    )
+    with pytest.raises(FloatingPointError, match="C_m"):
+        metrics.mean_error(x * 1e307, -x * 1e307)

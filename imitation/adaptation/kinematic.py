@@ -47,7 +47,13 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike
 
-from spil.imitation._checks import as_float_array, as_sample_weight, check_choice, check_positive
+from spil.imitation._checks import (
+    as_float_array,
+    as_sample_weight,
+    check_choice,
+    check_magnitude,
+    check_positive,
+)
 from spil.imitation.adaptation.bordered import BorderedSystem
 from spil.imitation.adaptation.derivative_kernels import (
     finite_difference_kernel,
@@ -225,7 +231,7 @@ class KinematicEstimator:
 
     def _times(self, inputs) -> np.ndarray:
         self._check_fitted()
-        x = as_float_array(inputs, "inputs", ndim=(0, 1, 2))
+        x = check_magnitude(as_float_array(inputs, "inputs", ndim=(0, 1, 2)), "inputs")
         if x.ndim == 2:
             if x.shape[1] != 1:
                 raise ValueError(f"inputs must have shape (Q,) or (Q, 1), got {x.shape}")

@@ -46,7 +46,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import cho_factor, cho_solve
 
-from spil.imitation._checks import as_float_array, check_positive
+from spil.imitation._checks import as_float_array, check_magnitude, check_positive
 from spil.imitation.baselines._common import (
     DEFAULT_VIA_POINT_RELATIVE_VARIANCE,
     floor_covariances,
@@ -182,7 +182,7 @@ class ProMP:
         covs : ndarray, shape (Q, D, D), or (Q, 2 D, 2 D); symmetric positive definite
         """
         self._check_fitted()
-        z = as_float_array(t, "t", ndim=(0, 1)).reshape(-1)
+        z = check_magnitude(as_float_array(t, "t", ndim=(0, 1)).reshape(-1), "t")
         features = [_normalized_rbf(z, self.centers_, self.width_)]
         if velocity:
             features.append(
@@ -320,9 +320,11 @@ class ProMP:
 
 def _normalized_rbf(z: np.ndarray, centers: np.ndarray, width: float) -> np.ndarray:
     """Normalised Gaussian features, shape ``(Q, K)``; log-sum-exp keeps far queries finite."""
-    logits = -0.5 * ((z[:, None] - centers[None, :]) / width) ** 2
-    logits -= logits.max(axis=1, keepdims=True)
-    act = np.exp(logits)
+    d = (z[:, None] - centers[None, :]) / width
+    # logits minus their maximum, -(d^2 - d_min^2) / 2, factored so that far queries
+    # (|d| ~ 1e150) do not square to inf and give inf - inf = NaN
+    d_min = np.take_along_axis(d, np.abs(d).argmin(axis=1)[:, None], axis=1)
+    act = np.exp(-0.5 * (d - d_min) * (d + d_min))
     return act / act.sum(axis=1, keepdims=True)
 
 
