@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spil.imitation._checks import as_float_array, check_int
+from spil.imitation._checks import as_float_array, check_int, check_magnitude
 from spil.imitation.io import FileFormatError, load_npz, save_npz
 from spil.imitation.linalg import is_spd, symmetrize
 
@@ -48,7 +48,9 @@ class ReferenceTrajectory:
     duration: float | None = None
 
     def __post_init__(self) -> None:
-        x = as_float_array(self.inputs, "inputs", ndim=(1, 2))
+        # inputs are squared in kernels and means in second moments (eq. 7.5): beyond 1e150
+        # they overflow, so they are refused here rather than as NaN in a prediction
+        x = check_magnitude(as_float_array(self.inputs, "inputs", ndim=(1, 2)), "inputs")
         if x.ndim == 1:
             x = x[:, None]
         n = x.shape[0]
@@ -58,7 +60,7 @@ class ReferenceTrajectory:
             raise ValueError(
                 f"inputs must have shape (N,) or (N, D_in) with D_in >= 1, got {x.shape}"
             )
-        mu = as_float_array(self.means, "means", ndim=2)
+        mu = check_magnitude(as_float_array(self.means, "means", ndim=2), "means")
         if mu.shape[0] != n:
             raise ValueError(f"means must have shape (N, D) = ({n}, D), got {mu.shape}")
         d = mu.shape[1]

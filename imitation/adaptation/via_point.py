@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spil.imitation._checks import as_float_array, check_real
+from spil.imitation._checks import as_float_array, check_magnitude, check_real
 from spil.imitation.linalg import is_spd, symmetrize
 
 __all__ = ["ViaPoint", "DEFAULT_VIA_WEIGHT"]
@@ -62,14 +62,18 @@ class ViaPoint:
 
     def __post_init__(self) -> None:
         x = np.atleast_1d(as_float_array(self.input, "input", ndim=(0, 1)))
-        object.__setattr__(self, "input", x)
+        if x.size == 0:
+            raise ValueError("input must hold at least one value (a time or a phase)")
+        object.__setattr__(self, "input", check_magnitude(x, "input"))
         if self.position is None and self.velocity is None:
             raise ValueError("a via-point needs a position, a velocity or both")
         dims = set()
         for name in ("position", "velocity"):
             value = getattr(self, name)
             if value is not None:
-                arr = as_float_array(value, name, ndim=1)
+                arr = check_magnitude(as_float_array(value, name, ndim=1), name)
+                if arr.size == 0:
+                    raise ValueError(f"{name} must have shape (D,) with D >= 1, got (0,)")
                 dims.add(arr.shape[0])
                 object.__setattr__(self, name, arr)
         if len(dims) != 1:

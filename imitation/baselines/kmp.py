@@ -57,7 +57,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
-from spil.imitation._checks import check_positive
+from spil.imitation._checks import as_float_array, check_magnitude, check_positive
 from spil.imitation.baselines._common import (
     default_via_covariance,
     floor_covariances,
@@ -384,11 +384,7 @@ class KMP:
         return _HALF_SPACING * float(np.median(dist.min(axis=1)))
 
     def _as_inputs(self, t, name: str) -> np.ndarray:
-        arr = np.asarray(t, dtype=float) if not isinstance(t, (str, bytes)) else None
-        if arr is None or arr.ndim > 2:
-            raise TypeError(f"{name} must be a numeric array of shape (Q,) or (Q, D_in)")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} contains NaN or inf")
+        arr = check_magnitude(as_float_array(t, name, ndim=(0, 1, 2)), name)
         if arr.ndim == 0:
             arr = arr.reshape(1, 1)
         elif arr.ndim == 1:
