@@ -651,11 +651,21 @@ def all_cases(w: World) -> list[Case]:
     )
 
 
-def run(sample: int | None = None, seed: int = 0, timeout: float = 20.0, verbose: bool = False):
-    """Run the battery (or a seeded ``sample`` of it); returns the report dict."""
+def run(
+    sample: int | None = None,
+    seed: int = 0,
+    timeout: float = 20.0,
+    verbose: bool = False,
+    exclude: tuple[str, ...] = (),
+):
+    """Run the battery (or a seeded ``sample`` of it); returns the report dict.
+
+    ``exclude``: substrings of case names to leave out (e.g. ``"zip_bomb"``, whose setup
+    compresses 1.1 GiB).
+    """
     with tempfile.TemporaryDirectory(prefix="spil_battery_") as tmp:
         w = World(Path(tmp))
-        cases = all_cases(w)
+        cases = [c for c in all_cases(w) if not any(x in c.name for x in exclude)]
         n_total = len(cases)
         if sample is not None and sample < n_total:
             cases = random.Random(seed).sample(cases, sample)
