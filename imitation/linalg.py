@@ -85,12 +85,14 @@ def clip_spectrum(
     Matrices already inside the interval are returned unchanged (symmetrised).
     """
     a = symmetrize(np.asarray(a, dtype=float))
-    w, v = np.linalg.eigh(a)
+    w = np.linalg.eigvalsh(a)
     top = np.minimum(w[..., -1:], hi)
     floor = np.maximum(lo, rel_floor * np.maximum(top, 0.0))
-    inside = (w[..., 0] >= floor[..., 0]) & (w[..., -1] <= hi)
-    if inside.all():
+    outside = (w[..., 0] < floor[..., 0]) | (w[..., -1] > hi)
+    if not outside.any():  # the common case: eigenvalues only, no eigenvectors
         return a
-    w = np.clip(w, floor, hi)
-    out = symmetrize((v * w[..., None, :]) @ np.swapaxes(v, -1, -2))
-    return np.where(inside[..., None, None], a, out)
+    w, v = np.linalg.eigh(a[outside])
+    w = np.clip(w, floor[outside], hi)
+    out = a.copy()
+    out[outside] = symmetrize((v * w[..., None, :]) @ np.swapaxes(v, -1, -2))
+    return out
