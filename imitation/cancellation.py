@@ -28,25 +28,33 @@ mean would hide it.
 The principled fix bounds the cancellation of the precision-weighted weights themselves, in
 the Loewner order, by the cancellation the scalar weights already have: the precisions must
 not amplify it. The test is the generalised eigenvalue
-``lambda = lambda_max(A^+^{-1} A^-)`` (:func:`precision_ratio`); if every ``P_n`` is the same
-matrix, ``lambda = s^- / s^+`` exactly. The allowed Loewner ratio is
-``t = min(r, 2 r_q)`` with ``r_q = c s^- / s^+`` the ratio of the scalar-bounded weights
-(:func:`precision_target`): the precisions may at most double the cancellation the scalar
-weights have (smoothly varying anisotropic covariances amplify it a little; a factor 2
-leaves them alone), and never beyond the bound ``r``. Like the scalar rule, nothing changes
-where ``c lambda <= t``: eq. (7.10) is then exact. Beyond it, each negative
-weight is capped by its precision: ``a^-_n -> a^-_n min(1, ell / u_n)`` with
-``u_n = lambda_max(P_n)`` and ``ell = lambda_min(A^+ / s^+)`` (:func:`precision_cap`) -- a
-negative neighbour may pull with at most the smallest precision of the positive neighbours'
-average. Rows no more precise than that keep their weight, so the reference's own ringing is
-untouched and a via-point's huge precision no longer multiplies its ringing. The capped
-negative part satisfies ``sum_n a^-_n min(1, ell/u_n) P_n <= ell s^- I <= (s^- / s^+) A^+``,
-so ``c A^-_capped <= r_q A^+ <= t A^+``. To stay continuous in ``x``, the negative part used is the
-blend ``(1 - theta) c A^- + theta c A^-_capped`` with the smallest ``theta in [0, 1]`` that
-meets ``t`` (:func:`blend_to_bound`; ``lambda`` of the blend is convex in ``theta``, so
-bisection finds it). In every case
+``lambda = lambda_max(A^+^{-1} c A^-)`` (:func:`precision_ratio`), compared with the scalar
+ratio ``r_q = c s^- / s^+`` of the scalar-bounded weights: if every ``P_n`` is the same
+matrix, ``lambda = r_q`` exactly, and the *amplification* ``a = lambda / r_q`` says how much
+more precise the negatively weighted neighbours are than the positive ones. Smoothly varying
+covariances amplify a little (at most 2.6 on the LASA references, thesis 9.1.1 settings); a
+via-point with a tiny covariance and a ringing negative weight amplifies by up to ``1e16``.
 
-    c A^-_used <= t A^+ <= r A^+       (r = (rho - 1) / (rho + 1)).
+Where the precisions amplify, each negative weight is capped by its precision:
+``a^-_n -> a^-_n min(1, ell / u_n)`` with ``u_n = lambda_max(P_n)`` and
+``ell = lambda_min(A^+ / s^+)`` (:func:`precision_cap`) -- a negative neighbour may pull with
+at most the smallest precision of the positive neighbours' average. Rows no more precise
+than that keep their weight, so the reference's own ringing is untouched and a via-point's
+huge precision no longer multiplies its ringing. The capped negative part satisfies
+``sum_n a^-_n min(1, ell/u_n) P_n <= ell s^- I <= (s^- / s^+) A^+``, so
+``c A^-_capped <= r_q A^+``: no amplification at all. The negative part used is the blend
+``(1 - theta) c A^- + theta c A^-_capped`` (continuous in ``x``) with
+
+    theta = max(theta_a, theta_rho),
+    theta_a = clip(log(a / AMPLIFY_FROM) / log(AMPLIFY_FULL / AMPLIFY_FROM), 0, 1)
+
+(:func:`amplification_weight`; ``AMPLIFY_FROM = 3``, ``AMPLIFY_FULL = 6``): eq. (7.10) is
+exact where ``a <= 3`` -- every ordinary reference --, fully capped where ``a >= 6``, and
+``theta_rho``, the smallest ``theta`` meeting the bound ``r``, found by bisection
+(:func:`blend_to_bound`; ``lambda`` of the blend is convex in ``theta``), guarantees in every
+case
+
+    c A^-_used <= r A^+       (r = (rho - 1) / (rho + 1)).
 
 Then ``S = A^+ - c A^-_used >= (1 - r) A^+`` and the total precision mass
 ``T = A^+ + c A^-_used <= (1 + r) A^+``, so ``S >= T / rho``: the matrix analogue of the
@@ -77,9 +85,9 @@ __all__ = [
     "cancellation_margin",
     "scalar_shrink",
     "precision_ratio",
-    "exceeds",
+    "amplification_weight",
     "blend_to_bound",
-    "precision_target",
+    "scalar_ratio",
     "precision_cap",
     "cap_factors",
     "REL_EIG_FLOOR",
@@ -133,43 +141,57 @@ def precision_ratio(pos_prec: np.ndarray, neg_prec: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(symmetrize(m))[:, -1]
 
 
-def exceeds(pos_prec: np.ndarray, neg_used: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Queries ``(Q,)`` where the negative part breaks ``N <= target A^+`` (Loewner order)."""
-    return precision_ratio(pos_prec, neg_used) > target * (1.0 + 1e-12)
+AMPLIFY_FROM = 3.0
+"""Precision amplification of the cancellation up to which eq. (7.10) is left exact."""
+AMPLIFY_FULL = 6.0
+"""Amplification from which the negative rows are capped completely."""
+
+
+def amplification_weight(lam: np.ndarray, r_q: np.ndarray) -> np.ndarray:
+    """``theta_a (Q,)``: 0 up to an amplification ``lam / r_q`` of 3, 1 from 6, log-linear."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        amp = np.where(r_q > 0, lam / r_q, np.where(lam > 0, np.inf, 0.0))
+        t = np.log(amp / AMPLIFY_FROM) / np.log(AMPLIFY_FULL / AMPLIFY_FROM)
+    return np.clip(np.nan_to_num(t, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
 
 
 def blend_to_bound(
     pos_prec: np.ndarray,
     neg0: np.ndarray,
     neg1: np.ndarray,
-    target: np.ndarray,
-    n_steps: int = 60,
+    target: float,
+    theta0: np.ndarray,
+    n_steps: int = 40,
 ) -> np.ndarray:
-    """The smallest ``theta in [0, 1]`` with ``(1 - theta) N_0 + theta N_1 <= t A^+``, ``(Q,)``.
+    """The smallest ``theta in [theta0, 1]`` with ``(1 - theta) N_0 + theta N_1 <= t A^+``.
 
-    ``N_0`` (breaks the bound) and ``N_1`` (meets it) are ``(Q, D, D)``, ``t = target (Q,)``;
-    the generalised eigenvalue of the blend is convex in ``theta``, so bisection
-    (``n_steps`` halvings, vectorised over queries) converges to it; the upper end is
-    returned, which meets it.
+    ``N_0`` and ``N_1`` (which meets the bound) are ``(Q, D, D)``; the generalised eigenvalue
+    of the blend is convex in ``theta``, so bisection (``n_steps`` halvings, vectorised over
+    queries) converges to it; the upper end is returned, which meets the bound.
     """
-    lo = np.zeros(len(pos_prec))
-    hi = np.ones(len(pos_prec))
+
+    def meets(theta):
+        blend = (1.0 - theta)[:, None, None] * neg0 + theta[:, None, None] * neg1
+        return precision_ratio(pos_prec, blend) <= target * (1.0 + 1e-12)
+
+    theta0 = np.asarray(theta0, dtype=float)
+    done = meets(theta0)
+    lo = theta0.copy()
+    hi = np.where(done, theta0, 1.0)
     for _ in range(n_steps):
+        if done.all():
+            break
         mid = 0.5 * (lo + hi)
-        blend = (1.0 - mid)[:, None, None] * neg0 + mid[:, None, None] * neg1
-        ok = precision_ratio(pos_prec, blend) <= target * (1.0 + 1e-12)
-        hi = np.where(ok, mid, hi)
-        lo = np.where(ok, lo, mid)
+        ok = meets(mid)
+        hi = np.where(ok & ~done, mid, hi)
+        lo = np.where(ok | done, lo, mid)
     return hi
 
 
-def precision_target(
-    pos_sum: np.ndarray, neg_sum: np.ndarray, c: np.ndarray, rho: float, amplification: float
-) -> np.ndarray:
-    """``min(r, amplification * c s^- / s^+)`` ``(Q,)``: the allowed Loewner ratio."""
+def scalar_ratio(pos_sum: np.ndarray, neg_sum: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """``r_q = c s^- / s^+`` ``(Q,)``, the cancellation ratio of the scalar-bounded weights."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        r_q = np.where(pos_sum > 0, c * neg_sum / pos_sum, 0.0)
-    return np.minimum(cancellation_margin(rho), amplification * r_q)
+        return np.where(pos_sum > 0, c * neg_sum / pos_sum, 0.0)
 
 
 def precision_cap(pos_prec: np.ndarray, pos_sum: np.ndarray) -> np.ndarray:

@@ -76,11 +76,13 @@ from numpy.typing import ArrayLike
 from spil.imitation._checks import check_choice, check_int, check_positive, check_real
 from spil.imitation.cancellation import (
     REL_EIG_FLOOR,
+    amplification_weight,
     blend_to_bound,
+    cancellation_margin,
     cap_factors,
-    exceeds,
     precision_cap,
-    precision_target,
+    precision_ratio,
+    scalar_ratio,
     scalar_shrink,
 )
 from spil.imitation.divergences import BUILTIN, DivergenceSplit
@@ -93,8 +95,6 @@ if TYPE_CHECKING:
     from spil.imitation.adaptation.via_point import ViaPoint
 
 _CLOSED_FORM = ("kl", "rkl")
-# How much the precisions may amplify the scalar cancellation ratio (cancellation module).
-_AMPLIFY = 2.0
 # Default gate of the KL mode (see the ``gate`` parameter).
 _KL_GATE = 1e-2
 
@@ -384,6 +384,19 @@ class StructuredPredictionEstimator:
         """``u_n = lambda_max(P_n)`` of every reference row (via-points included), ``(N,)``."""
         return np.linalg.eigvalsh(self.precisions_)[:, -1]
 
+    def _cap_schedule(self, a_pos, a_neg, pos_sum, neg_sum, c):
+        """``(theta_a, needs_cap)`` per query: the amplification weight of the precision cap
+        and where a cap is needed at all (amplified, or beyond the bound ``rho``)."""
+        lam = precision_ratio(a_pos, a_neg)
+        theta0 = amplification_weight(lam, scalar_ratio(pos_sum, neg_sum, c))
+        r = cancellation_margin(self.max_cancellation)
+        return theta0, (theta0 > 0) | (lam > r * (1.0 + 1e-12))
+
+    def _blend(self, a_pos, neg0, neg1, theta0) -> np.ndarray:
+        """``max(theta_a, theta_rho)`` of :mod:`~spil.imitation.cancellation`."""
+        r = cancellation_margin(self.max_cancellation)
+        return blend_to_bound(a_pos, neg0, neg1, r, theta0)
+
     def _weighted_sums(self, q: np.ndarray) -> np.ndarray:
         """Rescaled ``alpha(x)^T F`` for every query, with the cancellation bounds applied.
 
@@ -409,16 +422,16 @@ class StructuredPredictionEstimator:
         c = scalar_shrink(pos_sum, neg_sum, float(self.max_cancellation))
         if self.mode_ == "rkl":
             a_pos = self._precision_block(pos_f)
-            target = precision_target(pos_sum, neg_sum, c, self.max_cancellation, _AMPLIFY)
-            bad = exceeds(a_pos, c[:, None, None] * self._precision_block(neg_f), target)
+            a_neg = c[:, None, None] * self._precision_block(neg_f)
+            theta0, bad = self._cap_schedule(a_pos, a_neg, pos_sum, neg_sum, c)
             if bad.any():
                 cap = (precision_cap(a_pos[bad], pos_sum[bad]), self._precision_tops())
                 capped = solver.signed_sums(qc[bad], self.features_, neg_cap=cap)[3]
-                theta = blend_to_bound(
+                theta = self._blend(
                     a_pos[bad],
-                    c[bad, None, None] * self._precision_block(neg_f[bad]),
+                    a_neg[bad],
                     c[bad, None, None] * self._precision_block(capped),
-                    target[bad],
+                    theta0[bad],
                 )[:, None]
                 neg_f[bad] = (1.0 - theta) * neg_f[bad] + theta * capped
         vals[check] = pos_f - c[:, None] * neg_f
@@ -434,18 +447,17 @@ class StructuredPredictionEstimator:
         c = scalar_shrink(pos_sum, neg_sum, float(self.max_cancellation))
         p_n = self.precisions_
         a_pos = np.einsum("qn,nij->qij", pos, p_n)
-        target = precision_target(pos_sum, neg_sum, c, self.max_cancellation, _AMPLIFY)
         a_neg = c[:, None, None] * np.einsum("qn,nij->qij", neg, p_n)
-        bad = exceeds(a_pos, a_neg, target)
+        theta0, bad = self._cap_schedule(a_pos, a_neg, pos_sum, neg_sum, c)
         if bad.any():
             capped = neg[bad] * cap_factors(
                 precision_cap(a_pos[bad], pos_sum[bad]), self._precision_tops()
             )
-            theta = blend_to_bound(
+            theta = self._blend(
                 a_pos[bad],
                 a_neg[bad],
                 c[bad, None, None] * np.einsum("qn,nij->qij", capped, p_n),
-                target[bad],
+                theta0[bad],
             )[:, None]
             neg[bad] = (1.0 - theta) * neg[bad] + theta * capped
         alpha = pos - c[:, None] * neg

@@ -118,3 +118,12 @@ def test_precision_ratio_is_scale_free_and_exact_for_equal_precisions():
         )
     c = scalar_shrink(np.ones(3), np.array([0.0, 0.5, 10.0]), 5.0)
     np.testing.assert_allclose(c, [1.0, 1.0, (4 / 6) / 10.0])
+
+
+def test_amplification_schedule_is_exact_below_3_full_above_6_and_continuous():
+    from spil.imitation.cancellation import amplification_weight
+
+    rq = np.full(7, 0.2)
+    lam = rq * np.array([0.5, 1.0, 3.0, np.sqrt(18.0), 6.0, 50.0, 1e16])
+    np.testing.assert_allclose(amplification_weight(lam, rq), [0, 0, 0, 0.5, 1, 1, 1], atol=1e-12)
+    assert amplification_weight(np.array([0.0, 1.0]), np.zeros(2)).tolist() == [0.0, 1.0]
