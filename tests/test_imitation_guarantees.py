@@ -127,3 +127,18 @@ def test_amplification_schedule_is_exact_below_3_full_above_6_and_continuous():
     lam = rq * np.array([0.5, 1.0, 3.0, np.sqrt(18.0), 6.0, 50.0, 1e16])
     np.testing.assert_allclose(amplification_weight(lam, rq), [0, 0, 0, 0.5, 1, 1, 1], atol=1e-12)
     assert amplification_weight(np.array([0.0, 1.0]), np.zeros(2)).tolist() == [0.0, 1.0]
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("covariance", ["full", "approx"])
+def test_kl_covariances_pass_cholesky_on_wide_paths_with_tiny_variances(seed, covariance):
+    """Mean spread 1e5-1e6 with variances 1e-6-1e-3 (the issue: 34 of 600 failed Cholesky)."""
+    rng = np.random.default_rng(seed)
+    extent = 10.0 ** rng.uniform(5, 6)
+    var = 10.0 ** rng.uniform(-6, -3)
+    ref = random_reference(seed, 150, extent, var, 1.0, 0.2)
+    est = SP(mode="kl", covariance=covariance).fit(ref)
+    q = np.r_[np.linspace(-0.5, 2.5, 200), rng.uniform(0, 2, 50)]
+    check_guarantees(est, "kl", q)
+    vp = ViaPoint(1.0, position=ref.means[75], covariance=1e-16 * np.eye(2))
+    check_guarantees(est.with_via_points(vp), "kl", q)
