@@ -71,8 +71,15 @@ a bound that no scale of any covariance can break. In Euclidean norm, with
 
 The covariance (7.11) is built from the same weights, so ``S / s`` is positive definite and
 its inverse is projected onto the reference's eigenvalue range as before. The cap is active
-only where the precisions push the cancellation past the bound (next to tight via-points,
-or a reference whose variance changes by decades within a kernel width).
+only where the precisions amplify the cancellation more than threefold or push it past the
+bound (next to tight via-points, at the ends of a reference, where the weights ring most,
+or where its variance changes by decades within a kernel width).
+
+The numerical decodings use the same weights. For the Jeffreys split the mean's matrix
+weights are ``alpha_n (Sigma^{-1} + P_n)``, ``Sigma`` the learner's covariance: the scalar
+bound covers the first term and the precision bound the second, so ``S >= T / rho`` holds
+again, and the Euclidean bound has ``kappa`` the larger of ``max_n cond(Sigma_n)`` and
+``cond(Sigma(x))``.
 """
 
 from __future__ import annotations
