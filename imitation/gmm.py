@@ -38,9 +38,16 @@ import warnings
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil.imitation._checks import as_float_array, check_choice, check_positive
+from spil.imitation._checks import (
+    as_float_array,
+    check_choice,
+    check_int,
+    check_magnitude,
+    check_positive,
+    check_size,
+)
 from spil.imitation.gaussian import cholesky_factors, log_density_from_whitened, whiten
-from spil.imitation.io import load_npz, save_npz
+from spil.imitation.io import FileFormatError, load_npz, save_npz
 from spil.imitation.linalg import symmetrize
 
 __all__ = ["ConvergenceWarning", "GaussianMixture", "NotFittedError", "kmeans_plusplus"]
@@ -164,6 +171,9 @@ class GaussianMixture:
         """
         k = self._check_hyperparameters()
         X = as_float_array(X, "X", ndim=2)
+        # covariances are second moments: data beyond 1e150 (after centring) would make
+        # them inf and the EM NaN, so it is refused with a message naming X
+        check_magnitude(X - X.mean(axis=0) if X.size else X, "X (centred)")
         n, d = X.shape
         if n < k:
             raise ValueError(f"X must have at least n_components = {k} rows, got shape {X.shape}")
@@ -289,6 +299,8 @@ class GaussianMixture:
         """
         self._check_fitted()
         n = _check_int(n_samples, "n_samples", 1)
+        d = self.means_.shape[1]
+        check_size(8.0 * n * (2 * d + 2), f"sampling n_samples={n} points of dimension {d}")
         rng = np.random.default_rng(random_state)
         labels = rng.choice(self.weights_.shape[0], size=n, p=self.weights_ / self.weights_.sum())
         noise = rng.standard_normal((n, self.means_.shape[1]))
@@ -340,7 +352,16 @@ class GaussianMixture:
     @classmethod
     def load(cls, path: str | os.PathLike) -> GaussianMixture:
         """Load a mixture written by :meth:`save`."""
-        data = load_npz(path)
+        keys = ("weights", "means", "covariances", "n_components", "tol", "reg_covar")
+        keys += ("max_iter", "n_init", "init_params", "converged", "n_iter", "lower_bound")
+        data = load_npz(path, required=keys)
+        try:
+            return cls._from_arrays(data)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise FileFormatError(path, f"is not a valid Gaussian mixture ({exc})") from None
+
+    @classmethod
+    def _from_arrays(cls, data: dict) -> GaussianMixture:
         gmm = cls(
             n_components=int(data["n_components"]),
             tol=float(data["tol"]),
@@ -514,11 +535,7 @@ def _lloyd(X, centers, w, max_iter=100):
 
 # -- validation -------------------------------------------------------------------------
 def _check_int(value, name, minimum):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an int >= {minimum}, got {type(value).__name__}")
-    if value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value}")
-    return int(value)
+    return check_int(value, name, minimum)
 
 
 def _check_sample_weight(sample_weight, n):

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spil.imitation._checks import as_float_array
-from spil.imitation.io import load_npz, save_npz
+from spil.imitation._checks import as_float_array, check_int, check_magnitude
+from spil.imitation.io import FileFormatError, load_npz, save_npz
 from spil.imitation.linalg import is_spd, symmetrize
 
 
@@ -48,7 +48,9 @@ class ReferenceTrajectory:
     duration: float | None = None
 
     def __post_init__(self) -> None:
-        x = as_float_array(self.inputs, "inputs", ndim=(1, 2))
+        # inputs are squared in kernels and means in second moments (eq. 7.5): beyond 1e150
+        # they overflow, so they are refused here rather than as NaN in a prediction
+        x = check_magnitude(as_float_array(self.inputs, "inputs", ndim=(1, 2)), "inputs")
         if x.ndim == 1:
             x = x[:, None]
         n = x.shape[0]
@@ -58,7 +60,7 @@ class ReferenceTrajectory:
             raise ValueError(
                 f"inputs must have shape (N,) or (N, D_in) with D_in >= 1, got {x.shape}"
             )
-        mu = as_float_array(self.means, "means", ndim=2)
+        mu = check_magnitude(as_float_array(self.means, "means", ndim=2), "means")
         if mu.shape[0] != n:
             raise ValueError(f"means must have shape (N, D) = ({n}, D), got {mu.shape}")
         d = mu.shape[1]
@@ -101,7 +103,8 @@ class ReferenceTrajectory:
 
     def subsample(self, step: int) -> ReferenceTrajectory:
         """Every ``step``-th point (always keeping the last one)."""
-        idx = np.unique(np.r_[np.arange(0, self.n_points, int(step)), self.n_points - 1])
+        step = check_int(step, "step")
+        idx = np.unique(np.r_[np.arange(0, self.n_points, step), self.n_points - 1])
         return ReferenceTrajectory(
             self.inputs[idx], self.means[idx], self.covariances[idx], self.duration
         )
@@ -113,9 +116,14 @@ class ReferenceTrajectory:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> ReferenceTrajectory:
-        data = load_npz(path)
-        duration = float(data["duration"]) if "duration" in data else None
-        return cls(data["inputs"], data["means"], data["covariances"], duration)
+        """Load a reference written by :meth:`save`; :class:`~spil.imitation.io.FileFormatError`
+        naming the file if it is not one (or its arrays are not a valid reference)."""
+        data = load_npz(path, required=("inputs", "means", "covariances"))
+        try:
+            duration = float(data["duration"]) if "duration" in data else None
+            return cls(data["inputs"], data["means"], data["covariances"], duration)
+        except (TypeError, ValueError) as exc:
+            raise FileFormatError(path, f"is not a valid reference trajectory ({exc})") from None
 
 
 def _check_duration(duration) -> float:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spil.imitation._checks import as_float_array
+from spil.imitation._checks import as_float_array, check_magnitude, check_real
 from spil.imitation.linalg import is_spd, symmetrize
 
 __all__ = ["ViaPoint", "DEFAULT_VIA_WEIGHT"]
@@ -62,14 +62,18 @@ class ViaPoint:
 
     def __post_init__(self) -> None:
         x = np.atleast_1d(as_float_array(self.input, "input", ndim=(0, 1)))
-        object.__setattr__(self, "input", x)
+        if x.size == 0:
+            raise ValueError("input must hold at least one value (a time or a phase)")
+        object.__setattr__(self, "input", check_magnitude(x, "input"))
         if self.position is None and self.velocity is None:
             raise ValueError("a via-point needs a position, a velocity or both")
         dims = set()
         for name in ("position", "velocity"):
             value = getattr(self, name)
             if value is not None:
-                arr = as_float_array(value, name, ndim=1)
+                arr = check_magnitude(as_float_array(value, name, ndim=1), name)
+                if arr.size == 0:
+                    raise ValueError(f"{name} must have shape (D,) with D >= 1, got (0,)")
                 dims.add(arr.shape[0])
                 object.__setattr__(self, name, arr)
         if len(dims) != 1:
@@ -80,10 +84,8 @@ class ViaPoint:
             if not is_spd(cov):
                 raise ValueError("covariance must be symmetric positive definite")
             object.__setattr__(self, "covariance", symmetrize(cov))
-        w = self.weight
-        if isinstance(w, bool) or not np.isscalar(w) or not (float(w) > 0) or np.isnan(w):
-            raise ValueError(f"weight must be a positive number or inf, got {w!r}")
-        object.__setattr__(self, "weight", float(w))
+        w = check_real(self.weight, "weight", minimum=0.0, strict=True, allow_inf=True)
+        object.__setattr__(self, "weight", w)
 
     @property
     def output_dim(self) -> int:
