@@ -29,6 +29,20 @@ HERE = Path(__file__).resolve().parent
 # (step name, script, argv) in data-flow order
 STEPS: list[tuple[str, str, list[str]]] = [
     ("imitation", "benchmark_imitation", ["--json", "results/benchmark_imitation.json"]),
+    # reduced to the four letters of Table 9.1 (about 3 minutes); all 30 shapes (about 20
+    # minutes, the committed results/benchmark_lasa.json): python scripts/benchmark_lasa.py
+    (
+        "lasa",
+        "benchmark_lasa",
+        [
+            "--shapes",
+            "NShape,Sshape,WShape,PShape",
+            "--json",
+            "results/benchmark_lasa_letters.json",
+            "--out",
+            "results/lasa_letters",
+        ],
+    ),
     ("adaptation", "benchmark_adaptation", ["--json", "results/benchmark_adaptation.json"]),
     ("manifolds", "benchmark_manifolds", ["--json", "results/benchmark_manifolds.json"]),
     ("cdmp", "figure_cdmp", ["--json", "results/figure_cdmp.json"]),
