@@ -153,62 +153,77 @@ def plot_writing(runs: dict, base: np.ndarray, path: Path) -> None:
     plt.close(fig)
 
 
-def _sphere_patch(ax, centre, radius, points, margin=0.03):
-    """Wireframe of the ball around ``points`` (N, 3), axes limited to that region."""
-    u = (points - centre) / radius
-    theta = np.arccos(np.clip(u[:, 2], -1, 1))
-    phi = np.unwrap(np.arctan2(u[:, 1], u[:, 0]))
-    pad = margin / radius
-    th, ph = np.meshgrid(
-        np.linspace(theta.min() - pad, theta.max() + pad, 12),
-        np.linspace(phi.min() - pad, phi.max() + pad, 24),
-    )
-    x = centre[0] + radius * np.sin(th) * np.cos(ph)
-    y = centre[1] + radius * np.sin(th) * np.sin(ph)
-    z = centre[2] + radius * np.cos(th)
-    ax.plot_wireframe(x, y, z, color="0.8", lw=0.4)
-    lo, hi = points.min(axis=0) - margin, points.max(axis=0) + margin
-    half = 0.5 * (hi - lo).max()
-    mid = 0.5 * (lo + hi)
-    ax.set_xlim(mid[0] - half, mid[0] + half)
-    ax.set_ylim(mid[1] - half, mid[1] + half)
-    ax.set_zlim(mid[2] - half, mid[2] + half)
-
-
 def plot_polishing(runs: dict, base: np.ndarray, path: Path) -> None:
+    """3 x 2 top views of the stroke on the ball (cm from the ball's centre; the tool stays
+    on the surface, see ``max_surface_distance_mm``), one shared legend for the markers.
+    The stroke is 30 cm long and about 2 cm wide, so the x axis is stretched (not equal
+    aspect) to make the via-point deviations visible."""
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
-    from spil.envs.kuka.polishing import BALL_CENTRE, BALL_RADIUS
+    from spil.envs.kuka.polishing import BALL_CENTRE
 
-    n = len(runs) + 1
+    def top(p):  # top view: world y to the right, x up, cm from the ball's centre
+        q = 100 * (np.asarray(p) - BALL_CENTRE)
+        return q[..., 1], q[..., 0]
+
+    panels = list(runs) + ["all adaptations"]
+    n_cols = 2
+    n_rows = int(np.ceil(len(panels) / n_cols))
+    fig, axes = plt.subplots(
+        n_rows,
+        n_cols,
+        figsize=(5.5 * n_cols, 2.1 * n_rows + 0.9),
+        sharex=True,
+        sharey=True,
+        layout="constrained",
+        squeeze=False,
+    )
+    axes = axes.ravel()
+    for ax, name in zip(axes, panels):
+        ax.plot(*top(base), color="0.55", ls="--", lw=1.0)
+        if name == "all adaptations":
+            for case, colour in CASE_COLOURS.items():
+                ax.plot(*top(runs[case]["tool"]), color=colour, lw=1.3, label=case)
+            ax.legend(fontsize=7, loc="upper center", ncol=4, title="via-point at")
+            ax.set_title("all adaptations (Fig. 9.10)", fontsize=9)
+        else:
+            run = runs[name]
+            if name != "reproduction":
+                ax.plot(*top(run["prior"]), color="tab:blue", lw=1.0)
+            ax.plot(*top(run["tool"]), color="tab:red", lw=1.3)
+            ax.plot(*top(run["tool"][0]), "s", color="gold", mec="k", mew=0.5, ms=7)
+            ax.plot(*top(run["tool"][-1]), "^", color="tab:green", mec="k", mew=0.5, ms=7)
+            for p in run["via_projected"]:
+                ax.plot(*top(p), "o", mfc="none", mec="red", ms=12, mew=1.5)
+            ax.set_title(name, fontsize=9)
+        ax.grid(True, lw=0.3, color="0.85")
+        ax.tick_params(labelsize=7)
+    for ax in axes[len(panels) :]:
+        ax.set_visible(False)
     everything = np.vstack([base] + [r["tool"] for r in runs.values()])
-    fig = plt.figure(figsize=(3.3 * n, 3.6))
-    for i, (name, run) in enumerate(runs.items()):
-        ax = fig.add_subplot(1, n, i + 1, projection="3d")
-        _sphere_patch(ax, BALL_CENTRE, BALL_RADIUS, everything)
-        ax.plot(*base.T, color="0.5", ls="--", lw=1)
-        if name != "reproduction":
-            ax.plot(*run["prior"].T, color="tab:blue", lw=1)
-        ax.plot(*run["tool"].T, color="tab:red", lw=1.2)
-        ax.scatter(*run["tool"][0], marker="s", color="gold", s=30)
-        ax.scatter(*run["tool"][-1], marker="^", color="tab:green", s=30)
-        for p in run["via_projected"]:
-            ax.scatter(*p, marker="o", facecolors="none", edgecolors="red", s=80)
-        ax.set_title(name, fontsize=9)
-        ax.view_init(elev=60, azim=180)
-        ax.set_axis_off()
-    ax = fig.add_subplot(1, n, n, projection="3d")
-    _sphere_patch(ax, BALL_CENTRE, BALL_RADIUS, everything)
-    ax.plot(*base.T, color="0.5", ls="--", lw=1)
-    for name, colour in CASE_COLOURS.items():
-        ax.plot(*runs[name]["tool"].T, color=colour, lw=1.2, label=name)
-    ax.legend(fontsize=7)
-    ax.set_title("all adaptations (Fig. 9.10)", fontsize=9)
-    ax.view_init(elev=60, azim=180)
-    ax.set_axis_off()
-    fig.suptitle("KukaPolishing-v0: finger tip on the ball (zero action)")
-    fig.tight_layout()
-    save_figure(fig, path, dpi=130)
+    x_lo, x_hi = top(everything)[1].min(), top(everything)[1].max()
+    span = x_hi - x_lo
+    axes[0].set_ylim(x_lo - 0.15 * span, x_hi + 0.9 * span)  # room for the legend
+    for ax in axes[(n_rows - 1) * n_cols :]:
+        ax.set_xlabel("y (cm)", fontsize=8)
+    for ax in axes[::n_cols]:
+        ax.set_ylabel("x (cm)", fontsize=8)
+    handles = [
+        Line2D([], [], color="0.55", ls="--", lw=1.0, label="prior"),
+        Line2D([], [], color="tab:blue", lw=1.0, label="adapted prior"),
+        Line2D([], [], color="tab:red", lw=1.3, label="finger tip"),
+        Line2D([], [], marker="s", ls="", color="gold", mec="k", ms=7, label="start"),
+        Line2D([], [], marker="^", ls="", color="tab:green", mec="k", ms=7, label="end"),
+        Line2D([], [], marker="o", ls="", mfc="none", mec="red", ms=10, label="via-point"),
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncol=6, fontsize=8, frameon=False)
+    fig.suptitle(
+        "KukaPolishing-v0 (zero action): finger tip on the 0.3-m ball, top view "
+        "(cm from the ball's centre; x stretched)",
+        fontsize=10,
+    )
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
