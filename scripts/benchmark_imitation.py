@@ -1,8 +1,9 @@
 """Thesis Table 9.1 / Figure 9.1 analogue: imitation fidelity and speed on LASA letters.
 
 Per shape: a GMM on the 7 demonstrations -> GMR reference (1000 points) -> ProMP (ours and
-movement_primitives'), KMP, SP-KL and SP-RKL, all with the same hyperparameters for every
-shape. Reports C_m and C_cov (thesis 9.1.1) against the GMR reference, and fit / predict
+movement_primitives'), KMP, LPV-DS, SP-KL and SP-RKL, all with the same hyperparameters for
+every shape (the thesis's setting; ``benchmark_lasa.py`` selects them per shape under one
+protocol instead). Reports C_m and C_cov (thesis 9.1.1) against the GMR reference, and fit / predict
 times (median of repeats, one BLAS thread). Also measures
 
 * ``speed``: fit + predict at N = 1000 reference points and 1000 queries for SP-KL, SP-RKL
@@ -15,6 +16,9 @@ times (median of repeats, one BLAS thread). Also measures
 Time convention: the estimators see time in seconds (LASA recordings last about 5 s), so
 the thesis's kernel parameter kappa = 6 applies to seconds. ProMP works on normalised
 time (its basis is defined on [0, 1]); KMP uses its own time scale (see its docstring).
+LPV-DS (``LPVDS_PARAMS``; the thesis gives no setting) is fitted on the demonstrations and
+integrated from the reference's initial point, read at the reference's times in seconds
+(thesis 9.1.1); it has no covariance (C_cov n/a).
 
 Usage::
 
@@ -32,7 +36,7 @@ from pathlib import Path
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
 
-from spil.imitation.baselines import KMP, ProMP
+from spil.imitation.baselines import KMP, LPVDS, ProMP
 from spil.imitation.data import load_lasa
 from spil.imitation.estimator import StructuredPredictionEstimator
 from spil.imitation.gmr import fit_reference
@@ -46,7 +50,25 @@ N_STATES = 10  # GMM states per letter (the thesis does not say); same for every
 N_REF = 1000
 N_DEMO_POINTS = 200
 SP_PARAMS = {"kappa": 6.0, "reg": 1e-8}
-METHODS = ("promp", "promp_peer", "kmp", "sp_kl", "sp_rkl")
+LPVDS_PARAMS = {"n_components": 6}
+METHODS = ("promp", "promp_peer", "kmp", "lpvds", "sp_kl", "sp_rkl")
+LABELS = {
+    "promp": "ProMP",
+    "promp_peer": "ProMP (movement_primitives)",
+    "kmp": "KMP",
+    "lpvds": "LPV-DS",
+    "sp_kl": "SP-KL (ours)",
+    "sp_rkl": "SP-RKL (ours)",
+}
+# one hue per method, the two SP modes clearly apart (thesis: yellow, blue, red, green)
+COLORS = {
+    "promp": "#e6ab02",
+    "promp_peer": "#a6761d",
+    "kmp": "#1f78b4",
+    "lpvds": "#e31a1c",
+    "sp_kl": "#1b9e77",
+    "sp_rkl": "#7570b3",
+}
 
 
 def reference_in_seconds(ref: ReferenceTrajectory) -> ReferenceTrajectory:
@@ -89,6 +111,10 @@ def make_method(name: str):
         )
     if name == "kmp":
         return (lambda demos, rn, rs: KMP().fit(rn)), (lambda m, rn, rs: m.predict(rn.inputs))
+    if name == "lpvds":
+        return (lambda demos, rn, rs: LPVDS(**LPVDS_PARAMS).fit(demos)), (
+            lambda m, rn, rs: (m.predict(rs.inputs[:, 0], start=rs.means[0]), None)
+        )
     mode = {"sp_kl": "kl", "sp_rkl": "rkl"}[name]
     return (lambda demos, rn, rs: StructuredPredictionEstimator(mode=mode, **SP_PARAMS).fit(rs)), (
         lambda m, rn, rs: m.predict(rs.inputs)
@@ -108,7 +134,7 @@ def run_shape(shape: str, methods, repeats: int) -> tuple[dict, dict]:
         fit, query = make_method(name)
         model = fit(demos, ref_norm, ref_sec)
         means, covs = query(model, ref_norm, ref_sec)
-        spd = is_spd(covs)
+        spd = covs is not None and is_spd(covs)
         rows[name] = {
             "C_m": mean_error(means, ref_norm.means),
             "C_cov": covariance_error(covs, ref_norm.covariances) if spd else None,
@@ -194,51 +220,82 @@ def scale_section(n_ref: int = 100_000, repeats: int = 3) -> dict:
     return {"n_ref": n_ref, "sp_kl_s": seconds, "peak_mb": peak / 2**20}
 
 
-def draw_figure(per_shape: dict, path: Path) -> None:
+def draw_figure(per_shape: dict, shapes: dict, path: Path) -> None:
+    """Rows: letters; columns: methods. Each panel: demonstrations (light grey), the GMR
+    reference mean and its 1-sigma ellipses (black, dashed), the method's mean and 1-sigma
+    ellipses (colour), C_m / C_cov in the corner; axes in mm."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
 
     available = next(iter(per_shape.values()))["curves"]
-    shown = [m for m in ("promp", "promp_peer", "kmp", "sp_kl", "sp_rkl") if m in available]
-    colors = {
-        "promp": "goldenrod",
-        "promp_peer": "darkorange",
-        "kmp": "tab:blue",
-        "sp_kl": "tab:green",
-        "sp_rkl": "seagreen",
-    }
-    shapes = list(per_shape)
-    fig, axes = plt.subplots(len(shapes), len(shown), figsize=(3 * len(shown), 3 * len(shapes)))
-    axes = np.atleast_2d(axes)
-    theta = np.linspace(0, 2 * np.pi, 40)
+    shown = [m for m in METHODS if m in available]
+    names = list(per_shape)
+    fig, axes = plt.subplots(
+        len(names),
+        len(shown),
+        figsize=(2.9 * len(shown), 2.9 * len(names) + 0.9),
+        layout="constrained",
+        squeeze=False,
+    )
+    theta = np.linspace(0, 2 * np.pi, 48)
     circle = np.c_[np.cos(theta), np.sin(theta)]
-    for i, shape in enumerate(shapes):
+
+    def ellipse(mean, cov):
+        w, v = np.linalg.eigh(cov)
+        return mean + circle @ (v * np.sqrt(np.maximum(w, 0))).T
+
+    for i, shape in enumerate(names):
         data = per_shape[shape]
         ref = data["reference"]
+        pts = np.concatenate(data["demos"].positions)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        pad = 0.08 * (hi - lo).max()
         for j, name in enumerate(shown):
             ax = axes[i, j]
             for pos in data["demos"].positions:
-                ax.plot(pos[:, 0], pos[:, 1], color="0.85", lw=0.6)
-            ax.plot(ref.means[:, 0], ref.means[:, 1], color="0.45", lw=2.5, label="GMR")
+                ax.plot(pos[:, 0], pos[:, 1], color="0.82", lw=0.7, zorder=1)
             means, covs = data["curves"][name]
-            for k in range(0, len(means), 25):
-                w, v = np.linalg.eigh(covs[k])
-                ell = means[k] + circle @ (v * np.sqrt(np.maximum(w, 0))).T
-                ax.fill(ell[:, 0], ell[:, 1], color=colors[name], alpha=0.15, lw=0)
-            ax.plot(means[:, 0], means[:, 1], color=colors[name], lw=1.4, label=name)
-            ax.set_aspect("equal")
-            ax.set_xticks([])
-            ax.set_yticks([])
-            if i == 0:
-                ax.set_title(name)
+            step = max(1, len(means) // 25)
+            for k in range(0, len(means), step):
+                e = ellipse(ref.means[k], ref.covariances[k])
+                ax.plot(e[:, 0], e[:, 1], color="0.35", lw=0.4, ls=":", zorder=2)
+                if covs is not None:
+                    e = ellipse(means[k], covs[k])
+                    ax.fill(e[:, 0], e[:, 1], color=COLORS[name], alpha=0.28, lw=0, zorder=3)
+            ax.plot(ref.means[:, 0], ref.means[:, 1], color="k", lw=1.6, ls="--", zorder=4)
+            ax.plot(means[:, 0], means[:, 1], color=COLORS[name], lw=1.6, zorder=5)
+            row = shapes[shape][name]
+            cov = "n/a" if row["C_cov"] is None else f"{row['C_cov']:.1f}"
+            metrics = f"C_m {row['C_m']:.1f}, C_cov {cov}"
+            header = f"{LABELS[name]}\n" if i == 0 else ""
+            ax.set_title(header + metrics, fontsize=8.5, color=COLORS[name])
+            ax.set_xlim(lo[0] - pad, hi[0] + pad)
+            ax.set_ylim(lo[1] - pad, hi[1] + pad)
+            ax.set_aspect("equal", adjustable="box")
+            ax.tick_params(labelsize=7)
+            if i == len(names) - 1:
+                ax.set_xlabel("x (mm)", fontsize=8)
             if j == 0:
-                ax.set_ylabel(shape)
-    fig.suptitle("Figure 9.1 analogue: mean and 1-sigma ellipses vs GMR reference (grey)")
-    fig.tight_layout()
+                ax.set_ylabel(f"{shape}\ny (mm)", fontsize=8)
+    handles = [
+        plt.Line2D([], [], color="0.82", lw=0.7, label="demonstrations"),
+        plt.Line2D([], [], color="k", lw=1.6, ls="--", label="GMR reference mean"),
+        plt.Line2D([], [], color="0.35", lw=0.6, ls=":", label="GMR reference 1-sigma"),
+    ]
+    handles += [
+        Patch(color=COLORS[m], alpha=0.6, label=f"{LABELS[m]} mean, 1-sigma") for m in shown
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncol=5, fontsize=8, frameon=False)
+    fig.suptitle(
+        "Figure 9.1 analogue (thesis setting): means and 1-sigma ellipses against the GMR "
+        f"reference; C_m, C_cov over N = {N_REF} points (LPV-DS: no covariance)",
+        fontsize=10,
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
-    save_figure(fig, path, dpi=110)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
@@ -298,7 +355,7 @@ def main(argv: list[str] | None = None) -> dict:
     }
     save_json(args.json, result)
     save_text(out / "table_9_1.md", markdown_table(table))
-    draw_figure(per_shape, out / "figure_9_1.png")
+    draw_figure(per_shape, table, out / "figure_9_1.png")
     print(markdown_table(table))
     print(
         "speed:",
