@@ -34,9 +34,15 @@ Reported per experiment (keys of the JSON):
   ``loop_queries_timed`` evenly spaced queries and extrapolated to 1000
   (``loop_extrapolated``); ``loop_vs_batched_max_dist`` checks both give the same means.
 
-Kernel: k(t, t') = exp(-kappa (t - t')^2) with t in seconds over a 1 s motion, so kappa =
-200 (length scale 0.05 s; the thesis's kappa = 6 is for the 5 s LASA recordings and would
-smooth a 1 s U-shape away), lambda = 1e-10, via weight 1e8 (via residual ~1/w, see
+Kernel: k(t, t') = exp(-kappa (t - t')^2) with t in seconds over a 1 s motion. kappa is
+chosen per experiment by the protocol of ``benchmark_lasa.py``: leave-one-demonstration-out
+over ``KAPPA_GRID`` (6 candidates), scored by the held-out geodesic RMSE (``kappa_selection``
+in the JSON). The held-out scores differ by well under 1 % across the grid (the spread of
+the demonstrations dominates them), and the smoothest kernel wins: the via-point then moves
+a broad stretch of the motion instead of making the narrow kernel ring, at the price of a
+larger C_m against the reference. ``--kappa 200`` (length scale 0.05 s, the previous
+default ``KAPPA``, also used by ``--quick``) reproduces the reference closely and rings
+around the via-point. lambda = 1e-10, via weight 1e8 (via residual ~1/w, see
 ``with_via_points``). Figures: ``figure_9_4_sphere.png``, ``figure_9_4_cylinder.png``,
 ``figure_manifold_orientation.png``.
 
@@ -71,6 +77,46 @@ from spil.imitation.manifolds.demos import cylinder_demos, orientation_demos, sp
 from spil.imitation.manifolds.frechet import frechet_mean_fixed_step, weighted_frechet_mean
 
 KAPPA, REG, VIA_WEIGHT, ETA = 200.0, 1e-10, 1e8, 0.01
+# Kernel parameters tried by the leave-one-demonstration-out selection (same budget as the
+# LASA protocol: 6 candidates), in 1/s^2 on the 1-s motions.
+KAPPA_GRID = (6.0, 12.0, 25.0, 50.0, 100.0, 200.0)
+
+
+def select_kappa(manifold, times, points, *, n_ref, n_components=8, grid=KAPPA_GRID) -> dict:
+    """Leave-one-demonstration-out choice of kappa (the protocol of ``benchmark_lasa.py``).
+
+    For each held-out demonstration, a Riemannian GMR reference of the others (``n_ref``
+    points) is fitted once and the estimator, for every ``kappa`` of ``grid``, predicts the
+    held-out demonstration at its times; the score is the geodesic RMSE relative to the
+    manifold's length scale, averaged over the folds. Returns the chosen ``kappa`` and the
+    scores.
+    """
+    n_demos = points.shape[0]
+    t_ref = np.linspace(0.0, 1.0, n_ref)
+    scores = np.zeros((n_demos, len(grid)))
+    for h in range(n_demos):
+        keep = np.arange(n_demos) != h
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            reference, _ = fit_manifold_reference(
+                manifold,
+                times[keep].ravel(),
+                points[keep].reshape(-1, points.shape[-1]),
+                t_ref,
+                n_components=n_components,
+            )
+        for j, kappa in enumerate(grid):
+            est = ManifoldStructuredPredictionEstimator(manifold, kappa=kappa, reg=REG)
+            pred = est.fit(reference).predict_mean(times[h])
+            err = manifold.dist(pred, points[h]) / manifold.length_scale
+            scores[h, j] = np.sqrt(np.mean(err**2))
+    mean = scores.mean(axis=0)
+    return {
+        "kappa": float(grid[int(np.argmin(mean))]),
+        "grid": [float(k) for k in grid],
+        "cv_rmse_rel": [float(v) for v in mean],
+        "folds": int(n_demos),
+    }
 
 
 def _experiment(
@@ -85,6 +131,7 @@ def _experiment(
     n_query,
     n_loop,
     repeats,
+    kappa=KAPPA,
     n_components=8,
 ):
     """Fit, reproduce, adapt and time one manifold experiment."""
@@ -98,7 +145,7 @@ def _experiment(
             t_ref,
             n_components=n_components,
         )
-    est = ManifoldStructuredPredictionEstimator(manifold, kappa=KAPPA, reg=REG, solver="auto")
+    est = ManifoldStructuredPredictionEstimator(manifold, kappa=kappa, reg=REG, solver="auto")
     est.fit(reference)
     queries = np.linspace(0.0, 1.0, n_query)
     mu_rep, cov_rep, res = est.predict(reference.inputs, return_result=True)
@@ -156,6 +203,7 @@ def _experiment(
         "via_geodesic_err_rel": via_err,
         "via_far_field_dev_rel": far_dev,
         "C_m": c_m,
+        "kappa": float(kappa),
         "predict_1000_s": predict_s,
         "predict_1000_numpy_s": predict_numpy_s,
         "compiled_loops": compiled,
@@ -177,79 +225,135 @@ def _experiment(
     arrays = {
         "times": times, "points": points, "reference": reference, "queries": queries,
         "reproduction": mu_rep, "reproduction_cov": cov_rep, "adapted": mu_ad[1:],
-        "via": via[0], "via_input": via_input,
+        "via": via[0], "via_input": via_input, "kappa": float(kappa),
     }  # fmt: skip
     return metrics, arrays
 
 
 # ----------------------------------------------------------------------- figures
-def _sphere_figure(sphere, a, path):
+def _panel_axes(n, width=4.6, height=4.2, title=""):
     import matplotlib.pyplot as plt
 
-    u, v = np.mgrid[0 : 2 * np.pi : 40j, 0 : np.pi : 20j]
-    r = sphere.radius
-    wire = (r * np.cos(u) * np.sin(v), r * np.sin(u) * np.sin(v), r * np.cos(v))
-    fig = plt.figure(figsize=(15, 5))
-    titles = ("demonstrations", "reproduction (GMR reference in blue)", "adaptation")
-    for k, title in enumerate(titles):
-        ax = fig.add_subplot(1, 3, k + 1, projection="3d")
-        ax.plot_wireframe(*wire, color="0.85", linewidth=0.4)
-        for demo in a["points"]:
-            ax.plot(*demo.T, color="0.5", linewidth=1)
-        if k == 1:
-            ax.plot(*a["reference"].means.T, "b", linewidth=5, alpha=0.35, label="GMR reference")
-            ax.plot(*a["reproduction"].T, "g", linewidth=1.5, label="ours")
-            _sphere_ellipses(ax, sphere, a["reproduction"], a["reproduction_cov"])
-        if k == 2:
-            ax.plot(*a["adapted"].T, "g", linewidth=2, label="ours, adapted")
-            ax.scatter(*a["via"], color="r", marker="*", s=250, label="via-point")
-        ax.set_title(title)
-        ax.set_box_aspect((1, 1, 1))
-        ax.view_init(elev=50, azim=-101)  # looking down at the U's centre
-        ax.set_axis_off()
-        if k:
-            ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
+    fig, axes = plt.subplots(1, n, figsize=(width * n, height), layout="constrained", squeeze=False)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig, axes[0]
+
+
+def _legend_below(fig, axes):
+    handles, labels = {}, {}
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+            labels[lab] = lab
+    fig.legend(
+        list(handles.values()), list(labels), loc="outside lower center", ncol=5, fontsize=8,
+        frameon=False,
+    )  # fmt: skip
+
+
+def _sphere_figure(sphere, a, path):
+    """Three panels in geodesic (azimuthal-equidistant) coordinates around the centre of
+    the demonstrations: Log at that point, expressed in a tangent basis, in cm."""
+    import matplotlib.pyplot as plt
+
+    pts = a["points"].reshape(-1, 3)
+    centre = sphere.project(pts.mean(axis=0))
+    basis = sphere.tangent_basis(centre)  # (3, 2)
+
+    def flat(q):
+        q = np.atleast_2d(q)
+        return sphere.log(np.broadcast_to(centre, q.shape), q) @ basis
+
+    kappa = a.get("kappa")
+    fig, axes = _panel_axes(
+        3,
+        title="Figure 9.4 analogue, sphere S^2 (radius 1 cm): geodesic coordinates around "
+        f"the demonstrations' centre (kappa = {kappa:g} 1/s^2 by leave-one-out)",
+    )
+    titles = ("demonstrations", "reproduction", "adaptation (via-point at t = 0.35 s)")
+    for ax, title in zip(axes, titles):
+        for i, demo in enumerate(a["points"]):
+            ax.plot(*flat(demo).T, color="0.6", lw=1, label="demonstrations" if i == 0 else None)
+        if title == "reproduction":
+            ax.plot(*flat(a["reference"].means).T, color="k", ls="--", lw=2,
+                    label="Riemannian GMR reference")  # fmt: skip
+            ax.plot(*flat(a["reproduction"]).T, color="#1b9e77", lw=1.6, label="SP (ours)")
+            _sphere_ellipses(ax, sphere, a["reproduction"], a["reproduction_cov"], flat)
+        if title.startswith("adaptation"):
+            ax.plot(*flat(a["reproduction"]).T, color="#1b9e77", lw=1.0, ls=":",
+                    label="SP, before adaptation")  # fmt: skip
+            ax.plot(*flat(a["adapted"]).T, color="#1b9e77", lw=2, label="SP, adapted")
+            ax.plot(*flat(a["via"]).T, "*", color="#e31a1c", ms=14, label="via-point")
+        ax.set_title(title, fontsize=9)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("geodesic u (cm)", fontsize=8)
+        ax.set_ylabel("geodesic v (cm)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, lw=0.3, color="0.9")
+    _legend_below(fig, axes)
     save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
-def _sphere_ellipses(ax, sphere, means, covs, every=100):
-    """One-sigma ellipses of tangent covariances, drawn on the sphere by Exp."""
+def _sphere_ellipses(ax, sphere, means, covs, flat, n_ellipses=12):
+    """One-sigma ellipses of tangent covariances, drawn on the sphere by Exp and flattened."""
     angle = np.linspace(0, 2 * np.pi, 60)
     circle = np.stack([np.cos(angle), np.sin(angle)], axis=1)
-    for mu, cov in zip(means[::every], covs[::every]):
+    every = max(1, len(means) // n_ellipses)
+    for k, (mu, cov) in enumerate(zip(means[::every], covs[::every])):
         chol = np.linalg.cholesky(sphere.covariance_to_intrinsic(mu, cov))
         ring = sphere.exp(mu[None], sphere.from_intrinsic(np.tile(mu, (60, 1)), circle @ chol.T))
-        ax.plot(*ring.T, color="g", alpha=0.5, linewidth=0.8)
+        ax.fill(*flat(ring).T, color="#1b9e77", alpha=0.2, lw=0,
+                label="SP 1-sigma" if k == 0 else None)  # fmt: skip
 
 
 def _cylinder_figure(cyl, a, path):
+    """R^2 x S^1 unrolled: angle phi against height z, and radius r against time."""
     import matplotlib.pyplot as plt
 
-    phi, z = np.mgrid[0 : np.pi / 1.5 : 30j, 0:1:10j]
-    surf = (1.3 * np.cos(phi), 1.3 * np.sin(phi), z)
-    fig = plt.figure(figsize=(15, 5))
-    titles = ("demonstrations", "reproduction (GMR reference in blue)", "adaptation")
-    for k, title in enumerate(titles):
-        ax = fig.add_subplot(1, 3, k + 1, projection="3d")
-        ax.plot_surface(*surf, color="0.8", alpha=0.25, linewidth=0)
-        for demo in a["points"]:
-            ax.plot(*cyl.to_cartesian(demo).T, color="0.5", linewidth=1)
-        if k == 1:
-            ref_xyz = cyl.to_cartesian(a["reference"].means)
-            ax.plot(*ref_xyz.T, "b", linewidth=5, alpha=0.35, label="GMR reference")
-            ax.plot(*cyl.to_cartesian(a["reproduction"]).T, "g", linewidth=1.5, label="ours")
-        if k == 2:
-            ax.plot(*cyl.to_cartesian(a["adapted"]).T, "g", linewidth=2, label="ours, adapted")
-            ax.scatter(*cyl.to_cartesian(a["via"]), color="r", marker="*", s=250, label="via-point")
-        ax.set_title(title)
-        ax.set_xlabel("x [cm]")
-        ax.set_ylabel("y [cm]")
-        ax.set_zlabel("z [cm]")
-        if k:
-            ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
+    def rzphi(q):
+        return cyl.to_cylindrical(np.atleast_2d(q))
+
+    kappa = a.get("kappa")
+    fig, axes = _panel_axes(
+        3,
+        width=4.4,
+        height=3.8,
+        title="Figure 9.4 analogue, generalised cylinder R^2 x S^1 in (r, z, phi) "
+        f"(kappa = {kappa:g} 1/s^2 by leave-one-out)",
+    )
+    t_ref = a["reference"].inputs[:, 0]
+    t_q = a["queries"]
+    for i, (demo, t) in enumerate(zip(a["points"], a["times"])):
+        c = rzphi(demo)
+        lab = "demonstrations" if i == 0 else None
+        for ax in axes[:2]:
+            ax.plot(c[:, 1], c[:, 2], color="0.6", lw=1, label=lab)
+        axes[2].plot(t, c[:, 0], color="0.6", lw=1, label=lab)
+    ref, rep, ad = rzphi(a["reference"].means), rzphi(a["reproduction"]), rzphi(a["adapted"])
+    via = rzphi(a["via"])[0]
+    axes[0].plot(ref[:, 1], ref[:, 2], "k--", lw=2, label="Riemannian GMR reference")
+    axes[0].plot(rep[:, 1], rep[:, 2], color="#1b9e77", lw=1.6, label="SP (ours)")
+    axes[1].plot(rep[:, 1], rep[:, 2], color="#1b9e77", lw=1.0, ls=":",
+                 label="SP, before adaptation")  # fmt: skip
+    axes[1].plot(ad[:, 1], ad[:, 2], color="#1b9e77", lw=2, label="SP, adapted")
+    axes[1].plot(via[1], via[2], "*", color="#e31a1c", ms=14, label="via-point")
+    axes[2].plot(t_ref, ref[:, 0], "k--", lw=2)
+    axes[2].plot(t_ref, rep[:, 0], color="#1b9e77", lw=1.0, ls=":")
+    axes[2].plot(t_q, ad[:, 0], color="#1b9e77", lw=2)
+    axes[2].plot(a["via_input"], via[0], "*", color="#e31a1c", ms=14)
+    titles = ("reproduction", "adaptation (via-point at t = 0.5 s)", "radius over time")
+    for ax, title in zip(axes, titles):
+        ax.set_title(title, fontsize=9)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, lw=0.3, color="0.9")
+    for ax in axes[:2]:
+        ax.set_xlabel("z (cm)", fontsize=8)
+        ax.set_ylabel("phi (rad)", fontsize=8)
+    axes[2].set_xlabel("t (s)", fontsize=8)
+    axes[2].set_ylabel("r (cm)", fontsize=8)
+    _legend_below(fig, axes)
     save_figure(fig, path, dpi=110)
     plt.close(fig)
 
@@ -291,7 +395,15 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument(
         "--quick",
         action="store_true",
-        help="small run for tests (N = 200, 200 queries, 3 loop queries)",
+        help="small run for tests (N = 200, 200 queries, 3 loop queries, kappa = KAPPA "
+        "fixed instead of selected)",
+    )
+    parser.add_argument(
+        "--kappa",
+        type=float,
+        default=None,
+        help="fixed kernel parameter (1/s^2); default: chosen per experiment by "
+        "leave-one-demonstration-out over KAPPA_GRID",
     )
     args = parser.parse_args(argv)
     out = Path(args.out)
@@ -304,21 +416,29 @@ def main(argv: list[str] | None = None) -> dict:
     n_demo = 50 if args.quick else 200
 
     result, arrays = {}, {}
+    n_ref_select = 200  # reference points of the selection folds
+
+    def run(name, manifold, t, p, via_input, via_point, project_via):
+        chosen = None
+        if args.kappa is None and not args.quick:
+            chosen = select_kappa(manifold, t, p, n_ref=n_ref_select)
+        fixed = KAPPA if args.kappa is None else args.kappa
+        kappa = fixed if chosen is None else chosen["kappa"]
+        result[name], arrays[name] = _experiment(
+            manifold, t, p, via_input, via_point, project_via=project_via, kappa=kappa, **size
+        )
+        if chosen is not None:
+            result[name]["kappa_selection"] = chosen
+
     sphere = Sphere(2, radius=1.0)
     t, p = sphere_u_demos(sphere, n_points=n_demo)
-    result["sphere"], arrays["sphere"] = _experiment(
-        sphere, t, p, 0.35, [-0.199, -0.98, 0.0], project_via=True, **size
-    )
+    run("sphere", sphere, t, p, 0.35, [-0.199, -0.98, 0.0], True)
     cyl = GeneralizedCylinder()
     t, p = cylinder_demos(n_points=n_demo)
-    result["cylinder"], arrays["cylinder"] = _experiment(
-        cyl, t, p, 0.5, cyl.from_cylindrical([1.51, 0.5, 0.863]), project_via=False, **size
-    )
+    run("cylinder", cyl, t, p, 0.5, cyl.from_cylindrical([1.51, 0.5, 0.863]), False)
     quat = UnitQuaternions()
     t, q = orientation_demos(n_points=n_demo)
-    result["quaternion"], arrays["quaternion"] = _experiment(
-        quat, t, q, 0.6, None, project_via=False, **size
-    )
+    run("quaternion", quat, t, q, 0.6, None, False)
 
     _sphere_figure(sphere, arrays["sphere"], out / "figure_9_4_sphere.png")
     _cylinder_figure(cyl, arrays["cylinder"], out / "figure_9_4_cylinder.png")
@@ -329,7 +449,11 @@ def main(argv: list[str] | None = None) -> dict:
     result["meta"] = {
         **_bench.machine_notes(),
         "calibration_arctan_1e6_s": _bench.median_time(lambda: np.arctan(calib), repeats=7),
-        "kappa": KAPPA,
+        "kappa": args.kappa
+        if args.kappa is not None
+        else "selected per experiment "
+        "(leave-one-demonstration-out over kappa_grid, geodesic RMSE; see kappa_selection)",
+        "kappa_grid": list(KAPPA_GRID),
         "reg": REG,
         "via_weight": VIA_WEIGHT,
         "loop_eta": ETA,
