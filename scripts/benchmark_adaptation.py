@@ -274,11 +274,13 @@ def j_shape(n_ref: int, n_demo_points: int) -> tuple[dict, dict]:
         for name, r in variant_runs.items()
     }
     variants["sp_kl_integrated_squared_jerk"] = runs["sp_kl"][0]["integrated_squared_jerk"]
+    shown = {**runs, "sp_kl_equal_weights": variant_runs["sp_kl_equal_weights"]}
     plot = {
         "reference": mu,
         "reference_velocity": vel,
-        "means": {name: r[2][:, :2] for name, r in runs.items()},
-        "vel": {name: r[2][:, 2:] for name, r in runs.items()},
+        "means": {name: r[2][:, :2] for name, r in shown.items()},
+        "vel": {name: r[2][:, 2:] for name, r in shown.items()},
+        "fidelity": {name: r[0]["fidelity_outside"] for name, r in shown.items()},
         "target_p": target_p,
         "target_v": target_v,
         "z": z,
@@ -445,32 +447,38 @@ def figure_c(plot: dict, path: Path) -> None:
 
 
 def figure_j(plot: dict, path: Path) -> None:
+    """Fig. 9.3 analogue with both SP velocity weights: the 1e-2 s^2 default and the
+    thesis's equal weighting of (7.16); the legend gives each method's fidelity (C_m
+    outside the via-point window, mm)."""
     import matplotlib.pyplot as plt
 
-    fig, (ax, axv) = plt.subplots(1, 2, figsize=(11, 4.5))
+    fig, (ax, axv) = plt.subplots(1, 2, figsize=(12, 4.8), layout="constrained")
     ref, tp, tv = plot["reference"], plot["target_p"], plot["target_v"]
     ax.plot(ref[:, 0], ref[:, 1], "--", color="0.5", lw=2, label="GMR reference")
-    for name in METHODS:
+    styles = {name: (COLORS[name], "-", LABELS[name]) for name in METHODS}
+    styles["sp_kl"] = (COLORS["sp_kl"], "-", f"SP-KL, velocity weight {SP_VELOCITY_WEIGHT:g} s^2")
+    styles["sp_kl_equal_weights"] = ("#7570b3", "-.", "SP-KL, equal weights (7.16)")
+    for name, (colour, ls, label) in styles.items():
         m = plot["means"][name]
-        ax.plot(m[:, 0], m[:, 1], color=COLORS[name], lw=1.6, label=LABELS[name])
+        fid = plot["fidelity"][name]
+        ax.plot(m[:, 0], m[:, 1], ls, color=colour, lw=1.6, label=f"{label}: fidelity {fid:.0f}")
     ax.plot(*tp, "r*", ms=14, label="via-point")
     direction = tv / np.linalg.norm(tv) * 0.15 * np.ptp(ref, axis=0).max()
     segment = np.stack([tp - direction, tp + direction])
     ax.plot(segment[:, 0], segment[:, 1], "r--", lw=1.5, label="desired velocity")
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7.5, loc="best")
     t = plot["z"] * J_DURATION
     for k, style in ((0, "-"), (1, ":")):
         axv.plot(t, plot["reference_velocity"][:, k], style, color="0.5", lw=2)
-        for name in METHODS:
-            axv.plot(t, plot["vel"][name][:, k], style, color=COLORS[name], lw=1.3)
+        for name, (colour, _, _) in styles.items():
+            axv.plot(t, plot["vel"][name][:, k], style, color=colour, lw=1.3)
         axv.plot(J_TIME, tv[k], "r*", ms=12)
-    axv.set_xlabel("t [s]")
-    axv.set_ylabel("velocity [mm/s] (x solid, y dotted)")
-    fig.suptitle("Position and velocity adaptation (thesis Fig. 9.3 analogue)")
-    fig.tight_layout()
+    axv.set_xlabel("t (s)")
+    axv.set_ylabel("velocity (mm/s): x solid, y dotted")
+    fig.suptitle("Position and velocity adaptation (thesis Fig. 9.3 analogue), J-shape over 2 s")
     save_figure(fig, path, dpi=120)
     plt.close(fig)
 
