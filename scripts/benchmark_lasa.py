@@ -378,19 +378,32 @@ def draw_figure(per_shape: dict, shapes: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def print_table(shapes: dict, summary: dict) -> None:
+def markdown(result: dict) -> str:
+    """README tables: the summary and C_m shape by shape (best per row in bold)."""
+    shapes, summary = result["shapes"], result["summary"]
     methods = list(summary)
-    print("shape".ljust(18) + "".join(LABELS[m].rjust(9) for m in methods) + "  best")
-    for shape, rows in shapes.items():
-        best = min(rows, key=lambda m: rows[m]["C_m"])
-        cells = "".join(f"{rows[m]['C_m']:9.1f}" for m in methods)
-        print(shape.ljust(18) + cells + "  " + LABELS[best])
-    print(
-        "median".ljust(18)
-        + "".join(f"{summary[m]['median_C_m']:9.1f}" for m in methods)
-        + "\nwins".ljust(19)
-        + "".join(f"{summary[m]['wins_C_m']:9d}" for m in methods)
-    )
+    head = "| | " + " | ".join(LABELS[m] for m in methods) + " |"
+    rule = "|---|" + "---|" * len(methods)
+    lines = [head, rule]
+    rows = [
+        ("median C_m", "median_C_m", "{:.1f}"),
+        ("lowest C_m (shapes)", "wins_C_m", "{}"),
+        ("median C_cov", "median_C_cov", "{:.1f}"),
+        ("lowest C_cov (shapes)", "wins_C_cov", "{}"),
+        ("median RMSE (mm)", "median_rmse", "{:.2f}"),
+        ("median DTW (mm)", "median_dtw", "{:.1f}"),
+    ]
+    for label, key, fmt in rows:
+        cells = ["n/a" if summary[m][key] is None else fmt.format(summary[m][key]) for m in methods]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    lines += ["", "| shape | " + " | ".join(LABELS[m] for m in methods) + " |", rule]
+    for shape, row in shapes.items():
+        best = min(row, key=lambda m: row[m]["C_m"])
+        cells = [
+            f"**{row[m]['C_m']:.1f}**" if m == best else f"{row[m]['C_m']:.1f}" for m in methods
+        ]
+        lines.append(f"| {shape} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -425,7 +438,7 @@ def main(argv: list[str] | None = None) -> dict:
     }
     save_json(args.json, result)
     draw_figure(per_shape, table, Path(args.out) / "benchmark_lasa.png")
-    print_table(table, summary)
+    print(markdown(result))
     print(f"wall clock {result['protocol']['wall_s']:.0f} s for {len(shapes)} shape(s)")
     return result
 
