@@ -400,7 +400,7 @@ def markdown(result: dict) -> str:
     for shape, row in shapes.items():
         best = min(row, key=lambda m: row[m]["C_m"])
         cells = [
-            f"**{row[m]['C_m']:.1f}**" if m == best else f"{row[m]['C_m']:.1f}" for m in methods
+            f"**{row[m]['C_m']:.3g}**" if m == best else f"{row[m]['C_m']:.3g}" for m in methods
         ]
         lines.append(f"| {shape} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
