@@ -34,17 +34,20 @@ Reported per experiment (keys of the JSON):
   ``loop_queries_timed`` evenly spaced queries and extrapolated to 1000
   (``loop_extrapolated``); ``loop_vs_batched_max_dist`` checks both give the same means.
 
-Kernel: k(t, t') = exp(-kappa (t - t')^2) with t in seconds over a 1 s motion. kappa is
-chosen per experiment by the protocol of ``benchmark_lasa.py``: leave-one-demonstration-out
-over ``KAPPA_GRID`` (6 candidates), scored by the held-out geodesic RMSE (``kappa_selection``
-in the JSON). The held-out scores differ by well under 1 % across the grid (the spread of
-the demonstrations dominates them), and the smoothest kernel wins: the via-point then moves
-a broad stretch of the motion instead of making the narrow kernel ring, at the price of a
-larger C_m against the reference. ``--kappa 200`` (length scale 0.05 s, the previous
-default ``KAPPA``, also used by ``--quick``) reproduces the reference closely and rings
-around the via-point. lambda = 1e-10, via weight 1e8 (via residual ~1/w, see
-``with_via_points``). Figures: ``figure_9_4_sphere.png``, ``figure_9_4_cylinder.png``,
-``figure_manifold_orientation.png``.
+Kernel: k(t, t') = exp(-kappa (t - t')^2) with t in seconds over a 1 s motion. The timed
+run uses ``KAPPA = 200`` (length scale 0.05 s; ``--kappa`` to change it): it reproduces the
+reference closely, and the adapted mean oscillates (rings) within a few kernel widths of the
+via-point while staying close to the reproduction further away. Each
+experiment is repeated, untimed, under ``protocol`` with kappa chosen by the protocol of
+``benchmark_lasa.py``: leave-one-demonstration-out over ``KAPPA_GRID`` (6 candidates),
+scored by the held-out geodesic RMSE (``protocol.kappa_selection``). The held-out scores
+differ by well under 1 % across the grid (the spread of the demonstrations dominates them)
+and the smoothest kernel wins: the via-point then moves a broad stretch of the motion
+smoothly (no oscillation, but a larger ``via_far_field_dev_rel``), and C_m against the
+reference is larger. The figures show the
+protocol's run (``--quick``: the timed run, no selection). lambda = 1e-10, via weight 1e8
+(via residual ~1/w, see ``with_via_points``). Figures: ``figure_9_4_sphere.png``,
+``figure_9_4_cylinder.png``, ``figure_manifold_orientation.png``.
 
 Usage::
 
@@ -133,8 +136,9 @@ def _experiment(
     repeats,
     kappa=KAPPA,
     n_components=8,
+    timed=True,
 ):
-    """Fit, reproduce, adapt and time one manifold experiment."""
+    """Fit, reproduce, adapt and (``timed``) time one manifold experiment."""
     t_ref = np.linspace(0.0, 1.0, n_ref)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # slow EM convergence is reported below
@@ -163,6 +167,19 @@ def _experiment(
     means = np.concatenate([mu_rep, mu_ad])
     covs = np.concatenate([cov_rep, cov_ad])
     lam_min, leak = manifold.tangent_spd_error(means, covs)
+    arrays = {
+        "times": times, "points": points, "reference": reference, "queries": queries,
+        "reproduction": mu_rep, "reproduction_cov": cov_rep, "adapted": mu_ad[1:],
+        "via": via[0], "via_input": via_input, "kappa": float(kappa),
+    }  # fmt: skip
+    if not timed:
+        return {
+            "kappa": float(kappa),
+            "C_m": c_m,
+            "via_geodesic_err_rel": via_err,
+            "via_far_field_dev_rel": far_dev,
+            "max_on_manifold_err": float(np.max(manifold.on_manifold_error(means))),
+        }, arrays
 
     predict_s = _bench.median_time(lambda: est.predict(queries), repeats=repeats)
     compiled = _fused.enabled()
@@ -222,11 +239,6 @@ def _experiment(
         "max_normal_leak": float(leak.max()),
         "gmm_converged": bool(gmr.gmm.converged_),
     }
-    arrays = {
-        "times": times, "points": points, "reference": reference, "queries": queries,
-        "reproduction": mu_rep, "reproduction_cov": cov_rep, "adapted": mu_ad[1:],
-        "via": via[0], "via_input": via_input, "kappa": float(kappa),
-    }  # fmt: skip
     return metrics, arrays
 
 
@@ -402,8 +414,8 @@ def main(argv: list[str] | None = None) -> dict:
         "--kappa",
         type=float,
         default=None,
-        help="fixed kernel parameter (1/s^2); default: chosen per experiment by "
-        "leave-one-demonstration-out over KAPPA_GRID",
+        help="kernel parameter (1/s^2) of the timed run (default KAPPA = 200); the figures "
+        "use the kappa chosen by leave-one-demonstration-out (not in --quick)",
     )
     args = parser.parse_args(argv)
     out = Path(args.out)
@@ -419,16 +431,18 @@ def main(argv: list[str] | None = None) -> dict:
     n_ref_select = 200  # reference points of the selection folds
 
     def run(name, manifold, t, p, via_input, via_point, project_via):
-        chosen = None
-        if args.kappa is None and not args.quick:
-            chosen = select_kappa(manifold, t, p, n_ref=n_ref_select)
         fixed = KAPPA if args.kappa is None else args.kappa
-        kappa = fixed if chosen is None else chosen["kappa"]
         result[name], arrays[name] = _experiment(
-            manifold, t, p, via_input, via_point, project_via=project_via, kappa=kappa, **size
+            manifold, t, p, via_input, via_point, project_via=project_via, kappa=fixed, **size
         )
-        if chosen is not None:
-            result[name]["kappa_selection"] = chosen
+        if args.quick:
+            return
+        chosen = select_kappa(manifold, t, p, n_ref=n_ref_select)
+        metrics, arrays[name] = _experiment(
+            manifold, t, p, via_input, via_point, project_via=project_via,
+            kappa=chosen["kappa"], timed=False, **size,
+        )  # fmt: skip
+        result[name]["protocol"] = {"kappa_selection": chosen, **metrics}
 
     sphere = Sphere(2, radius=1.0)
     t, p = sphere_u_demos(sphere, n_points=n_demo)

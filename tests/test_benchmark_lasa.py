@@ -142,3 +142,40 @@ def test_bad_arguments_are_named():
         bench.main(["--shapes", "NoSuchShape"])
     with pytest.raises(SystemExit):
         bench.main(["--folds", "9"])
+
+
+def test_manifold_kappa_selection_is_the_argmin_of_held_out_errors():
+    """benchmark_manifolds chooses kappa by the same leave-one-demonstration-out rule."""
+    spec = importlib.util.spec_from_file_location(
+        "benchmark_manifolds", SCRIPTS / "benchmark_manifolds.py"
+    )
+    manifolds_bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(manifolds_bench)
+    from spil.imitation.manifolds import ManifoldStructuredPredictionEstimator, Sphere
+    from spil.imitation.manifolds.demos import sphere_u_demos
+
+    sphere = Sphere(2, radius=1.0)
+    t, p = sphere_u_demos(sphere, n_points=30, n_demos=3)
+    grid = (25.0, 200.0)
+    chosen = manifolds_bench.select_kappa(sphere, t, p, n_ref=40, n_components=3, grid=grid)
+    assert chosen["grid"] == list(grid) and chosen["folds"] == 3
+    scores = chosen["cv_rmse_rel"]
+    assert chosen["kappa"] == grid[int(np.argmin(scores))]
+    # the 25.0 candidate's score, recomputed fold by fold
+    import warnings
+
+    from spil.imitation.manifolds import fit_manifold_reference
+
+    errors = []
+    for h in range(3):
+        keep = np.arange(3) != h
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            ref, _ = fit_manifold_reference(
+                sphere, t[keep].ravel(), p[keep].reshape(-1, 3), np.linspace(0, 1, 40),
+                n_components=3,
+            )  # fmt: skip
+        est = ManifoldStructuredPredictionEstimator(sphere, kappa=25.0, reg=manifolds_bench.REG)
+        err = sphere.dist(est.fit(ref).predict_mean(t[h]), p[h])
+        errors.append(np.sqrt(np.mean(err**2)))
+    np.testing.assert_allclose(np.mean(errors), scores[0], rtol=1e-9)
