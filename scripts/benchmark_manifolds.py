@@ -42,9 +42,9 @@ experiment is repeated, untimed, under ``protocol`` with kappa chosen by the pro
 ``benchmark_lasa.py``: leave-one-demonstration-out over ``KAPPA_GRID`` (6 candidates),
 scored by the held-out geodesic RMSE (``protocol.kappa_selection``). The held-out scores
 differ by well under 1 % across the grid (the spread of the demonstrations dominates them)
-and the smoothest kernel wins: the via-point then moves a broad stretch of the motion
-smoothly (no oscillation, but a larger ``via_far_field_dev_rel``), and C_m against the
-reference is larger. The figures show the
+and the smoothest kernel wins: the via-point then moves a broad stretch of the motion (a
+larger ``via_far_field_dev_rel``, side lobes rather than a narrow ringing bump), and C_m
+against the reference is larger. The figures show the
 protocol's run (``--quick``: the timed run, no selection). lambda = 1e-10, via weight 1e8
 (via residual ~1/w, see ``with_via_points``). Figures: ``figure_9_4_sphere.png``,
 ``figure_9_4_cylinder.png``, ``figure_manifold_orientation.png``.
