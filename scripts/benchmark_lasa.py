@@ -36,7 +36,7 @@ Usage::
 
 All 30 shapes take about 20 minutes on one core of the 2-core benchmark machine (LPV-DS's
 semidefinite programs and rollouts dominate); the main job runs the four letters of
-Table 9.1.
+Table 9.1 (about 2 minutes).
 """
 
 from __future__ import annotations
