@@ -165,3 +165,18 @@ def test_bad_inputs_name_the_argument(lasa_fit):
         LPVDS().predict([0.0])
     with pytest.raises(ValueError, match="attractor"):
         LPVDS().fit_samples(np.ones((10, 2)), np.ones((10, 2)))
+
+
+def test_missing_cvxpy_is_explained(monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_cvxpy(name, *args, **kwargs):
+        if name == "cvxpy":
+            raise ImportError("no cvxpy")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_cvxpy)
+    with pytest.raises(ImportError, match=r"spil-robotics\[lpvds\]"):
+        LPVDS(2).fit(load_lasa("CShape", n_points=30))

@@ -65,6 +65,18 @@ from spil.imitation.linalg import is_spd, symmetrize
 __all__ = ["LPVDS"]
 
 _P_PULL = 1e-3  # weight of ||P - I||_F^2 in the Lyapunov-matrix problem
+
+
+def _cvxpy():
+    try:
+        import cvxpy
+    except ImportError:
+        raise ImportError(
+            "LPVDS solves semidefinite programs with cvxpy: pip install 'spil-robotics[lpvds]'"
+        ) from None
+    return cvxpy
+
+
 _MIN_SPEED = 1e-6  # relative speed / distance below which a sample is ignored for P
 
 
@@ -268,7 +280,7 @@ class LPVDS:
             if not is_spd(p[None]):
                 raise ValueError("lyapunov must be symmetric positive definite")
             return symmetrize(p)
-        import cvxpy as cp
+        cp = _cvxpy()
 
         dist = np.linalg.norm(z, axis=1)
         speed = np.linalg.norm(zdot, axis=1)
@@ -290,7 +302,7 @@ class LPVDS:
         return (vecs * np.maximum(w, self.p_min)) @ vecs.T
 
     def _solve_matrices(self, z, zdot, gamma, p) -> np.ndarray:
-        import cvxpy as cp
+        cp = _cvxpy()
 
         n, dim = z.shape
         k = gamma.shape[1]
