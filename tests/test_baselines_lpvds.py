@@ -180,3 +180,22 @@ def test_missing_cvxpy_is_explained(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", no_cvxpy)
     with pytest.raises(ImportError, match=r"spil-robotics\[lpvds\]"):
         LPVDS(2).fit(load_lasa("CShape", n_points=30))
+
+
+@settings(max_examples=10, deadline=None)
+@given(
+    log_scale=st.floats(-3.0, 3.0),
+    n_components=st.integers(1, 4),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_constraints_hold_even_on_unstable_data(log_scale, n_components, seed):
+    """Velocities drawn from an unstable system (and noise), at any scale: the returned
+    matrices still satisfy the Lyapunov constraint, so every rollout still converges."""
+    rng = np.random.default_rng(seed)
+    scale = 10.0**log_scale
+    x = scale * rng.standard_normal((120, 2))
+    xdot = 0.7 * x + scale * rng.standard_normal((120, 2))  # xdot = +0.7 x: diverging
+    ds = LPVDS(n_components).fit_samples(x, xdot, attractor=np.zeros(2))
+    assert np.all(_decay_eigs(ds) <= 1e-10)
+    v = ds.lyapunov_value(ds.rollout(x[:4], [0.0, 1.0, 2.0]).reshape(-1, 2)).reshape(4, 3)
+    assert np.all(v[:, 1:] < v[:, :-1])
