@@ -136,8 +136,10 @@ def cached_arrays(
     if path is not None:
         try:
             save_npz(path, **arrays, __format__=np.int64(FORMAT_VERSION), __key__=np.str_(key))
-        except OSError:
-            pass  # read-only or full disk: the cache is an optimisation only
+        except (OSError, ValueError):
+            # read-only or full disk, or a path that is not a writable regular file (which
+            # the atomic writer refuses with a ValueError): the cache is an optimisation only
+            pass
     return arrays
 
 

@@ -48,7 +48,7 @@ def run(tmp_path_factory):
 def test_schema_and_files(run):
     result, out = run
     on_disk = json.loads((out / "b.json").read_text())
-    assert set(on_disk) == {"protocol", "shapes", "summary"}
+    assert set(on_disk) == {"format_version", "protocol", "shapes", "summary"}
     assert (out / "benchmark_lasa.png").stat().st_size > 10_000
     rows = on_disk["shapes"]["CShape"]
     assert list(rows) == ["promp", "kmp", "lpvds", "sp_kl", "sp_rkl"]
