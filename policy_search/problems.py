@@ -63,15 +63,34 @@ class ToyProblem:
 
 
 class _ICubTaskRollout:
-    """``spil.envs.icub.task.rollout_cost`` with fixed task options (cached per process)."""
+    """The iCub ``J_KL`` with fixed task options (task cached per process).
+
+    A call evaluates one ``theta``; :meth:`batch` a population (the ``L`` samples an
+    optimiser asks for) in one call of :func:`spil.envs.icub.task.rollout_costs`, which runs
+    the compiled rollout loops when numba is installed. Both equal
+    :func:`spil.envs.icub.task.rollout_cost` to rounding (tested to 1e-12 relative).
+    """
 
     def __init__(self, task_kwargs: dict) -> None:
         self.task_kwargs = dict(task_kwargs)
 
     def __call__(self, theta: ArrayLike, seed: int = 0) -> float:
-        from spil.envs.icub.task import rollout_cost
+        theta = np.asarray(theta, dtype=np.float64)
+        return float(self.batch(theta.reshape(1, theta.size), [seed])[0])
 
-        return float(rollout_cost(np.asarray(theta, dtype=np.float64), seed, **self.task_kwargs))
+    def batch(self, thetas: ArrayLike, seeds: ArrayLike | None = None) -> np.ndarray:
+        """Costs (B,) of the rows of ``thetas`` (B, n); ``seeds`` (B,) as for the call."""
+        from spil.envs.icub.task import rollout_costs
+
+        thetas = np.asarray(thetas, dtype=np.float64)
+        return rollout_costs(thetas.reshape(len(thetas), -1), seeds, **self.task_kwargs)
+
+    def map(self, rollout: Any, thetas: Any, seeds: Any) -> np.ndarray:
+        """``map``-like ``(rollout, thetas, seeds) -> costs`` for the runner's ``map_fn``:
+        one batched call when ``rollout`` is this object, else ``map(rollout, ...)``."""
+        if rollout is not self:
+            return np.asarray(list(map(rollout, thetas, seeds)), dtype=np.float64)
+        return self.batch(np.asarray(list(thetas), dtype=np.float64), list(seeds))
 
 
 @dataclass(frozen=True)

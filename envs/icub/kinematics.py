@@ -245,3 +245,32 @@ class SerialChainKinematics:
         """Tip positions (T, 3) of a batch of configurations ``q`` (T, d)."""
         q = as_float_array(q, "q", shape=(None, self.n_joints))
         return np.array([self.forward(qi)[0] for qi in q]).reshape(len(q), 3)
+
+    def forward_batch(self, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`forward` of a stack of configurations ``q`` (B, d): tips (B, 3), Jacobians
+        (B, 3, d).
+
+        The same algebra with a leading batch axis (one numpy call per operation for the
+        whole stack), used by the batched rollouts of :mod:`spil.envs.icub.task`; equal to
+        :meth:`forward` row by row up to rounding (tested).
+        """
+        q = np.asarray(q, dtype=float)
+        b, d = q.shape
+        links = np.broadcast_to(self._template, (b, *self._template.shape)).copy()
+        coef = np.empty((b, d, 1, 3))
+        coef[:, :, 0, 0] = 1.0
+        coef[:, :, 0, 1] = np.sin(q)
+        coef[:, :, 0, 2] = 1.0 - np.cos(q)
+        links[:, 1 : d + 1, :3, :3] = (coef @ self._rodrigues).reshape(b, d, 3, 3)
+        frames = links
+        shift = 1
+        while shift <= d + 1:
+            np.matmul(frames[:, :-shift], frames[:, shift:], out=frames[:, shift:])
+            shift *= 2
+        tip = frames[:, d + 1, :3, 3]
+        before = frames[:, :d]
+        points = (before @ self._origins_h)[..., :3, 0]
+        axes = (before @ self._axes_h)[..., :3, 0]
+        outer = axes[..., :, None] * (tip[:, None, :] - points)[..., None, :]
+        jac = np.swapaxes(outer.reshape(b, d, 9) @ _LEVI_CIVITA, 1, 2)
+        return tip.copy(), jac

@@ -19,6 +19,11 @@ Actions are the null-space velocity ``N_t`` (10.3) normalised to ``[-1, 1]`` and
 
 from __future__ import annotations
 
+import functools
+import importlib
+import importlib.util
+import os
+import warnings
 from collections.abc import Sequence
 from functools import lru_cache
 from typing import Any
@@ -27,7 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spil.envs.icub.demonstrations import TASK_DURATIONS, TASKS, load_demonstrations
-from spil.envs.icub.ik import NullSpaceIK, inverse3
+from spil.envs.icub.ik import _DAMPING, NullSpaceIK, inverse3
 from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS, check_active_joints, hand_kinematics
 from spil.imitation._checks import as_float_array, check_positive
 from spil.imitation.gmm import GaussianMixture
@@ -41,10 +46,22 @@ from spil.imitation.sequencing import (
     sequence_references,
 )
 
+#: Run batched rollouts with the compiled loops of :mod:`spil.envs.icub._rollout_kernels`
+#: when numba is installed (the ``fast`` extra); ``SPIL_DISABLE_NUMBA=1`` or ``False`` here
+#: selects the numpy path.
+USE_NUMBA = not os.environ.get("SPIL_DISABLE_NUMBA")
+
 CARTESIAN_NOISE = 0.005  # m, noise floor of the (t, x) task models
 JOINT_NOISE = 0.01  # rad, noise floor of the (t, q) task models
 
-__all__ = ["SequencingTask", "cached_task", "fit_task_models", "n_parameters", "rollout_cost"]
+__all__ = [
+    "SequencingTask",
+    "cached_task",
+    "fit_task_models",
+    "n_parameters",
+    "rollout_cost",
+    "rollout_costs",
+]
 
 
 @lru_cache(maxsize=8)
@@ -309,6 +326,249 @@ class SequencingTask:
         """
         return self.rollout(self.actions_from_parameters(theta))["J_KL"]
 
+    # ------------------------------------------------------- batched rollouts
+    def _as_theta_stack(self, thetas: ArrayLike) -> np.ndarray:
+        thetas = as_float_array(thetas, "thetas")
+        n = self.n_parameters
+        if thetas.ndim == 3 and thetas.shape[1:] == (self.n_basis, self.n_joints):
+            return thetas.reshape(len(thetas), n)
+        if thetas.ndim != 2 or thetas.shape[1] != n:
+            raise ValueError(
+                f"thetas must have shape (B, O * d) = (B, {n}) or (B, {self.n_basis}, "
+                f"{self.n_joints}), got {thetas.shape}"
+            )
+        return thetas
+
+    def rollouts_q_jac(
+        self, thetas: ArrayLike, *, compiled: bool | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """IK configurations (B, T, d) and hand Jacobians (B, T, 3, d) of ``B`` rollouts.
+
+        Steps ``1..T`` of :meth:`rollout` for every row of ``thetas`` (B, O * d) at once.
+        The Newton corrections of a step are applied only to the rollouts whose hand is
+        still farther than ``ik_tol`` from the target, exactly as
+        :meth:`spil.envs.icub.ik.NullSpaceIK.step` does for one.
+
+        Parameters
+        ----------
+        thetas : array_like, shape (B, O * d) or (B, O, d)
+        compiled : bool, optional
+            ``True``: the compiled loops (numba, the ``fast`` extra; ``ImportError``
+            without it); ``False``: numpy, vectorised over the rollouts; default: compiled
+            when :data:`USE_NUMBA` and numba imports. Both agree with :meth:`rollout` to
+            rounding (tested); the compiled path is 10-40x faster (``scripts/benchmark_envs.py``).
+
+        Raises
+        ------
+        FloatingPointError
+            If the damped IK Gram matrix of a rollout is not positive definite.
+        """
+        thetas = self._as_theta_stack(thetas)
+        b, d = len(thetas), self.n_joints
+        weights = thetas.reshape(b, self.n_basis, d)
+        vel = self.null_velocity(self.basis @ weights) * self.dt  # (B, T, d)
+        if _use_compiled(compiled):
+            return self._rollouts_compiled(vel, store=True)[1:]
+        return self._rollouts_numpy(vel)
+
+    def _rollouts_compiled(
+        self, vel: np.ndarray, store: bool
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """``(J_KL (B,), q (B, T, d), jac (B, T, 3, d))`` by the compiled loops (no arrays
+        without ``store``)."""
+        kernels = _kernels()
+        if kernels is None:
+            raise ImportError("the compiled rollouts need numba (pip install spil-robotics[fast])")
+        b, t, d = vel.shape
+        shape_q, shape_j = ((b, t, d), (b, t, 3, d)) if store else ((1, 1, d), (1, 1, 3, d))
+        qs, jacs = np.empty(shape_q), np.empty(shape_j)
+        costs, status, steps = kernels.ik_rollouts(
+            np.ascontiguousarray(vel), *self._kernel_arguments(), bool(store), qs, jacs
+        )
+        if np.any(status == 2):
+            raise FloatingPointError(_singular_message(steps[np.argmax(status == 2)]))
+        if np.any(status == 1):
+            raise FloatingPointError(
+                f"rollouts {np.flatnonzero(status == 1).tolist()}: the damped IK Gram matrix "
+                "is not positive definite"
+            )
+        return costs, (qs if store else None), (jacs if store else None)
+
+    def _kernel_arguments(self) -> tuple:
+        """The task's constant arguments of the compiled rollout (built once)."""
+        if getattr(self, "_kernel_args", None) is None:
+            ik, kin = self.ik, self.kinematics
+            d = self.n_joints
+            if ik.joint_space == "tanh":
+                lo, hi = np.full(d, -ik.xi_clip), np.full(d, ik.xi_clip)
+            else:
+                lo, hi = ik.lower, ik.upper
+
+            def c(a):
+                return np.ascontiguousarray(a, dtype=np.float64)
+
+            self._kernel_args = (
+                c(self.z0),
+                c(self.x0),
+                c(self.jac0),
+                c(self.reference.cartesian_mean),
+                c(kin._rodrigues),
+                c(kin._pre_trans),
+                c(kin._axes_after_pre),
+                c(kin._template[d + 1, :3, 3]),
+                ik.joint_space == "tanh",
+                c(ik._q_e),
+                c(ik._q_o),
+                c(lo),
+                c(hi),
+                float(ik.tol**2),
+                int(ik.max_corrections),
+                float(_DAMPING),
+                c(self._mix_mean),
+                c(self._mix_cov),
+                c(self._mix_trace),
+                c(self._cart_precision),
+                c(self._cost_offset),
+                float(self.null_std**2),
+            )
+        return self._kernel_args
+
+    def _rollouts_numpy(self, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        b, _, d = vel.shape
+        ik, kin = self.ik, self.kinematics
+        target = self.reference.cartesian_mean
+        tol2 = ik.tol**2
+        z = np.repeat(self.z0[None], b, axis=0)
+        x = np.repeat(self.x0[None], b, axis=0)
+        jac = np.repeat(self.jac0[None], b, axis=0)
+        qs = np.empty((b, self.n_steps, d))
+        jacs = np.empty((b, self.n_steps, 3, d))
+        for i in range(self.n_steps):
+            goal = target[i + 1]
+            q = ik.to_joint(z)
+            jz = _internal_jacobian(ik, q, jac)
+            v = vel[:, i]
+            dz = _matvec(_damped_pinv_batch(jz), goal - x - _matvec(jz, v)) + v
+            z = ik._update(z, dz)
+            q = ik.to_joint(z)
+            x, jac = kin.forward_batch(q)
+            active = np.arange(b)
+            for _ in range(ik.max_corrections):
+                err = goal - x[active]
+                need = np.einsum("bi,bi->b", err, err) > tol2
+                active, err = active[need], err[need]
+                if not active.size:
+                    break
+                jz = _internal_jacobian(ik, q[active], jac[active])
+                z[active] = ik._update(z[active], _matvec(_damped_pinv_batch(jz), err))
+                q[active] = ik.to_joint(z[active])
+                x[active], jac[active] = kin.forward_batch(q[active])
+            qs[:, i], jacs[:, i] = q, jac
+        return qs, jacs
+
+    def rollout_costs(
+        self,
+        thetas: ArrayLike,
+        seeds: ArrayLike | None = None,
+        *,
+        compiled: bool | None = None,
+    ) -> np.ndarray:
+        """``J_KL`` of ``B`` parameter vectors at once: :meth:`rollout_cost` of each row.
+
+        Parameters
+        ----------
+        thetas : array_like, shape (B, O * d) or (B, O, d)
+        seeds : array_like of int, shape (B,), optional
+            Accepted for the policy-search interface (the rollout has no noise).
+        compiled : bool, optional
+            Path of the IK loop (see :meth:`rollouts_q_jac`).
+
+        Returns
+        -------
+        ndarray, shape (B,)
+            Equal to ``[rollout_cost(t) for t in thetas]`` up to rounding (tested to 1e-12
+            relative).
+
+        Raises
+        ------
+        FloatingPointError
+            If any rollout reaches a singular configuration (as :meth:`rollout_cost`).
+        """
+        thetas = self._as_theta_stack(thetas)
+        if seeds is not None and np.shape(seeds) != (len(thetas),):
+            raise ValueError(
+                f"seeds must have shape (B,) = ({len(thetas)},), got {np.shape(seeds)}"
+            )
+        b, t, d = len(thetas), self.n_steps, self.n_joints
+        if b == 0:
+            return np.zeros(0)
+        if _use_compiled(compiled):
+            vel = self.null_velocity(self.basis @ thetas.reshape(b, self.n_basis, d)) * self.dt
+            return self._rollouts_compiled(vel, store=False)[0]
+        qs, jacs = self.rollouts_q_jac(thetas, compiled=False)
+        steps = np.tile(np.arange(1, t + 1), b)
+        kl = self.kl_terms(steps, qs.reshape(b * t, d), jacs.reshape(b * t, 3, d))
+        return kl.reshape(b, t).sum(axis=1)
+
+
+@functools.cache
+def _kernels():
+    """The compiled rollout module, or ``None`` without a working numba (imported once)."""
+    if importlib.util.find_spec("numba") is None:
+        return None
+    try:
+        return importlib.import_module("spil.envs.icub._rollout_kernels")
+    except ImportError as exc:  # e.g. a numba release too old for this numpy
+        warnings.warn(
+            f"numba is installed but failed to import ({exc}); using the numpy rollouts",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return None
+
+
+def _use_compiled(compiled: bool | None) -> bool:
+    if compiled is None:
+        return USE_NUMBA and _kernels() is not None
+    return bool(compiled)
+
+
+def _matvec(mat: np.ndarray, vec: np.ndarray) -> np.ndarray:
+    """``mat @ vec`` row by row: (B, m, n) x (B, n) -> (B, m)."""
+    return (mat @ vec[:, :, None])[:, :, 0]
+
+
+def _internal_jacobian(ik: NullSpaceIK, q: np.ndarray, jac: np.ndarray) -> np.ndarray:
+    """:meth:`NullSpaceIK._internal_jacobian` of a stack: ``J`` (B, 3, d) scaled per joint."""
+    if ik.joint_space == "tanh":
+        return jac * (ik._q_e - (q - ik._q_o) ** 2 / ik._q_e)[:, None, :]
+    return jac
+
+
+def _inverse3_batch(gram: np.ndarray) -> np.ndarray:
+    """:func:`spil.envs.icub.ik.inverse3` of a stack (B, 3, 3): the same adjugate formulas."""
+    (a, b, c), (d, e, f), (g, h, i) = np.moveaxis(gram, (1, 2), (0, 1))
+    co_a, co_b, co_c = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * co_a + b * co_b + c * co_c
+    if not np.all(det > 0):  # also catches NaN
+        raise FloatingPointError(f"gram must be SPD, a determinant is {det.min()!r}")
+    adj = np.stack(
+        [
+            np.stack([co_a, c * h - b * i, b * f - c * e], axis=-1),
+            np.stack([co_b, a * i - c * g, c * d - a * f], axis=-1),
+            np.stack([co_c, b * g - a * h, a * e - b * d], axis=-1),
+        ],
+        axis=1,
+    )
+    return adj / det[:, None, None]
+
+
+def _damped_pinv_batch(jac: np.ndarray) -> np.ndarray:
+    """The IK's damped inverse ``J^T (J J^T + lambda^2 I)^{-1}`` of a stack (B, 3, d)."""
+    gram = jac @ np.swapaxes(jac, 1, 2)
+    gram[:, [0, 1, 2], [0, 1, 2]] += _DAMPING
+    return np.swapaxes(_inverse3_batch(gram) @ jac, 1, 2)
+
 
 def _singular_message(step) -> str:
     return (
@@ -337,6 +597,16 @@ def rollout_cost(theta: ArrayLike, seed: int | None = None, **task_kwargs: Any) 
     >>> cost = rollout_cost(np.zeros(n_parameters()))   # plain IK (Theta = 0)
     """
     return _cached_task(tuple(sorted(task_kwargs.items()))).rollout_cost(theta, seed)
+
+
+def rollout_costs(
+    thetas: ArrayLike, seeds: ArrayLike | None = None, **task_kwargs: Any
+) -> np.ndarray:
+    """``J_KL`` of a stack of ``Theta`` (B, O * d) with the cached task (one batched rollout).
+
+    Equal to :func:`rollout_cost` of each row (see :meth:`SequencingTask.rollout_costs`).
+    """
+    return _cached_task(tuple(sorted(task_kwargs.items()))).rollout_costs(thetas, seeds)
 
 
 def n_parameters(**task_kwargs: Any) -> int:
