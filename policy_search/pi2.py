@@ -15,6 +15,17 @@ One update is three combinable pieces: a cost-to-weight map (:mod:`.weighting`),
 reward-weighted mean update (:func:`.updates.weighted_mean_update`) and an exploration
 update (:mod:`.updates`). The thesis setting is ``Theta_0 = 0``, ``Sigma_eps = 1e-2 I``,
 ``lambda = 0.3``, ``L = 5`` with fixed exploration, which is this class's default.
+
+Reuse of past rollouts (``reuse = K > 0``, as in PI^2-CMA's and PoWER's use of earlier
+samples): an update weighs the ``L`` new samples together with the ``K L`` samples of the
+previous ``K`` updates. Those were drawn from other search distributions ``q_k = N(Theta_k,
+Sigma_k)``, so with ``importance=True`` each sample's cost weight is multiplied by the
+self-normalised importance ratio ``N(theta; Theta_i, Sigma_i) / q_mix(theta)``, where
+``q_mix = (1 / (K + 1)) sum_k q_k`` is the mixture of the proposals that drew the pool (the
+balance heuristic: every proposal drew ``L`` of them). Only the current proposal's density
+is in the numerator, so samples that the current search would no longer draw fade out.
+The iCub cost is deterministic, so an old sample's cost is still exact (no re-evaluation;
+a noisy cost would need it).
 """
 
 from __future__ import annotations
@@ -23,6 +34,8 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.linalg import solve_triangular
+from scipy.special import logsumexp
 
 from spil.imitation._checks import as_float_array
 from spil.imitation.linalg import is_spd, symmetrize
@@ -75,6 +88,13 @@ def rng_from_json(state: dict) -> np.random.Generator:
     return np.random.Generator(bit_generator)
 
 
+def _gaussian_logpdf(x: np.ndarray, mean: np.ndarray, chol: np.ndarray) -> np.ndarray:
+    """``log N(x_m; mean, L L^T)`` of rows ``x (M, n)`` from the Cholesky factor ``L``."""
+    z = solve_triangular(chol, (x - mean).T, lower=True, check_finite=False)
+    half_logdet = np.sum(np.log(np.diag(chol)))
+    return -0.5 * np.sum(z * z, axis=0) - half_logdet - 0.5 * mean.size * np.log(2 * np.pi)
+
+
 def _as_covariance(covariance: ArrayLike, n: int) -> np.ndarray:
     cov = np.asarray(covariance, dtype=np.float64) if not np.isscalar(covariance) else None
     if cov is None:
@@ -114,6 +134,12 @@ class PI2:
         ``"diagonal"``, ``{"kind": "block", "labels": ...}``, ``"full"``.
     seed : int or None
         Seed of the ``numpy.random.Generator`` (PCG64) drawing the perturbations.
+    reuse : int
+        ``K``: the samples of the previous ``K`` updates join each update (module notes;
+        default 0, the thesis).
+    importance : bool
+        With ``reuse``, weight old samples by their importance ratio (default); ``False``
+        pools them with their cost weights only.
 
     Attributes
     ----------
@@ -125,6 +151,8 @@ class PI2:
         Number of completed :meth:`tell` calls.
     weights_, ess_ : ndarray (L,), float
         Weights of the last update and their effective sample size (NaN before the first).
+        With ``reuse`` the weights are over the pool, ``(L (1 + K'),)`` with ``K' <= K``
+        the updates remembered.
 
     Notes
     -----
@@ -140,6 +168,8 @@ class PI2:
         weighting: CostWeighting | str | dict | None = None,
         exploration: ExplorationUpdate | str | dict = "fixed",
         seed: int | None = None,
+        reuse: int = 0,
+        importance: bool = True,
     ) -> None:
         theta0 = as_float_array(theta0, "theta0")
         if theta0.size == 0:
@@ -166,6 +196,12 @@ class PI2:
         self.weights_ = np.full(self.n_samples, np.nan)
         self.ess_ = float("nan")
         self._rng = np.random.default_rng(self.seed)
+        if isinstance(reuse, bool) or not isinstance(reuse, (int, np.integer)) or reuse < 0:
+            raise ValueError(f"reuse must be an int >= 0 (past updates kept), got {reuse!r}")
+        self.reuse = int(reuse)
+        self.importance = bool(importance)
+        # (samples (L, n), costs (L,), proposal mean (n,), proposal Cholesky factor (n, n))
+        self._memory: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 
     @property
     def n_params(self) -> int:
@@ -203,18 +239,44 @@ class PI2:
             raise ValueError(
                 f"costs must have shape (L,) = ({samples.shape[0]},), got {costs.shape}"
             )
-        weights = self.weighting.weights(costs)
+        drawn = (samples, costs)
+        if self.reuse:
+            samples, costs, weights = self._pooled_weights(samples, costs)
+        else:
+            weights = self.weighting.weights(costs)
         new_mean = weighted_mean_update(self.mean_, samples, weights)
         new_cov = self.exploration.update(
             self.covariance_, self.mean_, samples, weights, self.iteration_
         )
         if not is_spd(new_cov):
             raise FloatingPointError("exploration update produced a non-SPD covariance")
+        if self.reuse:
+            chol = np.linalg.cholesky(self.covariance_)
+            self._memory = [(*drawn, self.mean_.copy(), chol), *self._memory][: self.reuse]
         self.mean_, self.covariance_ = new_mean, symmetrize(new_cov)
         self.weights_ = weights
         self.ess_ = effective_sample_size(weights)
         self.iteration_ += 1
         return self
+
+    def _pooled_weights(
+        self, samples: np.ndarray, costs: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The pool (new and remembered samples, their costs) and its normalised weights."""
+        pool = np.vstack([samples, *(m[0] for m in self._memory)])
+        pool_costs = np.concatenate([costs, *(m[1] for m in self._memory)])
+        weights = self.weighting.weights(pool_costs)
+        if self.importance and self._memory:
+            proposals = [(self.mean_, np.linalg.cholesky(self.covariance_))]
+            proposals += [(m[2], m[3]) for m in self._memory]
+            logq = np.stack([_gaussian_logpdf(pool, mu, chol) for mu, chol in proposals])
+            log_ratio = logq[0] - (logsumexp(logq, axis=0) - np.log(len(proposals)))
+            keep = weights > 0
+            ratio = np.zeros_like(weights)
+            ratio[keep] = np.exp(log_ratio[keep] - log_ratio[keep].max())
+            weights = weights * ratio
+            weights = weights / weights.sum()
+        return pool, pool_costs, weights
 
     def mean_as_theta0_shape(self) -> np.ndarray:
         """The current mean reshaped like ``theta0`` (e.g. ``(O, d)``)."""
@@ -236,6 +298,7 @@ class PI2:
             "exploration": self.exploration.get_params(),
             "seed": self.seed,
             "initial_covariance_trace": float(np.trace(self._initial_covariance)),
+            **({"reuse": self.reuse, "importance": self.importance} if self.reuse else {}),
         }
 
     def get_state(self) -> tuple[dict[str, np.ndarray], dict]:
@@ -249,7 +312,13 @@ class PI2:
             "covariance": self.covariance_.copy(),
             "weights": self.weights_.copy(),
         }
+        for i, (smp, cst, mu, chol) in enumerate(self._memory):
+            arrays.update(
+                {f"memory{i}_samples": smp, f"memory{i}_costs": cst, f"memory{i}_mean": mu}
+            )
+            arrays[f"memory{i}_chol"] = chol
         meta = {
+            **({"memory": len(self._memory)} if self.reuse else {}),
             "iteration": self.iteration_,
             "ess": self.ess_ if math.isfinite(self.ess_) else None,
             "rng_state": rng_state_to_json(self._rng),
@@ -269,4 +338,14 @@ class PI2:
         ess = meta.get("ess")
         self.ess_ = float("nan") if ess is None else float(ess)
         self._rng = rng_from_json(meta["rng_state"])
+        n_memory = int(meta.get("memory", 0))
+        if n_memory > self.reuse:
+            raise ValueError(f"checkpoint remembers {n_memory} updates, reuse is {self.reuse}")
+        self._memory = [
+            tuple(
+                np.asarray(arrays[f"memory{i}_{key}"], dtype=np.float64).copy()
+                for key in ("samples", "costs", "mean", "chol")
+            )
+            for i in range(n_memory)
+        ]
         return self

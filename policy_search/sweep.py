@@ -99,6 +99,12 @@ def make_optimizer(
 
     opts = method_options(method) if options is None else dict(options)
     theta0 = np.zeros(problem.theta_shape)
+    n_basis = opts.get("task", {}).get("n_basis")
+    if n_basis is not None and problem.theta_shape[0] != n_basis:
+        raise ValueError(
+            f"{method} runs with n_basis = {n_basis} bases per joint, but the problem's Theta "
+            f"has shape {problem.theta_shape}; use method_problem({method!r}, problem)"
+        )
     if method.startswith("pi2"):
         expl = dict(opts.get("exploration", {"kind": "fixed"}))
         if expl.get("kind") == "block" and "labels" not in expl:
@@ -110,6 +116,8 @@ def make_optimizer(
             weighting=opts["weighting"],
             exploration=expl,
             seed=seed,
+            reuse=opts.get("reuse", 0),
+            importance=opts.get("importance", True),
         )
     if method.startswith("cma"):
         return CMAES(

@@ -31,6 +31,8 @@ __all__ = [
     "CostWeighting",
     "ExponentialWeighting",
     "RangeNormalizedWeighting",
+    "TargetESSWeighting",
+    "RankWeighting",
     "effective_sample_size",
     "make_weighting",
 ]
@@ -127,6 +129,102 @@ class RangeNormalizedWeighting(CostWeighting):
         return {"kind": "range", "eliteness": self.eliteness}
 
 
+class TargetESSWeighting(CostWeighting):
+    """Adaptive temperature: the exponential weighting whose effective sample size is a set
+    fraction of the finite samples.
+
+    ``P_l ∝ exp(-h (J_l - J_min) / (J_max - J_min))`` as in :class:`RangeNormalizedWeighting`,
+    but with ``h`` solved per update so that Kish's ESS of the weights equals
+    ``target * L_finite`` (bisection on ``h``; the ESS decreases monotonically in ``h`` from
+    ``L_finite`` at ``h = 0``). The temperature ``lambda = (J_max - J_min) / h`` therefore
+    follows the spread of the costs instead of being fixed in cost units, and the update
+    always averages over about ``target * L`` samples. When the ESS cannot go that low
+    (several samples tie for the minimum) ``h`` stops at ``max_eliteness``.
+
+    Parameters
+    ----------
+    target : float in (0, 1]
+        Target ESS as a fraction of the finite samples (1 gives uniform weights).
+    max_eliteness : float
+        Upper bound of ``h``.
+    """
+
+    def __init__(self, target: float = 0.5, max_eliteness: float = 1e3) -> None:
+        self.target = check_positive(target, "target")
+        if self.target > 1:
+            raise ValueError(f"target must be in (0, 1], got {target!r}")
+        self.max_eliteness = check_positive(max_eliteness, "max_eliteness")
+
+    def eliteness(self, costs: ArrayLike) -> float:
+        """The ``h`` the weights of ``costs`` use (0 when all finite costs are equal)."""
+        arr, finite = _validated_costs(costs)
+        c = arr[finite]
+        lo, hi = c.min(), c.max()
+        if hi == lo or self.target == 1:
+            return 0.0
+        scaled = (c - lo) / (hi - lo)
+        goal = self.target * c.size
+
+        def ess(h: float) -> float:
+            w = np.exp(-h * scaled)
+            return float(w.sum() ** 2 / np.sum(w * w))
+
+        if ess(self.max_eliteness) >= goal:
+            return self.max_eliteness
+        a, b = 0.0, self.max_eliteness
+        for _ in range(60):  # ESS(a) > goal >= ESS(b); 60 halvings reach double precision
+            mid = 0.5 * (a + b)
+            if ess(mid) > goal:
+                a = mid
+            else:
+                b = mid
+        return 0.5 * (a + b)
+
+    def weights(self, costs: ArrayLike) -> np.ndarray:
+        arr, finite = _validated_costs(costs)
+        h = self.eliteness(arr)
+        lo, hi = arr[finite].min(), arr[finite].max()
+        scale = 0.0 if hi == lo else h / (hi - lo)
+        exponents = np.where(finite, -scale * (arr - lo), 0.0)
+        return _normalised_exp(exponents, finite)
+
+    def get_params(self) -> dict:
+        return {"kind": "ess", "target": self.target, "max_eliteness": self.max_eliteness}
+
+
+class RankWeighting(CostWeighting):
+    """CMA-ES's rank weights: the best ``mu`` samples get ``ln(mu + 1/2) - ln(rank)``.
+
+    Invariant to any increasing transformation of the costs. ``mu = floor(fraction * L)``
+    (at least 1) of the ``L`` finite samples, ranked by cost (ties broken by order);
+    failed rollouts get 0. With ``fraction = 0.5`` and even ``L`` these are CMA-ES's default
+    recombination weights ``ln((L + 1) / 2) - ln(i)`` (Hansen 2016, eq. 49).
+
+    Parameters
+    ----------
+    fraction : float in (0, 1]
+        ``mu / L`` (CMA-ES default 0.5).
+    """
+
+    def __init__(self, fraction: float = 0.5) -> None:
+        self.fraction = check_positive(fraction, "fraction")
+        if self.fraction > 1:
+            raise ValueError(f"fraction must be in (0, 1], got {fraction!r}")
+
+    def weights(self, costs: ArrayLike) -> np.ndarray:
+        arr, finite = _validated_costs(costs)
+        idx = np.flatnonzero(finite)
+        order = idx[np.argsort(arr[idx], kind="stable")]
+        mu = max(1, int(np.floor(self.fraction * idx.size)))
+        raw = np.log(mu + 0.5) - np.log(np.arange(1, mu + 1))
+        weights = np.zeros_like(arr)
+        weights[order[:mu]] = raw
+        return weights / weights.sum()
+
+    def get_params(self) -> dict:
+        return {"kind": "rank", "fraction": self.fraction}
+
+
 def effective_sample_size(weights: ArrayLike) -> float:
     """Kish's effective sample size ``(sum w)^2 / sum w^2`` of weights ``(L,)``.
 
@@ -142,7 +240,10 @@ def effective_sample_size(weights: ArrayLike) -> float:
 
 
 def make_weighting(spec: CostWeighting | str | dict) -> CostWeighting:
-    """Build a weighting from an instance, or a dict ``{"kind": "exponential"|"range", ...}``."""
+    """Build a weighting from an instance, a kind or a dict ``{"kind": ..., **params}``.
+
+    Kinds: ``"exponential"``, ``"range"``, ``"ess"`` (adaptive temperature), ``"rank"``.
+    """
     if isinstance(spec, CostWeighting):
         return spec
     if isinstance(spec, str):
@@ -154,7 +255,12 @@ def make_weighting(spec: CostWeighting | str | dict) -> CostWeighting:
         )
     params = dict(spec)
     kind = params.pop("kind")
-    classes = {"exponential": ExponentialWeighting, "range": RangeNormalizedWeighting}
+    classes = {
+        "exponential": ExponentialWeighting,
+        "range": RangeNormalizedWeighting,
+        "ess": TargetESSWeighting,
+        "rank": RankWeighting,
+    }
     if kind not in classes:
         raise ValueError(f"weighting kind must be one of {sorted(classes)}, got {kind!r}")
     try:
