@@ -36,6 +36,8 @@ __all__ = [
     "METHODS",
     "Job",
     "method_options",
+    "method_problem",
+    "problem_with_task",
     "make_optimizer",
     "run_job",
     "run_sweep",
@@ -73,14 +75,53 @@ PI2_BEST = {
 CMA = {"sigma0": 0.1, "popsize": 5, "diagonal": False}
 
 
+_BLACK_BOX_TABLE = {
+    "pi2_thesis": PI2_THESIS,
+    "pi2_best": PI2_BEST,
+    "cma": CMA,
+    "cma_diag": {**CMA, "diagonal": True},
+}
+
+
+def problem_with_task(problem: Problem, task: dict | None) -> Problem:
+    """``problem`` with task options merged in (``{"n_basis": 20}``, ...).
+
+    The iCub task takes any of its options; the toy and generic-env problems only
+    ``n_basis`` (bases per action dimension of their open-loop policy).
+    """
+    from dataclasses import replace
+
+    from spil.policy_search.problems import ICubTaskProblem, ToyProblem
+
+    if not task:
+        return problem
+    if isinstance(problem, ICubTaskProblem):
+        merged = {**problem.kwargs, **task}
+        return ICubTaskProblem(tuple(sorted(merged.items())), env_id=problem.env_id)
+    unknown = set(task) - {"n_basis"}
+    if unknown:
+        raise ValueError(f"task options {sorted(unknown)} apply to the iCub task only")
+    n_basis = int(task["n_basis"])
+    if n_basis == problem.n_basis:
+        return problem
+    name = f"{problem.name}_basis{n_basis}" if isinstance(problem, ToyProblem) else ""
+    return replace(problem, n_basis=n_basis, name=name)
+
+
+def method_problem(method: str, problem: Problem) -> Problem:
+    """The problem ``method`` runs on: ``problem`` with the method's ``"task"`` options.
+
+    A method whose settings fix the policy class (``{"task": {"n_basis": 20}}``) gets the
+    task with those options (:func:`problem_with_task`); other methods get ``problem``.
+    """
+    if method not in _BLACK_BOX_TABLE:
+        return problem
+    return problem_with_task(problem, method_options(method).get("task"))
+
+
 def method_options(method: str) -> dict:
     """A copy of the settings a method runs with."""
-    table = {
-        "pi2_thesis": PI2_THESIS,
-        "pi2_best": PI2_BEST,
-        "cma": CMA,
-        "cma_diag": {**CMA, "diagonal": True},
-    }
+    table = _BLACK_BOX_TABLE
     if method in table:
         return {k: (dict(v) if isinstance(v, dict) else v) for k, v in table[method].items()}
     if method in ("ppo", "sac"):

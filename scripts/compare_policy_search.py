@@ -51,90 +51,102 @@ COLORS = {
 }
 
 
-def _range(**kw):
-    return {"kind": "range", "eliteness": 10.0, **kw}
+#: Seeds the settings are chosen on, and seeds the comparison reports (disjoint).
+TUNING_SEEDS = tuple(range(100, 110))
+EVAL_SEEDS = tuple(range(10))
+#: Rollouts per tuning run: the budget of the target (median J_KL at 1,000 rollouts).
+TUNING_BUDGET = 1000
 
 
-def _block(lr):
-    return {"kind": "block", "learning_rate": lr, "floor": 1e-4}
+def _pi2(n_basis=20, kind="diagonal", lr=0.5, weighting=None, cov=1e-2, n_samples=5, **extra):
+    exploration = {"kind": kind, "learning_rate": lr, "floor": 1e-4}
+    return {
+        "covariance": cov,
+        "n_samples": n_samples,
+        "weighting": weighting or {"kind": "range", "eliteness": 10.0},
+        "exploration": exploration,
+        "reuse": extra.pop("reuse", 0),
+        "importance": extra.pop("importance", True),
+        "task": {"n_basis": n_basis},
+        **extra,
+    }
 
 
-#: PI^BB variants tried for "pi2_best" (100 rollouts; Sigma_0 = 1e-2 I and L = 5 unless a
-#: variant sets "covariance" or "n_samples").
-VARIANTS = {
-    "range_fixed": {"weighting": _range(), "exploration": {"kind": "fixed"}},
-    "range_block_lr0.2": {"weighting": _range(), "exploration": _block(0.2)},
-    "range_block_lr0.5": {"weighting": _range(), "exploration": _block(0.5)},
-    "range_block_lr1": {"weighting": _range(), "exploration": _block(1.0)},
-    "range_diag_lr0.5": {
-        "weighting": _range(),
-        "exploration": {"kind": "diagonal", "learning_rate": 0.5, "floor": 1e-4},
-    },
-    "range_decay0.9": {
-        "weighting": _range(),
-        "exploration": {"kind": "decay", "decay": 0.9, "floor": 1e-4},
-    },
-    "range_decay0.8": {
-        "weighting": _range(),
-        "exploration": {"kind": "decay", "decay": 0.8, "floor": 1e-4},
-    },
-    "range_h5_block_lr0.5": {"weighting": _range(eliteness=5.0), "exploration": _block(0.5)},
-    "exp0.3_block_lr0.5": {
-        "weighting": {"kind": "exponential", "temperature": 0.3},
-        "exploration": _block(0.5),
-    },
-    "range_full_lr0.5": {
-        "weighting": _range(),
-        "exploration": {"kind": "full", "learning_rate": 0.5, "floor": 1e-4},
-    },
-    # Larger initial exploration (the best parameters L-BFGS-B found in
-    # policy_class_floor.py have max |Theta| of 1.9-4.6) and more samples per update.
-    "range_block_lr0.5_cov0.04": {
-        "weighting": _range(),
-        "exploration": _block(0.5),
-        "covariance": 0.04,
-    },
-    "range_block_lr0.5_cov0.1": {
-        "weighting": _range(),
-        "exploration": _block(0.5),
-        "covariance": 0.1,
-    },
-    "range_block_lr1_cov0.04": {
-        "weighting": _range(),
-        "exploration": _block(1.0),
-        "covariance": 0.04,
-    },
-    "range_block_lr1_cov0.1": {
-        "weighting": _range(),
-        "exploration": _block(1.0),
-        "covariance": 0.1,
-    },
-    "range_block_lr0.5_L10": {"weighting": _range(), "exploration": _block(0.5), "n_samples": 10},
+def _cma(n_basis, sigma0, popsize):
+    return {"sigma0": sigma0, "popsize": popsize, "diagonal": False, "task": {"n_basis": n_basis}}
+
+
+#: PI^BB settings tried for "pi2_best" on TUNING_SEEDS (levers: bases per joint, per-joint
+#: block vs diagonal covariance adaptation and its learning rate, weighting: range h /
+#: adaptive temperature (target ESS) / ranks, reuse of the last K updates' rollouts with
+#: importance weights, exploration size and samples per update).
+PI2_GRID = {
+    "b5_block": _pi2(5, "block"),
+    "b10_block": _pi2(10, "block"),
+    "b20_block": _pi2(20, "block"),
+    "b20_diag": _pi2(20),
+    "b40_diag": _pi2(40),
+    "b20_diag_lr1": _pi2(20, lr=1.0),
+    "b20_diag_lr0.2": _pi2(20, lr=0.2),
+    "b20_diag_cov0.02": _pi2(20, cov=0.02),
+    "b20_diag_L10": _pi2(20, n_samples=10),
+    "b20_diag_h5": _pi2(20, weighting={"kind": "range", "eliteness": 5.0}),
+    "b20_diag_rank": _pi2(20, weighting={"kind": "rank", "fraction": 0.5}),
+    "b20_diag_ess0.5": _pi2(20, weighting={"kind": "ess", "target": 0.5}),
+    "b20_diag_ess0.3": _pi2(20, weighting={"kind": "ess", "target": 0.3}),
+    "b20_diag_reuse2": _pi2(20, reuse=2),
+    "b20_block_reuse2": _pi2(20, "block", reuse=2),
+    "b20_diag_reuse4_no_is": _pi2(20, reuse=4, importance=False),
+}
+
+#: The same number of settings for CMA-ES: bases per joint, sigma0 and popsize.
+CMA_GRID = {
+    f"b{nb}_s{s}_p{p}": _cma(nb, s, p)
+    for nb in (5, 20)
+    for s in (0.05, 0.1, 0.2, 0.4)
+    for p in (5, 10)
 }
 
 
-def variant_study(args, problem, n_seeds: int = 5, budget: int = 100) -> dict:
-    """Run every :data:`VARIANTS` entry for ``budget`` rollouts x ``n_seeds`` seeds."""
-    from spil.policy_search.sweep import Job, run_sweep
+def tune(args, base_problem) -> dict:
+    """Run every grid setting for :data:`TUNING_BUDGET` rollouts on :data:`TUNING_SEEDS`.
 
-    root = str(args.runs_dir / "variant_study")
-    jobs = [
-        Job("pi2_best", s, budget, problem, root, options=tuple(v.items()), label=name)
-        for name, v in VARIANTS.items()
-        for s in range(n_seeds)
-    ]
-    results = run_sweep(
-        jobs, backend=args.backend, n_workers=args.workers, progress=not args.no_progress
-    )
-    out = {}
-    for name, options in VARIANTS.items():
-        finals = [r["cost"][-1] for r, j in zip(results, jobs) if j.label == name and "cost" in r]
-        out[name] = {
-            "options": options,
-            "per_seed_final": finals,
-            "median": float(np.median(finals)) if finals else None,
-        }
-    save_json(args.runs_dir / "variant_study" / f"{problem.name}_summary.json", out)
+    One job at a time (``--workers`` as given); each job checkpoints under
+    ``<runs-dir>/tuning``, and the summary is rewritten after every setting, so an
+    interrupted study loses at most one job. The chosen setting of each method is the
+    lowest median ``J_KL`` at the budget over the tuning seeds.
+    """
+    from spil.policy_search.sweep import Job, problem_with_task, run_sweep
+
+    root = str(args.runs_dir / "tuning")
+    out: dict = {"tuning_seeds": list(TUNING_SEEDS), "budget": TUNING_BUDGET, "variants": {}}
+    path = args.json.with_name(f"{args.json.stem}_tuning.json")
+    for method, grid in (("pi2_best", PI2_GRID), ("cma", CMA_GRID)):
+        for name, options in grid.items():
+            problem = problem_with_task(base_problem, options["task"])
+            jobs = [
+                Job(method, s, TUNING_BUDGET, problem, root, tuple(options.items()), name)
+                for s in TUNING_SEEDS
+            ]
+            results = run_sweep(
+                jobs, backend=args.backend, n_workers=args.workers, progress=not args.no_progress
+            )
+            finals = [r["cost"][-1] for r in results if "cost" in r]
+            out["variants"][f"{method}/{name}"] = {
+                "method": method,
+                "options": options,
+                "per_seed_final": finals,
+                "median": float(np.median(finals)) if finals else None,
+                "errors": [r["error"] for r in results if "error" in r],
+            }
+            save_json(path, out)
+            print(f"tuning {method}/{name}: median {out['variants'][f'{method}/{name}']['median']}")
+    for method in ("pi2_best", "cma"):
+        done = {k: v for k, v in out["variants"].items() if v["method"] == method and v["median"]}
+        if done:
+            best = min(done, key=lambda k: done[k]["median"])
+            out[f"chosen_{method}"] = {"variant": best, **done[best]}
+    save_json(path, out)
     return out
 
 
@@ -205,9 +217,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="start no new job after this many minutes (running ones finish)",
     )
     p.add_argument(
-        "--variant-study",
+        "--tune",
         action="store_true",
-        help="first run the PI^BB variant study (VARIANTS, 100 rollouts x 5 seeds)",
+        help="first run the tuning study (PI2_GRID and CMA_GRID, 1,000 rollouts on seeds "
+        "100-109; writes <json stem>_tuning.json)",
     )
     p.add_argument(
         "--aggregate-only",
@@ -269,9 +282,14 @@ def make_jobs(args, problem, budgets):
     is scheduled once, straight to its longest budget, in the stage of that budget. Order:
     the smallest budget (black-box, then PPO), SAC, then each larger budget.
     """
-    from spil.policy_search.sweep import Job
+    from spil.policy_search.sweep import Job, method_problem
 
     root = str(args.runs_dir)
+    base_problem = problem
+
+    def job(m, s, b):
+        return Job(m, s, b, method_problem(m, base_problem), root)
+
     order = {"pi2_thesis": 0, "pi2_best": 1, "cma": 2, "cma_diag": 3, "ppo": 4, "sac": 5}
     longest: dict[tuple[str, int], int] = {}
     for b, table in budgets.items():
@@ -280,17 +298,15 @@ def make_jobs(args, problem, budgets):
                 longest[(m, s)] = max(longest.get((m, s), 0), b)
     sorted_budgets = sorted(budgets)
     stages: list[list] = []
-    sac_stage = [Job(m, s, b, problem, root) for (m, s), b in sorted(longest.items()) if m == "sac"]
+    sac_stage = [job(m, s, b) for (m, s), b in sorted(longest.items()) if m == "sac"]
     for i, b in enumerate(sorted_budgets):
         stage = [
-            Job(m, s, b, problem, root)
+            job(m, s, b)
             for m, seeds in budgets[b].items()
             for s in seeds
             if m not in ("ppo", "sac")
         ]
-        stage += [
-            Job(m, s, b, problem, root) for (m, s), lb in longest.items() if m == "ppo" and lb == b
-        ]
+        stage += [job(m, s, b) for (m, s), lb in longest.items() if m == "ppo" and lb == b]
         # SB3 jobs (the longest) start first so the pool stays busy to the end; the black-box
         # jobs follow seed-major, so an interrupted stage leaves them with the same seeds.
         stage.sort(key=lambda j: (j.method not in ("ppo", "sac"), j.seed, order[j.method]))
@@ -319,6 +335,15 @@ def _stale(curve: dict, plain_cost: float, probe_cost: float | None) -> bool:
     )
 
 
+def _probe_cost(problem) -> float:
+    """Cost of the runner's probe parameters (a fingerprint of the problem's policy class)."""
+    from spil.policy_search.runner import probe_theta, rollout_seed
+
+    rollout = problem.make_rollout()
+    theta = probe_theta(np.zeros(problem.theta_shape)).ravel()
+    return float(rollout(theta, rollout_seed(0, 0, -1)))
+
+
 def aggregate(
     budgets,
     problem,
@@ -329,17 +354,22 @@ def aggregate(
 ):
     """Per-budget statistics and the curves used. Black-box runs whose first point (the cost
     at Theta = 0) differs from ``plain_cost`` were made with another version of the cost
-    and are left out (listed in ``stale``)."""
-    from spil.policy_search.sweep import read_curve
+    and are left out (listed in ``stale``). A method with its own task options (more bases)
+    is read from, and checked against, its own problem (``method_problem``)."""
+    from spil.policy_search.sweep import method_problem, read_curve
 
     curves: dict[str, dict[int, dict]] = {}
+    probes: dict[str, float | None] = {problem.name: probe_cost}
     for b in budgets:
         for m, seeds in budgets[b].items():
+            mp = method_problem(m, problem)
+            if mp.name not in probes:
+                probes[mp.name] = _probe_cost(mp)
             for s in seeds:
-                c = read_curve(runs_dir / problem.name / m / f"seed_{s}")
+                c = read_curve(runs_dir / mp.name / m / f"seed_{s}")
                 if c is None:
                     continue
-                if m not in ("ppo", "sac") and _stale(c, plain_cost, probe_cost):
+                if m not in ("ppo", "sac") and _stale(c, plain_cost, probes[mp.name]):
                     if stale is not None and (m, s) not in stale:
                         stale.append((m, s))
                     continue
@@ -507,8 +537,8 @@ def main(argv: list[str] | None = None) -> dict:
     t_start = time.time()
     deadline = None if args.deadline_min is None else t_start + 60.0 * args.deadline_min
     errors = []
-    if args.variant_study and not args.aggregate_only:
-        variant_study(args, problem)
+    if args.tune and not args.aggregate_only:
+        tune(args, problem)
     if not args.aggregate_only:
         for stage in make_jobs(args, problem, budgets):
             results = run_sweep(
@@ -522,11 +552,7 @@ def main(argv: list[str] | None = None) -> dict:
     rollout = problem.make_rollout()
     plain_cost = float(rollout(np.zeros(int(np.prod(problem.theta_shape))), 0))
     stale: list = []
-    from spil.policy_search.runner import probe_theta, rollout_seed
-
-    probe_cost = float(
-        rollout(probe_theta(np.zeros(problem.theta_shape)).ravel(), rollout_seed(0, 0, -1))
-    )
+    probe_cost = _probe_cost(problem)
     table, curves = aggregate(budgets, problem, args.runs_dir, plain_cost, stale, probe_cost)
     summary = {
         "plain_ik_cost": plain_cost,
@@ -543,25 +569,33 @@ def main(argv: list[str] | None = None) -> dict:
             "fewer 'seeds' than 'n_seeds_planned' did not finish in the time available."
         ),
         "errors": [{k: e.get(k) for k in ("method", "seed", "error")} for e in errors],
-        "pi2_variant_study": _load_study(args.runs_dir, problem),
+        "tuning_seeds": list(TUNING_SEEDS),
+        "eval_seeds": sorted({s for b in budgets.values() for seeds in b.values() for s in seeds}),
+        "pi2_variant_study": _load_study(args.json),
         "stale_runs_excluded": [f"{m} seed {s}" for m, s in stale],
         "elapsed_s": time.time() - t_start,
     }
     figure_learning_curves(curves, plain_cost, out_dir / f"{args.json.stem}_curves.png")
     best_theta = _best_theta(curves)
     if best_theta is not None and hasattr(problem, "task"):
+        from spil.policy_search.sweep import method_problem
+
         summary["figure_10_5"] = figure_joints(
-            problem, best_theta[1], out_dir / f"{args.json.stem}_joints.png", best_theta[0]
+            method_problem(best_theta[2], problem),
+            best_theta[1],
+            out_dir / f"{args.json.stem}_joints.png",
+            best_theta[0],
         )
         summary["figure_10_5"]["from"] = best_theta[0]
     save_json(args.json, summary)
     return summary
 
 
-def _load_study(runs_dir: Path, problem):
+def _load_study(json_path: Path):
+    """The tuning summary written by :func:`tune` next to the JSON, if there is one."""
     from spil.imitation.io import load_json
 
-    path = runs_dir / "variant_study" / f"{problem.name}_summary.json"
+    path = json_path.with_name(f"{json_path.stem}_tuning.json")
     return load_json(path) if path.exists() else None
 
 
@@ -573,7 +607,7 @@ def _best_theta(curves):
             longest = max(c["rollouts"][-1] for _, c in runs)
             runs = sorted([(c["cost"][-1], s, c) for s, c in runs if c["rollouts"][-1] == longest])
             cost, s, c = runs[len(runs) // 2]
-            return f"{m} seed {s} after {longest} rollouts", np.asarray(c["final_theta"])
+            return f"{m} seed {s} after {longest} rollouts", np.asarray(c["final_theta"]), m
     return None
 
 
