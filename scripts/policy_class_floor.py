@@ -53,15 +53,37 @@ DESCRIPTION = (
 )
 
 
+def batched_value_and_gradient(batch, n: int, fd_step: float):
+    """``theta -> (J(theta), forward-difference gradient)`` from one batched call of
+    ``batch(thetas (n + 1, n)) -> costs`` per evaluation (``theta`` and its ``n`` steps)."""
+    steps = fd_step * np.eye(n)
+
+    def fun(theta):
+        costs = np.asarray(batch(np.vstack([theta, theta + steps])), dtype=float)
+        return costs[0], (costs[1:] - costs[0]) / fd_step
+
+    return fun
+
+
 def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
-    """L-BFGS-B from ``Theta = 0`` on ``problem``'s rollout (seed 0); see the module notes."""
+    """L-BFGS-B from ``Theta = 0`` on ``problem``'s rollout (seed 0); see the module notes.
+
+    With a batched rollout (``rollout.batch``, the iCub task) the ``n + 1`` rollouts of a
+    finite-difference gradient run in one call; otherwise scipy differentiates the scalar
+    rollout itself (same step, same forward differences).
+    """
     rollout = problem.make_rollout()
     n = int(np.prod(problem.theta_shape))
     start = time.perf_counter()
     start_cost = float(rollout(np.zeros(n), 0))
+    if hasattr(rollout, "batch"):
+        fun, jac = batched_value_and_gradient(rollout.batch, n, fd_step), True
+    else:
+        fun, jac = (lambda theta: rollout(theta, 0)), None
     res = minimize(
-        lambda theta: rollout(theta, 0),
+        fun,
         np.zeros(n),
+        jac=jac,
         method="L-BFGS-B",
         options={"maxiter": int(max_iter), "eps": fd_step},
     )
@@ -70,7 +92,7 @@ def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
     return {
         "n_params": n,
         "best_cost": float(res.fun),
-        "n_rollouts": int(res.nfev),
+        "n_rollouts": int(res.nfev) * (n + 1 if jac else 1),
         "n_iterations": int(res.nit),
         "reached_iteration_limit": bool(res.nit >= int(max_iter)),
         "message": str(res.message),

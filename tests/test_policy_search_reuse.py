@@ -187,3 +187,25 @@ def test_methods_with_task_options_get_their_own_problem(monkeypatch):
         sweep.make_optimizer("pi2_best", icub, 0)
     with pytest.raises(ValueError, match="iCub task only"):
         sweep.problem_with_task(ToyProblem(), {"joint_space": "plain"})
+
+
+def test_policy_class_floor_batched_gradient_is_the_forward_difference():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "policy_class_floor.py"
+    spec = importlib.util.spec_from_file_location("policy_class_floor", path)
+    floor = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(floor)
+    a = np.array([[3.0, 1.0, 0.0], [1.0, 2.0, 0.5], [0.0, 0.5, 1.0]])
+    calls = []
+
+    def batch(thetas):
+        calls.append(len(thetas))
+        return 0.5 * np.einsum("bi,ij,bj->b", thetas, a, thetas)
+
+    fun = floor.batched_value_and_gradient(batch, 3, 1e-6)
+    x = np.array([0.3, -1.0, 2.0])
+    value, grad = fun(x)
+    assert value == pytest.approx(0.5 * x @ a @ x) and calls == [4]
+    np.testing.assert_allclose(grad, a @ x + 0.5e-6 * np.diag(a), rtol=1e-6)
