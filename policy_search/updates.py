@@ -180,6 +180,10 @@ class _Adaptation(ExplorationUpdate):
         return self._floor(blended)
 
     def _floor(self, cov: np.ndarray) -> np.ndarray:
+        if not np.any(cov[~np.eye(len(cov), dtype=bool)]):
+            # A diagonal matrix's eigenvalues are its diagonal: floor it directly (the
+            # eigendecomposition's O(n^3) per update dominates 140-parameter runs otherwise).
+            return np.diag(np.maximum(np.diag(cov), self.floor))
         return floor_eigenvalues(cov, self.floor)
 
     def get_params(self) -> dict:

@@ -108,41 +108,70 @@ CMA_GRID = {
 }
 
 
+def tuning_run(method: str, options: dict, problem, seed: int, budget: int) -> dict:
+    """One tuning run: the runner of the comparison without checkpoints, the ``L`` rollouts
+    of an update in one batched call (``rollout.map``) when the problem offers it."""
+    from spil.policy_search.runner import run_policy_search
+    from spil.policy_search.sweep import make_optimizer
+
+    opt = make_optimizer(method, problem, seed, options)
+    n_samples = opt.n_samples if method.startswith("pi2") else opt.popsize
+    rollout = problem.make_rollout()
+    result = run_policy_search(
+        opt,
+        rollout,
+        budget // n_samples,
+        seed=seed,
+        map_fn=getattr(rollout, "map", None),
+        progress=False,
+    )
+    curve = dict(zip(result.rollouts.tolist(), result.mean_cost.tolist()))
+    return {
+        "final": float(result.mean_cost[-1]),
+        "at_100": curve.get(100),
+        "wall_s": float(result.wall_s[-1]),
+    }
+
+
 def tune(args, base_problem) -> dict:
     """Run every grid setting for :data:`TUNING_BUDGET` rollouts on :data:`TUNING_SEEDS`.
 
-    One job at a time (``--workers`` as given); each job checkpoints under
-    ``<runs-dir>/tuning``, and the summary is rewritten after every setting, so an
-    interrupted study loses at most one job. The chosen setting of each method is the
-    lowest median ``J_KL`` at the budget over the tuning seeds.
+    One process, one run at a time (:func:`tuning_run`); the summary
+    (``<json stem>_tuning.json``) is rewritten after every setting, and settings already in
+    it are skipped, so an interrupted study resumes at the setting it stopped in. The
+    chosen setting of each method is the lowest median ``J_KL`` at the budget over the
+    tuning seeds.
     """
-    from spil.policy_search.sweep import Job, problem_with_task, run_sweep
+    from spil.imitation.io import load_json
+    from spil.policy_search.sweep import problem_with_task
 
-    root = str(args.runs_dir / "tuning")
-    out: dict = {"tuning_seeds": list(TUNING_SEEDS), "budget": TUNING_BUDGET, "variants": {}}
     path = args.json.with_name(f"{args.json.stem}_tuning.json")
+    out: dict = {"tuning_seeds": list(TUNING_SEEDS), "budget": TUNING_BUDGET, "variants": {}}
+    if path.exists():
+        old = load_json(path)
+        if old.get("tuning_seeds") == out["tuning_seeds"] and old.get("budget") == TUNING_BUDGET:
+            out["variants"] = old.get("variants", {})
     for method, grid in (("pi2_best", PI2_GRID), ("cma", CMA_GRID)):
         for name, options in grid.items():
+            key = f"{method}/{name}"
+            if key in out["variants"] and out["variants"][key]["options"] == options:
+                continue
             problem = problem_with_task(base_problem, options["task"])
-            jobs = [
-                Job(method, s, TUNING_BUDGET, problem, root, tuple(options.items()), name)
-                for s in TUNING_SEEDS
-            ]
-            results = run_sweep(
-                jobs, backend=args.backend, n_workers=args.workers, progress=not args.no_progress
-            )
-            finals = [r["cost"][-1] for r in results if "cost" in r]
-            out["variants"][f"{method}/{name}"] = {
+            runs = [tuning_run(method, options, problem, s, TUNING_BUDGET) for s in TUNING_SEEDS]
+            finals = [r["final"] for r in runs]
+            out["variants"][key] = {
                 "method": method,
                 "options": options,
                 "per_seed_final": finals,
-                "median": float(np.median(finals)) if finals else None,
-                "errors": [r["error"] for r in results if "error" in r],
+                "median": float(np.median(finals)),
+                "median_at_100": float(np.median([r["at_100"] for r in runs])),
+                "median_wall_s": float(np.median([r["wall_s"] for r in runs])),
             }
             save_json(path, out)
-            print(f"tuning {method}/{name}: median {out['variants'][f'{method}/{name}']['median']}")
+            if not args.no_progress:
+                print(f"tuning {key}: median {out['variants'][key]['median']:.1f}", flush=True)
     for method in ("pi2_best", "cma"):
-        done = {k: v for k, v in out["variants"].items() if v["method"] == method and v["median"]}
+        done = {k: v for k, v in out["variants"].items() if v["method"] == method}
         if done:
             best = min(done, key=lambda k: done[k]["median"])
             out[f"chosen_{method}"] = {"variant": best, **done[best]}

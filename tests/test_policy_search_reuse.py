@@ -209,3 +209,17 @@ def test_policy_class_floor_batched_gradient_is_the_forward_difference():
     value, grad = fun(x)
     assert value == pytest.approx(0.5 * x @ a @ x) and calls == [4]
     np.testing.assert_allclose(grad, a @ x + 0.5e-6 * np.diag(a), rtol=1e-6)
+
+
+@pytest.mark.parametrize("n", [2, 35, 140])
+def test_diagonal_floor_shortcut_is_the_eigenvalue_projection(n):
+    from spil.imitation.linalg import floor_eigenvalues
+    from spil.policy_search.updates import DiagonalAdaptation
+
+    rng = np.random.default_rng(n)
+    diag = np.diag(rng.uniform(0.0, 3e-4, n))
+    adapt = DiagonalAdaptation(0.5, floor=1e-4)
+    np.testing.assert_array_equal(adapt._floor(diag), floor_eigenvalues(diag, 1e-4))
+    full = diag + 1e-5 * np.ones((n, n))  # not diagonal: the general projection
+    np.testing.assert_allclose(adapt._floor(full), floor_eigenvalues(full, 1e-4), atol=1e-18)
+    assert np.linalg.eigvalsh(adapt._floor(full)).min() >= 1e-4 * (1 - 1e-9)

@@ -15,6 +15,16 @@ costs ``KL_{i+1}``, so ``J_KL = sum_{i=1..T} KL_i`` (10.6).
 Actions are the null-space velocity ``N_t`` (10.3) normalised to ``[-1, 1]`` and scaled by
 ``max_null_speed`` (rad/s in ``"plain"`` joint space, 1/s of tanh coordinate ``xi`` in
 ``"tanh"`` space; near the middle of a joint's range ``dq = q_e dxi``).
+
+Batched rollouts. :meth:`SequencingTask.rollout` is the reference: a Python loop over the
+steps of one rollout. :func:`rollout_costs` (and the method of the same name) evaluates a
+stack of ``Theta`` at once, equal to :func:`rollout_cost` row by row to rounding (tested to
+1e-12 relative): with numba installed (the ``fast`` extra) by the compiled loops of
+:mod:`spil.envs.icub._rollout_kernels` (IK and cost per step in one pass, about 0.3 ms per
+rollout here against 30-40 ms for the reference loop), otherwise by numpy vectorised over the
+rollouts (the Newton corrections of a step applied to the rollouts that still need them),
+which pays from batches of tens of rollouts. ``scripts/benchmark_icub_rollouts.py``
+measures both.
 """
 
 from __future__ import annotations
