@@ -38,6 +38,7 @@ __all__ = [
     "method_options",
     "method_problem",
     "problem_with_task",
+    "METHOD_TASKS",
     "make_optimizer",
     "run_job",
     "run_sweep",
@@ -54,25 +55,33 @@ PI2_THESIS = {
     "exploration": {"kind": "fixed"},
 }
 
-#: Range-normalised weights (h = 10) and per-joint block covariance adaptation (learning
-#: rate 0.5, variance floor 1e-4), from the thesis's Sigma_0 = 1e-2 I and L = 5. Chosen from
-#: the variant study in scripts/compare_policy_search.py (VARIANTS; the JSON's
-#: "pi2_variant_study" entry) as the lowest median J_KL at 100 rollouts over seeds 0-4 among
-#: the variants that keep Sigma_0 = 1e-2 I and L = 5: 2432, against 2557 with learning rate 1
-#: and 3022 without adaptation. It is not the study's lowest median overall: the same scheme
-#: with L = 10 reached 2343. Seeds 0-4 are also evaluation seeds of the comparison, so
-#: pi2_best's results on them are not held out.
+#: Chosen by the tuning study of scripts/compare_policy_search.py (PI2_GRID: 20 settings x
+#: seeds 100-109 x 1,000 rollouts; results/compare_policy_search_tuning.json) as the lowest
+#: median J_KL at 1,000 rollouts over the tuning seeds, 1610: O = 20 bases per joint (140
+#: parameters), range-normalised weights (h = 10), per-joint block covariance adaptation
+#: (learning rate 0.5, variance floor 1e-4), Sigma_0 = 1e-2 I and L = 5. The runner-up levers
+#: (diagonal adaptation, adaptive temperature, rank weights, reuse of past rollouts with
+#: importance weights, L = 10, smaller Sigma_0) all land between 1634 and 1700; 5 bases give
+#: 1942 and 10 bases 1638. The evaluation seeds 0-9 were never used for the choice.
 PI2_BEST = {
     "covariance": 1e-2,
     "n_samples": 5,
     "weighting": {"kind": "range", "eliteness": 10.0},
     "exploration": {"kind": "block", "learning_rate": 0.5, "floor": 1e-4},
+    "reuse": 0,
+    "importance": True,
 }
 
-#: pycma's CMA-ES with its default strategy parameters (termination off, see CMAES),
-#: sigma0 = 0.1 (the standard deviation of the thesis's Sigma_eps = 1e-2 I) and
-#: popsize = L = 5; not tuned (no variant study).
-CMA = {"sigma0": 0.1, "popsize": 5, "diagonal": False}
+#: pycma's CMA-ES with its default strategy parameters (termination off, see CMAES), tuned
+#: with the same budget as PI2_BEST (CMA_GRID: 20 settings of bases per joint, sigma0 and
+#: popsize, seeds 100-109, 1,000 rollouts): O = 20 bases per joint, sigma0 = 0.05, popsize 5
+#: (median 1599 on the tuning seeds, against 1718 with sigma0 = 0.1 and 1917 with 5 bases).
+CMA = {"sigma0": 0.05, "popsize": 5, "diagonal": False}
+
+#: The policy class each tuned method was chosen with: task options merged into the
+#: comparison's problem by :func:`method_problem` (20 bases per joint for pi2_best and cma;
+#: pi2_thesis keeps the thesis's O = 5). A job given a problem directly runs on that problem.
+METHOD_TASKS = {"pi2_best": {"n_basis": 20}, "cma": {"n_basis": 20}}
 
 
 _BLACK_BOX_TABLE = {
@@ -109,14 +118,12 @@ def problem_with_task(problem: Problem, task: dict | None) -> Problem:
 
 
 def method_problem(method: str, problem: Problem) -> Problem:
-    """The problem ``method`` runs on: ``problem`` with the method's ``"task"`` options.
+    """The problem ``method`` is compared on: ``problem`` with :data:`METHOD_TASKS` options.
 
-    A method whose settings fix the policy class (``{"task": {"n_basis": 20}}``) gets the
-    task with those options (:func:`problem_with_task`); other methods get ``problem``.
+    ``method_problem("pi2_best", icub)`` is the iCub task with 20 bases per joint; a method
+    without task options (``pi2_thesis``, ``ppo``, ``sac``) gets ``problem`` itself.
     """
-    if method not in _BLACK_BOX_TABLE:
-        return problem
-    return problem_with_task(problem, method_options(method).get("task"))
+    return problem_with_task(problem, METHOD_TASKS.get(method))
 
 
 def method_options(method: str) -> dict:
@@ -144,7 +151,7 @@ def make_optimizer(
     if n_basis is not None and problem.theta_shape[0] != n_basis:
         raise ValueError(
             f"{method} runs with n_basis = {n_basis} bases per joint, but the problem's Theta "
-            f"has shape {problem.theta_shape}; use method_problem({method!r}, problem)"
+            f"has shape {problem.theta_shape}; use problem_with_task(problem, options['task'])"
         )
     if method.startswith("pi2"):
         expl = dict(opts.get("exploration", {"kind": "fixed"}))

@@ -97,14 +97,26 @@ PI2_GRID = {
     "b20_diag_reuse2": _pi2(20, reuse=2),
     "b20_block_reuse2": _pi2(20, "block", reuse=2),
     "b20_diag_reuse4_no_is": _pi2(20, reuse=4, importance=False),
+    # second round, around the first round's best (b20_block) and CMA-ES's (sigma0 = 0.05)
+    "b20_block_cov0.005": _pi2(20, "block", cov=0.005),
+    "b20_block_cov0.0025": _pi2(20, "block", cov=0.0025),
+    "b20_block_ess0.3": _pi2(20, "block", weighting={"kind": "ess", "target": 0.3}),
+    "b20_block_L10": _pi2(20, "block", n_samples=10),
 }
 
-#: The same number of settings for CMA-ES: bases per joint, sigma0 and popsize.
+#: The same number of settings for CMA-ES: bases per joint, sigma0 and popsize (a grid, then
+#: a second round around its best, b20_s0.05_p5).
 CMA_GRID = {
-    f"b{nb}_s{s}_p{p}": _cma(nb, s, p)
-    for nb in (5, 20)
-    for s in (0.05, 0.1, 0.2, 0.4)
-    for p in (5, 10)
+    **{
+        f"b{nb}_s{s}_p{p}": _cma(nb, s, p)
+        for nb in (5, 20)
+        for s in (0.05, 0.1, 0.2, 0.4)
+        for p in (5, 10)
+    },
+    "b20_s0.025_p5": _cma(20, 0.025, 5),
+    "b20_s0.025_p10": _cma(20, 0.025, 10),
+    "b20_s0.05_p20": _cma(20, 0.05, 20),
+    "b10_s0.05_p5": _cma(10, 0.05, 5),
 }
 
 

@@ -166,14 +166,12 @@ def test_reuse_run_resumes_bit_identically(tmp_path, crash_at):
     assert resumed.mean_cost[-1] < resumed.mean_cost[0]
 
 
-def test_methods_with_task_options_get_their_own_problem(monkeypatch):
+def test_methods_with_task_options_get_their_own_problem():
     from spil.policy_search import sweep
     from spil.policy_search.problems import ICubTaskProblem, ToyProblem, make_problem
 
     icub = make_problem("icub")
-    monkeypatch.setitem(
-        sweep._BLACK_BOX_TABLE, "pi2_best", {**sweep.PI2_BEST, "task": {"n_basis": 20}}
-    )
+    assert sweep.METHOD_TASKS["pi2_best"] == sweep.METHOD_TASKS["cma"] == {"n_basis": 20}
     rich = sweep.method_problem("pi2_best", icub)
     assert isinstance(rich, ICubTaskProblem) and rich.theta_shape == (20, 7)
     assert rich.name == "icub_sequencing_n_basis20"
@@ -181,10 +179,12 @@ def test_methods_with_task_options_get_their_own_problem(monkeypatch):
     assert sweep.method_problem("ppo", icub) is icub
     toy = sweep.method_problem("pi2_best", ToyProblem())
     assert toy.theta_shape == (20, 7) and toy.name == "toy_sequencing_basis20"
-    opt = sweep.make_optimizer("pi2_best", rich, 0)
-    assert opt.mean_.shape == (140,)
+    assert sweep.make_optimizer("pi2_best", rich, 0).mean_.shape == (140,)
+    assert sweep.make_optimizer("pi2_best", icub, 0).mean_.shape == (35,)  # as given
+    options = {**sweep.method_options("pi2_best"), "task": {"n_basis": 20}}
+    assert sweep.make_optimizer("pi2_best", rich, 0, options).mean_.shape == (140,)
     with pytest.raises(ValueError, match="n_basis = 20"):
-        sweep.make_optimizer("pi2_best", icub, 0)
+        sweep.make_optimizer("pi2_best", icub, 0, options)
     with pytest.raises(ValueError, match="iCub task only"):
         sweep.problem_with_task(ToyProblem(), {"joint_space": "plain"})
 
