@@ -23,8 +23,10 @@ Usage::
 
 JSON: ``{"description", "plain_ik_cost", "T", "max_iter", "n_basis": {"<O>": {"n_params",
 "best_cost", "n_rollouts", "n_iterations", "reached_iteration_limit", "message",
-"theta_abs_max", "wall_s"}}, "ppo_10000_median"}`` (the last read from
-``results/compare_policy_search.json`` when it exists).
+"theta_abs_max", "wall_s", "curve"}}, "ppo_10000_median"}`` (the last read from
+``results/compare_policy_search.json`` when it exists). ``curve`` lists ``[rollouts, cost]``
+after each iteration (rollouts counted as ``n + 1`` per batched value-and-gradient call; on
+problems without a batched rollout, as scipy's function calls so far).
 """
 
 from __future__ import annotations
@@ -80,12 +82,26 @@ def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
         fun, jac = batched_value_and_gradient(rollout.batch, n, fd_step), True
     else:
         fun, jac = (lambda theta: rollout(theta, 0)), None
+    evaluations = {"n": 0}
+
+    def counted(theta):
+        evaluations["n"] += 1
+        return fun(theta)
+
+    curve = [[0, start_cost]]
+
+    def record(intermediate_result):
+        per_eval = n + 1 if jac else 1
+        used = evaluations["n"] * per_eval
+        curve.append([used, float(intermediate_result.fun)])
+
     res = minimize(
-        fun,
+        counted,
         np.zeros(n),
         jac=jac,
         method="L-BFGS-B",
         options={"maxiter": int(max_iter), "eps": fd_step},
+        callback=record,
     )
     if not np.isfinite(res.fun):
         raise RuntimeError(f"L-BFGS-B ended at a non-finite cost ({res.fun})")
@@ -99,6 +115,7 @@ def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
         "theta_abs_max": float(np.max(np.abs(res.x))),
         "wall_s": time.perf_counter() - start,
         "start_cost": start_cost,
+        "curve": curve,
     }
 
 
