@@ -56,6 +56,8 @@ TUNING_SEEDS = tuple(range(100, 110))
 EVAL_SEEDS = tuple(range(10))
 #: Rollouts per tuning run: the budget of the target (median J_KL at 1,000 rollouts).
 TUNING_BUDGET = 1000
+#: The target: PPO's median J_KL at 10,000 rollouts in the first comparison (issue 20).
+TARGET_COST = 1438.0
 
 
 def _pi2(n_basis=20, kind="diagonal", lr=0.5, weighting=None, cov=1e-2, n_samples=5, **extra):
@@ -469,6 +471,9 @@ def figure_learning_curves(curves, plain_cost, path: Path) -> None:
         ax.plot(keep, med, color=COLORS.get(m), label=f"{m} ({len(by_seed)} seeds)")
         ax.fill_between(keep, lo, hi, color=COLORS.get(m), alpha=0.2, linewidth=0)
     ax.axhline(plain_cost, color="k", ls="--", lw=1, label="plain IK (Theta = 0)")
+    ax.axhline(
+        TARGET_COST, color="0.4", ls=":", lw=1, label=f"target {TARGET_COST:.0f} (PPO at 10,000)"
+    )
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("rollouts (episodes; the start, 0, is drawn at 1)")
