@@ -5,6 +5,13 @@ Thesis Figures 10.5-10.6 analogues. Every method optimises the same ``J_KL`` (10
 of ``T`` steps), and the reported cost is that of the *deterministic* policy (the PI^BB /
 CMA-ES mean, SB3 ``deterministic=True``), evaluated apart from the budget.
 
+``pi2_best`` and ``cma`` are the settings chosen by the tuning study (``--tune``:
+:data:`PI2_GRID` and :data:`CMA_GRID`, 20 settings each, :data:`TUNING_BUDGET` rollouts on
+:data:`TUNING_SEEDS` 100-109, written to ``<json stem>_tuning.json``); the comparison
+reports seeds 0..N-1 (``--seeds``), never a tuning seed, and records both lists in the
+JSON (``"tuning_seeds"``, ``"eval_seeds"``). Each method runs on its own policy class
+(``spil.policy_search.sweep.METHOD_TASKS``: 20 bases per joint for the tuned methods).
+
 Plan (``--budget-scale 1``, the full run):
 
 * 100 rollouts (the thesis budget): every method, 10 seeds (SAC: ``--sac-seeds-100``);
