@@ -23,8 +23,10 @@ Usage::
 
 JSON: ``{"description", "plain_ik_cost", "T", "max_iter", "n_basis": {"<O>": {"n_params",
 "best_cost", "n_rollouts", "n_iterations", "reached_iteration_limit", "message",
-"theta_abs_max", "wall_s"}}, "ppo_10000_median"}`` (the last read from
-``results/compare_policy_search.json`` when it exists).
+"theta_abs_max", "wall_s", "curve"}}, "ppo_10000_median"}`` (the last read from
+``results/compare_policy_search.json`` when it exists). ``curve`` lists ``[rollouts, cost]``
+after each iteration (rollouts counted as ``n + 1`` per batched value-and-gradient call; on
+problems without a batched rollout, as scipy's function calls so far).
 """
 
 from __future__ import annotations
@@ -53,30 +55,67 @@ DESCRIPTION = (
 )
 
 
+def batched_value_and_gradient(batch, n: int, fd_step: float):
+    """``theta -> (J(theta), forward-difference gradient)`` from one batched call of
+    ``batch(thetas (n + 1, n)) -> costs`` per evaluation (``theta`` and its ``n`` steps)."""
+    steps = fd_step * np.eye(n)
+
+    def fun(theta):
+        costs = np.asarray(batch(np.vstack([theta, theta + steps])), dtype=float)
+        return costs[0], (costs[1:] - costs[0]) / fd_step
+
+    return fun
+
+
 def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
-    """L-BFGS-B from ``Theta = 0`` on ``problem``'s rollout (seed 0); see the module notes."""
+    """L-BFGS-B from ``Theta = 0`` on ``problem``'s rollout (seed 0); see the module notes.
+
+    With a batched rollout (``rollout.batch``, the iCub task) the ``n + 1`` rollouts of a
+    finite-difference gradient run in one call; otherwise scipy differentiates the scalar
+    rollout itself (same step, same forward differences).
+    """
     rollout = problem.make_rollout()
     n = int(np.prod(problem.theta_shape))
     start = time.perf_counter()
     start_cost = float(rollout(np.zeros(n), 0))
+    if hasattr(rollout, "batch"):
+        fun, jac = batched_value_and_gradient(rollout.batch, n, fd_step), True
+    else:
+        fun, jac = (lambda theta: rollout(theta, 0)), None
+    evaluations = {"n": 0}
+
+    def counted(theta):
+        evaluations["n"] += 1
+        return fun(theta)
+
+    curve = [[0, start_cost]]
+
+    def record(intermediate_result):
+        per_eval = n + 1 if jac else 1
+        used = evaluations["n"] * per_eval
+        curve.append([used, float(intermediate_result.fun)])
+
     res = minimize(
-        lambda theta: rollout(theta, 0),
+        counted,
         np.zeros(n),
+        jac=jac,
         method="L-BFGS-B",
         options={"maxiter": int(max_iter), "eps": fd_step},
+        callback=record,
     )
     if not np.isfinite(res.fun):
         raise RuntimeError(f"L-BFGS-B ended at a non-finite cost ({res.fun})")
     return {
         "n_params": n,
         "best_cost": float(res.fun),
-        "n_rollouts": int(res.nfev),
+        "n_rollouts": int(res.nfev) * (n + 1 if jac else 1),
         "n_iterations": int(res.nit),
         "reached_iteration_limit": bool(res.nit >= int(max_iter)),
         "message": str(res.message),
         "theta_abs_max": float(np.max(np.abs(res.x))),
         "wall_s": time.perf_counter() - start,
         "start_cost": start_cost,
+        "curve": curve,
     }
 
 
