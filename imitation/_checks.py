@@ -45,6 +45,13 @@ def as_float_array(
     """
     if isinstance(value, (str, bytes)) or value is None:
         raise TypeError(f"{name} must be a numeric array, got {type(value).__name__}")
+    if isinstance(value, (list, tuple)):
+        try:
+            kind = np.asarray(value).dtype.kind
+        except (TypeError, ValueError):
+            kind = ""  # ragged: the conversion below reports it
+        if kind in ("U", "S"):
+            raise TypeError(f"{name} must be a numeric array, got text {value!r:.60}")
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -82,7 +89,7 @@ def as_sample_weight(sample_weight: ArrayLike, n: int) -> np.ndarray:
 
 def check_positive(value: object, name: str, *, allow_zero: bool = False) -> float:
     """Return ``value`` as a float after checking it is finite and (strictly) positive."""
-    if isinstance(value, bool) or not np.isscalar(value):
+    if isinstance(value, (bool, str, bytes)) or not np.isscalar(value):
         raise TypeError(f"{name} must be a real scalar, got {type(value).__name__}")
     v = float(value)
     if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):

@@ -139,6 +139,11 @@ class CMAES:
         return self.theta0.size
 
     @property
+    def n_samples(self) -> int:
+        """Samples per :meth:`ask` (``popsize``), the ask/tell protocol's name for it."""
+        return self.popsize
+
+    @property
     def mean_(self) -> np.ndarray:
         return np.asarray(self._es.mean, dtype=np.float64).copy()
 

@@ -20,11 +20,12 @@ update (:mod:`.updates`). The thesis setting is ``Theta_0 = 0``, ``Sigma_eps = 1
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil.imitation._checks import as_float_array
+from spil.imitation._checks import as_float_array, check_int
 from spil.imitation.linalg import is_spd, symmetrize
 from spil.policy_search.updates import ExplorationUpdate, make_exploration, weighted_mean_update
 from spil.policy_search.weighting import (
@@ -76,12 +77,13 @@ def rng_from_json(state: dict) -> np.random.Generator:
 
 
 def _as_covariance(covariance: ArrayLike, n: int) -> np.ndarray:
-    cov = np.asarray(covariance, dtype=np.float64) if not np.isscalar(covariance) else None
-    if cov is None:
-        value = float(covariance)
-        if not np.isfinite(value) or value <= 0:
+    # as_float_array refuses strings, None and ragged input with a TypeError naming the
+    # argument (``covariance="1e-2"`` must not pass as the number it spells).
+    cov = as_float_array(covariance, "covariance")
+    if cov.ndim == 0:
+        if cov <= 0:
             raise ValueError(f"covariance must be a positive scalar variance, got {covariance!r}")
-        return value * np.eye(n)
+        return float(cov) * np.eye(n)
     if cov.ndim == 1:
         cov = as_float_array(cov, "covariance", shape=(n,))
         if np.any(cov <= 0):
@@ -91,6 +93,32 @@ def _as_covariance(covariance: ArrayLike, n: int) -> np.ndarray:
     if not is_spd(cov):
         raise ValueError("covariance must be symmetric positive definite")
     return symmetrize(cov)
+
+
+#: Float64 arrays of shape ``(L, n)`` one update holds at once: the standard normal draws,
+#: the samples, and the centred samples of the mean / covariance updates.
+_ARRAYS_PER_UPDATE = 3
+
+
+def _physical_memory_bytes() -> int | None:
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
+def _check_update_memory(n_samples: int, n_params: int) -> None:
+    """Refuse an ``(L, n)`` update that cannot fit in memory, with the estimate."""
+    need = _ARRAYS_PER_UPDATE * 8 * int(n_samples) * int(n_params)
+    have = _physical_memory_bytes()
+    limit = have // 2 if have else 2**40
+    if need > limit:
+        raise ValueError(
+            f"n_samples = {n_samples} with n = {n_params} parameters needs about "
+            f"{need / 2**30:.3g} GiB per update ({_ARRAYS_PER_UPDATE} float64 arrays of shape "
+            f"(n_samples, n)); the limit is half of this machine's memory, "
+            f"{limit / 2**30:.3g} GiB: lower n_samples"
+        )
 
 
 class PI2:
@@ -126,9 +154,15 @@ class PI2:
     weights_, ess_ : ndarray (L,), float
         Weights of the last update and their effective sample size (NaN before the first).
 
-    Notes
-    -----
-    Unknown keyword arguments raise ``TypeError`` (the signature is closed on purpose).
+    Raises
+    ------
+    TypeError
+        For a non-numeric ``covariance`` (e.g. the string ``"1e-2"``), a non-int
+        ``n_samples`` or ``seed``, or an unknown keyword (the signature is closed on purpose).
+    ValueError
+        For a non-positive / non-SPD covariance, ``n_samples < 1``, or an ``n_samples`` whose
+        update would need more than half of the machine's memory (the message gives the
+        estimate, ``3 * 8 * n_samples * n`` bytes).
     """
 
     def __init__(
@@ -144,10 +178,8 @@ class PI2:
         theta0 = as_float_array(theta0, "theta0")
         if theta0.size == 0:
             raise ValueError("theta0 must have at least one entry")
-        if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)):
-            raise TypeError(f"n_samples must be an int, got {type(n_samples).__name__}")
-        if n_samples < 1:
-            raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+        n_samples = check_int(n_samples, "n_samples", 1)
+        _check_update_memory(n_samples, theta0.size)
         if seed is not None and (
             isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
         ):

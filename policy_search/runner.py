@@ -11,36 +11,69 @@ Per update the loop
 2. tells it the costs,
 3. evaluates the noise-free mean once more (logged apart: it does **not** count towards
    the budget),
-4. logs costs, mean cost, ESS of the weights and ``trace(Sigma)``, and
-5. checkpoints atomically (``.npz`` + JSON through :mod:`spil.imitation.io`).
+4. appends costs, mean cost, ESS of the weights, ``trace(Sigma)`` and the mean to the log,
+5. checkpoints atomically every ``checkpoint_every`` updates or ``checkpoint_seconds``
+   seconds (and after the first and the last update).
 
-Checkpoint layout in ``checkpoint_dir``: ``state_<iteration>.npz`` holds every array, and
-``checkpoint.json`` (written *after* it, atomically) names the ``.npz`` of the last complete
-update and holds the JSON part (RNG state, config). A run killed at any instant therefore
-finds a consistent pair and resumes to exactly the result of an uninterrupted run.
+Checkpoint layout in ``checkpoint_dir`` (format ``spil.policy_search/2``):
+
+* ``log.jsonl`` — append-only learning curve, one JSON line per point (strict JSON;
+  non-finite floats as text). Appending costs microseconds, so the curve of a running
+  job is always current (:func:`read_log`), while the checkpoint itself is written
+  only on the schedule above: its cost stays a negligible share of the wall time.
+* ``state_<iteration>.npz`` — the optimiser's arrays (no pickle).
+* ``checkpoint.json`` — written *after* both, atomically: the RNG state and config, the
+  name of the state file, the length of the log at that update, the sha256 of the state
+  file and of that log prefix, and a sha256 of the pointer itself. A resume verifies all
+  three (a modified mean or CMA-ES history is refused, not resumed), truncates the log to
+  the recorded length and replays from there, so a run killed at any instant resumes to
+  exactly the result of an uninterrupted run.
+* ``.lock`` — held (``flock``) while a run uses the directory; a second run fails at once.
+
+Leftovers of a killed run (temporary files of atomic writes, state files the pointer does
+not name) are removed by the next run, under the lock. File names read from the pointer
+must name plain files inside the directory.
 """
 
 from __future__ import annotations
 
+import json
+import math
+import os
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from spil.imitation._checks import check_int, check_positive
 from spil.imitation.io import load_json, load_npz, save_json, save_npz
+from spil.policy_search._files import (
+    CorruptStateError,
+    DirectoryLock,
+    confined_file,
+    remove_orphans,
+    sha256_file,
+    sha256_json,
+)
+from spil.policy_search.protocol import AskTellOptimizer, check_optimizer
 
-if TYPE_CHECKING:
-    from spil.policy_search.cma_es import CMAES
-    from spil.policy_search.pi2 import PI2
+__all__ = [
+    "SearchResult",
+    "run_policy_search",
+    "read_log",
+    "rollout_seed",
+    "probe_theta",
+    "CHECKPOINT_FORMAT",
+    "LOG_FORMAT",
+]
 
-__all__ = ["SearchResult", "run_policy_search", "rollout_seed", "probe_theta", "CHECKPOINT_FORMAT"]
-
-CHECKPOINT_FORMAT = "spil.policy_search/1"
+CHECKPOINT_FORMAT = "spil.policy_search/2"
+LOG_FORMAT = "spil.policy_search.log/1"
 _JSON_NAME = "checkpoint.json"
+_LOG_NAME = "log.jsonl"
 
 
 def probe_theta(theta0: ArrayLike) -> np.ndarray:
@@ -124,8 +157,27 @@ class SearchResult:
         }
 
 
+def _encode(value: float) -> float | str:
+    """A float for strict JSON: finite values as numbers (repr: exact round trip), else text."""
+    value = float(value)
+    return value if math.isfinite(value) else str(value)
+
+
+def _decode(value: float | str | None) -> float:
+    return float("nan") if value is None else float(value)
+
+
 class _Log:
-    def __init__(self, n_samples: int) -> None:
+    """The learning curve, mirrored to an append-only ``log.jsonl`` (one line per point).
+
+    Line 0 is a header (format, ``L``, ``n``); line ``k + 1`` is point ``k``: rollouts used,
+    cost of the mean, the ``L`` rollout costs (none at point 0), ESS, ``trace(Sigma)``, wall
+    time and the mean itself. Appending a line is cheap (no fsync); the checkpoint fsyncs the
+    log and records its length and sha256, so a resume truncates whatever a killed run wrote
+    after its last checkpoint (those updates are redone bit-identically).
+    """
+
+    def __init__(self, n_samples: int, n_params: int) -> None:
         self.rollouts: list[int] = []
         self.mean_cost: list[float] = []
         self.costs: list[np.ndarray] = []
@@ -135,30 +187,109 @@ class _Log:
         self.means: list[np.ndarray] = []
         self.probe_cost: float | None = None
         self.n_samples = n_samples
+        self.n_params = n_params
+        self._fh = None
+
+    # --- the file ---------------------------------------------------------------------------
+    def open(self, path: Path, size: int | None) -> None:
+        """Append to ``path``, first truncated to ``size`` bytes (``None``: a new log)."""
+        if size is None:
+            self._fh = open(path, "wb")
+            header = {"format": LOG_FORMAT, "n_samples": self.n_samples, "n_params": self.n_params}
+            self._fh.write((json.dumps(header) + "\n").encode())
+        else:
+            self._fh = open(path, "r+b")
+            self._fh.truncate(size)
+            self._fh.seek(size)
+        self._fh.flush()
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+    def sync(self) -> int:
+        """Flush and fsync the file; its size in bytes."""
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        return self._fh.tell()
+
+    def append(
+        self,
+        rollouts: int,
+        mean_cost: float,
+        costs: np.ndarray | None,
+        ess: float,
+        trace: float,
+        wall: float,
+        mean: np.ndarray,
+    ) -> None:
+        self.rollouts.append(int(rollouts))
+        self.mean_cost.append(float(mean_cost))
+        if costs is not None:
+            self.costs.append(np.asarray(costs, dtype=np.float64).copy())
+            self.ess.append(float(ess))
+        self.trace.append(float(trace))
+        self.wall.append(float(wall))
+        self.means.append(np.asarray(mean, dtype=np.float64).copy())
+        if self._fh is not None:
+            record = {
+                "rollouts": int(rollouts),
+                "mean_cost": _encode(mean_cost),
+                "costs": [] if costs is None else [_encode(c) for c in costs],
+                "ess": _encode(ess),
+                "trace": _encode(trace),
+                "wall_s": float(wall),
+                "mean": [_encode(m) for m in mean],
+            }
+            if len(self.rollouts) == 1:
+                record["probe_cost"] = None if self.probe_cost is None else _encode(self.probe_cost)
+            self._fh.write((json.dumps(record, allow_nan=False) + "\n").encode())
+            self._fh.flush()
+
+    @classmethod
+    def read(cls, path: Path, n_bytes: int | None = None) -> _Log:
+        """Parse a log (its first ``n_bytes`` bytes; a torn last line is ignored)."""
+        with open(path, "rb") as fh:
+            data = fh.read() if n_bytes is None else fh.read(n_bytes)
+        lines = data.split(b"\n")
+        if data and not data.endswith(b"\n"):
+            lines = lines[:-1]  # torn by a kill in mid-write
+        lines = [line for line in lines if line]
+        if not lines:
+            raise CorruptStateError(f"{path} has no header")
+        header = json.loads(lines[0])
+        if header.get("format") != LOG_FORMAT:
+            raise CorruptStateError(f"{path} is not a {LOG_FORMAT} log")
+        log = cls(int(header["n_samples"]), int(header["n_params"]))
+        for i, line in enumerate(lines[1:]):
+            rec = json.loads(line)
+            if i == 0:
+                probe = rec.get("probe_cost")
+                log.probe_cost = None if probe is None else _decode(probe)
+            log.append(
+                rec["rollouts"],
+                _decode(rec["mean_cost"]),
+                None if i == 0 else np.array([_decode(c) for c in rec["costs"]]),
+                _decode(rec["ess"]),
+                _decode(rec["trace"]),
+                rec["wall_s"],
+                np.array([_decode(m) for m in rec["mean"]]),
+            )
+        return log
 
     def arrays(self) -> dict[str, np.ndarray]:
         costs = np.stack(self.costs) if self.costs else np.zeros((0, self.n_samples))
+        means = np.stack(self.means) if self.means else np.zeros((0, self.n_params))
         return {
-            "log__rollouts": np.asarray(self.rollouts, dtype=np.int64),
-            "log__mean_cost": np.asarray(self.mean_cost, dtype=np.float64),
-            "log__costs": costs,
-            "log__ess": np.asarray(self.ess, dtype=np.float64),
-            "log__trace": np.asarray(self.trace, dtype=np.float64),
-            "log__wall": np.asarray(self.wall, dtype=np.float64),
-            "log__means": np.asarray(self.means, dtype=np.float64),
+            "rollouts": np.asarray(self.rollouts, dtype=np.int64),
+            "mean_cost": np.asarray(self.mean_cost, dtype=np.float64),
+            "costs": costs,
+            "ess": np.asarray(self.ess, dtype=np.float64),
+            "trace": np.asarray(self.trace, dtype=np.float64),
+            "wall": np.asarray(self.wall, dtype=np.float64),
+            "means": means,
         }
-
-    @classmethod
-    def from_arrays(cls, arrays: dict, n_samples: int) -> _Log:
-        log = cls(n_samples)
-        log.rollouts = [int(v) for v in arrays["log__rollouts"]]
-        log.mean_cost = [float(v) for v in arrays["log__mean_cost"]]
-        log.costs = [np.asarray(row) for row in arrays["log__costs"]]
-        log.ess = [float(v) for v in arrays["log__ess"]]
-        log.trace = [float(v) for v in arrays["log__trace"]]
-        log.wall = [float(v) for v in arrays["log__wall"]]
-        log.means = [np.asarray(row) for row in arrays["log__means"]]
-        return log
 
 
 def _sample_mean(costs: np.ndarray) -> float:
@@ -166,29 +297,55 @@ def _sample_mean(costs: np.ndarray) -> float:
     return float(finite.mean()) if finite.size else float("nan")
 
 
-def _save_checkpoint(directory: Path, optimizer: PI2 | CMAES, seed: int, log: _Log) -> None:
+def read_log(checkpoint_dir: str | Path) -> dict[str, np.ndarray] | None:
+    """The learning curve logged in ``checkpoint_dir`` so far (``None`` if there is none).
+
+    For progress reports of a running or interrupted run: every complete line of
+    ``log.jsonl`` is read (without the lock, and including updates after the last
+    checkpoint, which a resume would redo identically). Keys: ``rollouts``, ``mean_cost``,
+    ``costs``, ``ess``, ``trace``, ``wall``, ``means`` and ``probe_cost``.
+    """
+    path = Path(checkpoint_dir) / _LOG_NAME
+    if not path.exists():
+        return None
+    log = _Log.read(path)
+    out: dict = log.arrays()
+    out["probe_cost"] = log.probe_cost
+    return out
+
+
+def _pointer_body(pointer: dict) -> dict:
+    return {k: v for k, v in pointer.items() if k != "checksum"}
+
+
+def _save_checkpoint(directory: Path, optimizer: AskTellOptimizer, seed: int, log: _Log) -> None:
     opt_arrays, opt_meta = optimizer.get_state()
     iteration = int(opt_meta["iteration"])
-    arrays = {f"opt__{k}": v for k, v in opt_arrays.items()}
-    arrays.update(log.arrays())
+    log_bytes = log.sync()
     npz_name = f"state_{iteration:06d}.npz"
-    save_npz(directory / npz_name, **arrays)
+    save_npz(directory / npz_name, **opt_arrays)
     previous = _read_pointer(directory)
-    save_json(
-        directory / _JSON_NAME,
-        {
-            "format": CHECKPOINT_FORMAT,
-            "config": optimizer.config(),
-            "seed": int(seed),
-            "iteration": iteration,
-            "arrays_file": npz_name,
-            "optimizer_meta": opt_meta,
-            "probe_cost": log.probe_cost,
-        },
-    )
+    pointer = {
+        "format": CHECKPOINT_FORMAT,
+        "config": optimizer.config(),
+        "seed": int(seed),
+        "iteration": iteration,
+        "arrays_file": npz_name,
+        "arrays_sha256": sha256_file(directory / npz_name),
+        "log_file": _LOG_NAME,
+        "log_bytes": log_bytes,
+        "log_sha256": sha256_file(directory / _LOG_NAME, log_bytes),
+        "optimizer_meta": opt_meta,
+        "probe_cost": log.probe_cost,
+    }
+    pointer["checksum"] = sha256_json(pointer)
+    save_json(directory / _JSON_NAME, pointer)
     # Only once the new pointer is in place is the old state file garbage.
     if previous is not None and previous.get("arrays_file") != npz_name:
-        old = directory / previous["arrays_file"]
+        try:
+            old = confined_file(directory, previous.get("arrays_file"), "arrays_file")
+        except ValueError:
+            return
         if old.exists():
             old.unlink()
 
@@ -198,15 +355,27 @@ def _read_pointer(directory: Path) -> dict | None:
     return load_json(path) if path.exists() else None
 
 
-def _restore(directory: Path, optimizer: PI2 | CMAES, seed: int) -> _Log | None:
+def _restore(directory: Path, optimizer: AskTellOptimizer, seed: int) -> _Log | None:
+    """The verified log of ``directory``'s checkpoint (optimizer restored), or ``None``."""
     pointer = _read_pointer(directory)
     if pointer is None:
+        # Nothing committed: leftovers of a run killed before its first checkpoint.
+        for leftover in (directory / _LOG_NAME,):
+            if leftover.exists():
+                leftover.unlink()
+        remove_orphans(directory, state_glob="state_*.npz")
         return None
     if pointer.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{directory}: not a {CHECKPOINT_FORMAT} checkpoint")
-    # JSON turns tuples into lists etc.; compare through a JSON round trip.
-    import json
-
+        raise ValueError(
+            f"{directory}: not a {CHECKPOINT_FORMAT} checkpoint (format "
+            f"{pointer.get('format')!r}); resume it with the spil version that wrote it, or "
+            "move the directory aside to start over"
+        )
+    if pointer.get("checksum") != sha256_json(_pointer_body(pointer)):
+        raise CorruptStateError(
+            f"{directory / _JSON_NAME} does not match its checksum: the checkpoint was "
+            "modified or corrupted; refusing to resume from it"
+        )
     expected = json.loads(json.dumps(optimizer.config()))
     if pointer["config"] != expected or int(pointer["seed"]) != int(seed):
         raise ValueError(
@@ -214,13 +383,23 @@ def _restore(directory: Path, optimizer: PI2 | CMAES, seed: int) -> _Log | None:
             f"(config/seed {pointer['config']}, {pointer['seed']} vs {expected}, {seed}); "
             "use another checkpoint_dir"
         )
-    arrays = load_npz(directory / pointer["arrays_file"])
-    opt_arrays = {k[5:]: v for k, v in arrays.items() if k.startswith("opt__")}
-    optimizer.set_state(opt_arrays, pointer["optimizer_meta"])
-    log = _Log.from_arrays(
-        arrays, optimizer.n_samples if hasattr(optimizer, "n_samples") else optimizer.popsize
-    )
-    log.probe_cost = pointer.get("probe_cost")
+    arrays_path = confined_file(directory, pointer["arrays_file"], "arrays_file")
+    log_path = confined_file(directory, pointer["log_file"], "log_file")
+    for path, recorded, n_bytes in (
+        (arrays_path, pointer["arrays_sha256"], None),
+        (log_path, pointer["log_sha256"], int(pointer["log_bytes"])),
+    ):
+        if not path.exists() or sha256_file(path, n_bytes) != recorded:
+            raise CorruptStateError(
+                f"{path} does not match the sha256 recorded in {directory / _JSON_NAME}: the "
+                "state was modified or corrupted; refusing to resume from it"
+            )
+    remove_orphans(directory, keep={arrays_path.name}, state_glob="state_*.npz")
+    optimizer.set_state(load_npz(arrays_path), pointer["optimizer_meta"])
+    log = _Log.read(log_path, int(pointer["log_bytes"]))
+    if len(log.rollouts) != optimizer.iteration_ + 1:
+        raise CorruptStateError(f"{log_path} does not hold the checkpoint's updates")
+    log.open(log_path, int(pointer["log_bytes"]))
     return log
 
 
@@ -232,13 +411,22 @@ def _evaluate(rollout, thetas: np.ndarray, seeds: list[int], map_fn) -> np.ndarr
     return costs
 
 
+def _check_schedule(checkpoint_every: int | None, checkpoint_seconds: float | None) -> None:
+    if checkpoint_every is not None:
+        check_int(checkpoint_every, "checkpoint_every", 1)
+    if checkpoint_seconds is not None:
+        check_positive(checkpoint_seconds, "checkpoint_seconds", allow_zero=True)
+
+
 def run_policy_search(
-    optimizer: PI2 | CMAES,
+    optimizer: AskTellOptimizer,
     rollout: Callable[[np.ndarray, int], float],
     n_updates: int,
     *,
     seed: int = 0,
     checkpoint_dir: str | Path | None = None,
+    checkpoint_every: int | None = None,
+    checkpoint_seconds: float | None = 10.0,
     map_fn: Callable[..., Iterable] | None = None,
     progress: bool = True,
     desc: str | None = None,
@@ -247,7 +435,9 @@ def run_policy_search(
 
     Parameters
     ----------
-    optimizer : PI2 or CMAES (anything with ask/tell/mean_/get_state/set_state/config)
+    optimizer : AskTellOptimizer
+        :class:`PI2`, :class:`CMAES` or anything implementing
+        :class:`spil.policy_search.protocol.AskTellOptimizer` (TypeError otherwise).
     rollout : callable ``(theta (n,), seed) -> cost``
         Pure cost of one episode.
     n_updates : int
@@ -256,10 +446,21 @@ def run_policy_search(
     seed : int
         Seeds the rollouts (:func:`rollout_seed`); the optimiser has its own seed.
     checkpoint_dir : path, optional
-        Where to checkpoint after every update. If it holds a checkpoint of the same run
-        (same optimiser config and seed) the run resumes from it, after checking
-        that the rollout still gives the logged cost at the initial parameters (ValueError
-        otherwise: the cost function changed and resuming would mix two problems).
+        Where to log and checkpoint. If it holds a checkpoint of the same run (same
+        optimiser config and seed) the run resumes from it, after checking its sha256
+        checksums (:class:`~spil.policy_search._files.CorruptStateError` for a modified
+        state) and that the rollout still gives the logged cost at the initial parameters
+        (ValueError otherwise: the cost function changed and resuming would mix two
+        problems). The directory is locked for the run
+        (:class:`~spil.policy_search._files.RunDirectoryBusy` if another run holds it), and
+        leftovers of a killed run (temporary files, unreferenced state files) are removed.
+    checkpoint_every, checkpoint_seconds : int, float or None
+        Checkpoint after every ``checkpoint_every`` updates, or once ``checkpoint_seconds``
+        have passed since the last checkpoint, whichever comes first (``None`` disables a
+        criterion; both ``None``: only at the start and the end). The first and the last
+        update are always checkpointed. A kill loses at most the updates since the last
+        checkpoint, and the resumed result is bit-identical either way; the default (10 s)
+        keeps the checkpoint cost a negligible share of the wall time.
     map_fn : callable, optional
         ``map``-like ``map_fn(rollout, thetas, seeds)``; e.g. ``executor.map`` to run the
         ``L`` rollouts of an update in parallel. Default: built-in ``map``.
@@ -270,61 +471,147 @@ def run_policy_search(
     -------
     SearchResult
     """
-    if isinstance(n_updates, bool) or not isinstance(n_updates, (int, np.integer)):
-        raise TypeError(f"n_updates must be an int, got {type(n_updates).__name__}")
-    if n_updates < 0:
-        raise ValueError(f"n_updates must be >= 0, got {n_updates}")
+    optimizer = check_optimizer(optimizer)
+    n_updates = check_int(n_updates, "n_updates", 0)
     if not callable(rollout):
         raise TypeError("rollout must be callable as rollout(theta, seed) -> cost")
+    _check_schedule(checkpoint_every, checkpoint_seconds)
     map_fn = map if map_fn is None else map_fn
-    n_samples = optimizer.n_samples if hasattr(optimizer, "n_samples") else optimizer.popsize
-    directory = None if checkpoint_dir is None else Path(checkpoint_dir)
-    if directory is not None:
-        directory.mkdir(parents=True, exist_ok=True)
+    if checkpoint_dir is None:
+        return _run(optimizer, rollout, n_updates, seed, None, None, None, map_fn, progress, desc)
+    directory = Path(checkpoint_dir)
+    with DirectoryLock(directory):
+        return _run(
+            optimizer,
+            rollout,
+            n_updates,
+            seed,
+            directory,
+            checkpoint_every,
+            checkpoint_seconds,
+            map_fn,
+            progress,
+            desc,
+        )
 
+
+def _run(
+    optimizer: AskTellOptimizer,
+    rollout: Callable,
+    n_updates: int,
+    seed: int,
+    directory: Path | None,
+    checkpoint_every: int | None,
+    checkpoint_seconds: float | None,
+    map_fn: Callable,
+    progress: bool,
+    desc: str | None,
+) -> SearchResult:
+    n_samples = int(optimizer.n_samples)
     log = _restore(directory, optimizer, seed) if directory is not None else None
     resumed_from = 0
     eval_seed = rollout_seed(seed, 0, -1)
     t0 = time.perf_counter()
     wall_offset = 0.0
-    if log is None:
-        log = _Log(n_samples)
-        log.rollouts.append(0)
-        log.mean_cost.append(
-            float(_evaluate(rollout, optimizer.mean_[None], [eval_seed], map_fn)[0])
-        )
-        log.trace.append(optimizer.exploration_trace_)
-        log.wall.append(time.perf_counter() - t0)
-        log.means.append(optimizer.mean_.copy())
-        log.probe_cost = float(
-            _evaluate(rollout, probe_theta(optimizer.mean_)[None], [eval_seed], map_fn)[0]
-        )
-        if directory is not None:
-            _save_checkpoint(directory, optimizer, seed, log)
-    else:
-        resumed_from = optimizer.iteration_
-        # A resumed run must optimise the same cost: re-evaluate the logged initial point.
-        # (Relative 1e-9, not bit equality: a refactoring of the cost that changes it in the
-        # last digits must not block a resume; a changed problem changes it far more.)
-        points = [(log.means[0], log.mean_cost[0])]
-        if log.probe_cost is not None:
-            points.append((probe_theta(log.means[0]), log.probe_cost))
-        for theta, logged in points:
-            again = float(_evaluate(rollout, theta[None], [eval_seed], map_fn)[0])
-            same = np.isclose(again, logged, rtol=1e-9, atol=0.0) or (
-                np.isnan(again) & np.isnan(logged)
+    try:
+        if log is None:
+            log = _Log(n_samples, optimizer.n_params)
+            mean_cost = float(_evaluate(rollout, optimizer.mean_[None], [eval_seed], map_fn)[0])
+            log.probe_cost = float(
+                _evaluate(rollout, probe_theta(optimizer.mean_)[None], [eval_seed], map_fn)[0]
             )
-            if not same:
-                raise ValueError(
-                    f"{directory}: the rollout cost changed since the checkpoint was written "
-                    f"(cost {again!r} != logged {logged!r}); resuming would mix two problems"
+            if directory is not None:
+                log.open(directory / _LOG_NAME, None)
+            log.append(
+                0,
+                mean_cost,
+                None,
+                float("nan"),
+                optimizer.exploration_trace_,
+                time.perf_counter() - t0,
+                optimizer.mean_,
+            )
+            if directory is not None:
+                _save_checkpoint(directory, optimizer, seed, log)
+        else:
+            resumed_from = optimizer.iteration_
+            # A resumed run must optimise the same cost: re-evaluate the logged initial
+            # point. (Relative 1e-9, not bit equality: a refactoring of the cost that changes
+            # it in the last digits must not block a resume; a changed problem changes it
+            # far more.)
+            points = [(log.means[0], log.mean_cost[0])]
+            if log.probe_cost is not None:
+                points.append((probe_theta(log.means[0]), log.probe_cost))
+            for theta, logged in points:
+                again = float(_evaluate(rollout, theta[None], [eval_seed], map_fn)[0])
+                same = np.isclose(again, logged, rtol=1e-9, atol=0.0) or (
+                    np.isnan(again) & np.isnan(logged)
                 )
-        if resumed_from > n_updates:
-            raise ValueError(
-                f"checkpoint is at update {resumed_from}, beyond the requested {n_updates}"
-            )
-        wall_offset = log.wall[-1]
+                if not same:
+                    raise ValueError(
+                        f"{directory}: the rollout cost changed since the checkpoint was "
+                        f"written (cost {again!r} != logged {logged!r}); resuming would mix "
+                        "two problems"
+                    )
+            if resumed_from > n_updates:
+                raise ValueError(
+                    f"checkpoint is at update {resumed_from}, beyond the requested {n_updates}"
+                )
+            wall_offset = log.wall[-1]
+        _loop(
+            optimizer,
+            rollout,
+            n_updates,
+            seed,
+            directory,
+            checkpoint_every,
+            checkpoint_seconds,
+            map_fn,
+            progress,
+            desc,
+            log,
+            eval_seed,
+            t0,
+            wall_offset,
+        )
+    finally:
+        if log is not None:
+            log.close()
 
+    arrays = log.arrays()
+    costs = arrays["costs"]
+    return SearchResult(
+        mean=optimizer.mean_.copy(),
+        rollouts=arrays["rollouts"],
+        mean_cost=arrays["mean_cost"],
+        costs=costs,
+        sample_mean_cost=np.array([_sample_mean(c) for c in costs]),
+        ess=arrays["ess"],
+        trace=arrays["trace"],
+        wall_s=arrays["wall"],
+        means=arrays["means"],
+        optimizer=optimizer,
+        resumed_from=resumed_from,
+        probe_cost=log.probe_cost,
+    )
+
+
+def _loop(
+    optimizer: AskTellOptimizer,
+    rollout: Callable,
+    n_updates: int,
+    seed: int,
+    directory: Path | None,
+    checkpoint_every: int | None,
+    checkpoint_seconds: float | None,
+    map_fn: Callable,
+    progress: bool,
+    desc: str | None,
+    log: _Log,
+    eval_seed: int,
+    t0: float,
+    wall_offset: float,
+) -> None:
     from tqdm.auto import tqdm
 
     bar = tqdm(
@@ -335,6 +622,7 @@ def run_policy_search(
         unit="update",
         leave=False,
     )
+    last_save, saved_at = time.perf_counter(), optimizer.iteration_
     try:
         while optimizer.iteration_ < n_updates:
             it = optimizer.iteration_
@@ -343,33 +631,30 @@ def run_policy_search(
             costs = _evaluate(rollout, samples, seeds, map_fn)
             optimizer.tell(samples, costs)
             mean_cost = float(_evaluate(rollout, optimizer.mean_[None], [eval_seed], map_fn)[0])
-            log.rollouts.append(log.rollouts[-1] + samples.shape[0])
-            log.mean_cost.append(mean_cost)
-            log.costs.append(costs)
-            log.ess.append(float(optimizer.ess_))
-            log.trace.append(optimizer.exploration_trace_)
-            log.wall.append(wall_offset + time.perf_counter() - t0)
-            log.means.append(optimizer.mean_.copy())
+            log.append(
+                log.rollouts[-1] + samples.shape[0],
+                mean_cost,
+                costs,
+                float(optimizer.ess_),
+                optimizer.exploration_trace_,
+                wall_offset + time.perf_counter() - t0,
+                optimizer.mean_,
+            )
             if directory is not None:
-                _save_checkpoint(directory, optimizer, seed, log)
+                now = time.perf_counter()
+                due = (
+                    optimizer.iteration_ == n_updates
+                    or it == 0
+                    or (
+                        checkpoint_every is not None
+                        and optimizer.iteration_ - saved_at >= checkpoint_every
+                    )
+                    or (checkpoint_seconds is not None and now - last_save >= checkpoint_seconds)
+                )
+                if due:
+                    _save_checkpoint(directory, optimizer, seed, log)
+                    last_save, saved_at = time.perf_counter(), optimizer.iteration_
             bar.update(1)
             bar.set_postfix(cost=f"{mean_cost:.4g}")
     finally:
         bar.close()
-
-    arrays = log.arrays()
-    costs = arrays["log__costs"]
-    return SearchResult(
-        mean=optimizer.mean_.copy(),
-        rollouts=arrays["log__rollouts"],
-        mean_cost=arrays["log__mean_cost"],
-        costs=costs,
-        sample_mean_cost=np.array([_sample_mean(c) for c in costs]),
-        ess=arrays["log__ess"],
-        trace=arrays["log__trace"],
-        wall_s=arrays["log__wall"],
-        means=arrays["log__means"],
-        optimizer=optimizer,
-        resumed_from=resumed_from,
-        probe_cost=log.probe_cost,
-    )

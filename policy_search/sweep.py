@@ -150,18 +150,16 @@ def read_curve(directory: str | Path) -> dict | None:
         curve = load_json(path)
         if curve.get("complete"):
             return curve
-    pointer = directory / "checkpoint" / "checkpoint.json"
-    if pointer.exists():
-        from spil.imitation.io import load_npz
+    from spil.policy_search.runner import read_log
 
-        meta = load_json(pointer)
-        arrays = load_npz(directory / "checkpoint" / meta["arrays_file"])
+    logged = read_log(directory / "checkpoint")
+    if logged is not None and len(logged["rollouts"]):
         return {
-            "rollouts": arrays["log__rollouts"].tolist(),
-            "cost": arrays["log__mean_cost"].tolist(),
-            "wall_s": arrays["log__wall"].tolist(),
-            "final_theta": arrays["log__means"][-1].tolist(),
-            "probe_cost": meta.get("probe_cost"),
+            "rollouts": logged["rollouts"].tolist(),
+            "cost": logged["mean_cost"].tolist(),
+            "wall_s": logged["wall"].tolist(),
+            "final_theta": logged["means"][-1].tolist(),
+            "probe_cost": logged["probe_cost"],
             "complete": False,
         }
     sb3 = directory / "sb3" / "curve.json"
@@ -182,7 +180,7 @@ def _run_blackbox(job: Job) -> dict:
     options = method_options(job.method)
     options.update(dict(job.options))
     opt = make_optimizer(job.method, job.problem, job.seed, options)
-    n_samples = opt.n_samples if hasattr(opt, "n_samples") else opt.popsize
+    n_samples = opt.n_samples
     if job.n_rollouts % n_samples:
         raise ValueError(f"n_rollouts = {job.n_rollouts} is not a multiple of L = {n_samples}")
     rollout = job.problem.make_rollout()

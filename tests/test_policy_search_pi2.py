@@ -321,7 +321,9 @@ def test_crash_between_the_npz_and_the_json_write_resumes_bit_identically(
 
     monkeypatch.setattr(runner, "save_json", crash_once)
     with pytest.raises(_Crash):
-        run_policy_search(make(), cost, 6, seed=5, checkpoint_dir=tmp_path, progress=False)
+        run_policy_search(
+            make(), cost, 6, seed=5, checkpoint_dir=tmp_path, checkpoint_every=1, progress=False
+        )
     monkeypatch.setattr(runner, "save_json", real_save_json)
     # The interrupted update's state file exists; the pointer still names the one before.
     crashed_iteration = crash_at_write - 1
@@ -339,3 +341,28 @@ def test_crash_between_the_npz_and_the_json_write_resumes_bit_identically(
     np.testing.assert_array_equal(resumed.mean_cost, reference.mean_cost)
     np.testing.assert_array_equal(resumed.costs, reference.costs)
     assert [p.name for p in tmp_path.glob("state_*.npz")] == ["state_000006.npz"]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"covariance": "1e-2"}, TypeError, "covariance"),
+        ({"covariance": b"1e-2"}, TypeError, "covariance"),
+        ({"covariance": None}, TypeError, "covariance"),
+        ({"covariance": ["1e-2"] * 3}, TypeError, "covariance"),
+        ({"covariance": 0.0}, ValueError, "covariance"),
+        ({"covariance": float("nan")}, ValueError, "covariance"),
+        ({"n_samples": 5.0}, TypeError, "n_samples"),
+        ({"n_samples": 0}, ValueError, "n_samples"),
+    ],
+)
+def test_bad_constructor_arguments_name_the_argument(kwargs, error, match):
+    with pytest.raises(error, match=match):
+        PI2(np.zeros(3), **kwargs)
+
+
+def test_an_update_too_large_for_memory_is_refused_with_the_estimate():
+    # 3 float64 arrays of (1e9, 35): 3 * 8 * 35e9 bytes = 782 GiB.
+    with pytest.raises(ValueError, match=r"n_samples = 1000000000 .* 782 GiB per update"):
+        PI2(np.zeros(35), n_samples=10**9)
+    PI2(np.zeros(35), n_samples=10**4)  # 8 MiB: fine
