@@ -33,6 +33,8 @@ __all__ = [
 ]
 
 LOCK_NAME = ".lock"
+#: Directories this process holds the lock of, with their nesting depth.
+_HELD: dict[str, int] = {}
 
 
 class RunDirectoryBusy(RuntimeError):
@@ -56,14 +58,26 @@ class DirectoryLock:
     ------
     RunDirectoryBusy
         On entry, if another process holds the lock.
+
+    Notes
+    -----
+    Re-entrant within a process: a nested lock of a directory this process already holds
+    (a CLI that locks its ``--out`` around a library call locking the same directory)
+    succeeds and releases nothing on exit.
     """
 
     def __init__(self, directory: str | os.PathLike) -> None:
         self.directory = Path(directory)
         self._fd: int | None = None
+        self._nested = False
 
     def __enter__(self) -> DirectoryLock:
         self.directory.mkdir(parents=True, exist_ok=True)
+        key = str(self.directory.resolve())
+        if key in _HELD:  # this process holds it already (e.g. a CLI around a library call)
+            _HELD[key] += 1
+            self._nested = True
+            return self
         path = self.directory / LOCK_NAME
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
@@ -85,10 +99,17 @@ class DirectoryLock:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         self._fd = fd
+        _HELD[key] = 1
         return self
 
     def __exit__(self, *exc: object) -> None:
+        key = str(self.directory.resolve())
+        if self._nested:
+            _HELD[key] -= 1
+            self._nested = False
+            return
         if self._fd is not None:
+            _HELD.pop(key, None)
             os.close(self._fd)  # closing releases the flock
             self._fd = None
 

@@ -35,6 +35,9 @@ __all__ = [
     "GaussianBasisPolicy",
     "Problem",
     "make_problem",
+    "calibrate_exploration",
+    "default_exploration",
+    "THESIS_COVARIANCE",
 ]
 
 
@@ -350,6 +353,97 @@ class EnvProblem:
 
 #: Anything :func:`make_problem` returns.
 Problem = ToyProblem | ICubTaskProblem | EnvProblem
+
+#: The thesis's exploration, ``Sigma_eps = 1e-2 I`` (Sec. 10.3).
+THESIS_COVARIANCE = 1e-2
+#: Standard deviations :func:`calibrate_exploration` tries, largest first.
+CALIBRATION_STDS = (0.1, 0.03, 0.01, 0.003, 0.001)
+
+
+def calibrate_exploration(
+    rollout: Callable[[np.ndarray, int], float],
+    theta_shape: tuple[int, ...],
+    *,
+    stds: tuple[float, ...] = CALIBRATION_STDS,
+    n_probes: int = 3,
+    tolerance: float = 0.5,
+    seed: int = 0,
+) -> dict:
+    """The largest isotropic exploration that keeps rollouts near the cost at ``Theta = 0``.
+
+    The thesis's ``Sigma_eps = 1e-2 I`` is a standard deviation of 0.1 in the units of the
+    iCub policy's parameters; the generic :class:`GaussianBasisPolicy` works in units of the
+    action box's half-width, and how far such an action moves the robot depends on the env
+    (on the KUKA ``joint_tanh`` envs a full action is half the tanh joint range, and a
+    standard deviation of 0.1 already makes every sample cost 10-30 times the plain policy's
+    ``|J|``; on ``cartesian_residual`` it changes the cost by < 0.1 %). This picks, for each
+    std ``s`` in ``stds`` (largest first), ``n_probes`` perturbations ``eps ~ N(0, s^2 I)``
+    and accepts the first ``s`` whose median cost is at most
+    ``J(0) + tolerance * |J(0)|``: exploration large enough to matter, small enough that the
+    weighted mean is not dragged to the least bad of a set of wrecked samples.
+
+    Parameters
+    ----------
+    rollout : callable ``(theta (n,), seed) -> cost``
+    theta_shape : tuple
+        Shape of ``Theta``; the probes are its flattening, ``n = prod(theta_shape)``.
+    stds : tuple of float
+        Candidates, tried in the given order; the last is returned if none passes.
+    n_probes : int
+        Rollouts per candidate (they do not count towards a run's budget; the result
+        reports how many were spent).
+    tolerance : float
+        Allowed median cost increase, relative to ``|J(0)|``.
+    seed : int
+        Seeds the perturbations and the probe rollouts.
+
+    Returns
+    -------
+    dict
+        ``{"covariance": s**2, "std": s, "plain_cost": J(0), "probes": {str(s): costs},
+        "rollouts": n}``.
+    """
+    from spil.imitation._checks import check_int, check_positive
+
+    n_probes = check_int(n_probes, "n_probes", 1)
+    tolerance = check_positive(tolerance, "tolerance")
+    if not stds:
+        raise ValueError("stds must hold at least one standard deviation")
+    stds = tuple(check_positive(v, "stds") for v in stds)
+    rng = np.random.default_rng(seed)
+    n = int(np.prod(theta_shape))
+    plain = float(rollout(np.zeros(n), seed))
+    bound = plain + tolerance * abs(plain)
+    probes: dict[str, list[float]] = {}
+    chosen = stds[-1]
+    for std in stds:
+        costs = [float(rollout(std * rng.standard_normal(n), seed)) for _ in range(n_probes)]
+        probes[repr(std)] = costs
+        finite = [c for c in costs if np.isfinite(c)]
+        if len(finite) == len(costs) and np.median(finite) <= bound:
+            chosen = std
+            break
+    return {
+        "covariance": chosen**2,
+        "std": chosen,
+        "plain_cost": plain,
+        "probes": probes,
+        "rollouts": 1 + n_probes * len(probes),
+    }
+
+
+def default_exploration(problem: Problem, rollout: Callable | None = None) -> dict:
+    """The default PI^BB exploration of ``problem``.
+
+    The thesis's ``1e-2`` (``"source": "thesis"``) on the iCub task and the toy cost, whose
+    parameters are the thesis's; :func:`calibrate_exploration` (``"source": "calibrated"``)
+    on any other env, driven by the generic :class:`GaussianBasisPolicy` or its own.
+    """
+    if isinstance(problem, (ToyProblem, ICubTaskProblem)):
+        return {"covariance": THESIS_COVARIANCE, "source": "thesis"}
+    rollout = problem.make_rollout() if rollout is None else rollout
+    report = calibrate_exploration(rollout, problem.theta_shape)
+    return {**report, "source": "calibrated"}
 
 
 def make_problem(name: str, env_kwargs: dict | None = None, *, n_basis: int = 5) -> Problem:

@@ -21,7 +21,10 @@ Security note
 -------------
 Models are saved as SB3 ``.zip`` files (plus ``vecnormalize.pkl`` and, for SAC, the replay
 buffer). SB3 stores parts of them with (cloud)pickle, so **loading an untrusted SB3 zip runs
-arbitrary code**: only load files you produced yourself.
+arbitrary code**: only load files you produced yourself. :func:`train_sb3` therefore resumes
+only when asked (``existing="resume"``), and only from checkpoint files whose sha256 the
+run recorded in its ``curve.json`` when it wrote them; a planted or altered file is refused
+before it is opened.
 
 Reproducibility
 ---------------
@@ -43,9 +46,17 @@ from typing import Any
 
 import numpy as np
 
+from spil.imitation._checks import check_choice
 from spil.imitation.io import load_json, save_json
+from spil.policy_search._files import (
+    CorruptStateError,
+    DirectoryLock,
+    confined_file,
+    remove_orphans,
+    sha256_file,
+)
 
-__all__ = ["HYPERPARAMS", "episode_length", "train_sb3"]
+__all__ = ["HYPERPARAMS", "EXISTING", "RUN_FILES", "delete_run", "episode_length", "train_sb3"]
 
 HYPERPARAMS: dict[str, dict] = {
     "ppo": {
@@ -184,6 +195,65 @@ def _atomic_pickle_save(save_fn: Callable[[Path], object], path: Path) -> None:
     os.replace(tmp, path)
 
 
+#: What ``train_sb3`` does when ``out_dir`` already holds a run.
+EXISTING = ("error", "resume", "restart")
+
+#: The files of a run in ``out_dir`` (``tb/`` too); ``existing="restart"`` deletes them.
+RUN_FILES = (
+    "model.zip",
+    "vecnormalize.pkl",
+    "checkpoint.zip",
+    "checkpoint_vecnormalize.pkl",
+    "checkpoint_replay_buffer.pkl",
+    "curve.json",
+    "result.json",
+    "learning_curve.png",
+)
+_CKPT_FILES = ("checkpoint.zip", "checkpoint_vecnormalize.pkl", "checkpoint_replay_buffer.pkl")
+
+
+def delete_run(out_dir: str | Path) -> list[str]:
+    """Delete the files of a :func:`train_sb3` run in ``out_dir`` (nothing else); their names."""
+    import shutil
+
+    out = Path(out_dir)
+    removed = []
+    for name in RUN_FILES:
+        if (out / name).is_file():
+            (out / name).unlink()
+            removed.append(name)
+    if (out / "tb").is_dir():
+        shutil.rmtree(out / "tb")
+        removed.append("tb/")
+    return removed
+
+
+def _verified_checkpoint(out: Path, curve: dict) -> dict[str, Path]:
+    """The checkpoint files this run wrote, after checking their sha256 against ``curve``.
+
+    SB3 zips and ``.pkl`` files unpickle, so only files whose hash this run recorded in its
+    ``curve.json`` are loaded; anything else is refused before it is opened.
+    """
+    recorded = curve.get("checkpoint_sha256")
+    if not isinstance(recorded, dict) or "checkpoint.zip" not in recorded:
+        raise CorruptStateError(
+            f"{out / 'curve.json'} records no checkpoint hash (written by an older spil, or "
+            "not by train_sb3): refusing to unpickle its checkpoint; restart the run"
+        )
+    files = {}
+    for name, digest in recorded.items():
+        if name not in _CKPT_FILES:
+            raise CorruptStateError(f"{out / 'curve.json'} names an unexpected file {name!r}")
+        path = confined_file(out, name, "checkpoint file")
+        if not path.is_file() or sha256_file(path) != digest:
+            raise CorruptStateError(
+                f"{path} is not the file this run wrote (its sha256 differs from the one in "
+                "curve.json): refusing to unpickle it"
+            )
+        files[name] = path
+    return files
+
+
 def train_sb3(
     algo: str,
     env_id: str,
@@ -197,7 +267,7 @@ def train_sb3(
     hyperparams: dict | None = None,
     tensorboard: bool = True,
     progress: bool = True,
-    resume: bool = True,
+    existing: str = "error",
 ) -> dict:
     """Train PPO or SAC for ``n_episodes`` episodes; evaluate the deterministic policy.
 
@@ -205,14 +275,20 @@ def train_sb3(
     ----------
     algo : {"ppo", "sac"}
     env_id : str
-        Any registered Gymnasium id (``import envs`` registers the ``spil/`` ones).
+        Any registered Gymnasium id (``import spil.envs`` registers the ``spil/`` ones).
     n_episodes : int
-        Budget in episodes of ``T`` steps (``n_episodes * T`` environment steps).
+        Budget in episodes of ``T`` steps (``n_episodes * T`` environment steps). PPO trains
+        in whole updates of ``n_steps * n_envs`` steps, so it may train past the budget
+        (``trained_episodes`` in the result says how far; ``notes`` says why).
     seed : int
     out_dir : path
-        Receives ``model.zip`` (final), ``checkpoint.zip`` (+ normalisation / replay buffer),
-        ``curve.json`` (the learning curve, written at every evaluation) and ``tb/``
-        (TensorBoard logs).
+        Receives ``model.zip`` and ``vecnormalize.pkl`` (the final model and, for PPO, its
+        normalisation statistics), ``checkpoint.zip`` (+ ``checkpoint_vecnormalize.pkl`` /
+        ``checkpoint_replay_buffer.pkl``), ``curve.json`` (the learning curve and the
+        sha256 of the checkpoint files, written at every evaluation) and ``tb/``
+        (TensorBoard logs). Locked for the run (a second run in it fails with
+        :class:`~spil.policy_search._files.RunDirectoryBusy`); temporary files of a killed
+        run are removed.
     eval_every_episodes : int
         Evaluation (and checkpoint) period. Raised (with a warning) to the next value for
         which ``eval_every_episodes * T`` is divisible by ``n_envs``, so that evaluations fall
@@ -221,26 +297,93 @@ def train_sb3(
         Deterministic evaluation episodes per point (1 suffices for a deterministic env).
     hyperparams : dict, optional
         Overrides of :data:`HYPERPARAMS` (any SB3 constructor argument).
-    resume : bool
-        Continue from ``checkpoint.zip`` / ``curve.json`` in ``out_dir`` if present.
+    existing : {"error", "resume", "restart"}
+        If ``out_dir`` holds a run (``curve.json``): refuse (``FileExistsError``, default),
+        continue it from its checkpoint — only if every checkpoint file still has the
+        sha256 this run recorded (:class:`~spil.policy_search._files.CorruptStateError`
+        otherwise, before anything is unpickled) — or delete its files and start over.
 
     Returns
     -------
     dict
-        ``{"episodes": [...], "cost": [...], "wall_s": [...], "final_cost", "T", "algo",
-        "seed", "model_path"}``; ``cost`` is ``-return`` of the deterministic policy.
+        ``{"episodes": [...], "cost": [...], "wall_s": [...], "final_cost",
+        "trained_episodes", "gradient_updates", "notes", "T", "algo", "seed",
+        "model_path"}``; ``cost`` is ``-return`` of the deterministic policy at each
+        evaluation within the budget, and ``final_cost`` that of ``model.zip`` as saved,
+        re-loaded and evaluated with its own ``vecnormalize.pkl`` in a fresh env.
     """
+    check_choice(existing, "existing", EXISTING)
+    if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)):
+        raise TypeError(f"n_episodes must be an int, got {type(n_episodes).__name__}")
+    if n_episodes < 1 or eval_every_episodes < 1 or n_eval_episodes < 1:
+        raise ValueError("n_episodes, eval_every_episodes and n_eval_episodes must be >= 1")
+    params = _merged(algo, hyperparams)
+    out = Path(out_dir)
+    with DirectoryLock(out):
+        remove_orphans(out)
+        if existing == "restart":
+            delete_run(out)
+        return _train(
+            algo,
+            env_id,
+            int(n_episodes),
+            seed,
+            out,
+            env_kwargs,
+            int(eval_every_episodes),
+            int(n_eval_episodes),
+            params,
+            tensorboard,
+            progress,
+            resume=existing == "resume",
+        )
+
+
+def _evaluate_saved(
+    cls: Any,
+    model_path: Path,
+    vecnorm_path: Path | None,
+    env_id: str,
+    env_kwargs: dict | None,
+    seed: int,
+    n_eval_episodes: int,
+) -> float:
+    """``-return`` of the deterministic policy of a saved model, in a fresh env."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    venv = _make_envs(env_id, env_kwargs, 1, seed, False, 0.99, training=False)
+    if vecnorm_path is not None:
+        venv = VecNormalize.load(str(vecnorm_path), venv)
+        venv.training, venv.norm_reward = False, False
+    try:
+        model = cls.load(model_path, device="cpu")
+        ret, _ = evaluate_policy(model, venv, n_eval_episodes=n_eval_episodes, deterministic=True)
+    finally:
+        venv.close()
+    return -float(ret)
+
+
+def _train(
+    algo: str,
+    env_id: str,
+    n_episodes: int,
+    seed: int,
+    out: Path,
+    env_kwargs: dict | None,
+    eval_every_episodes: int,
+    n_eval_episodes: int,
+    params: dict,
+    tensorboard: bool,
+    progress: bool,
+    resume: bool,
+) -> dict:
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
     from stable_baselines3.common.evaluation import evaluate_policy
 
     torch.set_num_threads(1)
-    if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)):
-        raise TypeError(f"n_episodes must be an int, got {type(n_episodes).__name__}")
-    if n_episodes < 1 or eval_every_episodes < 1 or n_eval_episodes < 1:
-        raise ValueError("n_episodes, eval_every_episodes and n_eval_episodes must be >= 1")
-    params = _merged(algo, hyperparams)
     n_envs = int(params.pop("n_envs"))
     normalize = bool(params.pop("normalize"))
     T = episode_length(env_id, env_kwargs)
@@ -254,36 +397,49 @@ def train_sb3(
         warnings.warn(
             f"eval_every_episodes raised from {requested} to {eval_every_episodes} so that "
             f"evaluations fall on episode boundaries (T = {T}, n_envs = {n_envs})",
-            stacklevel=2,
+            stacklevel=3,
         )
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    curve_path, ckpt_path = out / "curve.json", out / "checkpoint.zip"
-    vecnorm_path, buffer_path = out / "vecnormalize.pkl", out / "replay_buffer.pkl"
-    total_steps = int(n_episodes) * T
+    curve_path = out / "curve.json"
+    ckpt_path = out / "checkpoint.zip"
+    ckpt_vecnorm, ckpt_buffer = (
+        out / "checkpoint_vecnormalize.pkl",
+        out / ("checkpoint_replay_buffer.pkl"),
+    )
+    final_path, final_vecnorm = out / "model.zip", out / "vecnormalize.pkl"
+    total_steps = n_episodes * T
     gamma = float(params.get("gamma", 0.99))
 
-    venv = _make_envs(env_id, env_kwargs, n_envs, seed, normalize, gamma, training=True)
-    eval_env = _make_envs(env_id, env_kwargs, 1, seed + 10_000, normalize, gamma, training=False)
-    cls = {"ppo": PPO, "sac": SAC}[algo]
     curve = None
-    if resume and curve_path.exists() and ckpt_path.exists():
+    if curve_path.exists():
+        if not resume:
+            raise FileExistsError(
+                f"{out} holds a run already ({curve_path.name}): resume it (--resume, "
+                "existing='resume'), start over (--fresh, existing='restart') or choose "
+                "another output directory"
+            )
         curve = load_json(curve_path)
         if curve.get("algo") != algo or curve.get("seed") != seed or curve.get("T") != T:
             raise ValueError(f"{out} holds a run of another algo/seed/env; use another out_dir")
-        if normalize and vecnorm_path.exists():
+        if curve.get("checkpoint_sha256") is None and len(curve.get("episodes", [])) == 1:
+            curve = None  # killed before its first checkpoint: nothing to resume
+    venv = _make_envs(env_id, env_kwargs, n_envs, seed, normalize, gamma, training=True)
+    eval_env = _make_envs(env_id, env_kwargs, 1, seed + 10_000, normalize, gamma, training=False)
+    cls = {"ppo": PPO, "sac": SAC}[algo]
+    if curve is not None:
+        files = _verified_checkpoint(out, curve)
+        if normalize:
             from stable_baselines3.common.vec_env import VecNormalize
 
-            venv = VecNormalize.load(str(vecnorm_path), venv.venv)
+            venv = VecNormalize.load(str(files["checkpoint_vecnormalize.pkl"]), venv.venv)
             venv.training = True
-        model = cls.load(ckpt_path, env=venv, device="cpu")
-        if algo == "sac" and buffer_path.exists():
-            model.load_replay_buffer(buffer_path)
+        model = cls.load(files["checkpoint.zip"], env=venv, device="cpu")
+        if "checkpoint_replay_buffer.pkl" in files:
+            model.load_replay_buffer(files["checkpoint_replay_buffer.pkl"])
     else:
         if tensorboard and importlib.util.find_spec("tensorboard") is None:
             warnings.warn(
                 "tensorboard is not installed (pip install 'spil[bench]'); no TensorBoard logs",
-                stacklevel=2,
+                stacklevel=3,
             )
             tensorboard = False
         tb = str(out / "tb") if tensorboard else None
@@ -307,6 +463,7 @@ def train_sb3(
             "cost": [-float(ret)],
             "wall_s": [0.0],
             "hyperparams": repr(params),
+            "checkpoint_sha256": None,
         }
         save_json(curve_path, curve)
 
@@ -322,13 +479,17 @@ def train_sb3(
             curve["episodes"].append(episodes)
             curve["cost"].append(-float(self.parent.last_mean_reward))
             curve["wall_s"].append(wall_offset + time.perf_counter() - t0)
+            written = [ckpt_path]
             _atomic_model_save(self.model, ckpt_path)
             if normalize:
                 _atomic_pickle_save(
-                    lambda p: self.model.get_vec_normalize_env().save(str(p)), vecnorm_path
+                    lambda p: self.model.get_vec_normalize_env().save(str(p)), ckpt_vecnorm
                 )
+                written.append(ckpt_vecnorm)
             if algo == "sac":
-                _atomic_pickle_save(self.model.save_replay_buffer, buffer_path)
+                _atomic_pickle_save(self.model.save_replay_buffer, ckpt_buffer)
+                written.append(ckpt_buffer)
+            curve["checkpoint_sha256"] = {p.name: sha256_file(p) for p in written}
             save_json(curve_path, curve)  # written last: the commit marker
             return True
 
@@ -374,12 +535,28 @@ def train_sb3(
         finally:
             if bar is not None:
                 bar.close()
-    final_path = out / "model.zip"
     _atomic_model_save(model, final_path)
     if normalize:
-        _atomic_pickle_save(lambda p: model.get_vec_normalize_env().save(str(p)), vecnorm_path)
+        _atomic_pickle_save(lambda p: model.get_vec_normalize_env().save(str(p)), final_vecnorm)
+    elif final_vecnorm.exists():
+        final_vecnorm.unlink()
     venv.close()
     eval_env.close()
+    final_cost = _evaluate_saved(
+        cls,
+        final_path,
+        final_vecnorm if normalize else None,
+        env_id,
+        env_kwargs,
+        seed + 10_000,
+        n_eval_episodes,
+    )
+    trained_steps = int(model.num_timesteps)
+    trained_episodes = trained_steps / T
+    if trained_episodes == int(trained_episodes):
+        trained_episodes = int(trained_episodes)
+    gradient_updates = int(getattr(model, "_n_updates", 0))
+    notes = _notes(algo, params, n_envs, T, n_episodes, trained_steps, gradient_updates)
     # Only evaluation points within the budget count (PPO may overshoot to a full update).
     keep = [i for i, e in enumerate(curve["episodes"]) if e <= n_episodes]
     result = {
@@ -391,6 +568,39 @@ def train_sb3(
         "cost": [curve["cost"][i] for i in keep],
         "wall_s": [curve["wall_s"][i] for i in keep],
         "model_path": str(final_path),
+        "final_cost": final_cost,
+        "final_cost_of": "model.zip" + (" with vecnormalize.pkl" if normalize else ""),
+        "requested_episodes": n_episodes,
+        "trained_episodes": trained_episodes,
+        "gradient_updates": gradient_updates,
+        "notes": notes,
     }
-    result["final_cost"] = result["cost"][-1]
     return result
+
+
+def _notes(
+    algo: str,
+    params: dict,
+    n_envs: int,
+    T: int,
+    n_episodes: int,
+    trained_steps: int,
+    gradient_updates: int,
+) -> list[str]:
+    """Plain statements of what the budget bought, for the CLI to print."""
+    notes = []
+    if algo == "ppo":
+        per_update = int(params.get("n_steps", 2048)) * n_envs
+        if trained_steps > n_episodes * T:
+            notes.append(
+                f"PPO trains in whole updates of n_steps x n_envs = {per_update} steps "
+                f"({per_update / T:g} episodes): {n_episodes} episode(s) requested, "
+                f"{trained_steps / T:g} trained ({gradient_updates} gradient steps)"
+            )
+    if algo == "sac" and gradient_updates == 0:
+        starts = int(params.get("learning_starts", 100))
+        notes.append(
+            f"SAC did not train: learning_starts = {starts} steps ({starts / T:g} episodes) "
+            f"is not below the {n_episodes}-episode budget; model.zip is the untrained policy"
+        )
+    return notes

@@ -227,6 +227,7 @@ def _run_sb3(job: Job) -> dict:
         hyperparams=dict(job.options) or None,
         tensorboard=True,
         progress=False,
+        existing="resume",  # the sweep's own directory; hashes are verified before loading
     )
     curve = {
         "method": job.method,
@@ -236,6 +237,8 @@ def _run_sb3(job: Job) -> dict:
         "cost": res["cost"],
         "wall_s": res["wall_s"],
         "model_path": res["model_path"],
+        "final_cost": res["final_cost"],
+        "trained_episodes": res["trained_episodes"],
         "complete": True,
     }
     save_json(job.directory / "curve.json", curve)

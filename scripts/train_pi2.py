@@ -16,10 +16,17 @@ Examples::
     # pycma's CMA-ES through the same rollout function:
     python scripts/train_pi2.py --algo cma --budget 1000
 
-A run checkpoints after every update into ``--out``; running the same command again
-resumes it (bit-identically), and a larger ``--budget`` extends it. The output directory
-receives ``result.json``, ``theta.npz`` (final parameters), ``learning_curve.png`` and
-``checkpoint/``.
+A run checkpoints into ``--out`` as it goes; the same command with ``--resume`` continues
+it bit-identically (a larger ``--budget`` extends it), ``--fresh`` deletes it and starts
+over, and without either flag an ``--out`` that holds a run is refused. The output
+directory receives ``result.json`` (``final_cost`` is the cost of the saved ``theta.npz``;
+``reduction`` the share of ``|J(0)|`` removed, negative if the cost rose), ``theta.npz``
+(final parameters), ``learning_curve.png`` and ``checkpoint/``. The default
+``results/train_pi2/`` is ignored by git.
+
+PI^BB's default exploration (``--covariance auto``) is the thesis's ``1e-2`` on the iCub
+task and is calibrated to the env's action elsewhere: on the KUKA ``joint_tanh`` envs the
+thesis value makes every sample cost 10-30 times ``|J(0)|``.
 """
 
 from __future__ import annotations
@@ -31,10 +38,17 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
+from _runs import add_existing_flags, existing_mode, refusal  # noqa: E402
 
-from spil.imitation.io import save_figure, save_json, save_npz  # noqa: E402
+from spil.imitation.io import load_npz, save_figure, save_json, save_npz  # noqa: E402
+from spil.policy_search._files import (  # noqa: E402
+    CorruptStateError,
+    DirectoryLock,
+    RunDirectoryBusy,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -75,9 +89,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--covariance",
-        type=float,
-        default=1e-2,
-        help="PI^BB initial exploration variance, Sigma_eps = c I (default: %(default)s)",
+        type=_covariance,
+        default="auto",
+        help="PI^BB initial exploration variance, Sigma_eps = c I, or 'auto': the thesis's "
+        "1e-2 on the iCub task and the toy cost, calibrated to the env's action otherwise "
+        "(spil.policy_search.problems.calibrate_exploration; its probe rollouts are reported "
+        "in result.json, not counted in --budget) (default: %(default)s)",
     )
     p.add_argument(
         "--weighting",
@@ -144,14 +161,22 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="output directory (default: results/train_pi2/<env>_<algo>_seed<seed>)",
     )
-    p.add_argument(
-        "--fresh",
-        action="store_true",
-        help="refuse to resume: fail if --out already holds a checkpoint",
-    )
+    add_existing_flags(p)
     p.add_argument("--json", type=Path, default=None, help="also write the result JSON here")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
+
+
+def _covariance(text: str) -> float | str:
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number or 'auto', got {text!r}")
+    return value
 
 
 def _parse_kwargs(text: str) -> dict:
@@ -165,7 +190,7 @@ def _parse_kwargs(text: str) -> dict:
     return out
 
 
-def make_optimizer(args, problem):
+def make_optimizer(args, problem, covariance: float = 1e-2):
     from spil.policy_search.cma_es import CMAES
     from spil.policy_search.pi2 import PI2
 
@@ -193,7 +218,7 @@ def make_optimizer(args, problem):
     }[args.exploration]
     return PI2(
         theta0,
-        args.covariance,
+        covariance,
         n_samples=args.samples,
         weighting=weighting,
         exploration=exploration,
@@ -223,20 +248,69 @@ def plot_curve(result, plain_cost, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+#: The files of a run in --out; ``--fresh`` deletes these (and ``checkpoint/``) only.
+RUN_FILES = ("result.json", "theta.npz", "learning_curve.png")
+
+
+def reduction(plain_cost: float, final_cost: float) -> float | None:
+    """``(J_plain - J_final) / |J_plain|``: the share of ``|J_plain|`` removed.
+
+    Positive when the cost went down, negative when it went up, whatever the sign of the
+    costs (the KUKA envs' costs are negative); ``None`` for ``J_plain = 0``.
+    """
+    if plain_cost == 0 or not np.isfinite(plain_cost):
+        return None
+    return (plain_cost - final_cost) / abs(plain_cost)
+
+
+def _delete_run(out: Path) -> None:
+    import shutil
+
+    for name in RUN_FILES:
+        if (out / name).is_file():
+            (out / name).unlink()
+    if (out / "checkpoint").is_dir():
+        shutil.rmtree(out / "checkpoint")
+
+
 def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
     from spil.policy_search.problems import make_problem
-    from spil.policy_search.runner import run_policy_search
 
     problem = make_problem(args.env, _parse_kwargs(args.env_kwargs))
     if args.budget < 1 or args.budget % args.samples:
         raise SystemExit(f"--budget must be a positive multiple of --samples ({args.samples})")
-    out = args.out or ROOT / "results" / "train_pi2" / f"{problem.name}_{args.algo}_seed{args.seed}"
-    ckpt = Path(out) / "checkpoint"
-    if args.fresh and (ckpt / "checkpoint.json").exists():
-        raise SystemExit(f"{ckpt} holds a checkpoint and --fresh was given")
-    optimizer = make_optimizer(args, problem)
+    out = Path(
+        args.out or ROOT / "results" / "train_pi2" / f"{problem.name}_{args.algo}_seed{args.seed}"
+    )
+    try:
+        with DirectoryLock(out):
+            return _main_locked(args, problem, out)
+    except (RunDirectoryBusy, CorruptStateError) as exc:
+        raise SystemExit(str(exc)) from None
+
+
+def _main_locked(args, problem, out: Path) -> dict:
+    from spil.policy_search.problems import default_exploration
+    from spil.policy_search.runner import run_policy_search
+
+    ckpt = out / "checkpoint"
+    mode = existing_mode(args)
+    holds_run = (ckpt / "checkpoint.json").exists() or (out / "result.json").exists()
+    if holds_run and mode == "error":
+        raise SystemExit(refusal(out))
+    if mode == "restart":
+        _delete_run(out)
     rollout = problem.make_rollout()
+    if args.algo == "pi2" and args.covariance == "auto":
+        exploration = default_exploration(problem, rollout)
+    elif args.algo == "pi2":
+        exploration = {"covariance": args.covariance, "source": "--covariance"}
+    else:
+        exploration = None
+    optimizer = make_optimizer(
+        args, problem, exploration["covariance"] if exploration else args.sigma0
+    )
     pool = None
     map_fn = None
     if args.workers > 1:
@@ -256,16 +330,22 @@ def main(argv: list[str] | None = None) -> dict:
             progress=not args.no_progress,
             desc=f"{args.algo} {problem.name}",
         )
+    except ValueError as exc:
+        if "different run" in str(exc) or "rollout cost changed" in str(exc):
+            raise SystemExit(f"{exc}\n(--fresh deletes the run in {out} and starts over)") from None
+        raise
     finally:
         if pool is not None:
             pool.shutdown()
-    plain_cost = float(rollout(np.zeros_like(result.mean), 0))
-    final_cost = float(rollout(result.mean, 0))
-    save_npz(Path(out) / "theta.npz", theta=result.mean.reshape(problem.theta_shape))
+    save_npz(out / "theta.npz", theta=result.mean.reshape(problem.theta_shape))
+    # The reported cost is that of the saved parameters, read back from theta.npz.
+    saved = load_npz(out / "theta.npz")["theta"]
+    plain_cost = float(rollout(np.zeros(saved.size), 0))
+    final_cost = float(rollout(saved.ravel(), 0))
     plot_curve(
         result,
         plain_cost,
-        Path(out) / "learning_curve.png",
+        out / "learning_curve.png",
         f"{args.algo} on {problem.name}, seed {args.seed}",
     )
     summary = {
@@ -274,21 +354,39 @@ def main(argv: list[str] | None = None) -> dict:
         "seed": args.seed,
         "budget": args.budget,
         "optimizer": optimizer.config(),
+        "exploration": exploration,
         "plain_cost": plain_cost,
         "final_cost": final_cost,
-        "reduction": 1.0 - final_cost / plain_cost if plain_cost else None,
+        "final_cost_of": "theta.npz",
+        "reduction": reduction(plain_cost, final_cost),
         "curve": result.as_dict(),
         "out_dir": str(out),
     }
-    save_json(Path(out) / "result.json", summary)
+    save_json(out / "result.json", summary)
     if args.json is not None:
         save_json(args.json, summary)
+    if hasattr(rollout, "close"):
+        rollout.close()
     return summary
 
 
-if __name__ == "__main__":
-    res = main()
-    print(
-        f"{res['algo']} on {res['env']}: cost {res['plain_cost']:.4g} (Theta = 0) -> "
-        f"{res['final_cost']:.4g} after {res['budget']} rollouts; output in {res['out_dir']}"
+def report(res: dict) -> str:
+    """What the run saved, in words."""
+    red = res["reduction"]
+    change = "" if red is None else f" ({'-' if red >= 0 else '+'}{abs(red):.1%} of |J(0)|)"
+    text = (
+        f"{res['algo']} on {res['env']}: cost {res['plain_cost']:.6g} (Theta = 0) -> "
+        f"{res['final_cost']:.6g}{change} for theta.npz after {res['budget']} rollouts; "
+        f"output in {res['out_dir']}"
     )
+    exploration = res.get("exploration") or {}
+    if exploration.get("source") == "calibrated":
+        text += (
+            f"\nnote: exploration std {exploration['std']:g} calibrated to the env's action "
+            f"with {exploration['rollouts']} probe rollouts (not counted in the budget)"
+        )
+    return text
+
+
+if __name__ == "__main__":
+    print(report(main()))

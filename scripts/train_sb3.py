@@ -11,15 +11,24 @@ Hyperparameters are rl-baselines3-zoo's tuned pybullet settings (see
 ``spil.policy_search.sb3_baselines.HYPERPARAMS`` for the values and the two documented changes).
 Training runs on the CPU with one torch thread. The deterministic policy is evaluated in a
 separate env every ``--eval-every`` episodes (SB3 ``EvalCallback``); each evaluation also
-checkpoints, and re-running the same command resumes from the checkpoint (statistically,
-not bit-identically: torch's RNG state is not in an SB3 zip).
+checkpoints. Re-running the command on the same ``--out`` needs ``--resume`` (continue
+from the checkpoint; statistically, not bit-identically: torch's RNG state is not in an
+SB3 zip) or ``--fresh`` (delete the run and start over); without either it refuses.
 
-Output directory: ``model.zip`` (final), ``checkpoint.zip``, ``vecnormalize.pkl`` (PPO),
-``replay_buffer.pkl`` (SAC), ``curve.json``, ``learning_curve.png``, ``result.json``,
-``tb/`` (TensorBoard).
+The reported ``final_cost`` is that of the saved ``model.zip``, re-loaded and evaluated
+with its own ``vecnormalize.pkl`` in a fresh env. PPO trains in whole updates of
+``n_steps x n_envs`` steps and may train past ``--episodes``; SAC does not train before
+``learning_starts``; both are stated in the printed notes and in ``result.json``.
+
+Output directory: ``model.zip`` + ``vecnormalize.pkl`` (PPO) (the final model),
+``checkpoint.zip`` + ``checkpoint_vecnormalize.pkl`` (PPO) / ``checkpoint_replay_buffer.pkl``
+(SAC), ``curve.json`` (with the checkpoint files' sha256), ``learning_curve.png``,
+``result.json``, ``tb/`` (TensorBoard). The default ``results/train_sb3/`` is ignored by
+git.
 
 SECURITY: SB3 zips and the .pkl files are loaded with pickle; loading an untrusted one runs
-arbitrary code. Only load files you produced.
+arbitrary code. ``--resume`` loads only checkpoint files whose sha256 this run recorded;
+load other files only if you produced them.
 """
 
 from __future__ import annotations
@@ -31,8 +40,16 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _runs import add_existing_flags, existing_mode  # noqa: E402
 
 from spil.imitation.io import save_figure, save_json  # noqa: E402
+from spil.policy_search._files import (  # noqa: E402
+    CorruptStateError,
+    DirectoryLock,
+    RunDirectoryBusy,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -87,11 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="output directory (default: results/train_sb3/<env>_<algo>_seed<seed>)",
     )
-    p.add_argument(
-        "--fresh",
-        action="store_true",
-        help="do not resume: start over even if --out holds a checkpoint",
-    )
+    add_existing_flags(p)
     p.add_argument("--no-tensorboard", action="store_true", help="skip TensorBoard logs")
     p.add_argument("--json", type=Path, default=None, help="also write the result JSON here")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -135,34 +148,49 @@ def main(argv: list[str] | None = None) -> dict:
     import spil.envs  # noqa: F401  (registers the spil/ ids)
     from spil.policy_search.sb3_baselines import train_sb3
 
-    out = args.out or (
-        ROOT / "results" / "train_sb3" / f"{args.env.replace('/', '_')}_{args.algo}_seed{args.seed}"
-    )
-    result = train_sb3(
-        args.algo,
-        args.env,
-        n_episodes=args.episodes,
-        seed=args.seed,
-        out_dir=out,
-        env_kwargs=_parse_kwargs(args.env_kwargs),
-        eval_every_episodes=args.eval_every,
-        n_eval_episodes=args.eval_episodes,
-        hyperparams=_parse_kwargs(args.hp) or None,
-        tensorboard=not args.no_tensorboard,
-        progress=not args.no_progress,
-        resume=not args.fresh,
-    )
-    plot_curve(result, Path(out) / "learning_curve.png")
-    result["out_dir"] = str(out)
-    save_json(Path(out) / "result.json", result)
+    name = f"{args.env.replace('/', '_')}_{args.algo}_seed{args.seed}"
+    out = Path(args.out or ROOT / "results" / "train_sb3" / name)
+    try:
+        with DirectoryLock(out):  # held until result.json and the figure are written
+            result = train_sb3(
+                args.algo,
+                args.env,
+                n_episodes=args.episodes,
+                seed=args.seed,
+                out_dir=out,
+                env_kwargs=_parse_kwargs(args.env_kwargs),
+                eval_every_episodes=args.eval_every,
+                n_eval_episodes=args.eval_episodes,
+                hyperparams=_parse_kwargs(args.hp) or None,
+                tensorboard=not args.no_tensorboard,
+                progress=not args.no_progress,
+                existing=existing_mode(args),
+            )
+            plot_curve(result, out / "learning_curve.png")
+            result["out_dir"] = str(out)
+            save_json(out / "result.json", result)
+    except FileExistsError:
+        from _runs import refusal
+
+        raise SystemExit(refusal(out)) from None
+    except (RunDirectoryBusy, CorruptStateError) as exc:
+        raise SystemExit(str(exc)) from None
     if args.json is not None:
         save_json(args.json, result)
     return result
 
 
+def report(res: dict) -> str:
+    """What the run saved, in words: the cost of model.zip and how much it trained."""
+    lines = [
+        f"{res['algo']} on {res['env_id']}: deterministic cost {res['final_cost']:.6g} of "
+        f"{res['final_cost_of']} after {res['trained_episodes']:g} training episodes "
+        f"({res['requested_episodes']} requested, {res['gradient_updates']} gradient steps); "
+        f"output in {res['out_dir']}"
+    ]
+    lines += [f"note: {note}" for note in res["notes"]]
+    return "\n".join(lines)
+
+
 if __name__ == "__main__":
-    res = main()
-    print(
-        f"{res['algo']} on {res['env_id']}: final deterministic cost {res['final_cost']:.4g} "
-        f"after {res['episodes'][-1]} episodes; output in {res['out_dir']}"
-    )
+    print(report(main()))

@@ -2,12 +2,36 @@
 
 Runs on Gymnasium's Pendulum-v1 (T = 200) with tiny networks (~10 s in total)."""
 
+import contextlib
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
 pytest.importorskip("stable_baselines3")
 
 from spil.policy_search.sb3_baselines import HYPERPARAMS, episode_length, train_sb3  # noqa: E402
+
+_HOLD = (
+    "import sys, time; from spil.policy_search._files import DirectoryLock; "
+    "DirectoryLock(sys.argv[1]).__enter__(); print('held', flush=True); time.sleep(120)"
+)
+
+
+@contextlib.contextmanager
+def _held_elsewhere(directory):
+    """``directory``'s lock, held by another process for the duration of the block."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _HOLD, str(directory)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout.readline().strip() == "held"
+        yield proc.pid
+    finally:
+        proc.kill()
+        proc.wait()
+
 
 TINY_PPO = {
     "n_envs": 2,
@@ -52,7 +76,7 @@ def test_ppo_budget_curve_and_resume(tmp_path):
     assert first["episodes"] == [0, 1, 2] and len(first["cost"]) == 3
     assert all(c > 0 for c in first["cost"])  # Pendulum rewards are negative: cost = -return
     assert (tmp_path / "checkpoint.zip").exists() and (tmp_path / "model.zip").exists()
-    # Same command with a larger budget continues from the checkpoint.
+    # Same command with a larger budget continues from the checkpoint, when asked to.
     more = train_sb3(
         "ppo",
         "Pendulum-v1",
@@ -63,6 +87,7 @@ def test_ppo_budget_curve_and_resume(tmp_path):
         hyperparams=TINY_PPO,
         tensorboard=False,
         progress=False,
+        existing="resume",
     )
     assert more["episodes"] == [0, 1, 2, 3, 4]
     assert more["cost"][:3] == first["cost"]
@@ -89,7 +114,7 @@ def test_sac_runs_and_other_seed_dir_is_refused(tmp_path):
         progress=False,
     )
     assert res["episodes"] == [0, 1, 2] and np.isfinite(res["final_cost"])
-    assert (tmp_path / "replay_buffer.pkl").exists()
+    assert (tmp_path / "checkpoint_replay_buffer.pkl").exists()
     with pytest.raises(ValueError, match="another algo/seed"):
         train_sb3(
             "sac",
@@ -100,6 +125,7 @@ def test_sac_runs_and_other_seed_dir_is_refused(tmp_path):
             hyperparams=TINY_SAC,
             tensorboard=False,
             progress=False,
+            existing="resume",
         )
 
 
@@ -203,3 +229,117 @@ def test_model_saves_are_fsynced_before_the_rename(tmp_path, monkeypatch):
     ]
     assert (tmp_path / "model.zip").read_bytes() == b"model bytes"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.zip", "vecnormalize.pkl"]
+
+
+def _manual_return(model, obs_rms, clip_obs, seed, epsilon=1e-8):
+    """-return of the deterministic policy, by hand: normalise, predict, step, sum."""
+    import gymnasium
+
+    env = gymnasium.make("Pendulum-v1")
+    obs, _ = env.reset(seed=seed)
+    total, done = 0.0, False
+    while not done:
+        if obs_rms is not None:
+            obs = np.clip(
+                (obs - obs_rms.mean) / np.sqrt(obs_rms.var + epsilon), -clip_obs, clip_obs
+            )
+        action, _ = model.predict(obs.astype(np.float32), deterministic=True)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        total += float(reward)
+        done = terminated or truncated
+    env.close()
+    return -total
+
+
+def test_final_cost_is_the_cost_of_the_saved_model_and_overshoot_is_reported(tmp_path):
+    """PPO with normalisation, 1 episode requested, updates of 2 x 200 steps (2 episodes)."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    hp = {**TINY_PPO, "n_steps": 200, "batch_size": 100, "normalize": True}
+    res = train_sb3(
+        "ppo",
+        "Pendulum-v1",
+        n_episodes=1,
+        seed=0,
+        out_dir=tmp_path,
+        hyperparams=hp,
+        tensorboard=False,
+        progress=False,
+    )
+    model = PPO.load(tmp_path / "model.zip", device="cpu")
+    stats = VecNormalize.load(str(tmp_path / "vecnormalize.pkl"), venv=_dummy_venv())
+    want = _manual_return(model, stats.obs_rms, stats.clip_obs, seed=10_000)
+    assert res["final_cost"] == pytest.approx(want, rel=1e-5)
+    assert res["final_cost_of"] == "model.zip with vecnormalize.pkl"
+    assert res["requested_episodes"] == 1 and res["trained_episodes"] == 2
+    assert res["gradient_updates"] >= 1 and res["episodes"] == [0]
+    assert (
+        "whole updates" in res["notes"][0]
+        and "1 episode(s) requested, 2 trained" in (res["notes"][0])
+    )
+
+
+def _dummy_venv():
+    import gymnasium
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    return DummyVecEnv([lambda: gymnasium.make("Pendulum-v1")])
+
+
+def test_sac_that_never_trained_says_so(tmp_path):
+    res = train_sb3(
+        "sac",
+        "Pendulum-v1",
+        n_episodes=1,
+        out_dir=tmp_path,
+        hyperparams={**TINY_SAC, "learning_starts_episodes": 2},
+        tensorboard=False,
+        progress=False,
+    )
+    assert res["gradient_updates"] == 0 and "SAC did not train" in res["notes"][0]
+    assert res["final_cost"] == pytest.approx(res["cost"][0], rel=1e-6)  # untrained policy
+
+
+def test_resume_is_explicit_and_only_from_files_this_run_wrote(tmp_path, monkeypatch):
+    from stable_baselines3 import PPO
+
+    from spil.policy_search._files import CorruptStateError, RunDirectoryBusy
+
+    kw = dict(
+        seed=0,
+        out_dir=tmp_path,
+        eval_every_episodes=1,
+        hyperparams=TINY_PPO,
+        tensorboard=False,
+        progress=False,
+    )
+    train_sb3("ppo", "Pendulum-v1", n_episodes=1, **kw)
+    with pytest.raises(FileExistsError, match="--resume"):
+        train_sb3("ppo", "Pendulum-v1", n_episodes=2, **kw)
+    with _held_elsewhere(tmp_path), pytest.raises(RunDirectoryBusy):
+        train_sb3("ppo", "Pendulum-v1", n_episodes=2, existing="resume", **kw)
+    # A planted checkpoint (here: any other zip) is refused before it is unpickled.
+    (tmp_path / "checkpoint.zip").write_bytes((tmp_path / "model.zip").read_bytes() + b"\0")
+    loads = []
+    monkeypatch.setattr(PPO, "load", classmethod(lambda cls, *a, **k: loads.append(a)))
+    with pytest.raises(CorruptStateError, match="checkpoint.zip is not the file this run wrote"):
+        train_sb3("ppo", "Pendulum-v1", n_episodes=2, existing="resume", **kw)
+    assert loads == []
+    monkeypatch.undo()
+    # Starting over deletes the run's files (and only those) and leaves no temp file.
+    (tmp_path / "notes.txt").write_text("mine")
+    (tmp_path / ".checkpoint.tmp.zip").write_bytes(b"half")
+    res = train_sb3("ppo", "Pendulum-v1", n_episodes=1, existing="restart", **kw)
+    assert res["episodes"] == [0, 1]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        ".lock",
+        "checkpoint.zip",
+        "checkpoint_vecnormalize.pkl",
+        "curve.json",
+        "model.zip",
+        "notes.txt",
+        "vecnormalize.pkl",
+    ]
+    with pytest.raises(ValueError, match="existing"):
+        train_sb3("ppo", "Pendulum-v1", n_episodes=1, existing="overwrite", **kw)

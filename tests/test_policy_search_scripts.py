@@ -33,18 +33,74 @@ def test_train_pi2_resumes_and_extends(tmp_path):
         str(tmp_path),
     ]
     short = train.main(args + ["--budget", "20"])
-    longer = train.main(args + ["--budget", "40"])
+    assert short["exploration"] == {"covariance": 1e-2, "source": "thesis"}
+    with pytest.raises(SystemExit, match="--resume to continue it, --fresh"):
+        train.main(args + ["--budget", "40"])  # an --out holding a run needs a flag
+    longer = train.main(args + ["--budget", "40", "--resume"])
     assert longer["curve"]["mean_cost"][:5] == short["curve"]["mean_cost"]
     assert longer["curve"]["resumed_from"] == 4
     assert longer["final_cost"] < longer["plain_cost"]
+    assert longer["reduction"] == pytest.approx(
+        (longer["plain_cost"] - longer["final_cost"]) / longer["plain_cost"]
+    )
     assert (tmp_path / "learning_curve.png").stat().st_size > 0
     from spil.imitation.io import load_npz
 
-    assert load_npz(tmp_path / "theta.npz")["theta"].shape == (5, 7)
+    theta = load_npz(tmp_path / "theta.npz")["theta"]
+    assert theta.shape == (5, 7)
+    from spil.policy_search.toy import ToySequencingCost
+
+    assert longer["final_cost"] == ToySequencingCost()(theta.ravel(), 0)  # of the saved file
+    again = train.main(args + ["--budget", "20", "--fresh"])  # starts over: the short run
+    assert again["curve"]["mean_cost"] == short["curve"]["mean_cost"]
+    assert again["curve"]["resumed_from"] == 0
     with pytest.raises(SystemExit):
-        train.main(args + ["--budget", "40", "--fresh"])
+        train.main(args + ["--budget", "42", "--resume"])
     with pytest.raises(SystemExit):
-        train.main(args + ["--budget", "42"])
+        train.main(args + ["--resume", "--fresh"])
+    with pytest.raises(SystemExit):
+        train.main(args + ["--covariance", "-1"])
+
+
+@pytest.mark.parametrize(
+    ("plain", "final", "want"),
+    [(-7612.0, 91206.0, -12.98187), (100.0, 25.0, 0.75), (-100.0, -150.0, 0.5), (5.0, 6.0, -0.2)],
+)
+def test_reduction_has_the_sign_of_the_improvement(plain, final, want):
+    train = _load("train_pi2")
+    assert train.reduction(plain, final) == pytest.approx(want, rel=1e-5)
+    assert train.reduction(0.0, 1.0) is None
+    text = train.report(
+        {
+            "algo": "pi2",
+            "env": "e",
+            "plain_cost": plain,
+            "final_cost": final,
+            "reduction": train.reduction(plain, final),
+            "budget": 5,
+            "out_dir": "o",
+        }
+    )
+    assert ("(-" if want > 0 else "(+") in text
+
+
+def test_calibrated_exploration_backs_off_until_samples_stay_near_the_plain_cost():
+    from spil.policy_search.problems import calibrate_exploration
+
+    def cost(theta, seed):  # J(0) = -100; a std-s perturbation adds ~ 35 * (s / 0.004)^2
+        return -100.0 + float(np.sum((theta / 0.004) ** 2))
+
+    got = calibrate_exploration(cost, (5, 7))
+    # 0.1, 0.03 and 0.01 push the median far above -50; 0.003 adds ~ 20 (median < -50).
+    assert got["std"] == 0.003 and got["covariance"] == pytest.approx(0.003**2)
+    assert got["rollouts"] == 1 + 3 * 4 and got["plain_cost"] == -100.0
+    assert all(np.median(c) > -50 for k, c in got["probes"].items() if float(k) > 0.003)
+    flat = calibrate_exploration(lambda t, s: 1.0, (2, 3))
+    assert flat["std"] == 0.1 and flat["rollouts"] == 4
+    wrecked = calibrate_exploration(lambda t, s: 1e9 if np.any(t) else 1.0, (2, 3))
+    assert wrecked["std"] == 0.001  # none passes: the smallest candidate
+    with pytest.raises(ValueError, match="tolerance"):
+        calibrate_exploration(cost, (2,), tolerance=0.0)
 
 
 def test_compare_writes_the_documented_schema(tmp_path):
@@ -246,7 +302,45 @@ def test_train_pi2_runs_on_kuka_writing_with_the_generic_basis_policy(tmp_path):
     )
     assert out["curve"]["rollouts"] == [0, 2]
     assert np.isfinite(out["plain_cost"]) and np.isfinite(out["final_cost"])
+    # Residual Cartesian velocities barely move the cost: the thesis std 0.1 is kept.
+    assert out["exploration"]["source"] == "calibrated" and out["exploration"]["std"] == 0.1
+    assert out["optimizer"]["initial_covariance_trace"] == pytest.approx(0.01 * 15)
     from spil.imitation.io import load_npz
 
     assert load_npz(tmp_path / "theta.npz")["theta"].shape == (5, 3)
     assert (tmp_path / "learning_curve.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "path",
+    [
+        "results/train_pi2/toy_sequencing_pi2_seed0/result.json",
+        "results/train_pi2/x/checkpoint/state_000001.npz",
+        "results/train_sb3/spil_ICubSequencing-v0_ppo_seed0/model.zip",
+    ],
+)
+def test_default_cli_outputs_are_ignored_by_git(path):
+    root = SCRIPTS.parent
+    if not (root / ".git").exists():
+        pytest.skip("not a git checkout")
+    done = subprocess.run(["git", "check-ignore", "-q", path], cwd=root)
+    assert done.returncode == 0, f"{path} is not ignored by .gitignore"
+
+
+def test_train_sb3_report_states_what_was_saved():
+    train = _load("train_sb3")
+    text = train.report(
+        {
+            "algo": "sac",
+            "env_id": "e",
+            "final_cost": 91746.0,
+            "final_cost_of": "model.zip",
+            "trained_episodes": 3,
+            "requested_episodes": 3,
+            "gradient_updates": 0,
+            "out_dir": "o",
+            "notes": ["SAC did not train: ..."],
+        }
+    )
+    assert "cost 91746 of model.zip after 3 training episodes" in text
+    assert text.splitlines()[1] == "note: SAC did not train: ..."
