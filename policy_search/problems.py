@@ -366,7 +366,7 @@ def calibrate_exploration(
     *,
     stds: tuple[float, ...] = CALIBRATION_STDS,
     n_probes: int = 3,
-    tolerance: float = 0.5,
+    tolerance: float = 0.25,
     seed: int = 0,
 ) -> dict:
     """The largest isotropic exploration that keeps rollouts near the cost at ``Theta = 0``.
@@ -380,7 +380,10 @@ def calibrate_exploration(
     std ``s`` in ``stds`` (largest first), ``n_probes`` perturbations ``eps ~ N(0, s^2 I)``
     and accepts the first ``s`` whose median cost is at most
     ``J(0) + tolerance * |J(0)|``: exploration large enough to matter, small enough that the
-    weighted mean is not dragged to the least bad of a set of wrecked samples.
+    weighted mean is not dragged to the least bad of a set of wrecked samples. Measured on
+    ``spil/KukaWriting-v0`` with ``action_type="joint_tanh"`` (``J(0) = -8141``): the
+    median of 3 probes is about 3.5e4 at 0.03, -5.2e3 at 0.01 and -7.8e3 at 0.003, which is
+    the std chosen.
 
     Parameters
     ----------
@@ -393,7 +396,7 @@ def calibrate_exploration(
         Rollouts per candidate (they do not count towards a run's budget; the result
         reports how many were spent).
     tolerance : float
-        Allowed median cost increase, relative to ``|J(0)|``.
+        Allowed median cost increase, relative to ``|J(0)|`` (default 0.25).
     seed : int
         Seeds the perturbations and the probe rollouts.
 

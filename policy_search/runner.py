@@ -64,6 +64,8 @@ __all__ = [
     "SearchResult",
     "run_policy_search",
     "read_log",
+    "checkpoint_format",
+    "migrate_checkpoint",
     "rollout_seed",
     "probe_theta",
     "CHECKPOINT_FORMAT",
@@ -320,23 +322,35 @@ def _pointer_body(pointer: dict) -> dict:
 
 def _save_checkpoint(directory: Path, optimizer: AskTellOptimizer, seed: int, log: _Log) -> None:
     opt_arrays, opt_meta = optimizer.get_state()
+    _commit(directory, opt_arrays, opt_meta, optimizer.config(), seed, log.sync(), log.probe_cost)
+
+
+def _commit(
+    directory: Path,
+    opt_arrays: dict,
+    opt_meta: dict,
+    config: dict,
+    seed: int,
+    log_bytes: int,
+    probe_cost: float | None,
+) -> None:
+    """Write the state file, then the pointer naming it (with checksums), then drop the old."""
     iteration = int(opt_meta["iteration"])
-    log_bytes = log.sync()
     npz_name = f"state_{iteration:06d}.npz"
     save_npz(directory / npz_name, **opt_arrays)
     previous = _read_pointer(directory)
     pointer = {
         "format": CHECKPOINT_FORMAT,
-        "config": optimizer.config(),
+        "config": config,
         "seed": int(seed),
         "iteration": iteration,
         "arrays_file": npz_name,
         "arrays_sha256": sha256_file(directory / npz_name),
         "log_file": _LOG_NAME,
-        "log_bytes": log_bytes,
+        "log_bytes": int(log_bytes),
         "log_sha256": sha256_file(directory / _LOG_NAME, log_bytes),
         "optimizer_meta": opt_meta,
-        "probe_cost": log.probe_cost,
+        "probe_cost": probe_cost,
     }
     pointer["checksum"] = sha256_json(pointer)
     save_json(directory / _JSON_NAME, pointer)
@@ -348,6 +362,70 @@ def _save_checkpoint(directory: Path, optimizer: AskTellOptimizer, seed: int, lo
             return
         if old.exists():
             old.unlink()
+
+
+#: The checkpoint format before the append-only log (the log lived in the state ``.npz``).
+_FORMAT_1 = "spil.policy_search/1"
+
+
+def checkpoint_format(checkpoint_dir: str | Path) -> str | None:
+    """The ``format`` of ``checkpoint_dir``'s ``checkpoint.json`` (``None`` if it has none)."""
+    pointer = _read_pointer(Path(checkpoint_dir))
+    return None if pointer is None else pointer.get("format")
+
+
+def migrate_checkpoint(checkpoint_dir: str | Path) -> bool:
+    """Rewrite a ``spil.policy_search/1`` checkpoint in the current format, in place.
+
+    Format 1 kept the whole log inside the state ``.npz`` and recorded no checksum; the
+    migration moves the log to ``log.jsonl`` (exact float round trip), keeps the optimiser's
+    arrays and RNG state untouched, and writes a checksummed pointer, so the run resumes
+    bit-identically with the current runner. Format 1 has no checksum to verify: migrate
+    only checkpoints you trust (e.g. your own runs).
+
+    Returns
+    -------
+    bool
+        ``True`` if a format-1 checkpoint was migrated, ``False`` if there was nothing to do
+        (no checkpoint, or already the current format).
+    """
+    directory = Path(checkpoint_dir)
+    with DirectoryLock(directory):
+        pointer = _read_pointer(directory)
+        if pointer is None or pointer.get("format") == CHECKPOINT_FORMAT:
+            return False
+        if pointer.get("format") != _FORMAT_1:
+            raise ValueError(f"{directory}: unknown checkpoint format {pointer.get('format')!r}")
+        arrays = load_npz(confined_file(directory, pointer["arrays_file"], "arrays_file"))
+        opt_arrays = {k[5:]: v for k, v in arrays.items() if k.startswith("opt__")}
+        costs = arrays["log__costs"]
+        log = _Log(int(costs.shape[1]), int(arrays["log__means"].shape[1]))
+        log.probe_cost = pointer.get("probe_cost")
+        log.open(directory / _LOG_NAME, None)
+        try:
+            for k in range(len(arrays["log__rollouts"])):
+                log.append(
+                    arrays["log__rollouts"][k],
+                    arrays["log__mean_cost"][k],
+                    None if k == 0 else costs[k - 1],
+                    float("nan") if k == 0 else arrays["log__ess"][k - 1],
+                    arrays["log__trace"][k],
+                    arrays["log__wall"][k],
+                    arrays["log__means"][k],
+                )
+            log_bytes = log.sync()
+        finally:
+            log.close()
+        _commit(
+            directory,
+            opt_arrays,
+            pointer["optimizer_meta"],
+            pointer["config"],
+            pointer["seed"],
+            log_bytes,
+            pointer.get("probe_cost"),
+        )
+        return True
 
 
 def _read_pointer(directory: Path) -> dict | None:
@@ -368,8 +446,8 @@ def _restore(directory: Path, optimizer: AskTellOptimizer, seed: int) -> _Log | 
     if pointer.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(
             f"{directory}: not a {CHECKPOINT_FORMAT} checkpoint (format "
-            f"{pointer.get('format')!r}); resume it with the spil version that wrote it, or "
-            "move the directory aside to start over"
+            f"{pointer.get('format')!r}); spil.policy_search.runner.migrate_checkpoint "
+            "converts a format-1 checkpoint, or move the directory aside to start over"
         )
     if pointer.get("checksum") != sha256_json(_pointer_body(pointer)):
         raise CorruptStateError(

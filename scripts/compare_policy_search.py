@@ -17,10 +17,17 @@ on a process pool (``--workers``, one job per core) or Ray (``--backend ray``); 
 checkpoints into ``--runs-dir`` so an interrupted sweep resumes where it stopped, and
 ``--aggregate-only`` rebuilds the JSON and figures from whatever has finished.
 
+The runs directory is not in git. ``--write-archive PATH`` packs it into one ``.tar.gz``
+and commits-ready ``<runs-dir>_manifest.json`` (sha256 of every file, format version) and
+``<runs-dir>_curves.json`` (every finished learning curve); on a fresh clone
+``--archive PATH`` verifies such an archive against the committed manifest and unpacks it,
+after which the sweep resumes or extends every black-box job bit-identically.
+
 Usage::
 
     python scripts/compare_policy_search.py --quick   # reduced budget: *_quick.json, runs_quick/
     python scripts/compare_policy_search.py --json results/compare_policy_search.json
+    python scripts/compare_policy_search.py --aggregate-only --archive runs.tar.gz
 """
 
 from __future__ import annotations
@@ -214,8 +221,53 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="run nothing; summarise the runs already in --runs-dir",
     )
+    p.add_argument(
+        "--archive",
+        type=Path,
+        default=None,
+        help="first verify this run archive (manifest: format version and sha256 of every "
+        "file; spil.policy_search.archive) and unpack it into --runs-dir; checked also "
+        "against <runs-dir>_manifest.json when that file exists (e.g. on a fresh clone)",
+    )
+    p.add_argument(
+        "--write-archive",
+        type=Path,
+        default=None,
+        help="at the end, pack --runs-dir into this .tar.gz run archive and write its "
+        "manifest to <runs-dir>_manifest.json and every finished learning curve to "
+        "<runs-dir>_curves.json (the two files git keeps)",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     return p
+
+
+def _sidecar(runs_dir: Path, what: str) -> Path:
+    """``<runs-dir>_<what>.json`` next to the runs directory (``results/`` by default)."""
+    return runs_dir.with_name(f"{runs_dir.name}_{what}.json")
+
+
+def unpack_archive(archive: Path, runs_dir: Path) -> dict:
+    """Verify ``archive`` (against the committed manifest if there is one) into ``runs_dir``."""
+    from spil.policy_search._files import CorruptStateError
+    from spil.policy_search.archive import extract_archive
+
+    committed = _sidecar(runs_dir, "manifest")
+    try:
+        return extract_archive(
+            archive, runs_dir, expected_manifest=committed if committed.exists() else None
+        )
+    except (CorruptStateError, ValueError, OSError) as exc:
+        raise SystemExit(f"--archive {archive}: {exc}") from None
+
+
+def pack_archive(archive: Path, runs_dir: Path) -> dict:
+    """Write the archive of ``runs_dir`` and its two committed sidecar JSONs."""
+    from spil.policy_search.archive import export_curves, write_archive
+
+    manifest = write_archive(runs_dir, archive)
+    save_json(_sidecar(runs_dir, "manifest"), manifest)
+    export_curves(runs_dir, _sidecar(runs_dir, "curves"))
+    return manifest
 
 
 def _parse_kwargs(text: str) -> dict:
@@ -507,6 +559,12 @@ def main(argv: list[str] | None = None) -> dict:
     t_start = time.time()
     deadline = None if args.deadline_min is None else t_start + 60.0 * args.deadline_min
     errors = []
+    if args.archive is not None:
+        unpacked = unpack_archive(args.archive, args.runs_dir)
+        print(
+            f"{args.archive}: verified {len(unpacked['manifest']['files'])} files, "
+            f"{len(unpacked['written'])} written to {args.runs_dir}"
+        )
     if args.variant_study and not args.aggregate_only:
         variant_study(args, problem)
     if not args.aggregate_only:
@@ -555,6 +613,8 @@ def main(argv: list[str] | None = None) -> dict:
         )
         summary["figure_10_5"]["from"] = best_theta[0]
     save_json(args.json, summary)
+    if args.write_archive is not None:
+        pack_archive(args.write_archive, args.runs_dir)
     return summary
 
 

@@ -91,10 +91,11 @@ def test_calibrated_exploration_backs_off_until_samples_stay_near_the_plain_cost
         return -100.0 + float(np.sum((theta / 0.004) ** 2))
 
     got = calibrate_exploration(cost, (5, 7))
-    # 0.1, 0.03 and 0.01 push the median far above -50; 0.003 adds ~ 20 (median < -50).
+    # 0.1, 0.03 and 0.01 push the median far above -75; 0.003 adds ~ 20 (median < -75).
     assert got["std"] == 0.003 and got["covariance"] == pytest.approx(0.003**2)
     assert got["rollouts"] == 1 + 3 * 4 and got["plain_cost"] == -100.0
-    assert all(np.median(c) > -50 for k, c in got["probes"].items() if float(k) > 0.003)
+    assert all(np.median(c) > -75 for k, c in got["probes"].items() if float(k) > 0.003)
+    assert np.median(got["probes"]["0.003"]) <= -75
     flat = calibrate_exploration(lambda t, s: 1.0, (2, 3))
     assert flat["std"] == 0.1 and flat["rollouts"] == 4
     wrecked = calibrate_exploration(lambda t, s: 1e9 if np.any(t) else 1.0, (2, 3))
@@ -124,8 +125,14 @@ def test_compare_writes_the_documented_schema(tmp_path):
             str(tmp_path / "c.json"),
             "--runs-dir",
             str(tmp_path / "runs"),
+            "--write-archive",
+            str(tmp_path / "runs.tar.gz"),
         ]
     )
+    manifest = json.loads((tmp_path / "runs_manifest.json").read_text())
+    assert manifest["format"] == "spil.policy_search.archive/1" and manifest["files"]
+    curves = json.loads((tmp_path / "runs_curves.json").read_text())["runs"]
+    assert len([k for k in curves if "/cma/" in k]) == 2
     on_disk = json.loads((tmp_path / "c.json").read_text())
     assert on_disk["budgets"].keys() == out["budgets"].keys() == {"10", "100"}
     assert on_disk["T"] == 200 and on_disk["plain_ik_cost"] > 0
@@ -157,6 +164,28 @@ def test_compare_writes_the_documented_schema(tmp_path):
         ]
     )
     assert again["budgets"] == out["budgets"]
+    # On a "fresh clone": the archive, verified against the manifest, rebuilds the runs.
+    (tmp_path / "clone").mkdir()
+    (tmp_path / "clone" / "runs_manifest.json").write_text(json.dumps(manifest))
+    cloned = compare.main(
+        [
+            *["--env", "toy", "--methods", "pi2_thesis,pi2_best,cma", "--budget-scale", "0.1"],
+            *["--max-budget", "1000", "--seeds", "2", "--aggregate-only"],
+            *["--json", str(tmp_path / "clone" / "e.json")],
+            *["--runs-dir", str(tmp_path / "clone" / "runs")],
+            *["--archive", str(tmp_path / "runs.tar.gz")],
+        ]
+    )
+    assert cloned["budgets"] == out["budgets"]
+    (tmp_path / "clone" / "runs_manifest.json").write_text(json.dumps({**manifest, "files": []}))
+    with pytest.raises(SystemExit, match="differs from the expected"):
+        compare.main(
+            [
+                *["--env", "toy", "--aggregate-only", "--runs-dir"],
+                *[str(tmp_path / "clone" / "runs"), "--json", str(tmp_path / "clone" / "f.json")],
+                *["--archive", str(tmp_path / "runs.tar.gz")],
+            ]
+        )
 
 
 def test_mahalanobis_to_mixture_matches_a_loop():
