@@ -13,7 +13,7 @@ Per update the loop
    the budget),
 4. appends costs, mean cost, ESS of the weights, ``trace(Sigma)`` and the mean to the log,
 5. checkpoints atomically every ``checkpoint_every`` updates or ``checkpoint_seconds``
-   seconds (and after the first and the last update).
+   seconds, and after the last update.
 
 Checkpoint layout in ``checkpoint_dir`` (format ``spil.policy_search/2``):
 
@@ -535,10 +535,12 @@ def run_policy_search(
     checkpoint_every, checkpoint_seconds : int, float or None
         Checkpoint after every ``checkpoint_every`` updates, or once ``checkpoint_seconds``
         have passed since the last checkpoint, whichever comes first (``None`` disables a
-        criterion; both ``None``: only at the start and the end). The first and the last
-        update are always checkpointed. A kill loses at most the updates since the last
-        checkpoint, and the resumed result is bit-identical either way; the default (10 s)
-        keeps the checkpoint cost a negligible share of the wall time.
+        criterion; both ``None``: only at the end). The last update is always checkpointed
+        (and a fresh run of 0 updates writes its initial state). A kill loses at most the
+        updates since the last checkpoint (a run killed before its first one starts over),
+        and the resumed result is bit-identical either way. The default (10 s) keeps the
+        checkpoint I/O at about 1 % of the wall time on the iCub task
+        (``scripts/benchmark_checkpoint.py``).
     map_fn : callable, optional
         ``map``-like ``map_fn(rollout, thetas, seeds)``; e.g. ``executor.map`` to run the
         ``L`` rollouts of an update in parallel. Default: built-in ``map``.
@@ -609,9 +611,9 @@ def _run(
                 time.perf_counter() - t0,
                 optimizer.mean_,
             )
-            if directory is not None:
-                _save_checkpoint(directory, optimizer, seed, log)
+            saved_at = None  # nothing committed yet
         else:
+            saved_at = optimizer.iteration_
             resumed_from = optimizer.iteration_
             # A resumed run must optimise the same cost: re-evaluate the logged initial
             # point. (Relative 1e-9, not bit equality: a refactoring of the cost that changes
@@ -651,6 +653,7 @@ def _run(
             eval_seed,
             t0,
             wall_offset,
+            saved_at,
         )
     finally:
         if log is not None:
@@ -689,6 +692,7 @@ def _loop(
     eval_seed: int,
     t0: float,
     wall_offset: float,
+    saved_at: int | None,
 ) -> None:
     from tqdm.auto import tqdm
 
@@ -700,7 +704,8 @@ def _loop(
         unit="update",
         leave=False,
     )
-    last_save, saved_at = time.perf_counter(), optimizer.iteration_
+    last_save = time.perf_counter()
+    since = optimizer.iteration_  # updates are counted from here for checkpoint_every
     try:
         while optimizer.iteration_ < n_updates:
             it = optimizer.iteration_
@@ -722,17 +727,19 @@ def _loop(
                 now = time.perf_counter()
                 due = (
                     optimizer.iteration_ == n_updates
-                    or it == 0
                     or (
                         checkpoint_every is not None
-                        and optimizer.iteration_ - saved_at >= checkpoint_every
+                        and optimizer.iteration_ - since >= checkpoint_every
                     )
                     or (checkpoint_seconds is not None and now - last_save >= checkpoint_seconds)
                 )
                 if due:
                     _save_checkpoint(directory, optimizer, seed, log)
-                    last_save, saved_at = time.perf_counter(), optimizer.iteration_
+                    last_save, since = time.perf_counter(), optimizer.iteration_
+                    saved_at = optimizer.iteration_
             bar.update(1)
             bar.set_postfix(cost=f"{mean_cost:.4g}")
+        if directory is not None and saved_at != optimizer.iteration_:
+            _save_checkpoint(directory, optimizer, seed, log)  # e.g. a fresh 0-update run
     finally:
         bar.close()

@@ -36,7 +36,12 @@ def test_cma_resume_by_replay_is_bit_identical(tmp_path):
 
     with pytest.raises(KeyboardInterrupt):
         run_policy_search(
-            CMAES(np.zeros(35), seed=4), crashing, 12, checkpoint_dir=tmp_path, progress=False
+            CMAES(np.zeros(35), seed=4),
+            crashing,
+            12,
+            checkpoint_dir=tmp_path,
+            checkpoint_every=1,
+            progress=False,
         )
     resumed = run_policy_search(
         CMAES(np.zeros(35), seed=4), cost, 12, checkpoint_dir=tmp_path, progress=False

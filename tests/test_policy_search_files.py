@@ -205,13 +205,18 @@ def test_leftovers_of_a_run_killed_before_its_first_checkpoint_are_removed(tmp_p
 
 @pytest.mark.parametrize(
     ("every", "seconds", "crash_at", "expected_saves"),
-    [(1, None, 14, 7), (3, None, 23, 4), (None, None, 9, 3), (None, 0.0, 31, 7)],
+    [
+        (1, None, 14, [1, 2, 3, 4, 5, 6]),
+        (4, None, 23, [4, 6]),
+        (None, None, 9, [6]),
+        (None, 0.0, 31, [1, 2, 3, 4, 5, 6]),
+    ],
 )
 def test_checkpoint_schedule_and_bit_identical_resume(
     tmp_path, monkeypatch, every, seconds, crash_at, expected_saves
 ):
-    """Saves at update 0, 1, then every ``every`` updates (or each time ``seconds`` passed),
-    and the last; a crash anywhere resumes to the uninterrupted result."""
+    """Saves every ``every`` updates (or each time ``seconds`` passed) and after the last;
+    a crash anywhere resumes to the uninterrupted result."""
     import spil.policy_search.runner as runner
 
     n_updates = 6
@@ -225,8 +230,13 @@ def test_checkpoint_schedule_and_bit_identical_resume(
 
     monkeypatch.setattr(runner, "_save_checkpoint", counting)
     _run(tmp_path / "full", n_updates, checkpoint_every=every, checkpoint_seconds=seconds)
-    assert len(saves) == expected_saves and saves[0] == 0 and saves[-1] == n_updates
-    assert saves[1] == 1
+    assert saves == expected_saves
+    saves.clear()
+    _run(tmp_path / "full", n_updates)  # nothing left to do: nothing rewritten
+    assert saves == []
+    _run(tmp_path / "zero", 0)  # a fresh run of 0 updates commits its initial state
+    assert saves == [0]
+    monkeypatch.undo()
 
     calls = {"n": 0}
 

@@ -111,9 +111,12 @@ def test_killed_run_resumes_bit_identically(tmp_path, crash_at):
             10,
             seed=5,
             checkpoint_dir=tmp_path,
+            checkpoint_every=2,
             progress=False,
         )
     resumed = run_policy_search(make(), cost, 10, seed=5, checkpoint_dir=tmp_path, progress=False)
+    # 2 evaluations at the start, then 6 per update: the last save before the crash.
+    assert resumed.resumed_from == 2 * (max(crash_at - 3, 0) // 12)
     np.testing.assert_array_equal(resumed.mean, reference.mean)
     np.testing.assert_array_equal(resumed.optimizer.covariance_, reference.optimizer.covariance_)
     np.testing.assert_array_equal(resumed.mean_cost, reference.mean_cost)
@@ -326,16 +329,16 @@ def test_crash_between_the_npz_and_the_json_write_resumes_bit_identically(
         )
     monkeypatch.setattr(runner, "save_json", real_save_json)
     # The interrupted update's state file exists; the pointer still names the one before.
-    crashed_iteration = crash_at_write - 1
+    crashed_iteration = crash_at_write  # checkpoint_every=1: write k follows update k
     assert (tmp_path / f"state_{crashed_iteration:06d}.npz").exists()
-    if crashed_iteration == 0:
+    if crashed_iteration == 1:
         assert not (tmp_path / "checkpoint.json").exists()
     else:
         assert json.loads((tmp_path / "checkpoint.json").read_text())["iteration"] == (
             crashed_iteration - 1
         )
     resumed = run_policy_search(make(), cost, 6, seed=5, checkpoint_dir=tmp_path, progress=False)
-    assert resumed.resumed_from == max(crashed_iteration - 1, 0)
+    assert resumed.resumed_from == crashed_iteration - 1
     np.testing.assert_array_equal(resumed.mean, reference.mean)
     np.testing.assert_array_equal(resumed.optimizer.covariance_, reference.optimizer.covariance_)
     np.testing.assert_array_equal(resumed.mean_cost, reference.mean_cost)
