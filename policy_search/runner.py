@@ -508,6 +508,8 @@ def run_policy_search(
     map_fn: Callable[..., Iterable] | None = None,
     progress: bool = True,
     desc: str | None = None,
+    on_update: Callable[[int, int, float], None] | None = None,
+    on_checkpoint: Callable[[Path], None] | None = None,
 ) -> SearchResult:
     """Run ``n_updates`` ask/tell updates of ``optimizer`` on ``rollout``; resume if possible.
 
@@ -546,6 +548,13 @@ def run_policy_search(
         ``L`` rollouts of an update in parallel. Default: built-in ``map``.
     progress : bool
         Show a tqdm bar.
+    on_update : callable, optional
+        ``on_update(iteration, rollouts, mean_cost)`` after every update (e.g. to report
+        to Ray Tune); it may raise to stop the run, which is then resumable from its last
+        checkpoint.
+    on_checkpoint : callable, optional
+        ``on_checkpoint(checkpoint_dir)`` after every committed checkpoint (e.g. to copy the
+        directory to shared storage).
 
     Returns
     -------
@@ -557,8 +566,11 @@ def run_policy_search(
         raise TypeError("rollout must be callable as rollout(theta, seed) -> cost")
     _check_schedule(checkpoint_every, checkpoint_seconds)
     map_fn = map if map_fn is None else map_fn
+    hooks = (on_update, on_checkpoint)
     if checkpoint_dir is None:
-        return _run(optimizer, rollout, n_updates, seed, None, None, None, map_fn, progress, desc)
+        return _run(
+            optimizer, rollout, n_updates, seed, None, None, None, map_fn, progress, desc, hooks
+        )
     directory = Path(checkpoint_dir)
     with DirectoryLock(directory):
         return _run(
@@ -572,6 +584,7 @@ def run_policy_search(
             map_fn,
             progress,
             desc,
+            hooks,
         )
 
 
@@ -586,6 +599,7 @@ def _run(
     map_fn: Callable,
     progress: bool,
     desc: str | None,
+    hooks: tuple = (None, None),
 ) -> SearchResult:
     n_samples = int(optimizer.n_samples)
     log = _restore(directory, optimizer, seed) if directory is not None else None
@@ -654,6 +668,7 @@ def _run(
             t0,
             wall_offset,
             saved_at,
+            hooks,
         )
     finally:
         if log is not None:
@@ -693,8 +708,16 @@ def _loop(
     t0: float,
     wall_offset: float,
     saved_at: int | None,
+    hooks: tuple,
 ) -> None:
     from tqdm.auto import tqdm
+
+    on_update, on_checkpoint = hooks
+
+    def save() -> None:
+        _save_checkpoint(directory, optimizer, seed, log)
+        if on_checkpoint is not None:
+            on_checkpoint(directory)
 
     bar = tqdm(
         total=n_updates,
@@ -734,12 +757,14 @@ def _loop(
                     or (checkpoint_seconds is not None and now - last_save >= checkpoint_seconds)
                 )
                 if due:
-                    _save_checkpoint(directory, optimizer, seed, log)
+                    save()
                     last_save, since = time.perf_counter(), optimizer.iteration_
                     saved_at = optimizer.iteration_
             bar.update(1)
             bar.set_postfix(cost=f"{mean_cost:.4g}")
+            if on_update is not None:
+                on_update(optimizer.iteration_, log.rollouts[-1], mean_cost)
         if directory is not None and saved_at != optimizer.iteration_:
-            _save_checkpoint(directory, optimizer, seed, log)  # e.g. a fresh 0-update run
+            save()  # e.g. a fresh 0-update run
     finally:
         bar.close()

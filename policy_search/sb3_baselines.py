@@ -10,7 +10,8 @@ the changes this problem forces, each stated in :data:`HYPERPARAMS`:
   of the 100-episode budget at T = 200; the zoo's own real-robot entry also uses
   "10 episodes of warm-up").
 
-Everything runs on ``device="cpu"`` with one torch thread. Evaluation uses SB3's
+Everything runs on ``device="cpu"`` with one torch thread unless the hyperparameters say
+``device="cuda"`` (e.g. for a sweep job given a GPU through Ray resources). Evaluation uses SB3's
 ``EvalCallback`` with ``deterministic=True`` in a separate environment; its episode
 return is ``-J`` (spil envs reward ``-KL_t`` per step), so the learning curve is the cost
 of the deterministic policy, comparable to the PI^BB / CMA-ES mean. The point at ``B``
@@ -386,6 +387,7 @@ def _train(
     torch.set_num_threads(1)
     n_envs = int(params.pop("n_envs"))
     normalize = bool(params.pop("normalize"))
+    device = params.pop("device", "cpu")  # e.g. "cuda" for a job given a GPU by Ray
     T = episode_length(env_id, env_kwargs)
     if "learning_starts_episodes" in params:
         params["learning_starts"] = int(params.pop("learning_starts_episodes")) * T
@@ -432,7 +434,7 @@ def _train(
 
             venv = VecNormalize.load(str(files["checkpoint_vecnormalize.pkl"]), venv.venv)
             venv.training = True
-        model = cls.load(files["checkpoint.zip"], env=venv, device="cpu")
+        model = cls.load(files["checkpoint.zip"], env=venv, device=device)
         if "checkpoint_replay_buffer.pkl" in files:
             model.load_replay_buffer(files["checkpoint_replay_buffer.pkl"])
     else:
@@ -444,7 +446,7 @@ def _train(
             tensorboard = False
         tb = str(out / "tb") if tensorboard else None
         model = cls(
-            "MlpPolicy", venv, seed=seed, device="cpu", verbose=0, tensorboard_log=tb, **params
+            "MlpPolicy", venv, seed=seed, device=device, verbose=0, tensorboard_log=tb, **params
         )
         # Point 0 of the curve: the untrained deterministic policy.
         if normalize:

@@ -12,7 +12,11 @@ depend on the budget, so the first ``B`` rollouts of a longer run are the run of
 
 Backends: ``"serial"``, ``"process"`` (``concurrent.futures.ProcessPoolExecutor`` with
 the ``spawn`` start method, one job per worker; call it under ``if __name__ ==
-"__main__":``) and ``"ray"`` (``ray.remote`` tasks with ``num_cpus=1``; optional extra).
+"__main__":``) and ``"ray"`` (``ray.remote`` tasks on a local runtime or a cluster, with
+resources per method, a ``runtime_env``, retries of lost workers and failure isolation
+per job; the ``ray`` extra). On a cluster the jobs' ``root`` is a folder every node mounts
+or an fsspec URL (:mod:`spil.policy_search.storage`). :mod:`spil.policy_search.tune` runs
+variant studies through Ray Tune (ASHA) with the same jobs.
 """
 
 from __future__ import annotations
@@ -25,7 +29,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from spil.imitation._checks import check_int
 from spil.imitation.io import load_json, save_json
+from spil.policy_search.storage import is_url, join
 
 if TYPE_CHECKING:
     from spil.policy_search.cma_es import CMAES
@@ -39,6 +45,7 @@ __all__ = [
     "make_optimizer",
     "run_job",
     "run_sweep",
+    "DEFAULT_RESOURCES",
     "read_curve",
 ]
 
@@ -131,10 +138,23 @@ class Job:
     label: str = ""  # directory name instead of the method's (for variants of a method)
 
     @property
+    def parts(self) -> tuple[str, str, str]:
+        """``(problem, method or label, seed_<s>)``: the job's place under ``root``."""
+        return (self.problem.name, self.label or self.method, f"seed_{self.seed}")
+
+    @property
+    def location(self) -> str:
+        """The job's directory: a path, or a URL if ``root`` is one (:mod:`.storage`)."""
+        if is_url(self.root):
+            return join(self.root, *self.parts)
+        return str(Path(self.root).joinpath(*self.parts))
+
+    @property
     def directory(self) -> Path:
-        return (
-            Path(self.root) / self.problem.name / (self.label or self.method) / f"seed_{self.seed}"
-        )
+        """The job's local directory (``root`` must be a path, not a URL)."""
+        if is_url(self.root):
+            raise ValueError(f"{self.location} is a URL; a job there runs in a scratch copy")
+        return Path(self.root).joinpath(*self.parts)
 
 
 def read_curve(directory: str | Path) -> dict | None:
@@ -174,7 +194,7 @@ def read_curve(directory: str | Path) -> dict | None:
     return None
 
 
-def _run_blackbox(job: Job) -> dict:
+def _run_blackbox(job: Job, on_update=None, on_checkpoint=None) -> dict:
     from spil.policy_search.runner import run_policy_search
 
     options = method_options(job.method)
@@ -191,6 +211,8 @@ def _run_blackbox(job: Job) -> dict:
         seed=job.seed,
         checkpoint_dir=job.directory / "checkpoint",
         progress=False,
+        on_update=on_update,
+        on_checkpoint=on_checkpoint,
     )
     curve = {
         "method": job.method,
@@ -245,12 +267,21 @@ def _run_sb3(job: Job) -> dict:
     return curve
 
 
-def run_job(job: Job) -> dict:
+def run_job(job: Job, *, on_update=None) -> dict:
     """Run (or resume, or skip if finished) one job; never raises — errors are returned.
 
     A black-box job whose stored run started from a different cost at ``Theta_0`` than
     the current rollout gives (the problem changed since) is moved aside to
-    ``<dir>.stale-<time>`` and run afresh.
+    ``<dir>.stale-<time>`` and run afresh. If ``job.root`` is an fsspec URL the job runs
+    in a node-local scratch copy of its directory, uploaded after every checkpoint and at
+    the end (:mod:`spil.policy_search.storage`).
+
+    Parameters
+    ----------
+    job : Job
+    on_update : callable, optional
+        ``on_update(iteration, rollouts, mean_cost)`` after every update of a black-box job
+        (what the Ray Tune path reports); exceptions it raises propagate (a stopped trial).
 
     Returns
     -------
@@ -260,6 +291,42 @@ def run_job(job: Job) -> dict:
     import os
 
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    if not is_url(job.root):
+        return _run_job_here(job, on_update, None)
+    from dataclasses import replace
+
+    from spil.policy_search.storage import scratch_dir, staged, upload
+
+    scratch = scratch_dir()
+    local = replace(job, root=str(scratch))
+    try:
+        with staged(job.location, local.directory):
+            result = _run_job_here(
+                local, on_update, lambda _: upload(local.directory, job.location)
+            )
+    except Exception as exc:  # the storage failed: an error of this job, not of the sweep
+        return _error(job, exc, 0.0)
+    finally:
+        import shutil
+
+        shutil.rmtree(scratch, ignore_errors=True)
+    if "model_path" in result:
+        result["model_path"] = join(job.location, "sb3", "model.zip")
+    result["location"] = job.location
+    return result
+
+
+def _error(job: Job, exc: BaseException, elapsed: float) -> dict:
+    return {
+        "method": job.method,
+        "seed": job.seed,
+        "error": f"{type(exc).__name__}: {exc}",
+        "traceback": "".join(traceback.format_exception(exc)),
+        "elapsed_s": elapsed,
+    }
+
+
+def _run_job_here(job: Job, on_update, on_checkpoint) -> dict:
     existing = read_curve(job.directory)
     if existing and job.method not in ("ppo", "sac"):
         from spil.policy_search.runner import probe_theta, rollout_seed
@@ -287,100 +354,217 @@ def run_job(job: Job) -> dict:
         if job.method in ("ppo", "sac"):
             curve = _run_sb3(job)
         else:
-            curve = _run_blackbox(job)
+            curve = _run_blackbox(job, on_update, on_checkpoint)
     except Exception as exc:  # a failing job must not take the sweep down
-        return {
-            "method": job.method,
-            "seed": job.seed,
-            "error": repr(exc),
-            "traceback": traceback.format_exc(),
-            "elapsed_s": time.perf_counter() - t0,
-        }
+        if on_update is not None and type(exc).__module__.startswith("ray"):
+            raise  # Ray Tune stopping a trial
+        return _error(job, exc, time.perf_counter() - t0)
     return curve
+
+
+#: Ray resources of one job (``ray.remote`` options) unless ``run_sweep(resources=...)``
+#: says otherwise for its method.
+DEFAULT_RESOURCES = {"num_cpus": 1}
+_RESOURCE_KEYS = ("num_cpus", "num_gpus", "memory", "resources", "accelerator_type")
+
+
+def _resources(resources: dict | None, method: str) -> dict:
+    if resources is None:
+        return dict(DEFAULT_RESOURCES)
+    if not isinstance(resources, dict):
+        raise TypeError(f"resources must be a dict of method -> dict, got {resources!r}")
+    out = dict(DEFAULT_RESOURCES)
+    spec = resources.get(method, resources.get("*", {}))
+    if not isinstance(spec, dict) or set(spec) - set(_RESOURCE_KEYS):
+        raise ValueError(
+            f"resources[{method!r}] must be a dict with keys among {_RESOURCE_KEYS}, got {spec!r}"
+        )
+    out.update(spec)
+    return out
 
 
 def run_sweep(
     jobs: list[Job],
     *,
     backend: str = "process",
-    n_workers: int = 2,
+    n_workers: int | None = None,
     progress: bool = True,
     deadline: float | None = None,
+    ray_address: str | None = None,
+    runtime_env: dict | None = None,
+    resources: dict | None = None,
+    max_retries: int = 3,
 ) -> list[dict]:
     """Run ``jobs`` (in the given priority order) and return their results in that order.
 
     Jobs must have distinct directories (each ``(method, seed)`` at most once per call).
+    A job that fails — an exception in the job, a worker that dies on every retry, a node
+    lost — gives ``{"method", "seed", "error", "traceback"}`` in its slot; the other jobs
+    run on and ``run_sweep`` returns all results.
 
     Parameters
     ----------
     backend : {"serial", "process", "ray"}
-        ``"ray"`` needs ``ray`` installed and uses an already initialised Ray runtime if
-        there is one (``ray.init(num_cpus=2)`` otherwise).
-    n_workers : int
-        Worker processes for ``"process"`` (one job per core).
+        ``"ray"`` needs ``ray`` installed (the ``ray`` extra). It uses an already
+        initialised Ray runtime if there is one, else connects to ``ray_address`` (e.g.
+        ``"auto"`` or ``"10.0.0.1:6379"``), else starts a local one with ``n_workers`` CPUs.
+    n_workers : int, optional
+        Jobs in flight at once: worker processes for ``"process"`` (default 2, one per
+        core), Ray tasks submitted at a time for ``"ray"`` (default: the cluster's CPUs).
+        Jobs are submitted lazily in priority order, so ``deadline`` holds on every backend.
     deadline : float, optional
         ``time.time()`` after which no further job is started (running ones finish; jobs
-        not started are returned as ``{"skipped": True}``). Only for "serial"/"process".
+        not started are returned as ``{"skipped": True}``).
+    ray_address : str, optional
+        Ray cluster to connect to when Ray is not initialised yet.
+    runtime_env : dict, optional
+        Ray ``runtime_env`` of every job (e.g. ``{"env_vars": {...}, "pip": [...],
+        "working_dir": ...}``) so that workers on other nodes get the same code and settings.
+    resources : dict, optional
+        Ray resources per method, ``{"ppo": {"num_cpus": 2, "num_gpus": 0.5}, "*": {...}}``
+        (keys among ``num_cpus``, ``num_gpus``, ``memory``, ``resources``,
+        ``accelerator_type``); default :data:`DEFAULT_RESOURCES` (one CPU).
+    max_retries : int
+        Ray retries of a job whose worker process or node died (its rerun resumes from the
+        job's last checkpoint). Exceptions raised by a job are not retried: they are
+        returned as that job's error.
+
+    Notes
+    -----
+    For a cluster, give the jobs a ``root`` every node reaches: a shared folder, or an
+    fsspec URL (:mod:`spil.policy_search.storage`). On a node-local path, a job retried on
+    another node starts over.
     """
     from tqdm.auto import tqdm
 
     if backend not in ("serial", "process", "ray"):
         raise ValueError(f"backend must be 'serial', 'process' or 'ray', got {backend!r}")
-    if n_workers < 1:
-        raise ValueError(f"n_workers must be >= 1, got {n_workers}")
+    if n_workers is not None:
+        n_workers = check_int(n_workers, "n_workers", 1)
+    max_retries = check_int(max_retries, "max_retries", 0)
+    if runtime_env is not None and not isinstance(runtime_env, dict):
+        raise TypeError(f"runtime_env must be a dict, got {type(runtime_env).__name__}")
     jobs = list(jobs)
-    dirs = [job.directory for job in jobs]
+    for job in jobs:
+        _resources(resources, job.method)  # validate before anything runs
+    dirs = [job.location for job in jobs]
     if len(set(dirs)) != len(dirs):
         raise ValueError("two jobs share a directory; give each (method, seed) once per sweep")
 
     def too_late() -> bool:
         return deadline is not None and time.time() > deadline
 
-    skipped = {"skipped": True}
     bar = tqdm(total=len(jobs), disable=not progress, desc="sweep", unit="job")
     results: list[dict | None] = [None] * len(jobs)
     try:
         if backend == "serial":
             for i, job in enumerate(jobs):
-                results[i] = {**skipped, "method": job.method} if too_late() else run_job(job)
+                results[i] = _skipped(job) if too_late() else run_job(job)
                 bar.update(1)
         elif backend == "process":
-            import multiprocessing as mp
-            from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-            with ProcessPoolExecutor(
-                max_workers=n_workers, mp_context=mp.get_context("spawn")
-            ) as pool:
-                # Submit lazily, n_workers in flight, so the priority order and the
-                # deadline are honoured.
-                queue = list(enumerate(jobs))
-                running: dict = {}
-                while queue or running:
-                    while queue and len(running) < n_workers and not too_late():
-                        i, job = queue.pop(0)
-                        running[pool.submit(run_job, job)] = i
-                    if not running:
-                        for i, job in queue:
-                            results[i] = {**skipped, "method": job.method}
-                            bar.update(1)
-                        break
-                    done, _ = wait(list(running), return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        results[running.pop(fut)] = fut.result()
-                        bar.update(1)
+            _run_process(jobs, n_workers or 2, too_late, bar, results)
         else:
-            import ray
-
-            if not ray.is_initialized():
-                ray.init(num_cpus=max(n_workers, 1), include_dashboard=False, log_to_driver=False)
-            remote = ray.remote(num_cpus=1)(run_job)
-            refs = [remote.remote(job) for job in jobs]
-            index = {ref: i for i, ref in enumerate(refs)}
-            pending = list(refs)
-            while pending:
-                done, pending = ray.wait(pending, num_returns=1)
-                results[index[done[0]]] = ray.get(done[0])
-                bar.update(1)
+            _run_ray(
+                jobs,
+                n_workers,
+                too_late,
+                bar,
+                results,
+                ray_address,
+                runtime_env,
+                resources,
+                max_retries,
+            )
     finally:
         bar.close()
     return results
+
+
+def _skipped(job: Job) -> dict:
+    return {"skipped": True, "method": job.method, "seed": job.seed}
+
+
+def _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one) -> None:
+    """Keep ``n_workers`` jobs in flight, in priority order, none started after the deadline."""
+    queue = list(enumerate(jobs))
+    running: dict = {}
+    while queue or running:
+        while queue and len(running) < n_workers and not too_late():
+            i, job = queue.pop(0)
+            running[submit(job)] = i
+        if not running:
+            for i, job in queue:
+                results[i] = _skipped(job)
+                bar.update(1)
+            return
+        for handle, result in wait_one(list(running)):
+            i = running.pop(handle)
+            results[i] = result
+            bar.update(1)
+
+
+def _run_process(jobs, n_workers, too_late, bar, results) -> None:
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    by_future: dict = {}
+    with ProcessPoolExecutor(max_workers=n_workers, mp_context=mp.get_context("spawn")) as pool:
+
+        def submit(job):
+            fut = pool.submit(run_job, job)
+            by_future[fut] = job
+            return fut
+
+        def wait_one(pending):
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            out = []
+            for fut in done:
+                try:
+                    out.append((fut, fut.result()))
+                except Exception as exc:  # a worker process died (BrokenProcessPool, ...)
+                    out.append((fut, _error(by_future[fut], exc, 0.0)))
+            return out
+
+        _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one)
+
+
+def _run_ray(
+    jobs, n_workers, too_late, bar, results, ray_address, runtime_env, resources, max_retries
+) -> None:
+    import ray
+
+    started = False
+    if not ray.is_initialized():
+        if ray_address is not None:
+            ray.init(address=ray_address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=n_workers or 2, include_dashboard=False, log_to_driver=False)
+        started = True
+    try:
+        if n_workers is None:
+            n_workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        remote = ray.remote(run_job)
+        by_ref: dict = {}
+
+        def submit(job):
+            options = {**_resources(resources, job.method), "max_retries": max_retries}
+            if runtime_env is not None:
+                options["runtime_env"] = runtime_env
+            ref = remote.options(**options).remote(job)
+            by_ref[ref] = job
+            return ref
+
+        def wait_one(pending):
+            done, _ = ray.wait(pending, num_returns=1)
+            out = []
+            for ref in done:
+                try:
+                    out.append((ref, ray.get(ref)))
+                except Exception as exc:  # worker or node died on every retry, ...
+                    out.append((ref, _error(by_ref[ref], exc, 0.0)))
+            return out
+
+        _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one)
+    finally:
+        if started:
+            ray.shutdown()

@@ -74,3 +74,36 @@ def test_stale_runs_are_moved_aside_and_redone(tmp_path):
     new = run_job(Job("cma", 0, 10, new_problem, str(tmp_path)))
     assert new["cost"][0] != old["cost"][0]
     assert len(list((tmp_path / "p" / "cma").glob("seed_0.stale-*"))) == 1
+
+
+def test_a_url_root_runs_in_scratch_and_resumes_from_the_shared_copy(tmp_path, monkeypatch):
+    pytest.importorskip("fsspec")
+    import fsspec
+
+    monkeypatch.setenv("SPIL_SCRATCH", str(tmp_path / "scratch"))
+    (tmp_path / "scratch").mkdir()
+    url = "memory://spil-test-runs"
+    short = run_job(Job("pi2_best", 2, 20, PROBLEM, url))
+    assert short["location"] == f"{url}/{PROBLEM.name}/pi2_best/seed_2"
+    fs = fsspec.filesystem("memory")
+    names = sorted(p.rsplit("/", 1)[1] for p in fs.find(f"/spil-test-runs/{PROBLEM.name}"))
+    assert names == ["checkpoint.json", "curve.json", "log.jsonl", "state_000004.npz"]
+    assert list((tmp_path / "scratch").iterdir()) == []  # the scratch copy is gone
+    extended = run_job(Job("pi2_best", 2, 40, PROBLEM, url))  # continues the shared copy
+    direct = run_job(Job("pi2_best", 2, 40, PROBLEM, str(tmp_path / "direct")))
+    assert extended["cost"][:5] == short["cost"]
+    np.testing.assert_array_equal(extended["cost"], direct["cost"])
+    names = sorted(p.rsplit("/", 1)[1] for p in fs.find(f"/spil-test-runs/{PROBLEM.name}"))
+    assert names == ["checkpoint.json", "curve.json", "log.jsonl", "state_000008.npz"]
+    fs.rm("/spil-test-runs", recursive=True)
+
+
+def test_bad_cluster_options_are_refused_before_anything_runs(tmp_path):
+    jobs = _jobs(tmp_path)
+    with pytest.raises(ValueError, match="resources"):
+        run_sweep(jobs, backend="ray", resources={"cma": {"cpus": 1}}, progress=False)
+    with pytest.raises(TypeError, match="runtime_env"):
+        run_sweep(jobs, backend="ray", runtime_env="env", progress=False)
+    with pytest.raises(ValueError, match="max_retries"):
+        run_sweep(jobs, backend="serial", max_retries=-1, progress=False)
+    assert not any(tmp_path.iterdir())
