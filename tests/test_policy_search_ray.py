@@ -1,6 +1,12 @@
 """Sweeps on a real multi-process Ray cluster: a head node and a worker node started by the
-test (``ray start``, loopback only, own ports and temp dir), torn down by their process
-groups. Skipped without ray. About 30-60 s on the 2-core machine (mostly node start-up)."""
+test on this machine (``ray start --node-ip-address=127.0.0.1``, own ports and temp dir),
+torn down by their process groups. Skipped without ray. About 2 minutes on the 2-core
+machine (node start-up and Tune's own start-up take most of it).
+
+Loopback: the nodes are started on 127.0.0.1, but Ray 2.x resolves a loopback address to
+the machine's outward IP for multi-node clusters (a worker node refuses Ray's loopback-only
+mode) and its gRPC servers listen on all interfaces; nothing is reachable beyond what the
+machine's own firewall allows."""
 
 import dataclasses
 import os
@@ -50,8 +56,8 @@ def _node_args(ports, worker_ports):
     ]
 
 
-def _start(args, temp_dir):
-    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", **ENV}
+def _start(args, temp_dir, extra_env=None):
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", **ENV, **(extra_env or {})}
     return subprocess.Popen(
         [sys.executable, "-m", "ray.scripts.scripts", "start", *args],
         stdout=subprocess.DEVNULL,
