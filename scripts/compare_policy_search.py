@@ -206,6 +206,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="where the jobs run",
     )
     p.add_argument(
+        "--ray-address",
+        default=None,
+        help="with --backend ray: the cluster to connect to ('auto', 'HOST:PORT'); "
+        "--runs-dir must then be a folder every node mounts (default: a local Ray runtime)",
+    )
+    p.add_argument(
         "--deadline-min",
         type=float,
         default=None,
@@ -575,6 +581,7 @@ def main(argv: list[str] | None = None) -> dict:
                 n_workers=args.workers,
                 progress=not args.no_progress,
                 deadline=deadline,
+                ray_address=args.ray_address,
             )
             errors += [r for r in results if r and "error" in r]
     rollout = problem.make_rollout()

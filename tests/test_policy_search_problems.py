@@ -67,3 +67,19 @@ def test_env_without_a_box_action_space_is_refused_clearly():
     problem = make_problem("CartPole-v1")
     with pytest.raises(TypeError, match="exposes no open-loop basis policy.*1-D Box"):
         problem.make_rollout()(np.zeros(4), 0)
+
+
+def test_default_exploration_is_the_thesis_value_on_the_thesis_problems():
+    from spil.policy_search.problems import (
+        THESIS_COVARIANCE,
+        ICubTaskProblem,
+        ToyProblem,
+        default_exploration,
+    )
+
+    for problem in (ToyProblem(), ICubTaskProblem()):
+        assert default_exploration(problem) == {
+            "covariance": THESIS_COVARIANCE,
+            "source": "thesis",
+        }
+    assert THESIS_COVARIANCE == 1e-2
