@@ -306,3 +306,25 @@ def test_an_object_without_the_protocol_is_refused():
     with pytest.raises(TypeError, match="ask/tell protocol.*lacks n_samples"):
         run_policy_search(Half(), COST, 1, progress=False)
     assert CMAES(np.zeros(4), popsize=6).n_samples == 6
+
+
+def test_hooks_see_every_update_and_checkpoint_and_a_raising_hook_stops_resumably(tmp_path):
+    reference = run_policy_search(_pi2(), COST, 6, seed=1, progress=False)
+    seen, committed = [], []
+
+    class Stop(Exception):
+        pass
+
+    def on_update(iteration, rollouts, cost):
+        seen.append((iteration, rollouts, cost))
+        if iteration == 3:
+            raise Stop  # e.g. ASHA stopping a trial
+
+    with pytest.raises(Stop):
+        _run(tmp_path, 6, checkpoint_every=2, on_update=on_update, on_checkpoint=committed.append)
+    assert [s[:2] for s in seen] == [(1, 5), (2, 10), (3, 15)]
+    assert [s[2] for s in seen] == reference.mean_cost[1:4].tolist()
+    assert committed == [tmp_path]  # after update 2
+    resumed = _run(tmp_path, 6)
+    assert resumed.resumed_from == 2
+    np.testing.assert_array_equal(resumed.mean_cost, reference.mean_cost)
