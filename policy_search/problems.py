@@ -22,8 +22,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil.imitation._checks import as_float_array
-from spil.imitation.sequencing import normalized_gaussian_basis
 from spil.policy_search.toy import ToySequencingCost
 from spil.policy_search.updates import joint_block_labels
 
@@ -124,13 +122,13 @@ class ICubTaskProblem:
 class GaussianBasisPolicy:
     """Generic open-loop basis policy for an env without one of its own.
 
-    ``a_t = c + r * tanh(Theta^T Phi(t))`` with ``Phi(t)`` the ``O`` normalised Gaussian
-    bases of Eq. (10.3) (:func:`spil.imitation.sequencing.normalized_gaussian_basis`) over the
-    episode's phase ``t / (T - 1)``, ``Theta`` of shape ``(O, action_dim)``, and ``c``, ``r``
-    the centre and half-width of the env's ``Box`` action space. Every action therefore lies
-    in the box, and ``Theta = 0`` gives its centre (the zero action of a symmetric box:
-    on the KUKA envs, the prior alone). A dimension with an infinite bound gets the
-    unsquashed ``Theta^T Phi(t)`` (clipped to its finite bound, if it has one).
+    :class:`spil.policy_search.basis.BasisPolicy` over the env's ``Box`` action space and
+    the episode's phase ``t / (T - 1)``: ``a_t = c + r * tanh(Theta^T Phi(t))`` with
+    ``Phi(t)`` the ``O`` normalised Gaussian bases of Eq. (10.3), ``Theta`` of shape
+    ``(O, action_dim)``, and ``c``, ``r`` the centre and half-width of the box. Every action
+    therefore lies in the box, and ``Theta = 0`` gives its centre (the zero action of a
+    symmetric box: on the KUKA envs, the prior alone). A dimension with an infinite bound
+    gets the unsquashed ``Theta^T Phi(t)`` (clipped to its finite bound, if it has one).
 
     Parameters
     ----------
@@ -142,6 +140,8 @@ class GaussianBasisPolicy:
     def __init__(self, action_space: Any, n_basis: int = 5) -> None:
         from gymnasium import spaces
 
+        from spil.policy_search.basis import BasisPolicy
+
         if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 1:
             raise TypeError(
                 "the generic open-loop basis policy needs a 1-D Box action space, "
@@ -149,38 +149,30 @@ class GaussianBasisPolicy:
             )
         if isinstance(n_basis, bool) or not isinstance(n_basis, (int, np.integer)) or n_basis < 1:
             raise ValueError(f"n_basis must be an int >= 1, got {n_basis!r}")
-        self.n_basis = int(n_basis)
-        self.low = np.asarray(action_space.low, dtype=np.float64)
-        self.high = np.asarray(action_space.high, dtype=np.float64)
-        self._bounded = np.isfinite(self.low) & np.isfinite(self.high)
-        low = np.where(self._bounded, self.low, -1.0)
-        high = np.where(self._bounded, self.high, 1.0)
-        self._centre = 0.5 * (low + high)
-        self._half_width = 0.5 * (high - low)
+        self.policy = BasisPolicy(
+            int(n_basis),
+            int(action_space.shape[0]),
+            duration=1.0,
+            low=np.asarray(action_space.low, dtype=np.float64),
+            high=np.asarray(action_space.high, dtype=np.float64),
+        )
+        self.n_basis = self.policy.n_basis
+        self.low, self.high = self.policy.low, self.policy.high
 
     @property
     def theta_shape(self) -> tuple[int, int]:
         """Shape ``(O, action_dim)`` of ``Theta``."""
-        return (self.n_basis, self.low.size)
+        return self.policy.theta_shape
 
     def actions(self, theta: ArrayLike, n_steps: int) -> np.ndarray:
         """The actions of a whole episode of ``n_steps`` steps, shape ``(n_steps, action_dim)``.
 
         ``theta`` has shape ``(O, action_dim)`` or ``(O * action_dim,)``.
         """
-        theta = as_float_array(theta, "theta")
-        if theta.size != self.n_basis * self.low.size:
-            n_basis, dim = self.theta_shape
-            raise ValueError(
-                f"theta must have O * action_dim = {n_basis} * {dim} entries, got shape "
-                f"{theta.shape}"
-            )
+        theta = self.policy.as_theta(theta)
         if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
             raise ValueError(f"n_steps must be an int >= 1, got {n_steps!r}")
-        phase = np.linspace(0.0, 1.0, int(n_steps))
-        raw = normalized_gaussian_basis(phase, self.n_basis, 1.0) @ theta.reshape(self.theta_shape)
-        squashed = self._centre + self._half_width * np.tanh(raw)
-        return np.clip(np.where(self._bounded, squashed, raw), self.low, self.high)
+        return self.policy.actions(theta, np.linspace(0.0, 1.0, int(n_steps)))
 
 
 def _episode_steps(env: Any) -> int:

@@ -83,3 +83,25 @@ def test_default_exploration_is_the_thesis_value_on_the_thesis_problems():
             "source": "thesis",
         }
     assert THESIS_COVARIANCE == 1e-2
+
+
+def test_the_basis_policy_is_the_icub_task_policy_bit_for_bit():
+    """One basis policy: without a box it gives the iCub sequencing task's actions exactly."""
+    from spil.envs.icub.task import SequencingTask
+    from spil.policy_search.basis import BasisPolicy
+
+    task = SequencingTask()
+    policy = BasisPolicy(task.n_basis, task.n_joints, duration=task.schedule.duration)
+    theta = np.random.default_rng(3).normal(size=policy.theta_shape)
+    np.testing.assert_array_equal(
+        policy.actions(theta, task.times[:-1]), task.actions_from_parameters(theta)
+    )
+    np.testing.assert_array_equal(
+        policy.actions(theta.ravel(), task.times[:-1]), task.actions_from_parameters(theta)
+    )
+    with pytest.raises(ValueError, match="low and high"):
+        BasisPolicy(2, 2, low=[0.0, 0.0])
+    with pytest.raises(ValueError, match="below high"):
+        BasisPolicy(2, 2, low=[0.0, 1.0], high=[1.0, 1.0])
+    with pytest.raises(TypeError, match="n_basis"):
+        BasisPolicy(2.0, 2)
