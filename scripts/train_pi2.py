@@ -48,6 +48,7 @@ from spil.policy_search._files import (  # noqa: E402
     CorruptStateError,
     DirectoryLock,
     RunDirectoryBusy,
+    remove_orphans,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -295,6 +296,7 @@ def _main_locked(args, problem, out: Path) -> dict:
     from spil.policy_search.runner import run_policy_search
 
     ckpt = out / "checkpoint"
+    remove_orphans(out)  # temporary files of a killed run's atomic writes (we hold the lock)
     mode = existing_mode(args)
     holds_run = (ckpt / "checkpoint.json").exists() or (out / "result.json").exists()
     if holds_run and mode == "error":

@@ -51,7 +51,9 @@ def test_train_pi2_resumes_and_extends(tmp_path):
     from spil.policy_search.toy import ToySequencingCost
 
     assert longer["final_cost"] == ToySequencingCost()(theta.ravel(), 0)  # of the saved file
+    (tmp_path / ".theta.npz.x1y2.tmp").write_bytes(b"half")  # left by a kill mid-write
     again = train.main(args + ["--budget", "20", "--fresh"])  # starts over: the short run
+    assert not (tmp_path / ".theta.npz.x1y2.tmp").exists()
     assert again["curve"]["mean_cost"] == short["curve"]["mean_cost"]
     assert again["curve"]["resumed_from"] == 0
     with pytest.raises(SystemExit):
