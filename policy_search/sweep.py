@@ -170,9 +170,13 @@ def read_curve(directory: str | Path) -> dict | None:
         curve = load_json(path)
         if curve.get("complete"):
             return curve
+    from spil.policy_search._files import CorruptStateError
     from spil.policy_search.runner import read_log
 
-    logged = read_log(directory / "checkpoint")
+    try:
+        logged = read_log(directory / "checkpoint")
+    except (CorruptStateError, ValueError):  # e.g. a header torn by a kill: no progress yet
+        logged = None
     if logged is not None and len(logged["rollouts"]):
         return {
             "rollouts": logged["rollouts"].tolist(),

@@ -90,7 +90,8 @@ def tune_variants(
     -------
     dict
         ``{label: {seed: curve}}``; a curve has ``"complete": False`` (and fewer rollouts
-        than ``n_rollouts``) when ASHA stopped the trial.
+        than ``n_rollouts``) when ASHA stopped the trial. For a URL ``root`` the curves stay
+        in the storage (the dict is empty): read them there.
     """
     tune, ASHAScheduler = _import_tune()
     jobs = variant_jobs(variants, problem, seeds, n_rollouts, root, method)

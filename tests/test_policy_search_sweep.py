@@ -107,3 +107,11 @@ def test_bad_cluster_options_are_refused_before_anything_runs(tmp_path):
     with pytest.raises(ValueError, match="max_retries"):
         run_sweep(jobs, backend="serial", max_retries=-1, progress=False)
     assert not any(tmp_path.iterdir())
+
+
+def test_a_torn_log_of_a_killed_job_reads_as_no_progress_and_the_job_runs(tmp_path):
+    job = Job("pi2_thesis", 0, 10, PROBLEM, str(tmp_path))
+    (job.directory / "checkpoint").mkdir(parents=True)
+    (job.directory / "checkpoint" / "log.jsonl").write_bytes(b'{"format": "spil.po')
+    assert read_curve(job.directory) is None
+    assert run_job(job)["rollouts"] == [0, 5, 10]
