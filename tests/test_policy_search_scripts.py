@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 
@@ -375,3 +377,38 @@ def test_train_sb3_report_states_what_was_saved():
     )
     assert "cost 91746 of model.zip after 3 training episodes" in text
     assert text.splitlines()[1] == "note: SAC did not train: ..."
+
+
+_CACHE = {}
+
+
+def _load_cached(name):
+    if name not in _CACHE:
+        _CACHE[name] = _load(name)
+    return _CACHE[name]
+
+
+_costs = st.floats(-1e12, 1e12, allow_nan=False).filter(lambda v: abs(v) > 1e-9)
+
+
+@settings(max_examples=200, deadline=None)
+@given(plain=_costs, final=st.floats(-1e12, 1e12, allow_nan=False))
+def test_reduction_is_positive_exactly_when_the_cost_went_down(plain, final):
+    red = _load_cached("train_pi2").reduction(plain, final)
+    assert (red > 0) == (final < plain) and (red < 0) == (final > plain)
+    assert red == pytest.approx((plain - final) / abs(plain))
+
+
+@settings(max_examples=25, deadline=None)
+@given(scale=st.floats(1e-6, 1e6), sign=st.sampled_from([-1.0, 1.0]))
+def test_calibrated_exploration_does_not_depend_on_the_cost_scale(scale, sign):
+    """The tolerance is relative to |J(0)|: rescaling the cost changes nothing."""
+    from spil.policy_search.problems import calibrate_exploration
+
+    def cost(theta, seed):
+        return scale * (sign * 100.0 + float(np.sum((theta / 0.004) ** 2)))
+
+    got = calibrate_exploration(cost, (5, 7))
+    # J(0) = +-100 scale; 0.01 adds ~ 219 scale (beyond 25 scale), 0.003 adds ~ 20 scale.
+    assert got["std"] == 0.003
+    assert got["plain_cost"] == scale * sign * 100.0
