@@ -22,8 +22,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil.imitation._checks import as_float_array
-from spil.imitation.sequencing import normalized_gaussian_basis
 from spil.policy_search.toy import ToySequencingCost
 from spil.policy_search.updates import joint_block_labels
 
@@ -35,6 +33,9 @@ __all__ = [
     "GaussianBasisPolicy",
     "Problem",
     "make_problem",
+    "calibrate_exploration",
+    "default_exploration",
+    "THESIS_COVARIANCE",
 ]
 
 
@@ -140,13 +141,13 @@ class ICubTaskProblem:
 class GaussianBasisPolicy:
     """Generic open-loop basis policy for an env without one of its own.
 
-    ``a_t = c + r * tanh(Theta^T Phi(t))`` with ``Phi(t)`` the ``O`` normalised Gaussian
-    bases of Eq. (10.3) (:func:`spil.imitation.sequencing.normalized_gaussian_basis`) over the
-    episode's phase ``t / (T - 1)``, ``Theta`` of shape ``(O, action_dim)``, and ``c``, ``r``
-    the centre and half-width of the env's ``Box`` action space. Every action therefore lies
-    in the box, and ``Theta = 0`` gives its centre (the zero action of a symmetric box:
-    on the KUKA envs, the prior alone). A dimension with an infinite bound gets the
-    unsquashed ``Theta^T Phi(t)`` (clipped to its finite bound, if it has one).
+    :class:`spil.policy_search.basis.BasisPolicy` over the env's ``Box`` action space and
+    the episode's phase ``t / (T - 1)``: ``a_t = c + r * tanh(Theta^T Phi(t))`` with
+    ``Phi(t)`` the ``O`` normalised Gaussian bases of Eq. (10.3), ``Theta`` of shape
+    ``(O, action_dim)``, and ``c``, ``r`` the centre and half-width of the box. Every action
+    therefore lies in the box, and ``Theta = 0`` gives its centre (the zero action of a
+    symmetric box: on the KUKA envs, the prior alone). A dimension with an infinite bound
+    gets the unsquashed ``Theta^T Phi(t)`` (clipped to its finite bound, if it has one).
 
     Parameters
     ----------
@@ -158,6 +159,8 @@ class GaussianBasisPolicy:
     def __init__(self, action_space: Any, n_basis: int = 5) -> None:
         from gymnasium import spaces
 
+        from spil.policy_search.basis import BasisPolicy
+
         if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 1:
             raise TypeError(
                 "the generic open-loop basis policy needs a 1-D Box action space, "
@@ -165,38 +168,30 @@ class GaussianBasisPolicy:
             )
         if isinstance(n_basis, bool) or not isinstance(n_basis, (int, np.integer)) or n_basis < 1:
             raise ValueError(f"n_basis must be an int >= 1, got {n_basis!r}")
-        self.n_basis = int(n_basis)
-        self.low = np.asarray(action_space.low, dtype=np.float64)
-        self.high = np.asarray(action_space.high, dtype=np.float64)
-        self._bounded = np.isfinite(self.low) & np.isfinite(self.high)
-        low = np.where(self._bounded, self.low, -1.0)
-        high = np.where(self._bounded, self.high, 1.0)
-        self._centre = 0.5 * (low + high)
-        self._half_width = 0.5 * (high - low)
+        self.policy = BasisPolicy(
+            int(n_basis),
+            int(action_space.shape[0]),
+            duration=1.0,
+            low=np.asarray(action_space.low, dtype=np.float64),
+            high=np.asarray(action_space.high, dtype=np.float64),
+        )
+        self.n_basis = self.policy.n_basis
+        self.low, self.high = self.policy.low, self.policy.high
 
     @property
     def theta_shape(self) -> tuple[int, int]:
         """Shape ``(O, action_dim)`` of ``Theta``."""
-        return (self.n_basis, self.low.size)
+        return self.policy.theta_shape
 
     def actions(self, theta: ArrayLike, n_steps: int) -> np.ndarray:
         """The actions of a whole episode of ``n_steps`` steps, shape ``(n_steps, action_dim)``.
 
         ``theta`` has shape ``(O, action_dim)`` or ``(O * action_dim,)``.
         """
-        theta = as_float_array(theta, "theta")
-        if theta.size != self.n_basis * self.low.size:
-            n_basis, dim = self.theta_shape
-            raise ValueError(
-                f"theta must have O * action_dim = {n_basis} * {dim} entries, got shape "
-                f"{theta.shape}"
-            )
+        theta = self.policy.as_theta(theta)
         if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
             raise ValueError(f"n_steps must be an int >= 1, got {n_steps!r}")
-        phase = np.linspace(0.0, 1.0, int(n_steps))
-        raw = normalized_gaussian_basis(phase, self.n_basis, 1.0) @ theta.reshape(self.theta_shape)
-        squashed = self._centre + self._half_width * np.tanh(raw)
-        return np.clip(np.where(self._bounded, squashed, raw), self.low, self.high)
+        return self.policy.actions(theta, np.linspace(0.0, 1.0, int(n_steps)))
 
 
 def _episode_steps(env: Any) -> int:
@@ -369,6 +364,100 @@ class EnvProblem:
 
 #: Anything :func:`make_problem` returns.
 Problem = ToyProblem | ICubTaskProblem | EnvProblem
+
+#: The thesis's exploration, ``Sigma_eps = 1e-2 I`` (Sec. 10.3).
+THESIS_COVARIANCE = 1e-2
+#: Standard deviations :func:`calibrate_exploration` tries, largest first.
+CALIBRATION_STDS = (0.1, 0.03, 0.01, 0.003, 0.001)
+
+
+def calibrate_exploration(
+    rollout: Callable[[np.ndarray, int], float],
+    theta_shape: tuple[int, ...],
+    *,
+    stds: tuple[float, ...] = CALIBRATION_STDS,
+    n_probes: int = 3,
+    tolerance: float = 0.25,
+    seed: int = 0,
+) -> dict:
+    """The largest isotropic exploration that keeps rollouts near the cost at ``Theta = 0``.
+
+    The thesis's ``Sigma_eps = 1e-2 I`` is a standard deviation of 0.1 in the units of the
+    iCub policy's parameters; the generic :class:`GaussianBasisPolicy` works in units of the
+    action box's half-width, and how far such an action moves the robot depends on the env
+    (on the KUKA ``joint_tanh`` envs a full action is half the tanh joint range, and a
+    standard deviation of 0.1 already makes every sample cost 10-30 times the plain policy's
+    ``|J|``; on ``cartesian_residual`` it changes the cost by < 0.1 %). This picks, for each
+    std ``s`` in ``stds`` (largest first), ``n_probes`` perturbations ``eps ~ N(0, s^2 I)``
+    and accepts the first ``s`` whose median cost is at most
+    ``J(0) + tolerance * |J(0)|``: exploration large enough to matter, small enough that the
+    weighted mean is not dragged to the least bad of a set of wrecked samples. Measured on
+    ``spil/KukaWriting-v0`` with ``action_type="joint_tanh"`` (``J(0) = -8141``): the
+    median of 3 probes is about 3.5e4 at 0.03, -5.2e3 at 0.01 and -7.8e3 at 0.003, which is
+    the std chosen.
+
+    Parameters
+    ----------
+    rollout : callable ``(theta (n,), seed) -> cost``
+    theta_shape : tuple
+        Shape of ``Theta``; the probes are its flattening, ``n = prod(theta_shape)``.
+    stds : tuple of float
+        Candidates, tried in the given order; the last is returned if none passes.
+    n_probes : int
+        Rollouts per candidate (they do not count towards a run's budget; the result
+        reports how many were spent).
+    tolerance : float
+        Allowed median cost increase, relative to ``|J(0)|`` (default 0.25).
+    seed : int
+        Seeds the perturbations and the probe rollouts.
+
+    Returns
+    -------
+    dict
+        ``{"covariance": s**2, "std": s, "plain_cost": J(0), "probes": {str(s): costs},
+        "rollouts": n}``.
+    """
+    from spil.imitation._checks import check_int, check_positive
+
+    n_probes = check_int(n_probes, "n_probes", 1)
+    tolerance = check_positive(tolerance, "tolerance")
+    if not stds:
+        raise ValueError("stds must hold at least one standard deviation")
+    stds = tuple(check_positive(v, "stds") for v in stds)
+    rng = np.random.default_rng(seed)
+    n = int(np.prod(theta_shape))
+    plain = float(rollout(np.zeros(n), seed))
+    bound = plain + tolerance * abs(plain)
+    probes: dict[str, list[float]] = {}
+    chosen = stds[-1]
+    for std in stds:
+        costs = [float(rollout(std * rng.standard_normal(n), seed)) for _ in range(n_probes)]
+        probes[repr(std)] = costs
+        finite = [c for c in costs if np.isfinite(c)]
+        if len(finite) == len(costs) and np.median(finite) <= bound:
+            chosen = std
+            break
+    return {
+        "covariance": chosen**2,
+        "std": chosen,
+        "plain_cost": plain,
+        "probes": probes,
+        "rollouts": 1 + n_probes * len(probes),
+    }
+
+
+def default_exploration(problem: Problem, rollout: Callable | None = None) -> dict:
+    """The default PI^BB exploration of ``problem``.
+
+    The thesis's ``1e-2`` (``"source": "thesis"``) on the iCub task and the toy cost, whose
+    parameters are the thesis's; :func:`calibrate_exploration` (``"source": "calibrated"``)
+    on any other env, driven by the generic :class:`GaussianBasisPolicy` or its own.
+    """
+    if isinstance(problem, (ToyProblem, ICubTaskProblem)):
+        return {"covariance": THESIS_COVARIANCE, "source": "thesis"}
+    rollout = problem.make_rollout() if rollout is None else rollout
+    report = calibrate_exploration(rollout, problem.theta_shape)
+    return {**report, "source": "calibrated"}
 
 
 def make_problem(name: str, env_kwargs: dict | None = None, *, n_basis: int = 5) -> Problem:
