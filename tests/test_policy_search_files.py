@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spil.imitation.io import load_npz, save_json, save_npz
+from spil.imitation.io import load_json, load_npz, save_json, save_npz
 from spil.policy_search import CMAES, PI2
 from spil.policy_search._files import (
     CorruptStateError,
@@ -59,7 +59,7 @@ def _run(directory, n_updates=4, make=_pi2, **kw):
 
 
 def _pointer(directory):
-    return json.loads((Path(directory) / "checkpoint.json").read_text())
+    return load_json(Path(directory) / "checkpoint.json")
 
 
 @pytest.mark.parametrize(
