@@ -1,5 +1,11 @@
 """Action types: how a ``Box(-1, 1)`` action modifies what the prior asks of the arm.
 
+Each action type is one class that owns its control loop (:meth:`ActionType.run`): given
+the action and the prior's segment of this step, it computes torques at every physics
+tick and hands them to the robot's lowest layer (:meth:`spil.envs.core.robot.ArmRobot.command`,
+where the joint-limit guard of :mod:`spil.envs.core.limits` acts), then lets the env
+advance the world by one tick.
+
 ``"cartesian_residual"`` (:class:`CartesianResidualAction`, default)
     ``a (3,)`` is a residual tool velocity ``max_speed * a`` added to the desired
     velocity of the passive DS controller (eq. 9.2). Zero action: the prior alone.
@@ -12,15 +18,30 @@
     clipping), ``q_t`` lies strictly inside the URDF limits, inside a band of
     ``margin`` times the half range; the tanh map is
     :class:`spil.imitation.dmp.tanh_space.TanhJointMap`. Zero action: the prior alone.
+    The joint positions themselves are kept inside the URDF limits by the guard
+    (:mod:`spil.envs.core.limits`), for both action types.
 """
 
 from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
-from spil.envs.core.robot import JointLimits
+from spil.envs.core.control import (
+    JointServoController,
+    PassiveDSController,
+    PassiveDSGains,
+    rotation_error,
+)
+
+if TYPE_CHECKING:
+    from spil.envs.core.robot import ArmRobot
+    from spil.envs.core.task import SurfaceTask
 
 ACTION_TYPES = ("cartesian_residual", "joint_tanh")
 
@@ -53,44 +74,161 @@ def validate_action(action: ArrayLike, space: spaces.Box) -> np.ndarray:
     return np.clip(a, -1.0, 1.0)
 
 
-class CartesianResidualAction:
-    """Residual tool velocity ``max_speed * a`` (m/s), ``a in [-1, 1]^3``."""
+class Segment:
+    """The prior over one control step: means and velocities at its two ends, each (3,)."""
+
+    __slots__ = ("mu0", "mu1", "v0", "v1")
+
+    def __init__(self, mu0, mu1, v0, v1) -> None:
+        self.mu0, self.mu1, self.v0, self.v1 = mu0, mu1, v0, v1
+
+
+class ActionType(ABC):
+    """An action type: its space and the control loop of one step.
+
+    Parameters
+    ----------
+    robot : ArmRobot
+    task : SurfaceTask
+    push_speed : float
+        Desired speed into the surface (m/s) that keeps the tool in contact.
+    """
+
+    name: str
+    space: spaces.Box
+
+    def __init__(self, robot: ArmRobot, task: SurfaceTask, push_speed: float) -> None:
+        self.robot = robot
+        self.task = task
+        self.push_speed = float(push_speed)
+
+    def reset(self, q: np.ndarray, orientation: np.ndarray) -> None:  # noqa: B027
+        """Start an episode at configuration ``q`` with tool orientation ``orientation``."""
+
+    @abstractmethod
+    def run(self, a: np.ndarray, seg: Segment, n_ticks: int, tick: Callable[[], None]) -> None:
+        """Control ``n_ticks`` physics ticks for action ``a`` (validated, clipped).
+
+        Each tick computes torques, sends them with ``robot.command`` and calls ``tick()``
+        (external pushes, then one physics step).
+        """
+
+
+class CartesianResidualAction(ActionType):
+    """Residual tool velocity ``max_speed * a`` (m/s), ``a in [-1, 1]^3`` (eqs. 9.1-9.2).
+
+    ``xi_dot_d = v_prior + h (mu - xi) + v_push (-n) + max_speed * a``, the prior's mean and
+    velocity interpolated at every tick; the passive DS controller turns it into torques.
+    """
 
     name = "cartesian_residual"
 
-    def __init__(self, max_speed: float = 0.05) -> None:
+    def __init__(
+        self,
+        robot: ArmRobot,
+        task: SurfaceTask,
+        push_speed: float,
+        *,
+        gains: PassiveDSGains,
+        dt: float,
+        max_speed: float = 0.05,
+    ) -> None:
+        super().__init__(robot, task, push_speed)
         if not (np.isfinite(max_speed) and max_speed > 0):
             raise ValueError(f"max_speed must be a positive finite number, got {max_speed!r}")
         self.max_speed = float(max_speed)
         self.space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        self.controller = PassiveDSController(gains, robot.home, dt)
 
     def residual_velocity(self, a: np.ndarray) -> np.ndarray:
         return self.max_speed * a
 
+    def reset(self, q: np.ndarray, orientation: np.ndarray) -> None:
+        self.controller.reset(orientation, posture=q)
 
-class JointTanhAction:
+    def run(self, a: np.ndarray, seg: Segment, n_ticks: int, tick: Callable[[], None]) -> None:
+        robot, task, ctrl = self.robot, self.task, self.controller
+        extra = self.residual_velocity(a)
+        for j in range(n_ticks):
+            w = (j + 1) / n_ticks
+            mu = seg.mu0 + w * (seg.mu1 - seg.mu0)
+            v = seg.v0 + w * (seg.v1 - seg.v0)
+            q, dq = robot.joint_state()
+            x, quat, jac = robot.tool_kinematics(q)
+            desired = ctrl.desired_velocity(x, mu, v, extra - self.push_speed * task.normal(x))
+            m, b = robot.mass_matrix(q), robot.bias_torques(q, dq)
+            tau = ctrl.torques(q, dq, jac, m, b, desired, quat, task.target_orientation(x))
+            robot.command(tau, q, dq, m, b)
+            tick()
+
+
+class JointTanhAction(ActionType):
     """Tanh-space joint-target offsets ``scale * a``, ``a in [-1, 1]^n`` (eqs. 11.1-11.2).
 
     Parameters
     ----------
-    limits : JointLimits
-        URDF joint limits.
+    robot : ArmRobot
+    task : SurfaceTask
+    push_speed : float
     margin : float
         Fraction of the half range kept free at each limit (the band the targets live
-        in; the joint controller is critically damped so positions stay in it too).
+        in; the servo's band clip keeps positions in it too, up to its lag).
     scale : float
         Tanh-space offset of a full action.
     """
 
     name = "joint_tanh"
 
-    def __init__(self, limits: JointLimits, margin: float = 0.05, scale: float = 0.5) -> None:
+    def __init__(
+        self,
+        robot: ArmRobot,
+        task: SurfaceTask,
+        push_speed: float,
+        *,
+        margin: float = 0.05,
+        scale: float = 0.5,
+    ) -> None:
         from spil.imitation.dmp.tanh_space import TanhJointMap
 
+        super().__init__(robot, task, push_speed)
+        limits = robot.limits
         self.map = TanhJointMap(limits.lower, limits.upper, margin=margin)
         self.scale = float(scale)
         self.space = spaces.Box(-1.0, 1.0, shape=(limits.lower.shape[0],), dtype=np.float32)
+        self.servo = JointServoController(self.map.lower, self.map.upper)
 
     def targets(self, q_ref: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Joint targets ``(n,)`` strictly inside the limits for any ``q_ref`` and action."""
         return self.map.to_joint(self.map.to_tanh(q_ref) + self.scale * a)
+
+    def reference(self, q, x, quat, jac, mu, v) -> tuple[np.ndarray, np.ndarray]:
+        """One damped resolved-rate step towards the prior's next point, and its velocity."""
+        normal = self.task.normal(x)
+        target_quat = self.task.target_orientation(x)
+        # Aim slightly below the surface (push_speed * 0.1 s) so that contact is kept.
+        err = np.concatenate(
+            [mu - x - 0.1 * self.push_speed * normal, rotation_error(target_quat, quat)]
+        )
+        jjt = jac @ jac.T
+        jjt[np.diag_indices_from(jjt)] += 1e-4
+        dq = jac.T @ np.linalg.solve(jjt, err)
+        dq_ff = jac.T @ np.linalg.solve(jjt, np.concatenate([v, np.zeros(3)]))
+        return q + dq, dq_ff
+
+    def run(self, a: np.ndarray, seg: Segment, n_ticks: int, tick: Callable[[], None]) -> None:
+        robot = self.robot
+        q, dq = robot.joint_state()
+        x, quat, jac = robot.tool_kinematics(q)
+        q_ref, dq_ff = self.reference(q, x, quat, jac, seg.mu1, seg.v1)
+        q_target = self.targets(q_ref, a)
+        for _ in range(n_ticks):
+            q, dq = robot.joint_state()
+            m, b = robot.mass_matrix(q), robot.bias_torques(q, dq)
+            robot.command(self.servo.torques(q, dq, q_target, dq_ff, m, b), q, dq, m, b)
+            tick()
+
+
+ACTION_CLASSES: dict[str, type[ActionType]] = {
+    CartesianResidualAction.name: CartesianResidualAction,
+    JointTanhAction.name: JointTanhAction,
+}

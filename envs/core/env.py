@@ -60,7 +60,6 @@ from collections import OrderedDict
 from collections.abc import Callable, Hashable, Sequence
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
@@ -69,21 +68,21 @@ from spil.envs.core.actions import (
     ACTION_TYPES,
     CartesianResidualAction,
     JointTanhAction,
+    Segment,
     validate_action,
 )
-from spil.envs.core.control import (
-    JointServoController,
-    PassiveDSController,
-    PassiveDSGains,
-    rotation_error,
-)
+from spil.envs.core.control import PassiveDSGains
+from spil.envs.core.lifecycle import LifecycleEnv, render_camera
 from spil.envs.core.priors import PriorTrack, TrajectoryPrior, ViaPointSpec, parse_via_points
 from spil.envs.core.robot import ArmRobot
 from spil.envs.core.sim import BulletSim
 from spil.envs.core.task import RewardWeights, SurfaceTask, reward_terms
-from spil.imitation._checks import as_float_array
+from spil.imitation._checks import as_float_array, check_positive
 
 RESET_OPTIONS = ("via_points", "duration", "control_hz", "demonstrations")
+MAX_DURATION = 300.0  # s: an episode's track is ~0.3 kB/step and its estimator call ~2 kB/step
+MIN_CONTROL_HZ = 1.0  # Hz: at most physics_hz physics ticks per step
+MIN_PHYSICS_HZ, MAX_PHYSICS_HZ = 60.0, 2000.0  # Hz: stable contact ... cost of a second
 _TRIL = np.tril_indices(3)
 _POSITION_BOUND = 3.0  # m, every world position in the observation
 _CHOLESKY_BOUND = 1.0  # m, entries of the prior's Cholesky factor
@@ -91,7 +90,7 @@ _DEFAULT_CONTROL_HZ = 120.0  # Hz, agent rate (and frame rate of rendered episod
 _CACHE_SIZE = 8  # un-adapted priors and tracks kept per env (the most recently used)
 
 
-class RobotTaskEnv(gym.Env):
+class RobotTaskEnv(LifecycleEnv):
     """An arm doing a surface task under a trajectory prior (see the module docstring).
 
     Parameters
@@ -117,6 +116,9 @@ class RobotTaskEnv(gym.Env):
     max_residual_speed : float
         Residual velocity of a full ``"cartesian_residual"`` action (m/s).
     reward_weights : RewardWeights, optional
+    render_width, render_height, render_target_position, render_distance, render_yaw, render_pitch
+        Camera of ``rgb_array`` frames (panda-gym's names); absent ones take the task's
+        camera, see :func:`spil.envs.core.lifecycle.render_camera`.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": _DEFAULT_CONTROL_HZ}
@@ -140,13 +142,24 @@ class RobotTaskEnv(gym.Env):
         push_speed: float = 0.01,
         max_residual_speed: float = 0.05,
         reward_weights: RewardWeights | None = None,
+        render_width: int | None = None,
+        render_height: int | None = None,
+        render_target_position: Sequence[float] | None = None,
+        render_distance: float | None = None,
+        render_yaw: float | None = None,
+        render_pitch: float | None = None,
     ) -> None:
         super().__init__()
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, "
-                f"got {render_mode!r}"
-            )
+        self._check_render_mode(render_mode)
+        camera = render_camera(
+            task.camera,
+            render_width=render_width,
+            render_height=render_height,
+            render_target_position=render_target_position,
+            render_distance=render_distance,
+            render_yaw=render_yaw,
+            render_pitch=render_pitch,
+        )
         if action_type not in ACTION_TYPES:
             raise ValueError(
                 f"action_type must be one of {list(ACTION_TYPES)}, got {action_type!r}"
@@ -154,11 +167,11 @@ class RobotTaskEnv(gym.Env):
         self.render_mode = render_mode
         self.action_type = action_type
         self.task = task
-        self.physics_hz = _positive(physics_hz, "physics_hz")
+        self.physics_hz = _bounded(physics_hz, "physics_hz", MIN_PHYSICS_HZ, MAX_PHYSICS_HZ)
         self.gains = gains if gains is not None else PassiveDSGains()
         self.push_speed = float(push_speed)
         self.reward_weights = reward_weights if reward_weights is not None else RewardWeights()
-        self.sim = BulletSim(render_mode, timestep=1.0 / self.physics_hz, camera=task.camera)
+        self.sim = BulletSim(render_mode, timestep=1.0 / self.physics_hz, camera=camera)
         self._closed = False
         try:
             self.robot = robot_factory(self.sim, task.tool)
@@ -179,9 +192,16 @@ class RobotTaskEnv(gym.Env):
             parse_via_points(via_points, self.prior.duration)
 
         if action_type == "cartesian_residual":
-            self.action_map = CartesianResidualAction(max_residual_speed)
+            self.action_map = CartesianResidualAction(
+                self.robot,
+                task,
+                self.push_speed,
+                gains=self.gains,
+                dt=1.0 / self.physics_hz,
+                max_speed=max_residual_speed,
+            )
         else:
-            self.action_map = JointTanhAction(self.robot.limits)
+            self.action_map = JointTanhAction(self.robot, task, self.push_speed)
         self.action_space = self.action_map.space
         n = self.robot.n_joints
         lim = self.robot.limits
@@ -197,18 +217,13 @@ class RobotTaskEnv(gym.Env):
         self._obs_high = high.astype(np.float32)
         self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
         self._n = n
-        self.ds_controller = PassiveDSController(self.gains, self.robot.home, 1.0 / self.physics_hz)
-        if action_type == "joint_tanh":
-            self.joint_controller = JointServoController(
-                self.action_map.map.lower, self.action_map.map.upper
-            )
         self.track: PriorTrack | None = None
         # pending pushes: (link, force (3,), ticks left, world point (3,) or None)
         self._external: list[tuple[int, np.ndarray, int, list[float] | None]] = []
 
     # ----------------------------------------------------------------- setup
     def _set_control_hz(self, control_hz: float) -> None:
-        control_hz = _positive(control_hz, "control_hz")
+        control_hz = _bounded(control_hz, "control_hz", MIN_CONTROL_HZ, self.physics_hz)
         ratio = self.physics_hz / control_hz
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(
@@ -231,7 +246,7 @@ class RobotTaskEnv(gym.Env):
             duration = self._default_duration
         if duration is None:
             duration = self.task.default_duration
-        return _positive(duration, "duration")
+        return _bounded(duration, "duration", 0.0, MAX_DURATION, open_low=True)
 
     def _custom_prior(self, demonstrations, duration: float) -> TrajectoryPrior:
         last = self._last_custom
@@ -262,6 +277,7 @@ class RobotTaskEnv(gym.Env):
         """
         super().reset(seed=seed)
         self._check_open()
+        self._record_reset(seed, options)
         options = dict(options or {})
         unknown = set(options) - set(RESET_OPTIONS)
         if unknown:
@@ -297,8 +313,10 @@ class RobotTaskEnv(gym.Env):
         self._place_tool(start)
         q, _ = self.robot.joint_state()
         x, quat, _ = self.robot.tool_kinematics(q)
-        self.ds_controller.reset(quat, posture=q)
+        self.action_map.reset(q, quat)
         self._external = []
+        self._guard_saturated = False
+        self._on_course = True
         self.k = 0
         self._x = x
         for i, step_i in enumerate(self._via_steps):
@@ -313,88 +331,43 @@ class RobotTaskEnv(gym.Env):
 
     # ------------------------------------------------------------------ step
     def step(self, action: ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict]:
+        self._check_steppable()
+        a = validate_action(action, self.action_space)
+        self._record("step", a)
+        k, tr = self.k, self.track
+        seg = Segment(tr.means[k], tr.means[k + 1], tr.velocities[k], tr.velocities[k + 1])
+        self.action_map.run(a, seg, self.n_substeps, self._tick)
+        self.k = k = k + 1
+        q, dq = self.robot.joint_state()
+        _check_finite_state(q, dq)
+        x = self._x = self.robot.tool_position()
+        d = self.task.signed_distance(x)
+        terms = reward_terms(self.reward_weights, tr, k, x, d, self._record_via_points(k, x))
+        info = self._info(x, terms, d, q)
+        return self._observation(q, dq, x), terms["reward"], False, k >= self.n_steps, info
+
+    def _check_steppable(self) -> None:
         self._check_open()
         if self.track is None:
             raise RuntimeError("call reset() before step()")
         if self.k >= self.n_steps:
             raise RuntimeError("the episode is over (truncated); call reset()")
-        a = validate_action(action, self.action_space)
-        k = self.k
-        tr = self.track
-        robot = self.robot
-        n_sub = self.n_substeps
-        mu0, mu1 = tr.means[k], tr.means[k + 1]
-        v0, v1 = tr.velocities[k], tr.velocities[k + 1]
-        if self.action_type == "cartesian_residual":
-            extra = self.action_map.residual_velocity(a)
-            for j in range(n_sub):
-                w = (j + 1) / n_sub
-                mu = mu0 + w * (mu1 - mu0)
-                v = v0 + w * (v1 - v0)
-                q, dq = robot.joint_state()
-                x, quat, jac = robot.tool_kinematics(q)
-                normal = self.task.normal(x)
-                target_quat = self.task.target_orientation(x)
-                desired = self.ds_controller.desired_velocity(
-                    x, mu, v, extra - self.push_speed * normal
-                )
-                tau = self.ds_controller.torques(
-                    q,
-                    dq,
-                    jac,
-                    robot.mass_matrix(q),
-                    robot.bias_torques(q, dq),
-                    desired,
-                    quat,
-                    target_quat,
-                )
-                robot.apply_torques(tau)
-                self._apply_external()
-                self.sim.step()
-        else:
-            q, dq = robot.joint_state()
-            x, quat, jac = robot.tool_kinematics(q)
-            q_ref, dq_ff = self._joint_reference(q, x, quat, jac, mu1, v1)
-            q_target = self.action_map.targets(q_ref, a)
-            for _ in range(n_sub):
-                q, dq = robot.joint_state()
-                tau = self.joint_controller.torques(
-                    q, dq, q_target, dq_ff, robot.mass_matrix(q), robot.bias_torques(q, dq)
-                )
-                robot.apply_torques(tau)
-                self._apply_external()
-                self.sim.step()
-        self.k = k = k + 1
-        q, dq = robot.joint_state()
-        _check_finite_state(q, dq)
-        x = robot.tool_position()
-        self._x = x
-        d = self.task.signed_distance(x)
-        via_now = []
+
+    def _tick(self) -> None:
+        """One physics tick: pending external pushes, then the step; guard saturation noted."""
+        self._apply_external()
+        self.sim.step()
+        self._guard_saturated |= self.robot.guard.saturated
+
+    def _record_via_points(self, k: int, x: np.ndarray) -> list[float]:
+        """Distances (m) to the via-points whose step is ``k`` (recorded for ``info``)."""
+        now = []
         for i, step_i in enumerate(self._via_steps):
             if step_i == k:
                 err = float(np.linalg.norm(x - self.via_points[i].position))
                 self.via_errors[i] = err
-                via_now.append(err)
-        terms = reward_terms(self.reward_weights, tr, k, x, d, via_now)
-        obs = self._observation(q, dq, x)
-        truncated = k >= self.n_steps
-        info = self._info(x, terms, d)
-        return obs, terms["reward"], False, truncated, info
-
-    def _joint_reference(self, q, x, quat, jac, mu, v):
-        """One damped resolved-rate step towards the prior's next point, and its velocity."""
-        normal = self.task.normal(x)
-        target_quat = self.task.target_orientation(x)
-        # Aim slightly below the surface (push_speed * 0.1 s) so that contact is kept.
-        err = np.concatenate(
-            [mu - x - 0.1 * self.push_speed * normal, rotation_error(target_quat, quat)]
-        )
-        jjt = jac @ jac.T
-        jjt[np.diag_indices_from(jjt)] += 1e-4
-        dq = jac.T @ np.linalg.solve(jjt, err)
-        dq_ff = jac.T @ np.linalg.solve(jjt, np.concatenate([v, np.zeros(3)]))
-        return q + dq, dq_ff
+                now.append(err)
+        return now
 
     # ---------------------------------------------------------- perturbation
     def apply_external_force(
@@ -411,9 +384,10 @@ class RobotTaskEnv(gym.Env):
         force : array_like, shape (3,)
             Finite force (N, world frame).
         duration : float
-            How long the push lasts (s).
+            How long the push lasts (s), in ``(0, MAX_DURATION]``.
         link : int, optional
-            Link pushed; default the fourth movable link (the elbow).
+            Link pushed, ``-1`` (base) to the last link; default the fourth movable link
+            (the elbow).
         position : array_like, shape (3,), optional
             Finite world point the force is applied at (m); default the link's centre of
             mass at each tick. Each push keeps its own point, so pushes with and without
@@ -422,16 +396,33 @@ class RobotTaskEnv(gym.Env):
         Notes
         -----
         The force is re-applied at every physics tick (pybullet clears external forces
-        after each ``stepSimulation``).
+        after each ``stepSimulation``). A push whose joint torques ``J^T F`` leave the
+        joint-limit guard less than it needs within the effort limits can move a joint past
+        its limit (:mod:`spil.envs.core.limits`); ``info["joint_limit_guard_saturated"]``
+        then says so and ``info["joint_limit_margin"]`` gives the margin.
         """
         self._check_open()
         f = as_float_array(force, "force", shape=(3,))
         pos = None
         if position is not None:
             pos = as_float_array(position, "position", shape=(3,)).tolist()
-        ticks = int(round(_positive(duration, "duration") * self.physics_hz))
-        link = self.robot.joint_indices[3] if link is None else int(link)
-        self._external.append((link, f, ticks, pos))
+        duration = _bounded(duration, "duration", 0.0, MAX_DURATION, open_low=True)
+        ticks = max(1, int(round(duration * self.physics_hz)))
+        links = self.robot.link_indices
+        if link is None:
+            link = self.robot.joint_indices[3]
+        elif isinstance(link, bool) or not isinstance(link, (int, np.integer)):
+            raise TypeError(f"link must be an int in [{links[0]}, {links[-1]}], got {link!r}")
+        elif link not in links:
+            raise ValueError(f"link must be an int in [{links[0]}, {links[-1]}], got {link}")
+        self._record("push", f.copy(), duration, int(link), None if pos is None else list(pos))
+        self._external.append((int(link), f, ticks, pos))
+
+    def _replay(self, event: tuple) -> None:
+        if event[0] == "push":
+            self.apply_external_force(event[1], event[2], event[3], event[4])
+        else:
+            super()._replay(event)
 
     def _apply_external(self) -> None:
         if not self._external:
@@ -462,27 +453,34 @@ class RobotTaskEnv(gym.Env):
             raise FloatingPointError(f"observation is not finite: {obs}")
         return np.clip(obs.astype(np.float32), self._obs_low, self._obs_high)
 
-    def _info(self, x: np.ndarray, terms: dict | None, d: float | None = None) -> dict:
+    def _info(self, x: np.ndarray, terms: dict | None, d: float | None = None, q=None) -> dict:
         k = self.k
         if d is None:
             d = self.task.signed_distance(x)
+        if q is None:
+            q, _ = self.robot.joint_state()
+        tracking = float(np.linalg.norm(x - self.track.means[k]))
+        margins = self.robot.limit_margins(q)
         info = {
             "phase": k / self.n_steps,
             "time": float(self.track.times[k]),
             "tool_position": x.copy(),
             "prior_mean": self.track.means[k].copy(),
-            "tracking_error": float(np.linalg.norm(x - self.track.means[k])),
+            "tracking_error": tracking,
             "surface_distance": float(d),
+            "joint_limit_margins": margins,
+            "joint_limit_margin": float(margins.min()),
+            "joint_limit_guard_saturated": self._guard_saturated,
         }
+        self._guard_saturated = False
         if terms is not None:
             info.update(terms)
         if self.via_points:
             info["via_point_errors"] = np.array(self.via_errors)
-        passed = [e for e in self.via_errors if not math.isnan(e)]
+        crit = self.task.success
+        self._on_course &= tracking <= crit.tracking and abs(d) <= crit.surface
         info["is_success"] = bool(
-            k >= self.n_steps
-            and all(e <= 5e-3 for e in passed)
-            and len(passed) == len(self.via_points)
+            self._on_course and all(not e > crit.via_point for e in self.via_errors)
         )
         return info
 
@@ -498,10 +496,6 @@ class RobotTaskEnv(gym.Env):
             return
         self._closed = True
         self.sim.close()
-
-    def _check_open(self) -> None:
-        if self._closed:
-            raise RuntimeError("the environment is closed")
 
 
 def _lru_get(cache: OrderedDict, key: Hashable, build: Callable[[], Any]) -> Any:
@@ -524,11 +518,10 @@ def _check_finite_state(q: np.ndarray, dq: np.ndarray) -> None:
         )
 
 
-def _positive(value, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a positive number, got {value!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+def _bounded(value, name: str, low: float, high: float, *, open_low: bool = False) -> float:
+    """``value`` as a float in ``[low, high]`` (``(low, high]`` if ``open_low``)."""
+    v = check_positive(value, name, allow_zero=True)
+    if v > high or v < low or (open_low and v == low):
+        left = "(" if open_low else "["
+        raise ValueError(f"{name} must lie in {left}{low:g}, {high:g}], got {value!r}")
     return v

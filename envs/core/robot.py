@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from spil.envs.core.limits import JointLimitGuard
 from spil.envs.core.sim import BulletSim
 
 
@@ -98,6 +99,7 @@ class ArmRobot:
         infos = [c.getJointInfo(self.body, j) for j in range(c.getNumJoints(self.body))]
         movable = [info for info in infos if info[2] in (c.JOINT_REVOLUTE, c.JOINT_PRISMATIC)]
         self.joint_indices = [int(info[0]) for info in movable]
+        self.link_indices = list(range(-1, len(infos)))  # -1 is the base
         self.joint_names = [info[1].decode() for info in movable]
         self.n_joints = len(self.joint_indices)
         self.limits = JointLimits(
@@ -126,6 +128,9 @@ class ArmRobot:
         self._motor_array = c.setJointMotorControlArray
         self._torque_mode = c.TORQUE_CONTROL
         self._zero = [0.0] * self.n_joints
+        self.guard = JointLimitGuard(
+            self.limits.lower, self.limits.upper, self.limits.effort, sim.timestep
+        )
 
         # pybullet applies URDF joint damping as an explicit torque; on the light wrist
         # links (inertia ~1e-3 kg m^2) 0.5 N m s/rad at 240 Hz is beyond the explicit
@@ -249,8 +254,30 @@ class ArmRobot:
         return q, err
 
     # ------------------------------------------------------------ command
+    def command(
+        self,
+        tau: np.ndarray,
+        q: np.ndarray,
+        dq: np.ndarray,
+        mass_matrix: np.ndarray,
+        bias: np.ndarray,
+    ) -> None:
+        """Send a controller's torque ``(n,)`` through the joint-limit guard.
+
+        Every torque an environment sends goes through here: the guard
+        (:class:`spil.envs.core.limits.JointLimitGuard`) changes it on the joints that
+        would otherwise move towards a limit faster than its braking barrier allows.
+        ``q, dq, mass_matrix, bias`` are the state the torque was computed at.
+        """
+        tau = self.guard.torques(tau, q, dq, mass_matrix, bias)
+        self._motor_array(self.body, self.joint_indices, self._torque_mode, forces=tau.tolist())
+
+    def limit_margins(self, q: np.ndarray) -> np.ndarray:
+        """Distance ``(n,)`` of each joint to its nearer URDF limit (rad, negative beyond)."""
+        return np.minimum(q - self.limits.lower, self.limits.upper - q)
+
     def apply_torques(self, tau: np.ndarray) -> None:
-        """Send joint torques ``(n,)``, clipped to the URDF effort limits."""
+        """Send joint torques ``(n,)``, clipped to the URDF effort limits (no guard)."""
         tau = np.clip(tau, -self.limits.effort, self.limits.effort)
         self._motor_array(self.body, self.joint_indices, self._torque_mode, forces=tau.tolist())
 

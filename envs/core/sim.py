@@ -75,9 +75,49 @@ def silenced_c_output() -> Iterator[None]:
 
 
 def _display_available() -> bool:
+    """Whether a GUI can be opened: ``False`` without ``DISPLAY``/``WAYLAND_DISPLAY``.
+
+    Raises
+    ------
+    RuntimeError
+        If ``DISPLAY`` names an X server that cannot be reached: pybullet's GUI would
+        then end the process with status 1, its message swallowed by
+        :func:`silenced_c_output`.
+    """
     if not sys.platform.startswith("linux"):
         return True
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    display = os.environ.get("DISPLAY")
+    if not display:
+        return bool(os.environ.get("WAYLAND_DISPLAY"))
+    reason = _x_display_error(display)
+    if reason is not None:
+        raise RuntimeError(
+            f"render_mode='human' needs a GUI, but DISPLAY={display!r} cannot be opened "
+            f"({reason}); start an X server, unset DISPLAY (the env then runs headless) or "
+            "use render_mode='rgb_array'"
+        )
+    return True
+
+
+def _x_display_error(display: str) -> str | None:
+    """Why ``display`` cannot be opened with Xlib, or ``None`` if it can."""
+    import ctypes.util
+
+    name = ctypes.util.find_library("X11")
+    if name is None:
+        return "libX11 is not installed"
+    try:
+        xlib = ctypes.CDLL(name)
+    except OSError as exc:
+        return f"libX11 cannot be loaded: {exc}"
+    xlib.XOpenDisplay.restype = ctypes.c_void_p
+    xlib.XOpenDisplay.argtypes = [ctypes.c_char_p]
+    handle = xlib.XOpenDisplay(display.encode())
+    if not handle:
+        return "no X server answers there"
+    xlib.XCloseDisplay.argtypes = [ctypes.c_void_p]
+    xlib.XCloseDisplay(handle)
+    return None
 
 
 with silenced_c_output():  # the import itself prints a build banner from C
@@ -274,18 +314,32 @@ class BulletSim:
 
     # ------------------------------------------------------------ state, time
     def save_state(self, key: str = "initial") -> int:
-        """Snapshot the whole world in memory under ``key`` (replacing an older one)."""
+        """Snapshot the whole world in memory under ``key`` (replacing an older one).
+
+        Collision detection is run first, so that the snapshot is taken with the contact
+        manifolds of its own poses, as every :meth:`restore_state` leaves them.
+        """
         c = self._c
+        c.performCollisionDetection()
         if key in self._states:
             c.removeState(self._states[key])
         self._states[key] = c.saveState()
         return self._states[key]
 
     def restore_state(self, key: str = "initial") -> None:
-        """Restore the snapshot saved under ``key`` (positions, velocities, contacts)."""
+        """Restore the snapshot saved under ``key`` (positions, velocities, contacts).
+
+        ``restoreState`` leaves the contact manifolds (and their warm-start impulses) of
+        the state before it in the collision world: an episode reset one step after
+        touching the ball would start with the previous episode's contacts and diverge
+        from a fresh one (0.036 rad/s on a joint velocity after one step). Collision
+        detection is therefore run on the restored poses, which drops every manifold
+        whose bodies no longer touch, and the world is as :meth:`save_state` left it.
+        """
         if key not in self._states:
             raise KeyError(f"no saved state {key!r}; call save_state({key!r}) first")
         self._c.restoreState(stateId=self._states[key])
+        self._c.performCollisionDetection()
 
     def step(self, n: int = 1) -> None:
         """Advance the physics by ``n`` time steps."""

@@ -54,6 +54,30 @@ class RewardWeights:
     contact_tolerance: float = 5e-4
 
 
+@dataclass(frozen=True)
+class SuccessThresholds:
+    """When an episode of a surface task counts as a success (``info["is_success"]``).
+
+    ``is_success`` at step ``k`` is true when, at every step ``0..k``, the tool point was
+    within ``tracking`` of the (adapted) prior's mean and within ``surface`` of the surface
+    (on the board, on the ball), and every via-point whose step has come was met within
+    ``via_point``. At the last step it is the episode's success.
+
+    Attributes
+    ----------
+    tracking : float
+        Largest distance to the prior's mean (m).
+    surface : float
+        Largest absolute signed distance to the surface (m).
+    via_point : float
+        Largest distance to a via-point at its step (m).
+    """
+
+    tracking: float = 0.01
+    surface: float = 0.005
+    via_point: float = 0.005
+
+
 class SurfaceTask(ABC):
     """A contact task on a surface, tracked with a trajectory prior.
 
@@ -68,8 +92,11 @@ class SurfaceTask(ABC):
         about the tool axis).
     default_duration : float
         Episode duration when none is given (s).
+    success : SuccessThresholds
+        Thresholds of ``info["is_success"]``.
     """
 
+    success: SuccessThresholds = SuccessThresholds()
     tool: str
     camera: Camera
     x_hint: np.ndarray

@@ -1,0 +1,184 @@
+"""The joint-limit guard: a braking barrier on every torque sent to a torque-controlled arm.
+
+Why a guard in the torque path
+------------------------------
+pybullet's URDF joint limits do not hold under ``TORQUE_CONTROL``: the solver's limit rows
+stop the joint only after it crossed the limit and never push it back (measured on the
+iiwa: a 5 N m push parks joint 5 at 0.053 rad beyond its limit, 300 N m at 0.31 rad;
+``changeDynamics(jointLimitForce=...)`` changes nothing). The tanh action band alone is
+not enough either: a tracking controller lags its target, and an arm driven into the
+board or the ball is pushed back by contact forces the controller never asked for. So
+every torque passes :meth:`JointLimitGuard.torques` at every physics tick, whatever the
+action type.
+
+The barrier (derivation)
+------------------------
+pybullet integrates a fixed-base multibody semi-implicitly,
+``dq+ = dq + dt M(q)^-1 (tau - b(q, dq) + tau_contact)``, ``q+ = q + dt dq+``. Let
+``s = u_g - q`` be the distance to the guard's upper edge ``u_g = upper - margin``
+(symmetrically at the lower edge). The guard bounds the end-of-tick velocity,
+
+``dq+ <= v_bar(s) = min(s / (2 dt), sqrt(2 a_b max(s, 0)))``   (``s >= 0``),
+``dq+ <= s / (2 dt)``                                           (``s < 0``: back inside),
+
+1. ``dq+ <= s / (2 dt)`` gives ``s+ = s - dt dq+ >= s / 2``: without unpredicted torques
+   the distance to the edge at most halves per tick, so the edge is never crossed, and a
+   joint found beyond it is driven back with half its excursion per tick.
+2. ``sqrt(2 a_b s)`` is the braking curve of a constant deceleration ``a_b``: a joint
+   that respects it can always stop before the edge with ``|ddq| <= a_b``, so the
+   torque the guard needs stays ``~ M_jj a_b`` instead of an impulse at the edge.
+
+The predicted ``dq+`` (contacts left out: they are unknown before the step) is computed
+from the controller's torque; on the joints that would exceed their bound (the active
+set ``A``) the torque is changed by ``delta_A`` solving ``(M^-1)_AA delta_A =
+(v_bar_A - dq+_A) / dt``, which puts them exactly on their bound; joints pushed over
+their own bound by the coupling join ``A`` and the solve is repeated (at most ``n``
+times). The result is clipped to the URDF effort limits.
+
+What is guaranteed, and the margin
+----------------------------------
+Without contact and without saturation the guard edge is never crossed (1). Contact
+forces act within the tick, so a joint can pass the edge by at most
+``dt^2 |M^-1 tau_contact|`` before the next tick pushes it back; ``margin`` (default
+0.03 rad, i.e. 30 % of the iiwa's tanh band of 0.105 rad) is that allowance, and the
+tests drive the arm into the scene with box-edge, random and huge actions for 10^5
+steps per env reading positions straight from pybullet. When the torque the guard
+needs is beyond the effort limits (an external push whose joint torque ``J^T F``
+exceeds them, i.e. above about 150 N at the iiwa's elbow), the limit can be exceeded;
+:attr:`JointLimitGuard.saturated` then says so, and the environments report it in
+``info["joint_limit_guard_saturated"]`` with the true margin in
+``info["joint_limit_margin"]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg.lapack import dgesv as _gesv
+
+
+class JointLimitGuard:
+    """Braking barrier keeping joints inside ``[lower + margin, upper - margin]``.
+
+    Parameters
+    ----------
+    lower, upper : ndarray (n,)
+        URDF position limits (rad).
+    effort : ndarray (n,)
+        Torque limits (N m); the guarded torque is clipped to them.
+    dt : float
+        Physics time step (s).
+    margin : float
+        Distance kept from each URDF limit (rad).
+    deceleration : float
+        Braking deceleration ``a_b`` of the barrier (rad/s^2).
+
+    Attributes
+    ----------
+    saturated : bool
+        Whether the last call needed more torque than the effort limits allow (the
+        guarantee does not hold at that tick).
+    active : bool
+        Whether the last call changed the torque.
+    """
+
+    def __init__(
+        self,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        effort: np.ndarray,
+        dt: float,
+        margin: float = 0.03,
+        deceleration: float = 20.0,
+    ) -> None:
+        lower = np.asarray(lower, dtype=float)
+        upper = np.asarray(upper, dtype=float)
+        if not (0.0 <= margin < 0.5 * float(np.min(upper - lower))):
+            raise ValueError(
+                f"margin must lie in [0, half the smallest joint range "
+                f"{0.5 * float(np.min(upper - lower)):.4g}) rad, got {margin!r}"
+            )
+        if not (np.isfinite(deceleration) and deceleration > 0):
+            raise ValueError(f"deceleration must be a positive number, got {deceleration!r}")
+        self.lower = lower + margin
+        self.upper = upper - margin
+        self.effort = np.asarray(effort, dtype=float)
+        self.dt = float(dt)
+        self.margin = float(margin)
+        self.deceleration = float(deceleration)
+        self.saturated = False
+        self.active = False
+
+    def velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(v_min, v_max)`` (n,) allowed for the end-of-tick velocity at positions ``q``."""
+        return -self._bound(q - self.lower), self._bound(self.upper - q)
+
+    def _bound(self, s: np.ndarray) -> np.ndarray:
+        linear = s / (2.0 * self.dt)
+        braking = np.sqrt(2.0 * self.deceleration * np.maximum(s, 0.0))
+        return np.where(s >= 0.0, np.minimum(linear, braking), linear)
+
+    def torques(
+        self,
+        tau: np.ndarray,
+        q: np.ndarray,
+        dq: np.ndarray,
+        mass_matrix: np.ndarray,
+        bias: np.ndarray,
+    ) -> np.ndarray:
+        """The torque ``(n,)`` to send instead of ``tau``: barrier applied, effort-clipped.
+
+        Parameters
+        ----------
+        tau : ndarray (n,)
+            The controller's torque.
+        q, dq : ndarray (n,)
+            Joint positions and velocities now.
+        mass_matrix : ndarray (n, n)
+            ``M(q)``.
+        bias : ndarray (n,)
+            ``b(q, dq)`` (gravity and Coriolis).
+        """
+        tau = np.array(tau, dtype=float)
+        dt = self.dt
+        _, _, acc, info = _gesv(mass_matrix, tau - bias)
+        if info != 0:
+            raise FloatingPointError("the mass matrix is singular (NaN state?)")
+        v_free = dq + dt * acc
+        # Fast path: every joint is farther from its edges than its speed needs.
+        s = min(float((self.upper - q).min()), float((q - self.lower).min()))
+        speed = float(np.abs(v_free).max())
+        if s > 0.0 and min(0.5 * s / dt, math.sqrt(2.0 * self.deceleration * s)) >= speed:
+            self.active = False
+        else:
+            tau = self._brake(tau, q, v_free, mass_matrix)
+        self.saturated = bool(np.any(np.abs(tau) > self.effort))
+        if self.saturated:
+            tau = np.clip(tau, -self.effort, self.effort)
+        return tau
+
+    def _brake(
+        self, tau: np.ndarray, q: np.ndarray, v_free: np.ndarray, mass_matrix: np.ndarray
+    ) -> np.ndarray:
+        """Put the joints that would beat their bound on it (the active-set solve)."""
+        v_min, v_max = self.velocity_bounds(q)
+        active = (v_free > v_max) | (v_free < v_min)
+        self.active = bool(active.any())
+        if not self.active:
+            return tau
+        m_inv = np.linalg.inv(mass_matrix)
+        dt = self.dt
+        target = np.clip(v_free, v_min, v_max)
+        for _ in range(tau.shape[0]):
+            idx = np.flatnonzero(active)
+            delta = np.linalg.solve(m_inv[np.ix_(idx, idx)], (target[idx] - v_free[idx]) / dt)
+            v = v_free + dt * (m_inv[:, idx] @ delta)
+            more = ((v > v_max + 1e-12) | (v < v_min - 1e-12)) & ~active
+            if not more.any():
+                break
+            target[more] = np.clip(v[more], v_min[more], v_max[more])
+            active |= more
+        tau = tau.copy()
+        tau[idx] += delta
+        return tau
