@@ -3,8 +3,10 @@
 A step-wise MDP over the sequenced trajectory of thesis chapter 10 (Algorithm 4):
 
 * the hand follows the blended Cartesian path (10.2) by closed-loop IK (10.3), so the policy
-  cannot disturb the task: ``info["cartesian_error"]`` (m) stays below the IK tolerance
-  (0.1 mm by default);
+  cannot disturb the task: in the default tanh joint space ``info["cartesian_error"]`` (m)
+  stays below the IK tolerance (0.1 mm) for every action sequence and every allowed
+  ``max_null_speed`` (the null-space band of :class:`spil.envs.icub.ik.NullSpaceIK` keeps
+  the joints serving the hand);
 * **action** ``a_t`` in ``Box(-1, 1, (d,), float32)``: the null-space velocity ``N_t`` of
   (10.3), scaled by ``max_null_speed`` (default 0.25 rad/s; in ``joint_space="tanh"`` it is a
   velocity of the tanh coordinate ``xi``, ``dq = q_e sech^2(xi) dxi``);
@@ -19,7 +21,13 @@ A step-wise MDP over the sequenced trajectory of thesis chapter 10 (Algorithm 4)
   (left arm, legs, head, and the wrist unless active) holds
   :data:`spil.envs.icub.robot.NATURAL_POSE`;
 * ``truncated`` at the end of the sequence (``T = duration * control_rate`` steps, 200 at
-  the default 10 Hz); never ``terminated``;
+  the default 10 Hz, registered as ``max_episode_steps``); never ``terminated``;
+* **success** ``info["is_success"]`` (every step): the hand error stayed within 1 mm
+  (:data:`SUCCESS_CARTESIAN_ERROR`) at every step so far and the running
+  ``info["j_kl"] = sum_t KL_t`` is at most ``30 T`` (:data:`SUCCESS_MEAN_KL` per step:
+  6000 at the default 200 steps; zero actions give 4765, held +-1 actions ~25000);
+* copies: ``copy.deepcopy`` and ``pickle`` rebuild an independent world and replay the
+  episode (:mod:`spil.envs.core.lifecycle`);
 * rendering: one frame per step, so ``metadata["render_fps"]`` is the control rate (the class
   value is the default 10 Hz; an instance at another ``control_rate`` carries its own
   ``metadata``);
@@ -37,6 +45,7 @@ the IK loop plus the closed-form KL per step. The open-loop basis policy
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import gymnasium
@@ -44,6 +53,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
+from spil.envs.core.lifecycle import LifecycleEnv, render_camera
 from spil.envs.core.sim import BulletSim, Camera
 from spil.envs.icub.demonstrations import _KEYPOINTS, TASKS
 from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS, ICubBody
@@ -58,9 +68,13 @@ DEFAULT_CAMERA = Camera(
 TABLE_TOP = 0.51
 _DEFAULT_CONTROL_RATE = 10.0  # Hz, steps per second (and frames per second of a video)
 _GRASP_TIME, _RELEASE_TIME = 4.5, 13.8  # s on the pick-and-place clock (see demonstrations)
+MAX_NULL_SPEED = 5.0  # the largest max_null_speed (the tracking promise is tested there)
+MAX_CONTROL_RATE = 100.0  # Hz (2000 steps for the default 20 s schedule)
+SUCCESS_CARTESIAN_ERROR = 1e-3  # m, largest hand error of a successful episode
+SUCCESS_MEAN_KL = 30.0  # largest J_KL / T of a success (zero actions give 23.8 at defaults)
 
 
-class ICubSequencingEnv(gymnasium.Env):
+class ICubSequencingEnv(LifecycleEnv):
     """iCub sequencing pick-and-place and cleaning (thesis Sec. 10.3); see the module docstring.
 
     Parameters
@@ -68,10 +82,11 @@ class ICubSequencingEnv(gymnasium.Env):
     render_mode : {None, "rgb_array", "human"}
     joint_space : {"tanh", "plain"}
         ``"tanh"`` (default) integrates the IK on ``xi`` with ``q = q_e tanh(xi) + q_o``: no
-        action can push a joint past its limit. ``"plain"`` integrates ``q`` and clips it at
-        the limits; a joint held at its limit by the clip can no longer serve the hand, so
-        strong null-space commands can then break the tracking (``info["cartesian_error"]``
-        shows it; with ``+-1`` actions held for the whole episode it reaches a few cm).
+        action can push a joint past its limit, and the hand tracks its path whatever the
+        actions. ``"plain"`` integrates ``q`` and clips it at the limits; a joint held at its
+        limit by the clip can no longer serve the hand, so null-space commands can then break
+        the tracking (``info["cartesian_error"]`` shows it; with ``+-1`` actions held for the
+        whole episode it reaches about 1 cm for 15 of the 128 sign patterns).
     control_rate : float
         Steps per second (default 10 Hz); also ``metadata["render_fps"]``.
     schedule : ActivationSchedule, optional
@@ -81,10 +96,16 @@ class ICubSequencingEnv(gymnasium.Env):
     null_std : float
         Null-space standard deviation (rad) completing the propagated covariance.
     max_null_speed : float
-        Speed of a unit action.
+        Speed of a unit action, in ``(0, 5]`` (:data:`MAX_NULL_SPEED`). In tanh space the
+        hand error stays below the IK tolerance for every value (the null-space band of
+        :class:`spil.envs.icub.ik.NullSpaceIK`; tested with all 128 held +-1 sign patterns
+        at 0.25 and 5).
     n_basis : int
         Bases ``O`` of the open-loop basis policy.
     camera : spil.envs.core.sim.Camera, optional
+        Base camera (default :data:`DEFAULT_CAMERA`).
+    render_width, render_height, render_target_position, render_distance, render_yaw, render_pitch
+        Camera arguments as in panda-gym (:func:`spil.envs.core.lifecycle.render_camera`).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": _DEFAULT_CONTROL_RATE}
@@ -101,12 +122,34 @@ class ICubSequencingEnv(gymnasium.Env):
         max_null_speed: float = 0.25,
         n_basis: int = 5,
         camera: Camera | None = None,
+        render_width: int | None = None,
+        render_height: int | None = None,
+        render_target_position: Sequence[float] | None = None,
+        render_distance: float | None = None,
+        render_yaw: float | None = None,
+        render_pitch: float | None = None,
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+        self._check_render_mode(render_mode)
+        camera = render_camera(
+            camera or DEFAULT_CAMERA,
+            render_width=render_width,
+            render_height=render_height,
+            render_target_position=render_target_position,
+            render_distance=render_distance,
+            render_yaw=render_yaw,
+            render_pitch=render_pitch,
+        )
+        if not (isinstance(max_null_speed, (int, float)) and not isinstance(max_null_speed, bool)):
+            raise TypeError(f"max_null_speed must be a number, got {max_null_speed!r}")
+        if not (0.0 < max_null_speed <= MAX_NULL_SPEED):
             raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, "
-                f"got {render_mode!r}"
+                f"max_null_speed must lie in (0, {MAX_NULL_SPEED}], got {max_null_speed!r}"
             )
+        if isinstance(control_rate, (int, float)) and not isinstance(control_rate, bool):
+            if not (math.isfinite(control_rate) and 0.0 < control_rate <= MAX_CONTROL_RATE):
+                raise ValueError(
+                    f"control_rate must lie in (0, {MAX_CONTROL_RATE:g}] Hz, got {control_rate!r}"
+                )
         self.render_mode = render_mode
         self.task = SequencingTask(
             active_joints=tuple(active_joints),
@@ -152,7 +195,7 @@ class ICubSequencingEnv(gymnasium.Env):
             axis=1,
         )
         self._obs_rows = np.clip(rows, low, high).astype(np.float32)
-        self._sim = BulletSim(render_mode, camera=camera or DEFAULT_CAMERA)
+        self._sim = BulletSim(render_mode, camera=camera)
         self._closed = False
         try:
             self.robot = ICubBody(self._sim, task.active_joints)
@@ -162,6 +205,8 @@ class ICubSequencingEnv(gymnasium.Env):
             self.close()
             raise
         self._step = 0
+        self._j_kl = 0.0
+        self._tracking_held = True
         self._z = task.z0
         self._q = task.ik.to_joint(task.z0)
         self._x, self._jac = task.x0, task.jac0
@@ -208,11 +253,17 @@ class ICubSequencingEnv(gymnasium.Env):
     def _info(self) -> dict:
         margins = np.minimum(self._q - self.task.lower, self.task.upper - self._q)
         err = self._x - self.task.reference.cartesian_mean[self._step]
+        cartesian_error = float(np.sqrt(err @ err))
+        self._tracking_held &= cartesian_error <= SUCCESS_CARTESIAN_ERROR
         return {
             "time": float(self.task.times[self._step]),
-            "cartesian_error": float(np.sqrt(err @ err)),
+            "cartesian_error": cartesian_error,
             "joint_limit_margins": margins,
             "joint_limit_margin": float(margins.min()),
+            "j_kl": self._j_kl,
+            "is_success": bool(
+                self._tracking_held and self._j_kl <= SUCCESS_MEAN_KL * self.n_steps
+            ),
         }
 
     def reset(
@@ -220,6 +271,7 @@ class ICubSequencingEnv(gymnasium.Env):
     ) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
         self._check_open()
+        self._record_reset(seed, options)
         if options:
             raise ValueError(f"ICubSequencingEnv.reset takes no options, got {sorted(options)}")
         self._sim.restore_state()
@@ -230,6 +282,8 @@ class ICubSequencingEnv(gymnasium.Env):
         self._x, self._jac = task.x0.copy(), task.jac0.copy()
         self._sponge_position = self._handover.copy()
         self._sim_stale = True
+        self._j_kl = 0.0
+        self._tracking_held = True
         return self._observation(), self._info()
 
     def step(self, action: ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict]:
@@ -241,6 +295,7 @@ class ICubSequencingEnv(gymnasium.Env):
             raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
         if not np.isfinite(a).all():
             raise ValueError("action contains NaN or inf")
+        self._record("step", a.copy())
         task = self.task
         i = self._step
         self._z, self._q, self._x, self._jac, n_corr = task.ik.step(
@@ -253,6 +308,7 @@ class ICubSequencingEnv(gymnasium.Env):
         )
         self._step = i + 1
         kl = task.kl_step(i + 1, self._q, self._jac)
+        self._j_kl += kl
         self._sim_stale = True
         info = self._info()
         info["kl"] = kl
@@ -286,10 +342,6 @@ class ICubSequencingEnv(gymnasium.Env):
             return
         self._closed = True
         self._sim.close()
-
-    def _check_open(self) -> None:
-        if self._closed:
-            raise RuntimeError("the environment is closed")
 
     # -------------------------------------------------------------- policy-search interface
     @property

@@ -7,6 +7,15 @@ target measured by forward kinematics, and a few Newton corrections
 ``q <- q + J^+ (x*_t - x(q))`` follow each step until the hand is within ``tol`` of the
 target; the null-space motion of a step is therefore never paid for in tracking error.
 
+Null-space band. The corrections need every joint: a joint at its tanh cap
+(``sech^2 3 ~ 0.01``) or at its limit has lost its Jacobian column. Held +-1 null-space
+commands drove joints there and the hand then lost its path (measured: 670 mm of hand
+error for 3 of the 128 sign patterns at the default 0.25 rad/s, 270-770 mm at 0.5-1). The
+null-space part ``n = (I - J^+ J) v`` of a step is therefore scaled by the largest
+``alpha in [0, 1]`` that keeps every joint inside ``|xi| <= null_band`` (default 2,
+``sech^2 2 ~ 0.07``) after the step's range-space part; a scalar keeps ``alpha n`` in the
+null space, and the task's own motion may still use the whole range up to ``xi_clip``.
+
 Tanh space. With ``q = q_e tanh(xi) + q_o`` the same step is taken on ``xi`` with the
 Jacobian ``J_xi = J diag(q_e sech^2 xi)``; whatever the null-space command, ``q`` stays
 inside the joint limits (:class:`spil.imitation.dmp.tanh_space.TanhJointMap` caps ``|tanh|`` at
@@ -172,6 +181,10 @@ class NullSpaceIK:
     xi_clip : float
         Bound on ``|xi|`` in tanh space (default 3: ``q`` stays at least
         ``q_e (1 - tanh 3) ~ 0.5 %`` of the half range away from each limit).
+    null_band : float
+        The null-space motion never carries a joint beyond ``|xi| = null_band`` (tanh space;
+        in plain space the same fraction ``tanh(null_band)`` of the half range), see the
+        module docstring.
     """
 
     def __init__(
@@ -183,6 +196,7 @@ class NullSpaceIK:
         max_corrections: int = 8,
         margin: float = 1e-4,
         xi_clip: float = 3.0,
+        null_band: float = 2.0,
     ) -> None:
         self.kinematics = kinematics
         self.joint_space = check_choice(joint_space, "joint_space", ("plain", "tanh"))
@@ -194,6 +208,15 @@ class NullSpaceIK:
         self.xi_clip = min(float(xi_clip), self.tanh_map.xi_max)
         self._tanh = self.joint_space == "tanh"
         self._q_e, self._q_o = self.tanh_map.q_e, self.tanh_map.q_o
+        self.null_band = check_positive(null_band, "null_band")
+        if self._tanh:
+            self._soft_lo = np.full(self.lower.shape, -min(self.null_band, self.xi_clip))
+            self._soft_hi = -self._soft_lo
+        else:
+            half = 0.5 * (self.upper - self.lower)
+            frac = float(np.tanh(min(self.null_band, self.xi_clip)))
+            self._soft_lo = self._q_o - frac * half
+            self._soft_hi = self._q_o + frac * half
 
     # internal coordinates z: q itself ("plain") or xi ("tanh")
     def to_internal(self, q: np.ndarray) -> np.ndarray:
@@ -223,6 +246,19 @@ class NullSpaceIK:
             # term can pull it back instead of losing a degree of freedom for good.
             return np.minimum(np.maximum(z, -self.xi_clip), self.xi_clip)
         return np.minimum(np.maximum(z, self.lower), self.upper)
+
+    def _null_scale(self, p: np.ndarray, n: np.ndarray) -> float:
+        """Largest ``alpha in [0, 1]`` keeping ``p + alpha n`` inside the soft band.
+
+        Joints already outside the band only block a null-space motion that pushes them
+        farther out; a scalar ``alpha`` keeps ``alpha n`` in the null space.
+        """
+        room = np.where(n > 0.0, self._soft_hi - p, self._soft_lo - p)
+        moving = n != 0.0
+        if not moving.any():
+            return 1.0
+        ratios = room[moving] / n[moving]
+        return float(min(max(ratios.min(), 0.0), 1.0))
 
     def step(
         self,
@@ -257,9 +293,10 @@ class NullSpaceIK:
         jz = self._internal_jacobian(self.to_joint(z) if q is None else q, jac)
         jz_pinv = _damped_pinv(jz)
         v = null_velocity * dt
-        # J^+ (x* - x) + (I - J^+ J) v, with one product by J^+.
-        dz = jz_pinv @ (target - x - jz @ v) + v
-        z = self._update(z, dz)
+        # J^+ (x* - x) + alpha (I - J^+ J) v
+        r = jz_pinv @ (target - x)
+        n = v - jz_pinv @ (jz @ v)
+        z = self._update(z, r + self._null_scale(z + r, n) * n)
         q = self.to_joint(z)
         x, jac = self.kinematics.forward(q)
         n = 0
