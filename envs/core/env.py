@@ -73,6 +73,7 @@ from spil.envs.core.actions import (
 )
 from spil.envs.core.control import PassiveDSGains
 from spil.envs.core.lifecycle import LifecycleEnv, render_camera
+from spil.envs.core.markers import TaskMarkers
 from spil.envs.core.priors import PriorTrack, TrajectoryPrior, ViaPointSpec, parse_via_points
 from spil.envs.core.robot import ArmRobot
 from spil.envs.core.sim import BulletSim
@@ -81,6 +82,7 @@ from spil.imitation._checks import as_float_array, check_positive
 
 RESET_OPTIONS = ("via_points", "duration", "control_hz", "demonstrations")
 MAX_DURATION = 300.0  # s: an episode's track is ~0.3 kB/step and its estimator call ~2 kB/step
+INK_DISTANCE = 2e-3  # m: the tool inks the surface within this distance of it
 MIN_CONTROL_HZ = 1.0  # Hz: at most physics_hz physics ticks per step
 MIN_PHYSICS_HZ, MAX_PHYSICS_HZ = 60.0, 2000.0  # Hz: stable contact ... cost of a second
 _TRIL = np.tril_indices(3)
@@ -176,6 +178,8 @@ class RobotTaskEnv(LifecycleEnv):
         try:
             self.robot = robot_factory(self.sim, task.tool)
             task.build(self.sim)
+            # Visual-only task markers, only in envs that render (see markers.py).
+            self.markers = TaskMarkers(self.sim) if render_mode is not None else None
             self.sim.save_state("initial")
         except Exception:
             self.sim.close()
@@ -309,6 +313,8 @@ class RobotTaskEnv(LifecycleEnv):
         self.via_errors = [math.nan] * len(vps)
 
         self.sim.restore_state("initial")
+        if self.markers is not None:
+            self.markers.show_plan(self.track.means, [v.position for v in vps])
         start = self.track.means[0]
         self._place_tool(start)
         q, _ = self.robot.joint_state()
@@ -342,6 +348,8 @@ class RobotTaskEnv(LifecycleEnv):
         _check_finite_state(q, dq)
         x = self._x = self.robot.tool_position()
         d = self.task.signed_distance(x)
+        if self.markers is not None and k % 2 == 0 and abs(d) <= INK_DISTANCE:
+            self.markers.ink(x)
         terms = reward_terms(self.reward_weights, tr, k, x, d, self._record_via_points(k, x))
         info = self._info(x, terms, d, q)
         return self._observation(q, dq, x), terms["reward"], False, k >= self.n_steps, info

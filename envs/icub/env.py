@@ -54,6 +54,7 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike
 
 from spil.envs.core.lifecycle import LifecycleEnv, render_camera
+from spil.envs.core.markers import TaskMarkers
 from spil.envs.core.sim import BulletSim, Camera
 from spil.envs.icub.demonstrations import _KEYPOINTS, TASKS
 from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS, ICubBody
@@ -205,6 +206,7 @@ class ICubSequencingEnv(LifecycleEnv):
             self.close()
             raise
         self._step = 0
+        self._plan_shown = False
         self._j_kl = 0.0
         self._tracking_held = True
         self._z = task.z0
@@ -231,6 +233,10 @@ class ICubSequencingEnv(LifecycleEnv):
             collision=False,
         )
         self._sponge_position = self._handover.copy()
+        # The hand's blended target path (visual-only dots), in envs that render.
+        self._markers = None
+        if self.render_mode is not None:
+            self._markers = TaskMarkers(sim, n_prior=80, n_via=0, n_ink=1, prior_radius=0.005)
 
     def _sponge_target(self) -> np.ndarray:
         clock = self.task.reference.task_times[self._step, 0]
@@ -275,6 +281,7 @@ class ICubSequencingEnv(LifecycleEnv):
         if options:
             raise ValueError(f"ICubSequencingEnv.reset takes no options, got {sorted(options)}")
         self._sim.restore_state()
+        self._plan_shown = False
         task = self.task
         self._step = 0
         self._z = task.z0.copy()
@@ -332,6 +339,9 @@ class ICubSequencingEnv(LifecycleEnv):
         sponge = self._sponge_target()
         c = self.sim.client
         c.resetBasePositionAndOrientation(self._sim.body("sponge"), sponge.tolist(), [0, 0, 0, 1])
+        if self._markers is not None and not self._plan_shown:
+            self._markers.show_plan(self.task.reference.cartesian_mean)
+            self._plan_shown = True
         if self.render_mode == "rgb_array":
             return self._sim.render()
         return None

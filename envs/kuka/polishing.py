@@ -143,11 +143,18 @@ class PolishingTask(SurfaceTask):
         self.default_duration = float(duration)
         self.x_hint = np.array([-1.0, 0.0, 0.0])
         self.camera = Camera(
-            target=(0.55, 0.0, 0.2), distance=1.5, yaw=60.0, pitch=-30.0, width=320, height=240
+            target=(0.5, 0.0, 0.2), distance=1.3, yaw=20.0, pitch=-55.0, width=320, height=240
         )
 
     def build(self, sim: BulletSim) -> None:
         sim.create_sphere("ball", BALL_RADIUS, position=BALL_CENTRE, rgba=(0.25, 0.45, 0.85, 1.0))
+        sim.create_box(
+            "floor",
+            (1.5, 1.5, 0.005),
+            position=(0.4, 0.0, -PEDESTAL_HEIGHT - 0.005),
+            rgba=(0.75, 0.75, 0.72, 1.0),
+            collision=False,
+        )
         sim.create_box(
             "pedestal",
             (0.12, 0.12, 0.5 * PEDESTAL_HEIGHT),

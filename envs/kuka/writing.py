@@ -96,7 +96,7 @@ class WritingTask(SurfaceTask):
         self.x_hint = np.array([-1.0, 0.0, 0.0])
         self._down = frame_quaternion(-_UP, self.x_hint)
         self.camera = Camera(
-            target=(0.5, 0.0, 0.22), distance=1.1, yaw=90.0, pitch=-55.0, width=320, height=240
+            target=(0.45, 0.0, 0.3), distance=1.2, yaw=50.0, pitch=-45.0, width=320, height=240
         )
 
     def build(self, sim: BulletSim) -> None:
@@ -106,6 +106,13 @@ class WritingTask(SurfaceTask):
             he,
             position=BOARD_CENTRE - np.array([0.0, 0.0, he[2]]),
             rgba=(0.97, 0.97, 0.97, 1.0),
+        )
+        sim.create_box(
+            "floor",
+            (1.5, 1.5, 0.005),
+            position=(0.3, 0.0, -0.005),
+            rgba=(0.75, 0.75, 0.72, 1.0),
+            collision=False,
         )
         # A stand under the board (visual only).
         sim.create_box(
