@@ -187,6 +187,8 @@ class RobotTaskEnv(LifecycleEnv):
         self._default_duration = duration
         self._set_control_hz(control_hz)
         self._default_control_hz = self.control_hz
+        # The default episode's length (reset sets each episode's own).
+        self.n_steps = max(1, int(round(self._duration(None) * self.control_hz)))
         self._last_custom: tuple | None = None
         self._base_priors: OrderedDict[float, TrajectoryPrior] = OrderedDict()
         self._base_tracks: OrderedDict[tuple[float, int], PriorTrack] = OrderedDict()
