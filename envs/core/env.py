@@ -19,13 +19,16 @@ rendered per step, so ``metadata["render_fps"]`` is the control rate: the class
 value is the default rate, and an instance running at another rate (constructor
 or ``reset`` option) carries its own ``metadata`` with that ``render_fps``.
 
-Control (``action_type="cartesian_residual"``, eqs. 9.1-9.2)
+Control (each action type owns its loop, :mod:`spil.envs.core.actions`; every torque passes
+the joint-limit guard of :mod:`spil.envs.core.limits`)
+
+``action_type="cartesian_residual"`` (eqs. 9.1-9.2)
     ``xi_dot_d = v_prior + h (mu - xi) + v_push (-n) + max_speed * a``, where ``mu``
     and ``v_prior`` are the prior's mean and velocity interpolated at the tick,
     ``n`` the surface normal and ``v_push`` (default 1 cm/s) the small constant
     push that keeps the tool in contact (thesis 9.2.1); the passive DS controller
     turns it into a force, the slerp-PD law keeps the tool axis into the surface.
-Control (``action_type="joint_tanh"``, eqs. 11.1-11.2)
+``action_type="joint_tanh"`` (eqs. 11.1-11.2)
     The prior's next point is turned into a joint reference by one damped
     resolved-rate step (6-D, tool axis included) from the current configuration,
     offset in tanh space by the action (:class:`spil.envs.core.actions.JointTanhAction`),
@@ -47,7 +50,24 @@ Info (every step): ``phase``, ``time``, ``tool_position`` (3,), ``prior_mean`` (
 ``tracking_error`` (m, to the prior's mean now), ``surface_distance`` (m, signed),
 ``reward_log_likelihood``, ``reward_off_surface``, ``reward_penetration``,
 ``reward_via_point``, ``reward``; with via-points ``via_point_errors`` (m, NaN until the
-via-point's step); ``is_success`` (at the last step: every via-point met within 5 mm).
+via-point's step); ``joint_limit_margins`` (n,) and ``joint_limit_margin`` (rad, to the
+nearer URDF limit, from pybullet), ``joint_limit_guard_saturated`` (the guard needed more
+than the effort limits during the step); ``is_success``
+(:class:`spil.envs.core.task.SuccessThresholds`: so far within 1 cm of the adapted prior
+and 5 mm of the surface, every via-point due met within 5 mm; at the last step the
+episode's success, which SB3's success-rate logging reads).
+
+Summary
+
+=============  ==============================================================
+observation    ``Box`` float32, ``2n + 23`` entries (above), clipped into bounds
+action         ``Box(-1, 1, (3,))`` (``cartesian_residual``) or ``(n,)`` (``joint_tanh``)
+reward         :func:`spil.envs.core.task.reward_terms`
+success        ``info["is_success"]`` at every step (above)
+termination    never; truncated after ``n_steps`` (the registered ``max_episode_steps``)
+joint limits   guaranteed by :mod:`spil.envs.core.limits` for both action types
+copies         ``deepcopy``/``pickle`` rebuild and replay (:mod:`spil.envs.core.lifecycle`)
+=============  ==============================================================
 
 Determinism: no randomness is drawn (``reset`` always starts the tool on the prior's
 start point); the same seed, options and actions give bit-identical rollouts.
@@ -322,6 +342,7 @@ class RobotTaskEnv(LifecycleEnv):
         q, _ = self.robot.joint_state()
         x, quat, _ = self.robot.tool_kinematics(q)
         self.action_map.reset(q, quat)
+        self.robot.guard.reset()
         self._external = []
         self._guard_saturated = False
         self._on_course = True

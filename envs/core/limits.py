@@ -35,14 +35,27 @@ set ``A``) the torque is changed by ``delta_A`` solving ``(M^-1)_AA delta_A =
 their own bound by the coupling join ``A`` and the solve is repeated (at most ``n``
 times). The result is clipped to the URDF effort limits.
 
+Contacts: a one-tick disturbance observer
+-----------------------------------------
+Contact forces act within the tick and are not in the prediction. An arm pressed into the
+board by a joint action receives a persistent contact torque ``tau_c``; against it the
+barrier alone settles *beyond* the edge, at ``s* = -2 dt^2 M^-1 tau_c`` (from
+``s+ = s/2 - dt^2 M^-1 tau_c``), measured at up to 0.036 rad on the iiwa's wrist. The
+guard therefore estimates what its last prediction missed,
+``d = (dq - dq+_predicted) / dt`` (the unmodelled acceleration: contacts, pushes), and
+adds it to the next prediction, ``dq+ = dq + dt (M^-1 (tau - b) + d)``: a persistent
+contact is compensated after one tick, an impact passes the edge for one tick by at most
+``dt^2`` times its acceleration jump. Measured over 40 held box-edge episodes of the
+writing env: worst URDF margin 0.019 rad with the observer, -0.002 rad without.
+
 What is guaranteed, and the margin
 ----------------------------------
-Without contact and without saturation the guard edge is never crossed (1). Contact
-forces act within the tick, so a joint can pass the edge by at most
-``dt^2 |M^-1 tau_contact|`` before the next tick pushes it back; ``margin`` (default
-0.03 rad, i.e. 30 % of the iiwa's tanh band of 0.105 rad) is that allowance, and the
-tests drive the arm into the scene with box-edge, random and huge actions for 10^5
-steps per env reading positions straight from pybullet. When the torque the guard
+Without contact and without saturation the guard edge is never crossed (1). With contacts
+the excursion beyond the edge is the observer's one-tick lag; ``margin`` (default 0.03 rad,
+30 % of the iiwa's tanh band of 0.105 rad, so that the barrier never acts while a
+``joint_tanh`` servo keeps to its band) is that allowance, and the tests drive the arm into
+the scene with box-edge, random and huge actions for 10^5 steps per env reading positions
+straight from pybullet. When the torque the guard
 needs is beyond the effort limits (an external push whose joint torque ``J^T F``
 exceeds them, i.e. above about 150 N at the iiwa's elbow), the limit can be exceeded;
 :attr:`JointLimitGuard.saturated` then says so, and the environments report it in
@@ -109,6 +122,13 @@ class JointLimitGuard:
         self.deceleration = float(deceleration)
         self.saturated = False
         self.active = False
+        self.observer = True
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the disturbance estimate (at the start of an episode)."""
+        self._predicted: np.ndarray | None = None
+        self._disturbance = 0.0
 
     def velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(v_min, v_max)`` (n,) allowed for the end-of-tick velocity at positions ``q``."""
@@ -145,7 +165,11 @@ class JointLimitGuard:
         _, _, acc, info = _gesv(mass_matrix, tau - bias)
         if info != 0:
             raise FloatingPointError("the mass matrix is singular (NaN state?)")
-        v_free = dq + dt * acc
+        if self.observer and self._predicted is not None:
+            # What the last tick's model missed (contacts, pushes), per unit time: assumed
+            # to persist for one more tick.
+            self._disturbance = (dq - self._predicted) / dt
+        v_free = dq + dt * (acc + self._disturbance)
         # Fast path: every joint is farther from its edges than its speed needs.
         s = min(float((self.upper - q).min()), float((q - self.lower).min()))
         speed = float(np.abs(v_free).max())
@@ -156,6 +180,10 @@ class JointLimitGuard:
         self.saturated = bool(np.any(np.abs(tau) > self.effort))
         if self.saturated:
             tau = np.clip(tau, -self.effort, self.effort)
+        if self.observer:
+            if self.active or self.saturated:
+                acc = _gesv(mass_matrix, tau - bias)[2]
+            self._predicted = dq + dt * acc
         return tau
 
     def _brake(

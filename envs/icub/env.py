@@ -28,6 +28,9 @@ A step-wise MDP over the sequenced trajectory of thesis chapter 10 (Algorithm 4)
   6000 at the default 200 steps; zero actions give 4765, held +-1 actions ~25000);
 * copies: ``copy.deepcopy`` and ``pickle`` rebuild an independent world and replay the
   episode (:mod:`spil.envs.core.lifecycle`);
+* native memory: creating and closing this env leaks about 0.33 MB per cycle inside
+  pybullet's URDF loader (``URDF_MERGE_FIXED_LINKS``, 0.06 MB without the flag, which the
+  model needs; measured over 30 cycles); resets do not grow. Create it once per process;
 * rendering: one frame per step, so ``metadata["render_fps"]`` is the control rate (the class
   value is the default 10 Hz; an instance at another ``control_rate`` carries its own
   ``metadata``);
