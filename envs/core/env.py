@@ -458,11 +458,9 @@ class RobotTaskEnv(LifecycleEnv):
     def _apply_external(self) -> None:
         if not self._external:
             return
-        c = self.sim.client
         kept = []
         for link, f, ticks, pos in self._external:
-            at = pos if pos is not None else list(c.getLinkState(self.robot.body, link)[0])
-            c.applyExternalForce(self.robot.body, link, f.tolist(), at, c.WORLD_FRAME)
+            self.sim.apply_force(self.robot.name, link, f, pos)
             if ticks > 1:
                 kept.append((link, f, ticks - 1, pos))
         self._external = kept

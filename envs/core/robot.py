@@ -86,6 +86,7 @@ class ArmRobot:
         name: str = "robot",
     ) -> None:
         self.sim = sim
+        self.name = name
         c = sim.client
         # Inertias as written in the URDF (pybullet would otherwise re-derive them from
         # the collision meshes).

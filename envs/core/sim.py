@@ -312,6 +312,23 @@ class BulletSim:
         except KeyError:
             raise KeyError(f"no body named {name!r}; known: {sorted(self.bodies)}") from None
 
+    def apply_force(
+        self, name: str, link: int, force: np.ndarray, position: Sequence[float] | None = None
+    ) -> None:
+        """Apply ``force`` (3,) (N, world frame) to ``link`` of body ``name`` for the next step.
+
+        ``position`` is the world point (m); default the link's centre of mass (``link = -1``:
+        the base). pybullet clears external forces after every step.
+        """
+        c = self._c
+        body = self.body(name)
+        if position is None:
+            if link == -1:
+                position = c.getBasePositionAndOrientation(body)[0]
+            else:
+                position = c.getLinkState(body, link)[0]
+        c.applyExternalForce(body, link, list(map(float, force)), list(position), c.WORLD_FRAME)
+
     # ------------------------------------------------------------ state, time
     def save_state(self, key: str = "initial") -> int:
         """Snapshot the whole world in memory under ``key`` (replacing an older one).
