@@ -181,14 +181,20 @@ class GaussianBasisPolicy:
 
 
 def _episode_steps(env: Any) -> int:
-    """Steps of the episode just reset: ``max_episode_steps``, else the env's ``n_steps``/``T``."""
+    """Steps of the episode just reset: the first of ``max_episode_steps`` (the registered
+    ``TimeLimit``) and the env's own ``n_steps``/``T`` (an env made shorter through its
+    constructor truncates itself first)."""
     spec = env.spec
+    limits = []
     if spec is not None and spec.max_episode_steps:
-        return int(spec.max_episode_steps)
+        limits.append(int(spec.max_episode_steps))
     for name in ("n_steps", "T"):
         value = getattr(env.unwrapped, name, None)
         if isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value > 0:
-            return int(value)
+            limits.append(int(value))
+            break
+    if limits:
+        return min(limits)
     raise TypeError(
         f"{type(env.unwrapped).__name__} declares no episode length (max_episode_steps, "
         "n_steps or T), which the generic open-loop basis policy needs"
