@@ -96,20 +96,24 @@ def _register(env_id: str) -> None:
 
 
 def episode_length(env_id: str, env_kwargs: dict | None = None) -> int:
-    """Steps per episode ``T`` (the env's ``max_episode_steps`` or its ``T`` attribute)."""
+    """Steps per episode ``T``: the first of the env's ``max_episode_steps`` (the registered
+    ``TimeLimit``) and its own ``T``/``n_steps`` (an env made shorter truncates itself)."""
     import gymnasium
 
     _register(env_id)
 
     env = gymnasium.make(env_id, **(env_kwargs or {}))
     try:
+        limit = None
         if env.spec is not None and env.spec.max_episode_steps:
-            return int(env.spec.max_episode_steps)
+            limit = int(env.spec.max_episode_steps)
         for owner in (env.unwrapped, getattr(env.unwrapped, "task", None)):
             for name in ("T", "n_steps", "episode_steps"):
                 value = getattr(owner, name, None)
                 if isinstance(value, (int, np.integer)) and value > 0:
-                    return int(value)
+                    return int(value) if limit is None else min(int(value), limit)
+        if limit is not None:
+            return limit
         # Fall back to counting the steps of one episode with zero actions.
         env.reset(seed=0)
         zero = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
