@@ -1,12 +1,11 @@
-"""Gymnasium contract of the KUKA environments: checkers, determinism, isolation, errors,
-closing, memory, rendering, vectorisation.
+"""Gymnasium contract of the KUKA environments: determinism, isolation, errors, closing,
+memory, rendering, vectorisation (the checkers at the defaults: test_envs_contract.py).
 
 Budget: about 40 s (the spawn-context AsyncVectorEnv dominates).
 """
 
 import gc
 import os
-import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -32,20 +31,7 @@ def _make(env_id, **kwargs):
     return gym.make(env_id, **kwargs)
 
 
-@pytest.mark.parametrize("action_type", ACTION_TYPES)
-@pytest.mark.parametrize("env_id", KUKA_IDS)
-def test_gymnasium_and_sb3_checkers_pass_without_warnings(env_id, action_type):
-    from gymnasium.utils.env_checker import check_env
-    from stable_baselines3.common.env_checker import check_env as sb3_check_env
-
-    env = _make(env_id, action_type=action_type, render_mode="rgb_array")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")  # no allow-list needed
-            check_env(env.unwrapped)
-            sb3_check_env(env.unwrapped, warn=True)
-    finally:
-        env.close()
+# The checkers at the registered defaults: tests/test_envs_contract.py.
 
 
 def _rollout(env, seed, actions):
