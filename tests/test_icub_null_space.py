@@ -54,7 +54,7 @@ def test_without_the_band_held_patterns_lose_the_path(monkeypatch):
     pattern 83 of the 128 loses the path by 0.67 m at the default speed."""
     from spil.envs.icub.ik import NullSpaceIK
 
-    monkeypatch.setattr(NullSpaceIK, "_null_scale", lambda self, p, n: 1.0)
+    monkeypatch.setattr(NullSpaceIK, "null_scale", lambda self, p, n: 1.0)
     env = ICubSequencingEnv()
     try:
         env.reset()

@@ -170,7 +170,8 @@ def _kl_step(q, jac, mean, cov, trace, precision, offset, null_var, u, jv):  # p
 
 @_jit
 def ik_rollouts(
-    vel, z0, x0, jac0, target, rod, trans, axes_pre, tail, tanh, q_e, q_o, lo, hi, tol2,
+    vel, z0, x0, jac0, target, rod, trans, axes_pre, tail, tanh, q_e, q_o, lo, hi, soft_lo,
+    soft_hi, tol2,
     max_corrections, damping, mix_mean, mix_cov, mix_trace, precision, offset, null_var,
     store, qs, jacs,
 ):  # pragma: no cover - compiled  # fmt: skip
@@ -178,11 +179,13 @@ def ik_rollouts(
 
     ``vel (B, T, d)`` is the null-space displacement per step (velocity times ``dt``);
     ``lo``/``hi`` bound the internal coordinates (``-+xi_clip`` in tanh space, the joint
-    limits otherwise); ``mix_*``, ``precision`` and ``offset`` are the per-grid-point cost
-    terms of the task. With ``store`` the configurations and Jacobians of steps ``1..T``
-    fill ``qs (B, T, d)`` and ``jacs (B, T, 3, d)``. ``status`` is 0 for a finished rollout,
-    1 if the damped IK Gram matrix lost positive definiteness, 2 if ``|J J^T| <= 0`` in the
-    cost, with ``step`` the grid index where that happened.
+    limits otherwise); ``soft_lo``/``soft_hi`` are the null-space band of
+    :meth:`spil.envs.icub.ik.NullSpaceIK.null_scale`; ``mix_*``, ``precision`` and
+    ``offset`` are the per-grid-point cost terms of the task. With ``store`` the
+    configurations and Jacobians of steps ``1..T`` fill ``qs (B, T, d)`` and
+    ``jacs (B, T, 3, d)``. ``status`` is 0 for a finished rollout, 1 if the damped IK Gram
+    matrix lost positive definiteness, 2 if ``|J J^T| <= 0`` in the cost, with ``step`` the
+    grid index where that happened.
     """
     n_b, n_t, d = vel.shape
     costs = np.zeros(n_b)
@@ -193,6 +196,7 @@ def ik_rollouts(
     x = np.empty(3)
     jac = np.empty((3, d))
     dz = np.empty(d)
+    nv = np.empty(d)
     rhs = np.empty(3)
     pts = np.empty((d, 3))
     axs = np.empty((d, 3))
@@ -208,18 +212,31 @@ def ik_rollouts(
         for t in range(n_t):
             for i in range(d):
                 q[i] = q_o[i] + q_e[i] * np.tanh(z[i]) if tanh else z[i]
-            # J^+ (x* - x - J v) + v
+            # J^+ (x* - x) + alpha (I - J^+ J) v, alpha from the null-space band
             for r in range(3):
                 acc = 0.0
                 for i in range(d):
                     scale = q_e[i] - (q[i] - q_o[i]) ** 2 / q_e[i] if tanh else 1.0
                     acc += jac[r, i] * scale * vel[b, t, i]
-                rhs[r] = target[t + 1, r] - x[r] - acc
+                rhs[r] = acc
+            if not _damped_step(jac, q, rhs, tanh, q_e, q_o, damping, nv, jz):
+                status[b], fail_step[b] = 1, t + 1
+                break
+            for r in range(3):
+                rhs[r] = target[t + 1, r] - x[r]
             if not _damped_step(jac, q, rhs, tanh, q_e, q_o, damping, dz, jz):
                 status[b], fail_step[b] = 1, t + 1
                 break
+            alpha = 1.0
             for i in range(d):
-                z[i] = min(max(z[i] + (dz[i] + vel[b, t, i]), lo[i]), hi[i])
+                nv[i] = vel[b, t, i] - nv[i]
+                if nv[i] != 0.0:
+                    p = z[i] + dz[i]
+                    room = soft_hi[i] - p if nv[i] > 0.0 else soft_lo[i] - p
+                    alpha = min(alpha, room / nv[i])
+            alpha = max(alpha, 0.0)
+            for i in range(d):
+                z[i] = min(max(z[i] + (dz[i] + alpha * nv[i]), lo[i]), hi[i])
                 q[i] = q_o[i] + q_e[i] * np.tanh(z[i]) if tanh else z[i]
             _forward(q, rod, trans, axes_pre, tail, x, jac, pts, axs, m)
             for _ in range(max_corrections):

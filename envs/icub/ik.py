@@ -247,18 +247,18 @@ class NullSpaceIK:
             return np.minimum(np.maximum(z, -self.xi_clip), self.xi_clip)
         return np.minimum(np.maximum(z, self.lower), self.upper)
 
-    def _null_scale(self, p: np.ndarray, n: np.ndarray) -> float:
+    def null_scale(self, p: np.ndarray, n: np.ndarray) -> np.ndarray:
         """Largest ``alpha in [0, 1]`` keeping ``p + alpha n`` inside the soft band.
 
         Joints already outside the band only block a null-space motion that pushes them
-        farther out; a scalar ``alpha`` keeps ``alpha n`` in the null space.
+        farther out; a scalar ``alpha`` keeps ``alpha n`` in the null space. Batched over
+        leading axes: ``p, n (..., d) -> alpha (...)``.
         """
+        p, n = np.asarray(p, dtype=float), np.asarray(n, dtype=float)
         room = np.where(n > 0.0, self._soft_hi - p, self._soft_lo - p)
-        moving = n != 0.0
-        if not moving.any():
-            return 1.0
-        ratios = room[moving] / n[moving]
-        return float(min(max(ratios.min(), 0.0), 1.0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratios = np.where(n != 0.0, room / np.where(n != 0.0, n, 1.0), np.inf)
+        return np.clip(ratios.min(axis=-1), 0.0, 1.0)
 
     def step(
         self,
@@ -296,7 +296,7 @@ class NullSpaceIK:
         # J^+ (x* - x) + alpha (I - J^+ J) v
         r = jz_pinv @ (target - x)
         n = v - jz_pinv @ (jz @ v)
-        z = self._update(z, r + self._null_scale(z + r, n) * n)
+        z = self._update(z, r + float(self.null_scale(z + r, n)) * n)
         q = self.to_joint(z)
         x, jac = self.kinematics.forward(q)
         n = 0

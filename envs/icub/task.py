@@ -431,6 +431,8 @@ class SequencingTask:
                 c(ik._q_o),
                 c(lo),
                 c(hi),
+                c(ik._soft_lo),
+                c(ik._soft_hi),
                 float(ik.tol**2),
                 int(ik.max_corrections),
                 float(_DAMPING),
@@ -458,8 +460,11 @@ class SequencingTask:
             q = ik.to_joint(z)
             jz = _internal_jacobian(ik, q, jac)
             v = vel[:, i]
-            dz = _matvec(_damped_pinv_batch(jz), goal - x - _matvec(jz, v)) + v
-            z = ik._update(z, dz)
+            # J^+ (x* - x) + alpha (I - J^+ J) v, alpha from the null-space band (ik module)
+            pinv = _damped_pinv_batch(jz)
+            r = _matvec(pinv, goal - x)
+            n = v - _matvec(pinv, _matvec(jz, v))
+            z = ik._update(z, r + ik.null_scale(z + r, n)[:, None] * n)
             q = ik.to_joint(z)
             x, jac = kin.forward_batch(q)
             active = np.arange(b)
