@@ -249,9 +249,13 @@ def test_arguments_are_bounded_with_the_limit_in_the_message():
         gym.make("spil/KukaWriting-v0", render_width=0)
     with pytest.raises(ValueError, match=r"render_pitch"):
         gym.make("spil/KukaWriting-v0", render_pitch=95.0)
-    with pytest.raises(ValueError, match=r"max_null_speed must lie in \(0, 5.0\]"):
+    with pytest.raises(ValueError, match=r"max_null_speed must be <= 5.0"):
         gym.make(ICUB_ID, max_null_speed=6.0)
-    with pytest.raises(ValueError, match=r"control_rate must lie in \(0, 100\]"):
+    with pytest.raises(ValueError, match=r"max_null_speed must be > 0.0"):
+        gym.make(ICUB_ID, max_null_speed=0.0)
+    with pytest.raises(TypeError, match=r"max_null_speed must be a real number"):
+        gym.make(ICUB_ID, max_null_speed="0.5")
+    with pytest.raises(ValueError, match=r"control_rate must be <= 100"):
         gym.make(ICUB_ID, control_rate=1e6)
 
 

@@ -48,7 +48,6 @@ the IK loop plus the closed-form KL per step. The open-loop basis policy
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import gymnasium
@@ -62,6 +61,7 @@ from spil.envs.core.sim import BulletSim, Camera
 from spil.envs.icub.demonstrations import _KEYPOINTS, TASKS
 from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS, ICubBody
 from spil.envs.icub.task import SequencingTask
+from spil.imitation._checks import check_real
 from spil.imitation.sequencing import ActivationSchedule
 
 __all__ = ["ICubSequencingEnv", "DEFAULT_CAMERA"]
@@ -143,17 +143,12 @@ class ICubSequencingEnv(LifecycleEnv):
             render_yaw=render_yaw,
             render_pitch=render_pitch,
         )
-        if not (isinstance(max_null_speed, (int, float)) and not isinstance(max_null_speed, bool)):
-            raise TypeError(f"max_null_speed must be a number, got {max_null_speed!r}")
-        if not (0.0 < max_null_speed <= MAX_NULL_SPEED):
-            raise ValueError(
-                f"max_null_speed must lie in (0, {MAX_NULL_SPEED}], got {max_null_speed!r}"
-            )
-        if isinstance(control_rate, (int, float)) and not isinstance(control_rate, bool):
-            if not (math.isfinite(control_rate) and 0.0 < control_rate <= MAX_CONTROL_RATE):
-                raise ValueError(
-                    f"control_rate must lie in (0, {MAX_CONTROL_RATE:g}] Hz, got {control_rate!r}"
-                )
+        max_null_speed = check_real(
+            max_null_speed, "max_null_speed", minimum=0.0, strict=True, maximum=MAX_NULL_SPEED
+        )
+        control_rate = check_real(
+            control_rate, "control_rate", minimum=0.0, strict=True, maximum=MAX_CONTROL_RATE
+        )
         self.render_mode = render_mode
         self.task = SequencingTask(
             active_joints=tuple(active_joints),
