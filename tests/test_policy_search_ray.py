@@ -78,17 +78,38 @@ def _stop(proc):
             proc.wait()
 
 
+def _check_alive(procs):
+    """A node whose ``ray start --block`` exited is a failure now, not a later hang."""
+    for proc in procs:
+        if proc.poll() is not None:
+            raise RuntimeError(f"a Ray node exited with status {proc.returncode}: {proc.args}")
+
+
+def _wait_until_listening(proc, port, timeout=120.0):
+    """Wait for the head's GCS port to accept connections (``ray.init`` would block)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        _check_alive([proc])
+        with socket.socket() as sock:
+            sock.settimeout(1.0)
+            if sock.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"the Ray head did not listen on port {port} in {timeout:.0f} s")
+        time.sleep(0.5)
+
+
 @pytest.fixture(scope="module")
 def cluster():
     temp_dir = tempfile.mkdtemp(prefix="r", dir="/tmp")  # short: Ray's socket paths
     ports = _free_ports(2 + 2 * 6 + 2 * 8)
-    gcs, client = ports[:2]
+    gcs = ports[0]
     head_ports, worker_ports = ports[2:8], ports[8:14]
+    # No Ray Client server: it needs ray[client], and the sweep connects to the GCS directly.
     head = _start(
         [
             "--head",
             f"--port={gcs}",
-            f"--ray-client-server-port={client}",
             "--include-dashboard=false",
             f"--temp-dir={temp_dir}",
             '--resources={"head": 1}',
@@ -99,6 +120,7 @@ def cluster():
     procs = [head]
     try:
         address = f"127.0.0.1:{gcs}"
+        _wait_until_listening(head, gcs)
         worker = _start(
             [
                 f"--address={address}",
@@ -110,6 +132,7 @@ def cluster():
         procs.append(worker)
         deadline = time.monotonic() + 120
         while True:
+            _check_alive(procs)
             try:
                 ray.init(address=address, log_to_driver=False)
                 break
