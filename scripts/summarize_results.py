@@ -1,6 +1,11 @@
 """Collect the headline figures of every ``results/*.json`` into ``results/summary.md``.
 
 Run by ``reproduce.py`` after the experiments; missing result files are listed as such.
+The README's results section carries every line of the summary, in order, with prose
+between them (``tests/test_readme.py`` checks it). Each run replaces, in the README, the
+lines of the previous summary by the new ones, line for line; where the two summaries do
+not have the same lines (a section appeared or went missing), it says so and leaves the
+README to be edited by hand.
 
 Usage::
 
@@ -17,6 +22,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from spil.imitation.io import save_text  # noqa: E402
+
+README = Path(__file__).resolve().parents[1] / "README.md"
 
 
 def _load(results: Path, name: str):
@@ -35,7 +42,8 @@ def _fmt(x, digits=3):
 def imitation_lines(d) -> list[str]:
     shapes = d["shapes"]
     lines = [
-        "### Imitation fidelity, Table 9.1 analogue (`benchmark_imitation.py`)",
+        "### Imitation fidelity, Table 9.1 analogue, the thesis's setting "
+        "(`benchmark_imitation.py`)",
         "",
         "| method | " + " | ".join(f"{s} C_m / C_cov" for s in shapes) + " |",
         "|---|" + "---|" * len(shapes),
@@ -131,7 +139,8 @@ def manifold_lines(d) -> list[str]:
         lines += [
             "",
             f"More than 0.15 s from the via input the adapted trajectory moves by up to {far} of "
-            "the length scale (sphere / cylinder / quaternion): the Gaussian kernel's ringing.",
+            "the length scale (sphere / cylinder / quaternion), and next to the via-point the "
+            "narrow kernel makes it oscillate.",
         ]
     return lines
 
@@ -236,6 +245,9 @@ def lbfgs_lines(d) -> list[str]:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--results", default="results", help="results directory")
+    parser.add_argument(
+        "--readme", default=str(README), help="README to keep in step ('' to leave it alone)"
+    )
     args = parser.parse_args(argv)
     results = Path(args.results)
     sections = []
@@ -260,9 +272,45 @@ def main(argv: list[str] | None = None) -> dict:
     if data:
         sections.append(lbfgs_lines(data))
     text = "\n\n".join("\n".join(s) for s in sections) + "\n"
-    save_text(results / "summary.md", text)
+    path = results / "summary.md"
+    previous = path.read_text() if path.exists() else None
+    save_text(path, text)
     print(text)
-    return {"summary": str(results / "summary.md")}
+    out = {"summary": str(path)}
+    if args.readme and previous is not None and Path(args.readme).exists():
+        out["readme_updated"] = sync_readme(Path(args.readme), previous, text)
+    return out
+
+
+def _as_readme_lines(summary: str) -> list[str]:
+    """The summary's non-empty lines as the README writes them (``###`` -> ``####``)."""
+    return ["#" + ln if ln.startswith("### ") else ln for ln in summary.splitlines() if ln.strip()]
+
+
+def sync_readme(readme: Path, previous: str, current: str) -> bool:
+    """Replace, in ``readme``, the lines of the ``previous`` summary by the ``current`` ones.
+
+    Returns ``False`` (and changes nothing) when the summaries differ in structure or the
+    README does not hold the previous summary's lines in order.
+    """
+    old, new = _as_readme_lines(previous), _as_readme_lines(current)
+    if old == new:
+        return False
+    if len(old) != len(new):
+        print(f"{readme}: the summary's sections changed; update its results by hand")
+        return False
+    lines = readme.read_text().splitlines()
+    position = 0
+    for old_line, new_line in zip(old, new):
+        try:
+            position = lines.index(old_line, position)
+        except ValueError:
+            print(f"{readme}: no line {old_line[:60]!r}...; update its results by hand")
+            return False
+        lines[position] = new_line
+        position += 1
+    save_text(readme, "\n".join(lines) + "\n")
+    return True
 
 
 if __name__ == "__main__":
