@@ -24,6 +24,7 @@ integrated from the reference's initial point, read at the reference's times in 
 Usage::
 
     python scripts/benchmark_imitation.py [--shapes NShape,Sshape,WShape,PShape] [--json PATH]
+        [--out DIR]   # DIR/table_9_1.md and DIR/figure_9_1.png only with --out
 """
 
 from __future__ import annotations
@@ -336,12 +337,16 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--shapes", default=",".join(DEFAULT_SHAPES), help="LASA shape names")
     parser.add_argument("--json", default="results/benchmark_imitation.json", help="output JSON")
-    parser.add_argument("--out", default="results", help="directory for the table and figure")
+    parser.add_argument(
+        "--out",
+        default=None,
+        help="directory for table_9_1.md and figure_9_1.png (none if omitted)",
+    )
     parser.add_argument("--repeats", type=int, default=5, help="timing repeats (median)")
     parser.add_argument("--no-scale", action="store_true", help="skip the N = 100,000 run")
     args = parser.parse_args(argv)
     shapes = [s for s in args.shapes.split(",") if s]
-    out = Path(args.out)
+    out = None if args.out is None else Path(args.out)
 
     from tqdm import tqdm
 
@@ -364,8 +369,9 @@ def main(argv: list[str] | None = None) -> dict:
         },
     }
     save_json(args.json, result)
-    save_text(out / "table_9_1.md", markdown_table(table))
-    draw_figure(per_shape, table, out / "figure_9_1.png")
+    if out is not None:
+        save_text(out / "table_9_1.md", markdown_table(table))
+        draw_figure(per_shape, table, out / "figure_9_1.png")
     print(markdown_table(table))
     print(
         "speed:",

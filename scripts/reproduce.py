@@ -28,7 +28,11 @@ HERE = Path(__file__).resolve().parent
 
 # (step name, script, argv) in data-flow order
 STEPS: list[tuple[str, str, list[str]]] = [
-    ("imitation", "benchmark_imitation", ["--json", "results/benchmark_imitation.json"]),
+    (
+        "imitation",
+        "benchmark_imitation",
+        ["--json", "results/benchmark_imitation.json", "--out", "results"],
+    ),
     # reduced to the four letters of Table 9.1 (about 2 minutes); all 30 shapes (about 20
     # minutes, the committed results/benchmark_lasa.json): python scripts/benchmark_lasa.py
     (
