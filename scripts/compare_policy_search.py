@@ -70,7 +70,7 @@ TUNING_SEEDS = tuple(range(100, 110))
 EVAL_SEEDS = tuple(range(10))
 #: Rollouts per tuning run: the budget of the target (median J_KL at 1,000 rollouts).
 TUNING_BUDGET = 1000
-#: The target: PPO's median J_KL at 10,000 rollouts in the first comparison (issue 20).
+#: The target: PPO's median J_KL at 10,000 rollouts in the first comparison.
 TARGET_COST = 1438.0
 
 
