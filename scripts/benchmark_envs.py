@@ -32,7 +32,6 @@ import argparse
 import statistics
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import gymnasium as gym
@@ -199,8 +198,7 @@ def main(argv: list[str] | None = None) -> dict:
         tail = f"  ({ratio:.2f}x PandaReach-v3)" if ratio is not None else ""
         print(f"{k:28s} {v['steps_per_s']:8.0f} steps/s   reset {1e3 * v['reset_s']:6.2f} ms{tail}")
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        save_json(args.json, out)
+        save_json(args.json, out)  # makes the parent folders
     return out
 
 

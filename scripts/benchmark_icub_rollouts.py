@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from pathlib import Path
 
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
@@ -126,8 +125,7 @@ def main(argv: list[str] | None = None) -> dict:
     for k, v in out.items():
         print(f"{k:45s} {v}")
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        save_json(args.json, out)
+        save_json(args.json, out)  # makes the parent folders
     return out
 
 

@@ -1,4 +1,9 @@
+import contextlib
 import os
+import subprocess
+import sys
+
+import pytest
 
 # One BLAS thread in tests: the machine has 2 cores and pytest may run beside other work.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -19,3 +24,28 @@ def pytest_sessionfinish(session, exitstatus):
         import shutil
 
         shutil.rmtree(_SESSION_CACHE, ignore_errors=True)
+
+
+_HOLD_LOCK = (
+    "import sys, time; from spil.policy_search._files import DirectoryLock; "
+    "DirectoryLock(sys.argv[1]).__enter__(); print('held', flush=True); time.sleep(120)"
+)
+
+
+@pytest.fixture
+def held_elsewhere():
+    """``held_elsewhere(directory)``: a block during which another process holds its lock."""
+
+    @contextlib.contextmanager
+    def hold(directory):
+        proc = subprocess.Popen(
+            [sys.executable, "-c", _HOLD_LOCK, str(directory)], stdout=subprocess.PIPE, text=True
+        )
+        try:
+            assert proc.stdout.readline().strip() == "held"
+            yield proc.pid
+        finally:
+            proc.kill()
+            proc.wait()
+
+    return hold

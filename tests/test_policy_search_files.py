@@ -1,7 +1,6 @@
 """Run directories are safe: confined pointers, one run per directory, checksummed state,
 leftovers of a killed run cleaned up, checkpoint schedule with bit-identical resume."""
 
-import contextlib
 import json
 import os
 import signal
@@ -26,26 +25,6 @@ from spil.policy_search.runner import CHECKPOINT_FORMAT, read_log, run_policy_se
 from spil.policy_search.toy import Quadratic, ToySequencingCost
 
 COST = ToySequencingCost(T=30)
-
-
-_HOLD = (
-    "import sys, time; from spil.policy_search._files import DirectoryLock; "
-    "DirectoryLock(sys.argv[1]).__enter__(); print('held', flush=True); time.sleep(120)"
-)
-
-
-@contextlib.contextmanager
-def _held_elsewhere(directory):
-    """``directory``'s lock, held by another process for the duration of the block."""
-    proc = subprocess.Popen(
-        [sys.executable, "-c", _HOLD, str(directory)], stdout=subprocess.PIPE, text=True
-    )
-    try:
-        assert proc.stdout.readline().strip() == "held"
-        yield proc.pid
-    finally:
-        proc.kill()
-        proc.wait()
 
 
 def _pi2():
@@ -111,8 +90,8 @@ def test_a_modified_state_is_refused_not_resumed(tmp_path, field):
         _run(tmp_path, 5, make=make)
 
 
-def test_a_second_run_in_the_same_directory_fails_at_once(tmp_path):
-    with _held_elsewhere(tmp_path) as pid:
+def test_a_second_run_in_the_same_directory_fails_at_once(tmp_path, held_elsewhere):
+    with held_elsewhere(tmp_path) as pid:
         with pytest.raises(RunDirectoryBusy, match=f"pid {pid}"):
             _run(tmp_path, 2)
     _run(tmp_path, 2)  # the lock dies with its holder

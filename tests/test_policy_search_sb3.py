@@ -2,7 +2,6 @@
 
 Runs on Gymnasium's Pendulum-v1 (T = 200) with tiny networks (~10 s in total)."""
 
-import contextlib
 import subprocess
 import sys
 
@@ -12,26 +11,6 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from spil.policy_search.sb3_baselines import HYPERPARAMS, episode_length, train_sb3  # noqa: E402
-
-_HOLD = (
-    "import sys, time; from spil.policy_search._files import DirectoryLock; "
-    "DirectoryLock(sys.argv[1]).__enter__(); print('held', flush=True); time.sleep(120)"
-)
-
-
-@contextlib.contextmanager
-def _held_elsewhere(directory):
-    """``directory``'s lock, held by another process for the duration of the block."""
-    proc = subprocess.Popen(
-        [sys.executable, "-c", _HOLD, str(directory)], stdout=subprocess.PIPE, text=True
-    )
-    try:
-        assert proc.stdout.readline().strip() == "held"
-        yield proc.pid
-    finally:
-        proc.kill()
-        proc.wait()
-
 
 TINY_PPO = {
     "n_envs": 2,
@@ -140,8 +119,6 @@ def test_bad_arguments(tmp_path):
 
 def test_spil_ids_resolve_in_a_fresh_process():
     # Pool workers start without `import envs`; the baselines must register the ids.
-    import subprocess
-    import sys
     from pathlib import Path
 
     env_id = "spil/ICubSequencing-v0"
@@ -301,7 +278,9 @@ def test_sac_that_never_trained_says_so(tmp_path):
     assert res["final_cost"] == pytest.approx(res["cost"][0], rel=1e-6)  # untrained policy
 
 
-def test_resume_is_explicit_and_only_from_files_this_run_wrote(tmp_path, monkeypatch):
+def test_resume_is_explicit_and_only_from_files_this_run_wrote(
+    tmp_path, monkeypatch, held_elsewhere
+):
     from stable_baselines3 import PPO
 
     from spil.policy_search._files import CorruptStateError, RunDirectoryBusy
@@ -317,7 +296,7 @@ def test_resume_is_explicit_and_only_from_files_this_run_wrote(tmp_path, monkeyp
     train_sb3("ppo", "Pendulum-v1", n_episodes=1, **kw)
     with pytest.raises(FileExistsError, match="--resume"):
         train_sb3("ppo", "Pendulum-v1", n_episodes=2, **kw)
-    with _held_elsewhere(tmp_path), pytest.raises(RunDirectoryBusy):
+    with held_elsewhere(tmp_path), pytest.raises(RunDirectoryBusy):
         train_sb3("ppo", "Pendulum-v1", n_episodes=2, existing="resume", **kw)
     # A planted checkpoint (here: any other zip) is refused before it is unpickled.
     (tmp_path / "checkpoint.zip").write_bytes((tmp_path / "model.zip").read_bytes() + b"\0")

@@ -256,8 +256,8 @@ class NullSpaceIK:
         """
         p, n = np.asarray(p, dtype=float), np.asarray(n, dtype=float)
         room = np.where(n > 0.0, self._soft_hi - p, self._soft_lo - p)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratios = np.where(n != 0.0, room / np.where(n != 0.0, n, 1.0), np.inf)
+        moving = n != 0.0
+        ratios = np.where(moving, room / np.where(moving, n, 1.0), np.inf)
         return np.clip(ratios.min(axis=-1), 0.0, 1.0)
 
     def step(
