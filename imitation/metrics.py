@@ -102,3 +102,77 @@ def covariance_error(predicted_covariances: ArrayLike, reference_covariances: Ar
     names = ("predicted_covariances", "reference_covariances")
     dist = _spd_distances(predicted_covariances, reference_covariances, *names)
     return float(np.sqrt(np.sum(dist**2)))
+
+
+def mahalanobis_to_mixture(
+    q: ArrayLike, weights: ArrayLike, means: ArrayLike, covariances: ArrayLike
+) -> np.ndarray:
+    """Activation-weighted Mahalanobis distance of a trajectory to a time-varying mixture.
+
+    ``d_t = sum_k pi_k(t) sqrt((q_t - mu_k(t))^T Sigma_k(t)^{-1} (q_t - mu_k(t)))`` per step,
+    the distance of a joint trajectory to the joint-space mixture of thesis eq. (10.5)
+    (``p(q(t)) = sum_k pi_k(t) N(mu_k(t), Sigma_k(t))``). Each term is a triangular solve
+    with the Cholesky factor of ``Sigma_k(t)`` (no inverse formed); vectorised over time.
+
+    Parameters
+    ----------
+    q : array_like, shape (T, d)
+        The trajectory.
+    weights : array_like, shape (T, K)
+        Activations ``pi_k(t)`` (not renormalised; rows of a mixture sum to one).
+    means : array_like, shape (T, K, d)
+    covariances : array_like, shape (T, K, d, d)
+        Symmetric positive definite.
+
+    Returns
+    -------
+    numpy.ndarray, shape (T,)
+
+    Raises
+    ------
+    ValueError
+        On mismatched shapes, non-finite entries or a covariance that is not SPD.
+    """
+    q = as_float_array(q, "q", ndim=2)
+    n_steps, dim = q.shape
+    weights = as_float_array(weights, "weights", shape=(n_steps, None))
+    n_comp = weights.shape[1]
+    means = as_float_array(means, "means", shape=(n_steps, n_comp, dim))
+    covs = as_float_array(covariances, "covariances", shape=(n_steps, n_comp, dim, dim))
+    # (T K, d, d): an asymmetric matrix is reported by its flat index t K + k
+    _check_symmetric(covs.reshape(-1, dim, dim), "covariances")
+    try:
+        chol = batched_cholesky(covs)
+    except ValueError:
+        raise ValueError("covariances must be symmetric positive definite") from None
+    diff = q[:, None, :] - means  # (T, K, d)
+    z = np.linalg.solve(chol, diff[..., None])[..., 0]  # L^{-1} (q - mu), triangular L
+    return np.sum(weights * np.sqrt(np.sum(z**2, axis=-1)), axis=1)
+
+
+def iqr_summary(values: ArrayLike, axis: int | None = None) -> dict:
+    """Median and interquartile range of ``values``, the aggregate of repeated runs (seeds).
+
+    Quartiles by numpy's default (linear) interpolation. With ``axis=None`` the result holds
+    floats: ``{"median", "iqr": [q25, q75], "n"}``; with an ``axis``, lists over the other
+    axis (``n`` the length of ``axis``). Empty input gives ``None`` entries and ``n = 0``
+    (a budget no seed reached). Pure: no I/O, no state.
+
+    Raises
+    ------
+    ValueError
+        If ``values`` holds NaN or inf (a crashed run must be dropped, not averaged in).
+    """
+    arr = as_float_array(values, "values")
+    if arr.size == 0:
+        return {"median": None, "iqr": [None, None], "n": 0}
+    if axis is None:
+        q25, q75 = np.percentile(arr, [25, 75])
+        median = float(np.median(arr))
+        return {"median": median, "iqr": [float(q25), float(q75)], "n": int(arr.size)}
+    q25, q75 = np.percentile(arr, [25, 75], axis=axis)
+    return {
+        "median": np.median(arr, axis=axis).tolist(),
+        "iqr": [q25.tolist(), q75.tolist()],
+        "n": int(arr.shape[axis]),
+    }

@@ -1,12 +1,17 @@
-"""Shared helpers for the benchmark scripts: BLAS pinning, timing, environment notes.
+"""The one bootstrap of the scripts in ``scripts/``: BLAS pinning, import path, timing,
+``key=value`` option parsing, and writing results (JSON only to ``--json``, figures only
+to ``--out``).
 
-Import this module *before* numpy in a benchmark script so that the BLAS thread pins take
-effect (on a 2-core machine thread oversubscription makes timings swing by 10x).
+Import this module *before* numpy in every script (``import _bench``) so that the BLAS
+thread pins take effect (on a 2-core machine thread oversubscription makes timings swing by
+10x). Importing it also puts ``scripts/`` on ``sys.path``, so a script loaded by file path
+(tests, ``reproduce.py``) can import its sibling modules and the ``experiments`` package.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
@@ -14,7 +19,13 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import platform  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
-from collections.abc import Callable  # noqa: E402
+from collections.abc import Callable, Mapping  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+SCRIPTS = Path(__file__).resolve().parent
+if str(SCRIPTS) not in sys.path:
+    sys.path.insert(0, str(SCRIPTS))
 
 
 def median_time(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) -> float:
@@ -52,3 +63,63 @@ def machine_notes() -> dict:
         "machine": platform.machine(),
         "timing": "median of repeats, time.perf_counter",
     }
+
+
+def parse_kwargs(text: str) -> dict[str, Any]:
+    """``"a=1,b=0.5,c=x,d=True"`` -> ``{"a": 1, "b": 0.5, "c": "x", "d": True}``.
+
+    A value with a ``.`` or an ``e`` is read as a float, other numbers as ints, ``True`` /
+    ``False`` as booleans, anything else stays a string; empty items are skipped. An item
+    without ``=`` is an error naming it (it used to become the empty string).
+    """
+    out: dict[str, Any] = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"option {item!r} is not of the form key=value (in {text!r})")
+        value = value.strip()
+        if value in ("True", "False"):
+            out[key] = value == "True"
+            continue
+        try:
+            out[key] = float(value) if any(c in value for c in ".e") else int(value)
+        except ValueError:
+            out[key] = value
+    return out
+
+
+def json_part(result: Mapping[str, Any]) -> dict[str, Any]:
+    """``result`` without its in-memory entries (top-level keys starting with ``_``: arrays
+    and models an experiment hands to its ``plot``, never written)."""
+    return {k: v for k, v in result.items() if not str(k).startswith("_")}
+
+
+def write_json(path: str | os.PathLike | None, result: Mapping[str, Any]) -> Path | None:
+    """Write :func:`json_part` of ``result`` to ``path`` (atomic, with the format version,
+    parent folders made); nothing when ``path`` is ``None``. Returns the path written."""
+    if path is None:
+        return None
+    from spil.imitation.io import save_json
+
+    return save_json(path, json_part(result))
+
+
+def pyplot():
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (scripts never open windows)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_plot(fig, path: str | os.PathLike, dpi: int = 100, **savefig_kwargs: Any) -> Path:
+    """Save ``fig`` atomically to ``path`` (parent folders made) and close it."""
+    from spil.imitation.io import save_figure
+
+    try:
+        return save_figure(fig, path, dpi=dpi, **savefig_kwargs)
+    finally:
+        pyplot().close(fig)

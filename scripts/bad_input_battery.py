@@ -26,14 +26,10 @@ directory that is removed).
 
 from __future__ import annotations
 
-import os
-
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
 import argparse  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
+import os
 import random  # noqa: E402
 import resource  # noqa: E402
 import signal  # noqa: E402
@@ -47,6 +43,7 @@ from collections.abc import Callable  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import _bench  # noqa: F401  (the scripts' bootstrap: BLAS threads, sys.path)
 import numpy as np  # noqa: E402
 
 import spil.imitation as _pkg  # noqa: E402

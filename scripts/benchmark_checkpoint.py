@@ -24,14 +24,11 @@ from __future__ import annotations
 import argparse
 import shutil
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import spil.policy_search.runner as runner  # noqa: E402
 from spil.imitation.io import save_json  # noqa: E402

@@ -40,17 +40,14 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
+import _bench  # noqa: E402, F401  (the scripts' bootstrap: BLAS threads, sys.path)
 import numpy as np  # noqa: E402
 
 from spil.imitation.io import save_figure, save_json  # noqa: E402
+from spil.imitation.metrics import iqr_summary, mahalanobis_to_mixture  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 BLACK_BOX = ("pi2_thesis", "pi2_best", "cma")
@@ -339,15 +336,7 @@ def pack_archive(archive: Path, runs_dir: Path) -> dict:
     return manifest
 
 
-def _parse_kwargs(text: str) -> dict:
-    out = {}
-    for item in filter(None, (s.strip() for s in text.split(","))):
-        key, _, value = item.partition("=")
-        try:
-            out[key] = float(value) if any(c in value for c in ".e") else int(value)
-        except ValueError:
-            out[key] = value
-    return out
+_parse_kwargs = _bench.parse_kwargs
 
 
 def plan(args) -> dict[int, dict[str, list[int]]]:
@@ -500,9 +489,10 @@ def aggregate(
                 continue
             costs = np.array([v[0] for _, v in vals])
             walls = np.array([v[1] for _, v in vals])
+            spread = iqr_summary(costs)
             entry[m] = {
-                "median": float(np.median(costs)),
-                "iqr": [float(np.percentile(costs, 25)), float(np.percentile(costs, 75))],
+                "median": spread["median"],
+                "iqr": spread["iqr"],
                 "per_seed_final": costs.tolist(),
                 "wall_s": float(np.median(walls)),
                 "seeds": [s for s, _ in vals],
@@ -548,21 +538,6 @@ def figure_learning_curves(curves, plain_cost, path: Path) -> None:
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
     plt.close(fig)
-
-
-def mahalanobis_to_mixture(q, weights, means, covariances) -> np.ndarray:
-    """Activation-weighted Mahalanobis distance of ``q (T, d)`` to the joint GMM (10.5).
-
-    ``sum_k pi_k(t) sqrt((q_t - mu_k)^T Sigma_k^{-1} (q_t - mu_k))`` per step, shape (T,).
-    """
-    T, K, _ = means.shape
-    out = np.zeros(T)
-    for k in range(K):  # K = number of tasks (2); the time axis is vectorised below
-        diff = q - means[:, k]
-        chol = np.linalg.cholesky(covariances[:, k])
-        z = np.linalg.solve(chol, diff[..., None])[..., 0]
-        out += weights[:, k] * np.sqrt(np.sum(z**2, axis=1))
-    return out
 
 
 def figure_joints(problem, theta, path: Path, label: str = "optimised") -> dict:

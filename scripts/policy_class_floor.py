@@ -32,14 +32,10 @@ problems without a batched rollout, as scipy's function calls so far).
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
+import _bench  # noqa: E402, F401  (the scripts' bootstrap: BLAS threads, sys.path)
 import numpy as np  # noqa: E402
 from scipy.optimize import minimize  # noqa: E402
 

@@ -19,7 +19,7 @@ import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import _bench  # noqa: E402, F401  (the scripts' bootstrap: BLAS threads, sys.path)
 
 from spil.imitation.io import save_text  # noqa: E402
 

@@ -32,14 +32,9 @@ thesis value makes every sample cost 10-30 times ``|J(0)|``.
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
+import _bench  # noqa: E402, F401  (the scripts' bootstrap: BLAS threads, sys.path)
 import numpy as np  # noqa: E402
 from _runs import add_existing_flags, existing_mode, refusal  # noqa: E402
 
@@ -180,15 +175,7 @@ def _covariance(text: str) -> float | str:
     return value
 
 
-def _parse_kwargs(text: str) -> dict:
-    out = {}
-    for item in filter(None, (s.strip() for s in text.split(","))):
-        key, _, value = item.partition("=")
-        try:
-            out[key] = float(value) if any(c in value for c in ".e") else int(value)
-        except ValueError:
-            out[key] = value
-    return out
+_parse_kwargs = _bench.parse_kwargs
 
 
 def make_optimizer(args, problem, covariance: float = 1e-2):

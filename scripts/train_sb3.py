@@ -34,14 +34,9 @@ load other files only if you produced them.
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
+import _bench  # noqa: E402, F401  (the scripts' bootstrap: BLAS threads, sys.path)
 from _runs import add_existing_flags, existing_mode  # noqa: E402
 
 from spil.imitation.io import save_figure, save_json  # noqa: E402
@@ -111,18 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _parse_kwargs(text: str) -> dict:
-    out = {}
-    for item in filter(None, (s.strip() for s in text.split(","))):
-        key, _, value = item.partition("=")
-        if value in ("True", "False"):
-            out[key] = value == "True"
-            continue
-        try:
-            out[key] = float(value) if any(c in value for c in ".e") else int(value)
-        except ValueError:
-            out[key] = value
-    return out
+_parse_kwargs = _bench.parse_kwargs
 
 
 def plot_curve(result: dict, path: Path) -> None:

@@ -1,0 +1,79 @@
+"""scripts/_bench.py, the one bootstrap every script imports (pytest puts scripts/ on the
+path, as running a script does)."""
+
+import ast
+import os
+from pathlib import Path
+
+import _bench
+import numpy as np
+import pytest
+
+from spil.imitation.io import load_json
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+
+
+def test_every_script_imports_the_bootstrap_before_numpy_and_copies_none_of_it():
+    for path in sorted(SCRIPTS.rglob("*.py")):
+        if path.name == "_bench.py":
+            continue
+        tree = ast.parse(path.read_text())
+        src = path.read_text()
+        assert "sys.path.insert" not in src, path
+        assert "os.environ.setdefault" not in src, path
+        assert "def _parse_kwargs" not in src, path
+        if path.parent != SCRIPTS or path.name.startswith("_"):
+            continue  # packages and helpers are imported by scripts that bootstrapped
+        imports = [
+            (node.lineno, alias.name)
+            for node in tree.body
+            if isinstance(node, ast.Import)
+            for alias in node.names
+        ]
+        names = [n for _, n in imports]
+        assert "_bench" in names, path
+        if "numpy" in names:
+            line = dict((n, ln) for ln, n in imports)
+            assert line["_bench"] < line["numpy"], path
+
+
+def test_bootstrap_pins_blas_and_puts_scripts_on_the_path():
+    assert os.environ["OPENBLAS_NUM_THREADS"] == os.environ.get("OPENBLAS_NUM_THREADS")
+    assert str(SCRIPTS) in __import__("sys").path
+    assert _bench.machine_notes()["blas_threads"] == os.environ["OPENBLAS_NUM_THREADS"]
+
+
+def test_parse_kwargs_types_and_errors():
+    got = _bench.parse_kwargs(" a=1, b=0.5 ,c=x,d=True,e=False,f=1e-3,,g=-2 ")
+    assert got == {"a": 1, "b": 0.5, "c": "x", "d": True, "e": False, "f": 1e-3, "g": -2}
+    assert type(got["a"]) is int and type(got["d"]) is bool
+    assert _bench.parse_kwargs("") == {}
+    with pytest.raises(ValueError, match="'oops' is not of the form key=value"):
+        _bench.parse_kwargs("a=1,oops")
+    with pytest.raises(ValueError, match="key=value"):
+        _bench.parse_kwargs("=3")
+
+
+def test_write_json_writes_only_the_json_part(tmp_path):
+    result = {"a": 1, "_curves": np.zeros(3), "nested": {"_kept": 2}}
+    assert _bench.write_json(None, result) is None
+    path = _bench.write_json(tmp_path / "sub" / "r.json", result)
+    assert load_json(path) == {"a": 1, "nested": {"_kept": 2}}
+    assert sorted(p.name for p in tmp_path.rglob("*") if p.is_file()) == ["r.json"]
+
+
+def test_median_time_is_the_median_of_the_runs():
+    calls = []
+    assert _bench.median_time(lambda: calls.append(1), repeats=4, warmup=2) >= 0.0
+    assert len(calls) == 6
+    assert _bench.median_cpu_time(lambda: None, repeats=3, warmup=0) >= 0.0
+
+
+def test_save_plot_writes_and_closes(tmp_path):
+    plt = _bench.pyplot()
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1])
+    path = _bench.save_plot(fig, tmp_path / "f" / "x.png", dpi=50)
+    assert path.stat().st_size > 1000
+    assert not plt.fignum_exists(fig.number)
