@@ -111,8 +111,8 @@ def benchmark_kuka(env_id: str, runner: _Runner, repeats: int = 7) -> dict:
 
 
 def benchmark_icub_episode(env_id: str, runner: _Runner) -> dict:
-    """Whole-episode timings of the iCub sequencing env (see :mod:`spil.envs.icub.benchmark`)."""
-    from spil.envs.icub.benchmark import benchmark_icub
+    """Whole-episode timings of the iCub sequencing env (``scripts/benchmark_icub_episode.py``)."""
+    from benchmark_icub_episode import benchmark_icub
 
     return benchmark_icub()
 

@@ -407,7 +407,7 @@ def _orientation_figure(a, path):
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", default="results/benchmark_manifolds.json")
-    parser.add_argument("--out", default="results")
+    parser.add_argument("--out", default=None, help="directory for the figures (none if omitted)")
     parser.add_argument(
         "--quick",
         action="store_true",
@@ -422,8 +422,6 @@ def main(argv: list[str] | None = None) -> dict:
         "use the kappa chosen by leave-one-demonstration-out (not in --quick)",
     )
     args = parser.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     size = (
         dict(n_ref=200, n_query=200, n_loop=3, repeats=2)
         if args.quick
@@ -458,9 +456,11 @@ def main(argv: list[str] | None = None) -> dict:
     t, q = orientation_demos(n_points=n_demo)
     run("quaternion", quat, t, q, 0.6, None, False)
 
-    _sphere_figure(sphere, arrays["sphere"], out / "figure_9_4_sphere.png")
-    _cylinder_figure(cyl, arrays["cylinder"], out / "figure_9_4_cylinder.png")
-    _orientation_figure(arrays["quaternion"], out / "figure_manifold_orientation.png")
+    if args.out is not None:
+        out = Path(args.out)
+        _sphere_figure(sphere, arrays["sphere"], out / "figure_9_4_sphere.png")
+        _cylinder_figure(cyl, arrays["cylinder"], out / "figure_9_4_cylinder.png")
+        _orientation_figure(arrays["quaternion"], out / "figure_manifold_orientation.png")
     # Machine-load calibration: one float64 arctan over 1e6 entries is about a third of one
     # Frechet pass on the sphere, so the timings above scale with this number.
     calib = np.random.default_rng(0).uniform(-1, 1, (1000, 1000))

@@ -75,13 +75,14 @@ def pair(t, q, limit):
     return DMP(N_BASIS).fit(t, q), CDMP(lo, hi, n_basis=N_BASIS).fit(t, q)
 
 
-def run_goal_adaptation(out_dir: Path) -> dict:
+def run_goal_adaptation(out_dir: Path | None) -> dict:
+    """The metrics; the figure goes to ``out_dir`` (none if ``None``)."""
     t, q, limit, new_goal = goal_adaptation_demo()
     dmp, cdmp = pair(t, q, limit)
     imitated = dmp.rollout().position, cdmp.rollout().position
     adapted = dmp.rollout(goal=[new_goal]).position, cdmp.rollout(goal=[new_goal]).position
     _plot_1d(
-        out_dir / "figure_cdmp_goal_adaptation.png",
+        None if out_dir is None else out_dir / "figure_cdmp_goal_adaptation.png",
         "(a) Goal adaptation",
         t,
         q,
@@ -100,12 +101,13 @@ def run_goal_adaptation(out_dir: Path) -> dict:
     }
 
 
-def run_steep_change(out_dir: Path) -> dict:
+def run_steep_change(out_dir: Path | None) -> dict:
+    """The metrics; the figure goes to ``out_dir`` (none if ``None``)."""
     t, q, limit = steep_change_demo()
     dmp, cdmp = pair(t, q, limit)
     rolled = dmp.rollout().position, cdmp.rollout().position
     _plot_1d(
-        out_dir / "figure_cdmp_steep_change.png",
+        None if out_dir is None else out_dir / "figure_cdmp_steep_change.png",
         "(b) Improper acceleration",
         t,
         q,
@@ -125,13 +127,15 @@ def count_violations(positions: np.ndarray, q_min: np.ndarray, q_max: np.ndarray
     return int(np.count_nonzero(~inside.all(axis=(1, 2))))
 
 
-def run_exploration(out_dir: Path) -> dict:
+def run_exploration(out_dir: Path | None) -> dict:
+    """The metrics; the figure goes to ``out_dir`` (none if ``None``)."""
     t, q, limits = seven_joint_demo()
     dmp, cdmp = DMP(N_BASIS).fit(t, q), CDMP(-limits, limits, n_basis=N_BASIS).fit(t, q)
     noise = np.random.default_rng(SEED).standard_normal((N_ROLLOUTS, dmp.n_params)) * SIGMA
     plain = dmp.rollout(params=dmp.get_params() + noise).position
     safe = cdmp.rollout(params=cdmp.get_params() + noise).position
-    _plot_exploration(out_dir / "figure_cdmp_exploration.png", t, plain, safe, limits, joint=3)
+    if out_dir is not None:
+        _plot_exploration(out_dir / "figure_cdmp_exploration.png", t, plain, safe, limits, joint=3)
     return {
         "n_rollouts": N_ROLLOUTS,
         "dmp_violations": count_violations(plain, -limits, limits),
@@ -170,6 +174,8 @@ def run_speed(repeats: int) -> tuple[dict, dict]:
 
 
 def _plot_1d(path, title, t, demo, limit, curves):
+    if path is None:
+        return
     import matplotlib
 
     matplotlib.use("Agg")
@@ -208,10 +214,11 @@ def _plot_exploration(path, t, plain, safe, limits, joint, n_show=60):
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
-    parser.add_argument("--out", type=Path, default=Path("results"), help="figure directory")
+    parser.add_argument(
+        "--out", type=Path, default=None, help="figure directory (no figures if omitted)"
+    )
     parser.add_argument("--repeats", type=int, default=300, help="timing repeats (median)")
     args = parser.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
 
     speed, notes = run_speed(args.repeats)
     result = {
@@ -220,8 +227,8 @@ def main(argv: list[str] | None = None) -> dict:
         "exploration": run_exploration(args.out),
         "speed": speed,
     }
-    json_path = args.json if args.json is not None else args.out / "figure_cdmp.json"
-    save_json(json_path, result)
+    if args.json is not None:
+        save_json(args.json, result)
     for key in ("goal_adaptation", "steep_change"):
         r = result[key]
         print(
@@ -240,7 +247,8 @@ def main(argv: list[str] | None = None) -> dict:
     coupled = notes["rollout_7dof_1000_with_coupling_s"]
     line += f"; with an obstacle coupling term {coupled * 1e3:.1f} ms"
     print(line + f"; OPENBLAS_NUM_THREADS={notes['blas_threads']}")
-    print(f"wrote {json_path}")
+    if args.json is not None:
+        print(f"wrote {args.json}")
     return result
 
 

@@ -245,24 +245,28 @@ def figure_frames(rows: dict, out: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, default=Path("results/icub"), help="figure directory")
+    parser.add_argument(
+        "--out", type=Path, default=None, help="figure directory (no figures if omitted)"
+    )
     parser.add_argument("--json", type=Path, default=None, help="write the summary JSON here")
     parser.add_argument(
         "--theta", type=Path, default=None, help="optional Theta (train_pi2's theta.npz, or .npy)"
     )
     args = parser.parse_args(argv)
     theta = None if args.theta is None else load_theta(args.theta)  # fail before the work
-    args.out.mkdir(parents=True, exist_ok=True)
+    draw = args.out is not None
 
     demos = load_demonstrations()
     models = fit_task_models()
     env = ICubSequencingEnv(render_mode="rgb_array")
     task = env.task
-    figures = [
-        figure_gmm(demos, models, "x", args.out),
-        figure_gmm(demos, models, "q", args.out),
-        figure_sequencing(task, args.out),
-    ]
+    figures = []
+    if draw:
+        figures += [
+            figure_gmm(demos, models, "x", args.out),
+            figure_gmm(demos, models, "q", args.out),
+            figure_sequencing(task, args.out),
+        ]
     zero = np.zeros(task.n_joints)
     q_ik, cost_ik, err_ik, frames_ik = run_episode(env, lambda o, i: zero, FRAME_TIMES)
     q_fb, cost_fb, err_fb, frames_fb = run_episode(
@@ -275,8 +279,9 @@ def main(argv: list[str] | None = None) -> dict:
         q_th, cost_th, err_th, frames_th = run_episode(env, lambda o, i: actions[i], FRAME_TIMES)
         runs["Theta (--theta)"] = (q_th, cost_th, err_th)
         rows["Theta (--theta)"] = frames_th
-    figures.append(figure_joints(task, runs, args.out))
-    figures.append(figure_frames(rows, args.out))
+    if draw:
+        figures.append(figure_joints(task, runs, args.out))
+        figures.append(figure_frames(rows, args.out))
     env.close()
 
     mix = task.reference.joint

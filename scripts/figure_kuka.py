@@ -289,12 +289,14 @@ def render_frames(env_id: str, camera: Camera, path: Path, phases=(0.0, 0.33, 0.
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", default="results")
-    parser.add_argument("--json", default=None, help="default OUT/figure_kuka.json")
-    parser.add_argument("--no-figures", action="store_true")
+    parser.add_argument("--out", default=None, help="directory for the figures (none if omitted)")
+    parser.add_argument("--json", default=None, help="write the summary JSON here")
+    parser.add_argument(
+        "--no-figures", action="store_true", help="no figures even with --out (kept for old calls)"
+    )
     args = parser.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    draw = args.out is not None and not args.no_figures
+    out = Path(args.out) if draw else None
 
     summary: dict = {}
     all_runs, pushes = {}, {}
@@ -326,7 +328,7 @@ def main(argv: list[str] | None = None) -> dict:
             f"{summary[task]['push']['recovery_s']} s",
             flush=True,
         )
-        if not args.no_figures:
+        if draw:
             if task == "writing":
                 plot_writing(runs, base_track.means, out / "figure_kuka_writing.png")
             else:
@@ -338,7 +340,7 @@ def main(argv: list[str] | None = None) -> dict:
         and all(summary[t]["max_via_point_error_mm"] <= 5.0 for t in TASKS)
         and all((summary[t]["push"]["recovery_s"] or np.inf) <= 1.0 for t in TASKS)
     )
-    if not args.no_figures:
+    if draw:
         plot_tracking(all_runs, pushes, out / "figure_kuka_tracking.png")
         cam_w = Camera(target=(0.55, 0.0, 0.2), distance=0.7, yaw=120.0, pitch=-60.0,
                        width=400, height=300)  # fmt: skip
@@ -346,7 +348,8 @@ def main(argv: list[str] | None = None) -> dict:
                        width=400, height=300)  # fmt: skip
         render_frames(TASKS["writing"][0], cam_w, out / "kuka_writing_frames.png")
         render_frames(TASKS["polishing"][0], cam_p, out / "kuka_polishing_frames.png")
-    save_json(args.json or out / "figure_kuka.json", summary)
+    if args.json is not None:
+        save_json(args.json, summary)
     return summary
 
 

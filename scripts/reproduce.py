@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import sys
 import time
 from pathlib import Path
 
@@ -47,10 +46,18 @@ STEPS: list[tuple[str, str, list[str]]] = [
             "results/lasa_letters",
         ],
     ),
-    ("adaptation", "benchmark_adaptation", ["--json", "results/benchmark_adaptation.json"]),
-    ("manifolds", "benchmark_manifolds", ["--json", "results/benchmark_manifolds.json"]),
-    ("cdmp", "figure_cdmp", ["--json", "results/figure_cdmp.json"]),
-    ("kuka", "figure_kuka", ["--out", "results"]),
+    (
+        "adaptation",
+        "benchmark_adaptation",
+        ["--json", "results/benchmark_adaptation.json", "--out", "results"],
+    ),
+    (
+        "manifolds",
+        "benchmark_manifolds",
+        ["--json", "results/benchmark_manifolds.json", "--out", "results"],
+    ),
+    ("cdmp", "figure_cdmp", ["--json", "results/figure_cdmp.json", "--out", "results"]),
+    ("kuka", "figure_kuka", ["--json", "results/figure_kuka.json", "--out", "results"]),
     ("icub", "figure_icub", ["--json", "results/figure_icub.json", "--out", "results/icub"]),
     ("envs", "benchmark_envs", ["--json", "results/benchmark_envs.json"]),
     # reduced budget in the main job; the full sweep: python scripts/compare_policy_search.py
@@ -98,5 +105,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(HERE))
     main()

@@ -1,7 +1,7 @@
-"""Timing of ``spil/ICubSequencing-v0`` for ``scripts/benchmark_envs.py``.
+"""Timing of ``spil/ICubSequencing-v0`` for ``scripts/benchmark_envs.py`` (a benchmark, so it
+lives in ``scripts/``, not in the library).
 
-Measures (median of repeats, ``time.perf_counter``; run with ``OPENBLAS_NUM_THREADS=1`` set
-before numpy is imported, as ``scripts/_bench.py`` does):
+Measures (median of repeats, ``time.perf_counter``, one BLAS thread by ``_bench``):
 
 * ``icub_episode_s`` (and ``icub_episode_min_s``, the fastest repeat, a guide to the
   figure on an idle machine): one full episode (reset + T steps) through the Gymnasium API with the
@@ -19,7 +19,12 @@ from __future__ import annotations
 import statistics
 import time
 
+import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
+
+from spil.imitation.io import save_json
+
+_median_time = _bench.median_time
 
 
 def _times(fn, repeats: int, warmup: int = 1) -> list[float]:
@@ -31,10 +36,6 @@ def _times(fn, repeats: int, warmup: int = 1) -> list[float]:
         fn()
         times.append(time.perf_counter() - start)
     return times
-
-
-def _median_time(fn, repeats: int, warmup: int = 1) -> float:
-    return statistics.median(_times(fn, repeats, warmup))
 
 
 def benchmark_icub(repeats: int = 7, seed: int = 0) -> dict:
@@ -92,7 +93,7 @@ def benchmark_icub(repeats: int = 7, seed: int = 0) -> dict:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    """``python -m spil.envs.icub.benchmark [--json PATH] [--repeats N]``."""
+    """``python scripts/benchmark_icub_episode.py [--json PATH] [--repeats N]``."""
     import argparse
     import json
 
@@ -103,8 +104,6 @@ def main(argv: list[str] | None = None) -> dict:
     result = benchmark_icub(repeats=args.repeats)
     print(json.dumps(result, indent=2))
     if args.json:
-        from spil.imitation.io import save_json
-
         save_json(args.json, result)
     return result
 
