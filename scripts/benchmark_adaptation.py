@@ -56,13 +56,20 @@ would not bend anything.
 
 Usage::
 
-    python scripts/benchmark_adaptation.py [--json PATH] [--out DIR] [--quick] [--no-figures]
+    python scripts/benchmark_adaptation.py [--json PATH] [--out DIR] [--quick]
+
+Figures only with ``--out``; ``--json PATH`` writes only that file.
+
+Protocol (``protocol.cshape``): Figure 9.2's three cases again with the hyperparameters the
+LASA protocol of ``benchmark_lasa.py`` selects on the CShape by leave-one-demonstration-out
+(ProMP basis count and covariance regulariser, KMP kernel width, lambda1 and lambda2, SP
+kappa and lambda), every method on the reference's clock in seconds, the via-points at the
+same normalised times; figure ``figure_9_2_adaptation_protocol.png``.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
@@ -151,6 +158,68 @@ def c_shape(n_ref: int, n_demo_points: int) -> tuple[dict, dict]:
     }, plot
 
 
+PROTOCOL_METHODS = ("promp", "kmp", "sp_kl")
+
+
+def c_shape_protocol(n_ref: int, n_demo_points: int, n_folds: int = 7) -> tuple[dict, dict]:
+    """Figure 9.2's cases under the LASA protocol (``benchmark_lasa.py``): every method on the
+    reference's own clock in seconds (``T`` = the demonstrations' mean duration), with the
+    hyperparameters that the protocol's leave-one-demonstration-out selection picks on the
+    CShape (same grids, same two stages, same budget). The via-points sit at the same
+    normalised times (``t_v = z_v T``) and targets as in :func:`c_shape`; ProMP's covariance
+    regulariser is the protocol's too (no hand-set ``PROMP_COV_REG``)."""
+    import benchmark_lasa as lasa
+
+    demos = load_lasa("CShape", n_points=n_demo_points)
+    ref = fit_reference(demos, n_components=N_STATES, n_points=n_ref).in_seconds()
+    duration = ref.duration
+    z = ref.inputs[:, 0] / duration
+    center, scale, extent = thesis_frame(ref.means)
+    folds = lasa.make_folds(demos, n_folds)
+    cases, unadapted, params = {}, {}, {}
+    plot = {"reference": ref.means, "cases": {}}
+    models = {}
+    for name in PROTOCOL_METHODS:
+        chosen = lasa.select(name, folds)["params"]
+        params[name] = {**lasa.FIXED[name], **chosen}
+        models[name] = lasa.fit_method(name, chosen, demos, ref)
+    for case, (z_v, p_cm) in C_CASES.items():
+        target = center + scale * np.asarray(p_cm)
+        t_v = z_v * duration
+        mask = outside(z, z_v)
+        cases[case], unadapted[case] = {}, {}
+        plot["cases"][case] = {"target": target, "means": {}, "fidelity": {}}
+        for name, model in models.items():
+            if name == "promp":
+                adapted = model.with_via_points([z_v], positions=[target])
+                query, at_via = z, np.array([z_v])
+            elif name == "kmp":
+                adapted = model.with_via_points([t_v], positions=[target])
+                query, at_via = z[:, None] * duration, np.array([[t_v]])
+            else:
+                adapted = with_via_points(model, ViaPoint(t_v, position=target))
+                query, at_via = z[:, None] * duration, np.array([[t_v]])
+            mean = adapted.predict(query)[0]
+            mean_v = adapted.predict(at_via)[0][0]
+            cases[case][name] = {
+                "via_pos_err_rel": float(np.linalg.norm(mean_v - target) / extent),
+                "fidelity_outside": mean_error(mean[mask], ref.means[mask]),
+            }
+            unadapted[case][name] = mean_error(model.predict(query)[0][mask], ref.means[mask])
+            plot["cases"][case]["means"][name] = mean
+            plot["cases"][case]["fidelity"][name] = cases[case][name]["fidelity_outside"]
+    result = {
+        "cases": cases,
+        "unadapted_fidelity_outside": unadapted,
+        "params": params,
+        "duration_s": duration,
+        "folds": n_folds,
+        "setting": "benchmark_lasa.py's protocol on the CShape: leave-one-demonstration-out "
+        "over its grids, every method on the reference's clock in seconds",
+    }
+    return result, plot
+
+
 def _c_cases(ref, targets, extent, promp, sp_kappa, kmp_params):
     """Metrics of every C case for ProMP (if given), KMP and SP-KL with these settings."""
     z = ref.inputs[:, 0]
@@ -169,7 +238,7 @@ def _c_cases(ref, targets, extent, promp, sp_kappa, kmp_params):
         target = targets[case]
         mask = outside(z, z_v)
         cases[case], unadapted[case] = {}, {}
-        plot["cases"][case] = {"target": target, "means": {}}
+        plot["cases"][case] = {"target": target, "means": {}, "fidelity": {}}
         for name, model in models.items():
             if name == "sp_kl":
                 adapted = with_via_points(model, ViaPoint(t_v, position=target))
@@ -186,6 +255,7 @@ def _c_cases(ref, targets, extent, promp, sp_kappa, kmp_params):
             base = model.predict(inputs[name])[0]
             unadapted[case][name] = mean_error(base[mask], ref.means[mask])
             plot["cases"][case]["means"][name] = mean
+            plot["cases"][case]["fidelity"][name] = cases[case][name]["fidelity_outside"]
     return cases, unadapted, plot
 
 
@@ -424,24 +494,29 @@ COLORS = {"promp": "#e6ab02", "kmp": "#1f78b4", "sp_kl": "#33a02c"}
 LABELS = {"promp": "ProMP", "kmp": "KMP", "sp_kl": "SP-KL"}
 
 
-def figure_c(plot: dict, path: Path) -> None:
+def figure_c(plot: dict, path: Path, setting: str = "thesis setting") -> None:
+    """Fig. 9.2 analogue: the three C-shape via-point cases; each panel's title gives each
+    method's fidelity (C_m outside the via-point window, mm); one legend below."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.6), layout="constrained")
     for ax, (case, data) in zip(axes, plot["cases"].items()):
         ref = plot["reference"]
         ax.plot(ref[:, 0], ref[:, 1], color="0.6", lw=3, label="GMR reference")
         for name in METHODS:
             m = data["means"][name]
             ax.plot(m[:, 0], m[:, 1], color=COLORS[name], lw=1.6, label=LABELS[name])
-        ax.plot(*data["target"], "r*", ms=14, label="via-point")
-        ax.set_title(case.replace("cshape_", "C-shape, ") + " point")
-        ax.set_xlabel("x [mm]")
+        ax.plot(*data["target"], "r*", ms=14, label="via-point", zorder=5)
+        fid = data.get("fidelity", {})
+        scores = ", ".join(f"{LABELS[n]} {fid[n]:.0f}" for n in METHODS if n in fid)
+        title = case.replace("cshape_", "via-point at the ") + " point"
+        ax.set_title(f"{title}\nfidelity (mm): {scores}" if scores else title, fontsize=10)
+        ax.set_xlabel("x (mm)")
         ax.set_aspect("equal", adjustable="datalim")
-    axes[0].set_ylabel("y [mm]")
-    axes[0].legend(loc="best", fontsize=8)
-    fig.suptitle("Position adaptation (thesis Fig. 9.2 analogue)")
-    fig.tight_layout()
+    axes[0].set_ylabel("y (mm)")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), frameon=False)
+    fig.suptitle(f"Position adaptation on the C-shape (thesis Fig. 9.2 analogue, {setting})")
     save_figure(fig, path, dpi=120)
     plt.close(fig)
 
@@ -516,13 +591,16 @@ def figure_transfer(plot: dict, path: Path) -> None:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", default="results/benchmark_adaptation.json")
-    parser.add_argument("--out", default="results", help="directory for the figures")
+    parser.add_argument("--out", default=None, help="directory for the figures (none if omitted)")
     parser.add_argument("--quick", action="store_true", help="small references (for tests)")
-    parser.add_argument("--no-figures", action="store_true")
+    parser.add_argument(
+        "--no-figures", action="store_true", help="no figures even with --out (kept for old calls)"
+    )
     args = parser.parse_args(argv)
     n_ref, n_demo, repeats = (200, 100, 10) if args.quick else (1000, 200, 200)
 
     c_result, c_plot = c_shape(n_ref, n_demo)
+    c_protocol, c_protocol_plot = c_shape_protocol(n_ref, n_demo, n_folds=2 if args.quick else 7)
     j_result, j_plot = j_shape(n_ref, n_demo)
     online_result = online(n_ref, n_demo, repeats)
     transfer_result, transfer_plot = transfer(n_ref if args.quick else 400)
@@ -549,6 +627,7 @@ def main(argv: list[str] | None = None) -> dict:
             "jshape_pos_vel": j_result["unadapted"],
         },
         "variants": {"cshape": c_result["variants"], "jshape_pos_vel": j_result["variants"]},
+        "protocol": {"cshape": c_protocol},
         "meta": {
             "cshape": c_result["meta"],
             "jshape": j_result["meta"],
@@ -561,10 +640,14 @@ def main(argv: list[str] | None = None) -> dict:
             "machine": _bench.machine_notes(),
         },
     }
-    if not args.no_figures:
+    if args.out is not None and not args.no_figures:
         out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
         figure_c(c_plot, out / "figure_9_2_adaptation.png")
+        figure_c(
+            c_protocol_plot,
+            out / "figure_9_2_adaptation_protocol.png",
+            setting="the LASA protocol's selected parameters",
+        )
         figure_j(j_plot, out / "figure_9_3_adaptation.png")
         figure_transfer(transfer_plot, out / "figure_12_1_transfer.png")
     if args.json:
@@ -585,5 +668,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     main()

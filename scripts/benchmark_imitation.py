@@ -231,10 +231,18 @@ def scale_section(n_ref: int = 100_000, repeats: int = 3) -> dict:
     return {"n_ref": n_ref, "sp_kl_s": seconds, "peak_mb": peak / 2**20}
 
 
-def draw_figure(per_shape: dict, shapes: dict, path: Path) -> None:
+def draw_figure(
+    per_shape: dict,
+    shapes: dict,
+    path: Path,
+    setting: str = "thesis setting",
+    n_ref: int = N_REF,
+) -> None:
     """Rows: letters; columns: methods. Each panel: demonstrations (light grey), the GMR
     reference mean and its 1-sigma ellipses (black, dashed), the method's mean and 1-sigma
-    ellipses (colour), C_m / C_cov in the corner; axes in mm."""
+    ellipses (colour), C_m / C_cov in the corner; axes in mm. ``per_shape[shape]`` holds
+    ``demos``, ``reference`` (on the reported grid) and ``curves[method] = (means, covs)``
+    (``covs`` ``None`` for LPV-DS); ``setting`` and ``n_ref`` go to the title."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -301,8 +309,8 @@ def draw_figure(per_shape: dict, shapes: dict, path: Path) -> None:
     ]
     fig.legend(handles=handles, loc="outside lower center", ncol=5, fontsize=8, frameon=False)
     fig.suptitle(
-        "Figure 9.1 analogue (thesis setting): means and 1-sigma ellipses against the GMR "
-        f"reference; C_m, C_cov over N = {N_REF} points (LPV-DS: no covariance)",
+        f"Figure 9.1 analogue ({setting}): means and 1-sigma ellipses against the GMR "
+        f"reference; C_m (mm), C_cov over N = {n_ref} points (LPV-DS: no covariance)",
         fontsize=10,
     )
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -61,6 +61,7 @@ from spil.imitation.reference import ReferenceTrajectory
 
 N_STATES = 10
 N_REF = 200
+TABLE_9_1_SHAPES = ("NShape", "Sshape", "WShape", "PShape")
 N_DEMO_POINTS = 200
 METHODS = ("promp", "kmp", "lpvds", "sp_kl", "sp_rkl")
 LABELS = {
@@ -253,7 +254,7 @@ def run_shape(shape: str, n_folds: int, repeats: int, methods=METHODS) -> tuple[
             "dtw": dtw_to_demos(means, demos),
             "selection": {"stage1": chosen["stage1"], "stage2": chosen["stage2"]},
         }
-        curves[name] = means
+        curves[name] = (means, covs)
     return rows, {"demos": demos, "reference": ref, "curves": curves}
 
 
@@ -338,7 +339,7 @@ def draw_figure(per_shape: dict, shapes: dict, path: Path) -> None:
             ax.plot(pos[:, 0], pos[:, 1], color="0.8", lw=0.8, zorder=1)
         ref = data["reference"].means
         ax.plot(ref[:, 0], ref[:, 1], color="k", lw=2.2, ls="--", zorder=2)
-        for name, means in data["curves"].items():
+        for name, (means, _) in data["curves"].items():
             lw = 1.8 if name == "sp_kl" else 1.2
             ax.plot(means[:, 0], means[:, 1], color=COLORS[name], lw=lw, zorder=3)
         rows = shapes[shape]
@@ -378,6 +379,18 @@ def draw_figure(per_shape: dict, shapes: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def draw_figure_9_1(per_shape: dict, shapes: dict, path: Path) -> None:
+    """Figure 9.1's layout (letters x methods, means and 1-sigma ellipses) under the
+    protocol: the same drawing as ``benchmark_imitation.py``'s thesis-setting figure."""
+    import benchmark_imitation
+
+    letters = {s: per_shape[s] for s in TABLE_9_1_SHAPES}
+    rows = {s: shapes[s] for s in TABLE_9_1_SHAPES}
+    benchmark_imitation.draw_figure(
+        letters, rows, path, setting="the protocol's selected parameters", n_ref=N_REF
+    )
+
+
 def markdown(result: dict) -> str:
     """README tables: the summary and C_m shape by shape (best per row in bold)."""
     shapes, summary = result["shapes"], result["summary"]
@@ -411,7 +424,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--shapes", default="", help="comma-separated LASA shapes (default all)")
     parser.add_argument("--folds", type=int, default=7, help="held-out demonstrations (1-7)")
     parser.add_argument("--json", default="results/benchmark_lasa.json", help="output JSON")
-    parser.add_argument("--out", default="results", help="directory of the figure")
+    parser.add_argument(
+        "--out",
+        default=None,
+        help="directory of benchmark_lasa.png (and figure_9_1_protocol.png when the run has "
+        "the letters of Table 9.1); no figure if omitted",
+    )
     parser.add_argument("--repeats", type=int, default=3, help="timing repeats (median)")
     args = parser.parse_args(argv)
     available = lasa_names()
@@ -437,7 +455,11 @@ def main(argv: list[str] | None = None) -> dict:
         "summary": summary,
     }
     save_json(args.json, result)
-    draw_figure(per_shape, table, Path(args.out) / "benchmark_lasa.png")
+    if args.out is not None:
+        out = Path(args.out)
+        draw_figure(per_shape, table, out / "benchmark_lasa.png")
+        if all(s in per_shape for s in TABLE_9_1_SHAPES):
+            draw_figure_9_1(per_shape, table, out / "figure_9_1_protocol.png")
     print(markdown(result))
     print(f"wall clock {result['protocol']['wall_s']:.0f} s for {len(shapes)} shape(s)")
     return result

@@ -51,5 +51,31 @@ def test_benchmark_adaptation_quick(tmp_path, benchmark_adaptation):
     # low-variance end landmarks land on target (thin-plate spline with small smoothing)
     assert max(transfer["landmark_err_rel"]) < 1e-2
     assert transfer["bending_energy"] > 0  # the anchors make the warp non-affine
-    for name in ("figure_9_2_adaptation", "figure_9_3_adaptation", "figure_12_1_transfer"):
+    for name in (
+        "figure_9_2_adaptation",
+        "figure_9_2_adaptation_protocol",
+        "figure_9_3_adaptation",
+        "figure_12_1_transfer",
+    ):
         assert (tmp_path / f"{name}.png").stat().st_size > 10_000
+
+
+def test_protocol_cases_use_the_lasa_selection(tmp_path, benchmark_adaptation):
+    """Figure 9.2 under the LASA protocol: the parameters are the protocol's own selection
+    on the CShape (re-run here), every via-point is met by SP, and the figure is written
+    only with --out."""
+    import benchmark_lasa
+
+    json_path = tmp_path / "a.json"
+    result = benchmark_adaptation.main(["--quick", "--json", str(json_path)])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json"]  # no --out: no figure
+    protocol = result["protocol"]["cshape"]
+    assert set(protocol["cases"]) == {"cshape_start", "cshape_mid", "cshape_end"}
+    demos = benchmark_lasa.load_lasa("CShape", n_points=100)
+    folds = benchmark_lasa.make_folds(demos, protocol["folds"])
+    for name in ("promp", "kmp", "sp_kl"):
+        chosen = benchmark_lasa.select(name, folds)["params"]
+        assert protocol["params"][name] == {**benchmark_lasa.FIXED[name], **chosen}
+    for case in protocol["cases"].values():
+        assert case["sp_kl"]["via_pos_err_rel"] < 1e-3
+        assert all(np.isfinite(m["fidelity_outside"]) for m in case.values())
