@@ -168,7 +168,7 @@ def c_shape_protocol(n_ref: int, n_demo_points: int, n_folds: int = 7) -> tuple[
     CShape (same grids, same two stages, same budget). The via-points sit at the same
     normalised times (``t_v = z_v T``) and targets as in :func:`c_shape`; ProMP's covariance
     regulariser is the protocol's too (no hand-set ``PROMP_COV_REG``)."""
-    import benchmark_lasa as lasa
+    from experiments import lasa
 
     demos = load_lasa("CShape", n_points=n_demo_points)
     ref = fit_reference(demos, n_components=N_STATES, n_points=n_ref).in_seconds()

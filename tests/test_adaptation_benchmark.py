@@ -64,7 +64,7 @@ def test_protocol_cases_use_the_lasa_selection(tmp_path, benchmark_adaptation):
     """Figure 9.2 under the LASA protocol: the parameters are the protocol's own selection
     on the CShape (re-run here), every via-point is met by SP, and the figure is written
     only with --out."""
-    import benchmark_lasa
+    from experiments import lasa as benchmark_lasa
 
     json_path = tmp_path / "a.json"
     result = benchmark_adaptation.main(["--quick", "--json", str(json_path)])
