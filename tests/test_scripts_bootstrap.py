@@ -77,3 +77,24 @@ def test_save_plot_writes_and_closes(tmp_path):
     path = _bench.save_plot(fig, tmp_path / "f" / "x.png", dpi=50)
     assert path.stat().st_size > 1000
     assert not plt.fignum_exists(fig.number)
+
+
+def test_reproduce_reads_its_steps_from_one_place_and_every_step_names_a_real_option():
+    import re
+
+    from experiments.steps import STEPS
+
+    reproduce = (SCRIPTS / "reproduce.py").read_text()
+    assert "Step(" not in reproduce and "from experiments.steps import STEPS" in reproduce
+    names = [s.name for s in STEPS]
+    assert len(set(names)) == len(names)
+    for step in STEPS:
+        script = SCRIPTS / f"{step.script}.py"
+        assert script.is_file(), step
+        source = script.read_text()
+        for flag in (a for a in step.argv if a.startswith("--")):
+            assert re.search(rf"[\"']{flag}[\"']", source), (step.name, flag)
+        # every step writes its JSON and figures only where its command line says
+        for flag, value in zip(step.argv, step.argv[1:]):
+            if flag in ("--json", "--out"):
+                assert value.startswith("results"), (step.name, flag, value)

@@ -1,0 +1,66 @@
+"""The main job's steps (``scripts/reproduce.py``), in the order of the data flow:
+imitation -> adaptation -> manifolds -> DMP/CDMP -> environments -> policy search.
+
+One place for the list: ``reproduce.py`` runs it, ``--list`` prints it. Each step is a
+script of ``scripts/`` exposing ``main(argv) -> dict`` and the command line it is given; its
+JSON goes to ``--json`` and its figures to ``--out``, both under ``results/``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Step:
+    """One step: its ``name`` (for ``--only`` / ``--skip``), the ``script`` in ``scripts/``
+    (without ``.py``) and the ``argv`` it runs with."""
+
+    name: str
+    script: str
+    argv: tuple[str, ...] = ()
+
+    @property
+    def command(self) -> str:
+        return " ".join([f"scripts/{self.script}.py", *self.argv])
+
+
+STEPS: tuple[Step, ...] = (
+    Step(
+        "imitation",
+        "benchmark_imitation",
+        ("--json", "results/benchmark_imitation.json", "--out", "results"),
+    ),
+    # reduced to the four letters of Table 9.1 (about 2 minutes); all 30 shapes (about 10
+    # minutes, the committed results/benchmark_lasa.json):
+    # python scripts/benchmark_lasa.py --json results/benchmark_lasa.json --out results
+    Step(
+        "lasa",
+        "benchmark_lasa",
+        (
+            "--shapes",
+            "NShape,Sshape,WShape,PShape",
+            "--json",
+            "results/benchmark_lasa_letters.json",
+            "--out",
+            "results/lasa_letters",
+        ),
+    ),
+    Step(
+        "adaptation",
+        "benchmark_adaptation",
+        ("--json", "results/benchmark_adaptation.json", "--out", "results"),
+    ),
+    Step(
+        "manifolds",
+        "benchmark_manifolds",
+        ("--json", "results/benchmark_manifolds.json", "--out", "results"),
+    ),
+    Step("cdmp", "figure_cdmp", ("--json", "results/figure_cdmp.json", "--out", "results")),
+    Step("kuka", "figure_kuka", ("--json", "results/figure_kuka.json", "--out", "results")),
+    Step("icub", "figure_icub", ("--json", "results/figure_icub.json", "--out", "results/icub")),
+    Step("envs", "benchmark_envs", ("--json", "results/benchmark_envs.json")),
+    # reduced budget in the main job; the full sweep: python scripts/compare_policy_search.py
+    Step("policy_search", "compare_policy_search", ("--quick",)),
+    Step("summary", "summarize_results"),
+)
