@@ -95,6 +95,28 @@ def adaptation_lines(d) -> list[str]:
             f"| {case} | {_fmt(r['promp']['fidelity_outside'])} | "
             f"{_fmt(r['kmp']['fidelity_outside'])} | {_fmt(sp['fidelity_outside'])} | {err} |"
         )
+    protocol = d.get("protocol", {}).get("cshape")
+    if protocol is not None:
+        p = protocol["params"]
+        lines += [
+            "",
+            "Figure 9.2's cases under the LASA protocol (the CShape's leave-one-demonstration-out "
+            f"selection: ProMP {p['promp']['n_basis']} basis functions, cov_reg "
+            f"{p['promp']['cov_reg']:g}; KMP kernel_h {p['kmp']['kernel_h']:g}, lambda1 "
+            f"{p['kmp']['lambda1']:g}, lambda2 {p['kmp']['lambda2']:g}; SP-KL kappa "
+            f"{p['sp_kl']['kappa']:g}, lambda {p['sp_kl']['reg']:g}; every method on the "
+            f"reference's {protocol['duration_s']:.1f}-s clock):",
+            "",
+            "| case (protocol) | ProMP fidelity | KMP fidelity | SP-KL fidelity "
+            "| SP via error (rel.) |",
+            "|---|---|---|---|---|",
+        ]
+        for case, r in protocol["cases"].items():
+            lines.append(
+                f"| {case} | {_fmt(r['promp']['fidelity_outside'])} | "
+                f"{_fmt(r['kmp']['fidelity_outside'])} | {_fmt(r['sp_kl']['fidelity_outside'])} | "
+                f"{_fmt(r['sp_kl']['via_pos_err_rel'], 2)} |"
+            )
     o = d["online"]
     lines += [
         "",
