@@ -345,8 +345,8 @@ def draw_figure(per_shape: dict, shapes: dict, path: Path) -> None:
         rows = shapes[shape]
         winner = min(rows, key=lambda m: rows[m]["C_m"])
         ax.set_title(
-            f"{shape}\nbest C_m: {LABELS[winner]} {rows[winner]['C_m']:.0f}"
-            f" (SP-KL {rows['sp_kl']['C_m']:.0f})"
+            f"{shape}\nbest C_m: {LABELS[winner]} {rows[winner]['C_m']:.2g}"
+            f" (SP-KL {rows['sp_kl']['C_m']:.2g})"
             if "sp_kl" in rows
             else shape,
             fontsize=8.5,
