@@ -39,8 +39,20 @@ def test_every_script_imports_the_bootstrap_before_numpy_and_copies_none_of_it()
 
 
 def test_bootstrap_pins_blas_and_puts_scripts_on_the_path():
-    assert os.environ["OPENBLAS_NUM_THREADS"] == os.environ.get("OPENBLAS_NUM_THREADS")
-    assert str(SCRIPTS) in __import__("sys").path
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    env["PYTHONPATH"] = ""
+    code = (
+        f"import runpy, sys; sys.path.remove({str(SCRIPTS)!r}) if {str(SCRIPTS)!r} in sys.path "
+        f"else None; ns = runpy.run_path({str(SCRIPTS / '_bench.py')!r}); import os; "
+        "print(os.environ['OPENBLAS_NUM_THREADS'], os.environ['OMP_NUM_THREADS'], "
+        f"{str(SCRIPTS)!r} in sys.path)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["1", "1", "True"]
     assert _bench.machine_notes()["blas_threads"] == os.environ["OPENBLAS_NUM_THREADS"]
 
 
