@@ -179,3 +179,20 @@ def test_manifold_kappa_selection_is_the_argmin_of_held_out_errors():
         err = sphere.dist(est.fit(ref).predict_mean(t[h]), p[h])
         errors.append(np.sqrt(np.mean(err**2)))
     np.testing.assert_allclose(np.mean(errors), scores[0], rtol=1e-9)
+
+
+def test_table_9_1_under_the_protocol_reads_the_rows_of_the_four_letters():
+    rows = {
+        "sp_kl": {"C_m": 1.234, "C_cov": 5.0},
+        "lpvds": {"C_m": 20.0, "C_cov": None},
+    }
+    shapes = {s: {m: dict(r, C_m=r["C_m"] * (i + 1)) for m, r in rows.items()}
+              for i, s in enumerate(bench.TABLE_9_1_SHAPES)}  # fmt: skip
+    shapes["CShape"] = rows  # not a letter of Table 9.1: left out
+    lines = bench.table_9_1_markdown(shapes).splitlines()
+    assert lines[0] == (
+        "| method | NShape C_m / C_cov | Sshape C_m / C_cov | WShape C_m / C_cov | "
+        "PShape C_m / C_cov |"
+    )
+    assert lines[2] == "| SP-KL | 1.23 / 5 | 2.47 / 5 | 3.7 / 5 | 4.94 / 5 |"
+    assert lines[3] == "| LPV-DS | 20 / n/a | 40 / n/a | 60 / n/a | 80 / n/a |"

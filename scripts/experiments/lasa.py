@@ -54,7 +54,7 @@ from spil.imitation.baselines import KMP, LPVDS, ProMP
 from spil.imitation.data import Demonstrations, lasa_names, load_lasa
 from spil.imitation.estimator import StructuredPredictionEstimator
 from spil.imitation.gmr import fit_reference
-from spil.imitation.io import save_figure
+from spil.imitation.io import save_figure, save_text
 from spil.imitation.linalg import is_spd
 from spil.imitation.metrics import covariance_error, mean_error
 from spil.imitation.reference import ReferenceTrajectory
@@ -475,7 +475,27 @@ def plot(result: dict, out: str | Path) -> list[Path]:
     if all(s in per_shape for s in TABLE_9_1_SHAPES):
         paths.append(out / "figure_9_1_protocol.png")
         draw_figure_9_1(per_shape, table, paths[-1])
+        paths.append(out / "table_9_1_protocol.md")
+        save_text(paths[-1], table_9_1_markdown(table))
     return paths
+
+
+def table_9_1_markdown(shapes: dict) -> str:
+    """Table 9.1's letters under the protocol: C_m / C_cov per method (N = ``N_REF``)."""
+    letters = [s for s in TABLE_9_1_SHAPES if s in shapes]
+    methods = list(shapes[letters[0]])
+    lines = [
+        "| method | " + " | ".join(f"{s} C_m / C_cov" for s in letters) + " |",
+        "|---|" + "---|" * len(letters),
+    ]
+    for m in methods:
+        cells = []
+        for s in letters:
+            row = shapes[s][m]
+            cov = "n/a" if row["C_cov"] is None else f"{row['C_cov']:.3g}"
+            cells.append(f"{row['C_m']:.3g} / {cov}")
+        lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def report(result: dict) -> str:
