@@ -88,7 +88,6 @@ from spil.imitation.baselines import KMP, ProMP
 from spil.imitation.data import Demonstrations, load_lasa
 from spil.imitation.estimator import StructuredPredictionEstimator
 from spil.imitation.gmr import fit_reference
-from spil.imitation.io import save_figure
 from spil.imitation.linalg import is_spd
 from spil.imitation.metrics import mean_error
 from spil.imitation.reference import ReferenceTrajectory
@@ -519,8 +518,7 @@ def figure_c(plot: dict, path: Path, setting: str = "thesis setting") -> None:
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), frameon=False)
     fig.suptitle(f"Position adaptation on the C-shape (thesis Fig. 9.2 analogue, {setting})")
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=120)
 
 
 def figure_j(plot: dict, path: Path) -> None:
@@ -556,8 +554,7 @@ def figure_j(plot: dict, path: Path) -> None:
     axv.set_xlabel("t (s)")
     axv.set_ylabel("velocity (mm/s): x solid, y dotted")
     fig.suptitle("Position and velocity adaptation (thesis Fig. 9.3 analogue), J-shape over 2 s")
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=120)
 
 
 def figure_transfer(plot: dict, path: Path) -> None:
@@ -585,8 +582,7 @@ def figure_transfer(plot: dict, path: Path) -> None:
     ax.legend(fontsize=8)
     ax.set_title("Probabilistic trajectory transfer (thesis Fig. 12.1 analogue)")
     fig.tight_layout()
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=120)
 
 
 # ----------------------------------------------------------------------------- main

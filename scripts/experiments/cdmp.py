@@ -33,7 +33,6 @@ import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
 
 from spil.imitation.dmp import CDMP, DMP, GaussianObstacleCoupling
-from spil.imitation.io import save_figure
 
 N_BASIS = 15
 N_ROLLOUTS = 1000
@@ -171,10 +170,7 @@ def run_speed(repeats: int) -> tuple[dict, dict]:
 
 
 def _plot_1d(path, title, t, demo, limit, curves):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _bench.pyplot()
 
     fig, ax = plt.subplots(figsize=(5, 3.5))
     ax.plot(t, np.degrees(demo[:, 0]), "k-", lw=3, alpha=0.3, label="demonstration")
@@ -184,15 +180,11 @@ def _plot_1d(path, title, t, demo, limit, curves):
     ax.set(xlabel="t [s]", ylabel="q [deg]", title=title)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=120)
 
 
 def _plot_exploration(path, t, plain, safe, limits, joint, n_show=60):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _bench.pyplot()
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5), sharey=True)
     for ax, pos, name in ((axes[0], plain, "DMP"), (axes[1], safe, "CDMP")):
@@ -202,8 +194,7 @@ def _plot_exploration(path, t, plain, safe, limits, joint, n_show=60):
         ax.set(xlabel="t [s]", title=f"{name}: {n_show} perturbed rollouts, joint {joint + 1}")
     axes[0].set_ylabel("q [deg]")
     fig.tight_layout()
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=120)
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ from spil.envs.icub.demonstrations import TASKS, load_demonstrations  # noqa: E4
 from spil.envs.icub.env import ICubSequencingEnv  # noqa: E402
 from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS  # noqa: E402
 from spil.envs.icub.task import fit_task_models  # noqa: E402
-from spil.imitation.io import load_npz, save_figure  # noqa: E402
+from spil.imitation.io import load_npz  # noqa: E402
 from spil.imitation.metrics import mahalanobis_to_mixture  # noqa: E402
 
 TASK_COLOURS = {"pick_and_place": "tab:blue", "cleaning": "tab:red"}
@@ -108,8 +108,7 @@ def figure_gmm(demos, models, which: str, out: Path) -> Path:
             ax.set_title(f"{task.replace('_', ' ')}")
     name = "icub_fig10_1_cartesian_gmm.png" if which == "x" else "icub_fig10_2_joint_gmm.png"
     path = out / name
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=120)
     return path
 
 
@@ -144,8 +143,7 @@ def figure_sequencing(task, out: Path) -> Path:
         ax2.set_ylabel("activation")
         ax2.set_xlabel("t (s)")
     path = out / "icub_fig10_4_sequencing.png"
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=120)
     return path
 
 
@@ -201,8 +199,7 @@ def figure_joints(task, runs: dict, out: Path) -> Path:
     ax.set_title("activations")
     ax.set_xlabel("t (s)")
     path = out / "icub_fig10_5_joints.png"
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=120)
     return path
 
 
@@ -229,8 +226,7 @@ def figure_frames(rows: dict, out: Path) -> Path:
         )
     fig.tight_layout()
     path = out / "icub_fig10_7_frames.png"
-    save_figure(fig, path, dpi=110)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=110)
     return path
 
 

@@ -41,7 +41,7 @@ from spil.imitation.baselines import KMP, LPVDS, ProMP
 from spil.imitation.data import lasa_names, load_lasa
 from spil.imitation.estimator import StructuredPredictionEstimator
 from spil.imitation.gmr import fit_reference
-from spil.imitation.io import save_figure, save_text
+from spil.imitation.io import save_text
 from spil.imitation.linalg import is_spd
 from spil.imitation.metrics import covariance_error, mean_error
 from spil.imitation.reference import ReferenceTrajectory
@@ -243,10 +243,7 @@ def draw_figure(
     ellipses (colour), C_m / C_cov in the corner; axes in mm. ``per_shape[shape]`` holds
     ``demos``, ``reference`` (on the reported grid) and ``curves[method] = (means, covs)``
     (``covs`` ``None`` for LPV-DS); ``setting`` and ``n_ref`` go to the title."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _bench.pyplot()
     from matplotlib.patches import Patch
 
     available = next(iter(per_shape.values()))["curves"]
@@ -313,8 +310,7 @@ def draw_figure(
         f"reference; C_m (mm), C_cov over N = {n_ref} points (LPV-DS: no covariance)",
         fontsize=10,
     )
-    save_figure(fig, path, dpi=100)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=100)
 
 
 def markdown_table(shapes: dict) -> str:

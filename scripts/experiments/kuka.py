@@ -43,7 +43,6 @@ import numpy as np
 
 import spil.envs  # noqa: F401  (registers the ids)
 from spil.envs.core.sim import Camera
-from spil.imitation.io import save_figure
 
 # (id, via-point offset from the prior, alternate the offset's sign between via-points).
 # On the ball the offsets point up the cap: pulled towards the base instead, the path runs
@@ -150,8 +149,7 @@ def plot_writing(runs: dict, base: np.ndarray, path: Path) -> None:
     axes[0].legend(fontsize=7, loc="lower left")
     fig.suptitle("KukaWriting-v0: marker tip on the board (zero action)")
     fig.tight_layout()
-    save_figure(fig, path, dpi=130)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=130)
 
 
 def plot_polishing(runs: dict, base: np.ndarray, path: Path) -> None:
@@ -224,8 +222,7 @@ def plot_polishing(runs: dict, base: np.ndarray, path: Path) -> None:
         "(cm from the ball's centre; x stretched)",
         fontsize=10,
     )
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=120)
 
 
 def plot_tracking(all_runs: dict, pushes: dict, path: Path) -> None:
@@ -251,8 +248,7 @@ def plot_tracking(all_runs: dict, pushes: dict, path: Path) -> None:
     for c in range(3):
         axes[1, c].set_xlabel("t (s)")
     fig.tight_layout()
-    save_figure(fig, path, dpi=130)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=130)
 
 
 def render_frames(env_id: str, camera: Camera, path: Path, phases=(0.0, 0.33, 0.66, 1.0)):
@@ -284,8 +280,7 @@ def render_frames(env_id: str, camera: Camera, path: Path, phases=(0.0, 0.33, 0.
         ax.set_title(f"phase {s:.2f}", fontsize=9)
         ax.axis("off")
     fig.tight_layout()
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=120)
 
 
 @dataclass(frozen=True)

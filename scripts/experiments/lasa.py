@@ -54,7 +54,7 @@ from spil.imitation.baselines import KMP, LPVDS, ProMP
 from spil.imitation.data import Demonstrations, lasa_names, load_lasa
 from spil.imitation.estimator import StructuredPredictionEstimator
 from spil.imitation.gmr import fit_reference
-from spil.imitation.io import save_figure, save_text
+from spil.imitation.io import save_text
 from spil.imitation.linalg import is_spd
 from spil.imitation.metrics import covariance_error, mean_error
 from spil.imitation.reference import ReferenceTrajectory
@@ -321,10 +321,7 @@ def protocol(n_folds: int, repeats: int) -> dict:
 
 # -- figure ----------------------------------------------------------------------------
 def draw_figure(per_shape: dict, shapes: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _bench.pyplot()
 
     names = list(per_shape)
     n_cols = min(6, len(names))
@@ -375,8 +372,7 @@ def draw_figure(per_shape: dict, shapes: dict, path: Path) -> None:
         f"LASA, one protocol: mean paths; C_m (mm) against the GMR reference, N = {N_REF}",
         fontsize=11,
     )
-    save_figure(fig, path, dpi=100)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=100)
 
 
 def draw_figure_9_1(per_shape: dict, shapes: dict, path: Path) -> None:

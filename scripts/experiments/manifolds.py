@@ -67,7 +67,6 @@ from pathlib import Path
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
 
-from spil.imitation.io import save_figure
 from spil.imitation.manifolds import (
     GeneralizedCylinder,
     ManifoldStructuredPredictionEstimator,
@@ -272,7 +271,6 @@ def _legend_below(fig, axes):
 def _sphere_figure(sphere, a, path):
     """Three panels in geodesic (azimuthal-equidistant) coordinates around the centre of
     the demonstrations: Log at that point, expressed in a tangent basis, in cm."""
-    import matplotlib.pyplot as plt
 
     pts = a["points"].reshape(-1, 3)
     centre = sphere.project(pts.mean(axis=0))
@@ -309,8 +307,7 @@ def _sphere_figure(sphere, a, path):
         ax.tick_params(labelsize=7)
         ax.grid(True, lw=0.3, color="0.9")
     _legend_below(fig, axes)
-    save_figure(fig, path, dpi=110)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=110)
 
 
 def _sphere_ellipses(ax, sphere, means, covs, flat, n_ellipses=12):
@@ -327,7 +324,6 @@ def _sphere_ellipses(ax, sphere, means, covs, flat, n_ellipses=12):
 
 def _cylinder_figure(cyl, a, path):
     """R^2 x S^1 unrolled: angle phi against height z, and radius r against time."""
-    import matplotlib.pyplot as plt
 
     def rzphi(q):
         return cyl.to_cylindrical(np.atleast_2d(q))
@@ -371,8 +367,7 @@ def _cylinder_figure(cyl, a, path):
     axes[2].set_xlabel("t (s)", fontsize=8)
     axes[2].set_ylabel("r (cm)", fontsize=8)
     _legend_below(fig, axes)
-    save_figure(fig, path, dpi=110)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=110)
 
 
 def _orientation_figure(a, path):
@@ -401,8 +396,7 @@ def _orientation_figure(a, path):
         ax.set_title(name)
         ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    save_figure(fig, path, dpi=110)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=110)
 
 
 @dataclass(frozen=True)
