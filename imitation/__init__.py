@@ -15,6 +15,8 @@ from typing import TYPE_CHECKING
 # ``spil.imitation._checks`` must not load scipy.interpolate, GMMs and estimators.
 _EXPORTS = {
     "Demonstrations": "spil.imitation.data",
+    "NotFittedError": "spil.imitation.base",
+    "ViaPoint": "spil.imitation.via_points",
     "GaussianMixture": "spil.imitation.gmm",
     "GaussianMixtureRegression": "spil.imitation.gmr",
     "ReferenceTrajectory": "spil.imitation.reference",
@@ -26,19 +28,23 @@ _EXPORTS = {
 __all__ = [
     "Demonstrations",
     "GaussianMixture",
+    "NotFittedError",
     "GaussianMixtureRegression",
     "ReferenceTrajectory",
     "StructuredPredictionEstimator",
+    "ViaPoint",
     "fit_reference",
     "load_lasa",
 ]
 
 if TYPE_CHECKING:
+    from spil.imitation.base import NotFittedError
     from spil.imitation.data import Demonstrations, load_lasa
     from spil.imitation.estimator import StructuredPredictionEstimator
     from spil.imitation.gmm import GaussianMixture
     from spil.imitation.gmr import GaussianMixtureRegression, fit_reference
     from spil.imitation.reference import ReferenceTrajectory
+    from spil.imitation.via_points import ViaPoint
 
 
 def __getattr__(name: str):

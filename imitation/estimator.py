@@ -70,12 +70,12 @@ no minimiser. We therefore make four guarantees:
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from spil.imitation._checks import check_choice, check_int, check_positive, check_real
+from spil.imitation.base import BaseEstimator, check_is_fitted
 from spil.imitation.cancellation import (
     REL_EIG_FLOOR,
     amplification_weight,
@@ -88,16 +88,44 @@ from spil.imitation.cancellation import (
     scalar_shrink,
 )
 from spil.imitation.divergences import BUILTIN, DivergenceSplit
-from spil.imitation.kernels import DEFAULT_KAPPA, as_inputs
+from spil.imitation.kernels import DEFAULT_KAPPA, as_inputs, squared_distances
 from spil.imitation.linalg import clip_spectrum, spd_inverse, symmetrize
 from spil.imitation.moment_decoding import decode_from_moments, weighted_moments
 from spil.imitation.reference import ReferenceTrajectory
 from spil.imitation.solvers import make_kernel_weights
-
-if TYPE_CHECKING:
-    from spil.imitation.adaptation.via_point import ViaPoint
+from spil.imitation.via_points import ViaPoint, as_via_points
 
 _CLOSED_FORM = ("kl", "rkl")
+
+# Two hard via-points closer than this in ``kappa ||x_i - x_j||^2`` sit at numerically the
+# same input: their kernel rows agree to ~1e-8, and the exact system is singular to rounding.
+HARD_PAIR_TOL = 1e-8
+
+
+def _check_hard_pairs(old: Sequence[ViaPoint], new: Sequence[ViaPoint], kappa: float) -> None:
+    """Refuse two hard via-points at (numerically) the same input, whatever the solver.
+
+    Two hard constraints at one input either contradict each other or repeat each other;
+    the exact solve has no solution (a singular system), and the Nystrom solver, whose hard
+    rows are only very heavy, would silently average them. Both solvers refuse the same way.
+    """
+    hard = [v for v in (*old, *new) if v.is_hard]
+    n_old = sum(v.is_hard for v in old)
+    if len(hard) < 2:
+        return
+    x = np.array([v.input for v in hard])
+    close = kappa * squared_distances(x, x) < HARD_PAIR_TOL
+    close[np.tril_indices(len(hard))] = False
+    close[:n_old, :n_old] = False  # pairs already accepted before
+    if close.any():
+        i, j = map(int, np.argwhere(close)[0])
+        raise ValueError(
+            f"two hard via-points (weight=inf) at the same input {hard[i].input.tolist()} and "
+            f"{hard[j].input.tolist()}: hard constraints there contradict or repeat each other; "
+            "merge them or give one a finite weight"
+        )
+
+
 # Default gate of the KL mode (see the ``gate`` parameter).
 _KL_GATE = 1e-2
 
@@ -182,7 +210,7 @@ def _minimize_separable(fun, x0: np.ndarray, max_iter: int) -> np.ndarray:
     return x
 
 
-class StructuredPredictionEstimator:
+class StructuredPredictionEstimator(BaseEstimator):
     """Kernel structured-prediction estimator with f-divergence decoding (Algorithm 2).
 
     Parameters
@@ -230,11 +258,14 @@ class StructuredPredictionEstimator:
     Attributes
     ----------
     reference_ : ReferenceTrajectory
-    weights_solver_ : ExactKernelWeights or NystromKernelWeights
+        The reference, with the via-point rows appended after :meth:`with_via_points`.
+    weights_solver_ : ExactKernelWeights, BorderedKernelWeights or NystromKernelWeights
     coef_ : ndarray
         Precomputed solver coefficients of the reference features.
     eig_bounds_ : tuple of float
         Smallest and largest eigenvalue over the reference covariances.
+    via_points_ : tuple of ViaPoint
+        The via-points added by :meth:`with_via_points` (empty after ``fit``).
 
     Examples
     --------
@@ -257,6 +288,7 @@ class StructuredPredictionEstimator:
         max_iter: int = 500,
         n_alternations: int = 5,
     ) -> None:
+        # hyperparameters only (validated in fit, see spil.imitation.base)
         self.kappa = kappa
         self.reg = reg
         self.mode = mode
@@ -269,6 +301,8 @@ class StructuredPredictionEstimator:
         self.random_state = random_state
         self.max_iter = max_iter
         self.n_alternations = n_alternations
+
+    _fitted_attribute = "coef_"
 
     # ------------------------------------------------------------------ fitting
     def _resolve_mode(self) -> str | DivergenceSplit:
@@ -288,6 +322,57 @@ class StructuredPredictionEstimator:
             raise TypeError(
                 f"reference must be a ReferenceTrajectory, got {type(reference).__name__}"
             )
+        self._validate_params()
+        solver = make_kernel_weights(
+            self.solver,
+            reference.n_points,
+            self.kappa,
+            self.reg,
+            self.n_inducing,
+            self.random_state,
+            inputs=reference.inputs,
+        ).fit(reference.inputs, sample_weight)
+        mu, cov = reference.means, reference.covariances
+        eig = np.linalg.eigvalsh(cov)
+        # the envelope: a factor ``eig_margin`` beyond the reference's eigenvalue range, so
+        # harmless ringing at the ends of the data (where the extremes usually sit) is kept
+        eig_bounds = (float(eig.min()) / self.eig_margin, float(eig.max()) * self.eig_margin)
+        # Centre the means: the second moments of eq. (7.5) then cancel far less.
+        self.center_ = mu.mean(axis=0)
+        # precisions are needed by the reverse-KL and the numerical decodings only
+        precisions = None if self.mode_ == "kl" else spd_inverse(cov)
+        features = self.reference_features(mu, cov, precisions)
+        coef = solver.coefficients(features)
+        return self._set_state(
+            reference, solver, self.center_, eig_bounds, precisions, features, coef, coef, ()
+        )
+
+    def _set_state(
+        self,
+        reference,
+        solver,
+        center,
+        eig_bounds,
+        precisions,
+        features,
+        coef,
+        base_coef,
+        via_points,
+    ) -> StructuredPredictionEstimator:
+        """Store the learned state (``fit`` and :meth:`with_via_points` build it)."""
+        self.reference_ = reference
+        self.center_ = center
+        self.weights_solver_ = solver
+        self.eig_bounds_ = eig_bounds
+        self.precisions_ = precisions
+        self.features_ = features
+        self.via_base_coef_ = base_coef  # the fitted system's coef_ (a via-point update reuses it)
+        self.via_points_ = tuple(via_points)
+        self.coef_ = coef
+        return self
+
+    def _validate_params(self) -> None:
+        """Check every hyperparameter (naming it) and derive ``mode_`` and ``gate_``."""
         check_positive(self.kappa, "kappa")
         check_positive(self.reg, "reg")
         check_choice(self.covariance, "covariance", ("full", "approx"))
@@ -304,32 +389,6 @@ class StructuredPredictionEstimator:
         if self.n_inducing is not None:
             check_int(self.n_inducing, "n_inducing")
         self.mode_ = self._resolve_mode()
-        solver = make_kernel_weights(
-            self.solver,
-            reference.n_points,
-            self.kappa,
-            self.reg,
-            self.n_inducing,
-            self.random_state,
-            inputs=reference.inputs,
-        )
-        self.weights_solver_ = solver.fit(reference.inputs, sample_weight)
-        self.reference_ = reference
-        mu, cov = reference.means, reference.covariances
-        eig = np.linalg.eigvalsh(cov)
-        # the envelope: a factor ``eig_margin`` beyond the reference's eigenvalue range, so
-        # harmless ringing at the ends of the data (where the extremes usually sit) is kept
-        self.eig_bounds_ = (
-            float(eig.min()) / self.eig_margin,
-            float(eig.max()) * self.eig_margin,
-        )
-        # Centre the means: the second moments of eq. (7.5) then cancel far less.
-        self.center_ = mu.mean(axis=0)
-        # precisions are needed by the reverse-KL and the numerical decodings only
-        self.precisions_ = None if self.mode_ == "kl" else spd_inverse(cov)
-        self.features_ = self.reference_features(mu, cov, self.precisions_)
-        self.coef_ = self.weights_solver_.coefficients(self.features_)
-        return self
 
     def reference_features(
         self, means: ArrayLike, covariances: ArrayLike, precisions: ArrayLike | None = None
@@ -357,23 +416,102 @@ class StructuredPredictionEstimator:
     def with_via_points(
         self, via_points: ViaPoint | Sequence[ViaPoint]
     ) -> StructuredPredictionEstimator:
-        """A new estimator that also passes ``via_points`` (eqs. 6.4-6.6), updated online.
+        """A new estimator that also passes ``via_points`` (Algorithm 1, eqs. 6.4-6.6).
 
-        See :func:`spil.imitation.adaptation.with_via_points`; ``via_points`` is a
-        :class:`spil.imitation.adaptation.ViaPoint` or a sequence of them.
+        Every via-point is one extra weighted row of the kernel system, so it grows to
+        ``(N + J) x (N + J)`` and never to ``N' x N'``; nothing is refitted from scratch
+        (``solver.extended``): the exact solver borders its fitted Cholesky factor
+        (``O(N^2 J)``, and the coefficients are updated in ``O(N J P)`` from the fitted
+        ones), the Nystrom solver adds each via input as an inducing input and updates its
+        small feature system. Adding via-points to an adapted estimator borders again.
+
+        Regulariser decision: the via rows get ``c / w_j`` with ``c`` the fitted model's
+        regulariser (``N lambda`` for an unweighted fit), not ``N' lambda`` with
+        ``N' = N + sum_j w_j`` as (6.6) reads, which would re-regularise the whole reference
+        (and makes ``w_j = inf`` meaningless). The adapted estimator equals a full refit with
+        ``sample_weight = [1, ..., 1, w_1, ..., w_J]`` and ``reg = lambda N / N'`` (tested).
+        See :mod:`spil.imitation.via_points` for how a weight and a covariance enter.
+
+        Parameters
+        ----------
+        via_points : ViaPoint or sequence of ViaPoint
+            Positions at inputs ``x_j`` (velocities need
+            :class:`spil.imitation.adaptation.kinematic.KinematicEstimator`). A via-point
+            without a covariance gets this estimator's prediction at ``x_j``. With the
+            Nystrom solver a hard via-point (``weight = inf``) is a row of weight
+            ``NYSTROM_HARD_WEIGHT * N'`` (that solver keeps the weighted least-squares form).
+
+        Returns
+        -------
+        StructuredPredictionEstimator
+            A new estimator predicting from ``D u D_v``; ``self`` is not modified. Its
+            ``via_points_`` lists all via-points so far.
+
+        Raises
+        ------
+        NotFittedError
+            Before ``fit``.
+        ValueError
+            On a velocity, mismatched dimensions, or two hard via-points at one input.
         """
-        from spil.imitation.adaptation.viapoints import with_via_points
+        check_is_fitted(self)
+        ref = self.reference_
+        vps = as_via_points(via_points)
+        if any(v.velocity is not None for v in vps):
+            raise ValueError(
+                "StructuredPredictionEstimator predicts positions only; use "
+                "spil.imitation.adaptation.kinematic.KinematicEstimator for via-velocities"
+            )
+        as_via_points(vps, input_dim=ref.input_dim, output_dim=ref.output_dim)
+        _check_hard_pairs(self.via_points_, vps, self.kappa)
+        # (shapes are checked above: np.array stacks them like np.stack, with less overhead)
+        x_new = np.array([v.input for v in vps])
+        mu_new = np.array([v.position for v in vps])
+        cov_new = self._via_covariances(vps, x_new)
+        weights = np.array([v.weight for v in vps])
+        solver = self.weights_solver_.extended(x_new, weights)
+        features = np.vstack([self.features_, self.reference_features(mu_new, cov_new)])
+        coef = solver.coefficients(features, base_solution=self.via_base_coef_)
+        precisions = self.precisions_
+        if precisions is not None:
+            precisions = np.concatenate([precisions, spd_inverse(cov_new)])
+        eig = np.linalg.eigvalsh(cov_new)
+        margin = float(self.eig_margin)
+        lo, hi = self.eig_bounds_
+        eig_bounds = (min(lo, float(eig.min()) / margin), max(hi, float(eig.max()) * margin))
+        out = type(self)(**self.get_params())
+        out._validate_params()
+        return out._set_state(
+            ref.with_points(x_new, mu_new, cov_new),
+            solver,
+            self.center_,
+            eig_bounds,
+            precisions,
+            features,
+            coef,
+            self.via_base_coef_,
+            self.via_points_ + tuple(vps),
+        )
 
-        return with_via_points(self, via_points)
-
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "coef_"):
-            raise RuntimeError("StructuredPredictionEstimator is not fitted; call fit() first")
+    def _via_covariances(self, vps: list[ViaPoint], x_new: np.ndarray) -> np.ndarray:
+        """The via-points' covariances ``(J, D, D)``: given, else the current prediction."""
+        missing = [i for i, v in enumerate(vps) if v.covariance is None]
+        # one query per missing covariance, at already validated inputs
+        if len(missing) == len(vps):
+            return self._predict(x_new)[1]
+        d = self.reference_.output_dim
+        cov = np.empty((len(vps), d, d))
+        if missing:
+            cov[missing] = self._predict(x_new[missing])[1]
+        for i, v in enumerate(vps):
+            if v.covariance is not None:
+                cov[i] = v.covariance
+        return cov
 
     # --------------------------------------------------------------- prediction
     def weights(self, inputs: ArrayLike) -> np.ndarray:
         """Kernel-ridge weights ``alpha(x)`` of eq. (4.9)/(6.6), shape ``(Q, N)``."""
-        self._check_fitted()
+        check_is_fitted(self)
         return self.weights_solver_.weights(self._queries(inputs))
 
     def _queries(self, inputs) -> np.ndarray:
@@ -471,7 +609,7 @@ class StructuredPredictionEstimator:
         self, inputs: ArrayLike, return_cov: bool = True
     ) -> tuple[np.ndarray, np.ndarray] | np.ndarray:
         """Predict means ``(Q, D)`` and SPD covariances ``(Q, D, D)`` at ``(Q,)``/``(Q, D_in)``."""
-        self._check_fitted()
+        check_is_fitted(self)
         mean, cov = self._predict(self._queries(inputs))
         return (mean, cov) if return_cov else mean
 

@@ -12,6 +12,7 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from spil.imitation._checks import as_float_array, check_int, check_magnitude
 from spil.imitation.io import FileFormatError, load_npz, save_npz
@@ -108,6 +109,55 @@ class ReferenceTrajectory:
         return ReferenceTrajectory(
             self.inputs[idx], self.means[idx], self.covariances[idx], self.duration
         )
+
+    def with_points(
+        self, inputs: ArrayLike, means: ArrayLike, covariances: ArrayLike
+    ) -> ReferenceTrajectory:
+        """This reference with ``J`` rows appended (via-points, eq. 6.4); ``self`` is unchanged.
+
+        Parameters
+        ----------
+        inputs : array_like, shape (J,) or (J, D_in)
+        means : array_like, shape (J, D)
+        covariances : array_like, shape (J, D, D)
+            SPD.
+
+        Only the new rows are validated (as a reference of their own): this reference's rows
+        were checked when it was built, and re-running the SPD check on all ``N + J`` rows
+        would be most of the cost of an online via-point update.
+
+        Raises
+        ------
+        TypeError, ValueError
+            As the constructor, for the new rows; ``ValueError`` if their input or output
+            dimension differs from this reference's.
+        """
+        new = ReferenceTrajectory(inputs, means, covariances)
+        if (new.input_dim, new.output_dim) != (self.input_dim, self.output_dim):
+            raise ValueError(
+                f"the new rows must have input and output dimensions ({self.input_dim}, "
+                f"{self.output_dim}), got ({new.input_dim}, {new.output_dim})"
+            )
+        return ReferenceTrajectory._validated(
+            np.concatenate([self.inputs, new.inputs]),
+            np.concatenate([self.means, new.means]),
+            np.concatenate([self.covariances, new.covariances]),
+            self.duration,
+        )
+
+    @classmethod
+    def _validated(cls, inputs, means, covariances, duration) -> ReferenceTrajectory:
+        """A reference of arrays already validated by the constructor (not re-checked).
+
+        The frozen-dataclass way of building an instance without ``__post_init__``; private,
+        so only this class's own methods can vouch for the arrays.
+        """
+        out = object.__new__(cls)
+        for name, value in (("inputs", inputs), ("means", means), ("covariances", covariances)):
+            value.setflags(write=False)
+            object.__setattr__(out, name, value)
+        object.__setattr__(out, "duration", duration)
+        return out
 
     def save(self, path: str | os.PathLike) -> None:
         """Save as ``.npz`` (atomic, no pickle)."""

@@ -31,12 +31,14 @@ matrix product: no linear solve per query.
 from __future__ import annotations
 
 import warnings
+from typing import NoReturn
 
 import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike
 
 from spil.imitation._checks import as_float_array, as_sample_weight, check_int, check_positive
+from spil.imitation.bordered import BorderedSystem
 from spil.imitation.kernels import as_inputs, rbf_kernel_rescaled, squared_distances
 
 # Default bytes the adaptive Nystrom inducing set may use, and the least it may grow to.
@@ -45,6 +47,14 @@ MIN_INDUCING_CAP = 1024
 # Weights formed at a time by :meth:`signed_sums` (2 MB of float64), and its query chunk.
 DEFAULT_BLOCK_ELEMENTS = 2**18
 _QUERY_CHUNK = 1024
+
+# The Nystrom solver keeps the thesis's weighted least-squares form, in which a hard
+# constraint is a limit; an added row of weight inf gets this multiple of the fitted N'.
+NYSTROM_HARD_WEIGHT = 1e8
+
+# Gram-Schmidt residual (squared RKHS norm, kernel has k(x, x) = 1) below which an added
+# input is already represented by the inducing inputs and gets no feature of its own.
+_NEW_FEATURE_TOL = 1e-10
 
 
 class _KernelWeightsBase:
@@ -67,6 +77,22 @@ class _KernelWeightsBase:
     def _check_fitted(self) -> None:
         if not hasattr(self, "inputs_"):
             raise RuntimeError(f"{type(self).__name__} is not fitted; call fit() first")
+
+    def _gram(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """The kernel matrix ``k(a_i, b_j)``, shape ``(n, m)``, of validated inputs."""
+        return np.exp(-self.kappa * squared_distances(a, b))
+
+    def _check_added(self, inputs, weights) -> tuple[np.ndarray, np.ndarray]:
+        """Validated rows for :meth:`extended`: inputs ``(J, D_in)`` and weights ``(J,)``."""
+        self._check_fitted()
+        x = as_inputs(inputs, "inputs", dim=self.inputs_.shape[1])
+        w = as_float_array(weights, "weights", ndim=(0, 1), finite=False)
+        w = np.broadcast_to(w, (x.shape[0],)) if w.ndim == 0 else w
+        if w.shape != (x.shape[0],):
+            raise ValueError(f"weights must have shape (J,) = ({x.shape[0]},), got {w.shape}")
+        if not np.all(w > 0):  # also refuses NaN
+            raise ValueError("weights must be > 0 (np.inf for a hard constraint)")
+        return x, np.asarray(w, dtype=float)
 
     def _check_queries(self, queries) -> np.ndarray:
         self._check_fitted()
@@ -182,7 +208,7 @@ class ExactKernelWeights(_KernelWeightsBase):
     def fit(self, inputs: ArrayLike, sample_weight: ArrayLike | None = None) -> ExactKernelWeights:
         self._prepare(inputs, sample_weight)
         x = self.inputs_
-        gram = np.exp(-self.kappa * squared_distances(x, x))
+        gram = self._gram(x, x)
         gram[np.diag_indices_from(gram)] += self.reg_scale_ * self.reg / self.sample_weight_
         self.cho_ = sla.cho_factor(gram, lower=True, check_finite=False)
         return self
@@ -202,15 +228,105 @@ class ExactKernelWeights(_KernelWeightsBase):
             return super().nearest_sq_distance(queries)
         return np.asarray(log_scale, dtype=float) / self.kappa
 
-    def coefficients(self, targets: ArrayLike) -> np.ndarray:
-        """``(K + N' lambda W^{-1})^{-1} F``, shape ``(N, P)``."""
+    def coefficients(
+        self, targets: ArrayLike, base_solution: ArrayLike | None = None
+    ) -> np.ndarray:
+        """``(K + N' lambda W^{-1})^{-1} F``, shape ``(N, P)``.
+
+        ``base_solution`` is the hint systems grown by :meth:`extended` use (the solution
+        for the originally fitted rows); a fitted system has nothing to reuse and ignores it.
+        """
         return sla.cho_solve(self.cho_, self._check_targets(targets), check_finite=False)
+
+    def extended(self, inputs: ArrayLike, weights: ArrayLike) -> BorderedKernelWeights:
+        """This system grown by rows at ``inputs (J, D_in)`` counted ``weights (J,)`` times.
+
+        The rows enter the weighted system of eq. (6.6) with regularisers ``c / w_j``,
+        ``c = N' lambda`` the fitted one (0 for ``w_j = inf``, a hard constraint). The fitted
+        Cholesky factor is bordered, never refactorised
+        (:class:`~spil.imitation.bordered.BorderedSystem`): ``O(N^2 J)``. ``self`` is not
+        modified.
+
+        Raises
+        ------
+        ValueError
+            On bad shapes or weights, or if the grown system is singular (e.g. two hard
+            rows at one input).
+        """
+        x_new, w_new = self._check_added(inputs, weights)
+        return BorderedKernelWeights._grow(
+            self, BorderedSystem(self.cho_), self.n_points_, np.zeros(0), x_new, w_new
+        )
 
     def weights(self, queries: ArrayLike, rescaled: bool = False) -> np.ndarray:
         """The weights ``alpha(x_q)`` of eq. (4.9)/(6.6), shape ``(Q, N)``."""
         q = self._check_queries(queries)
         kq, log_scale = rbf_kernel_rescaled(q, self.inputs_, self.kappa)
         alpha = sla.cho_solve(self.cho_, kq.T, check_finite=False).T
+        return alpha if rescaled else alpha * np.exp(-log_scale)[:, None]
+
+
+class BorderedKernelWeights(ExactKernelWeights):
+    """Exact kernel-ridge weights of a fitted system grown by weighted rows (eq. 6.6).
+
+    Built by :meth:`ExactKernelWeights.extended` (and grown again by its own
+    :meth:`extended`); it has the interface of :class:`ExactKernelWeights` over the
+    ``N + J`` inputs (``coefficients``, ``weights``, ``evaluate``, ``apply``,
+    ``nearest_sq_distance``) but solves through the fitted factor and a ``J x J`` Schur
+    complement.
+
+    Attributes
+    ----------
+    system_ : BorderedSystem
+    n_base_ : int
+        ``N``, the number of rows of the originally fitted system.
+    row_reg_ : ndarray, shape (J,)
+        The regularisers of the added rows.
+    """
+
+    def fit(  # noqa: D102
+        self, inputs: ArrayLike, sample_weight: ArrayLike | None = None
+    ) -> NoReturn:
+        raise TypeError(
+            "BorderedKernelWeights is built with ExactKernelWeights.extended(), not fit"
+        )
+
+    @classmethod
+    def _grow(cls, solver, system, n_base, old_row_reg, x_new, w_new) -> BorderedKernelWeights:
+        c = solver.reg_scale_ * solver.reg
+        hard = np.isinf(w_new)
+        row_reg = np.where(hard, 0.0, c / np.where(hard, 1.0, w_new))
+        x_all = solver.inputs_
+        corner = solver._gram(x_new, x_new) + np.diag(row_reg)
+        border = solver._gram(x_all, x_new)
+        out = cls(solver.kappa, solver.reg)
+        out.system_ = system.extend(border[:n_base], border[n_base:], corner)
+        out.n_base_ = n_base
+        out.inputs_ = np.vstack([x_all, x_new])
+        out.sample_weight_ = solver.sample_weight_  # of the N fitted rows
+        out.reg_scale_ = solver.reg_scale_
+        out.row_reg_ = np.concatenate([old_row_reg, row_reg])
+        out.n_points_ = out.inputs_.shape[0]
+        return out
+
+    def extended(self, inputs: ArrayLike, weights: ArrayLike) -> BorderedKernelWeights:
+        """As :meth:`ExactKernelWeights.extended`: the Schur factor is bordered again."""
+        x_new, w_new = self._check_added(inputs, weights)
+        return self._grow(self, self.system_, self.n_base_, self.row_reg_, x_new, w_new)
+
+    def coefficients(
+        self, targets: ArrayLike, base_solution: ArrayLike | None = None
+    ) -> np.ndarray:
+        """``A'^{-1} F`` for ``F (N + J, P)``; ``base_solution = A^{-1} F[:N]`` (the fitted
+        system's solution) makes it ``O(N J P)``."""
+        f = self._check_targets(targets)
+        return self.system_.solve(f, base_solution=base_solution)
+
+    def weights(self, queries: ArrayLike, rescaled: bool = False) -> np.ndarray:
+        """The weights ``alpha'(x_q)`` of eq. (6.6), shape ``(Q, N + J)``."""
+        q = self._check_queries(queries)
+        kq, log_scale = rbf_kernel_rescaled(q, self.inputs_, self.kappa)
+        alpha = self.system_.solve(kq.T).T
         return alpha if rescaled else alpha * np.exp(-log_scale)[:, None]
 
 
@@ -313,7 +429,7 @@ class NystromKernelWeights(_KernelWeightsBase):
         m_max = self.max_inducing(n)
         while True:
             z = self._choose_inducing(self.inputs_, m)
-            kmm = np.exp(-self.kappa * squared_distances(z, z))
+            kmm = self._gram(z, z)
             s, u = sla.eigh(kmm, check_finite=False)
             keep = s > self.rank_tol * s.max()
             saturated = keep.sum() < 0.8 * z.shape[0]
@@ -346,16 +462,83 @@ class NystromKernelWeights(_KernelWeightsBase):
         self.cho_ = sla.cho_factor(gram, lower=True, check_finite=False)
         return self
 
+    def extended(self, inputs: ArrayLike, weights: ArrayLike) -> NystromKernelWeights:
+        """A new solver with rows at ``inputs (J, D_in)`` counted ``weights (J,)`` times.
+
+        Each input whose kernel section is not yet in the span of the inducing inputs is
+        added as an inducing input: with ``phi`` the current orthonormal features,
+        ``e(x) = (k(x, x_j) - phi(x)^T phi(x_j)) / s``, ``s^2 = k(x_j, x_j) - ||phi(x_j)||^2``,
+        is the next orthonormal feature, i.e. ``transform_`` gains one column on the new
+        inducing input (one Gram-Schmidt step in the RKHS, so the approximation can represent
+        a local deviation). The feature Gram matrix ``Phi^T W Phi + N' lambda I`` is bordered
+        by that feature and updated by the weighted rows; then the ``r x r`` factor is
+        recomputed (``O(r^3)``, ``r`` a few dozen). Cost per row: ``O(N r)``. This solver
+        keeps the weighted least-squares form, where a hard row is a limit: ``w_j = inf``
+        becomes ``NYSTROM_HARD_WEIGHT * N'``. ``self`` is not modified.
+
+        Raises
+        ------
+        ValueError
+            On bad shapes or weights, or if the rows make the feature system singular.
+        """
+        x_new, w_new = self._check_added(inputs, weights)
+        w_new = np.where(np.isinf(w_new), NYSTROM_HARD_WEIGHT * self.reg_scale_, w_new)
+        c = self.reg_scale_ * self.reg
+        z, tr, phi, w = self.inducing_, self.transform_, self.train_features_, self.sample_weight_
+        gram = self.feature_gram_
+        x_rows = self.inputs_
+        for xj in x_new:
+            xj = xj[None, :]
+            phi_j = self._gram(xj, z) @ tr  # (1, r)
+            s2 = 1.0 - float(phi_j[0] @ phi_j[0])
+            if s2 <= _NEW_FEATURE_TOL:
+                continue
+            s = np.sqrt(s2)
+            col = np.r_[-(tr @ phi_j[0]) / s, 1.0 / s]
+            tr = np.hstack([np.vstack([tr, np.zeros((1, tr.shape[1]))]), col[:, None]])
+            z = np.vstack([z, xj])
+            e = (self._gram(x_rows, xj)[:, 0] - phi @ phi_j[0]) / s
+            we = w * e
+            g12 = phi.T @ we
+            g22 = e @ we + c
+            gram = np.block([[gram, g12[:, None]], [g12[None, :], np.array([[g22]])]])
+            phi = np.hstack([phi, e[:, None]])
+        phi_new = self._gram(x_new, z) @ tr
+        gram = gram + (phi_new * w_new[:, None]).T @ phi_new
+        try:
+            cho = sla.cho_factor(gram, lower=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            raise ValueError("the added rows make the Nystrom system singular") from None
+        out = NystromKernelWeights(
+            self.kappa,
+            self.reg,
+            n_inducing=self.n_inducing,
+            random_state=self.random_state,
+            rank_tol=self.rank_tol,
+            block_size=self.block_size,
+            memory_budget=self.memory_budget,
+        )
+        out.inputs_ = np.vstack([x_rows, x_new])
+        out.sample_weight_ = np.r_[w, w_new]
+        out.reg_scale_ = self.reg_scale_  # the fitted N': the reference keeps its regulariser
+        out.n_points_ = out.inputs_.shape[0]
+        out.saturated_ = self.saturated_
+        out.inducing_ = z
+        out.transform_ = tr
+        out.train_features_ = np.vstack([phi, phi_new])
+        out.feature_gram_ = gram
+        out.cho_ = cho
+        return out
+
     def _feature_blocks(self, x):
         for start in range(0, x.shape[0], self.block_size):
             stop = start + self.block_size
-            k = np.exp(-self.kappa * squared_distances(x[start:stop], self.inducing_))
-            yield start, k @ self.transform_
+            yield start, self._gram(x[start:stop], self.inducing_) @ self.transform_
 
     def features(self, queries: ArrayLike) -> np.ndarray:
         """Nystrom features ``phi(x_q)``, shape ``(Q, r)``."""
         q = self._check_queries(queries)
-        return np.exp(-self.kappa * squared_distances(q, self.inducing_)) @ self.transform_
+        return self._gram(q, self.inducing_) @ self.transform_
 
     def _basis_inputs(self) -> np.ndarray:
         return self.inducing_
@@ -363,8 +546,11 @@ class NystromKernelWeights(_KernelWeightsBase):
     def _features_to_output(self, kq: np.ndarray) -> np.ndarray:
         return kq @ self.transform_
 
-    def coefficients(self, targets: ArrayLike) -> np.ndarray:
-        """``beta = (Phi^T W Phi + N' lambda I)^{-1} Phi^T W F``, shape ``(r, P)``."""
+    def coefficients(
+        self, targets: ArrayLike, base_solution: ArrayLike | None = None
+    ) -> np.ndarray:
+        """``beta = (Phi^T W Phi + N' lambda I)^{-1} Phi^T W F``, shape ``(r, P)``
+        (``base_solution`` is ignored: the ``r x r`` solve has nothing to reuse)."""
         f = self._check_targets(targets)
         rhs = (self.train_features_ * self.sample_weight_[:, None]).T @ f
         return sla.cho_solve(self.cho_, rhs, check_finite=False)

@@ -8,11 +8,10 @@ from numpy.testing import assert_allclose
 from spil.imitation.adaptation.kinematic import KinematicEstimator
 from spil.imitation.adaptation.phase import FunctionPhase, LinearPhase, PhaseModulated, RatePhase
 from spil.imitation.adaptation.superposition import blend_references, superpose
-from spil.imitation.adaptation.via_point import ViaPoint
-from spil.imitation.adaptation.viapoints import estimator_features, with_via_points
 from spil.imitation.estimator import StructuredPredictionEstimator
 from spil.imitation.linalg import is_spd
 from spil.imitation.reference import ReferenceTrajectory
+from spil.imitation.via_points import ViaPoint, with_via_points
 
 N = 200
 
@@ -36,7 +35,7 @@ def _est(mode="kl", solver="exact", covariance="full", ref=None):
 def test_feature_layout_matches_the_estimator(mode, covariance):
     est = _est(mode, covariance=covariance)
     ref = est.reference_
-    assert_allclose(estimator_features(est, ref.means, ref.covariances), est.features_)
+    assert_allclose(est.reference_features(ref.means, ref.covariances), est.features_)
 
 
 @pytest.mark.parametrize("mode", ["kl", "rkl"])

@@ -271,9 +271,9 @@ def test_trajectory_velocities_are_tangent_and_match_geodesic_speed(references):
 def test_estimator_bad_inputs(references):
     ref = references["sphere"]
     with pytest.raises(TypeError, match="manifold"):
-        ManifoldStructuredPredictionEstimator("sphere")
+        ManifoldStructuredPredictionEstimator("sphere").fit(ref)  # validated in fit
     with pytest.raises(ValueError, match="covariance"):
-        ManifoldStructuredPredictionEstimator(ref.manifold, covariance="exact")
+        ManifoldStructuredPredictionEstimator(ref.manifold, covariance="exact").fit(ref)
     est = ManifoldStructuredPredictionEstimator(ref.manifold)
     with pytest.raises(RuntimeError, match="not fitted"):
         est.predict([0.1])

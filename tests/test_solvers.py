@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from spil.imitation.adaptation.viapoints import ViaPointKernelWeights
 from spil.imitation.solvers import (
     ExactKernelWeights,
     NystromKernelWeights,
@@ -87,7 +86,8 @@ def _solvers():
     x = np.sort(rng.uniform(0.0, 3.0, 150))
     w = rng.uniform(0.5, 2.0, x.size)
     exact = ExactKernelWeights(6.0, 1e-6).fit(x)
-    via = ViaPointKernelWeights.from_solver(exact, np.array([[1.234], [2.5]]), np.r_[0.0, 1e-7])
+    # rows with regularisers 0 (hard) and 1e-7, i.e. weights inf and c / 1e-7
+    via = exact.extended([[1.234], [2.5]], [np.inf, exact.reg_scale_ * exact.reg / 1e-7])
     return x, {
         "exact": exact,
         "nystrom": NystromKernelWeights(6.0, 1e-6).fit(x),

@@ -47,6 +47,7 @@ from scipy.linalg import solve_triangular
 from spil.imitation._checks import as_float_array, check_positive
 from spil.imitation.linalg import symmetrize
 from spil.imitation.reference import ReferenceTrajectory
+from spil.imitation.via_points import ViaPoint
 
 if TYPE_CHECKING:
     from spil.imitation.estimator import StructuredPredictionEstimator
@@ -56,34 +57,39 @@ if TYPE_CHECKING:
 _LOG_2PI = float(np.log(2.0 * np.pi))
 
 
-@dataclass(frozen=True)
-class ViaPointSpec:
-    """A via-point in episode time: ``position`` (3,) at ``time`` (s), optionally ``velocity``."""
-
-    time: float
-    position: np.ndarray
-    velocity: np.ndarray | None = None
+# The environments' via-points are the library's one via-point type, with the input in
+# episode seconds; the old name stays an alias.
+ViaPointSpec = ViaPoint
 
 
 def parse_via_points(
-    via_points: ViaPointSpec | tuple | dict | Sequence[ViaPointSpec | tuple | dict] | None,
+    via_points: ViaPoint | tuple | dict | Sequence[ViaPoint | tuple | dict] | None,
     duration: float,
-) -> tuple[ViaPointSpec, ...]:
+) -> tuple[ViaPoint, ...]:
     """Accept ``None``, one via-point or a sequence of them.
 
-    Each via-point is a :class:`ViaPointSpec`, a tuple ``(time, position[, velocity])``
-    or a dict with keys ``"time"``, ``"position"`` and optionally ``"velocity"``;
-    ``time`` in seconds within ``[0, duration]``, positions (3,) in metres (world).
+    Each via-point is a :class:`spil.imitation.via_points.ViaPoint` (input: the time),
+    a tuple ``(time, position[, velocity])`` or a dict with keys ``"time"``, ``"position"``
+    and optionally ``"velocity"``; ``time`` in seconds within ``[0, duration]``, positions
+    (3,) in metres (world). The prior's ``via_weight`` sets how hard they are, so a
+    ViaPoint given here must leave ``covariance`` and ``weight`` at their defaults.
     """
     if via_points is None:
         return ()
-    if isinstance(via_points, (ViaPointSpec, dict)) or (
+    if isinstance(via_points, (ViaPoint, dict)) or (
         isinstance(via_points, tuple) and len(via_points) in (2, 3) and np.isscalar(via_points[0])
     ):
         via_points = [via_points]
     out = []
     for i, vp in enumerate(via_points):
-        if isinstance(vp, ViaPointSpec):
+        if isinstance(vp, ViaPoint):
+            if vp.covariance is not None or vp.velocity_covariance is not None or not vp.is_hard:
+                raise ValueError(
+                    f"via_points[{i}]: the prior's via_weight sets how hard via-points are; "
+                    "leave the ViaPoint's covariance and weight at their defaults"
+                )
+            if vp.position is None:
+                raise ValueError(f"via_points[{i}] needs a position")
             t, p, v = vp.time, vp.position, vp.velocity
         elif isinstance(vp, dict):
             unknown = set(vp) - {"time", "position", "velocity"}
@@ -105,7 +111,7 @@ def parse_via_points(
         p = as_float_array(p, f"via_points[{i}].position", shape=(3,))
         if v is not None:
             v = as_float_array(v, f"via_points[{i}].velocity", shape=(3,))
-        out.append(ViaPointSpec(t, p, v))
+        out.append(ViaPoint(t, p, v))
     return tuple(sorted(out, key=lambda vp: vp.time))
 
 
@@ -158,13 +164,13 @@ class TrajectoryPrior(ABC):
         Episode duration the phase ``[0, 1]`` is played over (s).
     covariance_floor : float
         Minimum standard deviation per eigen-direction (m).
-    via_points : tuple of ViaPointSpec
+    via_points : tuple of ViaPoint
         Via-points this prior was adapted to.
     """
 
     duration: float
     covariance_floor: float
-    via_points: tuple[ViaPointSpec, ...] = ()
+    via_points: tuple[ViaPoint, ...] = ()
 
     @abstractmethod
     def predict(self, phases: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -172,7 +178,7 @@ class TrajectoryPrior(ABC):
 
     @abstractmethod
     def with_via_points(
-        self, via_points: ViaPointSpec | tuple | dict | Sequence[ViaPointSpec | tuple | dict] | None
+        self, via_points: ViaPoint | tuple | dict | Sequence[ViaPoint | tuple | dict] | None
     ) -> TrajectoryPrior:
         """A new prior adapted to ``via_points`` (see :func:`parse_via_points`)."""
 
@@ -212,7 +218,7 @@ def _floor(covs: np.ndarray, floor: float) -> np.ndarray:
 
 
 def _expand_velocity_constraints(
-    vps: Sequence[ViaPointSpec], duration: float, delta_fraction: float
+    vps: Sequence[ViaPoint], duration: float, delta_fraction: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Via-points as (phases (J,), world positions (J, 3)), velocities as central differences."""
     phases, points = [], []
@@ -300,9 +306,9 @@ class EuclideanEstimatorPrior(TrajectoryPrior):
     Notes
     -----
     Via-points go through :meth:`StructuredPredictionEstimator.with_via_points`
-    (:mod:`spil.imitation.adaptation.viapoints`: the fitted kernel system is bordered by
-    the via rows, no refit), always from the un-adapted estimator, so adapting twice
-    equals adapting once to all via-points. ``self`` is left untouched.
+    (the fitted kernel system is bordered by the via rows, no refit), always from the
+    un-adapted estimator, so adapting twice equals adapting once to all via-points.
+    ``self`` is left untouched.
     """
 
     def __init__(
@@ -315,7 +321,7 @@ class EuclideanEstimatorPrior(TrajectoryPrior):
         via_weight: float = np.inf,
         covariance_floor: float = 2e-3,
         velocity_delta: float = 0.02,
-        _via_points: tuple[ViaPointSpec, ...] = (),
+        _via_points: tuple[ViaPoint, ...] = (),
         _estimator: StructuredPredictionEstimator | None = None,
         _base_estimator: StructuredPredictionEstimator | None = None,
     ) -> None:
@@ -373,10 +379,8 @@ class EuclideanEstimatorPrior(TrajectoryPrior):
         return base.with_via_points(self.via_points) if self.via_points else base
 
     def with_via_points(
-        self, via_points: ViaPointSpec | tuple | dict | Sequence[ViaPointSpec | tuple | dict] | None
+        self, via_points: ViaPoint | tuple | dict | Sequence[ViaPoint | tuple | dict] | None
     ) -> EuclideanEstimatorPrior:
-        from spil.imitation.adaptation.via_point import ViaPoint
-
         vps = parse_via_points(via_points, self.duration)
         if not vps:
             return self
@@ -431,7 +435,7 @@ class ManifoldEstimatorPrior(TrajectoryPrior):
         via_weight: float = 1e6,
         covariance_floor: float = 2e-3,
         velocity_delta: float = 0.02,
-        _via_points: tuple[ViaPointSpec, ...] = (),
+        _via_points: tuple[ViaPoint, ...] = (),
         _estimator: ManifoldStructuredPredictionEstimator | None = None,
         _base_estimator: ManifoldStructuredPredictionEstimator | None = None,
     ) -> None:
@@ -496,7 +500,7 @@ class ManifoldEstimatorPrior(TrajectoryPrior):
         return base.with_via_points(self.via_points) if self.via_points else base
 
     def with_via_points(
-        self, via_points: ViaPointSpec | tuple | dict | Sequence[ViaPointSpec | tuple | dict] | None
+        self, via_points: ViaPoint | tuple | dict | Sequence[ViaPoint | tuple | dict] | None
     ) -> ManifoldEstimatorPrior:
         vps = parse_via_points(via_points, self.duration)
         if not vps:

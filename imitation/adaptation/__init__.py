@@ -1,7 +1,8 @@
 """Trajectory adaptation (thesis 6.2, 7.3-7.4, ch. 12).
 
 - via-points on a fitted estimator, online (bordered Cholesky / Nystrom feature update):
-  :func:`with_via_points`, :class:`ViaPoint`;
+  :func:`with_via_points`, :class:`ViaPoint` (both from :mod:`spil.imitation.via_points`,
+  re-exported here; the method is ``StructuredPredictionEstimator.with_via_points``);
 - superposition of prioritised references: :func:`superpose`, :func:`blend_references`;
 - temporal modulation by a phase ``z(t)``: :class:`PhaseModulated`, :class:`LinearPhase`,
   :class:`RatePhase`, :class:`FunctionPhase`;
@@ -15,8 +16,7 @@ from spil.imitation.adaptation.kinematic import KinematicEstimator, integrated_s
 from spil.imitation.adaptation.phase import FunctionPhase, LinearPhase, PhaseModulated, RatePhase
 from spil.imitation.adaptation.superposition import blend_references, superpose
 from spil.imitation.adaptation.tps_transfer import ProbabilisticThinPlateSpline, transfer_reference
-from spil.imitation.adaptation.via_point import ViaPoint
-from spil.imitation.adaptation.viapoints import with_via_points
+from spil.imitation.via_points import ViaPoint, with_via_points
 
 __all__ = [
     "FunctionPhase",

@@ -40,7 +40,6 @@ Decisions on loose spots
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
 
 import numpy as np
@@ -54,21 +53,22 @@ from spil.imitation._checks import (
     check_magnitude,
     check_positive,
 )
-from spil.imitation.adaptation.bordered import BorderedSystem
 from spil.imitation.adaptation.derivative_kernels import (
     finite_difference_kernel,
     rbf_derivative_kernel,
 )
-from spil.imitation.adaptation.via_point import ViaPoint, as_via_points
+from spil.imitation.base import BaseEstimator, check_is_fitted
+from spil.imitation.bordered import BorderedSystem
 from spil.imitation.linalg import floor_eigenvalues, symmetrize
 from spil.imitation.reference import ReferenceTrajectory
+from spil.imitation.via_points import ViaPoint, as_via_points
 
 __all__ = ["KinematicEstimator", "integrated_squared_jerk"]
 
 _DERIVATIVES = ("analytic", "finite_difference")
 
 
-class KinematicEstimator:
+class KinematicEstimator(BaseEstimator):
     """Structured prediction of position and velocity from time (eqs. 7.12-7.30).
 
     Parameters
@@ -124,6 +124,37 @@ class KinematicEstimator:
         self.acceleration_weight = acceleration_weight
         self.derivatives = derivatives
         self.delta = delta
+
+    _fitted_attribute = "coef_"
+    # the learned state, all of it (with_via_points builds a new estimator from it)
+    _STATE = (
+        "reg_scale_",
+        "output_dim_",
+        "row_inputs_",
+        "row_orders_",
+        "targets_",
+        "system_",
+        "base_coef_",
+        "coef_",
+        "cov_inputs_",
+        "cov_features_",
+        "cov_system_",
+        "cov_base_coef_",
+        "cov_coef_",
+        "covariance_floor_",
+        "via_points_",
+    )
+
+    def _with_state(self, **changes) -> KinematicEstimator:
+        """A new estimator with this one's hyperparameters and learned state, ``changes``
+        replacing parts of the state."""
+        unknown = set(changes) - set(self._STATE)
+        if unknown:
+            raise AttributeError(f"not learned state of KinematicEstimator: {sorted(unknown)}")
+        out = type(self)(**self.get_params())
+        for name in self._STATE:
+            setattr(out, name, changes[name] if name in changes else getattr(self, name))
+        return out
 
     # ------------------------------------------------------------------ kernels
     def _kernel(self, t, s, order_t, order_s, row_log_scale=None) -> np.ndarray:
@@ -225,12 +256,8 @@ class KinematicEstimator:
             ) from None
         return BorderedSystem(cho)
 
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "coef_"):
-            raise RuntimeError("KinematicEstimator is not fitted; call fit() first")
-
     def _times(self, inputs) -> np.ndarray:
-        self._check_fitted()
+        check_is_fitted(self)
         x = check_magnitude(as_float_array(inputs, "inputs", ndim=(0, 1, 2)), "inputs")
         if x.ndim == 2:
             if x.shape[1] != 1:
@@ -283,7 +310,7 @@ class KinematicEstimator:
         A via-point with a position adds a position row (and its covariance, default the
         current prediction, to the covariance decoding); one with a velocity adds a velocity
         row; each row has regulariser ``N lambda / w_j``. The fitted factorisation is reused
-        (:class:`~spil.imitation.adaptation.bordered.BorderedSystem`); ``self`` is not modified.
+        (:class:`~spil.imitation.bordered.BorderedSystem`); ``self`` is not modified.
 
         Parameters
         ----------
@@ -294,13 +321,18 @@ class KinematicEstimator:
         -------
         KinematicEstimator
         """
-        self._check_fitted()
+        check_is_fitted(self)
         vps = as_via_points(via_points)
         d = self.output_dim_
         times, orders, targets, regs, covs = [], [], [], [], []
         for v in vps:
             if v.input.shape != (1,):
                 raise ValueError(f"via-point inputs must be scalar times, got {v.input.shape}")
+            if v.velocity_covariance is not None:
+                raise ValueError(
+                    "KinematicEstimator decodes no velocity covariance: a via-point's "
+                    "velocity_covariance has no meaning here (use its weight)"
+                )
             if v.output_dim != d:
                 raise ValueError(f"via-points must have dimension D = {d}, got {v.output_dim}")
             for order, value in ((0, v.position), (1, v.velocity)):
@@ -319,31 +351,34 @@ class KinematicEstimator:
         times = np.asarray(times)
         orders = np.asarray(orders)
         regs = np.asarray(regs)
-        out = copy.copy(self)
-        out.system_ = self._grow(
-            self.system_, self.row_inputs_, self.row_orders_, times, orders, regs
-        )
-        out.row_inputs_ = np.concatenate([self.row_inputs_, times])
-        out.row_orders_ = np.concatenate([self.row_orders_, orders])
-        out.targets_ = np.vstack([self.targets_, targets])
-        out.coef_ = out.system_.solve(out.targets_, base_solution=self.base_coef_)
+        system = self._grow(self.system_, self.row_inputs_, self.row_orders_, times, orders, regs)
+        all_targets = np.vstack([self.targets_, targets])
+        state = {
+            "system_": system,
+            "row_inputs_": np.concatenate([self.row_inputs_, times]),
+            "row_orders_": np.concatenate([self.row_orders_, orders]),
+            "targets_": all_targets,
+            "coef_": system.solve(all_targets, base_solution=self.base_coef_),
+            "via_points_": self.via_points_ + tuple(vps),
+        }
         if covs:
             pos = orders == 0
             covs = np.asarray(covs)
             zero = np.zeros(int(pos.sum()), int)
-            out.cov_system_ = self._grow(
+            cov_system = self._grow(
                 self.cov_system_, self.cov_inputs_, 0, times[pos], zero, regs[pos]
             )
-            out.cov_inputs_ = np.concatenate([self.cov_inputs_, times[pos]])
             new_features = np.column_stack([np.ones(len(covs)), covs.reshape(-1, d * d)])
-            out.cov_features_ = np.vstack([self.cov_features_, new_features])
-            out.cov_coef_ = out.cov_system_.solve(
-                out.cov_features_, base_solution=self.cov_base_coef_
-            )
+            cov_features = np.vstack([self.cov_features_, new_features])
             via_floor = 1e-6 * float(np.linalg.eigvalsh(covs)[:, 0].min())
-            out.covariance_floor_ = min(self.covariance_floor_, via_floor)
-        out.via_points_ = self.via_points_ + tuple(vps)
-        return out
+            state.update(
+                cov_system_=cov_system,
+                cov_inputs_=np.concatenate([self.cov_inputs_, times[pos]]),
+                cov_features_=cov_features,
+                cov_coef_=cov_system.solve(cov_features, base_solution=self.cov_base_coef_),
+                covariance_floor_=min(self.covariance_floor_, via_floor),
+            )
+        return self._with_state(**state)
 
     def _grow(self, system, row_t, row_o, new_t, new_o, new_reg) -> BorderedSystem:
         n_base = system.n_base

@@ -53,18 +53,17 @@ The International Journal of Robotics Research 38(7), 833-852, 2019.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
 from spil.imitation._checks import as_float_array, check_magnitude, check_positive
-from spil.imitation.baselines._common import (
-    default_via_covariance,
-    floor_covariances,
-    parse_via_points,
-)
+from spil.imitation.baselines._common import default_via_covariance, floor_covariances
 from spil.imitation.linalg import symmetrize
 from spil.imitation.reference import ReferenceTrajectory
+from spil.imitation.via_points import ViaPoint, parse_via_points, stack_via_points
 
 __all__ = ["KMP"]
 
@@ -244,7 +243,7 @@ class KMP:
     # -- adaptation ---------------------------------------------------------------------
     def with_via_points(
         self,
-        times: ArrayLike,
+        via_points: ViaPoint | Sequence[ViaPoint] | ArrayLike,
         positions: ArrayLike | None = None,
         velocities: ArrayLike | None = None,
         position_covariances: float | ArrayLike | None = None,
@@ -254,8 +253,12 @@ class KMP:
 
         Parameters
         ----------
-        times : array_like, shape (J,) or (J, D_in)
-            Via-point inputs (normalised time for time-driven references).
+        via_points : ViaPoint, sequence of ViaPoint, or array_like of shape (J,) or (J, D_in)
+            :class:`~spil.imitation.via_points.ViaPoint` objects (their ``covariance`` /
+            ``velocity_covariance`` are the ones below; their ``weight`` must stay ``inf``),
+            or, as a convenience, the via-point inputs (normalised time for time-driven
+            references) with the arrays below
+            (:func:`~spil.imitation.via_points.parse_via_points`).
         positions : array_like, shape (J, D), optional
             Desired positions; an all-``NaN`` row leaves the position free at that via-point.
         velocities : array_like, shape (J, D), optional
@@ -273,15 +276,16 @@ class KMP:
         """
         self._check_fitted()
         d = self.n_dims_
-        via = parse_via_points(
-            times,
+        vps = parse_via_points(
+            via_points,
             positions,
             velocities,
             position_covariances,
             velocity_covariances,
-            dim=d,
+            output_dim=d,
             input_dim=self.input_dim_,
         )
+        via = stack_via_points(vps, d, "KMP")
         if np.any(via.has_velocity) and not self.velocity:
             raise ValueError(
                 "velocity via-points need a position+velocity KMP: fit KMP(velocity=True) on "
@@ -308,7 +312,7 @@ class KMP:
                 sl = slice(offset, offset + d)
                 if has[j]:
                     mean_j[sl] = values[j]
-                    if given is not None:
+                    if given[j] is not None:
                         cov_j[sl, sl] = given[j]
                     else:
                         cov_j[sl, sl] = default_via_covariance(ref_cov[None, sl, sl])[0]

@@ -47,12 +47,9 @@ from numpy.typing import ArrayLike
 from scipy.linalg import cho_factor, cho_solve
 
 from spil.imitation._checks import as_float_array, check_magnitude, check_positive
-from spil.imitation.baselines._common import (
-    DEFAULT_VIA_POINT_RELATIVE_VARIANCE,
-    floor_covariances,
-    parse_via_points,
-)
+from spil.imitation.baselines._common import DEFAULT_VIA_POINT_RELATIVE_VARIANCE, floor_covariances
 from spil.imitation.linalg import symmetrize
+from spil.imitation.via_points import ViaPoint, parse_via_points, stack_via_points
 
 if TYPE_CHECKING:
     from spil.imitation.data import Demonstrations
@@ -205,7 +202,7 @@ class ProMP:
     # -- adaptation ---------------------------------------------------------------------
     def with_via_points(
         self,
-        times: ArrayLike,
+        via_points: ViaPoint | Sequence[ViaPoint] | ArrayLike,
         positions: ArrayLike | None = None,
         velocities: ArrayLike | None = None,
         position_covariances: float | ArrayLike | None = None,
@@ -221,8 +218,11 @@ class ProMP:
 
         Parameters
         ----------
-        times : array_like, shape (J,)
-            Normalised via-point times.
+        via_points : ViaPoint, sequence of ViaPoint, or array_like of shape (J,)
+            :class:`~spil.imitation.via_points.ViaPoint` objects at normalised times (their
+            ``covariance`` / ``velocity_covariance`` are the ones below; their ``weight``
+            must stay ``inf``), or, as a convenience, the normalised via-point times with
+            the arrays below (:func:`~spil.imitation.via_points.parse_via_points`).
         positions : array_like, shape (J, D), optional
             Desired positions; an all-``NaN`` row leaves the position free at that time.
         velocities : array_like, shape (J, D), optional
@@ -239,14 +239,15 @@ class ProMP:
             A copy with ``weight_mean_`` and ``weight_cov_`` conditioned.
         """
         self._check_fitted()
-        via = parse_via_points(
-            times,
+        vps = parse_via_points(
+            via_points,
             positions,
             velocities,
             position_covariances,
             velocity_covariances,
-            dim=self.n_dims_,
+            output_dim=self.n_dims_,
         )
+        via = stack_via_points(vps, self.n_dims_, "ProMP")
         z = via.times[:, 0]
         d = self.n_dims_
         phi = _normalized_rbf(z, self.centers_, self.width_)
@@ -262,7 +263,7 @@ class ProMP:
                 # Row block for output dims e: H[e, d*K + k] = delta_{ed} feats[j, k].
                 rows.append(np.kron(eye_d, feats[j][None, :]))
                 targets.append(values[j])
-                noise_blocks.append(None if given is None else given[j])
+                noise_blocks.append(given[j])  # None: the default below
         h = np.concatenate(rows, axis=0)  # (n_obs, D*K)
         y = np.concatenate(targets)
         n_obs = h.shape[0]

@@ -30,6 +30,7 @@ Decisions on loose spots
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,12 +43,14 @@ from spil.imitation._checks import (
     check_int,
     check_positive,
 )
+from spil.imitation.base import BaseEstimator, check_is_fitted
 from spil.imitation.linalg import symmetrize
 from spil.imitation.manifolds._fused import signed_row_sums
 from spil.imitation.manifolds.base import Manifold
 from spil.imitation.manifolds.frechet import FrechetResult, weighted_frechet_mean
 from spil.imitation.manifolds.reference import ManifoldReference
 from spil.imitation.solvers import make_kernel_weights
+from spil.imitation.via_points import ViaPoint, parse_via_points
 
 
 @dataclass(frozen=True)
@@ -69,7 +72,7 @@ class ManifoldTrajectory:
     velocities: np.ndarray
 
 
-class ManifoldStructuredPredictionEstimator:
+class ManifoldStructuredPredictionEstimator(BaseEstimator):
     """Structured-prediction imitation with manifold outputs (Algorithm 3).
 
     Parameters
@@ -113,35 +116,41 @@ class ManifoldStructuredPredictionEstimator:
         max_cancellation: float = 5.0,
         eig_margin: float = 2.0,
     ) -> None:
-        if not isinstance(manifold, Manifold):
-            raise TypeError(f"manifold must be a Manifold, got {type(manifold).__name__}")
+        # hyperparameters only (validated in fit, see spil.imitation.base)
         self.manifold = manifold
-        self.kappa = check_positive(kappa, "kappa")
-        self.reg = check_positive(reg, "reg")
-        self.solver = check_choice(solver, "solver", ("exact", "nystrom", "auto"))
+        self.kappa = kappa
+        self.reg = reg
+        self.solver = solver
         self.n_inducing = n_inducing
-        self.covariance = check_choice(covariance, "covariance", ("transported", "full"))
-        self.tol = check_positive(tol, "tol")
-        self.max_iter = check_int(max_iter, "max_iter")
-        self.max_cancellation = check_positive(max_cancellation, "max_cancellation")
-        if self.max_cancellation < 1:
-            raise ValueError("max_cancellation must be >= 1")
-        self.eig_margin = check_positive(eig_margin, "eig_margin")
+        self.covariance = covariance
+        self.tol = tol
+        self.max_iter = max_iter
+        self.max_cancellation = max_cancellation
+        self.eig_margin = eig_margin
+
+    _fitted_attribute = "reference_"
 
     # ------------------------------------------------------------------ fitting
-    def _params(self) -> dict:
-        return {
-            k: getattr(self, k)
-            for k in (
-                "manifold", "kappa", "reg", "solver", "n_inducing", "covariance", "tol",
-                "max_iter", "max_cancellation", "eig_margin",
-            )
-        }  # fmt: skip
+    def _validate_params(self) -> None:
+        if not isinstance(self.manifold, Manifold):
+            raise TypeError(f"manifold must be a Manifold, got {type(self.manifold).__name__}")
+        check_positive(self.kappa, "kappa")
+        check_positive(self.reg, "reg")
+        check_choice(self.solver, "solver", ("exact", "nystrom", "auto"))
+        if self.n_inducing is not None:
+            check_int(self.n_inducing, "n_inducing")
+        check_choice(self.covariance, "covariance", ("transported", "full"))
+        check_positive(self.tol, "tol")
+        check_int(self.max_iter, "max_iter")
+        if check_positive(self.max_cancellation, "max_cancellation") < 1:
+            raise ValueError("max_cancellation must be >= 1")
+        check_positive(self.eig_margin, "eig_margin")
 
     def fit(
         self, reference: ManifoldReference, sample_weight: ArrayLike | None = None
     ) -> ManifoldStructuredPredictionEstimator:
         """Fit the kernel-ridge weights on ``reference`` (weights ``w_n`` of eq. 6.5 optional)."""
+        self._validate_params()
         if not isinstance(reference, ManifoldReference):
             raise TypeError(
                 f"reference must be a ManifoldReference, got {type(reference).__name__}"
@@ -160,10 +169,6 @@ class ManifoldStructuredPredictionEstimator:
         self.eig_bounds_ = (float(lam.min()) / self.eig_margin, float(lam.max()) * self.eig_margin)
         return self
 
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "reference_"):
-            raise RuntimeError(f"{type(self).__name__} is not fitted; call fit() first")
-
     def _queries(self, inputs) -> np.ndarray:
         x = as_float_array(inputs, "inputs", ndim=(1, 2))
         if x.ndim == 1:
@@ -176,7 +181,7 @@ class ManifoldStructuredPredictionEstimator:
     # -------------------------------------------------------------- prediction
     def weights(self, inputs: ArrayLike) -> np.ndarray:
         """Kernel-ridge weights ``alpha(x)`` (eq. 4.9/6.6), shape ``(Q, N)``."""
-        self._check_fitted()
+        check_is_fitted(self)
         return self.weights_solver_.weights(self._queries(inputs))
 
     def effective_weights(self, inputs: ArrayLike) -> np.ndarray:
@@ -188,7 +193,7 @@ class ManifoldStructuredPredictionEstimator:
         """Row-rescaled weights with bounded cancellation, their row sums (all > 0) and
         absolute row sums; every use normalises by the sum, so the ``(Q, N)`` division is
         left to the caller."""
-        self._check_fitted()
+        check_is_fitted(self)
         alpha = self.weights_solver_.weights(self._queries(inputs), rescaled=True)
         return _bound_cancellation(alpha, self.max_cancellation)
 
@@ -258,7 +263,7 @@ class ManifoldStructuredPredictionEstimator:
         ``(Log_mu(mu(x + h)) - Log_mu(mu(x - h))) / (2 h)``, for the first input
         dimension; they are tangent at ``mu(x)`` by construction.
         """
-        self._check_fitted()
+        check_is_fitted(self)
         x = self._queries(inputs)
         h = check_positive(step, "step")
         shift = np.zeros_like(x)
@@ -273,8 +278,8 @@ class ManifoldStructuredPredictionEstimator:
     # -------------------------------------------------------------- adaptation
     def with_via_points(
         self,
-        inputs: ArrayLike,
-        points: ArrayLike,
+        via_points: ViaPoint | Sequence[ViaPoint] | ArrayLike,
+        points: ArrayLike | None = None,
         covariances: ArrayLike | None = None,
         weight: float = 1e6,
         project: bool = False,
@@ -283,14 +288,23 @@ class ManifoldStructuredPredictionEstimator:
 
         Parameters
         ----------
-        inputs : (J,) or (J, D_in)
-        points : (J, A)
-            Via-points; off the manifold is a ``ValueError`` unless ``project=True``.
+        via_points : ViaPoint, sequence of ViaPoint, or array_like (J,) or (J, D_in)
+            :class:`~spil.imitation.via_points.ViaPoint` objects whose ``position`` is a
+            point of the manifold in ambient coordinates ``(A,)`` (no velocity; the
+            covariance, a tangent covariance, goes in ``covariances``), or, as a
+            convenience, the via-point inputs with ``points`` (both forms go through
+            :func:`spil.imitation.via_points.parse_via_points`).
+        points : (J, A), optional
+            The array form's via-points. Off the manifold is a ``ValueError`` unless
+            ``project=True`` (in either form).
         covariances : (J, A, A), optional
             Desired tangent covariances; default the smallest reference eigenvalue times
             the tangent projector.
         weight : float
-            Repetition weight ``w_j`` of eq. (6.5). The residual at the via-point falls like
+            Repetition weight ``w_j`` of eq. (6.5) of the array form's via-points, and of
+            ViaPoint objects left hard (``weight=inf``, their default): this estimator refits
+            with sample weights, where a hard row is only a limit; a finite
+            ``ViaPoint.weight`` is used as given. The residual at the via-point falls like
             ``1 / w_j``, while the rest of the reference is regularised with ``N' lambda``
             (``N' = N + sum w_j``), which distorts the far field once ``w_j lambda`` is
             large. Measured on the sphere experiment of ``scripts/benchmark_manifolds.py``
@@ -300,16 +314,27 @@ class ManifoldStructuredPredictionEstimator:
             by about 9e-3 L at every weight (1.5e-2 L at ``reg = 1e-8, weight = 1e8``):
             that is the Gaussian kernel's ringing, set by kappa rather than by the weight.
         """
-        self._check_fitted()
+        check_is_fitted(self)
         ref = self.reference_
         m = self.manifold
-        x = self._queries(inputs)
-        j = x.shape[0]
-        p = m.check_points(points, "points", project=project)
-        if p.shape != (j, m.ambient_dim):
-            raise ValueError(
-                f"points must have shape (J, A) = ({j}, {m.ambient_dim}), got {p.shape}"
-            )
+        w_default = check_positive(weight, "weight")
+        vps = parse_via_points(
+            via_points,
+            points,
+            output_dim=m.ambient_dim,
+            input_dim=ref.input_dim,
+            weight=w_default,
+            names=("inputs", "points"),
+        )
+        for v in vps:
+            if v.velocity is not None or v.covariance is not None:
+                raise ValueError(
+                    "manifold via-points are positions only; give tangent covariances "
+                    "through covariances="
+                )
+        j = len(vps)
+        x = np.array([v.input for v in vps])
+        p = m.check_points(np.array([v.position for v in vps]), "points", project=project)
         if covariances is None:
             lo = self.eig_bounds_[0] * self.eig_margin
             cov = m.covariance_from_intrinsic(
@@ -319,7 +344,7 @@ class ManifoldStructuredPredictionEstimator:
             cov = as_float_array(
                 covariances, "covariances", shape=(j, m.ambient_dim, m.ambient_dim)
             )
-        w = check_positive(weight, "weight")
+        w = np.array([w_default if v.is_hard else v.weight for v in vps])
         augmented = ManifoldReference(
             m,
             np.concatenate([ref.inputs, x]),
@@ -327,8 +352,8 @@ class ManifoldStructuredPredictionEstimator:
             np.concatenate([ref.covariances, cov]),
             ref.duration,
         )
-        sample_weight = np.concatenate([self.sample_weight_, np.full(j, w)])
-        new = type(self)(**self._params())
+        sample_weight = np.concatenate([self.sample_weight_, w])
+        new = type(self)(**self.get_params())
         return new.fit(augmented, sample_weight=sample_weight)
 
 
