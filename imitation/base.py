@@ -19,6 +19,7 @@ of the three keeps working.
 
 from __future__ import annotations
 
+import functools
 import inspect
 from typing import Any
 
@@ -39,20 +40,8 @@ class BaseEstimator:
     _fitted_attribute: str = ""
 
     @classmethod
-    def _param_names(cls) -> list[str]:
-        init = cls.__init__
-        if init is object.__init__:
-            return []
-        params = inspect.signature(init).parameters.values()
-        names = []
-        for p in params:
-            if p.name == "self":
-                continue
-            if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
-                raise TypeError(f"{cls.__name__}.__init__ must name every parameter (no *args)")
-            if not p.name.startswith("_"):  # private arguments are not hyperparameters
-                names.append(p.name)
-        return names
+    def _param_names(cls) -> tuple[str, ...]:
+        return _param_names(cls)
 
     def get_params(self) -> dict[str, Any]:
         """The hyperparameters, as given to ``__init__`` (or :meth:`set_params`)."""
@@ -70,7 +59,7 @@ class BaseEstimator:
         for name, value in params.items():
             if name not in valid:
                 raise ValueError(
-                    f"invalid parameter {name!r} for {type(self).__name__}; valid: {valid}"
+                    f"invalid parameter {name!r} for {type(self).__name__}; valid: {list(valid)}"
                 )
             setattr(self, name, value)
         return self
@@ -86,6 +75,23 @@ class BaseEstimator:
                 continue
             shown.append(f"{name}={value!r}")
         return f"{type(self).__name__}({', '.join(shown)})"
+
+
+@functools.cache
+def _param_names(cls: type) -> tuple[str, ...]:
+    """The names of ``cls.__init__``'s parameters (cached: a signature costs ~50 us)."""
+    init = cls.__init__
+    if init is object.__init__:
+        return ()
+    names = []
+    for p in inspect.signature(init).parameters.values():
+        if p.name == "self":
+            continue
+        if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+            raise TypeError(f"{cls.__name__}.__init__ must name every parameter (no *args)")
+        if not p.name.startswith("_"):  # private arguments are not hyperparameters
+            names.append(p.name)
+    return tuple(names)
 
 
 def _same(value: object, default: object) -> bool:

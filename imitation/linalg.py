@@ -21,7 +21,10 @@ def is_spd(a: np.ndarray) -> bool:
     if a.ndim < 2 or a.shape[-1] != a.shape[-2] or not np.all(np.isfinite(a)):
         return False
     scale = np.max(np.abs(a)) if a.size else 1.0
-    if not np.allclose(a, np.swapaxes(a, -1, -2), rtol=1e-10, atol=1e-12 * max(scale, 1e-300)):
+    # np.allclose(a, a^T, rtol=1e-10, atol=1e-12 scale) written out: the same test (the
+    # values are finite here) without allclose's overhead, which dominates for small batches
+    at = np.swapaxes(a, -1, -2)
+    if not np.all(np.abs(a - at) <= 1e-12 * max(scale, 1e-300) + 1e-10 * np.abs(at)):
         return False
     try:
         np.linalg.cholesky(a)
