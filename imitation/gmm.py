@@ -46,6 +46,7 @@ from spil.imitation._checks import (
     check_positive,
     check_size,
 )
+from spil.imitation.base import BaseEstimator, NotFittedError, check_is_fitted
 from spil.imitation.gaussian import cholesky_factors, log_density_from_whitened, whiten
 from spil.imitation.io import FileFormatError, load_npz, save_npz
 from spil.imitation.linalg import symmetrize
@@ -61,11 +62,7 @@ class ConvergenceWarning(UserWarning):
     """EM stopped at ``max_iter`` before the log-likelihood change dropped below ``tol``."""
 
 
-class NotFittedError(ValueError, AttributeError):
-    """A method needing fitted parameters was called before :meth:`GaussianMixture.fit`."""
-
-
-class GaussianMixture:
+class GaussianMixture(BaseEstimator):
     """Full-covariance Gaussian mixture fitted by expectation-maximisation (eqs. 2.14-2.15).
 
     Parameters
@@ -129,6 +126,8 @@ class GaussianMixture:
         self.means_init = means_init
         self.covariances_init = covariances_init
         self.random_state = random_state
+
+    _fitted_attribute = "_chols"
 
     # -- construction from known parameters ---------------------------------------------
     @classmethod
@@ -254,12 +253,8 @@ class GaussianMixture:
         self._chols = cholesky_factors(self.covariances_, "covariances_")
 
     # -- inference ----------------------------------------------------------------------
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "_chols"):
-            raise NotFittedError("this GaussianMixture is not fitted yet; call fit(X) first")
-
     def _check_X(self, X) -> np.ndarray:
-        self._check_fitted()
+        check_is_fitted(self)
         return as_float_array(X, "X", shape=(None, self.means_.shape[1]))
 
     def _weighted_log_prob(self, X) -> np.ndarray:
@@ -297,7 +292,7 @@ class GaussianMixture:
         labels : ndarray, shape (n_samples,)
             Component of each sample.
         """
-        self._check_fitted()
+        check_is_fitted(self)
         n = _check_int(n_samples, "n_samples", 1)
         d = self.means_.shape[1]
         check_size(8.0 * n * (2 * d + 2), f"sampling n_samples={n} points of dimension {d}")
@@ -309,7 +304,7 @@ class GaussianMixture:
 
     def n_parameters(self) -> int:
         """Free parameters: ``K D`` means, ``K D (D + 1) / 2`` covariances, ``K - 1`` weights."""
-        self._check_fitted()
+        check_is_fitted(self)
         k, d = self.means_.shape
         return k * d + k * d * (d + 1) // 2 + k - 1
 
@@ -326,7 +321,7 @@ class GaussianMixture:
     # -- persistence --------------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> None:
         """Save the fitted parameters and scalar hyperparameters to ``.npz`` (no pickle)."""
-        self._check_fitted()
+        check_is_fitted(self)
         extra = {}
         if isinstance(self.random_state, (int, np.integer)) and not isinstance(
             self.random_state, bool

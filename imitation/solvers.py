@@ -38,6 +38,7 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike
 
 from spil.imitation._checks import as_float_array, as_sample_weight, check_int, check_positive
+from spil.imitation.base import BaseEstimator, check_is_fitted
 from spil.imitation.bordered import BorderedSystem
 from spil.imitation.kernels import as_inputs, rbf_kernel_rescaled, squared_distances
 
@@ -57,14 +58,24 @@ NYSTROM_HARD_WEIGHT = 1e8
 _NEW_FEATURE_TOL = 1e-10
 
 
-class _KernelWeightsBase:
-    """Shared validation and bookkeeping; subclasses implement the linear algebra."""
+class _KernelWeightsBase(BaseEstimator):
+    """Shared validation and bookkeeping; subclasses implement the linear algebra.
+
+    Hyperparameters are validated in ``fit`` (see :mod:`spil.imitation.base`).
+    """
+
+    _fitted_attribute = "inputs_"
 
     def __init__(self, kappa: float = 6.0, reg: float = 1e-6) -> None:
-        self.kappa = check_positive(kappa, "kappa")
-        self.reg = check_positive(reg, "reg")
+        self.kappa = kappa
+        self.reg = reg
+
+    def _validate_params(self) -> None:
+        check_positive(self.kappa, "kappa")
+        check_positive(self.reg, "reg")
 
     def _prepare(self, inputs, sample_weight) -> None:
+        self._validate_params()
         x = as_inputs(inputs, "inputs")
         n = x.shape[0]
         w = as_sample_weight(sample_weight, n)
@@ -74,17 +85,13 @@ class _KernelWeightsBase:
         self.reg_scale_ = float(w.sum())
         self.n_points_ = n
 
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "inputs_"):
-            raise RuntimeError(f"{type(self).__name__} is not fitted; call fit() first")
-
     def _gram(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """The kernel matrix ``k(a_i, b_j)``, shape ``(n, m)``, of validated inputs."""
         return np.exp(-self.kappa * squared_distances(a, b))
 
     def _check_added(self, inputs, weights) -> tuple[np.ndarray, np.ndarray]:
         """Validated rows for :meth:`extended`: inputs ``(J, D_in)`` and weights ``(J,)``."""
-        self._check_fitted()
+        check_is_fitted(self)
         x = as_inputs(inputs, "inputs", dim=self.inputs_.shape[1])
         w = as_float_array(weights, "weights", ndim=(0, 1), finite=False)
         w = np.broadcast_to(w, (x.shape[0],)) if w.ndim == 0 else w
@@ -95,11 +102,11 @@ class _KernelWeightsBase:
         return x, np.asarray(w, dtype=float)
 
     def _check_queries(self, queries) -> np.ndarray:
-        self._check_fitted()
+        check_is_fitted(self)
         return as_inputs(queries, "queries", dim=self.inputs_.shape[1])
 
     def _check_targets(self, targets) -> np.ndarray:
-        self._check_fitted()
+        check_is_fitted(self)
         f = as_float_array(targets, "targets", ndim=(1, 2))
         if f.ndim == 1:
             f = f[:, None]
@@ -397,11 +404,19 @@ class NystromKernelWeights(_KernelWeightsBase):
         memory_budget: float = DEFAULT_MEMORY_BUDGET,
     ) -> None:
         super().__init__(kappa, reg)
-        self.n_inducing = None if n_inducing is None else check_int(n_inducing, "n_inducing")
+        self.n_inducing = n_inducing
         self.random_state = random_state
-        self.rank_tol = check_positive(rank_tol, "rank_tol")
-        self.block_size = check_int(block_size, "block_size")
-        self.memory_budget = check_positive(memory_budget, "memory_budget")
+        self.rank_tol = rank_tol
+        self.block_size = block_size
+        self.memory_budget = memory_budget
+
+    def _validate_params(self) -> None:
+        super()._validate_params()
+        if self.n_inducing is not None:
+            check_int(self.n_inducing, "n_inducing")
+        check_positive(self.rank_tol, "rank_tol")
+        check_int(self.block_size, "block_size")
+        check_positive(self.memory_budget, "memory_budget")
 
     def max_inducing(self, n: int) -> int:
         """Largest adaptive ``m`` for ``n`` training inputs: ``min(n, max(1024, m_mem))``,
@@ -509,15 +524,7 @@ class NystromKernelWeights(_KernelWeightsBase):
             cho = sla.cho_factor(gram, lower=True, check_finite=False)
         except np.linalg.LinAlgError:
             raise ValueError("the added rows make the Nystrom system singular") from None
-        out = NystromKernelWeights(
-            self.kappa,
-            self.reg,
-            n_inducing=self.n_inducing,
-            random_state=self.random_state,
-            rank_tol=self.rank_tol,
-            block_size=self.block_size,
-            memory_budget=self.memory_budget,
-        )
+        out = NystromKernelWeights(**self.get_params())
         out.inputs_ = np.vstack([x_rows, x_new])
         out.sample_weight_ = np.r_[w, w_new]
         out.reg_scale_ = self.reg_scale_  # the fitted N': the reference keeps its regulariser

@@ -194,7 +194,7 @@ def test_bad_inputs(ref):
     with pytest.raises(ValueError, match="positive"):
         SP().fit(ref, sample_weight=-np.ones(ref.n_points))
     with pytest.raises(ValueError, match="n_inducing"):
-        NystromKernelWeights(n_inducing=0)
+        NystromKernelWeights(n_inducing=0).fit(ref.inputs)  # validated in fit
 
 
 def test_reference_validation_and_roundtrip(tmp_path):

@@ -50,7 +50,7 @@ def test_nystrom_warns_when_the_memory_budget_stops_an_unresolved_inducing_set()
         warnings.simplefilter("error")  # an explicit n_inducing is the caller's choice
         NystromKernelWeights(6.0, 1e-8, n_inducing=200).fit(LONG_T)
     with pytest.raises(ValueError, match="memory_budget"):
-        NystromKernelWeights(memory_budget=0)
+        NystromKernelWeights(memory_budget=0).fit(LONG_T[:10])  # validated in fit
 
 
 def test_max_inducing_follows_the_memory_budget():

@@ -55,6 +55,7 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike
 
 from spil.imitation._checks import as_float_array, check_choice, check_positive
+from spil.imitation.base import BaseEstimator, check_is_fitted
 from spil.imitation.linalg import floor_eigenvalues, is_spd, symmetrize
 from spil.imitation.reference import ReferenceTrajectory
 
@@ -104,7 +105,7 @@ def _pairwise(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return diff, np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
 
 
-class ProbabilisticThinPlateSpline:
+class ProbabilisticThinPlateSpline(BaseEstimator):
     """Thin-plate-spline warp fitted with per-landmark covariance weighting (eqs. 12.1-12.3).
 
     Parameters
@@ -216,8 +217,7 @@ class ProbabilisticThinPlateSpline:
         return self
 
     def _check_points(self, points, name: str) -> np.ndarray:
-        if not hasattr(self, "coefficients_"):
-            raise RuntimeError("ProbabilisticThinPlateSpline is not fitted; call fit() first")
+        check_is_fitted(self, "coefficients_")
         d = self.sources_.shape[1]
         return as_float_array(points, name, shape=(None, d))
 
@@ -275,8 +275,7 @@ class ProbabilisticThinPlateSpline:
 
     def bending_energy(self) -> float:
         """``tr(C^T G C)``, the seminorm ``J(f)`` penalised in eq. (12.1)."""
-        if not hasattr(self, "coefficients_"):
-            raise RuntimeError("ProbabilisticThinPlateSpline is not fitted; call fit() first")
+        check_is_fitted(self, "coefficients_")
         _, dist = _pairwise(self.sources_, self.sources_)
         c = self.coefficients_
         return float(np.einsum("ia,ij,ja->", c, _radial(self.kernel_, dist), c))

@@ -60,6 +60,7 @@ from numpy.typing import ArrayLike
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
 from spil.imitation._checks import as_float_array, check_magnitude, check_positive
+from spil.imitation.base import BaseEstimator, check_is_fitted
 from spil.imitation.baselines._common import default_via_covariance, floor_covariances
 from spil.imitation.linalg import symmetrize
 from spil.imitation.reference import ReferenceTrajectory
@@ -73,7 +74,7 @@ _CHUNK_FLOATS = 4_000_000
 _HALF_SPACING = 0.5 * (1.0 + 1e-6)
 
 
-class KMP:
+class KMP(BaseEstimator):
     """Kernelized movement primitive fitted on a probabilistic reference (Huang et al., 2019).
 
     Parameters
@@ -141,6 +142,8 @@ class KMP:
         self.duration = duration
         self.max_system_size = max_system_size
         self.replace_tol = replace_tol
+
+    _fitted_attribute = "mean_coef_"
 
     # -- fitting ------------------------------------------------------------------------
     def fit(self, reference: ReferenceTrajectory) -> KMP:
@@ -222,7 +225,7 @@ class KMP:
         means : ndarray, shape (Q, O)
         covs : ndarray, shape (Q, O, O), symmetric positive definite
         """
-        self._check_fitted()
+        check_is_fitted(self)
         x = self._as_inputs(t, "t")
         n, n_out = self.n_points_, self.output_dim_
         chunk = max(1, _CHUNK_FLOATS // (n * n_out * n_out))
@@ -274,7 +277,7 @@ class KMP:
         KMP
             A new model fitted on the modified reference (no further subsampling).
         """
-        self._check_fitted()
+        check_is_fitted(self)
         d = self.n_dims_
         vps = parse_via_points(
             via_points,
@@ -333,19 +336,6 @@ class KMP:
             covs = np.concatenate([covs, np.asarray(new_covs)], axis=0)
         new = KMP(**self.get_params())
         return new._fit_arrays(inputs, means, symmetrize(covs), self.duration_)
-
-    def get_params(self) -> dict:
-        """Constructor hyperparameters (sklearn convention)."""
-        return {
-            "kernel_h": self.kernel_h,
-            "time_scale": self.time_scale,
-            "lambda1": self.lambda1,
-            "lambda2": self.lambda2,
-            "velocity": self.velocity,
-            "duration": self.duration,
-            "max_system_size": self.max_system_size,
-            "replace_tol": self.replace_tol,
-        }
 
     # -- kernel -------------------------------------------------------------------------
     def _block_kernel(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -412,10 +402,6 @@ class KMP:
             raise TypeError("max_system_size must be an int")
         if self.max_system_size < 2:
             raise ValueError(f"max_system_size must be >= 2, got {self.max_system_size}")
-
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "mean_coef_"):
-            raise RuntimeError("this KMP is not fitted yet; call fit(reference) first")
 
 
 def _block_diag(covs: np.ndarray) -> np.ndarray:

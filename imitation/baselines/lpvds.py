@@ -58,6 +58,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spil.imitation._checks import as_float_array, check_int, check_positive
+from spil.imitation.base import BaseEstimator, check_is_fitted
 from spil.imitation.data import Demonstrations
 from spil.imitation.gmm import GaussianMixture
 from spil.imitation.linalg import is_spd, symmetrize
@@ -80,7 +81,7 @@ def _cvxpy():
 _MIN_SPEED = 1e-6  # relative speed / distance below which a sample is ignored for P
 
 
-class LPVDS:
+class LPVDS(BaseEstimator):
     """Stable GMM-based LPV dynamical system ``xdot = sum_k gamma_k(x) A_k (x - x*)``.
 
     Parameters
@@ -158,6 +159,8 @@ class LPVDS:
         self.max_step = max_step
         self.random_state = random_state
         self.solver = solver
+
+    _fitted_attribute = "A_"
 
     # -- fitting ------------------------------------------------------------------------
     def fit(self, demos: Demonstrations) -> LPVDS:
@@ -334,7 +337,7 @@ class LPVDS:
     # -- evaluation ---------------------------------------------------------------------
     def velocity(self, x: ArrayLike) -> np.ndarray:
         """``f(x)``, shape ``(M, D)`` for ``x`` of shape ``(M, D)`` (or ``(D,)`` -> ``(D,)``)."""
-        self._check_fitted()
+        check_is_fitted(self)
         dim = self.attractor_.shape[0]
         arr = as_float_array(x, "x", ndim=(1, 2))
         single = arr.ndim == 1
@@ -353,7 +356,7 @@ class LPVDS:
 
     def lyapunov_value(self, x: ArrayLike) -> np.ndarray:
         """``V(x) = (x - x*)^T P (x - x*)``, shape ``(M,)``."""
-        self._check_fitted()
+        check_is_fitted(self)
         err = as_float_array(x, "x", ndim=2) - self.attractor_
         return np.einsum("mi,ij,mj->m", err, self.P_, err)
 
@@ -363,7 +366,7 @@ class LPVDS:
         ``times`` (s) are non-decreasing and counted from the start (``times[0] >= 0``);
         RK4 with steps of at most ``max_step`` seconds.
         """
-        self._check_fitted()
+        check_is_fitted(self)
         dim = self.attractor_.shape[0]
         x = as_float_array(starts, "starts", ndim=2)
         if x.shape[1] != dim:
@@ -392,20 +395,10 @@ class LPVDS:
     def predict(self, times: ArrayLike, start: ArrayLike | None = None) -> np.ndarray:
         """Positions ``(T, D)`` at ``times`` (s from the start) from ``start`` (default
         :attr:`start_`, the demonstrations' mean start)."""
-        self._check_fitted()
+        check_is_fitted(self)
         x0 = self.start_ if start is None else start
         x0 = as_float_array(x0, "start", shape=self.attractor_.shape)
         return self.rollout(x0[None], times)[0]
-
-    def get_params(self) -> dict:
-        """Constructor parameters (JSON-friendly when ``lyapunov`` is a string)."""
-        return {
-            "n_components": self.n_components,
-            "lyapunov": self.lyapunov if isinstance(self.lyapunov, str) else "given",
-            "margin": self.margin,
-            "cos_margin": self.cos_margin,
-            "ridge": self.ridge,
-        }
 
     # -- checks -------------------------------------------------------------------------
     def _check_hyperparameters(self) -> int:
@@ -419,10 +412,6 @@ class LPVDS:
         if cos_margin >= 1:
             raise ValueError(f"cos_margin must be in [0, 1), got {self.cos_margin!r}")
         return k
-
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "A_"):
-            raise ValueError("this LPVDS is not fitted yet; call fit(demos) first")
 
 
 def _enforce_decay(mats: np.ndarray, p: np.ndarray, margin: float) -> np.ndarray:

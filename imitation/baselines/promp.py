@@ -38,7 +38,6 @@ Advances in Neural Information Processing Systems 26, 2013.
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -47,6 +46,7 @@ from numpy.typing import ArrayLike
 from scipy.linalg import cho_factor, cho_solve
 
 from spil.imitation._checks import as_float_array, check_magnitude, check_positive
+from spil.imitation.base import BaseEstimator, check_is_fitted
 from spil.imitation.baselines._common import DEFAULT_VIA_POINT_RELATIVE_VARIANCE, floor_covariances
 from spil.imitation.linalg import symmetrize
 from spil.imitation.via_points import ViaPoint, parse_via_points, stack_via_points
@@ -59,7 +59,7 @@ __all__ = ["ProMP"]
 _OVERLAP = 0.7
 
 
-class ProMP:
+class ProMP(BaseEstimator):
     """Probabilistic movement primitive over normalised time (Paraschos et al., 2013).
 
     Parameters
@@ -108,6 +108,8 @@ class ProMP:
         self.ridge = ridge
         self.cov_reg = cov_reg
 
+    _fitted_attribute = "weight_mean_"
+
     # -- fitting ------------------------------------------------------------------------
     def fit(self, demos: Demonstrations | Sequence[tuple[ArrayLike, ArrayLike]]) -> ProMP:
         """Fit the weight distribution to demonstrations.
@@ -141,25 +143,33 @@ class ProMP:
         scale = np.trace(cov) / n_w
         cov = symmetrize(cov) + self.cov_reg * (scale if scale > 0 else 1.0) * np.eye(n_w)
 
+        return self._set_state(
+            centers, width, n_dims, float(np.mean(durations)), weights, mean, cov
+        )
+
+    def _set_state(
+        self, centers, width, n_dims, duration, demo_weights, weight_mean, weight_cov
+    ) -> ProMP:
+        """Store the learned state (``fit`` and :meth:`with_via_points` build it)."""
         self.centers_ = centers
         self.width_ = width
         self.n_dims_ = n_dims
-        self.duration_ = float(np.mean(durations))
-        self.demo_weights_ = weights
-        self.weight_mean_ = mean
-        self.weight_cov_ = cov
+        self.duration_ = duration
+        self.demo_weights_ = demo_weights
+        self.weight_mean_ = weight_mean
+        self.weight_cov_ = weight_cov
         return self
 
     # -- prediction ---------------------------------------------------------------------
     def basis(self, t: ArrayLike) -> np.ndarray:
         """Normalised RBF features ``phi(z)``, shape ``(Q, n_basis)``, rows sum to one."""
-        self._check_fitted()
+        check_is_fitted(self)
         z = as_float_array(t, "t", ndim=(0, 1)).reshape(-1)
         return _normalized_rbf(z, self.centers_, self.width_)
 
     def basis_derivative(self, t: ArrayLike) -> np.ndarray:
         """``d phi / d t`` in real time (``(1/duration_) d phi / dz``), shape ``(Q, n_basis)``."""
-        self._check_fitted()
+        check_is_fitted(self)
         z = as_float_array(t, "t", ndim=(0, 1)).reshape(-1)
         return _normalized_rbf_derivative(z, self.centers_, self.width_) / self.duration_
 
@@ -178,7 +188,7 @@ class ProMP:
         means : ndarray, shape (Q, D), or (Q, 2 D) ``[position, velocity]`` if ``velocity``
         covs : ndarray, shape (Q, D, D), or (Q, 2 D, 2 D); symmetric positive definite
         """
-        self._check_fitted()
+        check_is_fitted(self)
         z = check_magnitude(as_float_array(t, "t", ndim=(0, 1)).reshape(-1), "t")
         features = [_normalized_rbf(z, self.centers_, self.width_)]
         if velocity:
@@ -238,7 +248,7 @@ class ProMP:
         ProMP
             A copy with ``weight_mean_`` and ``weight_cov_`` conditioned.
         """
-        self._check_fitted()
+        check_is_fitted(self)
         vps = parse_via_points(
             via_points,
             positions,
@@ -294,10 +304,15 @@ class ProMP:
         new_mean = self.weight_mean_ + gain_t.T @ (y - h @ self.weight_mean_)
         new_cov = symmetrize(s - sh @ gain_t)
 
-        new = copy.copy(self)
-        new.weight_mean_ = new_mean
-        new.weight_cov_ = new_cov
-        return new
+        return ProMP(**self.get_params())._set_state(
+            self.centers_,
+            self.width_,
+            self.n_dims_,
+            self.duration_,
+            self.demo_weights_,
+            new_mean,
+            new_cov,
+        )
 
     # -- helpers ------------------------------------------------------------------------
     def _resolved_width(self) -> float:
@@ -313,10 +328,6 @@ class ProMP:
         check_positive(self.ridge, "ridge")
         check_positive(self.cov_reg, "cov_reg", allow_zero=True)
         self._resolved_width()
-
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "weight_mean_"):
-            raise RuntimeError("this ProMP is not fitted yet; call fit(demos) first")
 
 
 def _normalized_rbf(z: np.ndarray, centers: np.ndarray, width: float) -> np.ndarray:

@@ -25,6 +25,7 @@ from numpy.typing import ArrayLike
 from scipy.special import logsumexp
 
 from spil.imitation._checks import as_float_array, check_int, check_positive
+from spil.imitation.base import NotFittedError
 from spil.imitation.linalg import symmetrize
 from spil.imitation.manifolds.base import Manifold
 from spil.imitation.manifolds.euclidean import Euclidean
@@ -62,7 +63,7 @@ class RiemannianGMR:
         ):
             raise ValueError("gmm must be fitted on ProductManifold([Euclidean(D_in), output])")
         if not hasattr(gmm, "means_"):
-            raise RuntimeError("gmm is not fitted")
+            raise NotFittedError("gmm is not fitted; fit it before building the GMR")
         self.gmm = gmm
         self.tol = check_positive(tol, "tol")
         self.max_iter = check_int(max_iter, "max_iter")
