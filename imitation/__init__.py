@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 # ``spil.imitation._checks`` must not load scipy.interpolate, GMMs and estimators.
 _EXPORTS = {
     "Demonstrations": "spil.imitation.data",
+    "GaussianKernel": "spil.imitation.kernels",
     "NotFittedError": "spil.imitation.base",
     "ViaPoint": "spil.imitation.via_points",
     "GaussianMixture": "spil.imitation.gmm",
@@ -27,6 +28,7 @@ _EXPORTS = {
 
 __all__ = [
     "Demonstrations",
+    "GaussianKernel",
     "GaussianMixture",
     "NotFittedError",
     "GaussianMixtureRegression",
@@ -43,6 +45,7 @@ if TYPE_CHECKING:
     from spil.imitation.estimator import StructuredPredictionEstimator
     from spil.imitation.gmm import GaussianMixture
     from spil.imitation.gmr import GaussianMixtureRegression, fit_reference
+    from spil.imitation.kernels import GaussianKernel
     from spil.imitation.reference import ReferenceTrajectory
     from spil.imitation.via_points import ViaPoint
 

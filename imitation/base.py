@@ -65,9 +65,7 @@ class BaseEstimator:
         return self
 
     def __repr__(self) -> str:
-        defaults = {
-            p.name: p.default for p in inspect.signature(type(self).__init__).parameters.values()
-        }
+        defaults = _param_defaults(type(self))
         shown = []
         for name, value in self.get_params().items():
             default = defaults.get(name, inspect.Parameter.empty)
@@ -78,20 +76,37 @@ class BaseEstimator:
 
 
 @functools.cache
-def _param_names(cls: type) -> tuple[str, ...]:
-    """The names of ``cls.__init__``'s parameters (cached: a signature costs ~50 us)."""
+def _param_defaults(cls: type) -> dict[str, Any]:
+    """``{name: default}`` of ``cls.__init__``'s parameters (cached: a signature costs ~50 us).
+
+    A ``**kwargs`` that ``__init__`` forwards to its parent's adds the parent's parameters,
+    except the ones the class fixes itself (its ``_fixed_params``).
+    """
     init = cls.__init__
     if init is object.__init__:
-        return ()
-    names = []
+        return {}
+    out: dict[str, Any] = {}
+    forwards = False
     for p in inspect.signature(init).parameters.values():
         if p.name == "self":
             continue
-        if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+        if p.kind is p.VAR_POSITIONAL:
             raise TypeError(f"{cls.__name__}.__init__ must name every parameter (no *args)")
-        if not p.name.startswith("_"):  # private arguments are not hyperparameters
-            names.append(p.name)
-    return tuple(names)
+        if p.kind is p.VAR_KEYWORD:
+            forwards = True
+        elif not p.name.startswith("_"):  # private arguments are not hyperparameters
+            out[p.name] = p.default
+    if forwards:
+        parent = next(b for b in cls.__mro__[1:] if "__init__" in vars(b))
+        fixed = set(getattr(cls, "_fixed_params", ()))
+        for name, default in _param_defaults(parent).items():
+            if name not in out and name not in fixed:
+                out[name] = default
+    return out
+
+
+def _param_names(cls: type) -> tuple[str, ...]:
+    return tuple(_param_defaults(cls))
 
 
 def _same(value: object, default: object) -> bool:

@@ -33,7 +33,7 @@ extrapolating, and ``sum(alpha)`` may even reach zero or below, where (6.10)-(6.
 no minimiser. We therefore make four guarantees:
 
 * *No underflow.* Weighted sums are evaluated with the row-rescaled kernel of
-  :func:`spil.imitation.kernels.rbf_kernel_rescaled` (a positive per-query factor cancels in
+  :meth:`spil.imitation.kernels.GaussianKernel.rescaled` (a positive per-query factor cancels in
   every ratio), so queries arbitrarily far from the data give finite results, not 0/0.
 * *Bounded cancellation.* Where ``rho(x)`` would exceed ``max_cancellation`` (default 5),
   the negative part is shrunk: ``alpha^+ - c alpha^-`` with the largest ``c in [0, 1]``
@@ -88,7 +88,7 @@ from spil.imitation.cancellation import (
     scalar_shrink,
 )
 from spil.imitation.divergences import BUILTIN, DivergenceSplit
-from spil.imitation.kernels import DEFAULT_KAPPA, as_inputs, squared_distances
+from spil.imitation.kernels import GaussianKernel, as_inputs, as_kernel
 from spil.imitation.linalg import clip_spectrum, spd_inverse, symmetrize
 from spil.imitation.moment_decoding import decode_from_moments, weighted_moments
 from spil.imitation.reference import ReferenceTrajectory
@@ -102,7 +102,9 @@ _CLOSED_FORM = ("kl", "rkl")
 HARD_PAIR_TOL = 1e-8
 
 
-def _check_hard_pairs(old: Sequence[ViaPoint], new: Sequence[ViaPoint], kappa: float) -> None:
+def _check_hard_pairs(
+    old: Sequence[ViaPoint], new: Sequence[ViaPoint], kernel: GaussianKernel
+) -> None:
     """Refuse two hard via-points at (numerically) the same input, whatever the solver.
 
     Two hard constraints at one input either contradict each other or repeat each other;
@@ -114,7 +116,7 @@ def _check_hard_pairs(old: Sequence[ViaPoint], new: Sequence[ViaPoint], kappa: f
     if len(hard) < 2:
         return
     x = np.array([v.input for v in hard])
-    close = kappa * squared_distances(x, x) < HARD_PAIR_TOL
+    close = kernel.scaled_sq_distances(x, x) < HARD_PAIR_TOL
     close[np.tril_indices(len(hard))] = False
     close[:n_old, :n_old] = False  # pairs already accepted before
     if close.any():
@@ -215,8 +217,9 @@ class StructuredPredictionEstimator(BaseEstimator):
 
     Parameters
     ----------
-    kappa : float
-        Gaussian kernel parameter ``k(x, x') = exp(-kappa ||x - x'||^2)`` (thesis 9.1.1: 6).
+    kernel : GaussianKernel or float, optional
+        The kernel ``k(x, x') = exp(-kappa ||x - x'||^2)``, e.g. ``GaussianKernel(6.0)``
+        (thesis 9.1.1: ``kappa = 6``, the default); a number is taken as its ``kappa``.
     reg : float
         Ridge parameter ``lambda`` of eq. (4.9).
     mode : {"kl", "rkl", "jeffreys"} or DivergenceSplit
@@ -254,9 +257,14 @@ class StructuredPredictionEstimator(BaseEstimator):
         Numerical decoding only: number of alternations between the mean step (6.10) at
         fixed covariance and the covariance step (6.11) at fixed mean (>= 1; fewer when the
         iterates stop changing).
+    kappa : float, optional
+        Convenience for ``kernel=GaussianKernel(kappa)`` (the same object; give one of the
+        two).
 
     Attributes
     ----------
+    kernel_ : GaussianKernel
+        The kernel in use (from ``kernel`` or ``kappa``).
     reference_ : ReferenceTrajectory
         The reference, with the via-point rows appended after :meth:`with_via_points`.
     weights_solver_ : ExactKernelWeights, BorderedKernelWeights or NystromKernelWeights
@@ -275,7 +283,7 @@ class StructuredPredictionEstimator(BaseEstimator):
 
     def __init__(
         self,
-        kappa: float = DEFAULT_KAPPA,
+        kernel: GaussianKernel | float | None = None,
         reg: float = 1e-6,
         mode: str | DivergenceSplit = "kl",
         covariance: str = "full",
@@ -287,8 +295,10 @@ class StructuredPredictionEstimator(BaseEstimator):
         random_state: int = 0,
         max_iter: int = 500,
         n_alternations: int = 5,
+        kappa: float | None = None,
     ) -> None:
         # hyperparameters only (validated in fit, see spil.imitation.base)
+        self.kernel = kernel
         self.kappa = kappa
         self.reg = reg
         self.mode = mode
@@ -326,10 +336,10 @@ class StructuredPredictionEstimator(BaseEstimator):
         solver = make_kernel_weights(
             self.solver,
             reference.n_points,
-            self.kappa,
+            self.kernel_,
             self.reg,
-            self.n_inducing,
-            self.random_state,
+            n_inducing=self.n_inducing,
+            random_state=self.random_state,
             inputs=reference.inputs,
         ).fit(reference.inputs, sample_weight)
         mu, cov = reference.means, reference.covariances
@@ -372,8 +382,8 @@ class StructuredPredictionEstimator(BaseEstimator):
         return self
 
     def _validate_params(self) -> None:
-        """Check every hyperparameter (naming it) and derive ``mode_`` and ``gate_``."""
-        check_positive(self.kappa, "kappa")
+        """Check every hyperparameter (naming it) and derive ``kernel_``, ``mode_``, ``gate_``."""
+        self.kernel_ = as_kernel(self.kernel, self.kappa)
         check_positive(self.reg, "reg")
         check_choice(self.covariance, "covariance", ("full", "approx"))
         check_real(self.max_cancellation, "max_cancellation", minimum=1.0)
@@ -463,7 +473,7 @@ class StructuredPredictionEstimator(BaseEstimator):
                 "spil.imitation.adaptation.kinematic.KinematicEstimator for via-velocities"
             )
         as_via_points(vps, input_dim=ref.input_dim, output_dim=ref.output_dim)
-        _check_hard_pairs(self.via_points_, vps, self.kappa)
+        _check_hard_pairs(self.via_points_, vps, self.kernel_)
         # (shapes are checked above: np.array stacks them like np.stack, with less overhead)
         x_new = np.array([v.input for v in vps])
         mu_new = np.array([v.position for v in vps])
@@ -556,7 +566,7 @@ class StructuredPredictionEstimator(BaseEstimator):
         solver = self.weights_solver_
         vals, log_scale = solver._evaluate_checked(q, self.coef_, rescaled=True)
         check = ~(vals[:, 0] > 0)
-        check |= self.kappa * solver.nearest_sq_distance(q, log_scale) >= self.gate_
+        check |= self.kernel_.kappa * solver.nearest_sq_distance(q, log_scale) >= self.gate_
         if not check.any():
             return vals
         qc = q[check]

@@ -1,10 +1,17 @@
 """Kernels on Euclidean inputs (thesis ch. 3 and 9.1.1).
 
-The structured-prediction estimator uses the Gaussian (RBF) kernel
-``k(x, x') = exp(-kappa * ||x - x'||^2)`` with ``kappa = 6`` by default (thesis 9.1.1).
+The estimators use the Gaussian (RBF) kernel ``k(x, x') = exp(-kappa * ||x - x'||^2)`` with
+``kappa = 6`` by default (thesis 9.1.1), as one value, :class:`GaussianKernel`: its matrix,
+the row-rescaled matrix that cannot underflow, and the derivative kernels of Table 7.2 are
+its methods, and ``kappa`` is validated once, when the kernel is made. Estimators take it as
+their ``kernel`` hyperparameter (a number there is a ``kappa``; ``kappa=`` stays a keyword
+convenience mapping to the same object, see :func:`as_kernel`).
 """
 
 from __future__ import annotations
+
+import numbers
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -12,6 +19,118 @@ from numpy.typing import ArrayLike
 from spil.imitation._checks import as_float_array, check_magnitude, check_positive
 
 DEFAULT_KAPPA = 6.0
+
+
+@dataclass(frozen=True)
+class GaussianKernel:
+    """The Gaussian kernel ``k(x, x') = exp(-kappa ||x - x'||^2)`` (thesis 9.1.1).
+
+    Parameters
+    ----------
+    kappa : float
+        Inverse squared length scale, ``> 0`` and finite, in the unit of the inputs
+        (``1/s^2`` for time in seconds).
+
+    Raises
+    ------
+    TypeError, ValueError
+        If ``kappa`` is not a positive finite real number.
+    """
+
+    kappa: float = DEFAULT_KAPPA
+
+    def __post_init__(self) -> None:
+        # the frozen-dataclass idiom: the validated value is stored once
+        object.__setattr__(self, "kappa", check_positive(self.kappa, "kappa"))
+
+    def __call__(self, a: ArrayLike, b: ArrayLike) -> np.ndarray:
+        """Kernel matrix ``k(a_i, b_j)``, shape ``(n, m)``, of inputs ``(n,)``/``(n, D_in)``."""
+        a = as_inputs(a, "a")
+        return self.matrix(a, as_inputs(b, "b", dim=a.shape[1]))
+
+    def matrix(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """``exp(-kappa ||a_i - b_j||^2)`` of validated ``a (n, D_in)``, ``b (m, D_in)``."""
+        d2 = squared_distances(a, b)
+        d2 *= -self.kappa
+        return np.exp(d2, out=d2)
+
+    def scaled_sq_distances(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """``kappa ||a_i - b_j||^2`` (the exponent), shape ``(n, m)``."""
+        return self.kappa * squared_distances(a, b)
+
+    def rescaled(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Row-rescaled kernel matrix that cannot underflow.
+
+        Returns ``(k_tilde, log_scale)`` with ``k(a_i, b_j) = k_tilde[i, j] exp(-log_scale[i])``
+        and ``max_j k_tilde[i, j] = 1``. Far from the data the plain kernel underflows to
+        zero for every ``j`` and any ratio of kernel sums becomes 0/0; ratios of row-rescaled
+        sums are unaffected by the positive per-row factor. ``log_scale = kappa d_min^2``,
+        ``d_min`` the distance from ``a_i`` to its nearest ``b_j``.
+        """
+        d2 = squared_distances(a, b)
+        d2_min = d2.min(axis=1)
+        # in place: -kappa * (d2 - d2_min), then exp
+        d2 -= d2_min[:, None]
+        d2 *= -self.kappa
+        return np.exp(d2, out=d2), self.kappa * d2_min
+
+    def sq_distance_from_log_scale(self, log_scale: ArrayLike) -> np.ndarray:
+        """``d_min^2`` back from the ``log_scale`` of :meth:`rescaled`."""
+        return np.asarray(log_scale, dtype=float) / self.kappa
+
+    def derivative(
+        self,
+        t: ArrayLike,
+        s: ArrayLike,
+        order_t: int | ArrayLike = 0,
+        order_s: int | ArrayLike = 0,
+        row_log_scale: ArrayLike | None = None,
+    ) -> np.ndarray:
+        """Mixed derivatives ``d^a/dt^a d^b/ds^b k(t, s)`` of scalar inputs (Table 7.2, analytic).
+
+        See :func:`spil.imitation.adaptation.derivative_kernels.rbf_derivative_kernel`.
+        """
+        from spil.imitation.adaptation.derivative_kernels import rbf_derivative_kernel
+
+        return rbf_derivative_kernel(t, s, self.kappa, order_t, order_s, row_log_scale)
+
+    def finite_difference(
+        self, t: ArrayLike, s: ArrayLike, order_t: int = 0, order_s: int = 0, delta: float = 1e-3
+    ) -> np.ndarray:
+        """Table 7.2 literally: nested central differences of the kernel with step ``delta``.
+
+        See :func:`spil.imitation.adaptation.derivative_kernels.finite_difference_kernel`.
+        """
+        from spil.imitation.adaptation.derivative_kernels import finite_difference_kernel
+
+        return finite_difference_kernel(t, s, self.kappa, order_t, order_s, delta)
+
+
+def as_kernel(kernel: GaussianKernel | float | None, kappa: float | None = None) -> GaussianKernel:
+    """The estimators' ``kernel`` hyperparameter as a :class:`GaussianKernel`.
+
+    ``kernel`` is a GaussianKernel, or a number taken as its ``kappa``; ``kappa=`` is the
+    keyword convenience for the same (give one of the two); neither gives
+    ``GaussianKernel(DEFAULT_KAPPA)``.
+
+    Raises
+    ------
+    TypeError
+        If ``kernel`` is neither a GaussianKernel nor a real number.
+    ValueError
+        If both are given, or on an invalid ``kappa``.
+    """
+    if kernel is not None and kappa is not None:
+        raise ValueError("give kernel or kappa, not both (kappa=k means kernel=GaussianKernel(k))")
+    if kernel is None:
+        return GaussianKernel(DEFAULT_KAPPA if kappa is None else kappa)
+    if isinstance(kernel, GaussianKernel):
+        return kernel
+    if isinstance(kernel, numbers.Real) and not isinstance(kernel, (bool, np.bool_)):
+        return GaussianKernel(kernel)
+    raise TypeError(
+        f"kernel must be a GaussianKernel or a number (its kappa), got {type(kernel).__name__}"
+    )
 
 
 def as_inputs(x: ArrayLike, name: str = "inputs", dim: int | None = None) -> np.ndarray:
@@ -47,26 +166,13 @@ def squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def rbf_kernel(a: ArrayLike, b: ArrayLike, kappa: float = DEFAULT_KAPPA) -> np.ndarray:
-    """Gaussian kernel matrix ``exp(-kappa ||a_i - b_j||^2)``, shape ``(n, m)``."""
-    kappa = check_positive(kappa, "kappa")
-    a = as_inputs(a, "a")
-    b = as_inputs(b, "b", dim=a.shape[1])
-    return np.exp(-kappa * squared_distances(a, b))
+    """Gaussian kernel matrix ``exp(-kappa ||a_i - b_j||^2)``, shape ``(n, m)``
+    (``GaussianKernel(kappa)(a, b)``)."""
+    return GaussianKernel(kappa)(a, b)
 
 
 def rbf_kernel_rescaled(
     a: np.ndarray, b: np.ndarray, kappa: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Row-rescaled Gaussian kernel that cannot underflow.
-
-    Returns ``(k_tilde, log_scale)`` with ``k(a_i, b_j) = k_tilde[i, j] * exp(-log_scale[i])``
-    and ``max_j k_tilde[i, j] = 1``. Far from the data the plain kernel underflows to
-    zero for every ``j`` and any ratio of kernel sums becomes 0/0; ratios of row-rescaled
-    sums are unaffected by the positive per-row factor.
-    """
-    d2 = squared_distances(a, b)
-    d2_min = d2.min(axis=1)
-    # in place: -kappa * (d2 - d2_min), then exp
-    d2 -= d2_min[:, None]
-    d2 *= -kappa
-    return np.exp(d2, out=d2), kappa * d2_min
+    """``GaussianKernel(kappa).rescaled(a, b)``: the row-rescaled kernel that cannot underflow."""
+    return GaussianKernel(kappa).rescaled(a, b)

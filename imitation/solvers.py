@@ -40,7 +40,7 @@ from numpy.typing import ArrayLike
 from spil.imitation._checks import as_float_array, as_sample_weight, check_int, check_positive
 from spil.imitation.base import BaseEstimator, check_is_fitted
 from spil.imitation.bordered import BorderedSystem
-from spil.imitation.kernels import as_inputs, rbf_kernel_rescaled, squared_distances
+from spil.imitation.kernels import DEFAULT_KAPPA, GaussianKernel, as_inputs, as_kernel
 
 # Default bytes the adaptive Nystrom inducing set may use, and the least it may grow to.
 DEFAULT_MEMORY_BUDGET = float(2**30)
@@ -66,12 +66,12 @@ class _KernelWeightsBase(BaseEstimator):
 
     _fitted_attribute = "inputs_"
 
-    def __init__(self, kappa: float = 6.0, reg: float = 1e-6) -> None:
-        self.kappa = kappa
+    def __init__(self, kernel: GaussianKernel | float = DEFAULT_KAPPA, reg: float = 1e-6) -> None:
+        self.kernel = kernel
         self.reg = reg
 
     def _validate_params(self) -> None:
-        check_positive(self.kappa, "kappa")
+        self.kernel_ = as_kernel(self.kernel)
         check_positive(self.reg, "reg")
 
     def _prepare(self, inputs, sample_weight) -> None:
@@ -87,7 +87,7 @@ class _KernelWeightsBase(BaseEstimator):
 
     def _gram(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """The kernel matrix ``k(a_i, b_j)``, shape ``(n, m)``, of validated inputs."""
-        return np.exp(-self.kappa * squared_distances(a, b))
+        return self.kernel_.matrix(a, b)
 
     def _check_added(self, inputs, weights) -> tuple[np.ndarray, np.ndarray]:
         """Validated rows for :meth:`extended`: inputs ``(J, D_in)`` and weights ``(J,)``."""
@@ -193,7 +193,7 @@ class _KernelWeightsBase(BaseEstimator):
 
     def _evaluate_checked(self, q: np.ndarray, coef: np.ndarray, rescaled: bool):
         """:meth:`evaluate` at already validated queries ``q (Q, D_in)``."""
-        kq, log_scale = rbf_kernel_rescaled(q, self._basis_inputs(), self.kappa)
+        kq, log_scale = self.kernel_.rescaled(q, self._basis_inputs())
         values = self._features_to_output(kq) @ coef
         if not rescaled:
             values = values * np.exp(-log_scale)[:, None]
@@ -206,8 +206,8 @@ class ExactKernelWeights(_KernelWeightsBase):
 
     Parameters
     ----------
-    kappa : float
-        Gaussian kernel parameter, ``k(x, x') = exp(-kappa ||x - x'||^2)``.
+    kernel : GaussianKernel or float
+        The kernel ``k(x, x') = exp(-kappa ||x - x'||^2)`` (a number is its ``kappa``).
     reg : float
         Ridge parameter ``lambda``; the system is ``K + N' lambda W^{-1}``.
     """
@@ -233,7 +233,7 @@ class ExactKernelWeights(_KernelWeightsBase):
         (``log_scale / kappa`` when the ``log_scale`` of :meth:`evaluate` is given)."""
         if log_scale is None:
             return super().nearest_sq_distance(queries)
-        return np.asarray(log_scale, dtype=float) / self.kappa
+        return self.kernel_.sq_distance_from_log_scale(log_scale)
 
     def coefficients(
         self, targets: ArrayLike, base_solution: ArrayLike | None = None
@@ -268,7 +268,7 @@ class ExactKernelWeights(_KernelWeightsBase):
     def weights(self, queries: ArrayLike, rescaled: bool = False) -> np.ndarray:
         """The weights ``alpha(x_q)`` of eq. (4.9)/(6.6), shape ``(Q, N)``."""
         q = self._check_queries(queries)
-        kq, log_scale = rbf_kernel_rescaled(q, self.inputs_, self.kappa)
+        kq, log_scale = self.kernel_.rescaled(q, self.inputs_)
         alpha = sla.cho_solve(self.cho_, kq.T, check_finite=False).T
         return alpha if rescaled else alpha * np.exp(-log_scale)[:, None]
 
@@ -306,7 +306,8 @@ class BorderedKernelWeights(ExactKernelWeights):
         x_all = solver.inputs_
         corner = solver._gram(x_new, x_new) + np.diag(row_reg)
         border = solver._gram(x_all, x_new)
-        out = cls(solver.kappa, solver.reg)
+        out = cls(solver.kernel, solver.reg)
+        out.kernel_ = solver.kernel_
         out.system_ = system.extend(border[:n_base], border[n_base:], corner)
         out.n_base_ = n_base
         out.inputs_ = np.vstack([x_all, x_new])
@@ -332,7 +333,7 @@ class BorderedKernelWeights(ExactKernelWeights):
     def weights(self, queries: ArrayLike, rescaled: bool = False) -> np.ndarray:
         """The weights ``alpha'(x_q)`` of eq. (6.6), shape ``(Q, N + J)``."""
         q = self._check_queries(queries)
-        kq, log_scale = rbf_kernel_rescaled(q, self.inputs_, self.kappa)
+        kq, log_scale = self.kernel_.rescaled(q, self.inputs_)
         alpha = self.system_.solve(kq.T).T
         return alpha if rescaled else alpha * np.exp(-log_scale)[:, None]
 
@@ -352,7 +353,7 @@ class NystromKernelWeights(_KernelWeightsBase):
 
     Parameters
     ----------
-    kappa, reg : float
+    kernel, reg
         As for :class:`ExactKernelWeights`.
     n_inducing : int or None
         Number of inducing inputs ``m`` (capped at ``N``). ``None`` (default) chooses it
@@ -395,7 +396,7 @@ class NystromKernelWeights(_KernelWeightsBase):
 
     def __init__(
         self,
-        kappa: float = 6.0,
+        kernel: GaussianKernel | float = DEFAULT_KAPPA,
         reg: float = 1e-6,
         n_inducing: int | None = None,
         random_state: int = 0,
@@ -403,7 +404,7 @@ class NystromKernelWeights(_KernelWeightsBase):
         block_size: int = 16384,
         memory_budget: float = DEFAULT_MEMORY_BUDGET,
     ) -> None:
-        super().__init__(kappa, reg)
+        super().__init__(kernel, reg)
         self.n_inducing = n_inducing
         self.random_state = random_state
         self.rank_tol = rank_tol
@@ -455,7 +456,7 @@ class NystromKernelWeights(_KernelWeightsBase):
             warnings.warn(
                 f"NystromKernelWeights: n_inducing={z.shape[0]} inducing inputs do not resolve "
                 f"the kernel (numerical rank {int(keep.sum())} of K_mm is not below 0.8 m; "
-                f"kappa={self.kappa:g}) and memory_budget={self.memory_budget:.3g} bytes "
+                f"kappa={self.kernel_.kappa:g}) and memory_budget={self.memory_budget:.3g} bytes "
                 "allows no more: predictions only approximate the exact kernel ridge solve. "
                 "Pass a larger memory_budget or n_inducing, or use the exact solver.",
                 UserWarning,
@@ -525,6 +526,7 @@ class NystromKernelWeights(_KernelWeightsBase):
         except np.linalg.LinAlgError:
             raise ValueError("the added rows make the Nystrom system singular") from None
         out = NystromKernelWeights(**self.get_params())
+        out.kernel_ = self.kernel_
         out.inputs_ = np.vstack([x_rows, x_new])
         out.sample_weight_ = np.r_[w, w_new]
         out.reg_scale_ = self.reg_scale_  # the fitted N': the reference keeps its regulariser
@@ -579,7 +581,7 @@ class NystromKernelWeights(_KernelWeightsBase):
         out = _signed_accumulators(q.shape[0], f.shape[1])
         for start in range(0, q.shape[0], n_rows):
             rows = slice(start, start + n_rows)
-            kq, _ = rbf_kernel_rescaled(q[rows], self.inducing_, self.kappa)
+            kq, _ = self.kernel_.rescaled(q[rows], self.inducing_)
             phi_q = kq @ self.transform_
             solved = sla.cho_solve(self.cho_, phi_q.T, check_finite=False).T
             for col in range(0, self.n_points_, width):
@@ -593,7 +595,7 @@ class NystromKernelWeights(_KernelWeightsBase):
     def weights(self, queries: ArrayLike, rescaled: bool = False) -> np.ndarray:
         """The (approximate) weights ``alpha(x_q)``, shape ``(Q, N)``: ``W Phi G^{-1} phi(x_q)``."""
         q = self._check_queries(queries)
-        kq, log_scale = rbf_kernel_rescaled(q, self.inducing_, self.kappa)
+        kq, log_scale = self.kernel_.rescaled(q, self.inducing_)
         phi_q = kq @ self.transform_
         # (Q, r) @ (r, N): the result is C-ordered, so row-wise consumers read it contiguously.
         solved = sla.cho_solve(self.cho_, phi_q.T, check_finite=False).T
@@ -629,7 +631,7 @@ def _accumulate_signed(
     neg_f[rows] -= alpha @ f[cols]
 
 
-def expected_inducing(inputs: ArrayLike, kappa: float) -> float | None:
+def expected_inducing(inputs: ArrayLike, kernel: GaussianKernel | float) -> float | None:
     """The inducing-set size the adaptive Nystrom solver is expected to need, or ``None``.
 
     For 1-D inputs (time, phase) the numerical rank of the Gaussian kernel at the default
@@ -642,7 +644,7 @@ def expected_inducing(inputs: ArrayLike, kappa: float) -> float | None:
     x = as_inputs(inputs, "inputs")
     if x.shape[1] != 1:
         return None
-    root = np.sqrt(check_positive(kappa, "kappa"))
+    root = np.sqrt(as_kernel(kernel).kappa)
     gaps = np.diff(np.sort(x[:, 0]))
     return float(4.4 * root * np.minimum(gaps, 2.0 / root).sum())
 
@@ -650,10 +652,11 @@ def expected_inducing(inputs: ArrayLike, kappa: float) -> float | None:
 def make_kernel_weights(
     solver: str,
     n_points: int,
-    kappa: float,
+    kernel: GaussianKernel,
     reg: float,
-    n_inducing: int | None,
-    random_state: int,
+    *,
+    n_inducing: int | None = None,
+    random_state: int = 0,
     inputs: ArrayLike | None = None,
 ) -> ExactKernelWeights | NystromKernelWeights:
     """Factory used by the estimators: ``"exact"``, ``"nystrom"`` or ``"auto"``.
@@ -669,10 +672,10 @@ def make_kernel_weights(
     if solver == "auto":
         solver = "exact" if n_points <= 200 else "nystrom"
         if solver == "nystrom" and n_inducing is None and inputs is not None:
-            m = expected_inducing(inputs, kappa)
+            m = expected_inducing(inputs, kernel)
             fits = 8.0 * n_points * n_points <= DEFAULT_MEMORY_BUDGET
             if m is not None and m > n_points / 4 and fits:
                 solver = "exact"
     if solver == "exact":
-        return ExactKernelWeights(kappa, reg)
-    return NystromKernelWeights(kappa, reg, n_inducing=n_inducing, random_state=random_state)
+        return ExactKernelWeights(kernel, reg)
+    return NystromKernelWeights(kernel, reg, n_inducing=n_inducing, random_state=random_state)

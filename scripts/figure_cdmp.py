@@ -128,9 +128,9 @@ def count_violations(positions: np.ndarray, q_min: np.ndarray, q_max: np.ndarray
 def run_exploration(out_dir: Path) -> dict:
     t, q, limits = seven_joint_demo()
     dmp, cdmp = DMP(N_BASIS).fit(t, q), CDMP(-limits, limits, n_basis=N_BASIS).fit(t, q)
-    noise = np.random.default_rng(SEED).standard_normal((N_ROLLOUTS, dmp.n_params)) * SIGMA
-    plain = dmp.rollout(params=dmp.get_params() + noise).position
-    safe = cdmp.rollout(params=cdmp.get_params() + noise).position
+    noise = np.random.default_rng(SEED).standard_normal((N_ROLLOUTS, dmp.n_weights)) * SIGMA
+    plain = dmp.rollout(weights=dmp.get_weights() + noise).position
+    safe = cdmp.rollout(weights=cdmp.get_weights() + noise).position
     _plot_exploration(out_dir / "figure_cdmp_exploration.png", t, plain, safe, limits, joint=3)
     return {
         "n_rollouts": N_ROLLOUTS,

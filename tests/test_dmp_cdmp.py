@@ -32,7 +32,7 @@ def demo_near_limits():
 
 T_DEMO, Q_DEMO = demo_near_limits()
 CDMP_FIT = CDMP(Q_MIN, Q_MAX, n_basis=15).fit(T_DEMO, Q_DEMO)
-N_PARAMS = CDMP_FIT.n_params
+N_PARAMS = CDMP_FIT.n_weights
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 
@@ -72,7 +72,7 @@ def test_every_position_strictly_inside_the_limits(
         start=start,
         start_velocity=start_velocity,
         goal=goal,
-        params=CDMP_FIT.get_params() + perturbation,
+        weights=CDMP_FIT.get_weights() + perturbation,
         coupling=make_coupling(coupling_kind, amplitude, freq),
     )
     assert strictly_inside(out.position)
@@ -83,7 +83,7 @@ def test_every_position_strictly_inside_the_limits(
 @settings(max_examples=40, deadline=None)
 def test_batched_perturbations_never_violate(scale, seed):
     noise = np.random.default_rng(seed).standard_normal((16, N_PARAMS)) * scale
-    out = CDMP_FIT.rollout(params=CDMP_FIT.get_params() + noise, n_steps=120)
+    out = CDMP_FIT.rollout(weights=CDMP_FIT.get_weights() + noise, n_steps=120)
     assert out.position.shape == (16, 120, 2)
     assert strictly_inside(out.position)
 
@@ -92,8 +92,8 @@ def test_same_perturbations_break_the_plain_dmp():
     dmp = DMP(n_basis=15).fit(T_DEMO, Q_DEMO)
     rng = np.random.default_rng(0)
     noise = rng.standard_normal((200, N_PARAMS)) * 300.0
-    plain = dmp.rollout(params=dmp.get_params() + noise).position
-    safe = CDMP_FIT.rollout(params=CDMP_FIT.get_params() + noise).position
+    plain = dmp.rollout(weights=dmp.get_weights() + noise).position
+    safe = CDMP_FIT.rollout(weights=CDMP_FIT.get_weights() + noise).position
     violating = ~((plain > Q_MIN) & (plain < Q_MAX)).all(axis=(1, 2))
     assert violating.sum() > 20
     assert strictly_inside(safe)
@@ -161,10 +161,10 @@ def test_obstacle_in_tanh_space_is_still_safe():
 
 
 def test_non_finite_inputs_raise():
-    theta = CDMP_FIT.get_params()
+    theta = CDMP_FIT.get_weights()
     theta[3] = np.nan
-    with pytest.raises(ValueError, match="params contains NaN"):
-        CDMP_FIT.rollout(params=theta)
+    with pytest.raises(ValueError, match="weights contains NaN"):
+        CDMP_FIT.rollout(weights=theta)
     with pytest.raises(ValueError, match="goal contains NaN or inf"):
         CDMP_FIT.rollout(goal=[np.inf, 0.0])
     with pytest.raises(ValueError, match="start contains NaN"):

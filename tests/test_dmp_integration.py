@@ -151,38 +151,38 @@ def test_goal_scaling_and_degenerate_amplitude():
 
 def test_batch_equals_individual_rollouts(dmp):
     rng = np.random.default_rng(4)
-    params = dmp.get_params() + rng.normal(size=(5, dmp.n_params))
+    params = dmp.get_weights() + rng.normal(size=(5, dmp.n_weights))
     goals = rng.normal(size=(5, 3))
-    batch = dmp.rollout(params=params, goal=goals, n_steps=200)
+    batch = dmp.rollout(weights=params, goal=goals, n_steps=200)
     assert batch.position.shape == (5, 200, 3)
     for b in range(5):
-        one = dmp.with_params(params[b]).rollout(goal=goals[b], n_steps=200)
+        one = dmp.with_weights(params[b]).rollout(goal=goals[b], n_steps=200)
         assert_allclose(batch.position[b], one.position, atol=1e-12)
         assert_allclose(batch.acceleration[b], one.acceleration, atol=1e-9)
 
 
 def test_params_round_trip_and_new_objects(dmp):
-    theta = dmp.get_params()
-    assert theta.shape == (dmp.n_params,) == (3 * 30,)
+    theta = dmp.get_weights()
+    assert theta.shape == (dmp.n_weights,) == (3 * 30,)
     assert_allclose(theta.reshape(3, 30), dmp.weights_)
-    other = dmp.with_params(theta + 1.0)
+    other = dmp.with_weights(theta + 1.0)
     assert other is not dmp
-    assert_allclose(dmp.get_params(), theta)
-    assert_allclose(other.get_params(), theta + 1.0)
+    assert_allclose(dmp.get_weights(), theta)
+    assert_allclose(other.get_weights(), theta + 1.0)
     assert not np.allclose(other.rollout().position, dmp.rollout().position)
 
 
 def test_learn_goal_appends_goal_to_params(demo):
     dmp = DMP(n_basis=10, learn_goal=True).fit(*demo)
-    theta = dmp.get_params()
+    theta = dmp.get_weights()
     assert theta.shape == (33,)
     assert_allclose(theta[-3:], demo[1][-1])
     theta[-3:] = [0.0, 1.0, 2.0]
     assert_allclose(
-        dmp.rollout(params=theta).position, dmp.rollout(goal=[0.0, 1.0, 2.0]).position, atol=1e-12
+        dmp.rollout(weights=theta).position, dmp.rollout(goal=[0.0, 1.0, 2.0]).position, atol=1e-12
     )
-    with pytest.raises(ValueError, match="goal is part of params"):
-        dmp.rollout(params=theta, goal=[0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="goal is part of weights"):
+        dmp.rollout(weights=theta, goal=[0.0, 0.0, 0.0])
 
 
 def test_obstacle_coupling_pushes_trajectory_away(dmp):
@@ -194,7 +194,7 @@ def test_obstacle_coupling_pushes_trajectory_away(dmp):
     assert dist(pushed.position) > dist(free.position) + 0.02
     zero = dmp.rollout(coupling=GaussianObstacleCoupling(center, strength=0.0, width=0.1))
     assert_allclose(zero.position, free.position, atol=1e-10)
-    batch = dmp.rollout(params=np.stack([dmp.get_params()] * 2), coupling=coupling)
+    batch = dmp.rollout(weights=np.stack([dmp.get_weights()] * 2), coupling=coupling)
     assert_allclose(batch.position[1], pushed.position, atol=1e-12)
 
 
@@ -212,20 +212,20 @@ def test_dmp_bad_inputs(demo, dmp):
         dmp.rollout(tau=1e9)
     with pytest.raises(ValueError, match="tau"):
         dmp.rollout(tau=-1.0)
-    with pytest.raises(ValueError, match="params must have shape"):
-        dmp.rollout(params=np.zeros(5))
+    with pytest.raises(ValueError, match="weights must have shape"):
+        dmp.rollout(weights=np.zeros(5))
     with pytest.raises(ValueError, match="goal must have shape"):
         dmp.rollout(goal=[1.0, 2.0])
     with pytest.raises(ValueError, match="NaN"):
         dmp.rollout(goal=[np.nan, 0.0, 0.0])
     with pytest.raises(ValueError, match="NaN"):
-        dmp.rollout(params=np.full(dmp.n_params, np.inf))
+        dmp.rollout(weights=np.full(dmp.n_weights, np.inf))
     with pytest.raises(ValueError, match="coupling returned NaN"):
         dmp.rollout(coupling=lambda t, y, yd: np.full(3, np.nan))
     with pytest.raises(ValueError, match="broadcastable"):
         dmp.rollout(coupling=lambda t, y, yd: np.zeros(4))
     with pytest.raises(ValueError, match="batch sizes"):
-        dmp.rollout(params=np.zeros((2, dmp.n_params)), goal=np.zeros((3, 3)))
+        dmp.rollout(weights=np.zeros((2, dmp.n_weights)), goal=np.zeros((3, 3)))
     with pytest.raises(ValueError, match="n_steps"):
         dmp.rollout(n_steps=0)
 
@@ -243,7 +243,7 @@ def test_rollout_refuses_more_than_max_steps_before_allocating(dmp):
 
 def test_zero_forcing_dmp_is_the_analytic_spring_in_real_time(dmp):
     """Whole pipeline (tau scaling, real-time derivatives) against the closed form."""
-    flat = dmp.with_params(np.zeros(dmp.n_params))
+    flat = dmp.with_weights(np.zeros(dmp.n_weights))
     tau, goal, start = 0.8, np.array([0.3, -1.0, 2.0]), np.array([-0.2, 0.4, 0.0])
     v0 = np.array([1.0, 0.0, -2.0])
     out = flat.rollout(n_steps=300, dt=0.005, tau=tau, start=start, goal=goal, start_velocity=v0)

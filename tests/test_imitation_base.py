@@ -13,6 +13,7 @@ from spil.imitation.baselines import KMP, LPVDS, ProMP
 from spil.imitation.estimator import StructuredPredictionEstimator
 from spil.imitation.gmm import GaussianMixture
 from spil.imitation.gmm import NotFittedError as GmmNotFittedError
+from spil.imitation.kernels import GaussianKernel
 from spil.imitation.manifolds import Sphere
 from spil.imitation.manifolds.estimator import ManifoldStructuredPredictionEstimator
 from spil.imitation.reference import ReferenceTrajectory
@@ -27,8 +28,8 @@ ESTIMATORS = {
     "gmm": lambda: GaussianMixture(3, random_state=1),
     "manifold": lambda: ManifoldStructuredPredictionEstimator(Sphere(2), kappa=50.0),
     "tps": lambda: ProbabilisticThinPlateSpline(smoothing=0.1),
-    "exact": lambda: ExactKernelWeights(kappa=2.0),
-    "nystrom": lambda: NystromKernelWeights(kappa=2.0, n_inducing=10),
+    "exact": lambda: ExactKernelWeights(GaussianKernel(2.0)),
+    "nystrom": lambda: NystromKernelWeights(2.0, n_inducing=10),
 }
 # an unfitted call per estimator
 UNFITTED = {
@@ -64,10 +65,12 @@ def test_parameters_come_from_the_signature(name):
 
 def test_repr_shows_the_parameters_that_differ_from_the_defaults():
     assert repr(StructuredPredictionEstimator()) == "StructuredPredictionEstimator()"
-    est = StructuredPredictionEstimator(kappa=3.0, mode="rkl")
-    assert repr(est) == "StructuredPredictionEstimator(kappa=3.0, mode='rkl')"
+    est = StructuredPredictionEstimator(kernel=GaussianKernel(3.0), mode="rkl")
+    assert (
+        repr(est) == "StructuredPredictionEstimator(kernel=GaussianKernel(kappa=3.0), mode='rkl')"
+    )
     assert repr(est.set_params(reg=1e-3)) == (
-        "StructuredPredictionEstimator(kappa=3.0, reg=0.001, mode='rkl')"
+        "StructuredPredictionEstimator(kernel=GaussianKernel(kappa=3.0), reg=0.001, mode='rkl')"
     )
 
 
@@ -128,3 +131,34 @@ def test_hyperparameters_are_validated_in_fit(make, fit, match):
     est = make()  # constructing stores, never raises
     with pytest.raises(ValueError, match=match):
         fit(est)
+
+
+def test_dmp_parameters_are_hyperparameters_and_weights_are_get_weights():
+    from spil.imitation.dmp import CDMP, DMP
+
+    t = np.linspace(0.0, 1.0, 60)
+    y = np.c_[0.3 * np.sin(np.pi * t), t]
+    dmp = DMP(n_basis=8, alpha=20.0).fit(t, y)
+    assert dmp.get_params()["n_basis"] == 8 and "weights_" not in dmp.get_params()
+    assert repr(dmp) == "DMP(n_basis=8, alpha=20.0)"
+    w = dmp.get_weights()
+    assert w.shape == (dmp.n_weights,) == (16,)
+    other = dmp.with_weights(w + 1.0)
+    other.set_weights(w + 2.0)  # in place, on the new primitive only
+    np.testing.assert_array_equal(dmp.get_weights(), w)
+    np.testing.assert_array_equal(other.get_weights(), w + 2.0)
+    assert dmp.set_weights(w + 3.0) is dmp
+    np.testing.assert_array_equal(dmp.weights_, (w + 3.0).reshape(2, 8))
+    with pytest.raises(ValueError, match=r"weights must have shape \(16,\)"):
+        dmp.set_weights(np.zeros(3))
+    # CDMP: its own parameters, the DMP's forwarded ones, never the fixed output map
+    q_lim = np.array([1.0, 2.0])
+    cdmp = CDMP(-q_lim, q_lim, n_basis=8)
+    params = cdmp.get_params()
+    assert list(params)[:3] == ["q_min", "q_max", "margin"] and params["n_basis"] == 8
+    assert "output_map" not in params
+    a = cdmp.fit(t, y).rollout().position
+    b = CDMP(**params).fit(t, y).rollout().position
+    np.testing.assert_array_equal(a, b)
+    with pytest.raises(NotFittedError):
+        DMP().get_weights()

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from spil.imitation.kernels import GaussianKernel
 from spil.imitation.solvers import (
     ExactKernelWeights,
     NystromKernelWeights,
@@ -64,7 +65,7 @@ def test_max_inducing_follows_the_memory_budget():
 def test_auto_solver_is_exact_where_nystrom_would_need_most_points():
     assert expected_inducing(LONG_T, 6.0) > LONG_T.size / 4
     short = np.linspace(0.0, 5.0, 1100)
-    args = (LONG_T.size, 6.0, 1e-6, None, 0)
+    args = (LONG_T.size, GaussianKernel(6.0), 1e-6)
     assert isinstance(make_kernel_weights("auto", *args, inputs=LONG_T), ExactKernelWeights)
     assert isinstance(make_kernel_weights("auto", *args, inputs=short), NystromKernelWeights)
     assert isinstance(make_kernel_weights("auto", *args), NystromKernelWeights)

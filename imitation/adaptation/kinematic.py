@@ -53,12 +53,9 @@ from spil.imitation._checks import (
     check_magnitude,
     check_positive,
 )
-from spil.imitation.adaptation.derivative_kernels import (
-    finite_difference_kernel,
-    rbf_derivative_kernel,
-)
 from spil.imitation.base import BaseEstimator, check_is_fitted
 from spil.imitation.bordered import BorderedSystem
+from spil.imitation.kernels import GaussianKernel, as_kernel
 from spil.imitation.linalg import floor_eigenvalues, symmetrize
 from spil.imitation.reference import ReferenceTrajectory
 from spil.imitation.via_points import ViaPoint, as_via_points
@@ -73,9 +70,10 @@ class KinematicEstimator(BaseEstimator):
 
     Parameters
     ----------
-    kappa : float
-        Gaussian kernel parameter, ``k(t, s) = exp(-kappa (t - s)^2)`` on the reference's
-        input unit.
+    kernel : GaussianKernel or float, optional
+        The kernel ``k(t, s) = exp(-kappa (t - s)^2)`` on the reference's input unit, whose
+        derivative kernels (Table 7.2) build the system; a number is its ``kappa``
+        (default ``GaussianKernel(6.0)``). ``kappa=`` is the keyword convenience for the same.
     reg : float
         ``lambda``; every row has regulariser ``N lambda / w`` (``w`` its weight).
     velocity_weight : float
@@ -109,14 +107,16 @@ class KinematicEstimator(BaseEstimator):
 
     def __init__(
         self,
-        kappa: float = 6.0,
+        kernel: GaussianKernel | float | None = None,
         reg: float = 1e-6,
         velocity_weight: float = 1.0,
         minimize_jerk: bool = False,
         acceleration_weight: float = 1.0,
         derivatives: str = "analytic",
         delta: float = 1e-3,
+        kappa: float | None = None,
     ) -> None:
+        self.kernel = kernel
         self.kappa = kappa
         self.reg = reg
         self.velocity_weight = velocity_weight
@@ -128,6 +128,7 @@ class KinematicEstimator(BaseEstimator):
     _fitted_attribute = "coef_"
     # the learned state, all of it (with_via_points builds a new estimator from it)
     _STATE = (
+        "kernel_",
         "reg_scale_",
         "output_dim_",
         "row_inputs_",
@@ -158,8 +159,9 @@ class KinematicEstimator(BaseEstimator):
 
     # ------------------------------------------------------------------ kernels
     def _kernel(self, t, s, order_t, order_s, row_log_scale=None) -> np.ndarray:
+        kernel = self.kernel_
         if self.derivatives == "analytic":
-            return rbf_derivative_kernel(t, s, self.kappa, order_t, order_s, row_log_scale)
+            return kernel.derivative(t, s, order_t, order_s, row_log_scale)
         t = np.asarray(t, dtype=float)
         s = np.asarray(s, dtype=float)
         ot = np.broadcast_to(order_t, t.shape)
@@ -168,8 +170,8 @@ class KinematicEstimator(BaseEstimator):
         for a in np.unique(ot):
             for b in np.unique(os_):
                 rows, cols = ot == a, os_ == b
-                out[np.ix_(rows, cols)] = finite_difference_kernel(
-                    t[rows], s[cols], self.kappa, int(a), int(b), self.delta
+                out[np.ix_(rows, cols)] = kernel.finite_difference(
+                    t[rows], s[cols], int(a), int(b), self.delta
                 )
         if row_log_scale is not None:
             out *= np.exp(np.asarray(row_log_scale))[:, None]
@@ -197,13 +199,12 @@ class KinematicEstimator(BaseEstimator):
         -------
         self
         """
-        kappa = check_positive(self.kappa, "kappa")
+        self.kernel_ = as_kernel(self.kernel, self.kappa)
         lam = check_positive(self.reg, "reg")
         vw = check_positive(self.velocity_weight, "velocity_weight")
         aw = check_positive(self.acceleration_weight, "acceleration_weight")
         check_choice(self.derivatives, "derivatives", _DERIVATIVES)
         check_positive(self.delta, "delta")
-        del kappa
         if not isinstance(reference, ReferenceTrajectory):
             raise TypeError(
                 f"reference must be a ReferenceTrajectory, got {type(reference).__name__}"
@@ -280,7 +281,7 @@ class KinematicEstimator(BaseEstimator):
         d = self.output_dim_
         d2 = (t[:, None] - self.cov_inputs_[None, :]) ** 2
         # Rescaling each query row cancels in the ratio and avoids 0/0 far from the data.
-        k = self._kernel(t, self.cov_inputs_, 0, 0, self.kappa * d2.min(axis=1))
+        k = self._kernel(t, self.cov_inputs_, 0, 0, self.kernel_.kappa * d2.min(axis=1))
         out = k @ self.cov_coef_
         total = out[:, 0]
         if np.any(total <= 0):

@@ -19,7 +19,6 @@ references must share their inputs ``x_n`` (resample them first otherwise).
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -112,8 +111,7 @@ def blend_references(
 
 
 def _unfitted_copy(estimator: StructuredPredictionEstimator) -> StructuredPredictionEstimator:
-    names = [p for p in inspect.signature(type(estimator).__init__).parameters if p != "self"]
-    return type(estimator)(**{name: getattr(estimator, name) for name in names})
+    return type(estimator)(**estimator.get_params())
 
 
 def superpose(

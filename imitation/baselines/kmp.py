@@ -62,6 +62,7 @@ from scipy.linalg import cho_factor, cho_solve, solve_triangular
 from spil.imitation._checks import as_float_array, check_magnitude, check_positive
 from spil.imitation.base import BaseEstimator, check_is_fitted
 from spil.imitation.baselines._common import default_via_covariance, floor_covariances
+from spil.imitation.kernels import GaussianKernel
 from spil.imitation.linalg import symmetrize
 from spil.imitation.reference import ReferenceTrajectory
 from spil.imitation.via_points import ViaPoint, parse_via_points, stack_via_points
@@ -346,7 +347,7 @@ class KMP(BaseEstimator):
         """
         h = self.kernel_h * self.time_scale**2  # coefficient on the reference input
         diff = a[:, None, :] - b[None, :, :]  # (P, R, D_in)
-        k = np.exp(-h * np.sum(diff**2, axis=-1))
+        k = GaussianKernel(h).matrix(a, b)
         d = self.n_dims_
         eye = np.eye(d)
         if not self.velocity:

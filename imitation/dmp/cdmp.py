@@ -54,6 +54,10 @@ class CDMP(DMP):
         when it is not zero ``fit`` also emits a :class:`LimitClippingWarning`.
     """
 
+    # the parent's parameters forwarded by **kwargs are CDMP's too, but for its fixed map
+    _fixed_params = ("output_map",)
+    _STATE = (*DMP._STATE, "n_clipped_")
+
     def __init__(
         self, q_min: ArrayLike, q_max: ArrayLike, *, margin: float = 1e-4, **kwargs: Any
     ) -> None:

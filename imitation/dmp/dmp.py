@@ -29,18 +29,20 @@ whose demonstrated amplitude satisfies ``|a| <= max(amplitude_tol * range, 1e-12
 reproduces its demonstrated shape whatever the new goal.  ``amplitude_scaled_``
 records which degrees of freedom are scaled.
 
-Parameters exposed to policy search
------------------------------------
-:meth:`DMP.get_params` returns the weights as a flat vector, degree-of-freedom
+Weights exposed to policy search
+--------------------------------
+:meth:`DMP.get_weights` returns the weights as a flat vector, degree-of-freedom
 major (``weights_.ravel()``, shape ``(D * p,)``), followed by the ``D`` goal
-coordinates in the integration space when ``learn_goal=True``.
-:meth:`DMP.rollout` accepts a batch of such vectors, shape ``(B, n_params)``, and
-integrates all of them at once.
+coordinates in the integration space when ``learn_goal=True`` (``n_weights`` values);
+:meth:`DMP.set_weights` writes such a vector back and :meth:`DMP.with_weights` returns a new
+primitive with it (movement_primitives' ``get_weights`` / ``set_weights`` convention).
+:meth:`DMP.rollout` accepts a batch of such vectors, ``weights=`` of shape
+``(B, n_weights)``, and integrates all of them at once. ``get_params`` returns the
+hyperparameters, as for every spil estimator (:mod:`spil.imitation.base`).
 """
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -49,6 +51,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spil.imitation._checks import as_float_array, check_choice, check_positive
+from spil.imitation.base import BaseEstimator, check_is_fitted
 from spil.imitation.dmp.canonical import CanonicalSystem
 from spil.imitation.dmp.forcing import NormalizedGaussianBasis, lwr_weights, ridge_weights
 from spil.imitation.dmp.output_map import IdentityMap
@@ -94,7 +97,7 @@ class Rollout:
     internal_acceleration: np.ndarray
 
 
-class DMP:
+class DMP(BaseEstimator):
     """Discrete DMP learned from one demonstration (Ijspeert et al., 2013), Eqs. (11.3)-(11.8).
 
     Parameters
@@ -149,7 +152,7 @@ class DMP:
     --------
     >>> dmp = DMP(n_basis=20).fit(t, y)                 # t (T,), y (T, D)
     >>> out = dmp.rollout(goal=new_goal, tau=2 * dmp.tau_)
-    >>> batch = dmp.rollout(params=dmp.get_params() + noise)   # noise (B, n_params)
+    >>> batch = dmp.rollout(weights=dmp.get_weights() + noise)   # noise (B, n_weights)
     """
 
     def __init__(
@@ -191,10 +194,22 @@ class DMP:
         output_map = IdentityMap() if self.output_map is None else self.output_map
         return canonical, basis, system, alpha_g, output_map
 
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "weights_"):
-            name = type(self).__name__
-            raise RuntimeError(f"this {name} is not fitted yet; call fit(t, y) first")
+    _fitted_attribute = "weights_"
+    # the learned state, all of it (with_weights builds a new primitive from it)
+    _STATE = (
+        "weights_",
+        "internal_start_",
+        "internal_goal_",
+        "start_",
+        "goal_",
+        "amplitude_",
+        "amplitude_scaled_",
+        "tau_",
+        "dt_",
+        "n_dims_",
+        "_blocks",
+        "_feature_cache",
+    )
 
     # ------------------------------------------------------------------ learning
     def fit(self, t: ArrayLike, y: ArrayLike) -> DMP:
@@ -266,33 +281,42 @@ class DMP:
         self._feature_cache: dict = {}
         return self
 
-    # ------------------------------------------------------------------ parameters
+    # ------------------------------------------------------------------ weights
     @property
-    def n_params(self) -> int:
-        """Length of the flat parameter vector."""
-        self._check_fitted()
+    def n_weights(self) -> int:
+        """Length of the flat weight vector of :meth:`get_weights`."""
+        check_is_fitted(self)
         return self.weights_.size + (self.n_dims_ if self.learn_goal else 0)
 
-    def get_params(self) -> np.ndarray:
-        """Flat parameter vector ``(n_params,)``: weights (DoF-major), then the goal if learned."""
-        self._check_fitted()
+    def get_weights(self) -> np.ndarray:
+        """Flat weight vector ``(n_weights,)``: weights (DoF-major), then the goal if learned."""
+        check_is_fitted(self)
         theta = self.weights_.ravel()
         if self.learn_goal:
             theta = np.concatenate([theta, self.internal_goal_])
         return theta.copy()
 
-    def with_params(self, params: ArrayLike) -> DMP:
-        """A new primitive with the parameter vector ``params`` ``(n_params,)``."""
-        self._check_fitted()
-        params = as_float_array(params, "params", shape=(self.n_params,))
-        new = copy.copy(self)
+    def set_weights(self, weights: ArrayLike) -> DMP:
+        """Write the flat weight vector ``weights (n_weights,)`` back (in place); returns self.
+
+        The inverse of :meth:`get_weights`; :meth:`with_weights` leaves ``self`` unchanged.
+        """
+        check_is_fitted(self)
+        theta = as_float_array(weights, "weights", shape=(self.n_weights,))
         nw = self.weights_.size
-        new.weights_ = params[:nw].reshape(self.weights_.shape).copy()
+        self.weights_ = theta[:nw].reshape(self.weights_.shape).copy()
         if self.learn_goal:
-            new.internal_goal_ = params[nw:].copy()
-            new.goal_ = self._blocks[4].to_output(new.internal_goal_)
-        new._feature_cache = self._feature_cache
-        return new
+            self.internal_goal_ = theta[nw:].copy()
+            self.goal_ = self._blocks[4].to_output(self.internal_goal_)
+        return self
+
+    def with_weights(self, weights: ArrayLike) -> DMP:
+        """A new primitive with the flat weight vector ``weights (n_weights,)``."""
+        check_is_fitted(self)
+        new = type(self)(**self.get_params())
+        for name in self._STATE:
+            setattr(new, name, getattr(self, name))  # arrays are replaced, never written into
+        return new.set_weights(weights)
 
     # ------------------------------------------------------------------ rollout
     def _features(self, n_steps: int, du: float):
@@ -334,7 +358,7 @@ class DMP:
         goal: ArrayLike | None = None,
         goal_start: ArrayLike | None = None,
         start_velocity: ArrayLike | None = None,
-        params: ArrayLike | None = None,
+        weights: ArrayLike | None = None,
         coupling: Coupling | None = None,
     ) -> Rollout:
         """Integrate the primitive from any start, goal and temporal scaling.
@@ -358,9 +382,9 @@ class DMP:
             (no goal transient).
         start_velocity : array_like, shape (D,) or (B, D), optional
             Initial velocity in the output space (default zero).
-        params : array_like, shape (n_params,) or (B, n_params), optional
-            Parameter vectors to roll out instead of the fitted ones (see
-            :meth:`get_params`); a 2-D array is integrated as one batch.
+        weights : array_like, shape (n_weights,) or (B, n_weights), optional
+            Flat weight vectors to roll out instead of the fitted ones (see
+            :meth:`get_weights`); a 2-D array is integrated as one batch.
         coupling : callable, optional
             Coupling term ``P(t, y, y_dot)`` of Eq. (11.3), evaluated on the state
             of the integration space (tanh space for a CDMP): ``t`` a float,
@@ -378,7 +402,7 @@ class DMP:
         ValueError
             Among others, if the rollout would have more than :data:`MAX_STEPS` samples.
         """
-        self._check_fitted()
+        check_is_fitted(self)
         tau = self.tau_ if tau is None else check_positive(tau, "tau")
         if not _TAU_RANGE[0] <= tau <= _TAU_RANGE[1]:
             raise ValueError(f"tau must lie in [{_TAU_RANGE[0]}, {_TAU_RANGE[1]}] s, got {tau!r}")
@@ -396,9 +420,10 @@ class DMP:
             raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
         elif n_steps > MAX_STEPS:
             raise ValueError(f"n_steps must be at most MAX_STEPS = {MAX_STEPS:.0e}, got {n_steps}")
-        weights, goal_from_params = self._split_params(params)
+        flat = weights
+        weights, goal_from_params = self._split_weights(flat)
         if goal_from_params is not None and goal is not None:
-            raise ValueError("goal is part of params (learn_goal=True); do not pass goal as well")
+            raise ValueError("goal is part of weights (learn_goal=True); do not pass goal as well")
         y0 = self._internal_point(start, "start", self.internal_start_)
         if goal_from_params is not None:
             g_o = goal_from_params
@@ -409,7 +434,7 @@ class DMP:
             g_0 = self._internal_point(goal_start, "goal_start", self.internal_goal_)
         z0 = self._internal_velocity(start_velocity, y0, tau)
 
-        batched = (params is not None and np.ndim(params) == 2) or any(
+        batched = (flat is not None and np.ndim(flat) == 2) or any(
             a is not None and np.ndim(a) == 2 for a in (start, goal, goal_start, start_velocity)
         )
         sizes = {a.shape[0] for a in (weights, y0, g_o, z0) + (() if g_0 is None else (g_0,))}
@@ -435,15 +460,16 @@ class DMP:
             y, yd, ydd, q, qd, qdd = (a[0] for a in (y, yd, ydd, q, qd, qdd))
         return Rollout(u * tau, q, qd, qdd, y, yd, ydd)
 
-    def _split_params(self, params) -> tuple[np.ndarray, np.ndarray | None]:
-        """Weights ``(B, D, p)`` and, with ``learn_goal``, the goal ``(B, D)`` from ``params``."""
-        if params is None:
+    def _split_weights(self, flat) -> tuple[np.ndarray, np.ndarray | None]:
+        """Weights ``(B, D, p)`` and, with ``learn_goal``, the goal ``(B, D)`` from flat
+        weight vectors ``(n_weights,)`` or ``(B, n_weights)``."""
+        if flat is None:
             return self.weights_[None], None
-        p = as_float_array(params, "params", ndim=(1, 2))
-        if p.shape[-1] != self.n_params:
+        p = as_float_array(flat, "weights", ndim=(1, 2))
+        if p.shape[-1] != self.n_weights:
             raise ValueError(
-                f"params must have shape (n_params,) or (B, n_params) with n_params = "
-                f"{self.n_params}, got {p.shape}"
+                f"weights must have shape (n_weights,) or (B, n_weights) with n_weights = "
+                f"{self.n_weights}, got {p.shape}"
             )
         p = np.atleast_2d(p)
         nw = self.weights_.size
@@ -519,10 +545,6 @@ class DMP:
                 extra = f_smp + _saturate(couplings.transpose(1, 0, 2))
             dz = system.acceleration(y, z, g_smp, extra)
         return u, y, z, dz
-
-    def __repr__(self) -> str:
-        fitted = "fitted" if hasattr(self, "weights_") else "not fitted"
-        return f"{type(self).__name__}(n_basis={self.n_basis}, alpha={self.alpha}, {fitted})"
 
 
 def _saturate(values: np.ndarray) -> np.ndarray:

@@ -44,6 +44,7 @@ from spil.imitation._checks import (
     check_positive,
 )
 from spil.imitation.base import BaseEstimator, check_is_fitted
+from spil.imitation.kernels import GaussianKernel, as_kernel
 from spil.imitation.linalg import symmetrize
 from spil.imitation.manifolds._fused import signed_row_sums
 from spil.imitation.manifolds.base import Manifold
@@ -78,8 +79,9 @@ class ManifoldStructuredPredictionEstimator(BaseEstimator):
     Parameters
     ----------
     manifold : Manifold
-    kappa : float
-        Gaussian kernel parameter, ``k(x, x') = exp(-kappa ||x - x'||^2)``.
+    kernel : GaussianKernel or float, optional
+        The kernel ``k(x, x') = exp(-kappa ||x - x'||^2)`` (a number is its ``kappa``;
+        default ``GaussianKernel(6.0)``). ``kappa=`` is the keyword convenience for the same.
     reg : float
         Ridge parameter ``lambda`` of (4.9)/(6.6).
     solver : {"auto", "exact", "nystrom"}
@@ -106,7 +108,7 @@ class ManifoldStructuredPredictionEstimator(BaseEstimator):
     def __init__(
         self,
         manifold: Manifold,
-        kappa: float = 6.0,
+        kernel: GaussianKernel | float | None = None,
         reg: float = 1e-6,
         solver: str = "auto",
         n_inducing: int | None = None,
@@ -115,9 +117,11 @@ class ManifoldStructuredPredictionEstimator(BaseEstimator):
         max_iter: int = 100,
         max_cancellation: float = 5.0,
         eig_margin: float = 2.0,
+        kappa: float | None = None,
     ) -> None:
         # hyperparameters only (validated in fit, see spil.imitation.base)
         self.manifold = manifold
+        self.kernel = kernel
         self.kappa = kappa
         self.reg = reg
         self.solver = solver
@@ -134,7 +138,7 @@ class ManifoldStructuredPredictionEstimator(BaseEstimator):
     def _validate_params(self) -> None:
         if not isinstance(self.manifold, Manifold):
             raise TypeError(f"manifold must be a Manifold, got {type(self.manifold).__name__}")
-        check_positive(self.kappa, "kappa")
+        self.kernel_ = as_kernel(self.kernel, self.kappa)
         check_positive(self.reg, "reg")
         check_choice(self.solver, "solver", ("exact", "nystrom", "auto"))
         if self.n_inducing is not None:
@@ -161,7 +165,9 @@ class ManifoldStructuredPredictionEstimator(BaseEstimator):
             )
         n = reference.n_points
         sample_weight = as_sample_weight(sample_weight, n)
-        solver = make_kernel_weights(self.solver, n, self.kappa, self.reg, self.n_inducing, 0)
+        solver = make_kernel_weights(
+            self.solver, n, self.kernel_, self.reg, n_inducing=self.n_inducing
+        )
         self.weights_solver_ = solver.fit(reference.inputs, sample_weight)
         self.reference_ = reference
         self.sample_weight_ = sample_weight
