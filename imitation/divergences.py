@@ -4,7 +4,8 @@ A :class:`DivergenceSplit` supplies the mean loss ``Delta_m(mu_n, mu)`` and the
 covariance loss ``Delta_c(Sigma_n, Sigma)`` between the expert's Gaussian
 ``N(mu_n, Sigma_n)`` and the learner's ``N(mu, Sigma)``, together with their
 gradients. :class:`spil.imitation.estimator.StructuredPredictionEstimator` then solves the
-decoding problems (6.10)-(6.11) numerically (Algorithm 2, "otherwise" branch).
+decoding problems (6.10)-(6.11) numerically (Algorithm 2, "otherwise" branch) with
+:func:`spil.imitation.numerical_decoding.decode`.
 
 Shipped splits:
 

@@ -32,7 +32,7 @@ exactly these points, so we take them directly)
 
 Block-coordinate alternation between the two minimisers (as the numerical path does)
 gives the same iterates as the per-point Newton iterations of
-:func:`spil.imitation.estimator._minimize_separable`, without building ``Q x N x D x D``
+:func:`spil.imitation.numerical_decoding.minimize_separable`, without building ``Q x N x D x D``
 arrays: each alternation costs ``O(Q D^3)`` after the ``O(Q N D^2)`` moments.
 """
 
