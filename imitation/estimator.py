@@ -410,6 +410,7 @@ class StructuredPredictionEstimator(BaseEstimator):
         eig_bounds = (min(lo, float(eig.min()) / margin), max(hi, float(eig.max()) * margin))
         out = type(self)(**self.get_params())
         out._validate_params()
+        out.kernel_ = self.kernel_  # the one object its solver holds too
         return out._set_state(
             ref.with_points(x_new, mu_new, cov_new),
             solver,

@@ -16,6 +16,7 @@ from spil.imitation.adaptation.kinematic import KinematicEstimator
 from spil.imitation.estimator import StructuredPredictionEstimator
 from spil.imitation.kernels import DEFAULT_KAPPA, GaussianKernel, as_kernel
 from spil.imitation.reference import ReferenceTrajectory
+from spil.imitation.via_points import ViaPoint
 
 
 @settings(max_examples=30, deadline=None)
@@ -106,5 +107,7 @@ def test_one_kernel_hyperparameter_reaches_the_solver(make):
             assert_array_equal(x, y)
     if make is StructuredPredictionEstimator:
         assert with_kernel.weights_solver_.kernel_ is kernel
+        adapted = with_kappa.with_via_points(ViaPoint(1.0, position=[0.0, 0.0]))
+        assert adapted.kernel_ is adapted.weights_solver_.kernel_ is with_kappa.kernel_
     with pytest.raises(ValueError, match="not both"):
         make(kernel=kernel, kappa=4.0).fit(ref)
