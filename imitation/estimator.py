@@ -87,7 +87,7 @@ from spil.imitation.cancellation import (
     scalar_shrink,
 )
 from spil.imitation.divergences import BUILTIN, DivergenceSplit
-from spil.imitation.kernels import GaussianKernel, as_inputs, as_kernel
+from spil.imitation.kernels import DEFAULT_KAPPA, GaussianKernel, as_inputs, as_kernel
 from spil.imitation.linalg import clip_spectrum, spd_inverse, symmetrize
 from spil.imitation.numerical_decoding import decode
 from spil.imitation.reference import ReferenceTrajectory
@@ -176,9 +176,10 @@ class StructuredPredictionEstimator(BaseEstimator):
         Numerical decoding only: number of alternations between the mean step (6.10) at
         fixed covariance and the covariance step (6.11) at fixed mean (>= 1; fewer when the
         iterates stop changing).
-    kappa : float, optional
-        Convenience for ``kernel=GaussianKernel(kappa)`` (the same object; give one of the
-        two).
+    kappa : float
+        Convenience for ``kernel=GaussianKernel(kappa)``, the same object, used when
+        ``kernel`` is ``None`` (default 6); a non-default ``kappa`` beside a ``kernel`` is an
+        error.
 
     Attributes
     ----------
@@ -214,7 +215,7 @@ class StructuredPredictionEstimator(BaseEstimator):
         random_state: int = 0,
         max_iter: int = 500,
         n_alternations: int = 5,
-        kappa: float | None = None,
+        kappa: float = DEFAULT_KAPPA,
     ) -> None:
         # hyperparameters only (validated in fit, see spil.imitation.base)
         self.kernel = kernel

@@ -106,24 +106,28 @@ class GaussianKernel:
         return finite_difference_kernel(t, s, self.kappa, order_t, order_s, delta)
 
 
-def as_kernel(kernel: GaussianKernel | float | None, kappa: float | None = None) -> GaussianKernel:
+def as_kernel(
+    kernel: GaussianKernel | float | None, kappa: float = DEFAULT_KAPPA
+) -> GaussianKernel:
     """The estimators' ``kernel`` hyperparameter as a :class:`GaussianKernel`.
 
-    ``kernel`` is a GaussianKernel, or a number taken as its ``kappa``; ``kappa=`` is the
-    keyword convenience for the same (give one of the two); neither gives
-    ``GaussianKernel(DEFAULT_KAPPA)``.
+    ``kernel`` is a GaussianKernel, or a number taken as its ``kappa``. Left at ``None`` it
+    is ``GaussianKernel(kappa)``: ``kappa=`` is the keyword convenience for the same object
+    (default ``DEFAULT_KAPPA``); a ``kappa`` other than the default beside a ``kernel`` is
+    refused rather than silently ignored.
 
     Raises
     ------
     TypeError
-        If ``kernel`` is neither a GaussianKernel nor a real number.
+        If ``kernel`` is neither a GaussianKernel nor a real number, or ``kappa`` is not a
+        real number.
     ValueError
         If both are given, or on an invalid ``kappa``.
     """
-    if kernel is not None and kappa is not None:
-        raise ValueError("give kernel or kappa, not both (kappa=k means kernel=GaussianKernel(k))")
     if kernel is None:
-        return GaussianKernel(DEFAULT_KAPPA if kappa is None else kappa)
+        return GaussianKernel(kappa)
+    if not (isinstance(kappa, float | int) and kappa == DEFAULT_KAPPA):
+        raise ValueError("give kernel or kappa, not both (kappa=k means kernel=GaussianKernel(k))")
     if isinstance(kernel, GaussianKernel):
         return kernel
     if isinstance(kernel, numbers.Real) and not isinstance(kernel, (bool, np.bool_)):

@@ -55,7 +55,7 @@ from spil.imitation._checks import (
 )
 from spil.imitation.base import BaseEstimator, check_is_fitted
 from spil.imitation.bordered import BorderedSystem
-from spil.imitation.kernels import GaussianKernel, as_kernel
+from spil.imitation.kernels import DEFAULT_KAPPA, GaussianKernel, as_kernel
 from spil.imitation.linalg import floor_eigenvalues, symmetrize
 from spil.imitation.reference import ReferenceTrajectory
 from spil.imitation.via_points import ViaPoint, as_via_points
@@ -114,7 +114,7 @@ class KinematicEstimator(BaseEstimator):
         acceleration_weight: float = 1.0,
         derivatives: str = "analytic",
         delta: float = 1e-3,
-        kappa: float | None = None,
+        kappa: float = DEFAULT_KAPPA,
     ) -> None:
         self.kernel = kernel
         self.kappa = kappa

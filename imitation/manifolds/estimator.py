@@ -44,7 +44,7 @@ from spil.imitation._checks import (
     check_positive,
 )
 from spil.imitation.base import BaseEstimator, check_is_fitted
-from spil.imitation.kernels import GaussianKernel, as_kernel
+from spil.imitation.kernels import DEFAULT_KAPPA, GaussianKernel, as_kernel
 from spil.imitation.linalg import symmetrize
 from spil.imitation.manifolds._fused import signed_row_sums
 from spil.imitation.manifolds.base import Manifold
@@ -117,7 +117,7 @@ class ManifoldStructuredPredictionEstimator(BaseEstimator):
         max_iter: int = 100,
         max_cancellation: float = 5.0,
         eig_margin: float = 2.0,
-        kappa: float | None = None,
+        kappa: float = DEFAULT_KAPPA,
     ) -> None:
         # hyperparameters only (validated in fit, see spil.imitation.base)
         self.manifold = manifold
