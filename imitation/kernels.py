@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spil.imitation._checks import as_float_array, check_magnitude, check_positive
+from spil.imitation.derivative_kernels import finite_difference_kernel, rbf_derivative_kernel
 
 DEFAULT_KAPPA = 6.0
 
@@ -88,10 +89,8 @@ class GaussianKernel:
     ) -> np.ndarray:
         """Mixed derivatives ``d^a/dt^a d^b/ds^b k(t, s)`` of scalar inputs (Table 7.2, analytic).
 
-        See :func:`spil.imitation.adaptation.derivative_kernels.rbf_derivative_kernel`.
+        See :func:`spil.imitation.derivative_kernels.rbf_derivative_kernel`.
         """
-        from spil.imitation.adaptation.derivative_kernels import rbf_derivative_kernel
-
         return rbf_derivative_kernel(t, s, self.kappa, order_t, order_s, row_log_scale)
 
     def finite_difference(
@@ -99,10 +98,8 @@ class GaussianKernel:
     ) -> np.ndarray:
         """Table 7.2 literally: nested central differences of the kernel with step ``delta``.
 
-        See :func:`spil.imitation.adaptation.derivative_kernels.finite_difference_kernel`.
+        See :func:`spil.imitation.derivative_kernels.finite_difference_kernel`.
         """
-        from spil.imitation.adaptation.derivative_kernels import finite_difference_kernel
-
         return finite_difference_kernel(t, s, self.kappa, order_t, order_s, delta)
 
 

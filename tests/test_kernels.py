@@ -8,11 +8,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose, assert_array_equal
 
-from spil.imitation.adaptation.derivative_kernels import (
+from spil.imitation.adaptation.kinematic import KinematicEstimator
+from spil.imitation.derivative_kernels import (
     finite_difference_kernel,
     rbf_derivative_kernel,
 )
-from spil.imitation.adaptation.kinematic import KinematicEstimator
 from spil.imitation.estimator import StructuredPredictionEstimator
 from spil.imitation.kernels import DEFAULT_KAPPA, GaussianKernel, as_kernel
 from spil.imitation.reference import ReferenceTrajectory

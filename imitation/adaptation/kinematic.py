@@ -11,7 +11,7 @@ time derivative of its position. In kernel form (7.19)-(7.21)
 where ``K`` stacks the derivative kernels of Table 7.2 over the rows (position, velocity and,
 with jerk minimisation, zero-acceleration rows, 7.25-7.29) and ``k^(a)(t)`` are the kernels
 against the ``a``-th derivative at the query. The derivative kernels are analytic
-(:mod:`spil.imitation.adaptation.derivative_kernels`); ``derivatives="finite_difference"`` keeps
+(:mod:`spil.imitation.derivative_kernels`); ``derivatives="finite_difference"`` keeps
 the thesis's central differences with step ``delta``.
 
 Decisions on loose spots

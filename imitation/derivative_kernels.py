@@ -22,7 +22,6 @@ from numpy.typing import ArrayLike
 from scipy.special import comb
 
 from spil.imitation._checks import as_float_array, check_positive
-from spil.imitation.kernels import GaussianKernel
 
 __all__ = ["rbf_derivative_kernel", "finite_difference_kernel", "hermite_derivatives"]
 
@@ -123,7 +122,7 @@ def finite_difference_kernel(
     Same signature as :func:`rbf_derivative_kernel`, which it approaches as ``O(delta^2)``.
     Orders are scalars here (one block of Table 7.2 at a time).
     """
-    kernel = GaussianKernel(kappa)
+    kappa = check_positive(kappa, "kappa")
     delta = check_positive(delta, "delta")
     t = _times(t, "t")
     s = _times(s, "s")
@@ -137,5 +136,5 @@ def finite_difference_kernel(
             r = (t[:, None] + dt) - (s[None, :] + ds)
             # h(r) rounded as in hermite_derivatives (kappa r first): at order 0 both agree
             # exactly
-            out += cw * cv * np.exp(-kernel.kappa * r * r)
+            out += cw * cv * np.exp(-kappa * r * r)
     return out
