@@ -17,9 +17,10 @@ error is ``O(delta^2)``).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.special import comb
 
 from spil.imitation._checks import as_float_array, check_positive
 
@@ -105,7 +106,8 @@ def _central_stencil(order: int, delta: float) -> tuple[np.ndarray, np.ndarray]:
     """Shifts and weights of ``order`` nested central differences ``(f(t+d) - f(t-d)) / 2d``."""
     k = np.arange(order + 1)
     shifts = (order - 2 * k) * delta
-    weights = (-1.0) ** k * comb(order, k) / (2.0 * delta) ** order
+    binomial = np.array([math.comb(order, int(i)) for i in k], dtype=float)
+    weights = (-1.0) ** k * binomial / (2.0 * delta) ** order
     return shifts, weights
 
 
