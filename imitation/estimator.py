@@ -13,12 +13,11 @@ Imitation modes
 ``"kl"``   eq. (7.4) mean, eq. (7.5) covariance (``covariance="approx"`` gives (7.6)).
 ``"rkl"``  eq. (7.10) mean, eq. (7.11) covariance.
 a :class:`spil.imitation.divergences.DivergenceSplit` (or ``"jeffreys"``): decoding
-           (6.10)-(6.11) solved numerically with ``Sigma = L L^T`` (log-diagonal Cholesky
-           parameterisation, so every iterate is SPD), alternating mean and covariance steps.
-           The objectives are separable over queries, so each step is a damped Newton
-           iteration per query (all queries vectorised together), linear in their number.
-           Splits that are ``a KL + b RKL`` (``"jeffreys"`` among them) are decoded from a
-           few weighted moments in closed form instead (:mod:`spil.imitation.moment_decoding`).
+           (6.10)-(6.11) solved numerically (:mod:`spil.imitation.numerical_decoding`:
+           ``Sigma = L L^T``, alternating mean and covariance steps, damped Newton per query,
+           linear in the number of queries). Splits that are ``a KL + b RKL``
+           (``"jeffreys"`` among them) are decoded from a few weighted moments in closed
+           form instead (:mod:`spil.imitation.moment_decoding`).
 
 Negative kernel weights (a decision; the thesis is silent)
 ----------------------------------------------------------
@@ -33,7 +32,7 @@ extrapolating, and ``sum(alpha)`` may even reach zero or below, where (6.10)-(6.
 no minimiser. We therefore make four guarantees:
 
 * *No underflow.* Weighted sums are evaluated with the row-rescaled kernel of
-  :func:`spil.imitation.kernels.rbf_kernel_rescaled` (a positive per-query factor cancels in
+  :meth:`spil.imitation.kernels.GaussianKernel.rescaled` (a positive per-query factor cancels in
   every ratio), so queries arbitrarily far from the data give finite results, not 0/0.
 * *Bounded cancellation.* Where ``rho(x)`` would exceed ``max_cancellation`` (default 5),
   the negative part is shrunk: ``alpha^+ - c alpha^-`` with the largest ``c in [0, 1]``
@@ -70,12 +69,12 @@ no minimiser. We therefore make four guarantees:
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from spil.imitation._checks import check_choice, check_int, check_positive, check_real
+from spil.imitation.base import BaseEstimator, check_is_fitted
 from spil.imitation.cancellation import (
     REL_EIG_FLOOR,
     amplification_weight,
@@ -88,107 +87,58 @@ from spil.imitation.cancellation import (
     scalar_shrink,
 )
 from spil.imitation.divergences import BUILTIN, DivergenceSplit
-from spil.imitation.kernels import DEFAULT_KAPPA, as_inputs
+from spil.imitation.kernels import DEFAULT_KAPPA, GaussianKernel, as_inputs, as_kernel
 from spil.imitation.linalg import clip_spectrum, spd_inverse, symmetrize
-from spil.imitation.moment_decoding import decode_from_moments, weighted_moments
+from spil.imitation.numerical_decoding import decode
 from spil.imitation.reference import ReferenceTrajectory
 from spil.imitation.solvers import make_kernel_weights
-
-if TYPE_CHECKING:
-    from spil.imitation.adaptation.via_point import ViaPoint
+from spil.imitation.via_points import ViaPoint, as_via_points
 
 _CLOSED_FORM = ("kl", "rkl")
+
+# Two hard via-points closer than this in ``kappa ||x_i - x_j||^2`` sit at numerically the
+# same input: their kernel rows agree to ~1e-8, and the exact system is singular to rounding.
+HARD_PAIR_TOL = 1e-8
+
+
+def _check_hard_pairs(
+    old: Sequence[ViaPoint], new: Sequence[ViaPoint], kernel: GaussianKernel
+) -> None:
+    """Refuse two hard via-points at (numerically) the same input, whatever the solver.
+
+    Two hard constraints at one input either contradict each other or repeat each other;
+    the exact solve has no solution (a singular system), and the Nystrom solver, whose hard
+    rows are only very heavy, would silently average them. Both solvers refuse the same way.
+    """
+    hard = [v for v in (*old, *new) if v.is_hard]
+    n_old = sum(v.is_hard for v in old)
+    if len(hard) < 2:
+        return
+    x = np.array([v.input for v in hard])
+    close = kernel.scaled_sq_distances(x, x) < HARD_PAIR_TOL
+    close[np.tril_indices(len(hard))] = False
+    close[:n_old, :n_old] = False  # pairs already accepted before
+    if close.any():
+        i, j = map(int, np.argwhere(close)[0])
+        raise ValueError(
+            f"two hard via-points (weight=inf) at the same input {hard[i].input.tolist()} and "
+            f"{hard[j].input.tolist()}: hard constraints there contradict or repeat each other; "
+            "merge them or give one a finite weight"
+        )
+
+
 # Default gate of the KL mode (see the ``gate`` parameter).
 _KL_GATE = 1e-2
 
-# Numerical decoding (_minimize_separable). Relative forward-difference step of the Hessians.
-_FD_STEP = 1e-7
-# Rows whose Newton decrement g^T H^{-1} g (twice the predicted decrease) is below this,
-# relative to 1 + |f|, are in the quadratic regime: one last full step solves them.
-_DECREMENT_TOL = 1e-12
-_ARMIJO = 1e-4
-_MAX_HALVINGS = 40
-# Bound on the log-diagonal of the Cholesky parameterisation (keeps trial steps finite).
-_MAX_LOG_DIAG = 300.0
 
-
-def _minimize_separable(fun, x0: np.ndarray, max_iter: int) -> np.ndarray:
-    """Minimise ``sum_q f_q(x_q)`` whose terms depend on disjoint rows ``x_q`` of ``x0 (Q, k)``.
-
-    ``fun(x, idx)`` returns the losses ``f_q`` ``(len(idx),)`` and their gradients
-    ``(len(idx), k)`` of the rows ``idx`` evaluated at ``x (len(idx), k)``. Every row takes
-    its own damped Newton steps, all rows at once: the ``k x k`` Hessian of each row from
-    forward differences of its gradient (``k`` batched gradient evaluations), eigenvalues
-    replaced by their moduli (floored) so that the step descends, and a backtracking
-    (Armijo) line search per row. A row stops when its Newton decrement reaches the
-    rounding level or no step along its direction lowers its loss any more, or after
-    ``max_iter`` iterations. The number of iterations does not grow with ``Q`` (a single
-    quasi-Newton run over all rows would mix their curvature), so the cost is ``O(Q)``
-    objective evaluations times a ``Q``-independent count.
-    """
-    x = np.array(x0, dtype=float)
-    n_rows, k = x.shape
-    f, g = fun(x, np.arange(n_rows))
-    active = np.flatnonzero(np.isfinite(f))
-    eps = np.finfo(float).eps
-    for _ in range(max_iter):
-        if active.size == 0:
-            break
-        xa, fa, ga = x[active], f[active], g[active]
-        h = _FD_STEP * np.maximum(1.0, np.abs(xa))
-        hess = np.empty((active.size, k, k))
-        for i in range(k):
-            shifted = xa.copy()
-            shifted[:, i] += h[:, i]
-            hess[:, :, i] = (fun(shifted, active)[1] - ga) / h[:, i, None]
-        lam, vec = np.linalg.eigh(symmetrize(hess))
-        lam = np.abs(lam)
-        lam = np.maximum(lam, 1e-10 * lam.max(axis=1, keepdims=True) + 1e-300)
-        coords = np.einsum("aji,aj->ai", vec, ga) / lam
-        step = -np.einsum("aij,aj->ai", vec, coords)
-        decrement = np.einsum("ai,ai->a", coords * lam, coords)  # = -g^T step >= 0
-        solved = decrement <= _DECREMENT_TOL * (1.0 + np.abs(fa))
-        noise = 8.0 * eps * (1.0 + np.abs(fa))  # rounding level of the losses
-        t = np.ones(active.size)
-        pending = np.ones(active.size, dtype=bool)
-        moved = np.zeros(active.size, dtype=bool)
-        for _ in range(_MAX_HALVINGS):
-            rows = np.flatnonzero(pending)
-            if rows.size == 0:
-                break
-            with np.errstate(all="ignore"):
-                ft, gt = fun(xa[rows] + t[rows, None] * step[rows], active[rows])
-            fr = fa[rows]
-            armijo = (ft <= fr - _ARMIJO * t[rows] * decrement[rows]) & (ft < fr)
-            # A solved row is in the quadratic regime, where the loss may no longer resolve
-            # the decrease but the gradient does: its last step is taken if it lowers the
-            # gradient or does not raise the loss beyond rounding.
-            smaller = np.abs(gt).max(axis=1) < np.abs(ga[rows]).max(axis=1)
-            last = smaller | (ft <= fr + noise[rows])
-            ok = np.where(solved[rows], last, armijo) & np.isfinite(ft)
-            accept = rows[ok]
-            idx = active[accept]
-            x[idx] = xa[accept] + t[accept, None] * step[accept]
-            f[idx], g[idx] = ft[ok], gt[ok]
-            moved[accept] = True
-            pending[accept] = False
-            failed = rows[~ok]
-            t[failed] *= 0.5
-            # no decrease is resolvable any more: the row is at its rounding floor
-            hopeless = solved[failed] | (t[failed] * decrement[failed] < noise[failed])
-            pending[failed[hopeless]] = False
-        done = solved | ~moved
-        active = active[~done]
-    return x
-
-
-class StructuredPredictionEstimator:
+class StructuredPredictionEstimator(BaseEstimator):
     """Kernel structured-prediction estimator with f-divergence decoding (Algorithm 2).
 
     Parameters
     ----------
-    kappa : float
-        Gaussian kernel parameter ``k(x, x') = exp(-kappa ||x - x'||^2)`` (thesis 9.1.1: 6).
+    kernel : GaussianKernel or float, optional
+        The kernel ``k(x, x') = exp(-kappa ||x - x'||^2)``, e.g. ``GaussianKernel(6.0)``
+        (thesis 9.1.1: ``kappa = 6``, the default); a number is taken as its ``kappa``.
     reg : float
         Ridge parameter ``lambda`` of eq. (4.9).
     mode : {"kl", "rkl", "jeffreys"} or DivergenceSplit
@@ -226,15 +176,24 @@ class StructuredPredictionEstimator:
         Numerical decoding only: number of alternations between the mean step (6.10) at
         fixed covariance and the covariance step (6.11) at fixed mean (>= 1; fewer when the
         iterates stop changing).
+    kappa : float
+        Convenience for ``kernel=GaussianKernel(kappa)``, the same object, used when
+        ``kernel`` is ``None`` (default 6); a non-default ``kappa`` beside a ``kernel`` is an
+        error.
 
     Attributes
     ----------
+    kernel_ : GaussianKernel
+        The kernel in use (from ``kernel`` or ``kappa``).
     reference_ : ReferenceTrajectory
-    weights_solver_ : ExactKernelWeights or NystromKernelWeights
+        The reference, with the via-point rows appended after :meth:`with_via_points`.
+    weights_solver_ : ExactKernelWeights, BorderedKernelWeights or NystromKernelWeights
     coef_ : ndarray
         Precomputed solver coefficients of the reference features.
     eig_bounds_ : tuple of float
         Smallest and largest eigenvalue over the reference covariances.
+    via_points_ : tuple of ViaPoint
+        The via-points added by :meth:`with_via_points` (empty after ``fit``).
 
     Examples
     --------
@@ -244,7 +203,7 @@ class StructuredPredictionEstimator:
 
     def __init__(
         self,
-        kappa: float = DEFAULT_KAPPA,
+        kernel: GaussianKernel | float | None = None,
         reg: float = 1e-6,
         mode: str | DivergenceSplit = "kl",
         covariance: str = "full",
@@ -256,7 +215,10 @@ class StructuredPredictionEstimator:
         random_state: int = 0,
         max_iter: int = 500,
         n_alternations: int = 5,
+        kappa: float = DEFAULT_KAPPA,
     ) -> None:
+        # hyperparameters only (validated in fit, see spil.imitation.base)
+        self.kernel = kernel
         self.kappa = kappa
         self.reg = reg
         self.mode = mode
@@ -269,6 +231,8 @@ class StructuredPredictionEstimator:
         self.random_state = random_state
         self.max_iter = max_iter
         self.n_alternations = n_alternations
+
+    _fitted_attribute = "coef_"
 
     # ------------------------------------------------------------------ fitting
     def _resolve_mode(self) -> str | DivergenceSplit:
@@ -288,7 +252,58 @@ class StructuredPredictionEstimator:
             raise TypeError(
                 f"reference must be a ReferenceTrajectory, got {type(reference).__name__}"
             )
-        check_positive(self.kappa, "kappa")
+        self._validate_params()
+        solver = make_kernel_weights(
+            self.solver,
+            reference.n_points,
+            self.kernel_,
+            self.reg,
+            n_inducing=self.n_inducing,
+            random_state=self.random_state,
+            inputs=reference.inputs,
+        ).fit(reference.inputs, sample_weight)
+        mu, cov = reference.means, reference.covariances
+        eig = np.linalg.eigvalsh(cov)
+        # the envelope: a factor ``eig_margin`` beyond the reference's eigenvalue range, so
+        # harmless ringing at the ends of the data (where the extremes usually sit) is kept
+        eig_bounds = (float(eig.min()) / self.eig_margin, float(eig.max()) * self.eig_margin)
+        # Centre the means: the second moments of eq. (7.5) then cancel far less.
+        self.center_ = mu.mean(axis=0)
+        # precisions are needed by the reverse-KL and the numerical decodings only
+        precisions = None if self.mode_ == "kl" else spd_inverse(cov)
+        features = self.reference_features(mu, cov, precisions)
+        coef = solver.coefficients(features)
+        return self._set_state(
+            reference, solver, self.center_, eig_bounds, precisions, features, coef, coef, ()
+        )
+
+    def _set_state(
+        self,
+        reference,
+        solver,
+        center,
+        eig_bounds,
+        precisions,
+        features,
+        coef,
+        base_coef,
+        via_points,
+    ) -> StructuredPredictionEstimator:
+        """Store the learned state (``fit`` and :meth:`with_via_points` build it)."""
+        self.reference_ = reference
+        self.center_ = center
+        self.weights_solver_ = solver
+        self.eig_bounds_ = eig_bounds
+        self.precisions_ = precisions
+        self.features_ = features
+        self.via_base_coef_ = base_coef  # the fitted system's coef_ (a via-point update reuses it)
+        self.via_points_ = tuple(via_points)
+        self.coef_ = coef
+        return self
+
+    def _validate_params(self) -> None:
+        """Check every hyperparameter (naming it) and derive ``kernel_``, ``mode_``, ``gate_``."""
+        self.kernel_ = as_kernel(self.kernel, self.kappa)
         check_positive(self.reg, "reg")
         check_choice(self.covariance, "covariance", ("full", "approx"))
         check_real(self.max_cancellation, "max_cancellation", minimum=1.0)
@@ -304,32 +319,6 @@ class StructuredPredictionEstimator:
         if self.n_inducing is not None:
             check_int(self.n_inducing, "n_inducing")
         self.mode_ = self._resolve_mode()
-        solver = make_kernel_weights(
-            self.solver,
-            reference.n_points,
-            self.kappa,
-            self.reg,
-            self.n_inducing,
-            self.random_state,
-            inputs=reference.inputs,
-        )
-        self.weights_solver_ = solver.fit(reference.inputs, sample_weight)
-        self.reference_ = reference
-        mu, cov = reference.means, reference.covariances
-        eig = np.linalg.eigvalsh(cov)
-        # the envelope: a factor ``eig_margin`` beyond the reference's eigenvalue range, so
-        # harmless ringing at the ends of the data (where the extremes usually sit) is kept
-        self.eig_bounds_ = (
-            float(eig.min()) / self.eig_margin,
-            float(eig.max()) * self.eig_margin,
-        )
-        # Centre the means: the second moments of eq. (7.5) then cancel far less.
-        self.center_ = mu.mean(axis=0)
-        # precisions are needed by the reverse-KL and the numerical decodings only
-        self.precisions_ = None if self.mode_ == "kl" else spd_inverse(cov)
-        self.features_ = self.reference_features(mu, cov, self.precisions_)
-        self.coef_ = self.weights_solver_.coefficients(self.features_)
-        return self
 
     def reference_features(
         self, means: ArrayLike, covariances: ArrayLike, precisions: ArrayLike | None = None
@@ -357,23 +346,103 @@ class StructuredPredictionEstimator:
     def with_via_points(
         self, via_points: ViaPoint | Sequence[ViaPoint]
     ) -> StructuredPredictionEstimator:
-        """A new estimator that also passes ``via_points`` (eqs. 6.4-6.6), updated online.
+        """A new estimator that also passes ``via_points`` (Algorithm 1, eqs. 6.4-6.6).
 
-        See :func:`spil.imitation.adaptation.with_via_points`; ``via_points`` is a
-        :class:`spil.imitation.adaptation.ViaPoint` or a sequence of them.
+        Every via-point is one extra weighted row of the kernel system, so it grows to
+        ``(N + J) x (N + J)`` and never to ``N' x N'``; nothing is refitted from scratch
+        (``solver.extended``): the exact solver borders its fitted Cholesky factor
+        (``O(N^2 J)``, and the coefficients are updated in ``O(N J P)`` from the fitted
+        ones), the Nystrom solver adds each via input as an inducing input and updates its
+        small feature system. Adding via-points to an adapted estimator borders again.
+
+        Regulariser decision: the via rows get ``c / w_j`` with ``c`` the fitted model's
+        regulariser (``N lambda`` for an unweighted fit), not ``N' lambda`` with
+        ``N' = N + sum_j w_j`` as (6.6) reads, which would re-regularise the whole reference
+        (and makes ``w_j = inf`` meaningless). The adapted estimator equals a full refit with
+        ``sample_weight = [1, ..., 1, w_1, ..., w_J]`` and ``reg = lambda N / N'`` (tested).
+        See :mod:`spil.imitation.via_points` for how a weight and a covariance enter.
+
+        Parameters
+        ----------
+        via_points : ViaPoint or sequence of ViaPoint
+            Positions at inputs ``x_j`` (velocities need
+            :class:`spil.imitation.adaptation.kinematic.KinematicEstimator`). A via-point
+            without a covariance gets this estimator's prediction at ``x_j``. With the
+            Nystrom solver a hard via-point (``weight = inf``) is a row of weight
+            ``NYSTROM_HARD_WEIGHT * N'`` (that solver keeps the weighted least-squares form).
+
+        Returns
+        -------
+        StructuredPredictionEstimator
+            A new estimator predicting from ``D u D_v``; ``self`` is not modified. Its
+            ``via_points_`` lists all via-points so far.
+
+        Raises
+        ------
+        NotFittedError
+            Before ``fit``.
+        ValueError
+            On a velocity, mismatched dimensions, or two hard via-points at one input.
         """
-        from spil.imitation.adaptation.viapoints import with_via_points
+        check_is_fitted(self)
+        ref = self.reference_
+        vps = as_via_points(via_points)
+        if any(v.velocity is not None for v in vps):
+            raise ValueError(
+                "StructuredPredictionEstimator predicts positions only; use "
+                "spil.imitation.adaptation.kinematic.KinematicEstimator for via-velocities"
+            )
+        as_via_points(vps, input_dim=ref.input_dim, output_dim=ref.output_dim)
+        _check_hard_pairs(self.via_points_, vps, self.kernel_)
+        # (shapes are checked above: np.array stacks them like np.stack, with less overhead)
+        x_new = np.array([v.input for v in vps])
+        mu_new = np.array([v.position for v in vps])
+        cov_new = self._via_covariances(vps, x_new)
+        weights = np.array([v.weight for v in vps])
+        solver = self.weights_solver_.extended(x_new, weights)
+        features = np.vstack([self.features_, self.reference_features(mu_new, cov_new)])
+        coef = solver.coefficients(features, base_solution=self.via_base_coef_)
+        precisions = self.precisions_
+        if precisions is not None:
+            precisions = np.concatenate([precisions, spd_inverse(cov_new)])
+        eig = np.linalg.eigvalsh(cov_new)
+        margin = float(self.eig_margin)
+        lo, hi = self.eig_bounds_
+        eig_bounds = (min(lo, float(eig.min()) / margin), max(hi, float(eig.max()) * margin))
+        out = type(self)(**self.get_params())
+        out._validate_params()
+        out.kernel_ = self.kernel_  # the one object its solver holds too
+        return out._set_state(
+            ref.with_points(x_new, mu_new, cov_new),
+            solver,
+            self.center_,
+            eig_bounds,
+            precisions,
+            features,
+            coef,
+            self.via_base_coef_,
+            self.via_points_ + tuple(vps),
+        )
 
-        return with_via_points(self, via_points)
-
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "coef_"):
-            raise RuntimeError("StructuredPredictionEstimator is not fitted; call fit() first")
+    def _via_covariances(self, vps: list[ViaPoint], x_new: np.ndarray) -> np.ndarray:
+        """The via-points' covariances ``(J, D, D)``: given, else the current prediction."""
+        missing = [i for i, v in enumerate(vps) if v.covariance is None]
+        # one query per missing covariance, at already validated inputs
+        if len(missing) == len(vps):
+            return self._predict(x_new)[1]
+        d = self.reference_.output_dim
+        cov = np.empty((len(vps), d, d))
+        if missing:
+            cov[missing] = self._predict(x_new[missing])[1]
+        for i, v in enumerate(vps):
+            if v.covariance is not None:
+                cov[i] = v.covariance
+        return cov
 
     # --------------------------------------------------------------- prediction
     def weights(self, inputs: ArrayLike) -> np.ndarray:
         """Kernel-ridge weights ``alpha(x)`` of eq. (4.9)/(6.6), shape ``(Q, N)``."""
-        self._check_fitted()
+        check_is_fitted(self)
         return self.weights_solver_.weights(self._queries(inputs))
 
     def _queries(self, inputs) -> np.ndarray:
@@ -418,7 +487,7 @@ class StructuredPredictionEstimator:
         solver = self.weights_solver_
         vals, log_scale = solver._evaluate_checked(q, self.coef_, rescaled=True)
         check = ~(vals[:, 0] > 0)
-        check |= self.kappa * solver.nearest_sq_distance(q, log_scale) >= self.gate_
+        check |= self.kernel_.kappa * solver.nearest_sq_distance(q, log_scale) >= self.gate_
         if not check.any():
             return vals
         qc = q[check]
@@ -471,7 +540,7 @@ class StructuredPredictionEstimator:
         self, inputs: ArrayLike, return_cov: bool = True
     ) -> tuple[np.ndarray, np.ndarray] | np.ndarray:
         """Predict means ``(Q, D)`` and SPD covariances ``(Q, D, D)`` at ``(Q,)``/``(Q, D_in)``."""
-        self._check_fitted()
+        check_is_fitted(self)
         mean, cov = self._predict(self._queries(inputs))
         return (mean, cov) if return_cov else mean
 
@@ -513,103 +582,17 @@ class StructuredPredictionEstimator:
         cov = symmetrize((v * w[:, None, :]) @ np.swapaxes(v, 1, 2))
         return mean_c + self.center_, cov
 
-    # ----------------------------------------------------------- generic decoding
     def _predict_generic(self, q: np.ndarray):
-        """Solve (6.10)-(6.11) numerically for every query at once.
-
-        The objectives are separable: query ``q``'s terms depend on its own ``mu_q`` and
-        ``Sigma_q`` only. Each alternation minimises the mean objective (6.10) at fixed
-        covariances, then the covariance objective (6.11) at the new means, with one damped
-        Newton iteration per query run for all queries together
-        (:func:`_minimize_separable`), so the cost is linear in the number of queries.
-        """
-        div: DivergenceSplit = self.mode_
+        """The numerical decoding (6.10)-(6.11) of :mod:`spil.imitation.numerical_decoding`."""
         ref = self.reference_
-        w = self._effective_weights(q)
-        scale = float(np.sqrt(np.mean(np.var(ref.means, axis=0)))) or 1.0
-        mu_n = (ref.means - self.center_) / scale
-        sig_n = ref.covariances / scale**2
-        p_n = self.precisions_ * scale**2
-        d = ref.output_dim
-        # Well-posedness screen. For the KL / reverse-KL / Jeffreys family the weighted
-        # objectives are bounded below iff the weighted second moment
-        # M = sum_n w_n (Sigma_n + d_n d_n^T) and the weighted precision sum_n w_n P_n are
-        # positive definite. Signed weights can break that; such queries use the convex
-        # (positive-part) weights instead, for which both always hold.
-        moments = weighted_moments(w, mu_n, sig_n, p_n)
-        second = moments.spread(moments.mean)
-        ill = (np.linalg.eigvalsh(second)[:, 0] <= 0) | (
-            np.linalg.eigvalsh(moments.precision)[:, 0] <= 0
+        return decode(
+            self.mode_,
+            self._effective_weights(q),
+            ref.means,
+            ref.covariances,
+            self.precisions_,
+            self.center_,
+            self.eig_bounds_,
+            self.n_alternations,
+            self.max_iter,
         )
-        if np.any(ill):
-            convex = np.maximum(w[ill], 0.0)
-            w[ill] = convex / convex.sum(axis=1, keepdims=True)
-            moments = weighted_moments(w, mu_n, sig_n, p_n)
-        # start from the convex-combination (KL, eq. 7.6) solution
-        mu = w @ mu_n
-        sig = np.einsum("qn,nij->qij", w, sig_n)
-        lo, hi = self.eig_bounds_
-        sig = clip_spectrum(sig, lo / scale**2, hi / scale**2, REL_EIG_FLOOR)
-        if div.kl_rkl_weights is not None:
-            # a KL + b RKL: closed-form block minimisers from the moments
-            mu, sig = decode_from_moments(
-                *div.kl_rkl_weights, moments, mu, sig, self.n_alternations
-            )
-            return self._finish_generic(mu, sig, scale)
-        tril = np.tril_indices(d)
-        diag_pos = np.flatnonzero(tril[0] == tril[1])
-
-        def unpack(theta):
-            t = theta.copy()
-            t[:, diag_pos] = np.exp(np.clip(t[:, diag_pos], -_MAX_LOG_DIAG, _MAX_LOG_DIAG))
-            chol = np.zeros((theta.shape[0], d, d))
-            chol[:, tril[0], tril[1]] = t
-            return chol
-
-        def pack(chol):
-            t = chol[:, tril[0], tril[1]].copy()
-            t[:, diag_pos] = np.log(t[:, diag_pos])
-            return t
-
-        # Each query alternates until its own iterates stop changing, so a prediction does
-        # not depend on which other queries share the batch.
-        rows = np.arange(q.shape[0])
-        for _ in range(self.n_alternations):
-            sig_inv = spd_inverse(sig[rows])
-
-            def f_mean(x, idx, rows=rows, sig_inv=sig_inv):
-                r = rows[idx]
-                loss, grad = div.mean_loss(x, sig[r], sig_inv[idx], mu_n, sig_n, p_n)
-                return np.sum(w[r] * loss, axis=1), np.einsum("qn,qni->qi", w[r], grad)
-
-            mu_new = _minimize_separable(f_mean, mu[rows], self.max_iter)
-
-            def f_cov(theta, idx, rows=rows, mu_new=mu_new):
-                r = rows[idx]
-                chol = unpack(theta)
-                s_ = chol @ np.swapaxes(chol, 1, 2)
-                linv = np.linalg.solve(chol, np.broadcast_to(np.eye(d), chol.shape))
-                s_inv = symmetrize(np.swapaxes(linv, 1, 2) @ linv)
-                loss, grad = div.cov_loss(mu_new[idx], s_, s_inv, mu_n, sig_n, p_n)
-                g = symmetrize(np.einsum("qn,qnij->qij", w[r], grad))
-                g_chol = 2.0 * g @ chol
-                gt = g_chol[:, tril[0], tril[1]]
-                gt[:, diag_pos] *= chol[:, tril[0][diag_pos], tril[1][diag_pos]]
-                return np.sum(w[r] * loss, axis=1), gt
-
-            theta = _minimize_separable(f_cov, pack(np.linalg.cholesky(sig[rows])), self.max_iter)
-            chol = unpack(theta)
-            sig_new = symmetrize(chol @ np.swapaxes(chol, 1, 2))
-            change = np.maximum(
-                np.abs(mu_new - mu[rows]).max(axis=1), np.abs(sig_new - sig[rows]).max(axis=(1, 2))
-            )
-            mu[rows], sig[rows] = mu_new, sig_new
-            rows = rows[change >= 1e-12]
-            if rows.size == 0:
-                break
-        return self._finish_generic(mu, sig, scale)
-
-    def _finish_generic(self, mu: np.ndarray, sig: np.ndarray, scale: float):
-        """Undo the scaling of the generic decoding and floor the covariances' eigenvalues."""
-        sig = clip_spectrum(sig, self.eig_bounds_[0] / scale**2, np.inf, REL_EIG_FLOOR)
-        return mu * scale + self.center_, sig * scale**2

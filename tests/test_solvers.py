@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from spil.imitation.adaptation.viapoints import ViaPointKernelWeights
+from spil.imitation.kernels import GaussianKernel
 from spil.imitation.solvers import (
     ExactKernelWeights,
     NystromKernelWeights,
@@ -51,7 +51,7 @@ def test_nystrom_warns_when_the_memory_budget_stops_an_unresolved_inducing_set()
         warnings.simplefilter("error")  # an explicit n_inducing is the caller's choice
         NystromKernelWeights(6.0, 1e-8, n_inducing=200).fit(LONG_T)
     with pytest.raises(ValueError, match="memory_budget"):
-        NystromKernelWeights(memory_budget=0)
+        NystromKernelWeights(memory_budget=0).fit(LONG_T[:10])  # validated in fit
 
 
 def test_max_inducing_follows_the_memory_budget():
@@ -65,7 +65,7 @@ def test_max_inducing_follows_the_memory_budget():
 def test_auto_solver_is_exact_where_nystrom_would_need_most_points():
     assert expected_inducing(LONG_T, 6.0) > LONG_T.size / 4
     short = np.linspace(0.0, 5.0, 1100)
-    args = (LONG_T.size, 6.0, 1e-6, None, 0)
+    args = (LONG_T.size, GaussianKernel(6.0), 1e-6)
     assert isinstance(make_kernel_weights("auto", *args, inputs=LONG_T), ExactKernelWeights)
     assert isinstance(make_kernel_weights("auto", *args, inputs=short), NystromKernelWeights)
     assert isinstance(make_kernel_weights("auto", *args), NystromKernelWeights)
@@ -87,7 +87,8 @@ def _solvers():
     x = np.sort(rng.uniform(0.0, 3.0, 150))
     w = rng.uniform(0.5, 2.0, x.size)
     exact = ExactKernelWeights(6.0, 1e-6).fit(x)
-    via = ViaPointKernelWeights.from_solver(exact, np.array([[1.234], [2.5]]), np.r_[0.0, 1e-7])
+    # rows with regularisers 0 (hard) and 1e-7, i.e. weights inf and c / 1e-7
+    via = exact.extended([[1.234], [2.5]], [np.inf, exact.reg_scale_ * exact.reg / 1e-7])
     return x, {
         "exact": exact,
         "nystrom": NystromKernelWeights(6.0, 1e-6).fit(x),

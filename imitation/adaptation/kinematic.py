@@ -11,7 +11,7 @@ time derivative of its position. In kernel form (7.19)-(7.21)
 where ``K`` stacks the derivative kernels of Table 7.2 over the rows (position, velocity and,
 with jerk minimisation, zero-acceleration rows, 7.25-7.29) and ``k^(a)(t)`` are the kernels
 against the ``a``-th derivative at the query. The derivative kernels are analytic
-(:mod:`spil.imitation.adaptation.derivative_kernels`); ``derivatives="finite_difference"`` keeps
+(:mod:`spil.imitation.derivative_kernels`); ``derivatives="finite_difference"`` keeps
 the thesis's central differences with step ``delta``.
 
 Decisions on loose spots
@@ -40,7 +40,6 @@ Decisions on loose spots
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
 
 import numpy as np
@@ -54,28 +53,27 @@ from spil.imitation._checks import (
     check_magnitude,
     check_positive,
 )
-from spil.imitation.adaptation.bordered import BorderedSystem
-from spil.imitation.adaptation.derivative_kernels import (
-    finite_difference_kernel,
-    rbf_derivative_kernel,
-)
-from spil.imitation.adaptation.via_point import ViaPoint, as_via_points
+from spil.imitation.base import BaseEstimator, check_is_fitted
+from spil.imitation.bordered import BorderedSystem
+from spil.imitation.kernels import DEFAULT_KAPPA, GaussianKernel, as_kernel
 from spil.imitation.linalg import floor_eigenvalues, symmetrize
 from spil.imitation.reference import ReferenceTrajectory
+from spil.imitation.via_points import ViaPoint, as_via_points
 
 __all__ = ["KinematicEstimator", "integrated_squared_jerk"]
 
 _DERIVATIVES = ("analytic", "finite_difference")
 
 
-class KinematicEstimator:
+class KinematicEstimator(BaseEstimator):
     """Structured prediction of position and velocity from time (eqs. 7.12-7.30).
 
     Parameters
     ----------
-    kappa : float
-        Gaussian kernel parameter, ``k(t, s) = exp(-kappa (t - s)^2)`` on the reference's
-        input unit.
+    kernel : GaussianKernel or float, optional
+        The kernel ``k(t, s) = exp(-kappa (t - s)^2)`` on the reference's input unit, whose
+        derivative kernels (Table 7.2) build the system; a number is its ``kappa``
+        (default ``GaussianKernel(6.0)``). ``kappa=`` is the keyword convenience for the same.
     reg : float
         ``lambda``; every row has regulariser ``N lambda / w`` (``w`` its weight).
     velocity_weight : float
@@ -109,14 +107,16 @@ class KinematicEstimator:
 
     def __init__(
         self,
-        kappa: float = 6.0,
+        kernel: GaussianKernel | float | None = None,
         reg: float = 1e-6,
         velocity_weight: float = 1.0,
         minimize_jerk: bool = False,
         acceleration_weight: float = 1.0,
         derivatives: str = "analytic",
         delta: float = 1e-3,
+        kappa: float = DEFAULT_KAPPA,
     ) -> None:
+        self.kernel = kernel
         self.kappa = kappa
         self.reg = reg
         self.velocity_weight = velocity_weight
@@ -125,10 +125,43 @@ class KinematicEstimator:
         self.derivatives = derivatives
         self.delta = delta
 
+    _fitted_attribute = "coef_"
+    # the learned state, all of it (with_via_points builds a new estimator from it)
+    _STATE = (
+        "kernel_",
+        "reg_scale_",
+        "output_dim_",
+        "row_inputs_",
+        "row_orders_",
+        "targets_",
+        "system_",
+        "base_coef_",
+        "coef_",
+        "cov_inputs_",
+        "cov_features_",
+        "cov_system_",
+        "cov_base_coef_",
+        "cov_coef_",
+        "covariance_floor_",
+        "via_points_",
+    )
+
+    def _with_state(self, **changes) -> KinematicEstimator:
+        """A new estimator with this one's hyperparameters and learned state, ``changes``
+        replacing parts of the state."""
+        unknown = set(changes) - set(self._STATE)
+        if unknown:
+            raise AttributeError(f"not learned state of KinematicEstimator: {sorted(unknown)}")
+        out = type(self)(**self.get_params())
+        for name in self._STATE:
+            setattr(out, name, changes[name] if name in changes else getattr(self, name))
+        return out
+
     # ------------------------------------------------------------------ kernels
     def _kernel(self, t, s, order_t, order_s, row_log_scale=None) -> np.ndarray:
+        kernel = self.kernel_
         if self.derivatives == "analytic":
-            return rbf_derivative_kernel(t, s, self.kappa, order_t, order_s, row_log_scale)
+            return kernel.derivative(t, s, order_t, order_s, row_log_scale)
         t = np.asarray(t, dtype=float)
         s = np.asarray(s, dtype=float)
         ot = np.broadcast_to(order_t, t.shape)
@@ -137,8 +170,8 @@ class KinematicEstimator:
         for a in np.unique(ot):
             for b in np.unique(os_):
                 rows, cols = ot == a, os_ == b
-                out[np.ix_(rows, cols)] = finite_difference_kernel(
-                    t[rows], s[cols], self.kappa, int(a), int(b), self.delta
+                out[np.ix_(rows, cols)] = kernel.finite_difference(
+                    t[rows], s[cols], int(a), int(b), self.delta
                 )
         if row_log_scale is not None:
             out *= np.exp(np.asarray(row_log_scale))[:, None]
@@ -166,13 +199,12 @@ class KinematicEstimator:
         -------
         self
         """
-        kappa = check_positive(self.kappa, "kappa")
+        self.kernel_ = as_kernel(self.kernel, self.kappa)
         lam = check_positive(self.reg, "reg")
         vw = check_positive(self.velocity_weight, "velocity_weight")
         aw = check_positive(self.acceleration_weight, "acceleration_weight")
         check_choice(self.derivatives, "derivatives", _DERIVATIVES)
         check_positive(self.delta, "delta")
-        del kappa
         if not isinstance(reference, ReferenceTrajectory):
             raise TypeError(
                 f"reference must be a ReferenceTrajectory, got {type(reference).__name__}"
@@ -225,12 +257,8 @@ class KinematicEstimator:
             ) from None
         return BorderedSystem(cho)
 
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "coef_"):
-            raise RuntimeError("KinematicEstimator is not fitted; call fit() first")
-
     def _times(self, inputs) -> np.ndarray:
-        self._check_fitted()
+        check_is_fitted(self)
         x = check_magnitude(as_float_array(inputs, "inputs", ndim=(0, 1, 2)), "inputs")
         if x.ndim == 2:
             if x.shape[1] != 1:
@@ -253,7 +281,7 @@ class KinematicEstimator:
         d = self.output_dim_
         d2 = (t[:, None] - self.cov_inputs_[None, :]) ** 2
         # Rescaling each query row cancels in the ratio and avoids 0/0 far from the data.
-        k = self._kernel(t, self.cov_inputs_, 0, 0, self.kappa * d2.min(axis=1))
+        k = self._kernel(t, self.cov_inputs_, 0, 0, self.kernel_.kappa * d2.min(axis=1))
         out = k @ self.cov_coef_
         total = out[:, 0]
         if np.any(total <= 0):
@@ -283,7 +311,7 @@ class KinematicEstimator:
         A via-point with a position adds a position row (and its covariance, default the
         current prediction, to the covariance decoding); one with a velocity adds a velocity
         row; each row has regulariser ``N lambda / w_j``. The fitted factorisation is reused
-        (:class:`~spil.imitation.adaptation.bordered.BorderedSystem`); ``self`` is not modified.
+        (:class:`~spil.imitation.bordered.BorderedSystem`); ``self`` is not modified.
 
         Parameters
         ----------
@@ -294,13 +322,18 @@ class KinematicEstimator:
         -------
         KinematicEstimator
         """
-        self._check_fitted()
+        check_is_fitted(self)
         vps = as_via_points(via_points)
         d = self.output_dim_
         times, orders, targets, regs, covs = [], [], [], [], []
         for v in vps:
             if v.input.shape != (1,):
                 raise ValueError(f"via-point inputs must be scalar times, got {v.input.shape}")
+            if v.velocity_covariance is not None:
+                raise ValueError(
+                    "KinematicEstimator decodes no velocity covariance: a via-point's "
+                    "velocity_covariance has no meaning here (use its weight)"
+                )
             if v.output_dim != d:
                 raise ValueError(f"via-points must have dimension D = {d}, got {v.output_dim}")
             for order, value in ((0, v.position), (1, v.velocity)):
@@ -319,31 +352,34 @@ class KinematicEstimator:
         times = np.asarray(times)
         orders = np.asarray(orders)
         regs = np.asarray(regs)
-        out = copy.copy(self)
-        out.system_ = self._grow(
-            self.system_, self.row_inputs_, self.row_orders_, times, orders, regs
-        )
-        out.row_inputs_ = np.concatenate([self.row_inputs_, times])
-        out.row_orders_ = np.concatenate([self.row_orders_, orders])
-        out.targets_ = np.vstack([self.targets_, targets])
-        out.coef_ = out.system_.solve(out.targets_, base_solution=self.base_coef_)
+        system = self._grow(self.system_, self.row_inputs_, self.row_orders_, times, orders, regs)
+        all_targets = np.vstack([self.targets_, targets])
+        state = {
+            "system_": system,
+            "row_inputs_": np.concatenate([self.row_inputs_, times]),
+            "row_orders_": np.concatenate([self.row_orders_, orders]),
+            "targets_": all_targets,
+            "coef_": system.solve(all_targets, base_solution=self.base_coef_),
+            "via_points_": self.via_points_ + tuple(vps),
+        }
         if covs:
             pos = orders == 0
             covs = np.asarray(covs)
             zero = np.zeros(int(pos.sum()), int)
-            out.cov_system_ = self._grow(
+            cov_system = self._grow(
                 self.cov_system_, self.cov_inputs_, 0, times[pos], zero, regs[pos]
             )
-            out.cov_inputs_ = np.concatenate([self.cov_inputs_, times[pos]])
             new_features = np.column_stack([np.ones(len(covs)), covs.reshape(-1, d * d)])
-            out.cov_features_ = np.vstack([self.cov_features_, new_features])
-            out.cov_coef_ = out.cov_system_.solve(
-                out.cov_features_, base_solution=self.cov_base_coef_
-            )
+            cov_features = np.vstack([self.cov_features_, new_features])
             via_floor = 1e-6 * float(np.linalg.eigvalsh(covs)[:, 0].min())
-            out.covariance_floor_ = min(self.covariance_floor_, via_floor)
-        out.via_points_ = self.via_points_ + tuple(vps)
-        return out
+            state.update(
+                cov_system_=cov_system,
+                cov_inputs_=np.concatenate([self.cov_inputs_, times[pos]]),
+                cov_features_=cov_features,
+                cov_coef_=cov_system.solve(cov_features, base_solution=self.cov_base_coef_),
+                covariance_floor_=min(self.covariance_floor_, via_floor),
+            )
+        return self._with_state(**state)
 
     def _grow(self, system, row_t, row_o, new_t, new_o, new_reg) -> BorderedSystem:
         n_base = system.n_base

@@ -53,18 +53,19 @@ The International Journal of Robotics Research 38(7), 833-852, 2019.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
 from spil.imitation._checks import as_float_array, check_magnitude, check_positive
-from spil.imitation.baselines._common import (
-    default_via_covariance,
-    floor_covariances,
-    parse_via_points,
-)
+from spil.imitation.base import BaseEstimator, check_is_fitted
+from spil.imitation.baselines._common import default_via_covariance, floor_covariances
+from spil.imitation.kernels import GaussianKernel
 from spil.imitation.linalg import symmetrize
 from spil.imitation.reference import ReferenceTrajectory
+from spil.imitation.via_points import ViaPoint, parse_via_points, stack_via_points
 
 __all__ = ["KMP"]
 
@@ -74,7 +75,7 @@ _CHUNK_FLOATS = 4_000_000
 _HALF_SPACING = 0.5 * (1.0 + 1e-6)
 
 
-class KMP:
+class KMP(BaseEstimator):
     """Kernelized movement primitive fitted on a probabilistic reference (Huang et al., 2019).
 
     Parameters
@@ -142,6 +143,8 @@ class KMP:
         self.duration = duration
         self.max_system_size = max_system_size
         self.replace_tol = replace_tol
+
+    _fitted_attribute = "mean_coef_"
 
     # -- fitting ------------------------------------------------------------------------
     def fit(self, reference: ReferenceTrajectory) -> KMP:
@@ -223,7 +226,7 @@ class KMP:
         means : ndarray, shape (Q, O)
         covs : ndarray, shape (Q, O, O), symmetric positive definite
         """
-        self._check_fitted()
+        check_is_fitted(self)
         x = self._as_inputs(t, "t")
         n, n_out = self.n_points_, self.output_dim_
         chunk = max(1, _CHUNK_FLOATS // (n * n_out * n_out))
@@ -244,7 +247,7 @@ class KMP:
     # -- adaptation ---------------------------------------------------------------------
     def with_via_points(
         self,
-        times: ArrayLike,
+        via_points: ViaPoint | Sequence[ViaPoint] | ArrayLike,
         positions: ArrayLike | None = None,
         velocities: ArrayLike | None = None,
         position_covariances: float | ArrayLike | None = None,
@@ -254,8 +257,12 @@ class KMP:
 
         Parameters
         ----------
-        times : array_like, shape (J,) or (J, D_in)
-            Via-point inputs (normalised time for time-driven references).
+        via_points : ViaPoint, sequence of ViaPoint, or array_like of shape (J,) or (J, D_in)
+            :class:`~spil.imitation.via_points.ViaPoint` objects (their ``covariance`` /
+            ``velocity_covariance`` are the ones below; their ``weight`` must stay ``inf``),
+            or, as a convenience, the via-point inputs (normalised time for time-driven
+            references) with the arrays below
+            (:func:`~spil.imitation.via_points.parse_via_points`).
         positions : array_like, shape (J, D), optional
             Desired positions; an all-``NaN`` row leaves the position free at that via-point.
         velocities : array_like, shape (J, D), optional
@@ -271,17 +278,18 @@ class KMP:
         KMP
             A new model fitted on the modified reference (no further subsampling).
         """
-        self._check_fitted()
+        check_is_fitted(self)
         d = self.n_dims_
-        via = parse_via_points(
-            times,
+        vps = parse_via_points(
+            via_points,
             positions,
             velocities,
             position_covariances,
             velocity_covariances,
-            dim=d,
+            output_dim=d,
             input_dim=self.input_dim_,
         )
+        via = stack_via_points(vps, d, "KMP")
         if np.any(via.has_velocity) and not self.velocity:
             raise ValueError(
                 "velocity via-points need a position+velocity KMP: fit KMP(velocity=True) on "
@@ -308,7 +316,7 @@ class KMP:
                 sl = slice(offset, offset + d)
                 if has[j]:
                     mean_j[sl] = values[j]
-                    if given is not None:
+                    if given[j] is not None:
                         cov_j[sl, sl] = given[j]
                     else:
                         cov_j[sl, sl] = default_via_covariance(ref_cov[None, sl, sl])[0]
@@ -330,19 +338,6 @@ class KMP:
         new = KMP(**self.get_params())
         return new._fit_arrays(inputs, means, symmetrize(covs), self.duration_)
 
-    def get_params(self) -> dict:
-        """Constructor hyperparameters (sklearn convention)."""
-        return {
-            "kernel_h": self.kernel_h,
-            "time_scale": self.time_scale,
-            "lambda1": self.lambda1,
-            "lambda2": self.lambda2,
-            "velocity": self.velocity,
-            "duration": self.duration,
-            "max_system_size": self.max_system_size,
-            "replace_tol": self.replace_tol,
-        }
-
     # -- kernel -------------------------------------------------------------------------
     def _block_kernel(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Block kernel matrix ``(P O, R O)`` between inputs ``a (P, D_in)`` and ``b (R, D_in)``.
@@ -352,7 +347,7 @@ class KMP:
         """
         h = self.kernel_h * self.time_scale**2  # coefficient on the reference input
         diff = a[:, None, :] - b[None, :, :]  # (P, R, D_in)
-        k = np.exp(-h * np.sum(diff**2, axis=-1))
+        k = GaussianKernel(h).matrix(a, b)
         d = self.n_dims_
         eye = np.eye(d)
         if not self.velocity:
@@ -408,10 +403,6 @@ class KMP:
             raise TypeError("max_system_size must be an int")
         if self.max_system_size < 2:
             raise ValueError(f"max_system_size must be >= 2, got {self.max_system_size}")
-
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "mean_coef_"):
-            raise RuntimeError("this KMP is not fitted yet; call fit(reference) first")
 
 
 def _block_diag(covs: np.ndarray) -> np.ndarray:
