@@ -9,12 +9,26 @@ default wrappers:
 * ``steps_per_s_incl_resets``: the same loop including its resets;
 * ``reset_s``: median ``reset()`` time; for the KUKA ids also ``reset_via_points_s``, a
   reset that adapts the prior to two via-points (estimator refit + phase-grid evaluation);
-* ``make_s``: construction time (one measurement; includes the first GMR fit).
+* ``make_s``: construction time (one measurement; includes the first GMR fit);
+* ``sim_s_per_wall_s``: simulated seconds per wall second, ``steps_per_s`` times the
+  simulated time of one step (``1 / control_hz`` for the KUKA ids, 1/120 s; 0.04 s for
+  PandaReach-v3, 20 ticks of 2 ms).
+
+The pybullet ceiling (KUKA ids, per action type ``cartesian_residual`` and ``joint_tanh``):
+an episode of random actions is run once with every ``pybullet`` function wrapped by a
+recorder, which keeps the calls the env makes (function, arguments, result). Replaying
+that list, from the same saved state, through the bare pybullet functions is the cost of
+the env's physics and queries with no Python of its own: the control law's torques are in
+the recorded ``setJointMotorControlArray`` arguments. A first replay asserts that every
+query returns exactly what the env saw (the replay reproduces the trajectory bit for bit);
+the timed ones follow, interleaved with rounds of the env itself (a fresh instance, no
+recorder), one BLAS thread, medians. ``ceiling_fraction = env steps/s / replay steps/s``
+(target >= 0.5), in ``ceiling[id][action_type]`` with the per-step call count.
 
 Rounds alternate between the environments so that load changes on a shared machine hit
 all of them alike; each figure is the median over ``--repeats`` rounds of ``--steps``
 steps. The comparison is ``ratio_vs_panda_reach[id] = steps_per_s[id] /
-steps_per_s[PandaReach-v3]`` (target >= 2 for the KUKA ids). ``OPENBLAS_NUM_THREADS=1``
+steps_per_s[PandaReach-v3]`` (target >= 6 for the KUKA ids). ``OPENBLAS_NUM_THREADS=1``
 is set before numpy loads (``_bench``).
 
 Per-id benchmark functions live in :data:`BENCHMARKS`; an id without an entry gets
@@ -24,14 +38,16 @@ Per-id benchmark functions live in :data:`BENCHMARKS`; an id without an entry ge
 Usage::
 
     python scripts/benchmark_envs.py [--json PATH] [--steps N] [--repeats R] [--quick]
+        [--ids ID,...] [--no-panda] [--no-ceiling]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import gymnasium as gym
@@ -41,6 +57,9 @@ import spil.envs
 from spil.imitation.io import save_json
 
 PANDA_ID = "PandaReach-v3"
+PANDA_STEP_S = 0.04  # s: panda-gym's 20 physics ticks of 2 ms per step
+KUKA_IDS = ("spil/KukaWriting-v0", "spil/KukaPolishing-v0")
+ACTION_TYPES = ("cartesian_residual", "joint_tanh")
 
 
 class _Runner:
@@ -85,6 +104,138 @@ class _Runner:
 
     def close(self) -> None:
         self.env.close()
+
+
+def step_seconds(env: gym.Env) -> float | None:
+    """Simulated time of one ``step`` (s), or ``None`` if the env does not say."""
+    u = env.unwrapped
+    if hasattr(u, "control_hz"):  # spil.envs.core.env.RobotTaskEnv
+        return 1.0 / u.control_hz
+    task = getattr(u, "task", None)
+    if hasattr(task, "dt"):  # the iCub sequencing env
+        return float(task.dt)
+    return None
+
+
+@contextlib.contextmanager
+def recording_pybullet(calls: list) -> Iterator[Callable[[bool], None]]:
+    """Record the pybullet calls of every env built inside the block: while switched on
+    (the yielded ``switch(True)``), ``(function, args, kwargs, result)`` is appended to
+    ``calls`` for each of them.
+
+    Every pybullet call of the spil envs goes through a ``BulletClient``, whose
+    ``__getattr__`` returns the module function with the client id bound; it is wrapped
+    here, so that the functions the robot binds at construction are recorders too, and
+    ``function`` is that bound function (what the replay calls).
+    """
+    from pybullet_utils.bullet_client import BulletClient
+
+    on = [False]
+    original = BulletClient.__getattr__
+
+    def wrap(fn):
+        def recorder(*args, **kwargs):
+            out = fn(*args, **kwargs)
+            if on[0]:
+                calls.append((fn, args, kwargs, out))
+            return out
+
+        return recorder
+
+    def getattr_recording(self, name):
+        attribute = original(self, name)
+        return wrap(attribute) if callable(attribute) else attribute
+
+    BulletClient.__getattr__ = getattr_recording
+
+    def switch(value: bool) -> None:
+        on[0] = value
+
+    try:
+        yield switch
+    finally:
+        BulletClient.__getattr__ = original
+
+
+def _name(fn) -> str:
+    return getattr(fn, "__name__", None) or fn.func.__name__
+
+
+class _Ceiling:
+    """The pybullet calls of one recorded KUKA episode, replayed without the env."""
+
+    def __init__(self, env_id: str, action_type: str, n_steps: int, seed: int) -> None:
+        import pybullet
+
+        self.env_id, self.action_type = env_id, action_type
+        calls: list = []
+        with recording_pybullet(calls) as switch:
+            env = gym.make(env_id, action_type=action_type)
+            try:
+                env.reset(seed=seed)
+                env.action_space.seed(seed)
+                u = env.unwrapped
+                n_steps = min(n_steps, u.n_steps)
+                client = u.sim.client._client
+                self.state = pybullet.saveState(physicsClientId=client)
+                self.client = client
+                actions = [env.action_space.sample() for _ in range(n_steps)]
+                switch(True)
+                for a in actions:
+                    env.step(a)
+                switch(False)
+                # keep the env (and its physics client) alive with the recorded calls
+                self.env = env
+            except BaseException:
+                env.close()
+                raise
+        self.n_steps = n_steps
+        self.calls = [(fn, args, kwargs) for fn, args, kwargs, _ in calls]
+        self.calls_per_step = len(calls) / n_steps
+        self.names = sorted({_name(fn) for fn, *_ in calls})
+        self._check(calls)
+        self.rates: list[float] = []
+
+    def _restore(self) -> None:
+        import pybullet
+
+        pybullet.restoreState(stateId=self.state, physicsClientId=self.client)
+        pybullet.performCollisionDetection(physicsClientId=self.client)
+
+    def _check(self, calls: list) -> None:
+        """Replay once, asserting every query returns what the env saw (bit for bit)."""
+        self._restore()
+        for fn, args, kwargs, out in calls:
+            got = fn(*args, **kwargs)
+            if got != out:
+                raise AssertionError(
+                    f"the replay of {self.env_id} ({self.action_type}) diverged at "
+                    f"{_name(fn)}: {got!r} != {out!r}"
+                )
+
+    def round(self) -> None:
+        self._restore()
+        calls = self.calls
+        t0 = time.perf_counter()
+        for fn, args, kwargs in calls:
+            fn(*args, **kwargs)
+        self.rates.append(self.n_steps / (time.perf_counter() - t0))
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def ceiling_summary(ceiling: _Ceiling, env_rates: list[float]) -> dict:
+    """Medians of the interleaved env and replay rounds, and their ratio."""
+    env_rate, replay_rate = statistics.median(env_rates), statistics.median(ceiling.rates)
+    return {
+        "steps_per_s": env_rate,
+        "replay_steps_per_s": replay_rate,
+        "ceiling_fraction": env_rate / replay_rate,
+        "pybullet_calls_per_step": ceiling.calls_per_step,
+        "pybullet_functions": ceiling.names,
+        "replayed_steps": ceiling.n_steps,
+    }
 
 
 def benchmark_generic(env_id: str, runner: _Runner) -> dict:
@@ -142,6 +293,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--ids", default="", help="comma-separated subset of the spil ids")
     parser.add_argument("--no-panda", action="store_true", help="skip PandaReach-v3")
     parser.add_argument("--quick", action="store_true", help="300 steps x 3 rounds")
+    parser.add_argument(
+        "--no-ceiling", action="store_true", help="skip the pybullet-replay ceiling"
+    )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     if args.quick:
@@ -154,13 +308,36 @@ def main(argv: list[str] | None = None) -> dict:
     runners = [_Runner(i, lambda i=i: gym.make(i), args.seed) for i in ids]
     if not args.no_panda:
         runners.append(_Runner(PANDA_ID, _make_panda, args.seed))
+    # (ceiling, env runner of the same id and action type); the default action type's
+    # runner is the main one, the others get their own env
+    pairs: list[tuple[_Ceiling, _Runner]] = []
     try:
+        if not args.no_ceiling:
+            for env_id in (i for i in ids if i in KUKA_IDS):
+                for action_type in ACTION_TYPES:
+                    runner = next(x for x in runners if x.env_id == env_id)
+                    if runner.env.unwrapped.action_type != action_type:
+                        runner = _Runner(
+                            f"{env_id}[{action_type}]",
+                            lambda i=env_id, a=action_type: gym.make(i, action_type=a),
+                            args.seed,
+                        )
+                    ceiling = _Ceiling(env_id, action_type, args.steps, args.seed)
+                    pairs.append((ceiling, runner))
         for r in range(args.repeats):
             for runner in runners:
                 runner.round(args.steps)
+            for ceiling, runner in pairs:
+                if runner not in runners:
+                    runner.round(args.steps)
+                ceiling.round()
             print(
                 f"round {r + 1}/{args.repeats}: "
-                + ", ".join(f"{x.env_id} {x.rates[-1]:.0f}/s" for x in runners),
+                + ", ".join(f"{x.env_id} {x.rates[-1]:.0f}/s" for x in runners)
+                + "".join(
+                    f", {c.env_id}[{c.action_type}] {x.rates[-1]:.0f}/s of {c.rates[-1]:.0f}/s"
+                    for c, x in pairs
+                ),
                 flush=True,
             )
         results = {}
@@ -169,10 +346,20 @@ def main(argv: list[str] | None = None) -> dict:
             extra = BENCHMARKS.get(runner.env_id, benchmark_generic)
             if runner.env_id != PANDA_ID:
                 entry.update(extra(runner.env_id, runner))
+            seconds = PANDA_STEP_S if runner.env_id == PANDA_ID else step_seconds(runner.env)
+            if seconds is not None:
+                entry["sim_s_per_wall_s"] = entry["steps_per_s"] * seconds
             results[runner.env_id] = entry
+        ceilings: dict[str, dict] = {}
+        for ceiling, runner in pairs:
+            entry = ceiling_summary(ceiling, runner.rates)
+            entry["sim_s_per_wall_s"] = entry["steps_per_s"] * step_seconds(runner.env)
+            ceilings.setdefault(ceiling.env_id, {})[ceiling.action_type] = entry
     finally:
-        for runner in runners:
+        for runner in {id(x): x for x in runners + [x for _, x in pairs]}.values():
             runner.close()
+        for ceiling, _ in pairs:
+            ceiling.close()
 
     out = {
         "envs": {k: v for k, v in results.items() if k != PANDA_ID},
@@ -190,13 +377,30 @@ def main(argv: list[str] | None = None) -> dict:
         out["ratio_vs_panda_reach"] = {
             k: v["steps_per_s"] / panda["steps_per_s"] for k, v in out["envs"].items()
         }
+        for per_type in ceilings.values():
+            for entry in per_type.values():
+                entry["ratio_vs_panda_reach"] = entry["steps_per_s"] / panda["steps_per_s"]
         kuka = [v for k, v in out["ratio_vs_panda_reach"].items() if "Kuka" in k]
+        kuka += [e["ratio_vs_panda_reach"] for t in ceilings.values() for e in t.values()]
         if kuka:
             out["min_kuka_ratio_vs_panda_reach"] = min(kuka)
+    if ceilings:
+        out["ceiling"] = ceilings
+        out["min_ceiling_fraction"] = min(
+            e["ceiling_fraction"] for t in ceilings.values() for e in t.values()
+        )
     for k, v in results.items():
         ratio = out.get("ratio_vs_panda_reach", {}).get(k)
         tail = f"  ({ratio:.2f}x PandaReach-v3)" if ratio is not None else ""
         print(f"{k:28s} {v['steps_per_s']:8.0f} steps/s   reset {1e3 * v['reset_s']:6.2f} ms{tail}")
+    for env_id, per_type in ceilings.items():
+        for action_type, e in per_type.items():
+            print(
+                f"{env_id} [{action_type}]: {e['steps_per_s']:.0f} steps/s, replay of its "
+                f"{e['pybullet_calls_per_step']:.0f} pybullet calls per step "
+                f"{e['replay_steps_per_s']:.0f} steps/s: ceiling fraction "
+                f"{e['ceiling_fraction']:.2f}"
+            )
     if args.json:
         save_json(args.json, out)  # makes the parent folders
     return out
