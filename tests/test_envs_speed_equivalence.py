@@ -104,3 +104,164 @@ def test_episode_equals_the_recorded_reference(reference, name, action_type, sce
 
 if __name__ == "__main__":
     record(sys.argv[1])
+
+
+# ---------------------------------------------------------------- compiled ticks
+kernels = pytest.importorskip("spil.envs.core._tick_kernels")
+
+
+def _tick_case(rng: np.random.Generator, n: int = 7, scale: float = 1.0, near_limit=False):
+    """A random tick: SPD mass matrix, full-rank Jacobian, state, segment, orientations."""
+    from spil.envs.core.control import PassiveDSController, PassiveDSGains
+    from spil.envs.core.limits import JointLimitGuard
+
+    lower, upper = -np.full(n, 2.0), np.full(n, 2.0)
+    effort = np.full(n, 300.0)
+    a = rng.normal(size=(n, n))
+    m = a @ a.T / n + 0.05 * np.eye(n)
+    q = rng.uniform(-1.8, 1.8, n)
+    if near_limit:
+        q[rng.integers(n)] = upper[0] - 0.03 - rng.uniform(-0.01, 0.01)
+    dq = scale * rng.normal(size=n)
+    ctrl = PassiveDSController(PassiveDSGains(), rng.uniform(-1, 1, n), 1.0 / 240.0)
+    quat = rng.normal(size=4)
+    quat /= np.linalg.norm(quat)
+    target = quat + 0.3 * rng.normal(size=4)
+    target /= np.linalg.norm(target)
+    ctrl.reset(quat + 0.05 * rng.normal(size=4))
+    guard = JointLimitGuard(lower, upper, effort, 1.0 / 240.0)
+    if rng.uniform() < 0.7:  # a previous prediction: the observer acts
+        guard.state[0] = 1.0
+        guard._predicted[:] = dq + 0.01 * scale * rng.normal(size=n)
+    return {
+        "q": q,
+        "dq": dq,
+        "x": rng.uniform(-0.5, 0.5, 3),
+        "quat": quat,
+        "jac": rng.normal(size=(6, n)),
+        "m": m,
+        "bias": scale * rng.normal(size=n),
+        "seg": rng.normal(scale=0.1, size=(4, 3)),
+        "w": float(rng.uniform()),
+        "extra": rng.uniform(-0.05, 0.05, 3),
+        "normal": np.array([0.0, 0.0, 1.0]),
+        "target": target,
+        "ctrl": ctrl,
+        "guard": guard,
+    }
+
+
+def _numpy_ds_tick(c: dict) -> np.ndarray:
+    """The numpy path of CartesianResidualAction.run for one tick (control + guard)."""
+    seg, w = c["seg"], c["w"]
+    mu = seg[0] + w * (seg[1] - seg[0])
+    v = seg[2] + w * (seg[3] - seg[2])
+    ctrl = c["ctrl"]
+    desired = ctrl.desired_velocity(c["x"], mu, v, c["extra"] - 0.01 * c["normal"])
+    tau = ctrl.torques(
+        c["q"], c["dq"], c["jac"], c["m"], c["bias"], desired, c["quat"], c["target"]
+    )
+    return c["guard"].torques(tau, c["q"], c["dq"], c["m"], c["bias"])
+
+
+def _compiled_ds_tick(c: dict) -> np.ndarray:
+    ctrl, guard, seg = c["ctrl"], c["guard"], c["seg"]
+    code = kernels.passive_ds_tick(
+        tuple(c["q"]), tuple(c["dq"]), tuple(c["x"]), tuple(c["quat"]),
+        tuple(map(tuple, c["jac"])), tuple(map(tuple, c["m"])), tuple(c["bias"]),
+        seg[0], seg[1], seg[2], seg[3], c["w"], c["extra"], 0.01, c["normal"], c["target"],
+        ctrl.params, ctrl.state, guard.params, guard.state,
+    )  # fmt: skip
+    return _finish(code, c)
+
+
+def _finish(code: int, c: dict) -> np.ndarray:
+    guard = c["guard"]
+    assert code in (0, 1)
+    if code == 0:
+        return guard.torque.copy()
+    return guard.finish_braking(
+        guard.torque.copy(), c["q"], c["dq"], c["m"], c["bias"], guard.v_free.copy()
+    )
+
+
+def _copy_case(c: dict) -> dict:
+    import copy
+
+    return copy.deepcopy(c)
+
+
+def _assert_same_tick(a: dict, b: dict, tau_a: np.ndarray, tau_b: np.ndarray) -> None:
+    scale = max(1.0, float(np.abs(tau_a).max()))
+    np.testing.assert_allclose(tau_b, tau_a, rtol=0, atol=1e-11 * scale)
+    ga, gb = a["guard"], b["guard"]
+    assert (ga.active, ga.saturated) == (gb.active, gb.saturated)
+    for key in ("_predicted", "_disturbance"):
+        va, vb = getattr(ga, key), getattr(gb, key)
+        np.testing.assert_allclose(vb, va, rtol=0, atol=1e-11 * max(1.0, np.abs(va).max()))
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 30.0])
+@pytest.mark.parametrize("near_limit", [False, True])
+def test_compiled_passive_ds_tick_equals_the_numpy_classes(scale, near_limit):
+    rng = np.random.default_rng(int(scale * 1000) + near_limit)
+    braked = 0
+    for _ in range(40):
+        case = _tick_case(rng, scale=scale, near_limit=near_limit)
+        twin = _copy_case(case)
+        tau_numpy = _numpy_ds_tick(case)
+        tau_compiled = _compiled_ds_tick(twin)
+        _assert_same_tick(case, twin, tau_numpy, tau_compiled)
+        np.testing.assert_allclose(twin["ctrl"].state, case["ctrl"].state, rtol=0, atol=1e-15)
+        braked += case["guard"].active
+    if near_limit:
+        assert braked > 0  # the active-set brake was compared too
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 30.0])
+@pytest.mark.parametrize("near_limit", [False, True])
+def test_compiled_servo_tick_equals_the_numpy_classes(scale, near_limit):
+    from spil.envs.core.control import JointServoController
+
+    rng = np.random.default_rng(7 + int(scale * 1000) + near_limit)
+    for _ in range(40):
+        case = _tick_case(rng, scale=scale, near_limit=near_limit)
+        servo = JointServoController(np.full(7, -1.9), np.full(7, 1.9))
+        q_target, dq_ff = rng.uniform(-1.9, 1.9, 7), scale * rng.normal(size=7)
+        twin = _copy_case(case)
+        tau = servo.torques(case["q"], case["dq"], q_target, dq_ff, case["m"], case["bias"])
+        tau_numpy = case["guard"].torques(tau, case["q"], case["dq"], case["m"], case["bias"])
+        code = kernels.servo_tick(
+            tuple(twin["q"]), tuple(twin["dq"]), q_target, dq_ff,
+            tuple(map(tuple, twin["m"])), tuple(twin["bias"]),
+            servo.params, twin["guard"].params, twin["guard"].state,
+        )  # fmt: skip
+        _assert_same_tick(case, twin, tau_numpy, _finish(code, twin))
+
+
+def test_compiled_ticks_report_a_singular_system():
+    rng = np.random.default_rng(0)
+    case = _tick_case(rng)
+    case["m"] = np.full((7, 7), np.nan)
+    ctrl, guard, seg = case["ctrl"], case["guard"], case["seg"]
+    before = ctrl.state.copy(), guard.state.copy()
+    code = kernels.passive_ds_tick(
+        tuple(case["q"]), tuple(case["dq"]), tuple(case["x"]), tuple(case["quat"]),
+        tuple(map(tuple, case["jac"])), tuple(map(tuple, case["m"])), tuple(case["bias"]),
+        seg[0], seg[1], seg[2], seg[3], 0.5, case["extra"], 0.01, case["normal"],
+        case["target"], ctrl.params, ctrl.state, guard.params, guard.state,
+    )  # fmt: skip
+    assert code == -1  # and nothing changed: the numpy tick runs instead
+    np.testing.assert_array_equal(ctrl.state, before[0])
+    np.testing.assert_array_equal(guard.state, before[1])
+
+
+def test_the_numpy_path_gives_the_same_episode(monkeypatch, reference):
+    """``SPIL_DISABLE_NUMBA``'s path (the twin) reproduces the reference too."""
+    from spil.envs.core import fast
+
+    monkeypatch.setattr(fast, "USE_NUMBA", False)
+    got = rollout(IDS["writing"], "joint_tanh", "held")
+    np.testing.assert_allclose(
+        got["q"], reference["writing/joint_tanh/held/q"], rtol=1e-9, atol=1e-9
+    )

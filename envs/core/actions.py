@@ -32,6 +32,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
+from spil.envs.core import fast
 from spil.envs.core.control import (
     JointServoController,
     PassiveDSController,
@@ -69,9 +70,10 @@ def validate_action(action: ArrayLike, space: spaces.Box) -> np.ndarray:
         raise TypeError(f"action must be a numeric array of shape {space.shape}: {exc}") from None
     if a.shape != space.shape:
         raise ValueError(f"action must have shape {space.shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"action contains NaN or inf: {a}")
-    return np.clip(a, -1.0, 1.0)
+    # np.clip's Python wrapper costs more than these two ufuncs (same values: a is finite)
+    return np.minimum(np.maximum(a, -1.0), 1.0)
 
 
 class Segment:
@@ -147,6 +149,9 @@ class CartesianResidualAction(ActionType):
         self.controller.reset(orientation, posture=q)
 
     def run(self, a: np.ndarray, seg: Segment, n_ticks: int, tick: Callable[[], None]) -> None:
+        kernels = fast.kernels()
+        if kernels is not None:
+            return self._run_compiled(kernels, a, seg, n_ticks, tick)
         robot, task, ctrl = self.robot, self.task, self.controller
         extra = self.residual_velocity(a)
         for j in range(n_ticks):
@@ -159,6 +164,37 @@ class CartesianResidualAction(ActionType):
             m, b = robot.mass_matrix(q), robot.bias_torques(q, dq)
             tau = ctrl.torques(q, dq, jac, m, b, desired, quat, task.target_orientation(x))
             robot.command(tau, q, dq, m, b)
+            tick()
+
+    def _run_compiled(self, kernels, a, seg: Segment, n_ticks: int, tick) -> None:
+        """:meth:`run` through :func:`spil.envs.core._tick_kernels.passive_ds_tick`."""
+        robot, task, ctrl = self.robot, self.task, self.controller
+        guard = robot.guard
+        extra = self.residual_velocity(a)
+        kernel = kernels.passive_ds_tick
+        cp, cs, gp, gs = ctrl.params, ctrl.state, guard.params, guard.state
+        mu0, mu1, v0, v1, push = seg.mu0, seg.mu1, seg.v0, seg.v1, self.push_speed
+        for j in range(n_ticks):
+            q, dq = robot.raw_state()
+            x, quat, jac, m, b = robot.raw_dynamics(q, dq)
+            if ctrl.reference_orientation is None:
+                ctrl.reference_orientation = quat
+            xa = np.array(x)
+            normal, target = task.normal(xa), task.target_orientation(xa)
+            w = (j + 1) / n_ticks
+            code = kernel(
+                q, dq, x, quat, jac, m, b, mu0, mu1, v0, v1, w, extra, push, normal, target,
+                cp, cs, gp, gs
+            )  # fmt: skip
+            if code < 0:  # not factorisable (NaN state): the numpy tick, as it always was
+                qa, dqa, ma, ba = np.array(q), np.array(dq), np.array(m), np.array(b)
+                mu = mu0 + w * (mu1 - mu0)
+                v = v0 + w * (v1 - v0)
+                desired = ctrl.desired_velocity(xa, mu, v, extra - push * normal)
+                tau = ctrl.torques(qa, dqa, np.array(jac), ma, ba, desired, np.array(quat), target)
+                robot.command(tau, qa, dqa, ma, ba)
+            else:
+                _send(robot, code, q, dq, m, b)
             tick()
 
 
@@ -221,11 +257,45 @@ class JointTanhAction(ActionType):
         x, quat, jac = robot.tool_kinematics(q)
         q_ref, dq_ff = self.reference(q, x, quat, jac, seg.mu1, seg.v1)
         q_target = self.targets(q_ref, a)
+        kernels = fast.kernels()
+        if kernels is not None:
+            kernel, guard, sp = kernels.servo_tick, robot.guard, self.servo.params
+            gp, gs = guard.params, guard.state
+            for _ in range(n_ticks):
+                q, dq = robot.raw_state()
+                m, b = robot.raw_mass_bias(q, dq)
+                code = kernel(q, dq, q_target, dq_ff, m, b, sp, gp, gs)
+                if code < 0:  # singular M (NaN state): the numpy tick, as it always was
+                    qa, dqa, ma, ba = np.array(q), np.array(dq), np.array(m), np.array(b)
+                    tau = self.servo.torques(qa, dqa, q_target, dq_ff, ma, ba)
+                    robot.command(tau, qa, dqa, ma, ba)
+                else:
+                    _send(robot, code, q, dq, m, b)
+                tick()
+            return
         for _ in range(n_ticks):
             q, dq = robot.joint_state()
             m, b = robot.mass_matrix(q), robot.bias_torques(q, dq)
             robot.command(self.servo.torques(q, dq, q_target, dq_ff, m, b), q, dq, m, b)
             tick()
+
+
+def _send(robot: ArmRobot, code: int, q, dq, m, b) -> None:
+    """Send the torque a compiled tick left in the guard's state (``code`` 0), or after
+    the guard's numpy brake (``code`` 1: a joint near its limit)."""
+    guard = robot.guard
+    if code == 0:
+        robot.send(guard.torque.tolist())
+        return
+    tau = guard.finish_braking(
+        guard.torque.copy(),
+        np.array(q),
+        np.array(dq),
+        np.array(m),
+        np.array(b),
+        guard.v_free.copy(),
+    )
+    robot.send(tau.tolist())
 
 
 ACTION_CLASSES: dict[str, type[ActionType]] = {

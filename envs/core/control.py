@@ -196,14 +196,40 @@ class PassiveDSController:
 
     def __init__(self, gains: PassiveDSGains, posture: np.ndarray, dt: float) -> None:
         self.gains = gains
-        self.posture = np.asarray(posture, dtype=float)
+        posture = np.asarray(posture, dtype=float)
         self.dt = float(dt)
         self.slerp_w = float(1.0 - np.exp(-gains.slerp_rate * dt))
-        self._eye = np.eye(self.posture.shape[0])
+        self._eye = np.eye(posture.shape[0])
         # Block-diagonal velocity gain [D(xi_dot_d), d_rot I]; D is refreshed each tick.
         self._gain = np.zeros((6, 6))
         self._gain[3:, 3:] = gains.d_rot * np.eye(3)
-        self.reference_orientation: np.ndarray | None = None
+        # Flat parameters and state shared with the compiled tick (spil.envs.core.fast):
+        # [d1, d2, h, v_eps, k_rot, d_rot, k_null, d_null, slerp_w, dt, posture (n)] and
+        # the slerp reference (4).
+        g = gains
+        scalars = [g.d1, g.d2, g.h, g.v_eps, g.k_rot, g.d_rot, g.k_null, g.d_null]
+        self.params = np.concatenate((scalars, [self.slerp_w, self.dt], posture))
+        self.state = np.zeros(4)
+        self._has_reference = False
+
+    @property
+    def posture(self) -> np.ndarray:
+        """Null-space rest posture (n,) (rad)."""
+        return self.params[10:]
+
+    @posture.setter
+    def posture(self, value: np.ndarray) -> None:
+        self.params[10:] = value
+
+    @property
+    def reference_orientation(self) -> np.ndarray | None:
+        """The slerp reference quaternion (4,), ``None`` before the first tick or reset."""
+        return self.state if self._has_reference else None
+
+    @reference_orientation.setter
+    def reference_orientation(self, value: np.ndarray) -> None:
+        self.state[:] = value
+        self._has_reference = True
 
     def reset(self, orientation: np.ndarray, posture: np.ndarray | None = None) -> None:
         """Start the slerp reference at the tool orientation ``(4,)``; optionally a new posture.
@@ -211,9 +237,9 @@ class PassiveDSController:
         Environments pass the episode's initial configuration as the null-space
         posture, so that the redundant elbow stays where the episode started.
         """
-        self.reference_orientation = np.asarray(orientation, dtype=float).copy()
+        self.reference_orientation = np.asarray(orientation, dtype=float)
         if posture is not None:
-            self.posture = np.asarray(posture, dtype=float).copy()
+            self.posture = np.asarray(posture, dtype=float)
 
     def desired_velocity(
         self, x: np.ndarray, x_d: np.ndarray, v_ff: np.ndarray, v_extra: np.ndarray
@@ -262,11 +288,9 @@ class PassiveDSController:
         """
         g = self.gains
         if self.reference_orientation is None:
-            self.reference_orientation = orientation.copy()
-        self.reference_orientation = slerp(
-            self.reference_orientation, target_orientation, self.slerp_w
-        )
-        err = rotation_error(self.reference_orientation, orientation)
+            self.reference_orientation = orientation
+        self.reference_orientation = slerp(self.state, target_orientation, self.slerp_w)
+        err = rotation_error(self.state, orientation)
         gain = self._gain
         gain[:3, :3] = damping_matrix(desired_velocity, g)
         wrench = np.concatenate((gain[:3, :3] @ desired_velocity, g.k_rot * err))
@@ -328,6 +352,8 @@ class JointServoController:
         self.kv = float(kv)
         self.kd = float(kd)
         self.v_max = float(v_max)
+        # [kv, kd, v_max, lower (n), upper (n)] for the compiled tick (spil.envs.core.fast)
+        self.params = np.concatenate(([self.kv, self.kd, self.v_max], self.lower, self.upper))
 
     def torques(
         self,

@@ -386,7 +386,8 @@ class RobotTaskEnv(LifecycleEnv):
 
     def _tick(self) -> None:
         """One physics tick: pending external pushes, then the step; guard saturation noted."""
-        self._apply_external()
+        if self._external:
+            self._apply_external()
         self.sim.step()
         self._guard_saturated |= self.robot.guard.saturated
 
@@ -541,7 +542,7 @@ def _lru_get(cache: OrderedDict, key: Hashable, build: Callable[[], Any]) -> Any
 
 def _check_finite_state(q: np.ndarray, dq: np.ndarray) -> None:
     """Raise ``FloatingPointError`` if the simulated joint state is not finite."""
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+    if not (np.isfinite(q).all() and np.isfinite(dq).all()):
         raise FloatingPointError(
             f"the physics produced a non-finite joint state (q = {q}, q_dot = {dq}); call reset()"
         )

@@ -120,15 +120,57 @@ class JointLimitGuard:
         self.dt = float(dt)
         self.margin = float(margin)
         self.deceleration = float(deceleration)
-        self.saturated = False
-        self.active = False
-        self.observer = True
+        n = lower.shape[0]
+        self.n = n
+        # Flat parameters and state shared with the compiled tick (spil.envs.core.fast):
+        # params [dt, deceleration, observer, lower (n), upper (n), effort (n)],
+        # state [has_predicted, active, saturated, predicted (n), disturbance (n),
+        # v_free (n), torque (n)].
+        self.params = np.concatenate(
+            ([self.dt, self.deceleration, 1.0], self.lower, self.upper, self.effort)
+        )
+        self.state = np.zeros(3 + 4 * n)
         self.reset()
+
+    # Views into ``state`` taken at each access (a copy of the guard keeps them one array).
+    @property
+    def _predicted(self) -> np.ndarray:
+        return self.state[3 : 3 + self.n]
+
+    @property
+    def _disturbance(self) -> np.ndarray:
+        return self.state[3 + self.n : 3 + 2 * self.n]
+
+    @property
+    def v_free(self) -> np.ndarray:
+        """The end-of-tick velocity (n,) the last call predicted before braking."""
+        return self.state[3 + 2 * self.n : 3 + 3 * self.n]
+
+    @property
+    def torque(self) -> np.ndarray:
+        """The torque (n,) the last compiled tick left to send."""
+        return self.state[3 + 3 * self.n :]
+
+    @property
+    def observer(self) -> bool:
+        """Whether the one-tick disturbance observer is on (default ``True``)."""
+        return bool(self.params[2])
+
+    @observer.setter
+    def observer(self, value: bool) -> None:
+        self.params[2] = 1.0 if value else 0.0
+
+    @property
+    def saturated(self) -> bool:
+        return bool(self.state[2])
+
+    @property
+    def active(self) -> bool:
+        return bool(self.state[1])
 
     def reset(self) -> None:
         """Forget the disturbance estimate (at the start of an episode)."""
-        self._predicted: np.ndarray | None = None
-        self._disturbance = 0.0
+        self.state[:] = 0.0
 
     def velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(v_min, v_max)`` (n,) allowed for the end-of-tick velocity at positions ``q``."""
@@ -165,25 +207,43 @@ class JointLimitGuard:
         _, _, acc, info = _gesv(mass_matrix, tau - bias)
         if info != 0:
             raise FloatingPointError("the mass matrix is singular (NaN state?)")
-        if self.observer and self._predicted is not None:
+        if self.observer and self.state[0]:
             # What the last tick's model missed (contacts, pushes), per unit time: assumed
             # to persist for one more tick.
-            self._disturbance = (dq - self._predicted) / dt
+            self._disturbance[:] = (dq - self._predicted) / dt
         v_free = dq + dt * (acc + self._disturbance)
         # Fast path: every joint is farther from its edges than its speed needs.
         s = min(float((self.upper - q).min()), float((q - self.lower).min()))
         speed = float(np.abs(v_free).max())
         if s > 0.0 and min(0.5 * s / dt, math.sqrt(2.0 * self.deceleration * s)) >= speed:
-            self.active = False
-        else:
-            tau = self._brake(tau, q, v_free, mass_matrix)
-        self.saturated = bool(np.any(np.abs(tau) > self.effort))
-        if self.saturated:
+            self.state[1] = 0.0
+            return self._finish(tau, dq, mass_matrix, bias, acc)
+        return self.finish_braking(tau, q, dq, mass_matrix, bias, v_free)
+
+    def finish_braking(
+        self,
+        tau: np.ndarray,
+        q: np.ndarray,
+        dq: np.ndarray,
+        mass_matrix: np.ndarray,
+        bias: np.ndarray,
+        v_free: np.ndarray,
+    ) -> np.ndarray:
+        """The rest of :meth:`torques` once the fast path failed (also after the compiled
+        tick, which stops there): brake, effort clip, observer update."""
+        tau = self._brake(tau, q, v_free, mass_matrix)
+        return self._finish(tau, dq, mass_matrix, bias, None)
+
+    def _finish(self, tau, dq, mass_matrix, bias, acc) -> np.ndarray:
+        saturated = bool(np.any(np.abs(tau) > self.effort))
+        self.state[2] = 1.0 if saturated else 0.0
+        if saturated:
             tau = np.clip(tau, -self.effort, self.effort)
         if self.observer:
-            if self.active or self.saturated:
+            if acc is None or self.active or saturated:
                 acc = _gesv(mass_matrix, tau - bias)[2]
-            self._predicted = dq + dt * acc
+            self._predicted[:] = dq + self.dt * acc
+            self.state[0] = 1.0
         return tau
 
     def _brake(
@@ -192,7 +252,7 @@ class JointLimitGuard:
         """Put the joints that would beat their bound on it (the active-set solve)."""
         v_min, v_max = self.velocity_bounds(q)
         active = (v_free > v_max) | (v_free < v_min)
-        self.active = bool(active.any())
+        self.state[1] = 1.0 if active.any() else 0.0
         if not self.active:
             return tau
         m_inv = np.linalg.inv(mass_matrix)

@@ -42,7 +42,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.linalg import solve_triangular
 
 from spil.imitation._checks import as_float_array, check_positive
 from spil.imitation.linalg import symmetrize
@@ -137,16 +136,27 @@ class PriorTrack:
         log_norm = -0.5 * (3 * _LOG_2PI) - np.log(np.diagonal(self.cholesky, axis1=1, axis2=2)).sum(
             axis=1
         )
-        object.__setattr__(self, "_log_norm", log_norm)
+        object.__setattr__(self, "_log_norm", log_norm.tolist())
+        # Plain floats for the per-step reward (a 3x3 substitution costs less in Python
+        # than one numpy call).
+        object.__setattr__(self, "_means", self.means.tolist())
+        object.__setattr__(self, "_chol", self.cholesky.tolist())
 
     def log_likelihood(self, k: int, x: np.ndarray) -> float:
         """``log N(x | mu_k, Sigma_k)`` for a tool position ``x`` (3,).
 
         The Mahalanobis term is ``||z||^2`` with ``L_k z = x - mu_k`` solved by forward
-        substitution (no inverse is formed).
+        substitution (no inverse is formed), written out for the 3x3 lower factor:
+        ``z_0 = r_0 / L_00``, ``z_1 = (r_1 - L_10 z_0) / L_11``,
+        ``z_2 = (r_2 - L_20 z_0 - L_21 z_1) / L_22``.
         """
-        z = solve_triangular(self.cholesky[k], x - self.means[k], lower=True, check_finite=False)
-        return float(self._log_norm[k] - 0.5 * (z @ z))
+        (l00, _, _), (l10, l11, _), (l20, l21, l22) = self._chol[k]
+        m0, m1, m2 = self._means[k]
+        x0, x1, x2 = (float(c) for c in x)
+        z0 = (x0 - m0) / l00
+        z1 = ((x1 - m1) - l10 * z0) / l11
+        z2 = ((x2 - m2) - l20 * z0 - l21 * z1) / l22
+        return self._log_norm[k] - 0.5 * (z0 * z0 + z1 * z1 + z2 * z2)
 
 
 class TrajectoryPrior(ABC):

@@ -158,6 +158,37 @@ class ArmRobot:
         dq = np.array([s[1] for s in states])
         return q, dq
 
+    def raw_state(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """:meth:`joint_state` as tuples of floats (the compiled ticks' input)."""
+        states = self._get_joint_states(self.body, self.joint_indices)
+        return tuple([s[0] for s in states]), tuple([s[1] for s in states])
+
+    def raw_dynamics(self, q: tuple, dq: tuple) -> tuple[tuple, tuple, tuple, tuple, tuple]:
+        """pybullet's readings of a tick at the state ``q, dq`` (from :meth:`raw_state`),
+        as it returns them: tool point ``(3,)`` and link quaternion ``(4,)`` (as
+        :meth:`tool_kinematics`), Jacobian rows ``(6, n)``, mass matrix ``(n, n)`` and bias
+        ``(n,)``, each a (nested) tuple of floats. The same calls in the same order as
+        :meth:`tool_kinematics`, :meth:`mass_matrix` and :meth:`bias_torques`.
+        """
+        body, link, zero = self.body, self.tool_link, self._zero
+        st = self._get_link_state(body, link, computeForwardKinematics=1)
+        quat = st[5]
+        r = _rotate(quat, self._tool_offset_list)
+        p = st[4]
+        x = (p[0] + float(r[0]), p[1] + float(r[1]), p[2] + float(r[2]))
+        lin, ang = self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
+        m = self._mass_matrix(body, q)
+        b = self._inverse_dynamics(body, q, dq, zero)
+        return x, quat, lin + ang, m, b
+
+    def raw_mass_bias(self, q: tuple, dq: tuple) -> tuple[tuple, tuple]:
+        """Mass matrix and bias of :meth:`raw_dynamics` alone (the joint servo's tick)."""
+        return self._mass_matrix(self.body, q), self._inverse_dynamics(self.body, q, dq, self._zero)
+
+    def send(self, tau: list[float]) -> None:
+        """Send torques that already passed the guard (the compiled ticks' last step)."""
+        self._motor_array(self.body, self.joint_indices, self._torque_mode, forces=tau)
+
     def tool_kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Forward kinematics and geometric Jacobian of the tool point.
 

@@ -224,6 +224,8 @@ class BulletSim:
         c.setTimeStep(self.timestep)
         c.setGravity(*map(float, gravity))
         c.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
+        # Bound once: BulletClient.__getattr__ builds a partial on every attribute access.
+        self._step_simulation = c.stepSimulation
 
     # ------------------------------------------------------------------ bodies
     def load_urdf(
@@ -360,7 +362,12 @@ class BulletSim:
 
     def step(self, n: int = 1) -> None:
         """Advance the physics by ``n`` time steps."""
-        step = self._c.stepSimulation
+        if self.client is None:
+            raise RuntimeError("the simulation is closed")
+        step = self._step_simulation
+        if n == 1:
+            step()
+            return
         for _ in range(int(n)):
             step()
 

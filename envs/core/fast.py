@@ -1,0 +1,49 @@
+"""Compiled physics ticks for the KUKA envs (optional numba acceleration).
+
+With numba installed (the ``fast`` extra) the control of a physics tick, from the
+pybullet readings to the torque sent, runs as one compiled call
+(:mod:`spil.envs.core._tick_kernels`): the passive DS controller or the joint servo, then
+the joint-limit guard. Without numba, with ``SPIL_DISABLE_NUMBA=1`` or with
+:data:`USE_NUMBA` set to ``False``, the numpy classes
+(:class:`~spil.envs.core.control.PassiveDSController`,
+:class:`~spil.envs.core.control.JointServoController`,
+:class:`~spil.envs.core.limits.JointLimitGuard`) run instead; they are the twins the
+compiled ticks are tested against (equal to rounding), and the state both paths read and
+write lives in the same arrays, so a run may switch between them at any tick.
+
+numba is imported on the first ``step`` of an env, not at construction or reset (about
+0.7 s, plus loading the cached kernels; compiling them once per installation takes a few
+seconds more).
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import importlib.util
+import os
+import warnings
+from types import ModuleType
+
+#: Use the compiled ticks when numba is available (default: unless ``SPIL_DISABLE_NUMBA``).
+USE_NUMBA = not os.environ.get("SPIL_DISABLE_NUMBA")
+
+
+@functools.cache
+def _load() -> ModuleType | None:
+    if importlib.util.find_spec("numba") is None:
+        return None
+    try:
+        return importlib.import_module("spil.envs.core._tick_kernels")
+    except ImportError as exc:  # e.g. a numba release too old for this numpy
+        warnings.warn(
+            f"numba is installed but failed to import ({exc}); using the numpy ticks",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return None
+
+
+def kernels() -> ModuleType | None:
+    """The compiled-tick module, or ``None`` when the numpy path is to run."""
+    return _load() if USE_NUMBA else None
