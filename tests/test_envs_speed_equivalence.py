@@ -265,3 +265,36 @@ def test_the_numpy_path_gives_the_same_episode(monkeypatch, reference):
     np.testing.assert_allclose(
         got["q"], reference["writing/joint_tanh/held/q"], rtol=1e-9, atol=1e-9
     )
+
+
+@pytest.mark.parametrize("name", list(IDS))
+def test_compiled_servo_reference_equals_the_numpy_step(name):
+    """``JointTanhAction.reference`` then ``targets``, at random states, targets and actions
+    (box edge and beyond the band included), against the compiled step."""
+    env = gym.make(IDS[name], action_type="joint_tanh")
+    try:
+        am = env.unwrapped.action_map
+        task = env.unwrapped.task
+        rng = np.random.default_rng(3)
+        lim = env.unwrapped.robot.limits
+        for _ in range(60):
+            q = rng.uniform(lim.lower - 0.05, lim.upper + 0.05)
+            x = rng.uniform(-0.5, 0.8, 3)
+            quat = rng.normal(size=4)
+            quat /= np.linalg.norm(quat)
+            jac = rng.normal(size=(6, 7))
+            mu, v = x + rng.normal(scale=0.05, size=3), rng.normal(scale=0.1, size=3)
+            a = rng.choice([-1.0, 1.0], 7) if rng.uniform() < 0.3 else rng.uniform(-1, 1, 7)
+            q_ref, dq_ff = am.reference(q, x, quat, jac, mu, v)
+            q_target = am.targets(q_ref, a)
+            got_t, got_ff = np.zeros(7), np.zeros(7)
+            ok = kernels.servo_reference(
+                tuple(q), tuple(x), tuple(quat), tuple(map(tuple, jac)), mu, v,
+                task.normal(x), task.target_orientation(x), am.push_speed, a, am.scale,
+                am._map_params, got_t, got_ff,
+            )  # fmt: skip
+            assert ok
+            np.testing.assert_allclose(got_ff, dq_ff, rtol=0, atol=1e-11 * np.abs(dq_ff).max())
+            np.testing.assert_allclose(got_t, q_target, rtol=0, atol=1e-11)
+    finally:
+        env.close()

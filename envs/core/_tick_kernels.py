@@ -318,3 +318,94 @@ def servo_tick(q, dq, q_target, dq_ff, m, bias, sp, gp, gs):  # pragma: no cover
             acc += m[i][j] * u[j]
         tau[i] = acc + bias[i]
     return _guard(tau, q, dq, m, bias, gp, gs, n)
+
+
+@_jit
+def servo_reference(
+    q, x, quat, jac, mu, v, normal, target, push, a, scale, mp, q_target, dq_ff
+):  # pragma: no cover - compiled
+    """The step-level part of :meth:`JointTanhAction.run`: :meth:`JointTanhAction.reference`
+    (one damped resolved-rate step towards ``mu``, the prior's velocity ``v`` mapped the
+    same way) and :meth:`JointTanhAction.targets` (the tanh-space offset ``scale * a``),
+    written into ``q_target`` and ``dq_ff``.
+
+    ``mp``: the tanh map's ``[t_max]`` then ``lower (n)``, ``upper (n)`` (its band),
+    ``q_o (n)``, ``q_e (n)``. Returns ``False`` (nothing written) when ``J J^T + 1e-4 I``
+    cannot be factorised or the reference is not finite (NaN state): the caller then runs
+    the numpy step, which reports such input as it always did.
+    """
+    n = len(q)
+    ax, ay, az, aw = target[0], target[1], target[2], target[3]
+    bx, by, bz, bw = -quat[0], -quat[1], -quat[2], quat[3]
+    ex = aw * bx + ax * bw + ay * bz - az * by
+    ey = aw * by - ax * bz + ay * bw + az * bx
+    ez = aw * bz + ax * by - ay * bx + az * bw
+    ew = aw * bw - ax * bx - ay * by - az * bz
+    if ew < 0.0:
+        ex, ey, ez, ew = -ex, -ey, -ez, -ew
+    en = math.sqrt(ex * ex + ey * ey + ez * ez)
+    sc = 2.0 if en < 1e-12 else 2.0 * math.atan2(en, ew) / en
+    c = 0.1 * push
+    rhs = np.zeros((6, 2))
+    for i in range(3):
+        rhs[i, 0] = mu[i] - x[i] - c * normal[i]
+        rhs[i, 1] = v[i]
+    rhs[3, 0], rhs[4, 0], rhs[5, 0] = sc * ex, sc * ey, sc * ez
+    jjt = np.empty((6, 6))
+    for i in range(6):
+        for j in range(i + 1):
+            acc = 0.0
+            for k in range(n):
+                acc += jac[i][k] * jac[j][k]
+            jjt[i, j] = acc
+            jjt[j, i] = acc
+        jjt[i, i] += 1e-4
+    low = np.zeros((6, 6))
+    for j in range(6):
+        acc = jjt[j, j]
+        for k in range(j):
+            acc -= low[j, k] * low[j, k]
+        if not acc > 0.0:
+            return False
+        d = math.sqrt(acc)
+        low[j, j] = d
+        for i in range(j + 1, 6):
+            acc = jjt[i, j]
+            for k in range(j):
+                acc -= low[i, k] * low[j, k]
+            low[i, j] = acc / d
+    for col in range(2):
+        for i in range(6):
+            acc = rhs[i, col]
+            for k in range(i):
+                acc -= low[i, k] * rhs[k, col]
+            rhs[i, col] = acc / low[i, i]
+        for i in range(5, -1, -1):
+            acc = rhs[i, col]
+            for k in range(i + 1, 6):
+                acc -= low[k, i] * rhs[k, col]
+            rhs[i, col] = acc / low[i, i]
+    t_max = mp[0]
+    lo, hi = mp[1 : 1 + n], mp[1 + n : 1 + 2 * n]
+    q_o, q_e = mp[1 + 2 * n : 1 + 3 * n], mp[1 + 3 * n : 1 + 4 * n]
+    qt = np.empty(n)
+    ff = np.empty(n)
+    for i in range(n):
+        step = 0.0
+        step_ff = 0.0
+        for k in range(6):
+            step += jac[k][i] * rhs[k, 0]
+            step_ff += jac[k][i] * rhs[k, 1]
+        q_ref = q[i] + step
+        if not math.isfinite(q_ref):
+            return False
+        qc = min(max(q_ref, lo[i]), hi[i])
+        t = min(max((qc - q_o[i]) / q_e[i], -t_max), t_max)
+        xi = math.atanh(t) + scale * a[i]
+        t = min(max(math.tanh(xi), -t_max), t_max)
+        qt[i] = q_o[i] + q_e[i] * t
+        ff[i] = step_ff
+    for i in range(n):
+        q_target[i] = qt[i]
+        dq_ff[i] = ff[i]
+    return True

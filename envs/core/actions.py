@@ -232,6 +232,11 @@ class JointTanhAction(ActionType):
         self.scale = float(scale)
         self.space = spaces.Box(-1.0, 1.0, shape=(limits.lower.shape[0],), dtype=np.float32)
         self.servo = JointServoController(self.map.lower, self.map.upper)
+        mp = self.map
+        # [t_max, band lower (n), band upper (n), q_o (n), q_e (n)] for the compiled step
+        self._map_params = np.concatenate(([mp.t_max], mp.lower, mp.upper, mp.q_o, mp.q_e))
+        n = limits.lower.shape[0]
+        self._q_target, self._dq_ff = np.zeros(n), np.zeros(n)
 
     def targets(self, q_ref: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Joint targets ``(n,)`` strictly inside the limits for any ``q_ref`` and action."""
@@ -253,30 +258,48 @@ class JointTanhAction(ActionType):
 
     def run(self, a: np.ndarray, seg: Segment, n_ticks: int, tick: Callable[[], None]) -> None:
         robot = self.robot
+        kernels = fast.kernels()
+        if kernels is not None:
+            return self._run_compiled(kernels, a, seg, n_ticks, tick)
         q, dq = robot.joint_state()
         x, quat, jac = robot.tool_kinematics(q)
         q_ref, dq_ff = self.reference(q, x, quat, jac, seg.mu1, seg.v1)
         q_target = self.targets(q_ref, a)
-        kernels = fast.kernels()
-        if kernels is not None:
-            kernel, guard, sp = kernels.servo_tick, robot.guard, self.servo.params
-            gp, gs = guard.params, guard.state
-            for _ in range(n_ticks):
-                q, dq = robot.raw_state()
-                m, b = robot.raw_mass_bias(q, dq)
-                code = kernel(q, dq, q_target, dq_ff, m, b, sp, gp, gs)
-                if code < 0:  # singular M (NaN state): the numpy tick, as it always was
-                    qa, dqa, ma, ba = np.array(q), np.array(dq), np.array(m), np.array(b)
-                    tau = self.servo.torques(qa, dqa, q_target, dq_ff, ma, ba)
-                    robot.command(tau, qa, dqa, ma, ba)
-                else:
-                    _send(robot, code, q, dq, m, b)
-                tick()
-            return
         for _ in range(n_ticks):
             q, dq = robot.joint_state()
             m, b = robot.mass_matrix(q), robot.bias_torques(q, dq)
             robot.command(self.servo.torques(q, dq, q_target, dq_ff, m, b), q, dq, m, b)
+            tick()
+
+    def _run_compiled(self, kernels, a, seg: Segment, n_ticks: int, tick) -> None:
+        """:meth:`run` through :func:`spil.envs.core._tick_kernels.servo_reference` and
+        :func:`~spil.envs.core._tick_kernels.servo_tick`."""
+        robot, task = self.robot, self.task
+        q, _ = robot.raw_state()
+        x, quat, jac = robot.raw_kinematics(q)
+        xa = np.array(x)
+        normal, target = task.normal(xa), task.target_orientation(xa)
+        q_target, dq_ff = self._q_target, self._dq_ff
+        if not kernels.servo_reference(
+            q, x, quat, jac, seg.mu1, seg.v1, normal, target, self.push_speed, a,
+            self.scale, self._map_params, q_target, dq_ff,
+        ):  # fmt: skip
+            # NaN state: the numpy step, which reports it as it always did
+            qa = np.array(q)
+            q_ref, dq_ff = self.reference(qa, xa, np.array(quat), np.array(jac), seg.mu1, seg.v1)
+            q_target = self.targets(q_ref, a)
+        kernel, guard, sp = kernels.servo_tick, robot.guard, self.servo.params
+        gp, gs = guard.params, guard.state
+        for _ in range(n_ticks):
+            q, dq = robot.raw_state()
+            m, b = robot.raw_mass_bias(q, dq)
+            code = kernel(q, dq, q_target, dq_ff, m, b, sp, gp, gs)
+            if code < 0:  # singular M (NaN state): the numpy tick, as it always was
+                qa, dqa, ma, ba = np.array(q), np.array(dq), np.array(m), np.array(b)
+                tau = self.servo.torques(qa, dqa, q_target, dq_ff, ma, ba)
+                robot.command(tau, qa, dqa, ma, ba)
+            else:
+                _send(robot, code, q, dq, m, b)
             tick()
 
 

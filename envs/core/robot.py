@@ -181,6 +181,18 @@ class ArmRobot:
         b = self._inverse_dynamics(body, q, dq, zero)
         return x, quat, lin + ang, m, b
 
+    def raw_kinematics(self, q: tuple) -> tuple[tuple, tuple, tuple]:
+        """The tool point, link quaternion and Jacobian rows of :meth:`raw_dynamics` alone
+        (the same calls as :meth:`tool_kinematics`)."""
+        body, link, zero = self.body, self.tool_link, self._zero
+        st = self._get_link_state(body, link, computeForwardKinematics=1)
+        quat = st[5]
+        r = _rotate(quat, self._tool_offset_list)
+        p = st[4]
+        x = (p[0] + float(r[0]), p[1] + float(r[1]), p[2] + float(r[2]))
+        lin, ang = self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
+        return x, quat, lin + ang
+
     def raw_mass_bias(self, q: tuple, dq: tuple) -> tuple[tuple, tuple]:
         """Mass matrix and bias of :meth:`raw_dynamics` alone (the joint servo's tick)."""
         return self._mass_matrix(self.body, q), self._inverse_dynamics(self.body, q, dq, self._zero)
