@@ -105,7 +105,8 @@ MAX_DURATION = 300.0  # s: an episode's track is ~0.3 kB/step and its estimator 
 INK_DISTANCE = 2e-3  # m: the tool inks the surface within this distance of it
 MIN_CONTROL_HZ = 1.0  # Hz: at most physics_hz physics ticks per step
 MIN_PHYSICS_HZ, MAX_PHYSICS_HZ = 60.0, 2000.0  # Hz: stable contact ... cost of a second
-_TRIL = np.tril_indices(3)
+_NO_VIA_POINT = np.zeros(5)  # the observation's via-point block when none is ahead
+_NO_VIA_POINT.setflags(write=False)
 _POSITION_BOUND = 3.0  # m, every world position in the observation
 _CHOLESKY_BOUND = 1.0  # m, entries of the prior's Cholesky factor
 _DEFAULT_CONTROL_HZ = 120.0  # Hz, agent rate (and frame rate of rendered episodes)
@@ -472,16 +473,15 @@ class RobotTaskEnv(LifecycleEnv):
         tr = self.track
         nxt = next((i for i, s in enumerate(self._via_steps) if s >= k), None)
         if nxt is None:
-            via = np.zeros(5)
+            via = _NO_VIA_POINT
         else:
             togo = (self.via_points[nxt].time - tr.times[k]) / tr.times[-1]
             via = np.concatenate([self.via_points[nxt].position, [max(togo, 0.0), 1.0]])
-        obs = np.concatenate(
-            [q, dq, x, [k / self.n_steps], tr.means[k], tr.cholesky[k][_TRIL], via]
-        )
-        if not np.all(np.isfinite(obs)):  # np.clip would pass NaN through
+        obs = np.concatenate((q, dq, x, (k / self.n_steps,), tr.means[k], tr.tril[k], via))
+        if not np.isfinite(obs).all():  # clipping would pass NaN through
             raise FloatingPointError(f"observation is not finite: {obs}")
-        return np.clip(obs.astype(np.float32), self._obs_low, self._obs_high)
+        # np.clip's Python wrapper costs more than the two ufuncs (equal on finite values)
+        return np.minimum(np.maximum(obs.astype(np.float32), self._obs_low), self._obs_high)
 
     def _info(self, x: np.ndarray, terms: dict | None, d: float | None = None, q=None) -> dict:
         k = self.k
@@ -489,7 +489,8 @@ class RobotTaskEnv(LifecycleEnv):
             d = self.task.signed_distance(x)
         if q is None:
             q, _ = self.robot.joint_state()
-        tracking = float(np.linalg.norm(x - self.track.means[k]))
+        r = x - self.track.means[k]
+        tracking = math.sqrt(float(r @ r))  # np.linalg.norm's own formula, without its checks
         margins = self.robot.limit_margins(q)
         info = {
             "phase": k / self.n_steps,

@@ -124,6 +124,8 @@ class PriorTrack:
         SPD covariances (m^2).
     cholesky : ndarray (K + 1, 3, 3)
         Lower Cholesky factors of ``covariances``.
+    tril : ndarray (K + 1, 6)
+        Their lower triangles, row by row (``cholesky[k][np.tril_indices(3)]``), derived.
     """
 
     times: np.ndarray
@@ -141,6 +143,8 @@ class PriorTrack:
         # than one numpy call).
         object.__setattr__(self, "_means", self.means.tolist())
         object.__setattr__(self, "_chol", self.cholesky.tolist())
+        rows, cols = np.tril_indices(3)
+        object.__setattr__(self, "tril", self.cholesky[:, rows, cols])
 
     def log_likelihood(self, k: int, x: np.ndarray) -> float:
         """``log N(x | mu_k, Sigma_k)`` for a tool position ``x`` (3,).

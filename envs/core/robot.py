@@ -173,9 +173,7 @@ class ArmRobot:
         body, link, zero = self.body, self.tool_link, self._zero
         st = self._get_link_state(body, link, computeForwardKinematics=1)
         quat = st[5]
-        r = _rotate(quat, self._tool_offset_list)
-        p = st[4]
-        x = (p[0] + float(r[0]), p[1] + float(r[1]), p[2] + float(r[2]))
+        x = _tool_point(st, self._tool_offset_list)
         lin, ang = self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
         m = self._mass_matrix(body, q)
         b = self._inverse_dynamics(body, q, dq, zero)
@@ -187,9 +185,7 @@ class ArmRobot:
         body, link, zero = self.body, self.tool_link, self._zero
         st = self._get_link_state(body, link, computeForwardKinematics=1)
         quat = st[5]
-        r = _rotate(quat, self._tool_offset_list)
-        p = st[4]
-        x = (p[0] + float(r[0]), p[1] + float(r[1]), p[2] + float(r[2]))
+        x = _tool_point(st, self._tool_offset_list)
         lin, ang = self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
         return x, quat, lin + ang
 
@@ -239,7 +235,7 @@ class ArmRobot:
     def tool_position(self) -> np.ndarray:
         """Tool centre point (3,), world frame, at the current state."""
         st = self._get_link_state(self.body, self.tool_link, computeForwardKinematics=1)
-        return np.array(st[4]) + _rotate(st[5], self._tool_offset_list)
+        return np.array(_tool_point(st, self._tool_offset_list))
 
     def set_joint_positions(self, q: np.ndarray) -> None:
         """Teleport the joints to ``q`` (n,) with zero velocity (resets only, not a control)."""
@@ -340,13 +336,23 @@ def quaternion_matrix(q: np.ndarray) -> np.ndarray:
 
 def _rotate(q, v) -> np.ndarray:
     """Rotate the 3-vector ``v`` by the unit quaternion ``q = (x, y, z, w)`` (plain floats)."""
+    return np.array(_rotated(q, v))
+
+
+def _rotated(q, v) -> tuple[float, float, float]:
+    """:func:`_rotate` as a tuple of floats."""
     x, y, z, w = q
     vx, vy, vz = v
     tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
-    return np.array(
-        [
-            vx + w * tx + (y * tz - z * ty),
-            vy + w * ty + (z * tx - x * tz),
-            vz + w * tz + (x * ty - y * tx),
-        ]
+    return (
+        vx + w * tx + (y * tz - z * ty),
+        vy + w * ty + (z * tx - x * tz),
+        vz + w * tz + (x * ty - y * tx),
     )
+
+
+def _tool_point(st: tuple, offset: list[float]) -> tuple[float, float, float]:
+    """Tool point of a ``getLinkState`` result: link frame origin plus the rotated offset."""
+    p = st[4]
+    r = _rotated(st[5], offset)
+    return (p[0] + r[0], p[1] + r[1], p[2] + r[2])
