@@ -174,13 +174,19 @@ class CartesianResidualAction(ActionType):
         kernel = kernels.passive_ds_tick
         cp, cs, gp, gs = ctrl.params, ctrl.state, guard.params, guard.state
         mu0, mu1, v0, v1, push = seg.mu0, seg.mu1, seg.v0, seg.v1, self.push_speed
+        raw_state, raw_dynamics, normal_at, target_at = (
+            robot.raw_state,
+            robot.raw_dynamics,
+            task.normal,
+            task.target_orientation,
+        )
         for j in range(n_ticks):
-            q, dq = robot.raw_state()
-            x, quat, jac, m, b = robot.raw_dynamics(q, dq)
+            q, dq = raw_state()
+            x, quat, jac, m, b = raw_dynamics(q, dq)
             if ctrl.reference_orientation is None:
                 ctrl.reference_orientation = quat
             xa = np.array(x)
-            normal, target = task.normal(xa), task.target_orientation(xa)
+            normal, target = normal_at(xa), target_at(xa)
             w = (j + 1) / n_ticks
             code = kernel(
                 q, dq, x, quat, jac, m, b, mu0, mu1, v0, v1, w, extra, push, normal, target,

@@ -156,7 +156,7 @@ class PriorTrack:
         """
         (l00, _, _), (l10, l11, _), (l20, l21, l22) = self._chol[k]
         m0, m1, m2 = self._means[k]
-        x0, x1, x2 = (float(c) for c in x)
+        x0, x1, x2 = np.asarray(x, dtype=float).tolist()
         z0 = (x0 - m0) / l00
         z1 = ((x1 - m1) - l10 * z0) / l11
         z2 = ((x2 - m2) - l20 * z0 - l21 * z1) / l22
