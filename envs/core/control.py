@@ -146,10 +146,10 @@ def slerp(q0: ArrayLike, q1: ArrayLike, w: float) -> np.ndarray:
 
 def frame_quaternion(z_axis: ArrayLike, x_hint: ArrayLike) -> np.ndarray:
     """Quaternion ``(x, y, z, w)`` of the frame with z along ``z_axis``, x closest to ``x_hint``."""
-    zx, zy, zz = (float(c) for c in z_axis)
+    zx, zy, zz = _floats3(z_axis)
     n = math.sqrt(zx * zx + zy * zy + zz * zz)
     zx, zy, zz = zx / n, zy / n, zz / n
-    hx, hy, hz = (float(c) for c in x_hint)
+    hx, hy, hz = _floats3(x_hint)
     for _ in range(2):
         d = hx * zx + hy * zy + hz * zz
         xx, xy, xz = hx - d * zx, hy - d * zy, hz - d * zz
@@ -164,7 +164,7 @@ def frame_quaternion(z_axis: ArrayLike, x_hint: ArrayLike) -> np.ndarray:
 
 def matrix_quaternion(r: ArrayLike) -> np.ndarray:
     """Unit quaternion ``(x, y, z, w)`` of a rotation matrix (Shepperd's method)."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = ((float(c) for c in row) for row in r)
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = (_floats3(row) for row in r)
     tr = r00 + r11 + r22
     if tr > 0:
         s = 2.0 * math.sqrt(tr + 1.0)
@@ -178,8 +178,18 @@ def matrix_quaternion(r: ArrayLike) -> np.ndarray:
     else:
         s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
         q = ((r02 + r20) / s, (r12 + r21) / s, 0.25 * s, (r10 - r01) / s)
-    n = math.sqrt(sum(c * c for c in q))
-    return np.array([c / n for c in q])
+    q0, q1, q2, q3 = q
+    n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    return np.array((q0 / n, q1 / n, q2 / n, q3 / n))
+
+
+def _floats3(v: ArrayLike) -> tuple[float, float, float]:
+    """The three entries of ``v`` as Python floats."""
+    if isinstance(v, np.ndarray):
+        x, y, z = v.tolist()
+        return float(x), float(y), float(z)
+    x, y, z = v
+    return float(x), float(y), float(z)
 
 
 class PassiveDSController:
