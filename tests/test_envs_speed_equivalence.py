@@ -290,7 +290,7 @@ def test_compiled_servo_reference_equals_the_numpy_step(name):
             got_t, got_ff = np.zeros(7), np.zeros(7)
             ok = kernels.servo_reference(
                 tuple(q), tuple(x), tuple(quat), tuple(map(tuple, jac)), mu, v,
-                task.normal(x), task.target_orientation(x), am.push_speed, a, am.scale,
+                np.array(task.normal(x)), task.target_orientation(x), am.push_speed, a, am.scale,
                 am._map_params, got_t, got_ff,
             )  # fmt: skip
             assert ok

@@ -42,6 +42,19 @@ S_SCALARS = 3  # scalar entries of servo_params before the band
 
 
 @_jit
+def _matrix(rows):  # pragma: no cover - compiled
+    """A nested tuple of floats (pybullet's matrices) as a C array: the one place that
+    indexes the tuples, so that the loops below compile as array code."""
+    r, c = len(rows), len(rows[0])
+    out = np.empty((r, c))
+    for i in range(r):
+        row = rows[i]
+        for j in range(c):
+            out[i, j] = row[j]
+    return out
+
+
+@_jit
 def _lu_solve(a, b, n):  # pragma: no cover - compiled
     """Solve ``a x = b`` in place (``a`` (n, n) and ``b`` (n,) overwritten); False if singular."""
     for k in range(n):
@@ -88,7 +101,7 @@ def _guard(tau, q, dq, m, bias, params, state, n):  # pragma: no cover - compile
     for i in range(n):
         acc[i] = tau[i] - bias[i]
         for j in range(n):
-            a[i, j] = m[i][j]
+            a[i, j] = m[i, j]
     if not _lu_solve(a, acc, n):
         return -1
     observer = params[2] != 0.0
@@ -121,7 +134,7 @@ def _guard(tau, q, dq, m, bias, params, state, n):  # pragma: no cover - compile
             for i in range(n):
                 acc[i] = out[i] - bias[i]
                 for j in range(n):
-                    a[i, j] = m[i][j]
+                    a[i, j] = m[i, j]
             if not _lu_solve(a, acc, n):
                 return -1
         for i in range(n):
@@ -144,6 +157,7 @@ def passive_ds_tick(
     as it always did on such input.
     """
     n = len(q)
+    jac, m = _matrix(jac), _matrix(m)
     d1, d2, h, v_eps = cp[0], cp[1], cp[2], cp[3]
     k_rot, d_rot, k_null, d_null = cp[4], cp[5], cp[6], cp[7]
     slerp_w, dt = cp[8], cp[9]
@@ -212,7 +226,7 @@ def passive_ds_tick(
         for j in range(i + 1):
             acc = 0.0
             for k in range(n):
-                acc += jac[i][k] * jac[j][k]
+                acc += jac[i, k] * jac[j, k]
             jjt[i, j] = acc
             jjt[j, i] = acc
         jjt[i, i] += 1e-4
@@ -233,7 +247,7 @@ def passive_ds_tick(
     xs = np.empty((6, n))
     for col in range(n):
         for i in range(6):
-            acc = jac[i][col]
+            acc = jac[i, col]
             for k in range(i):
                 acc -= low[i, k] * xs[k, col]
             xs[i, col] = acc / low[i, i]
@@ -248,7 +262,7 @@ def passive_ds_tick(
         for j in range(n):
             acc = 0.0
             for k in range(6):
-                acc += jac[k][i] * xs[k, j]
+                acc += jac[k, i] * xs[k, j]
             null_t[i, j] = (1.0 if i == j else 0.0) - acc
     e = np.empty(n)
     for i in range(n):
@@ -257,7 +271,7 @@ def passive_ds_tick(
     for i in range(n):
         acc = 0.0
         for k in range(6):
-            acc += jac[k][i] * wrench[k]
+            acc += jac[k, i] * wrench[k]
         acc2 = 0.0
         for j in range(n):
             acc2 += null_t[i, j] * e[j]
@@ -267,14 +281,14 @@ def passive_ds_tick(
         for j in range(n):
             acc = 0.0
             for k in range(6):
-                acc += gain[i, k] * jac[k][j]
+                acc += gain[i, k] * jac[k, j]
             gj[i, j] = acc
     b_mat = np.empty((n, n))
     for i in range(n):
         for j in range(n):
             acc = 0.0
             for k in range(6):
-                acc += jac[k][i] * gj[k, j]
+                acc += jac[k, i] * gj[k, j]
             b_mat[i, j] = acc + d_null * null_t[i, j]
     # backward-Euler damping: (M + dt B) dq+ = M dq + dt tau_0
     a = np.empty((n, n))
@@ -282,8 +296,8 @@ def passive_ds_tick(
     for i in range(n):
         acc = 0.0
         for j in range(n):
-            a[i, j] = m[i][j] + dt * b_mat[i, j]
-            acc += m[i][j] * dq[j]
+            a[i, j] = m[i, j] + dt * b_mat[i, j]
+            acc += m[i, j] * dq[j]
         rhs[i] = acc + dt * tau0[i]
     if not _lu_solve(a, rhs, n):
         return -1
@@ -303,6 +317,7 @@ def passive_ds_tick(
 def servo_tick(q, dq, q_target, dq_ff, m, bias, sp, gp, gs):  # pragma: no cover - compiled
     """One tick of :meth:`JointTanhAction.run`: servo torque, then the guard (see above)."""
     n = len(q)
+    m = _matrix(m)
     kv, kd, v_max = sp[0], sp[1], sp[2]
     lo, hi = sp[S_SCALARS : S_SCALARS + n], sp[S_SCALARS + n : S_SCALARS + 2 * n]
     u = np.empty(n)
@@ -315,7 +330,7 @@ def servo_tick(q, dq, q_target, dq_ff, m, bias, sp, gp, gs):  # pragma: no cover
     for i in range(n):
         acc = 0.0
         for j in range(n):
-            acc += m[i][j] * u[j]
+            acc += m[i, j] * u[j]
         tau[i] = acc + bias[i]
     return _guard(tau, q, dq, m, bias, gp, gs, n)
 
@@ -335,6 +350,7 @@ def servo_reference(
     the numpy step, which reports such input as it always did.
     """
     n = len(q)
+    jac = _matrix(jac)
     ax, ay, az, aw = target[0], target[1], target[2], target[3]
     bx, by, bz, bw = -quat[0], -quat[1], -quat[2], quat[3]
     ex = aw * bx + ax * bw + ay * bz - az * by
@@ -356,7 +372,7 @@ def servo_reference(
         for j in range(i + 1):
             acc = 0.0
             for k in range(n):
-                acc += jac[i][k] * jac[j][k]
+                acc += jac[i, k] * jac[j, k]
             jjt[i, j] = acc
             jjt[j, i] = acc
         jjt[i, i] += 1e-4
@@ -394,8 +410,8 @@ def servo_reference(
         step = 0.0
         step_ff = 0.0
         for k in range(6):
-            step += jac[k][i] * rhs[k, 0]
-            step_ff += jac[k][i] * rhs[k, 1]
+            step += jac[k, i] * rhs[k, 0]
+            step_ff += jac[k, i] * rhs[k, 1]
         q_ref = q[i] + step
         if not math.isfinite(q_ref):
             return False

@@ -186,7 +186,9 @@ class CartesianResidualAction(ActionType):
             if ctrl.reference_orientation is None:
                 ctrl.reference_orientation = quat
             xa = np.array(x)
-            normal, target = normal_at(xa), target_at(xa)
+            # writable float64 copies: one compiled specialisation for every task
+            normal = np.array(normal_at(xa), dtype=float)
+            target = np.array(target_at(xa), dtype=float)
             w = (j + 1) / n_ticks
             code = kernel(
                 q, dq, x, quat, jac, m, b, mu0, mu1, v0, v1, w, extra, push, normal, target,
@@ -284,7 +286,8 @@ class JointTanhAction(ActionType):
         q, _ = robot.raw_state()
         x, quat, jac = robot.raw_kinematics(q)
         xa = np.array(x)
-        normal, target = task.normal(xa), task.target_orientation(xa)
+        normal = np.array(task.normal(xa), dtype=float)  # see CartesianResidualAction
+        target = np.array(task.target_orientation(xa), dtype=float)
         q_target, dq_ff = self._q_target, self._dq_ff
         if not kernels.servo_reference(
             q, x, quat, jac, seg.mu1, seg.v1, normal, target, self.push_speed, a,
