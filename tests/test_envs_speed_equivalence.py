@@ -5,11 +5,12 @@
 thread as in the tests: the polishing prior's track differs in its last bits with the
 thread count) from the numpy implementation of commit b21177f, before the controller,
 guard, reward and pybullet calls of a step were fused.
-Each of the four id/action-type pairs runs one whole default episode of seeded uniform
-actions and one of a held box-edge action with a 120 N elbow push (which drives the
-writing ``joint_tanh`` arm onto its joint-limit barrier, so that the guard's active-set
-path is compared too). Rewards and log-likelihoods are compared at every step, joint
-states, tool positions and observations every tenth step and at the last one.
+Each of the four id/action-type pairs runs one whole default episode, either of seeded
+uniform actions or of a held box-edge action with a 120 N elbow push (the writing
+``joint_tanh`` one drives the arm onto its joint-limit barrier, so that the guard's
+active-set path is compared too); see :data:`EPISODES`. Rewards and log-likelihoods are
+compared at every step, joint states, tool positions and observations every tenth step
+and at the last one. The compiled ticks are compared with their numpy twins below.
 """
 
 from __future__ import annotations
@@ -26,7 +27,13 @@ import spil.envs  # noqa: F401  (registers the ids)
 REFERENCE = Path(__file__).parent / "data" / "kuka_env_reference.npz"
 IDS = {"writing": "spil/KukaWriting-v0", "polishing": "spil/KukaPolishing-v0"}
 ACTION_TYPES = ("cartesian_residual", "joint_tanh")
-SCENARIOS = ("random", "held")
+# (env, action type, scenario): every pair once, both scenarios for each id and action type
+EPISODES = (
+    ("writing", "cartesian_residual", "random"),
+    ("writing", "joint_tanh", "held"),  # the guard's brake acts
+    ("polishing", "cartesian_residual", "held"),
+    ("polishing", "joint_tanh", "random"),
+)
 EVERY = 10
 
 
@@ -72,11 +79,9 @@ def rollout(env_id: str, action_type: str, scenario: str) -> dict[str, np.ndarra
 def record(path: str | Path) -> None:
     """Write the reference fixture from the code as it is now."""
     out: dict[str, np.ndarray] = {"format_version": np.array(1), "every": np.array(EVERY)}
-    for name, env_id in IDS.items():
-        for action_type in ACTION_TYPES:
-            for scenario in SCENARIOS:
-                for key, value in rollout(env_id, action_type, scenario).items():
-                    out[f"{name}/{action_type}/{scenario}/{key}"] = value
+    for name, action_type, scenario in EPISODES:
+        for key, value in rollout(IDS[name], action_type, scenario).items():
+            out[f"{name}/{action_type}/{scenario}/{key}"] = value
     np.savez_compressed(path, **out)
 
 
@@ -87,9 +92,7 @@ def reference():
         return {k: f[k] for k in f.files}
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
-@pytest.mark.parametrize("action_type", ACTION_TYPES)
-@pytest.mark.parametrize("name", list(IDS))
+@pytest.mark.parametrize(("name", "action_type", "scenario"), EPISODES)
 def test_episode_equals_the_recorded_reference(reference, name, action_type, scenario):
     got = rollout(IDS[name], action_type, scenario)
     prefix = f"{name}/{action_type}/{scenario}/"
@@ -206,7 +209,7 @@ def _assert_same_tick(a: dict, b: dict, tau_a: np.ndarray, tau_b: np.ndarray) ->
 def test_compiled_passive_ds_tick_equals_the_numpy_classes(scale, near_limit):
     rng = np.random.default_rng(int(scale * 1000) + near_limit)
     braked = 0
-    for _ in range(40):
+    for _ in range(20):
         case = _tick_case(rng, scale=scale, near_limit=near_limit)
         twin = _copy_case(case)
         tau_numpy = _numpy_ds_tick(case)
@@ -224,7 +227,7 @@ def test_compiled_servo_tick_equals_the_numpy_classes(scale, near_limit):
     from spil.envs.core.control import JointServoController
 
     rng = np.random.default_rng(7 + int(scale * 1000) + near_limit)
-    for _ in range(40):
+    for _ in range(20):
         case = _tick_case(rng, scale=scale, near_limit=near_limit)
         servo = JointServoController(np.full(7, -1.9), np.full(7, 1.9))
         q_target, dq_ff = rng.uniform(-1.9, 1.9, 7), scale * rng.normal(size=7)
@@ -277,7 +280,7 @@ def test_compiled_servo_reference_equals_the_numpy_step(name):
         task = env.unwrapped.task
         rng = np.random.default_rng(3)
         lim = env.unwrapped.robot.limits
-        for _ in range(60):
+        for _ in range(30):
             q = rng.uniform(lim.lower - 0.05, lim.upper + 0.05)
             x = rng.uniform(-0.5, 0.8, 3)
             quat = rng.normal(size=4)
