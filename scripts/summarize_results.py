@@ -163,12 +163,30 @@ def env_lines(envs, kuka, icub) -> list[str]:
     lines = ["### Environments (`benchmark_envs.py`, `figure_kuka.py`, `figure_icub.py`)", ""]
     if envs:
         panda = envs.get("PandaReach-v3", {}).get("steps_per_s")
+        sim = envs.get("PandaReach-v3", {}).get("sim_s_per_wall_s")
+        if sim is not None:
+            lines.append(
+                f"- `PandaReach-v3`: {_fmt(panda)} steps/s, {_fmt(sim)} simulated s per wall s"
+            )
         for env_id, r in envs["envs"].items():
             ratio = envs.get("ratio_vs_panda_reach", {}).get(env_id)
+            sim = r.get("sim_s_per_wall_s")
+            sim = f", {_fmt(sim)} simulated s per wall s" if sim is not None else ""
             lines.append(
                 f"- `{env_id}`: {r['steps_per_s']:.0f} steps/s ({_fmt(ratio)}x PandaReach-v3 "
-                f"at {_fmt(panda)} steps/s in the same run), reset {1e3 * r['reset_s']:.2f} ms"
+                f"at {_fmt(panda)} steps/s in the same run{sim}), reset "
+                f"{1e3 * r['reset_s']:.2f} ms"
             )
+        for env_id, per_type in envs.get("ceiling", {}).items():
+            for action_type, c in per_type.items():
+                lines.append(
+                    f"- `{env_id}` `{action_type}`: {c['steps_per_s']:.0f} steps/s "
+                    f"({_fmt(c.get('ratio_vs_panda_reach'))}x PandaReach-v3, "
+                    f"{_fmt(c['sim_s_per_wall_s'])} simulated s per wall s), "
+                    f"{100 * c['ceiling_fraction']:.0f}% of its pybullet ceiling (the replay "
+                    f"of its {c['pybullet_calls_per_step']:.0f} calls per step: "
+                    f"{c['replay_steps_per_s']:.0f} steps/s; targets 50% and 6x)"
+                )
         icub_ep = envs["envs"].get("spil/ICubSequencing-v0", {}).get("icub_episode_s")
         if icub_ep:
             lines.append(f"- iCub 20 s episode at 10 Hz: {1e3 * icub_ep:.0f} ms (target 50)")

@@ -4,7 +4,8 @@ Each action type is one class that owns its control loop (:meth:`ActionType.run`
 the action and the prior's segment of this step, it computes torques at every physics
 tick and hands them to the robot's lowest layer (:meth:`spil.envs.core.robot.ArmRobot.command`,
 where the joint-limit guard of :mod:`spil.envs.core.limits` acts), then lets the env
-advance the world by one tick.
+advance the world by one tick. With numba (:mod:`spil.envs.core.fast`) the controller and
+the guard of a tick run as one compiled call instead, with the same results.
 
 ``"cartesian_residual"`` (:class:`CartesianResidualAction`, default)
     ``a (3,)`` is a residual tool velocity ``max_speed * a`` added to the desired

@@ -159,12 +159,17 @@ def frame_quaternion(z_axis: ArrayLike, x_hint: ArrayLike) -> np.ndarray:
         hx, hy, hz = (1.0, 0.0, 0.0) if abs(zx) < 0.9 else (0.0, 1.0, 0.0)
     xx, xy, xz = xx / nx, xy / nx, xz / nx
     yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
-    return matrix_quaternion(((xx, yx, zx), (xy, yy, zy), (xz, yz, zz)))
+    return _shepperd(xx, yx, zx, xy, yy, zy, xz, yz, zz)
 
 
 def matrix_quaternion(r: ArrayLike) -> np.ndarray:
     """Unit quaternion ``(x, y, z, w)`` of a rotation matrix (Shepperd's method)."""
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = (_floats3(row) for row in r)
+    return _shepperd(r00, r01, r02, r10, r11, r12, r20, r21, r22)
+
+
+def _shepperd(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> np.ndarray:
+    """:func:`matrix_quaternion` of the entries (floats), row by row."""
     tr = r00 + r11 + r22
     if tr > 0:
         s = 2.0 * math.sqrt(tr + 1.0)

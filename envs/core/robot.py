@@ -304,9 +304,11 @@ class ArmRobot:
     ) -> None:
         """Send a controller's torque ``(n,)`` through the joint-limit guard.
 
-        Every torque an environment sends goes through here: the guard
-        (:class:`spil.envs.core.limits.JointLimitGuard`) changes it on the joints that
-        would otherwise move towards a limit faster than its braking barrier allows.
+        Every torque an environment sends goes through the guard
+        (:class:`spil.envs.core.limits.JointLimitGuard`), here or, on the compiled path
+        (:mod:`spil.envs.core.fast`), inside the tick's kernel before :meth:`send`: it
+        changes the torque on the joints that would otherwise move towards a limit faster
+        than its braking barrier allows.
         ``q, dq, mass_matrix, bias`` are the state the torque was computed at.
         """
         tau = self.guard.torques(tau, q, dq, mass_matrix, bias)
