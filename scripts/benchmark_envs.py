@@ -23,7 +23,10 @@ the recorded ``setJointMotorControlArray`` arguments. A first replay asserts tha
 query returns exactly what the env saw (the replay reproduces the trajectory bit for bit);
 the timed ones follow, interleaved with rounds of the env itself (a fresh instance, no
 recorder), one BLAS thread, medians. ``ceiling_fraction = env steps/s / replay steps/s``
-(target >= 0.5), in ``ceiling[id][action_type]`` with the per-step call count.
+(target >= 0.5), in ``ceiling[id][action_type]`` with the per-step call count. Every rate
+is also given in CPU time of this process (``cpu_steps_per_s``, ``ceiling_fraction_cpu``,
+``cpu_ratio_vs_panda_reach``): on a shared machine the wall clock also counts the time
+other processes hold the core, which CPU time does not.
 
 Rounds alternate between the environments so that load changes on a shared machine hit
 all of them alike; each figure is the median over ``--repeats`` rounds of ``--steps``
@@ -73,22 +76,25 @@ class _Runner:
         self.env.action_space.seed(seed)
         self.env.reset(seed=seed)
         self.rates, self.rates_incl, self.resets = [], [], []
+        self.cpu_rates: list[float] = []
 
     def round(self, n_steps: int) -> None:
         env = self.env
-        step_time = 0.0
+        step_time = cpu_time = 0.0
         start_all = time.perf_counter()
         for _ in range(n_steps):
             action = env.action_space.sample()
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             _, _, terminated, truncated, _ = env.step(action)
             step_time += time.perf_counter() - t0
+            cpu_time += time.process_time() - c0
             if terminated or truncated:
                 t0 = time.perf_counter()
                 env.reset()
                 self.resets.append(time.perf_counter() - t0)
         total = time.perf_counter() - start_all
         self.rates.append(n_steps / step_time)
+        self.cpu_rates.append(n_steps / cpu_time)
         self.rates_incl.append(n_steps / total)
         t0 = time.perf_counter()
         env.reset()
@@ -97,6 +103,7 @@ class _Runner:
     def summary(self) -> dict:
         return {
             "steps_per_s": statistics.median(self.rates),
+            "cpu_steps_per_s": statistics.median(self.cpu_rates),
             "steps_per_s_incl_resets": statistics.median(self.rates_incl),
             "reset_s": statistics.median(self.resets),
             "make_s": self.make_s,
@@ -195,6 +202,7 @@ class _Ceiling:
         self.names = sorted({_name(fn) for fn, *_ in calls})
         self._check(calls)
         self.rates: list[float] = []
+        self.cpu_rates: list[float] = []
 
     def _restore(self) -> None:
         import pybullet
@@ -216,22 +224,29 @@ class _Ceiling:
     def round(self) -> None:
         self._restore()
         calls = self.calls
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         for fn, args, kwargs in calls:
             fn(*args, **kwargs)
         self.rates.append(self.n_steps / (time.perf_counter() - t0))
+        self.cpu_rates.append(self.n_steps / (time.process_time() - c0))
 
     def close(self) -> None:
         self.env.close()
 
 
-def ceiling_summary(ceiling: _Ceiling, env_rates: list[float]) -> dict:
-    """Medians of the interleaved env and replay rounds, and their ratio."""
-    env_rate, replay_rate = statistics.median(env_rates), statistics.median(ceiling.rates)
+def ceiling_summary(ceiling: _Ceiling, runner: _Runner) -> dict:
+    """Medians of the interleaved env and replay rounds, and their ratio (wall clock, and
+    CPU time of this process, which a loaded machine disturbs less)."""
+    env_rate, replay_rate = statistics.median(runner.rates), statistics.median(ceiling.rates)
+    env_cpu = statistics.median(runner.cpu_rates)
+    replay_cpu = statistics.median(ceiling.cpu_rates)
     return {
         "steps_per_s": env_rate,
         "replay_steps_per_s": replay_rate,
         "ceiling_fraction": env_rate / replay_rate,
+        "cpu_steps_per_s": env_cpu,
+        "replay_cpu_steps_per_s": replay_cpu,
+        "ceiling_fraction_cpu": env_cpu / replay_cpu,
         "pybullet_calls_per_step": ceiling.calls_per_step,
         "pybullet_functions": ceiling.names,
         "replayed_steps": ceiling.n_steps,
@@ -352,7 +367,7 @@ def main(argv: list[str] | None = None) -> dict:
             results[runner.env_id] = entry
         ceilings: dict[str, dict] = {}
         for ceiling, runner in pairs:
-            entry = ceiling_summary(ceiling, runner.rates)
+            entry = ceiling_summary(ceiling, runner)
             entry["sim_s_per_wall_s"] = entry["steps_per_s"] * step_seconds(runner.env)
             ceilings.setdefault(ceiling.env_id, {})[ceiling.action_type] = entry
     finally:
@@ -377,9 +392,15 @@ def main(argv: list[str] | None = None) -> dict:
         out["ratio_vs_panda_reach"] = {
             k: v["steps_per_s"] / panda["steps_per_s"] for k, v in out["envs"].items()
         }
+        out["cpu_ratio_vs_panda_reach"] = {
+            k: v["cpu_steps_per_s"] / panda["cpu_steps_per_s"] for k, v in out["envs"].items()
+        }
         for per_type in ceilings.values():
             for entry in per_type.values():
                 entry["ratio_vs_panda_reach"] = entry["steps_per_s"] / panda["steps_per_s"]
+                entry["cpu_ratio_vs_panda_reach"] = (
+                    entry["cpu_steps_per_s"] / panda["cpu_steps_per_s"]
+                )
         kuka = [v for k, v in out["ratio_vs_panda_reach"].items() if "Kuka" in k]
         kuka += [e["ratio_vs_panda_reach"] for t in ceilings.values() for e in t.values()]
         if kuka:
@@ -399,7 +420,7 @@ def main(argv: list[str] | None = None) -> dict:
                 f"{env_id} [{action_type}]: {e['steps_per_s']:.0f} steps/s, replay of its "
                 f"{e['pybullet_calls_per_step']:.0f} pybullet calls per step "
                 f"{e['replay_steps_per_s']:.0f} steps/s: ceiling fraction "
-                f"{e['ceiling_fraction']:.2f}"
+                f"{e['ceiling_fraction']:.2f} (CPU time {e['ceiling_fraction_cpu']:.2f})"
             )
     if args.json:
         save_json(args.json, out)  # makes the parent folders

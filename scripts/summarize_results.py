@@ -185,7 +185,9 @@ def env_lines(envs, kuka, icub) -> list[str]:
                     f"{_fmt(c['sim_s_per_wall_s'])} simulated s per wall s), "
                     f"{100 * c['ceiling_fraction']:.0f}% of its pybullet ceiling (the replay "
                     f"of its {c['pybullet_calls_per_step']:.0f} calls per step: "
-                    f"{c['replay_steps_per_s']:.0f} steps/s; targets 50% and 6x)"
+                    f"{c['replay_steps_per_s']:.0f} steps/s; in CPU time "
+                    f"{100 * c['ceiling_fraction_cpu']:.0f}% and "
+                    f"{_fmt(c.get('cpu_ratio_vs_panda_reach'))}x; targets 50% and 6x)"
                 )
         icub_ep = envs["envs"].get("spil/ICubSequencing-v0", {}).get("icub_episode_s")
         if icub_ep:
