@@ -4,7 +4,8 @@ Each action type is one class that owns its control loop (:meth:`ActionType.run`
 the action and the prior's segment of this step, it computes torques at every physics
 tick and hands them to the robot's lowest layer (:meth:`spil.envs.core.robot.ArmRobot.command`,
 where the joint-limit guard of :mod:`spil.envs.core.limits` acts), then lets the env
-advance the world by one tick.
+advance the world by one tick. With numba (:mod:`spil.envs.core.fast`) the controller and
+the guard of a tick run as one compiled call instead, with the same results.
 
 ``"cartesian_residual"`` (:class:`CartesianResidualAction`, default)
     ``a (3,)`` is a residual tool velocity ``max_speed * a`` added to the desired
@@ -32,6 +33,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
+from spil.envs.core import fast
 from spil.envs.core.control import (
     JointServoController,
     PassiveDSController,
@@ -69,9 +71,10 @@ def validate_action(action: ArrayLike, space: spaces.Box) -> np.ndarray:
         raise TypeError(f"action must be a numeric array of shape {space.shape}: {exc}") from None
     if a.shape != space.shape:
         raise ValueError(f"action must have shape {space.shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"action contains NaN or inf: {a}")
-    return np.clip(a, -1.0, 1.0)
+    # np.clip's Python wrapper costs more than these two ufuncs (same values: a is finite)
+    return np.minimum(np.maximum(a, -1.0), 1.0)
 
 
 class Segment:
@@ -147,6 +150,9 @@ class CartesianResidualAction(ActionType):
         self.controller.reset(orientation, posture=q)
 
     def run(self, a: np.ndarray, seg: Segment, n_ticks: int, tick: Callable[[], None]) -> None:
+        kernels = fast.kernels()
+        if kernels is not None:
+            return self._run_compiled(kernels, a, seg, n_ticks, tick)
         robot, task, ctrl = self.robot, self.task, self.controller
         extra = self.residual_velocity(a)
         for j in range(n_ticks):
@@ -159,6 +165,45 @@ class CartesianResidualAction(ActionType):
             m, b = robot.mass_matrix(q), robot.bias_torques(q, dq)
             tau = ctrl.torques(q, dq, jac, m, b, desired, quat, task.target_orientation(x))
             robot.command(tau, q, dq, m, b)
+            tick()
+
+    def _run_compiled(self, kernels, a, seg: Segment, n_ticks: int, tick) -> None:
+        """:meth:`run` through :func:`spil.envs.core._tick_kernels.passive_ds_tick`."""
+        robot, task, ctrl = self.robot, self.task, self.controller
+        guard = robot.guard
+        extra = self.residual_velocity(a)
+        kernel = kernels.passive_ds_tick
+        cp, cs, gp, gs = ctrl.params, ctrl.state, guard.params, guard.state
+        mu0, mu1, v0, v1, push = seg.mu0, seg.mu1, seg.v0, seg.v1, self.push_speed
+        raw_state, raw_dynamics, normal_at, target_at = (
+            robot.raw_state,
+            robot.raw_dynamics,
+            task.normal,
+            task.target_orientation,
+        )
+        for j in range(n_ticks):
+            q, dq = raw_state()
+            x, quat, jac, m, b = raw_dynamics(q, dq)
+            if ctrl.reference_orientation is None:
+                ctrl.reference_orientation = quat
+            xa = np.array(x)
+            # writable float64 copies: one compiled specialisation for every task
+            normal = np.array(normal_at(xa), dtype=float)
+            target = np.array(target_at(xa), dtype=float)
+            w = (j + 1) / n_ticks
+            code = kernel(
+                q, dq, x, quat, jac, m, b, mu0, mu1, v0, v1, w, extra, push, normal, target,
+                cp, cs, gp, gs
+            )  # fmt: skip
+            if code < 0:  # not factorisable (NaN state): the numpy tick, as it always was
+                qa, dqa, ma, ba = np.array(q), np.array(dq), np.array(m), np.array(b)
+                mu = mu0 + w * (mu1 - mu0)
+                v = v0 + w * (v1 - v0)
+                desired = ctrl.desired_velocity(xa, mu, v, extra - push * normal)
+                tau = ctrl.torques(qa, dqa, np.array(jac), ma, ba, desired, np.array(quat), target)
+                robot.command(tau, qa, dqa, ma, ba)
+            else:
+                _send(robot, code, q, dq, m, b)
             tick()
 
 
@@ -196,6 +241,11 @@ class JointTanhAction(ActionType):
         self.scale = float(scale)
         self.space = spaces.Box(-1.0, 1.0, shape=(limits.lower.shape[0],), dtype=np.float32)
         self.servo = JointServoController(self.map.lower, self.map.upper)
+        mp = self.map
+        # [t_max, band lower (n), band upper (n), q_o (n), q_e (n)] for the compiled step
+        self._map_params = np.concatenate(([mp.t_max], mp.lower, mp.upper, mp.q_o, mp.q_e))
+        n = limits.lower.shape[0]
+        self._q_target, self._dq_ff = np.zeros(n), np.zeros(n)
 
     def targets(self, q_ref: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Joint targets ``(n,)`` strictly inside the limits for any ``q_ref`` and action."""
@@ -217,6 +267,9 @@ class JointTanhAction(ActionType):
 
     def run(self, a: np.ndarray, seg: Segment, n_ticks: int, tick: Callable[[], None]) -> None:
         robot = self.robot
+        kernels = fast.kernels()
+        if kernels is not None:
+            return self._run_compiled(kernels, a, seg, n_ticks, tick)
         q, dq = robot.joint_state()
         x, quat, jac = robot.tool_kinematics(q)
         q_ref, dq_ff = self.reference(q, x, quat, jac, seg.mu1, seg.v1)
@@ -226,6 +279,56 @@ class JointTanhAction(ActionType):
             m, b = robot.mass_matrix(q), robot.bias_torques(q, dq)
             robot.command(self.servo.torques(q, dq, q_target, dq_ff, m, b), q, dq, m, b)
             tick()
+
+    def _run_compiled(self, kernels, a, seg: Segment, n_ticks: int, tick) -> None:
+        """:meth:`run` through :func:`spil.envs.core._tick_kernels.servo_reference` and
+        :func:`~spil.envs.core._tick_kernels.servo_tick`."""
+        robot, task = self.robot, self.task
+        q, _ = robot.raw_state()
+        x, quat, jac = robot.raw_kinematics(q)
+        xa = np.array(x)
+        normal = np.array(task.normal(xa), dtype=float)  # see CartesianResidualAction
+        target = np.array(task.target_orientation(xa), dtype=float)
+        q_target, dq_ff = self._q_target, self._dq_ff
+        if not kernels.servo_reference(
+            q, x, quat, jac, seg.mu1, seg.v1, normal, target, self.push_speed, a,
+            self.scale, self._map_params, q_target, dq_ff,
+        ):  # fmt: skip
+            # NaN state: the numpy step, which reports it as it always did
+            qa = np.array(q)
+            q_ref, dq_ff = self.reference(qa, xa, np.array(quat), np.array(jac), seg.mu1, seg.v1)
+            q_target = self.targets(q_ref, a)
+        kernel, guard, sp = kernels.servo_tick, robot.guard, self.servo.params
+        gp, gs = guard.params, guard.state
+        for _ in range(n_ticks):
+            q, dq = robot.raw_state()
+            m, b = robot.raw_mass_bias(q, dq)
+            code = kernel(q, dq, q_target, dq_ff, m, b, sp, gp, gs)
+            if code < 0:  # singular M (NaN state): the numpy tick, as it always was
+                qa, dqa, ma, ba = np.array(q), np.array(dq), np.array(m), np.array(b)
+                tau = self.servo.torques(qa, dqa, q_target, dq_ff, ma, ba)
+                robot.command(tau, qa, dqa, ma, ba)
+            else:
+                _send(robot, code, q, dq, m, b)
+            tick()
+
+
+def _send(robot: ArmRobot, code: int, q, dq, m, b) -> None:
+    """Send the torque a compiled tick left in the guard's state (``code`` 0), or after
+    the guard's numpy brake (``code`` 1: a joint near its limit)."""
+    guard = robot.guard
+    if code == 0:
+        robot.send(guard.torque.tolist())
+        return
+    tau = guard.finish_braking(
+        guard.torque.copy(),
+        np.array(q),
+        np.array(dq),
+        np.array(m),
+        np.array(b),
+        guard.v_free.copy(),
+    )
+    robot.send(tau.tolist())
 
 
 ACTION_CLASSES: dict[str, type[ActionType]] = {

@@ -146,10 +146,10 @@ def slerp(q0: ArrayLike, q1: ArrayLike, w: float) -> np.ndarray:
 
 def frame_quaternion(z_axis: ArrayLike, x_hint: ArrayLike) -> np.ndarray:
     """Quaternion ``(x, y, z, w)`` of the frame with z along ``z_axis``, x closest to ``x_hint``."""
-    zx, zy, zz = (float(c) for c in z_axis)
+    zx, zy, zz = _floats3(z_axis)
     n = math.sqrt(zx * zx + zy * zy + zz * zz)
     zx, zy, zz = zx / n, zy / n, zz / n
-    hx, hy, hz = (float(c) for c in x_hint)
+    hx, hy, hz = _floats3(x_hint)
     for _ in range(2):
         d = hx * zx + hy * zy + hz * zz
         xx, xy, xz = hx - d * zx, hy - d * zy, hz - d * zz
@@ -159,12 +159,17 @@ def frame_quaternion(z_axis: ArrayLike, x_hint: ArrayLike) -> np.ndarray:
         hx, hy, hz = (1.0, 0.0, 0.0) if abs(zx) < 0.9 else (0.0, 1.0, 0.0)
     xx, xy, xz = xx / nx, xy / nx, xz / nx
     yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
-    return matrix_quaternion(((xx, yx, zx), (xy, yy, zy), (xz, yz, zz)))
+    return _shepperd(xx, yx, zx, xy, yy, zy, xz, yz, zz)
 
 
 def matrix_quaternion(r: ArrayLike) -> np.ndarray:
     """Unit quaternion ``(x, y, z, w)`` of a rotation matrix (Shepperd's method)."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = ((float(c) for c in row) for row in r)
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = (_floats3(row) for row in r)
+    return _shepperd(r00, r01, r02, r10, r11, r12, r20, r21, r22)
+
+
+def _shepperd(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> np.ndarray:
+    """:func:`matrix_quaternion` of the entries (floats), row by row."""
     tr = r00 + r11 + r22
     if tr > 0:
         s = 2.0 * math.sqrt(tr + 1.0)
@@ -178,8 +183,18 @@ def matrix_quaternion(r: ArrayLike) -> np.ndarray:
     else:
         s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
         q = ((r02 + r20) / s, (r12 + r21) / s, 0.25 * s, (r10 - r01) / s)
-    n = math.sqrt(sum(c * c for c in q))
-    return np.array([c / n for c in q])
+    q0, q1, q2, q3 = q
+    n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    return np.array((q0 / n, q1 / n, q2 / n, q3 / n))
+
+
+def _floats3(v: ArrayLike) -> tuple[float, float, float]:
+    """The three entries of ``v`` as Python floats."""
+    if isinstance(v, np.ndarray):
+        x, y, z = v.tolist()
+        return float(x), float(y), float(z)
+    x, y, z = v
+    return float(x), float(y), float(z)
 
 
 class PassiveDSController:
@@ -196,14 +211,40 @@ class PassiveDSController:
 
     def __init__(self, gains: PassiveDSGains, posture: np.ndarray, dt: float) -> None:
         self.gains = gains
-        self.posture = np.asarray(posture, dtype=float)
+        posture = np.asarray(posture, dtype=float)
         self.dt = float(dt)
         self.slerp_w = float(1.0 - np.exp(-gains.slerp_rate * dt))
-        self._eye = np.eye(self.posture.shape[0])
+        self._eye = np.eye(posture.shape[0])
         # Block-diagonal velocity gain [D(xi_dot_d), d_rot I]; D is refreshed each tick.
         self._gain = np.zeros((6, 6))
         self._gain[3:, 3:] = gains.d_rot * np.eye(3)
-        self.reference_orientation: np.ndarray | None = None
+        # Flat parameters and state shared with the compiled tick (spil.envs.core.fast):
+        # [d1, d2, h, v_eps, k_rot, d_rot, k_null, d_null, slerp_w, dt, posture (n)] and
+        # the slerp reference (4).
+        g = gains
+        scalars = [g.d1, g.d2, g.h, g.v_eps, g.k_rot, g.d_rot, g.k_null, g.d_null]
+        self.params = np.concatenate((scalars, [self.slerp_w, self.dt], posture))
+        self.state = np.zeros(4)
+        self._has_reference = False
+
+    @property
+    def posture(self) -> np.ndarray:
+        """Null-space rest posture (n,) (rad)."""
+        return self.params[10:]
+
+    @posture.setter
+    def posture(self, value: np.ndarray) -> None:
+        self.params[10:] = value
+
+    @property
+    def reference_orientation(self) -> np.ndarray | None:
+        """The slerp reference quaternion (4,), ``None`` before the first tick or reset."""
+        return self.state if self._has_reference else None
+
+    @reference_orientation.setter
+    def reference_orientation(self, value: np.ndarray) -> None:
+        self.state[:] = value
+        self._has_reference = True
 
     def reset(self, orientation: np.ndarray, posture: np.ndarray | None = None) -> None:
         """Start the slerp reference at the tool orientation ``(4,)``; optionally a new posture.
@@ -211,9 +252,9 @@ class PassiveDSController:
         Environments pass the episode's initial configuration as the null-space
         posture, so that the redundant elbow stays where the episode started.
         """
-        self.reference_orientation = np.asarray(orientation, dtype=float).copy()
+        self.reference_orientation = np.asarray(orientation, dtype=float)
         if posture is not None:
-            self.posture = np.asarray(posture, dtype=float).copy()
+            self.posture = np.asarray(posture, dtype=float)
 
     def desired_velocity(
         self, x: np.ndarray, x_d: np.ndarray, v_ff: np.ndarray, v_extra: np.ndarray
@@ -262,11 +303,9 @@ class PassiveDSController:
         """
         g = self.gains
         if self.reference_orientation is None:
-            self.reference_orientation = orientation.copy()
-        self.reference_orientation = slerp(
-            self.reference_orientation, target_orientation, self.slerp_w
-        )
-        err = rotation_error(self.reference_orientation, orientation)
+            self.reference_orientation = orientation
+        self.reference_orientation = slerp(self.state, target_orientation, self.slerp_w)
+        err = rotation_error(self.state, orientation)
         gain = self._gain
         gain[:3, :3] = damping_matrix(desired_velocity, g)
         wrench = np.concatenate((gain[:3, :3] @ desired_velocity, g.k_rot * err))
@@ -328,6 +367,8 @@ class JointServoController:
         self.kv = float(kv)
         self.kd = float(kd)
         self.v_max = float(v_max)
+        # [kv, kd, v_max, lower (n), upper (n)] for the compiled tick (spil.envs.core.fast)
+        self.params = np.concatenate(([self.kv, self.kd, self.v_max], self.lower, self.upper))
 
     def torques(
         self,

@@ -158,6 +158,45 @@ class ArmRobot:
         dq = np.array([s[1] for s in states])
         return q, dq
 
+    def raw_state(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """:meth:`joint_state` as tuples of floats (the compiled ticks' input)."""
+        states = self._get_joint_states(self.body, self.joint_indices)
+        return tuple([s[0] for s in states]), tuple([s[1] for s in states])
+
+    def raw_dynamics(self, q: tuple, dq: tuple) -> tuple[tuple, tuple, tuple, tuple, tuple]:
+        """pybullet's readings of a tick at the state ``q, dq`` (from :meth:`raw_state`),
+        as it returns them: tool point ``(3,)`` and link quaternion ``(4,)`` (as
+        :meth:`tool_kinematics`), Jacobian rows ``(6, n)``, mass matrix ``(n, n)`` and bias
+        ``(n,)``, each a (nested) tuple of floats. The same calls in the same order as
+        :meth:`tool_kinematics`, :meth:`mass_matrix` and :meth:`bias_torques`.
+        """
+        body, link, zero = self.body, self.tool_link, self._zero
+        st = self._get_link_state(body, link, computeForwardKinematics=1)
+        quat = st[5]
+        x = _tool_point(st, self._tool_offset_list)
+        lin, ang = self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
+        m = self._mass_matrix(body, q)
+        b = self._inverse_dynamics(body, q, dq, zero)
+        return x, quat, lin + ang, m, b
+
+    def raw_kinematics(self, q: tuple) -> tuple[tuple, tuple, tuple]:
+        """The tool point, link quaternion and Jacobian rows of :meth:`raw_dynamics` alone
+        (the same calls as :meth:`tool_kinematics`)."""
+        body, link, zero = self.body, self.tool_link, self._zero
+        st = self._get_link_state(body, link, computeForwardKinematics=1)
+        quat = st[5]
+        x = _tool_point(st, self._tool_offset_list)
+        lin, ang = self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
+        return x, quat, lin + ang
+
+    def raw_mass_bias(self, q: tuple, dq: tuple) -> tuple[tuple, tuple]:
+        """Mass matrix and bias of :meth:`raw_dynamics` alone (the joint servo's tick)."""
+        return self._mass_matrix(self.body, q), self._inverse_dynamics(self.body, q, dq, self._zero)
+
+    def send(self, tau: list[float]) -> None:
+        """Send torques that already passed the guard (the compiled ticks' last step)."""
+        self._motor_array(self.body, self.joint_indices, self._torque_mode, forces=tau)
+
     def tool_kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Forward kinematics and geometric Jacobian of the tool point.
 
@@ -196,7 +235,7 @@ class ArmRobot:
     def tool_position(self) -> np.ndarray:
         """Tool centre point (3,), world frame, at the current state."""
         st = self._get_link_state(self.body, self.tool_link, computeForwardKinematics=1)
-        return np.array(st[4]) + _rotate(st[5], self._tool_offset_list)
+        return np.array(_tool_point(st, self._tool_offset_list))
 
     def set_joint_positions(self, q: np.ndarray) -> None:
         """Teleport the joints to ``q`` (n,) with zero velocity (resets only, not a control)."""
@@ -265,9 +304,11 @@ class ArmRobot:
     ) -> None:
         """Send a controller's torque ``(n,)`` through the joint-limit guard.
 
-        Every torque an environment sends goes through here: the guard
-        (:class:`spil.envs.core.limits.JointLimitGuard`) changes it on the joints that
-        would otherwise move towards a limit faster than its braking barrier allows.
+        Every torque an environment sends goes through the guard
+        (:class:`spil.envs.core.limits.JointLimitGuard`), here or, on the compiled path
+        (:mod:`spil.envs.core.fast`), inside the tick's kernel before :meth:`send`: it
+        changes the torque on the joints that would otherwise move towards a limit faster
+        than its braking barrier allows.
         ``q, dq, mass_matrix, bias`` are the state the torque was computed at.
         """
         tau = self.guard.torques(tau, q, dq, mass_matrix, bias)
@@ -297,13 +338,23 @@ def quaternion_matrix(q: np.ndarray) -> np.ndarray:
 
 def _rotate(q, v) -> np.ndarray:
     """Rotate the 3-vector ``v`` by the unit quaternion ``q = (x, y, z, w)`` (plain floats)."""
+    return np.array(_rotated(q, v))
+
+
+def _rotated(q, v) -> tuple[float, float, float]:
+    """:func:`_rotate` as a tuple of floats."""
     x, y, z, w = q
     vx, vy, vz = v
     tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
-    return np.array(
-        [
-            vx + w * tx + (y * tz - z * ty),
-            vy + w * ty + (z * tx - x * tz),
-            vz + w * tz + (x * ty - y * tx),
-        ]
+    return (
+        vx + w * tx + (y * tz - z * ty),
+        vy + w * ty + (z * tx - x * tz),
+        vz + w * tz + (x * ty - y * tx),
     )
+
+
+def _tool_point(st: tuple, offset: list[float]) -> tuple[float, float, float]:
+    """Tool point of a ``getLinkState`` result: link frame origin plus the rotated offset."""
+    p = st[4]
+    r = _rotated(st[5], offset)
+    return (p[0] + r[0], p[1] + r[1], p[2] + r[2])
