@@ -335,6 +335,7 @@ class RobotTaskEnv(LifecycleEnv):
         self.via_errors = [math.nan] * len(vps)
 
         self.sim.restore_state("initial")
+        self._start_scene()
         if self.markers is not None:
             self.markers.show_plan(self.track.means, [v.position for v in vps])
         start = self.track.means[0]
@@ -353,6 +354,10 @@ class RobotTaskEnv(LifecycleEnv):
                 self.via_errors[i] = float(np.linalg.norm(x - vps[i].position))
         obs = self._observation(q, np.zeros(self._n), x)
         return obs, self._info(x, None)
+
+    def _start_scene(self) -> None:
+        """Set up the episode's scene after the snapshot is restored (here: nothing; the
+        varied envs of :mod:`spil.envs.core.goal` draw and place their variation)."""
 
     def _place_tool(self, target: np.ndarray) -> None:
         """Joint configuration putting the tool point on ``target`` with the desired axis."""

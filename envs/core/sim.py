@@ -312,6 +312,17 @@ class BulletSim:
         except KeyError:
             raise KeyError(f"no body named {name!r}; known: {sorted(self.bodies)}") from None
 
+    def set_base_position(self, name: str, position: Sequence[float]) -> None:
+        """Move body ``name``'s base to ``position`` (m, world), keeping its orientation."""
+        c = self._c
+        body = self.body(name)
+        orientation = c.getBasePositionAndOrientation(body)[1]
+        c.resetBasePositionAndOrientation(body, list(map(float, position)), orientation)
+
+    def base_position(self, name: str) -> np.ndarray:
+        """World position (3,) of body ``name``'s base (m)."""
+        return np.array(self._c.getBasePositionAndOrientation(self.body(name))[0])
+
     def apply_force(
         self, name: str, link: int, force: np.ndarray, position: Sequence[float] | None = None
     ) -> None:

@@ -23,6 +23,8 @@ from typing import TYPE_CHECKING, Any
 from numpy.typing import ArrayLike
 
 from spil.envs.core.env import RobotTaskEnv
+from spil.envs.core.goal import VariedTaskEnv
+from spil.envs.core.variation import SceneShift
 from spil.envs.kuka.robot import KukaIiwa
 
 if TYPE_CHECKING:
@@ -79,3 +81,75 @@ class KukaPolishingEnv(RobotTaskEnv):
 
         task = PolishingTask(demonstrations=demonstrations)
         super().__init__(_kuka, task, **kwargs)
+
+
+# Offsets of the varied ids' surfaces (m, half widths of the uniform box per world axis).
+WRITING_SHIFT = (0.025, 0.025, 0.01)
+POLISHING_SHIFT = (0.02, 0.02, 0.02)
+
+
+class KukaWritingVariedEnv(VariedTaskEnv):
+    """Write the letter "N" on a board moved at every reset (``spil/KukaWritingVaried*-v0``).
+
+    Task distribution: the board (with its stand) is translated by an offset drawn
+    uniformly from ``[-2.5, 2.5] cm x [-2.5, 2.5] cm x [-1, 1] cm`` (world x, y, z) by
+    ``self.np_random``; the prior is the nominal ``spil/KukaWriting-v0`` one, fitted for
+    the board at its nominal pose, and does not see the offset. Success: the tool within
+    1 cm of the letter on the moved board and 5 mm of its surface at every step. 4.99 s
+    at 20 Hz: 100 steps. See :mod:`spil.envs.core.goal` for rewards and observations.
+
+    Parameters
+    ----------
+    reward_type : {"dense", "sparse"}
+    goal_conditioned : bool
+    **kwargs
+        Of :class:`~spil.envs.core.goal.VariedTaskEnv` and
+        :class:`~spil.envs.core.env.RobotTaskEnv`.
+    """
+
+    def __init__(
+        self, reward_type: str = "dense", goal_conditioned: bool = False, **kwargs: Any
+    ) -> None:
+        from spil.envs.kuka.writing import WritingTask
+
+        super().__init__(
+            _kuka,
+            WritingTask(),
+            shift=SceneShift(WRITING_SHIFT),
+            reward_type=reward_type,
+            goal_conditioned=goal_conditioned,
+            **kwargs,
+        )
+
+
+class KukaPolishingVariedEnv(VariedTaskEnv):
+    """Polish the stroke on a ball moved at every reset (``spil/KukaPolishingVaried*-v0``).
+
+    Task distribution: the ball is translated by an offset drawn uniformly from
+    ``[-2, 2] cm`` per world axis by ``self.np_random`` (its radius stays 0.3 m); the prior
+    is the nominal ``spil/KukaPolishing-v0`` one and does not see the offset. Success: the
+    finger within 1 cm of the stroke on the moved ball and 5 mm of its surface at every
+    step. 6 s at 20 Hz: 120 steps. See :mod:`spil.envs.core.goal`.
+
+    Parameters
+    ----------
+    reward_type : {"dense", "sparse"}
+    goal_conditioned : bool
+    **kwargs
+        Of :class:`~spil.envs.core.goal.VariedTaskEnv` and
+        :class:`~spil.envs.core.env.RobotTaskEnv`.
+    """
+
+    def __init__(
+        self, reward_type: str = "dense", goal_conditioned: bool = False, **kwargs: Any
+    ) -> None:
+        from spil.envs.kuka.polishing import PolishingTask
+
+        super().__init__(
+            _kuka,
+            PolishingTask(),
+            shift=SceneShift(POLISHING_SHIFT),
+            reward_type=reward_type,
+            goal_conditioned=goal_conditioned,
+            **kwargs,
+        )

@@ -139,6 +139,7 @@ class PolishingTask(SurfaceTask):
     """
 
     tool = "finger"
+    surface_bodies = ("ball",)  # what a varied episode moves
 
     def __init__(
         self, demonstrations: ArrayLike | None = None, duration: float = DEMO_DURATION

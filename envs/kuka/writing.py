@@ -86,6 +86,7 @@ class WritingTask(SurfaceTask):
     """
 
     tool = "marker"
+    surface_bodies = ("board", "stand")  # what a varied episode moves
 
     def __init__(
         self,
