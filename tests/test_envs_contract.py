@@ -3,7 +3,8 @@ mode: both checkers with warnings as errors, registered lengths, determinism aft
 one step in, independent copies (deepcopy, pickle across processes), success in ``info``,
 a dead display, bounded arguments, and what ``render()`` shows.
 
-Budget: about 60 s (twelve checker runs and one spawned process).
+Budget: about 60 s (twelve checker runs and one spawned process), and about 25 s for the
+varied RL ids (ten checker runs, eight 100-120 step episodes).
 """
 
 import copy
@@ -16,13 +17,19 @@ import numpy as np
 import pytest
 
 import spil.envs  # noqa: F401  (registers the ids)
-from spil.envs.registration import ENV_IDS
+from spil.envs.registration import ENV_IDS, RL_ENV_IDS
 
 KUKA_IDS = ["spil/KukaWriting-v0", "spil/KukaPolishing-v0"]
 ICUB_ID = "spil/ICubSequencing-v0"
 CONFIGS = [(i, {"action_type": a}) for i in KUKA_IDS for a in ("cartesian_residual", "joint_tanh")]
 CONFIGS.append((ICUB_ID, {}))
 RENDER_MODES = [None, "rgb_array", "human"]
+# the varied RL ids (Box and Dict observations): every id headless, two rendering
+RL_CONFIGS = [(i, None) for i in RL_ENV_IDS]
+RL_CONFIGS += [
+    ("spil/KukaWritingVaried-v0", "rgb_array"),
+    ("spil/KukaPolishingVariedGoal-v0", "rgb_array"),
+]
 
 
 @pytest.mark.parametrize("render_mode", RENDER_MODES)
@@ -43,7 +50,22 @@ def test_checkers_pass_at_registered_defaults(env_id, kwargs, render_mode, monke
         env.close()
 
 
-@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize(("env_id", "render_mode"), RL_CONFIGS)
+def test_checkers_pass_on_the_varied_ids(env_id, render_mode):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make(env_id, render_mode=render_mode)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            check_env(env.unwrapped, skip_render_check=render_mode is None)
+            sb3_check_env(env.unwrapped, warn=True)
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS + RL_ENV_IDS)
 def test_max_episode_steps_is_registered_and_is_the_episode_length(env_id):
     env = gym.make(env_id)
     try:

@@ -77,6 +77,11 @@ def test_reset_draws_the_offset_from_np_random(env_id, envs):
     assert info["goal_error"] < 0.5
 
 
+def test_only_goal_ids_expose_compute_reward(envs):
+    assert not hasattr(envs(WRITING), "compute_reward")  # the checkers' GoalEnv test
+    assert hasattr(envs("spil/KukaWritingVariedGoal-v0"), "compute_reward")
+
+
 def test_the_offset_is_in_the_observation(envs):
     env = envs(WRITING)
     obs, info = env.reset(seed=3)

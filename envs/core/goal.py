@@ -25,8 +25,8 @@ Error and success
     included); at the last step it is the episode's success: the letter (the stroke) was
     drawn where the surface is.
 
-Rewards (:meth:`VariedTaskEnv.compute_reward`, per step, a function of the goals only, so
-that hindsight relabelling needs no stored info)
+Rewards (:meth:`VariedTaskEnv.goal_reward`, the goal-conditioned envs' ``compute_reward``;
+per step, a function of the goals only, so hindsight relabelling needs no stored info)
     ``"dense"``: ``r = -min(m, 10) / 10`` in ``[-1, 0]``; ``"sparse"`` (panda-gym's
     convention): ``r = 0`` if ``m <= 1`` else ``-1``. Either way an episode's return lies in
     ``[-n_steps, 0]`` for any action type (100-120 steps at the registered 20 Hz).
@@ -162,6 +162,8 @@ class VariedTaskEnv(RobotTaskEnv):
         self.offset = np.zeros(3)
         self._forced_offset: np.ndarray | None = None
         self._on_target = True
+        if self.goal_conditioned:
+            self.compute_reward = self.goal_reward
         super().__init__(
             robot_factory,
             TranslatedTask(task),
@@ -231,13 +233,17 @@ class VariedTaskEnv(RobotTaskEnv):
     def step(self, action: ArrayLike) -> tuple[Any, float, bool, bool, dict]:
         obs, _, terminated, truncated, info = super().step(action)
         achieved, desired = self._goals(self._x)
-        reward = float(self.compute_reward(achieved, desired, info))
+        reward = float(self.goal_reward(achieved, desired, info))
         return obs, reward, terminated, truncated, info
 
-    def compute_reward(
-        self, achieved_goal: ArrayLike, desired_goal: ArrayLike, info: Any
+    def goal_reward(
+        self, achieved_goal: ArrayLike, desired_goal: ArrayLike, info: Any = None
     ) -> np.ndarray | float:
-        """The step reward for goals (cm), vectorised over leading axes.
+        """The step reward for goals (cm, surface frame), vectorised over leading axes.
+
+        Goal-conditioned envs expose it as ``compute_reward`` (the Gymnasium-Robotics
+        name); Box envs do not (the checkers take an env with ``compute_reward`` for a goal
+        env), though their step reward is the same function of the same goals.
 
         A function of the goals alone (``info`` is not read), so SB3's ``HerReplayBuffer``
         works with its default ``copy_info_dict=False``.
