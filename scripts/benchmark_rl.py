@@ -8,12 +8,13 @@ references measured in the same run: the prior alone (zero residual) and a unifo
 residual. Box ids get PPO and SAC, goal-conditioned ids SAC with SB3's ``HerReplayBuffer``
 ("future" relabelling, 4 goals per transition).
 
-Budget (the full run, sized for a 2-core machine shared with other jobs, one torch and BLAS
-thread): 6,000 env steps per learner and seed (60 writing / 50 polishing episodes), 3
-seeds, evaluations on 10 tasks every 1,500 steps and 20 tasks at the end (about an hour in
-all, one process). ``--quick``
-(the main job): writing only, one Box and one goal id, 3,000 steps, 2 seeds, 6-task
-evaluations.
+Budget (the full run, sized for this 2-core machine shared with other jobs, one torch and
+BLAS thread): 3,000 env steps per learner and seed (30 writing / 25 polishing episodes), 3
+seeds; evaluations on 5 tasks every 1,000 steps and on 10 at the end (30 per learner over
+its seeds), the references on 20. PPO runs on ``spil/KukaWritingVaried-v0`` only (on the
+other Box id the budget went to SAC).
+About 25 CPU minutes in all. ``--quick`` (the main job): the two writing ids, 1,500 steps,
+3 seeds, one evaluation.
 
 Learners (SB3 defaults except): MLP 64x64; SAC learning rate 1e-3, ``learning_starts``
 500, batch 128; PPO ``n_steps`` 500, batch 100, 10 epochs.
@@ -46,26 +47,33 @@ FULL = {
         "spil/KukaPolishingVaried-v0",
         "spil/KukaPolishingVariedGoal-v0",
     ],
-    "steps": 6_000,
+    "steps": 3_000,
     "seeds": 3,
-    "eval_every": 1_500,
-    "eval_episodes": 10,
-    "final_episodes": 20,
+    "eval_every": 1_000,
+    "eval_episodes": 5,
+    "final_episodes": 10,
+    "reference_episodes": 20,
+    "ppo_ids": ["spil/KukaWritingVaried-v0"],
 }
 QUICK = {
     "ids": ["spil/KukaWritingVaried-v0", "spil/KukaWritingVariedGoal-v0"],
-    "steps": 3_000,
-    "seeds": 2,
+    "steps": 1_500,
+    "seeds": 3,
     "eval_every": 1_500,
-    "eval_episodes": 6,
-    "final_episodes": 6,
+    "eval_episodes": 5,
+    "final_episodes": 5,
+    "reference_episodes": 10,
+    "ppo_ids": ["spil/KukaWritingVaried-v0"],
 }
 EVAL_SEED = 10_000
 
 
-def learners_for(env) -> list[str]:
-    """``["sac_her"]`` for goal-conditioned envs, ``["ppo", "sac"]`` otherwise."""
-    return ["sac_her"] if getattr(env.unwrapped, "goal_conditioned", False) else ["ppo", "sac"]
+def learners_for(env, ppo: bool = True) -> list[str]:
+    """``["sac_her"]`` for goal-conditioned envs, ``["ppo", "sac"]`` (``["sac"]`` without
+    ``ppo``) otherwise."""
+    if getattr(env.unwrapped, "goal_conditioned", False):
+        return ["sac_her"]
+    return ["ppo", "sac"] if ppo else ["sac"]
 
 
 def evaluate(env, policy, episodes: int) -> dict:
@@ -221,6 +229,10 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--ids", default="", help="comma-separated ids (default: the budget's)")
     p.add_argument("--steps", type=int, default=None, help="env steps per learner and seed")
     p.add_argument("--seeds", type=int, default=None, help="seeds per learner")
+    p.add_argument("--eval-every", type=int, default=None, help="env steps between evaluations")
+    p.add_argument("--eval-episodes", type=int, default=None, help="tasks per evaluation")
+    p.add_argument("--final-episodes", type=int, default=None, help="tasks of the last one")
+    p.add_argument("--reference-episodes", type=int, default=None, help="tasks of the references")
     args = p.parse_args(argv)
 
     import torch
@@ -234,11 +246,18 @@ def main(argv: list[str] | None = None) -> dict:
     unknown = [i for i in cfg["ids"] if i not in spil.envs.RL_ENV_IDS]
     if unknown:
         p.error(f"--ids: {unknown} are not varied ids; choose from {spil.envs.RL_ENV_IDS}")
-    for key in ("steps", "seeds"):
+    for key in (
+        "steps",
+        "seeds",
+        "eval_every",
+        "eval_episodes",
+        "final_episodes",
+        "reference_episodes",
+    ):
         value = getattr(args, key)
         if value is not None:
             if value < 1:
-                p.error(f"--{key} must be >= 1, got {value}")
+                p.error(f"--{key.replace('_', '-')} must be >= 1, got {value}")
             cfg[key] = value
 
     import gymnasium as gym
@@ -246,9 +265,9 @@ def main(argv: list[str] | None = None) -> dict:
     out: dict = {"budget": {**cfg, "quick": bool(args.quick)}, "envs": {}}
     for env_id in cfg["ids"]:
         probe = gym.make(env_id)
-        names = learners_for(probe)
+        names = learners_for(probe, ppo=env_id in cfg["ppo_ids"])
         probe.close()
-        entry = references(env_id, cfg["final_episodes"])
+        entry = references(env_id, cfg["reference_episodes"])
         print(f"{env_id}: prior {entry['prior']}, random {entry['random']}", flush=True)
         for name in names:
             runs = []

@@ -55,6 +55,19 @@ STEPS: list[tuple[str, str, list[str]]] = [
     ("envs", "benchmark_envs", ["--json", "results/benchmark_envs.json"]),
     # reduced budget in the main job; the full sweep: python scripts/compare_policy_search.py
     ("policy_search", "compare_policy_search", ["--quick"]),
+    # reduced budget in the main job (about 5 CPU minutes); the committed full run
+    # (results/benchmark_rl.json): python scripts/benchmark_rl.py --json ... --out results
+    (
+        "rl",
+        "benchmark_rl",
+        [
+            "--quick",
+            "--json",
+            "results/benchmark_rl_quick.json",
+            "--out",
+            "results/benchmark_rl_quick",
+        ],
+    ),
     ("summary", "summarize_results", []),
 ]
 

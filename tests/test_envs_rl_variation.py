@@ -125,26 +125,29 @@ def test_the_prior_alone_fails_a_moved_surface_and_a_residual_can_succeed(env_id
     [(WRITING, "cartesian_residual"), (POLISHING, "cartesian_residual"), (WRITING, "joint_tanh")],
 )
 def test_dense_and_sparse_returns_are_bounded_for_every_action_type(env_id, action_type, envs):
-    for reward_type in ("dense", "sparse"):
-        env = envs(env_id, action_type=action_type, reward_type=reward_type)
-        env.action_space.seed(0)
-        policies = {
-            "zero": _zero,
-            "random": lambda obs, env: env.action_space.sample(),
-            "plus": lambda obs, env: np.ones(env.action_space.shape, dtype=np.float32),
-            "minus": lambda obs, env: -np.ones(env.action_space.shape, dtype=np.float32),
-        }
-        for name, policy in policies.items():
-            _, rewards, infos = _rollout(env, policy, 1)
-            total = rewards.sum()
-            assert -len(rewards) <= total <= 0.0, (reward_type, name)
-            assert np.all(rewards <= 0.0) and np.all(rewards >= -1.0)
-            if reward_type == "sparse":
-                np.testing.assert_array_equal(
-                    rewards, -(np.array([i["goal_error"] for i in infos[1:]]) > 1).astype(float)
-                )
-            if name != "zero":
-                assert total < -1.0, (reward_type, name)  # box-edge and random actions cost
+    env = envs(env_id, action_type=action_type)
+    env.action_space.seed(0)
+    policies = {
+        "zero": _zero,
+        "random": lambda obs, env: env.action_space.sample(),
+        "plus": lambda obs, env: np.ones(env.action_space.shape, dtype=np.float32),
+        "minus": lambda obs, env: -np.ones(env.action_space.shape, dtype=np.float32),
+    }
+    for name, policy in policies.items():
+        _, rewards, infos = _rollout(env, policy, 1)
+        m = np.array([i["goal_error"] for i in infos[1:]])
+        np.testing.assert_allclose(rewards, -np.minimum(m, 10.0) / 10.0, rtol=1e-6)
+        sparse = -(m > 1.0).astype(float)  # what the sparse ids return for the same steps
+        for r in (rewards, sparse):
+            assert np.all(r <= 0.0) and np.all(r >= -1.0)
+            assert -len(r) <= r.sum() <= 0.0
+        if name != "zero":
+            assert rewards.sum() < -1.0, name  # box-edge and random actions cost
+    sparse_env = envs(env_id, action_type=action_type, reward_type="sparse")
+    _, rewards, infos = _rollout(sparse_env, _zero, 1)
+    np.testing.assert_array_equal(
+        rewards, -(np.array([i["goal_error"] for i in infos[1:]]) > 1.0).astype(float)
+    )
 
 
 @pytest.mark.parametrize("reward_type", ["dense", "sparse"])
@@ -239,15 +242,15 @@ def test_sac_with_her_trains_on_a_goal_id():
             env,
             replay_buffer_class=HerReplayBuffer,
             replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
-            learning_starts=150,
+            learning_starts=100,
             batch_size=32,
             policy_kwargs={"net_arch": [16, 16]},
             seed=0,
         )
         with warnings.catch_warnings():
             warnings.simplefilter("error")
-            model.learn(250)
-        assert model.num_timesteps == 250
+            model.learn(200)
+        assert model.num_timesteps == 200
         buffer = model.replay_buffer
         sample = buffer.sample(64)  # relabelled goals, rewards from env.compute_reward
         r = sample.rewards.numpy().ravel()
