@@ -1,7 +1,7 @@
 """scripts/enjoy.py runs headless on a tiny saved SB3 model and a PI^BB theta.npz, reports
 each episode's return and task, and writes a video when imageio is installed.
 
-Budget: about 8 s (one 100-step SAC save, three short runs).
+Budget: about 8 s (an untrained SAC saved, three 100-step runs, one rendered).
 """
 
 import importlib.util
@@ -32,9 +32,8 @@ def sac_zip(tmp_path_factory):
 
     import spil.envs  # noqa: F401
 
-    env = gym.make(ENV, duration=1.0, max_episode_steps=20)
-    model = SAC("MlpPolicy", env, learning_starts=10, policy_kwargs={"net_arch": [8]}, seed=0)
-    model.learn(20)
+    env = gym.make(ENV)
+    model = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [8]}, buffer_size=10, seed=0)
     path = tmp_path_factory.mktemp("enjoy") / "model.zip"
     model.save(path)
     env.close()

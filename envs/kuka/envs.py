@@ -1,4 +1,6 @@
-"""``spil/KukaWriting-v0`` and ``spil/KukaPolishing-v0``: the KUKA iiwa tasks of thesis 9.2.
+"""``spil/KukaWriting-v0`` and ``spil/KukaPolishing-v0``: the KUKA iiwa tasks of thesis 9.2;
+``spil/KukaWritingVaried*-v0`` and ``spil/KukaPolishingVaried*-v0``: the same tasks on a
+surface moved at every reset, for RL (:mod:`spil.envs.core.goal`).
 
 Both are :class:`spil.envs.core.env.RobotTaskEnv` with the iiwa of :mod:`spil.envs.kuka.robot`;
 see that class for timing, control, observation and reward, and
