@@ -13,8 +13,8 @@ BLAS thread): 3,000 env steps per learner and seed (30 writing / 25 polishing ep
 seeds; evaluations on 5 tasks every 1,000 steps and on 10 at the end (30 per learner over
 its seeds), the references on 20. PPO runs on ``spil/KukaWritingVaried-v0`` only (on the
 other Box id the budget went to SAC).
-About 25 CPU minutes in all. ``--quick`` (the main job): the two writing ids, 1,500 steps,
-3 seeds, one evaluation.
+About 25 CPU minutes in all. ``--quick`` (the main job, a smoke run of a few CPU minutes that
+learns little): the two writing ids, 1,000 steps, 2 seeds, 5 tasks.
 
 Learners (SB3 defaults except): MLP 64x64; SAC learning rate 1e-3, ``learning_starts``
 500, batch 128; PPO ``n_steps`` 500, batch 100, 10 epochs.
@@ -57,12 +57,12 @@ FULL = {
 }
 QUICK = {
     "ids": ["spil/KukaWritingVaried-v0", "spil/KukaWritingVariedGoal-v0"],
-    "steps": 1_500,
-    "seeds": 3,
-    "eval_every": 1_500,
-    "eval_episodes": 5,
+    "steps": 1_000,
+    "seeds": 2,
+    "eval_every": 1_000,
+    "eval_episodes": 3,
     "final_episodes": 5,
-    "reference_episodes": 10,
+    "reference_episodes": 5,
     "ppo_ids": ["spil/KukaWritingVaried-v0"],
 }
 EVAL_SEED = 10_000
@@ -205,7 +205,7 @@ def plot(env_id: str, entry: dict, path: Path) -> None:
             if key == "prior"
             else f"random residual ({rate:.0%})",
         )
-    ax.axhline(0.9, color="grey", lw=0.8, alpha=0.6)
+    ax.axhline(0.9, color="grey", lw=0.8, alpha=0.6, label="target (90%)")
     ax.set_xlim(0, top)
     ax.set_ylim(-0.03, 1.03)
     ax.set_xlabel("env steps")

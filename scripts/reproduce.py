@@ -55,7 +55,7 @@ STEPS: list[tuple[str, str, list[str]]] = [
     ("envs", "benchmark_envs", ["--json", "results/benchmark_envs.json"]),
     # reduced budget in the main job; the full sweep: python scripts/compare_policy_search.py
     ("policy_search", "compare_policy_search", ["--quick"]),
-    # reduced budget in the main job (about 5 CPU minutes); the committed full run
+    # a smoke run in the main job (a few CPU minutes); the committed full run
     # (results/benchmark_rl.json): python scripts/benchmark_rl.py --json ... --out results
     (
         "rl",
