@@ -12,10 +12,10 @@ Budget (the full run, sized for this 2-core machine shared with other jobs, one 
 BLAS thread): 3,000 env steps per learner and seed (30 writing / 25 polishing episodes), 3
 seeds; evaluations on 5 tasks every 1,000 steps and on 10 at the end (30 per learner over
 its seeds), the references on 20. PPO runs on ``spil/KukaWritingVaried-v0`` only (on the
-other Box id the budget went to SAC).
-The committed run took 42 minutes of wall time as three concurrent processes (one per
-id group, ``--ids``) at nice 19 on the loaded machine. ``--quick`` (the main job, a smoke run of a few CPU minutes that
-learns little): the two writing ids, 1,000 steps, 2 seeds, 5 tasks.
+other Box id the budget went to SAC). The committed run took 42 minutes of wall time as
+three concurrent processes (one per id group, ``--ids``) at nice 19 on the loaded machine.
+``--quick`` (the main job, a smoke run of a few CPU minutes that learns little): the two
+writing ids, 1,000 steps, 2 seeds, 5 tasks.
 
 Learners (SB3 defaults except): MLP 64x64; SAC learning rate 1e-3, ``learning_starts``
 500, batch 128; PPO ``n_steps`` 500, batch 100, 10 epochs.
