@@ -12,8 +12,10 @@ Budget (the full run, sized for this 2-core machine shared with other jobs, one 
 BLAS thread): 3,000 env steps per learner and seed (30 writing / 25 polishing episodes), 3
 seeds; evaluations on 5 tasks every 1,000 steps and on 10 at the end (30 per learner over
 its seeds), the references on 20. PPO runs on ``spil/KukaWritingVaried-v0`` only (on the
-other Box id the budget went to SAC). The committed run took 42 minutes of wall time as
-three concurrent processes (one per id group, ``--ids``) at nice 19 on the loaded machine.
+other Box id the budget went to SAC); ``spil/KukaPolishingVariedGoal-v0`` gets 6,000 steps
+(evaluated every 1,500), where SAC + HER had reached 70% at 3,000. ``--steps`` and
+``--eval-every`` set every id's. The committed run took about 45 minutes of wall time
+as concurrent processes, one per id group (``--ids``), at nice 19 on the loaded machine.
 ``--quick`` (the main job, a smoke run of a few CPU minutes that learns little): the two
 writing ids, 1,000 steps, 2 seeds, 5 tasks.
 
@@ -55,6 +57,9 @@ FULL = {
     "final_episodes": 10,
     "reference_episodes": 20,
     "ppo_ids": ["spil/KukaWritingVaried-v0"],
+    # SAC + HER had reached 70% on every seed at 3,000 steps here: twice the budget
+    "steps_by_id": {"spil/KukaPolishingVariedGoal-v0": 6_000},
+    "eval_every_by_id": {"spil/KukaPolishingVariedGoal-v0": 1_500},
 }
 QUICK = {
     "ids": ["spil/KukaWritingVaried-v0", "spil/KukaWritingVariedGoal-v0"],
@@ -116,9 +121,17 @@ def make_model(name: str, env, seed: int):
     return SAC("MlpPolicy", env, **kwargs)
 
 
+def id_budget(cfg: dict, env_id: str) -> tuple[int, int]:
+    """(env steps, steps between evaluations) of ``env_id`` (its own, else the default)."""
+    steps = cfg.get("steps_by_id", {}).get(env_id, cfg["steps"])
+    return steps, cfg.get("eval_every_by_id", {}).get(env_id, cfg["eval_every"])
+
+
 def train(env_id: str, name: str, seed: int, cfg: dict) -> dict:
     """Train one learner with one seed; its curve and final evaluation."""
     import gymnasium as gym
+
+    budget, eval_every = id_budget(cfg, env_id)
 
     env = gym.make(env_id)
     eval_env = gym.make(env_id)
@@ -131,13 +144,13 @@ def train(env_id: str, name: str, seed: int, cfg: dict) -> dict:
         steps, curve = [0], [evaluate(eval_env, policy, cfg["eval_episodes"])["success_rate"]]
         start, done = time.perf_counter(), 0
         train_s = 0.0
-        while done < cfg["steps"]:
-            chunk = min(cfg["eval_every"], cfg["steps"] - done)
+        while done < budget:
+            chunk = min(eval_every, budget - done)
             t0 = time.perf_counter()
             model.learn(chunk, reset_num_timesteps=False)
             train_s += time.perf_counter() - t0
             done = int(model.num_timesteps)
-            last = done >= cfg["steps"]
+            last = done >= budget
             n = cfg["final_episodes"] if last else cfg["eval_episodes"]
             result = evaluate(eval_env, policy, n)
             steps.append(done)
@@ -260,6 +273,8 @@ def main(argv: list[str] | None = None) -> dict:
             if value < 1:
                 p.error(f"--{key.replace('_', '-')} must be >= 1, got {value}")
             cfg[key] = value
+            if key in ("steps", "eval_every"):
+                cfg.pop(f"{key}_by_id", None)
 
     import gymnasium as gym
 
@@ -284,7 +299,7 @@ def main(argv: list[str] | None = None) -> dict:
             entry[name] = {
                 "success_rate": float(np.mean([r["success_rate"] for r in runs])),
                 "return": float(np.mean([r["return"] for r in runs])),
-                "steps": cfg["steps"],
+                "steps": id_budget(cfg, env_id)[0],
                 "wall_s": float(np.mean([r["wall_s"] for r in runs])),
                 "per_seed": runs,
             }
