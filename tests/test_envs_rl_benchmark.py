@@ -1,7 +1,7 @@
 """scripts/benchmark_rl.py at a tiny budget: the JSON schema of the issue, the references
 measured on the same tasks, the curve of every seed, one PNG per id.
 
-Budget: about 5 s (one goal id, SAC + HER for 60 steps, four episodes).
+Budget: about 7 s (one goal id, SAC + HER for 60 steps, four episodes; three learners built).
 """
 
 import importlib.util
@@ -47,3 +47,25 @@ def test_benchmark_rl_writes_the_schema_and_curves(tmp_path):
     assert learner["success_rate"] == mean
     assert (tmp_path / "benchmark_rl_KukaWritingVariedGoal-v0.png").stat().st_size > 10_000
     assert data["budget"]["steps"] == 60
+
+
+def test_box_ids_get_ppo_and_sac_goal_ids_sac_with_her():
+    import gymnasium as gym
+    from stable_baselines3 import PPO, SAC, HerReplayBuffer
+
+    bench = _load()
+    box, goal = gym.make("spil/KukaWritingVaried-v0"), gym.make("spil/KukaWritingVariedGoal-v0")
+    try:
+        assert bench.learners_for(box) == ["ppo", "sac"]
+        assert bench.learners_for(box, ppo=False) == ["sac"]
+        assert bench.learners_for(goal) == ["sac_her"]
+        assert isinstance(bench.make_model("ppo", box, 0), PPO)
+        assert isinstance(bench.make_model("sac", box, 0), SAC)
+        her = bench.make_model("sac_her", goal, 0)
+        assert isinstance(her.replay_buffer, HerReplayBuffer)
+        cfg = bench.FULL
+        assert bench.id_budget(cfg, "spil/KukaPolishingVariedGoal-v0") == (6000, 1500)
+        assert bench.id_budget(cfg, "spil/KukaWritingVaried-v0") == (3000, 1000)
+    finally:
+        box.close()
+        goal.close()

@@ -8,4 +8,6 @@ passive DS controller, trajectory-prior adapters, surface tasks and the generic 
 - :mod:`spil.envs.core.task`: :class:`SurfaceTask`, the reward terms
 - :mod:`spil.envs.core.actions`: ``"cartesian_residual"`` and ``"joint_tanh"`` action types
 - :mod:`spil.envs.core.env`: :class:`RobotTaskEnv` composing them
+- :mod:`spil.envs.core.variation`: :class:`SceneShift`, :class:`TranslatedTask` (a moved surface)
+- :mod:`spil.envs.core.goal`: :class:`VariedTaskEnv` (the RL ids: variation, rewards, goals)
 """
