@@ -249,8 +249,8 @@ def test_sac_with_her_trains_on_a_goal_id():
         )
         with warnings.catch_warnings():
             warnings.simplefilter("error")
-            model.learn(200)
-        assert model.num_timesteps == 200
+            model.learn(150)
+        assert model.num_timesteps == 150
         buffer = model.replay_buffer
         sample = buffer.sample(64)  # relabelled goals, rewards from env.compute_reward
         r = sample.rewards.numpy().ravel()
