@@ -62,5 +62,18 @@ STEPS: tuple[Step, ...] = (
     Step("envs", "benchmark_envs", ("--json", "results/benchmark_envs.json")),
     # reduced budget in the main job; the full sweep: python scripts/compare_policy_search.py
     Step("policy_search", "compare_policy_search", ("--quick",)),
+    # a smoke run in the main job (a few CPU minutes); the committed full run
+    # (results/benchmark_rl.json): python scripts/benchmark_rl.py --json ... --out results
+    Step(
+        "rl",
+        "benchmark_rl",
+        (
+            "--quick",
+            "--json",
+            "results/benchmark_rl_quick.json",
+            "--out",
+            "results/benchmark_rl_quick",
+        ),
+    ),
     Step("summary", "summarize_results"),
 )
