@@ -184,8 +184,11 @@ class TargetESSWeighting(CostWeighting):
         arr, finite = _validated_costs(costs)
         h = self.eliteness(arr)
         lo, hi = arr[finite].min(), arr[finite].max()
-        scale = 0.0 if hi == lo else h / (hi - lo)
-        exponents = np.where(finite, -scale * (arr - lo), 0.0)
+        if hi == lo:
+            return _normalised_exp(np.zeros_like(arr), finite)
+        # Scale to [0, 1] first, as eliteness() does: h / (hi - lo) overflows when the
+        # spread of the costs is subnormal.
+        exponents = np.where(finite, -h * ((arr - lo) / (hi - lo)), 0.0)
         return _normalised_exp(exponents, finite)
 
     def get_params(self) -> dict:

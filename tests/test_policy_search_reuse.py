@@ -4,7 +4,7 @@ Budget: ~3 s."""
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.stats import multivariate_normal
 
@@ -27,6 +27,7 @@ costs_st = st.lists(
 
 @settings(max_examples=60, deadline=None)
 @given(costs=costs_st, target=st.floats(0.05, 1.0), scale=st.sampled_from([1e-6, 1.0, 1e5]))
+@example(costs=[0.0, 1.4234477389703713e-302], target=0.5, scale=1e-6)  # subnormal spread
 def test_target_ess_weights_reach_their_ess_and_are_affine_invariant(costs, target, scale):
     costs = np.asarray(costs) * scale
     weighting = TargetESSWeighting(target)
