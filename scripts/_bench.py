@@ -28,8 +28,8 @@ if str(SCRIPTS) not in sys.path:
     sys.path.insert(0, str(SCRIPTS))
 
 
-def median_time(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) -> float:
-    """Median wall-clock seconds of ``fn()`` over ``repeats`` runs (after ``warmup`` runs)."""
+def repeat_times(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) -> list[float]:
+    """Wall-clock seconds of each of ``repeats`` runs of ``fn()`` (after ``warmup`` runs)."""
     for _ in range(warmup):
         fn()
     times = []
@@ -37,7 +37,12 @@ def median_time(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) -> 
         start = time.perf_counter()
         fn()
         times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    return times
+
+
+def median_time(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) -> float:
+    """Median wall-clock seconds of ``fn()`` over ``repeats`` runs (after ``warmup`` runs)."""
+    return statistics.median(repeat_times(fn, repeats, warmup))
 
 
 def median_cpu_time(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) -> float:

@@ -27,17 +27,6 @@ from spil.imitation.io import save_json
 _median_time = _bench.median_time
 
 
-def _times(fn, repeats: int, warmup: int = 1) -> list[float]:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return times
-
-
 def benchmark_icub(repeats: int = 7, seed: int = 0) -> dict:
     """Run the measurements listed in the module docstring and return them as a dict."""
     import gymnasium
@@ -63,7 +52,7 @@ def benchmark_icub(repeats: int = 7, seed: int = 0) -> dict:
             worst = max(worst, info["cartesian_error"])
         errors.append(worst)
 
-    episode_times = _times(episode, repeats)
+    episode_times = _bench.repeat_times(episode, repeats)
     episode_s = statistics.median(episode_times)
     reset_s = _median_time(lambda: env.reset(seed=seed), repeats)
     task = unwrapped.task

@@ -11,11 +11,11 @@ residual. Box ids get PPO and SAC, goal-conditioned ids SAC with SB3's ``HerRepl
 Budget (the full run, sized for this 2-core machine shared with other jobs, one torch and
 BLAS thread): 3,000 env steps per learner and seed (30 writing / 25 polishing episodes), 3
 seeds; evaluations on 5 tasks every 1,000 steps and on 10 at the end (30 per learner over
-its seeds), the references on 20. PPO runs on ``spil/KukaWritingVaried-v0`` only (on the
-other Box id the budget went to SAC); ``spil/KukaPolishingVariedGoal-v0`` gets 6,000 steps
-(evaluated every 1,500), where SAC + HER had reached 70% at 3,000. ``--steps`` and
-``--eval-every`` set every id's. The committed run took about 45 minutes of wall time
-as concurrent processes, one per id group (``--ids``), at nice 19 on the loaded machine.
+its seeds), the references on 20. PPO runs on both Box ids;
+``spil/KukaPolishingVariedGoal-v0`` gets 6,000 steps (evaluated every 1,500), where
+SAC + HER had reached 70% at 3,000. ``--steps`` and ``--eval-every`` set every id's. The
+committed run took about 45 minutes of wall time as concurrent processes, one per id group
+(``--ids``), at nice 19 on the loaded machine.
 ``--quick`` (the main job, a smoke run of a few CPU minutes that learns little): the two
 writing ids, 1,000 steps, 2 seeds, 5 tasks.
 
@@ -52,7 +52,7 @@ FULL = {
     "eval_episodes": 5,
     "final_episodes": 10,
     "reference_episodes": 20,
-    "ppo_ids": ["spil/KukaWritingVaried-v0"],
+    "ppo_ids": ["spil/KukaWritingVaried-v0", "spil/KukaPolishingVaried-v0"],
     # SAC + HER had reached 70% on every seed at 3,000 steps here: twice the budget
     "steps_by_id": {"spil/KukaPolishingVariedGoal-v0": 6_000},
     "eval_every_by_id": {"spil/KukaPolishingVariedGoal-v0": 1_500},
