@@ -36,6 +36,7 @@ __all__ = [
     "calibrate_exploration",
     "default_exploration",
     "THESIS_COVARIANCE",
+    "initial_parameters",
 ]
 
 
@@ -136,6 +137,42 @@ class ICubTaskProblem:
     def block_labels(self) -> np.ndarray:
         """Per-joint block labels of ``Theta`` (see :func:`joint_block_labels`)."""
         return joint_block_labels(*self.theta_shape)
+
+
+def initial_parameters(problem: Problem, spec: str | dict | None = None) -> np.ndarray:
+    """``Theta_0`` of a black-box run, shape ``problem.theta_shape``.
+
+    Parameters
+    ----------
+    problem : Problem
+    spec : None, "zeros" or dict
+        ``None`` / ``"zeros"``: the thesis's ``Theta_0 = 0`` (plain IK on the iCub task).
+        ``{"kind": "posture", "gain": g, "lookahead": k}`` (iCub task only): the basis fit
+        of the null-space feedback towards the joint reference
+        (:meth:`spil.envs.icub.task.SequencingTask.posture_parameters`), a start computed
+        from the prior alone (no cost evaluation).
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind, or ``"posture"`` on a problem other than the iCub task.
+    TypeError
+        For a ``spec`` that is neither, or bad options of the kind.
+    """
+    if spec is None or spec == "zeros" or (isinstance(spec, dict) and spec.get("kind") == "zeros"):
+        return np.zeros(problem.theta_shape)
+    if not isinstance(spec, dict) or "kind" not in spec:
+        raise TypeError(f"theta0 must be None, 'zeros' or a dict with a 'kind' key, got {spec!r}")
+    params = dict(spec)
+    kind = params.pop("kind")
+    if kind != "posture":
+        raise ValueError(f"theta0 kind must be 'zeros' or 'posture', got {kind!r}")
+    if not isinstance(problem, ICubTaskProblem):
+        raise ValueError(f"theta0 kind 'posture' needs the iCub task, not {problem.name!r}")
+    try:
+        return problem.task().posture_parameters(**params)
+    except TypeError as exc:
+        raise TypeError(f"bad options for theta0 'posture': {exc}") from None
 
 
 class GaussianBasisPolicy:

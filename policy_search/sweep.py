@@ -151,12 +151,14 @@ def method_options(method: str) -> dict:
 def make_optimizer(
     method: str, problem: Problem, seed: int, options: dict | None = None
 ) -> PI2 | CMAES:
-    """The ask/tell optimiser of a black-box method, at ``Theta_0 = 0``."""
+    """The ask/tell optimiser of a black-box method, at ``Theta_0 = 0`` or at the start
+    ``options["theta0"]`` names (:func:`spil.policy_search.problems.initial_parameters`)."""
     from spil.policy_search.cma_es import CMAES
     from spil.policy_search.pi2 import PI2
+    from spil.policy_search.problems import initial_parameters
 
     opts = method_options(method) if options is None else dict(options)
-    theta0 = np.zeros(problem.theta_shape)
+    theta0 = initial_parameters(problem, opts.get("theta0"))
     n_basis = opts.get("task", {}).get("n_basis")
     if n_basis is not None and problem.theta_shape[0] != n_basis:
         raise ValueError(
