@@ -233,3 +233,38 @@ def test_ray_tune_asha_full_length_trials_match_run_sweep(cluster, tmp_path):
         trial = got[job.label][0]
         assert trial["complete"] and trial["rollouts"][-1] == 30
         assert trial["cost"] == curve["cost"] and trial["final_theta"] == curve["final_theta"]
+
+
+def test_ray_tune_asha_stops_a_losing_trial(cluster, tmp_path):
+    # One trial at a time: "good" runs first and sets every rung; "bad" (uniform weights of
+    # samples with standard deviation 10) is far worse at its first rung, so ASHA stops it
+    # there, and its curve, read back from its checkpoint, is incomplete.
+    pytest.importorskip("ray.tune")
+    from spil.policy_search.tune import tune_variants
+
+    variants = {
+        "good": {
+            "weighting": {"kind": "range", "eliteness": 10.0},
+            "exploration": {"kind": "fixed"},
+        },
+        "bad": {
+            "covariance": 1e2,
+            "weighting": {"kind": "exponential", "temperature": 1e9},
+            "exploration": {"kind": "fixed"},
+        },
+    }
+    got = tune_variants(
+        variants,
+        PROBLEM,
+        [0],
+        30,
+        str(tmp_path / "tune_runs"),
+        grace_updates=1,
+        reduction_factor=2.0,
+        max_concurrent_trials=1,
+        storage_path=str(tmp_path / "tune_state"),
+    )
+    good, bad = got["good"][0], got["bad"][0]
+    assert good["complete"] and good["rollouts"][-1] == 30
+    assert not bad["complete"] and 0 < bad["rollouts"][-1] < 30
+    assert bad["cost"][-1] > good["cost"][-1]
