@@ -46,6 +46,8 @@ __all__ = [
     "method_problem",
     "problem_with_task",
     "METHOD_TASKS",
+    "METHOD_STARTS",
+    "method_start",
     "make_optimizer",
     "run_job",
     "run_sweep",
@@ -65,15 +67,15 @@ PI2_THESIS = {
     "exploration": {"kind": "fixed"},
 }
 
-#: Chosen by the tuning study of scripts/compare_policy_search.py (PI2_GRID: 20 settings x
-#: seeds 100-109 x 1,000 rollouts; results/compare_policy_search_tuning.json) as the lowest
-#: median J_KL at 1,000 rollouts over the tuning seeds, 1610: O = 20 bases per joint (140
-#: parameters), range-normalised weights (h = 10), per-joint block covariance adaptation
-#: (learning rate 0.5, variance floor 1e-4), Sigma_0 = 1e-2 I and L = 5. The runner-up levers
-#: (diagonal adaptation, adaptive temperature, rank weights, reuse of past rollouts with
-#: importance weights, L = 10, smaller Sigma_0) all land between 1634 and 1700; 5 bases give
-#: 1942 and 10 bases 1638. The evaluation seeds 0-9 were never used for the choice.
-PI2_BEST = {
+#: The tuning study's choice among the settings that start from Theta_0 = 0 (first and second
+#: rounds of PI2_GRID in scripts/compare_policy_search.py: 20 settings x seeds 100-109 x 1,000
+#: rollouts; results/compare_policy_search_tuning.json), median J_KL 1610 on the tuning
+#: seeds: O = 20 bases per joint (140 parameters), range-normalised weights (h = 10),
+#: per-joint block covariance adaptation (learning rate 0.5, variance floor 1e-4),
+#: Sigma_0 = 1e-2 I and L = 5. The runner-up levers (diagonal adaptation, adaptive
+#: temperature, rank weights, reuse of past rollouts with importance weights, L = 10,
+#: smaller Sigma_0) all land between 1634 and 1700; 5 bases give 1942 and 10 bases 1638.
+PI2_ZERO = {
     "covariance": 1e-2,
     "n_samples": 5,
     "weighting": {"kind": "range", "eliteness": 10.0},
@@ -82,23 +84,57 @@ PI2_BEST = {
     "importance": True,
 }
 
-#: pycma's CMA-ES with its default strategy parameters (termination off, see CMAES), tuned
-#: with the same budget as PI2_BEST (CMA_GRID: 20 settings of bases per joint, sigma0 and
-#: popsize, seeds 100-109, 1,000 rollouts): O = 20 bases per joint, sigma0 = 0.05, popsize 5
-#: (median 1599 on the tuning seeds, against 1718 with sigma0 = 0.1 and 1917 with 5 bases).
-CMA = {"sigma0": 0.05, "popsize": 5, "diagonal": False}
+#: The warm start the third tuning round added: Theta_0 fitted to the null-space feedback
+#: towards the joint reference (SequencingTask.posture_parameters, gain 16 / s, lookahead 3
+#: steps); J_KL before any rollout 1518 with 20 bases per joint, 1533 with 30 and 1502 with
+#: 40 (the closed loop itself: 1502; plain IK 4765).
+POSTURE_START = {"kind": "posture", "gain": 16.0, "lookahead": 3}
+
+#: The tuning study's choice over all 34 settings of PI2_GRID (seeds 100-109, 1,000
+#: rollouts), median J_KL 1460 on the tuning seeds (1482 at 100 rollouts): the posture
+#: start (METHOD_STARTS), O = 40 bases per joint (280 parameters), range weights h = 10,
+#: per-joint block adaptation (rate 0.5, floor 1e-4), Sigma_0 = 3e-3 I and L = 10. From
+#: the same start 30 bases give 1460-1462, 20 bases 1464-1475 and 10 bases 1500; the
+#: other levers (L = 5 / 20, Sigma_0 from 1e-3 to 1e-2, rate 0.2, h = 5, reuse of two
+#: updates, diagonal adaptation, a gentler feedback) land between 1464 and 1475.
+PI2_BEST = {**PI2_ZERO, "covariance": 3e-3, "n_samples": 10}
+
+#: pycma's CMA-ES with its default strategy parameters (termination off, see CMAES), the
+#: choice among the zero-start settings of CMA_GRID (20 settings of bases per joint, sigma0
+#: and popsize, seeds 100-109, 1,000 rollouts): O = 20, sigma0 = 0.05, popsize 5 (median
+#: 1599 on the tuning seeds, against 1718 with sigma0 = 0.1 and 1917 with 5 bases).
+CMA_ZERO = {"sigma0": 0.05, "popsize": 5, "diagonal": False}
+
+#: The choice over all 34 settings of CMA_GRID (the same tuning budget as PI2_BEST): the
+#: posture start, O = 40, sigma0 = 0.015, popsize 5; median 1459 on the tuning seeds (1479
+#: at 100 rollouts). 30 bases give 1459-1460, 20 bases 1466-1474 (sigma0 0.005-0.05,
+#: popsize 5-20).
+CMA = {"sigma0": 0.015, "popsize": 5, "diagonal": False}
 
 #: The policy class each tuned method was chosen with: task options merged into the
-#: comparison's problem by :func:`method_problem` (20 bases per joint for pi2_best and cma;
-#: pi2_thesis keeps the thesis's O = 5). A job given a problem directly runs on that problem.
-METHOD_TASKS = {"pi2_best": {"n_basis": 20}, "cma": {"n_basis": 20}}
+#: comparison's problem by :func:`method_problem` (40 bases per joint for pi2_best and cma,
+#: 20 for the zero-start pi2_zero and cma_zero; pi2_thesis keeps the thesis's O = 5). A job
+#: given a problem directly runs on that problem.
+METHOD_TASKS = {
+    "pi2_best": {"n_basis": 40},
+    "cma": {"n_basis": 40},
+    "pi2_zero": {"n_basis": 20},
+    "cma_zero": {"n_basis": 20},
+}
+
+#: The Theta_0 each tuned method was chosen with on the iCub task (:func:`method_start`):
+#: the prior's posture start. Other problems (toy, generic envs) have no prior to start
+#: from, so these methods start there at Theta_0 = 0, as every method of the thesis.
+METHOD_STARTS = {"pi2_best": POSTURE_START, "cma": POSTURE_START}
 
 
 _BLACK_BOX_TABLE = {
     "pi2_thesis": PI2_THESIS,
     "pi2_best": PI2_BEST,
     "cma": CMA,
-    "cma_diag": {**CMA, "diagonal": True},
+    "pi2_zero": PI2_ZERO,
+    "cma_zero": CMA_ZERO,
+    "cma_diag": {**CMA_ZERO, "diagonal": True},
 }
 
 
@@ -145,20 +181,37 @@ def method_options(method: str) -> dict:
         from spil.policy_search.sb3_baselines import HYPERPARAMS
 
         return dict(HYPERPARAMS[method])
-    raise ValueError(f"method must be one of {sorted(set(METHODS) | {'cma_diag'})}, got {method!r}")
+    known = sorted(set(METHODS) | set(table))
+    raise ValueError(f"method must be one of {known}, got {method!r}")
+
+
+def method_start(method: str, problem: Problem, options: dict | None = None) -> dict | None:
+    """The ``theta0`` spec a black-box run starts from
+    (:func:`spil.policy_search.problems.initial_parameters`).
+
+    An explicit ``options["theta0"]`` wins (and must suit the problem); otherwise
+    :data:`METHOD_STARTS` on the iCub task, and ``None`` (``Theta_0 = 0``) elsewhere.
+    """
+    from spil.policy_search.problems import ICubTaskProblem
+
+    if options is not None and "theta0" in options:
+        return options["theta0"]
+    if isinstance(problem, ICubTaskProblem):
+        return METHOD_STARTS.get(method)
+    return None
 
 
 def make_optimizer(
     method: str, problem: Problem, seed: int, options: dict | None = None
 ) -> PI2 | CMAES:
-    """The ask/tell optimiser of a black-box method, at ``Theta_0 = 0`` or at the start
-    ``options["theta0"]`` names (:func:`spil.policy_search.problems.initial_parameters`)."""
+    """The ask/tell optimiser of a black-box method, at the ``Theta_0`` of
+    :func:`method_start` (``0`` unless the options or :data:`METHOD_STARTS` name another)."""
     from spil.policy_search.cma_es import CMAES
     from spil.policy_search.pi2 import PI2
     from spil.policy_search.problems import initial_parameters
 
     opts = method_options(method) if options is None else dict(options)
-    theta0 = initial_parameters(problem, opts.get("theta0"))
+    theta0 = initial_parameters(problem, method_start(method, problem, opts))
     n_basis = opts.get("task", {}).get("n_basis")
     if n_basis is not None and problem.theta_shape[0] != n_basis:
         raise ValueError(

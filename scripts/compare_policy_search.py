@@ -53,8 +53,8 @@ import numpy as np  # noqa: E402
 from spil.imitation.io import save_figure, save_json  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-BLACK_BOX = ("pi2_thesis", "pi2_best", "cma")
-ALL_METHODS = ("pi2_thesis", "pi2_best", "cma", "ppo", "sac")
+BLACK_BOX = ("pi2_thesis", "pi2_best", "cma", "pi2_zero", "cma_zero")
+ALL_METHODS = ("pi2_thesis", "pi2_best", "cma", "pi2_zero", "cma_zero", "ppo", "sac")
 COLORS = {
     "pi2_thesis": "tab:blue",
     "pi2_best": "tab:green",
@@ -62,6 +62,8 @@ COLORS = {
     "ppo": "tab:red",
     "sac": "tab:purple",
     "cma_diag": "tab:brown",
+    "pi2_zero": "tab:olive",
+    "cma_zero": "tab:pink",
 }
 
 
@@ -88,8 +90,23 @@ def _pi2(n_basis=20, kind="diagonal", lr=0.5, weighting=None, cov=1e-2, n_sample
     }
 
 
-def _cma(n_basis, sigma0, popsize):
-    return {"sigma0": sigma0, "popsize": popsize, "diagonal": False, "task": {"n_basis": n_basis}}
+def _cma(n_basis, sigma0, popsize, **extra):
+    return {
+        "sigma0": sigma0,
+        "popsize": popsize,
+        "diagonal": False,
+        "task": {"n_basis": n_basis},
+        **extra,
+    }
+
+
+#: The warm start of the third round: Theta_0 fitted to the null-space feedback towards the
+#: joint reference (gain 16 / s, 3 steps of lookahead; SequencingTask.posture_parameters).
+POSTURE = {"kind": "posture", "gain": 16.0, "lookahead": 3}
+
+
+def _warm(options: dict, **theta0) -> dict:
+    return {**options, "theta0": {**POSTURE, **theta0}}
 
 
 #: PI^BB settings tried for "pi2_best" on TUNING_SEEDS (levers: bases per joint, per-joint
@@ -118,6 +135,26 @@ PI2_GRID = {
     "b20_block_cov0.0025": _pi2(20, "block", cov=0.0025),
     "b20_block_ess0.3": _pi2(20, "block", weighting={"kind": "ess", "target": 0.3}),
     "b20_block_L10": _pi2(20, "block", n_samples=10),
+    # third round: Theta_0 from the prior (POSTURE) instead of 0, then the levers again
+    "w_b20_block": _warm(_pi2(20, "block")),
+    "w_b20_block_L10": _warm(_pi2(20, "block", n_samples=10)),
+    "w_b20_block_L10_cov0.003": _warm(_pi2(20, "block", n_samples=10, cov=0.003)),
+    "w_b20_block_L10_cov0.001": _warm(_pi2(20, "block", n_samples=10, cov=0.001)),
+    "w_b20_block_L20_cov0.003": _warm(_pi2(20, "block", n_samples=20, cov=0.003)),
+    "w_b20_block_L10_cov0.003_lr0.2": _warm(_pi2(20, "block", lr=0.2, n_samples=10, cov=0.003)),
+    "w_b20_block_L10_cov0.003_h5": _warm(
+        _pi2(20, "block", n_samples=10, cov=0.003, weighting={"kind": "range", "eliteness": 5.0})
+    ),
+    "w_b20_block_L10_cov0.003_reuse2": _warm(_pi2(20, "block", n_samples=10, cov=0.003, reuse=2)),
+    "w_b20_diag_L10_cov0.003": _warm(_pi2(20, n_samples=10, cov=0.003)),
+    "w_b30_block_L10_cov0.003": _warm(_pi2(30, "block", n_samples=10, cov=0.003)),
+    "w_b10_block_L10_cov0.003": _warm(_pi2(10, "block", n_samples=10, cov=0.003)),
+    "w_g4_la0_b20_block_L10_cov0.003": _warm(
+        _pi2(20, "block", n_samples=10, cov=0.003), gain=4.0, lookahead=0
+    ),
+    # fourth round, around the third's best (30 bases)
+    "w_b30_block_L10_cov0.001": _warm(_pi2(30, "block", n_samples=10, cov=0.001)),
+    "w_b40_block_L10_cov0.003": _warm(_pi2(40, "block", n_samples=10, cov=0.003)),
 }
 
 #: The same number of settings for CMA-ES: bases per joint, sigma0 and popsize (a grid, then
@@ -133,16 +170,67 @@ CMA_GRID = {
     "b20_s0.025_p10": _cma(20, 0.025, 10),
     "b20_s0.05_p20": _cma(20, 0.05, 20),
     "b10_s0.05_p5": _cma(10, 0.05, 5),
+    # third round: the same warm start as PI^BB's, then sigma0, popsize and bases again
+    **{f"w_b20_s{s}_p5": _warm(_cma(20, s, 5)) for s in (0.005, 0.01, 0.015, 0.02, 0.03, 0.05)},
+    "w_b20_s0.01_p10": _warm(_cma(20, 0.01, 10)),
+    "w_b20_s0.02_p10": _warm(_cma(20, 0.02, 10)),
+    "w_b20_s0.02_p20": _warm(_cma(20, 0.02, 20)),
+    "w_b30_s0.02_p5": _warm(_cma(30, 0.02, 5)),
+    "w_b10_s0.02_p5": _warm(_cma(10, 0.02, 5)),
+    "w_g4_la0_b20_s0.02_p5": _warm(_cma(20, 0.02, 5), gain=4.0, lookahead=0),
+    # fourth round, around the third's best
+    "w_b30_s0.015_p5": _warm(_cma(30, 0.015, 5)),
+    "w_b40_s0.015_p5": _warm(_cma(40, 0.015, 5)),
+}
+
+
+#: Settings tried before the third round in a bare ask/tell loop (the same PI2 / CMAES
+#: classes, batched rollouts, seeds 100-109, 1,000 rollouts, the mean's J_KL at the end),
+#: kept as records: median J_KL over the tuning seeds. Starts "g<gain>_la<lookahead>" are
+#: POSTURE with those options; unless stated, 20 bases, block adaptation (rate 0.5), range
+#: weights h = 10, Sigma_0 = 1e-2 I. Levers that only this loop had: a smooth Sigma_0
+#: (squared-exponential correlation between the bases of a joint, length ell bases) and
+#: per-time-step PI^2 weights (cost-to-go of each step, the update averaged over each
+#: basis's activation; PI^2 of Theodorou et al. 2010).
+EXPLORATORY = {
+    "pi2 g4_la0 L5": 1483.9,
+    "pi2 g8_la0 L5": 1484.8,
+    "pi2 g16_la0 L5": 1477.1,
+    "pi2 g4_la0 L5 cov0.003": 1482.4,
+    "pi2 g4_la0 L5 cov0.001": 1484.8,
+    "pi2 g4_la0 L5 cov0.03": 1501.2,
+    "pi2 g4_la0 L5 ess0.3": 1487.7,
+    "pi2 g4_la0 L5 rank0.5": 1484.7,
+    "pi2 g4_la0 L10": 1473.5,
+    "pi2 g4_la0 L5 diagonal": 1498.1,
+    "pi2 g4_la0 L5 b10": 1530.2,
+    "pi2 g4_la0 L5 b30": 1478.0,
+    "cma g4_la0 s0.05 p5": 1494.7,
+    "cma g4_la0 s0.02 p5": 1474.3,
+    "cma g4_la0 s0.1 p5": 1563.7,
+    "pi2 g16_la3 L10": 1468.4,
+    "pi2 g16_la3 L20": 1469.5,
+    "pi2 g16_la3 L10 cov0.003": 1464.8,
+    "pi2 g16_la3 L10 reuse2": 1467.1,
+    "pi2 g16_la3 L10 rank0.5": 1468.4,
+    "pi2 g16_la3 L10 cov0.001": 1464.3,
+    "pi2 g16_la3 L10 cov0.003 lr0.2": 1466.8,
+    "pi2 g16_la3 L10 cov0.003 lr1.0": 1466.5,
+    "pi2 g16_la3 L10 smooth Sigma_0 ell1": 1468.7,
+    "pi2 g16_la3 L10 smooth Sigma_0 ell2": 1468.3,
+    "pi2 g16_la3 L10 per-time-step PI^2 weights": 1472.6,
 }
 
 
 def tuning_run(method: str, options: dict, problem, seed: int, budget: int) -> dict:
     """One tuning run: the runner of the comparison without checkpoints, the ``L`` rollouts
-    of an update in one batched call (``rollout.map``) when the problem offers it."""
+    of an update in one batched call (``rollout.map``) when the problem offers it. A
+    setting without a ``"theta0"`` starts at 0 (the first two rounds), whatever the
+    method's :data:`~spil.policy_search.sweep.METHOD_STARTS` says."""
     from spil.policy_search.runner import run_policy_search
     from spil.policy_search.sweep import make_optimizer
 
-    opt = make_optimizer(method, problem, seed, options)
+    opt = make_optimizer(method, problem, seed, {"theta0": None, **options})
     n_samples = opt.n_samples if method.startswith("pi2") else opt.popsize
     rollout = problem.make_rollout()
     result = run_policy_search(
@@ -198,6 +286,11 @@ def tune(args, base_problem) -> dict:
             save_json(path, out)
             if not args.no_progress:
                 print(f"tuning {key}: median {out['variants'][key]['median']:.1f}", flush=True)
+    out["exploratory"] = {
+        "note": "bare ask/tell loop before the third round (see EXPLORATORY); median J_KL "
+        "at 1,000 rollouts over the tuning seeds",
+        "median": EXPLORATORY,
+    }
     for method in ("pi2_best", "cma"):
         done = {k: v for k, v in out["variants"].items() if v["method"] == method}
         if done:
@@ -258,7 +351,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sac-seeds-100", type=int, default=10, help="SAC seeds at budget 100")
     p.add_argument("--sac-seeds-1000", type=int, default=2, help="SAC seeds at budget 1,000")
     p.add_argument("--ppo-seeds-1000", type=int, default=10, help="PPO seeds at budget 1,000")
-    p.add_argument("--seeds-10000", type=int, default=5, help="pi2_best / cma seeds at 10,000")
+    p.add_argument(
+        "--seeds-10000", type=int, default=10, help="black-box seeds at 10,000 (not pi2_thesis)"
+    )
     p.add_argument("--ppo-seeds-10000", type=int, default=3, help="PPO seeds at 10,000")
     p.add_argument("--workers", type=int, default=2, help="parallel jobs (one per core)")
     p.add_argument(
@@ -359,13 +454,10 @@ def plan(args) -> dict[int, dict[str, list[int]]]:
     seeds = list(range(args.seeds))
     full = {
         100: {m: seeds for m in ALL_METHODS} | {"sac": list(range(args.sac_seeds_100))},
-        1000: {m: seeds for m in ("pi2_thesis", "pi2_best", "cma")}
+        1000: {m: seeds for m in BLACK_BOX}
         | {"sac": list(range(args.sac_seeds_1000)), "ppo": list(range(args.ppo_seeds_1000))},
-        10000: {
-            "pi2_best": list(range(args.seeds_10000)),
-            "cma": list(range(args.seeds_10000)),
-            "ppo": list(range(args.ppo_seeds_10000)),
-        },
+        10000: {m: list(range(args.seeds_10000)) for m in BLACK_BOX if m != "pi2_thesis"}
+        | {"ppo": list(range(args.ppo_seeds_10000))},
     }
     if "cma_diag" in methods:
         for b in full:
@@ -398,7 +490,7 @@ def make_jobs(args, problem, budgets):
     def job(m, s, b):
         return Job(m, s, b, method_problem(m, base_problem), root)
 
-    order = {"pi2_thesis": 0, "pi2_best": 1, "cma": 2, "cma_diag": 3, "ppo": 4, "sac": 5}
+    order = {m: i for i, m in enumerate((*BLACK_BOX, "cma_diag", "ppo", "sac"))}
     longest: dict[tuple[str, int], int] = {}
     for b, table in budgets.items():
         for m, seeds in table.items():
@@ -432,8 +524,8 @@ def _value_at(curve: dict, budget: int):
     return None
 
 
-def _stale(curve: dict, plain_cost: float, probe_cost: float | None) -> bool:
-    if not np.isclose(curve["cost"][0], plain_cost, rtol=1e-9, atol=0.0):
+def _stale(curve: dict, start_cost: float, probe_cost: float | None) -> bool:
+    if not np.isclose(curve["cost"][0], start_cost, rtol=1e-9, atol=0.0):
         return True
     logged = curve.get("probe_cost")
     return (
@@ -443,8 +535,22 @@ def _stale(curve: dict, plain_cost: float, probe_cost: float | None) -> bool:
     )
 
 
+def _start_costs(method: str, problem) -> tuple[float, float]:
+    """``(cost at Theta_0, cost at the runner's probe of Theta_0)`` of ``method``'s runs: the
+    first point of their curves and the fingerprint of the problem's policy class."""
+    from spil.policy_search.problems import initial_parameters
+    from spil.policy_search.runner import probe_theta, rollout_seed
+    from spil.policy_search.sweep import method_options, method_start
+
+    spec = method_start(method, problem, method_options(method))
+    theta0 = initial_parameters(problem, spec).ravel()
+    rollout = problem.make_rollout()
+    seed = rollout_seed(0, 0, -1)
+    return float(rollout(theta0, seed)), float(rollout(probe_theta(theta0), seed))
+
+
 def _probe_cost(problem) -> float:
-    """Cost of the runner's probe parameters (a fingerprint of the problem's policy class)."""
+    """Cost of the runner's probe of ``Theta = 0`` (a fingerprint of the policy class)."""
     from spil.policy_search.runner import probe_theta, rollout_seed
 
     rollout = problem.make_rollout()
@@ -461,23 +567,27 @@ def aggregate(
     probe_cost: float | None = None,
 ):
     """Per-budget statistics and the curves used. Black-box runs whose first point (the cost
-    at Theta = 0) differs from ``plain_cost`` were made with another version of the cost
-    and are left out (listed in ``stale``). A method with its own task options (more bases)
-    is read from, and checked against, its own problem (``method_problem``)."""
-    from spil.policy_search.sweep import method_problem, read_curve
+    at the method's ``Theta_0``: ``plain_cost`` at Theta = 0) or probe cost differs from
+    today's were made with another version of the cost or start and are left out (listed in
+    ``stale``). A method with its own task options (more bases) is read from, and checked
+    against, its own problem (``method_problem``)."""
+    from spil.policy_search.sweep import method_options, method_problem, method_start, read_curve
 
     curves: dict[str, dict[int, dict]] = {}
-    probes: dict[str, float | None] = {problem.name: probe_cost}
+    starts: dict[str, tuple[float, float | None]] = {}
     for b in budgets:
         for m, seeds in budgets[b].items():
             mp = method_problem(m, problem)
-            if mp.name not in probes:
-                probes[mp.name] = _probe_cost(mp)
+            if m not in starts and m not in ("ppo", "sac"):
+                if mp is problem and method_start(m, mp, method_options(m)) is None:
+                    starts[m] = (plain_cost, probe_cost)
+                else:
+                    starts[m] = _start_costs(m, mp)
             for s in seeds:
                 c = read_curve(runs_dir / mp.name / m / f"seed_{s}")
                 if c is None:
                     continue
-                if m not in ("ppo", "sac") and _stale(c, plain_cost, probes[mp.name]):
+                if m not in ("ppo", "sac") and _stale(c, *starts[m]):
                     if stale is not None and (m, s) not in stale:
                         stale.append((m, s))
                     continue
@@ -678,7 +788,11 @@ def main(argv: list[str] | None = None) -> dict:
         "budgets": table,
         "problem": problem.name,
         "env_kwargs": problem.kwargs if hasattr(problem, "kwargs") else {},
-        "methods": {m: _describe(m) for m in {m for b in budgets.values() for m in b}},
+        "methods": {
+            m: _describe(m)
+            for m in (*ALL_METHODS, "cma_diag")
+            if any(m in b for b in budgets.values())
+        },
         "notes": (
             "J_KL of the deterministic policy (PI^BB/CMA-ES mean, SB3 deterministic=True). "
             "A seed's value at budget B is read off its longest run's learning curve. "

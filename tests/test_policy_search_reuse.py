@@ -171,20 +171,22 @@ def test_methods_with_task_options_get_their_own_problem():
     from spil.policy_search.problems import ICubTaskProblem, ToyProblem, make_problem
 
     icub = make_problem("icub")
-    assert sweep.METHOD_TASKS["pi2_best"] == sweep.METHOD_TASKS["cma"] == {"n_basis": 20}
-    rich = sweep.method_problem("pi2_best", icub)
+    assert sweep.METHOD_TASKS["pi2_best"] == sweep.METHOD_TASKS["cma"] == {"n_basis": 40}
+    assert sweep.METHOD_TASKS["pi2_zero"] == sweep.METHOD_TASKS["cma_zero"] == {"n_basis": 20}
+    rich = sweep.method_problem("pi2_zero", icub)
     assert isinstance(rich, ICubTaskProblem) and rich.theta_shape == (20, 7)
     assert rich.name == "icub_sequencing_n_basis20"
+    assert sweep.method_problem("cma", icub).theta_shape == (40, 7)
     assert sweep.method_problem("pi2_thesis", icub) is icub
     assert sweep.method_problem("ppo", icub) is icub
-    toy = sweep.method_problem("pi2_best", ToyProblem())
+    toy = sweep.method_problem("pi2_zero", ToyProblem())
     assert toy.theta_shape == (20, 7) and toy.name == "toy_sequencing_basis20"
-    assert sweep.make_optimizer("pi2_best", rich, 0).mean_.shape == (140,)
-    assert sweep.make_optimizer("pi2_best", icub, 0).mean_.shape == (35,)  # as given
-    options = {**sweep.method_options("pi2_best"), "task": {"n_basis": 20}}
-    assert sweep.make_optimizer("pi2_best", rich, 0, options).mean_.shape == (140,)
+    assert sweep.make_optimizer("pi2_zero", rich, 0).mean_.shape == (140,)
+    assert sweep.make_optimizer("pi2_zero", icub, 0).mean_.shape == (35,)  # as given
+    options = {**sweep.method_options("pi2_zero"), "task": {"n_basis": 20}}
+    assert sweep.make_optimizer("pi2_zero", rich, 0, options).mean_.shape == (140,)
     with pytest.raises(ValueError, match="n_basis = 20"):
-        sweep.make_optimizer("pi2_best", icub, 0, options)
+        sweep.make_optimizer("pi2_zero", icub, 0, options)
     with pytest.raises(ValueError, match="iCub task only"):
         sweep.problem_with_task(ToyProblem(), {"joint_space": "plain"})
 

@@ -6,7 +6,13 @@ import pytest
 
 from spil.envs.icub.task import cached_task
 from spil.policy_search.problems import ICubTaskProblem, ToyProblem, initial_parameters
-from spil.policy_search.sweep import make_optimizer, method_options, method_problem
+from spil.policy_search.sweep import (
+    METHOD_STARTS,
+    make_optimizer,
+    method_options,
+    method_problem,
+    method_start,
+)
 
 
 @pytest.fixture(scope="module")
@@ -79,8 +85,18 @@ def test_initial_parameters_kinds():
 
 
 @pytest.mark.parametrize("method", ["pi2_best", "cma"])
-def test_tuned_methods_start_from_their_theta0(method):
+def test_tuned_methods_start_from_the_prior_on_icub_and_from_zero_elsewhere(method):
     icub = method_problem(method, ICubTaskProblem())
-    opts = method_options(method)
+    assert method_start(method, icub) == METHOD_STARTS[method]
     opt = make_optimizer(method, icub, seed=0)
-    np.testing.assert_array_equal(opt.mean_, initial_parameters(icub, opts.get("theta0")).ravel())
+    warm = initial_parameters(icub, METHOD_STARTS[method]).ravel()
+    np.testing.assert_array_equal(opt.mean_, warm)
+    assert icub.make_rollout()(opt.mean_, 0) < 0.67 * icub.make_rollout()(0 * warm, 0)
+    toy = method_problem(method, ToyProblem())
+    assert method_start(method, toy) is None
+    np.testing.assert_array_equal(make_optimizer(method, toy, seed=0).mean_, 0.0)
+    # an explicit start wins, and must suit the problem
+    zero = {**method_options(method), "theta0": None}
+    np.testing.assert_array_equal(make_optimizer(method, icub, 0, zero).mean_, 0.0)
+    with pytest.raises(ValueError, match="iCub task"):
+        make_optimizer(method, toy, 0, {**method_options(method), "theta0": METHOD_STARTS[method]})
