@@ -122,6 +122,13 @@ METHOD_TASKS = {
     "cma_zero": {"n_basis": 20},
 }
 
+#: SAC's schedule at 1,000 rollouts ("sac_episode" in scripts/compare_policy_search.py):
+#: one update phase per episode of 20 gradient steps instead of the zoo's 8 steps every 8
+#: env steps (200 per episode), which would take 4.1 h per 1,000-episode seed here
+#: (results/sac_budget.json: 0.6 h with this schedule). Another SAC than the 100-rollout
+#: one, reported apart from it.
+SAC_PER_EPISODE = {"train_freq": (1, "episode"), "gradient_steps": 20}
+
 #: The Theta_0 each tuned method was chosen with on the iCub task (:func:`method_start`):
 #: the prior's posture start. Other problems (toy, generic envs) have no prior to start
 #: from, so these methods start there at Theta_0 = 0, as every method of the thesis.
@@ -177,9 +184,11 @@ def method_options(method: str) -> dict:
     table = _BLACK_BOX_TABLE
     if method in table:
         return {k: (dict(v) if isinstance(v, dict) else v) for k, v in table[method].items()}
-    if method in ("ppo", "sac"):
+    if method in ("ppo", "sac", "sac_episode"):
         from spil.policy_search.sb3_baselines import HYPERPARAMS
 
+        if method == "sac_episode":
+            return {**HYPERPARAMS["sac"], **SAC_PER_EPISODE}
         return dict(HYPERPARAMS[method])
     known = sorted(set(METHODS) | set(table))
     raise ValueError(f"method must be one of {known}, got {method!r}")
@@ -447,9 +456,12 @@ def _error(job: Job, exc: BaseException, elapsed: float) -> dict:
 def _run_job_here(job: Job, on_update, on_checkpoint) -> dict:
     existing = read_curve(job.directory)
     if existing and job.method not in ("ppo", "sac"):
+        from spil.policy_search.problems import initial_parameters
         from spil.policy_search.runner import probe_theta, rollout_seed
 
-        theta0 = np.zeros(int(np.prod(job.problem.theta_shape)))
+        options = {**method_options(job.method), **dict(job.options)}
+        start = method_start(job.method, job.problem, options)
+        theta0 = initial_parameters(job.problem, start).ravel()
         rollout = job.problem.make_rollout()
         eval_seed = rollout_seed(job.seed, 0, -1)
         checks = [(theta0, existing["cost"][0])]

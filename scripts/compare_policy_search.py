@@ -6,17 +6,19 @@ of ``T`` steps), and the reported cost is that of the *deterministic* policy (th
 CMA-ES mean, SB3 ``deterministic=True``), evaluated apart from the budget.
 
 ``pi2_best`` and ``cma`` are the settings chosen by the tuning study (``--tune``:
-:data:`PI2_GRID` and :data:`CMA_GRID`, 20 settings each, :data:`TUNING_BUDGET` rollouts on
-:data:`TUNING_SEEDS` 100-109, written to ``<json stem>_tuning.json``); the comparison
-reports seeds 0..N-1 (``--seeds``), never a tuning seed, and records both lists in the
-JSON (``"tuning_seeds"``, ``"eval_seeds"``). Each method runs on its own policy class
-(``spil.policy_search.sweep.METHOD_TASKS``: 20 bases per joint for the tuned methods).
+:data:`PI2_GRID` and :data:`CMA_GRID`, 34 settings each, :data:`TUNING_BUDGET` rollouts on
+:data:`TUNING_SEEDS` 100-109, written to ``<json stem>_tuning.json``); ``pi2_zero`` and
+``cma_zero`` are the choices among the settings that start at ``Theta_0 = 0``. The
+comparison reports seeds 0..N-1 (``--seeds``), never a tuning seed, and records both lists
+in the JSON (``"tuning_seeds"``, ``"eval_seeds"``). Each method runs on its own policy class
+and start (``spil.policy_search.sweep.METHOD_TASKS`` and ``METHOD_STARTS``).
 
 Plan (``--budget-scale 1``, the full run):
 
 * 100 rollouts (the thesis budget): every method, 10 seeds (SAC: ``--sac-seeds-100``);
-* 1,000: pi2_thesis, pi2_best, cma and ppo with 10 seeds, SAC with ``--sac-seeds-1000``;
-* 10,000: pi2_best and cma with 5 seeds, ppo with ``--ppo-seeds-10000`` (>= 3).
+* 1,000: the black-box methods and ppo with 10 seeds, SAC with ``--sac-seeds-1000``;
+* 10,000: the black-box methods but pi2_thesis with ``--seeds-10000`` (10), ppo with
+  ``--ppo-seeds-10000`` (>= 3).
 
 A seed's result at budget ``B`` is read off the learning curve of that seed's longest run
 (hyperparameters do not depend on the budget). Jobs run in stages (100 -> 1,000 -> 10,000)
@@ -54,7 +56,8 @@ from spil.imitation.io import save_figure, save_json  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 BLACK_BOX = ("pi2_thesis", "pi2_best", "cma", "pi2_zero", "cma_zero")
-ALL_METHODS = ("pi2_thesis", "pi2_best", "cma", "pi2_zero", "cma_zero", "ppo", "sac")
+SB3 = ("ppo", "sac", "sac_episode")
+ALL_METHODS = ("pi2_thesis", "pi2_best", "cma", "pi2_zero", "cma_zero", *SB3)
 COLORS = {
     "pi2_thesis": "tab:blue",
     "pi2_best": "tab:green",
@@ -64,6 +67,7 @@ COLORS = {
     "cma_diag": "tab:brown",
     "pi2_zero": "tab:olive",
     "cma_zero": "tab:pink",
+    "sac_episode": "tab:cyan",
 }
 
 
@@ -112,7 +116,8 @@ def _warm(options: dict, **theta0) -> dict:
 #: PI^BB settings tried for "pi2_best" on TUNING_SEEDS (levers: bases per joint, per-joint
 #: block vs diagonal covariance adaptation and its learning rate, weighting: range h /
 #: adaptive temperature (target ESS) / ranks, reuse of the last K updates' rollouts with
-#: importance weights, exploration size and samples per update).
+#: importance weights, exploration size and samples per update, and from the third round
+#: the start Theta_0).
 PI2_GRID = {
     "b5_block": _pi2(5, "block"),
     "b10_block": _pi2(10, "block"),
@@ -349,7 +354,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="reduced run for the main job: budget 100 only, 3 seeds, no SAC",
     )
     p.add_argument("--sac-seeds-100", type=int, default=10, help="SAC seeds at budget 100")
-    p.add_argument("--sac-seeds-1000", type=int, default=2, help="SAC seeds at budget 1,000")
+    p.add_argument(
+        "--sac-seeds-1000",
+        type=int,
+        default=5,
+        help="seeds of sac_episode (SAC, one 20-step update phase per episode) at 1,000",
+    )
     p.add_argument("--ppo-seeds-1000", type=int, default=10, help="PPO seeds at budget 1,000")
     p.add_argument(
         "--seeds-10000", type=int, default=10, help="black-box seeds at 10,000 (not pi2_thesis)"
@@ -453,9 +463,13 @@ def plan(args) -> dict[int, dict[str, list[int]]]:
         raise SystemExit(f"unknown methods {sorted(unknown)}")
     seeds = list(range(args.seeds))
     full = {
-        100: {m: seeds for m in ALL_METHODS} | {"sac": list(range(args.sac_seeds_100))},
+        100: {m: seeds for m in ALL_METHODS if m != "sac_episode"}
+        | {"sac": list(range(args.sac_seeds_100))},
         1000: {m: seeds for m in BLACK_BOX}
-        | {"sac": list(range(args.sac_seeds_1000)), "ppo": list(range(args.ppo_seeds_1000))},
+        | {
+            "sac_episode": list(range(args.sac_seeds_1000)),
+            "ppo": list(range(args.ppo_seeds_1000)),
+        },
         10000: {m: list(range(args.seeds_10000)) for m in BLACK_BOX if m != "pi2_thesis"}
         | {"ppo": list(range(args.ppo_seeds_10000))},
     }
@@ -463,7 +477,7 @@ def plan(args) -> dict[int, dict[str, list[int]]]:
         for b in full:
             full[b]["cma_diag"] = full[b].get("cma", [])
     if args.quick:
-        full = {100: {m: list(range(min(3, args.seeds))) for m in ALL_METHODS if m != "sac"}}
+        full = {100: {m: list(range(min(3, args.seeds))) for m in ALL_METHODS if "sac" not in m}}
     out = {}
     for budget, table in full.items():
         if budget > args.max_budget:
@@ -482,15 +496,18 @@ def make_jobs(args, problem, budgets):
     is scheduled once, straight to its longest budget, in the stage of that budget. Order:
     the smallest budget (black-box, then PPO), SAC, then each larger budget.
     """
-    from spil.policy_search.sweep import Job, method_problem
+    from spil.policy_search.sweep import SAC_PER_EPISODE, Job, method_problem
 
     root = str(args.runs_dir)
     base_problem = problem
 
     def job(m, s, b):
+        if m == "sac_episode":  # SAC with its per-episode schedule, in its own directory
+            options = tuple(SAC_PER_EPISODE.items())
+            return Job("sac", s, b, base_problem, root, options=options, label=m)
         return Job(m, s, b, method_problem(m, base_problem), root)
 
-    order = {m: i for i, m in enumerate((*BLACK_BOX, "cma_diag", "ppo", "sac"))}
+    order = {m: i for i, m in enumerate((*BLACK_BOX, "cma_diag", *SB3))}
     longest: dict[tuple[str, int], int] = {}
     for b, table in budgets.items():
         for m, seeds in table.items():
@@ -498,18 +515,13 @@ def make_jobs(args, problem, budgets):
                 longest[(m, s)] = max(longest.get((m, s), 0), b)
     sorted_budgets = sorted(budgets)
     stages: list[list] = []
-    sac_stage = [job(m, s, b) for (m, s), b in sorted(longest.items()) if m == "sac"]
+    sac_stage = [job(m, s, b) for (m, s), b in sorted(longest.items()) if m.startswith("sac")]
     for i, b in enumerate(sorted_budgets):
-        stage = [
-            job(m, s, b)
-            for m, seeds in budgets[b].items()
-            for s in seeds
-            if m not in ("ppo", "sac")
-        ]
+        stage = [job(m, s, b) for m, seeds in budgets[b].items() for s in seeds if m not in SB3]
         stage += [job(m, s, b) for (m, s), lb in longest.items() if m == "ppo" and lb == b]
         # SB3 jobs (the longest) start first so the pool stays busy to the end; the black-box
         # jobs follow seed-major, so an interrupted stage leaves them with the same seeds.
-        stage.sort(key=lambda j: (j.method not in ("ppo", "sac"), j.seed, order[j.method]))
+        stage.sort(key=lambda j: (j.method not in SB3, j.seed, order[j.label or j.method]))
         stages.append(stage)
         if i == 0 and sac_stage:
             stages.append(sac_stage)
@@ -578,7 +590,7 @@ def aggregate(
     for b in budgets:
         for m, seeds in budgets[b].items():
             mp = method_problem(m, problem)
-            if m not in starts and m not in ("ppo", "sac"):
+            if m not in starts and m not in SB3:
                 if mp is problem and method_start(m, mp, method_options(m)) is None:
                     starts[m] = (plain_cost, probe_cost)
                 else:
@@ -587,7 +599,7 @@ def aggregate(
                 c = read_curve(runs_dir / mp.name / m / f"seed_{s}")
                 if c is None:
                     continue
-                if m not in ("ppo", "sac") and _stale(c, *starts[m]):
+                if m not in SB3 and _stale(c, *starts[m]):
                     if stale is not None and (m, s) not in stale:
                         stale.append((m, s))
                     continue

@@ -153,10 +153,10 @@ def cluster():
 
 def test_a_sweep_on_two_nodes_through_shared_storage_matches_serial(cluster, tmp_path):
     shared = f"file://{tmp_path / 'shared'}"  # what every node reaches (an fsspec URL)
-    jobs = [Job(m, s, 20, PROBLEM, shared) for m in ("pi2_best", "cma") for s in (0, 1)]
+    jobs = [Job(m, s, 20, PROBLEM, shared) for m in ("pi2_zero", "cma") for s in (0, 1)]
     serial = [dataclasses.replace(j, root=str(tmp_path / "serial")) for j in jobs]
     # Custom resources pin the methods to nodes: PI^BB runs on the worker node only.
-    resources = {"pi2_best": {"resources": {"worker": 0.5}}, "cma": {"resources": {"head": 0.5}}}
+    resources = {"pi2_zero": {"resources": {"worker": 0.5}}, "cma": {"resources": {"head": 0.5}}}
     remote = run_sweep(
         jobs,
         backend="ray",
@@ -172,7 +172,7 @@ def test_a_sweep_on_two_nodes_through_shared_storage_matches_serial(cluster, tmp
         on_disk = read_curve(tmp_path / "shared" / PROBLEM.name / job.method / f"seed_{job.seed}")
         assert on_disk["complete"] and on_disk["cost"] == a["cost"]
     names = sorted(
-        p.name for p in (tmp_path / "shared" / PROBLEM.name / "pi2_best" / "seed_0").rglob("*")
+        p.name for p in (tmp_path / "shared" / PROBLEM.name / "pi2_zero" / "seed_0").rglob("*")
     )
     assert names == ["checkpoint", "checkpoint.json", "curve.json", "log.jsonl", "state_000004.npz"]
     # A deadline in the past starts nothing on Ray either.

@@ -83,14 +83,14 @@ def test_a_url_root_runs_in_scratch_and_resumes_from_the_shared_copy(tmp_path, m
     monkeypatch.setenv("SPIL_SCRATCH", str(tmp_path / "scratch"))
     (tmp_path / "scratch").mkdir()
     url = "memory://spil-test-runs"
-    short = run_job(Job("pi2_best", 2, 20, PROBLEM, url))
-    assert short["location"] == f"{url}/{PROBLEM.name}/pi2_best/seed_2"
+    short = run_job(Job("pi2_zero", 2, 20, PROBLEM, url))
+    assert short["location"] == f"{url}/{PROBLEM.name}/pi2_zero/seed_2"
     fs = fsspec.filesystem("memory")
     names = sorted(p.rsplit("/", 1)[1] for p in fs.find(f"/spil-test-runs/{PROBLEM.name}"))
     assert names == ["checkpoint.json", "curve.json", "log.jsonl", "state_000004.npz"]
     assert list((tmp_path / "scratch").iterdir()) == []  # the scratch copy is gone
-    extended = run_job(Job("pi2_best", 2, 40, PROBLEM, url))  # continues the shared copy
-    direct = run_job(Job("pi2_best", 2, 40, PROBLEM, str(tmp_path / "direct")))
+    extended = run_job(Job("pi2_zero", 2, 40, PROBLEM, url))  # continues the shared copy
+    direct = run_job(Job("pi2_zero", 2, 40, PROBLEM, str(tmp_path / "direct")))
     assert extended["cost"][:5] == short["cost"]
     np.testing.assert_array_equal(extended["cost"], direct["cost"])
     names = sorted(p.rsplit("/", 1)[1] for p in fs.find(f"/spil-test-runs/{PROBLEM.name}"))

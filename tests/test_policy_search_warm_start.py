@@ -100,3 +100,18 @@ def test_tuned_methods_start_from_the_prior_on_icub_and_from_zero_elsewhere(meth
     np.testing.assert_array_equal(make_optimizer(method, icub, 0, zero).mean_, 0.0)
     with pytest.raises(ValueError, match="iCub task"):
         make_optimizer(method, toy, 0, {**method_options(method), "theta0": METHOD_STARTS[method]})
+
+
+def test_a_warm_started_job_is_extended_not_moved_aside(tmp_path):
+    # run_job recognises a stored run by the cost at its own Theta_0 (here the posture
+    # start), so extending the job continues it instead of starting afresh.
+    from spil.policy_search.sweep import Job, run_job
+
+    icub = method_problem("pi2_best", ICubTaskProblem())
+    short = run_job(Job("pi2_best", 0, 20, icub, str(tmp_path)))
+    warm = initial_parameters(icub, METHOD_STARTS["pi2_best"]).ravel()
+    assert short["cost"][0] == icub.make_rollout()(warm, 0)
+    longer = run_job(Job("pi2_best", 0, 40, icub, str(tmp_path)))
+    assert "error" not in longer and longer["rollouts"] == [0, 10, 20, 30, 40]
+    assert longer["cost"][:3] == short["cost"]
+    assert not list((tmp_path / icub.name / "pi2_best").glob("seed_0.stale-*"))
