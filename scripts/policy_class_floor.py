@@ -20,6 +20,10 @@ comparison budgets.
 Usage::
 
     python scripts/policy_class_floor.py [--n-basis 5,10] [--max-iter 100] [--json PATH]
+        [--start zeros|posture]
+
+``--start posture`` starts from the iCub prior's posture start instead of 0 (the start of
+``pi2_best`` and ``cma``); each run then also records its ``start_cost``.
 
 JSON: ``{"description", "plain_ik_cost", "T", "max_iter", "n_basis": {"<O>": {"n_params",
 "best_cost", "n_rollouts", "n_iterations", "reached_iteration_limit", "message",
@@ -67,8 +71,9 @@ def batched_value_and_gradient(batch, n: int, fd_step: float):
     return fun
 
 
-def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
-    """L-BFGS-B from ``Theta = 0`` on ``problem``'s rollout (seed 0); see the module notes.
+def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5, theta0=None) -> dict:
+    """L-BFGS-B from ``theta0`` (default ``Theta = 0``) on ``problem``'s rollout (seed 0);
+    see the module notes.
 
     With a batched rollout (``rollout.batch``, the iCub task) the ``n + 1`` rollouts of a
     finite-difference gradient run in one call; otherwise scipy differentiates the scalar
@@ -77,7 +82,8 @@ def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
     rollout = problem.make_rollout()
     n = int(np.prod(problem.theta_shape))
     start = time.perf_counter()
-    start_cost = float(rollout(np.zeros(n), 0))
+    x0 = np.zeros(n) if theta0 is None else np.asarray(theta0, dtype=np.float64).ravel()
+    start_cost = float(rollout(x0, 0))
     if hasattr(rollout, "batch"):
         fun, jac = batched_value_and_gradient(rollout.batch, n, fd_step), True
     else:
@@ -97,7 +103,7 @@ def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
 
     res = minimize(
         counted,
-        np.zeros(n),
+        x0,
         jac=jac,
         method="L-BFGS-B",
         options={"maxiter": int(max_iter), "eps": fd_step},
@@ -132,6 +138,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-basis", default="5,10", help="comma-separated bases per joint O")
     p.add_argument("--max-iter", type=int, default=100, help="L-BFGS-B iterations per O")
     p.add_argument(
+        "--start",
+        choices=("zeros", "posture"),
+        default="zeros",
+        help="Theta_0: 0 (plain IK) or the iCub prior's posture start "
+        "(spil.policy_search.sweep.POSTURE_START)",
+    )
+    p.add_argument(
         "--json",
         type=Path,
         default=ROOT / "results" / "policy_class_floor.json",
@@ -157,6 +170,7 @@ def main(argv: list[str] | None = None) -> dict:
         "env": args.env,
         "description": DESCRIPTION,
         "max_iter": args.max_iter,
+        "start": args.start,
         "n_basis": {},
     }
     for n_basis in sizes:
@@ -166,9 +180,23 @@ def main(argv: list[str] | None = None) -> dict:
             problem = make_problem(args.env, {"n_basis": n_basis})
         else:  # envs without their own basis policy: the generic one with O bases
             problem = make_problem(args.env, n_basis=n_basis)
-        r = out["n_basis"][str(n_basis)] = lbfgs_best_cost(problem, args.max_iter)
+        theta0 = None
+        if args.start == "posture":
+            from spil.policy_search.problems import initial_parameters
+            from spil.policy_search.sweep import POSTURE_START
+
+            try:
+                theta0 = initial_parameters(problem, POSTURE_START)
+            except ValueError as exc:
+                raise SystemExit(f"--start posture: {exc}") from None
+        r = out["n_basis"][str(n_basis)] = lbfgs_best_cost(problem, args.max_iter, theta0=theta0)
         # Theta = 0 gives zero actions whatever O is: one plain-IK cost for all sizes.
-        out["plain_ik_cost"], out["T"] = r.pop("start_cost"), int(problem.T)
+        out["T"] = int(problem.T)
+        if theta0 is None:
+            out["plain_ik_cost"] = r.pop("start_cost")
+        else:
+            zeros = np.zeros(int(np.prod(problem.theta_shape)))
+            out["plain_ik_cost"] = float(problem.make_rollout()(zeros, 0))
         limit = ", iteration limit reached" if r["reached_iteration_limit"] else ""
         print(
             f"O = {n_basis}: J_KL {r['best_cost']:.1f} after {r['n_rollouts']} rollouts "

@@ -412,3 +412,24 @@ def test_calibrated_exploration_does_not_depend_on_the_cost_scale(scale, sign):
     # J(0) = +-100 scale; 0.01 adds ~ 219 scale (beyond 25 scale), 0.003 adds ~ 20 scale.
     assert got["std"] == 0.003
     assert got["plain_cost"] == scale * sign * 100.0
+
+
+def test_policy_class_floor_from_the_posture_start(tmp_path):
+    from spil.envs.icub.task import cached_task
+
+    floor = _load("policy_class_floor")
+    path = tmp_path / "f.json"
+    out = floor.main(
+        ["--start", "posture", "--n-basis", "5", "--max-iter", "1", "--json", str(path)]
+    )
+    task = cached_task(n_basis=5)
+    run = out["n_basis"]["5"]
+    assert out["start"] == "posture"
+    warm = task.rollout_cost(task.posture_parameters(16.0, 3))
+    assert run["start_cost"] == pytest.approx(warm, rel=1e-12)  # batched vs loop rollout
+    assert run["curve"][0] == [0, run["start_cost"]]
+    assert run["best_cost"] <= run["start_cost"] < out["plain_ik_cost"]
+    plain = task.rollout_cost(np.zeros(task.n_parameters))
+    assert out["plain_ik_cost"] == pytest.approx(plain, rel=1e-12)
+    with pytest.raises(SystemExit, match="--start posture"):
+        floor.main(["--env", "toy", "--start", "posture", "--json", str(path)])
