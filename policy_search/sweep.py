@@ -32,6 +32,7 @@ import numpy as np
 
 from spil.imitation._checks import check_int
 from spil.imitation.io import load_json, save_json
+from spil.policy_search.configs import METHOD_CONFIGS, POSTURE_START, SAC_PER_EPISODE
 from spil.policy_search.storage import is_url, join
 
 if TYPE_CHECKING:
@@ -47,6 +48,9 @@ __all__ = [
     "problem_with_task",
     "METHOD_TASKS",
     "METHOD_STARTS",
+    "METHOD_CONFIGS",
+    "POSTURE_START",
+    "SAC_PER_EPISODE",
     "method_start",
     "make_optimizer",
     "run_job",
@@ -59,90 +63,23 @@ __all__ = [
 
 METHODS = ("pi2_thesis", "pi2_best", "cma", "ppo", "sac")
 
-#: The thesis setting (Sec. 10.3): Theta_0 = 0, Sigma_eps = 1e-2 I, lambda = 0.3, L = 5.
-PI2_THESIS = {
-    "covariance": 1e-2,
-    "n_samples": 5,
-    "weighting": {"kind": "exponential", "temperature": 0.3},
-    "exploration": {"kind": "fixed"},
-}
+# The configurations live in spil.policy_search.configs (one place, documented there); the
+# names below are the views of them the sweep and older callers use.
+PI2_THESIS = METHOD_CONFIGS["pi2_thesis"].optimizer.options()
+PI2_BEST = METHOD_CONFIGS["pi2_best"].optimizer.options()
+PI2_ZERO = METHOD_CONFIGS["pi2_zero"].optimizer.options()
+CMA = METHOD_CONFIGS["cma"].optimizer.options()
+CMA_ZERO = METHOD_CONFIGS["cma_zero"].optimizer.options()
 
-#: The tuning study's choice among the settings that start from Theta_0 = 0 (first and second
-#: rounds of PI2_GRID in scripts/compare_policy_search.py: 20 settings x seeds 100-109 x 1,000
-#: rollouts; results/compare_policy_search_tuning.json), median J_KL 1610 on the tuning
-#: seeds: O = 20 bases per joint (140 parameters), range-normalised weights (h = 10),
-#: per-joint block covariance adaptation (learning rate 0.5, variance floor 1e-4),
-#: Sigma_0 = 1e-2 I and L = 5. The runner-up levers (diagonal adaptation, adaptive
-#: temperature, rank weights, reuse of past rollouts with importance weights, L = 10,
-#: smaller Sigma_0) all land between 1634 and 1700; 5 bases give 1942 and 10 bases 1638.
-PI2_ZERO = {
-    "covariance": 1e-2,
-    "n_samples": 5,
-    "weighting": {"kind": "range", "eliteness": 10.0},
-    "exploration": {"kind": "block", "learning_rate": 0.5, "floor": 1e-4},
-    "reuse": 0,
-    "importance": True,
-}
-
-#: The warm start the third tuning round added: Theta_0 fitted to the null-space feedback
-#: towards the joint reference (SequencingTask.posture_parameters, gain 16 / s, lookahead 3
-#: steps); J_KL before any rollout 1518 with 20 bases per joint, 1533 with 30 and 1502 with
-#: 40 (the closed loop itself: 1502; plain IK 4765).
-POSTURE_START = {"kind": "posture", "gain": 16.0, "lookahead": 3}
-
-#: The tuning study's choice over all 34 settings of PI2_GRID (seeds 100-109, 1,000
-#: rollouts), median J_KL 1460 on the tuning seeds (1482 at 100 rollouts): the posture
-#: start (METHOD_STARTS), O = 40 bases per joint (280 parameters), range weights h = 10,
-#: per-joint block adaptation (rate 0.5, floor 1e-4), Sigma_0 = 3e-3 I and L = 10. From
-#: the same start 30 bases give 1460-1462, 20 bases 1464-1475 and 10 bases 1500; the
-#: other levers (L = 5 / 20, Sigma_0 from 1e-3 to 1e-2, rate 0.2, h = 5, reuse of two
-#: updates, diagonal adaptation, a gentler feedback) land between 1464 and 1475.
-PI2_BEST = {**PI2_ZERO, "covariance": 3e-3, "n_samples": 10}
-
-#: pycma's CMA-ES with its default strategy parameters (termination off, see CMAES), the
-#: choice among the zero-start settings of CMA_GRID (20 settings of bases per joint, sigma0
-#: and popsize, seeds 100-109, 1,000 rollouts): O = 20, sigma0 = 0.05, popsize 5 (median
-#: 1599 on the tuning seeds, against 1718 with sigma0 = 0.1 and 1917 with 5 bases).
-CMA_ZERO = {"sigma0": 0.05, "popsize": 5, "diagonal": False}
-
-#: The choice over all 34 settings of CMA_GRID (the same tuning budget as PI2_BEST): the
-#: posture start, O = 40, sigma0 = 0.015, popsize 5; median 1459 on the tuning seeds (1479
-#: at 100 rollouts). 30 bases give 1459-1460, 20 bases 1466-1474 (sigma0 0.005-0.05,
-#: popsize 5-20).
-CMA = {"sigma0": 0.015, "popsize": 5, "diagonal": False}
-
-#: The policy class each tuned method was chosen with: task options merged into the
-#: comparison's problem by :func:`method_problem` (40 bases per joint for pi2_best and cma,
-#: 20 for the zero-start pi2_zero and cma_zero; pi2_thesis keeps the thesis's O = 5). A job
-#: given a problem directly runs on that problem.
-METHOD_TASKS = {
-    "pi2_best": {"n_basis": 40},
-    "cma": {"n_basis": 40},
-    "pi2_zero": {"n_basis": 20},
-    "cma_zero": {"n_basis": 20},
-}
-
-#: SAC's schedule at 1,000 rollouts ("sac_episode" in scripts/compare_policy_search.py):
-#: one update phase per episode of 20 gradient steps instead of the zoo's 8 steps every 8
-#: env steps (200 per episode), which would take 4.1 h per 1,000-episode seed here
-#: (results/sac_budget.json: 0.6 h with this schedule). Another SAC than the 100-rollout
-#: one, reported apart from it.
-SAC_PER_EPISODE = {"train_freq": (1, "episode"), "gradient_steps": 20}
+#: The policy class of each method with one (``{"n_basis": O}``; :func:`method_problem`):
+#: 40 bases per joint for pi2_best and cma, 20 for pi2_zero and cma_zero; the others run
+#: on the problem they are given (pi2_thesis: the thesis's O = 5).
+METHOD_TASKS = {m: c.task for m, c in METHOD_CONFIGS.items() if c.task is not None}
 
 #: The Theta_0 each tuned method was chosen with on the iCub task (:func:`method_start`):
 #: the prior's posture start. Other problems (toy, generic envs) have no prior to start
 #: from, so these methods start there at Theta_0 = 0, as every method of the thesis.
-METHOD_STARTS = {"pi2_best": POSTURE_START, "cma": POSTURE_START}
-
-
-_BLACK_BOX_TABLE = {
-    "pi2_thesis": PI2_THESIS,
-    "pi2_best": PI2_BEST,
-    "cma": CMA,
-    "pi2_zero": PI2_ZERO,
-    "cma_zero": CMA_ZERO,
-    "cma_diag": {**CMA_ZERO, "diagonal": True},
-}
+METHOD_STARTS = {m: dict(c.start) for m, c in METHOD_CONFIGS.items() if c.start is not None}
 
 
 def problem_with_task(problem: Problem, task: dict | None) -> Problem:
@@ -180,18 +117,10 @@ def method_problem(method: str, problem: Problem) -> Problem:
 
 
 def method_options(method: str) -> dict:
-    """A copy of the settings a method runs with."""
-    table = _BLACK_BOX_TABLE
-    if method in table:
-        return {k: (dict(v) if isinstance(v, dict) else v) for k, v in table[method].items()}
-    if method in ("ppo", "sac", "sac_episode"):
-        from spil.policy_search.sb3_baselines import HYPERPARAMS
-
-        if method == "sac_episode":
-            return {**HYPERPARAMS["sac"], **SAC_PER_EPISODE}
-        return dict(HYPERPARAMS[method])
-    known = sorted(set(METHODS) | set(table))
-    raise ValueError(f"method must be one of {known}, got {method!r}")
+    """A copy of the settings a method runs with (:data:`METHOD_CONFIGS`)."""
+    if method in METHOD_CONFIGS:
+        return METHOD_CONFIGS[method].optimizer.options()
+    raise ValueError(f"method must be one of {sorted(METHOD_CONFIGS)}, got {method!r}")
 
 
 def method_start(method: str, problem: Problem, options: dict | None = None) -> dict | None:

@@ -496,7 +496,8 @@ def make_jobs(args, problem, budgets):
     is scheduled once, straight to its longest budget, in the stage of that budget. Order:
     the smallest budget (black-box, then PPO), SAC, then each larger budget.
     """
-    from spil.policy_search.sweep import SAC_PER_EPISODE, Job, method_problem
+    from spil.policy_search.configs import SAC_PER_EPISODE
+    from spil.policy_search.sweep import Job, method_problem
 
     root = str(args.runs_dir)
     base_problem = problem

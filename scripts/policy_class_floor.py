@@ -182,8 +182,8 @@ def main(argv: list[str] | None = None) -> dict:
             problem = make_problem(args.env, n_basis=n_basis)
         theta0 = None
         if args.start == "posture":
+            from spil.policy_search.configs import POSTURE_START
             from spil.policy_search.problems import initial_parameters
-            from spil.policy_search.sweep import POSTURE_START
 
             try:
                 theta0 = initial_parameters(problem, POSTURE_START)
