@@ -636,12 +636,14 @@ def aggregate(
 
 
 def figure_learning_curves(curves, plain_cost, path: Path) -> None:
+    """Median / IQR learning curves: every method (left, log-log) and the end game around
+    the target (right, J_KL 1420-1560, linear)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
     for m, by_seed in curves.items():
         xs = sorted({x for c in by_seed.values() for x in c["rollouts"]})
         med, lo, hi, keep = [], [], [], []
@@ -656,18 +658,28 @@ def figure_learning_curves(curves, plain_cost, path: Path) -> None:
                 hi.append(np.percentile(vals, 75))
         if not keep:
             continue
-        ax.plot(keep, med, color=COLORS.get(m), label=f"{m} ({len(by_seed)} seeds)")
-        ax.fill_between(keep, lo, hi, color=COLORS.get(m), alpha=0.2, linewidth=0)
-    ax.axhline(plain_cost, color="k", ls="--", lw=1, label="plain IK (Theta = 0)")
-    ax.axhline(
-        TARGET_COST, color="0.4", ls=":", lw=1, label=f"target {TARGET_COST:.0f} (PPO at 10,000)"
-    )
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("rollouts (episodes; the start, 0, is drawn at 1)")
-    ax.set_ylabel("J_KL of the deterministic policy")
-    ax.set_title("Median and IQR over the seeds that reached each budget", fontsize=10)
-    ax.legend(fontsize=8)
+        unfinished = any(c.get("complete") is False for c in by_seed.values())
+        label = f"{m} ({len(by_seed)} seeds{', unfinished' if unfinished else ''})"
+        for ax in axes:
+            ax.plot(keep, med, color=COLORS.get(m), label=label)
+            ax.fill_between(keep, lo, hi, color=COLORS.get(m), alpha=0.2, linewidth=0)
+    for ax in axes:
+        ax.axhline(plain_cost, color="k", ls="--", lw=1, label="plain IK (Theta = 0)")
+        ax.axhline(
+            TARGET_COST,
+            color="0.4",
+            ls=":",
+            lw=1.2,
+            label=f"target {TARGET_COST:.0f} (PPO at 10,000)",
+        )
+        ax.set_xscale("log")
+        ax.set_xlabel("rollouts (episodes; the start, 0, is drawn at 1)")
+    axes[0].set_yscale("log")
+    axes[0].set_ylabel("J_KL of the deterministic policy")
+    axes[0].set_title("Median and IQR over the seeds that reached each budget", fontsize=10)
+    axes[1].set_ylim(1420, 1560)
+    axes[1].set_title("The same, J_KL 1420-1560 (linear)", fontsize=10)
+    axes[0].legend(fontsize=7)
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
     plt.close(fig)
