@@ -224,6 +224,11 @@ EXPLORATORY = {
     "pi2 g16_la3 L10 smooth Sigma_0 ell1": 1468.7,
     "pi2 g16_la3 L10 smooth Sigma_0 ell2": 1468.3,
     "pi2 g16_la3 L10 per-time-step PI^2 weights": 1472.6,
+    # after round 4, around pi2_best (40 bases, L = 10, Sigma_0 = 3e-3 I): the covariance
+    # blocks over the 7 joints of one basis (or of two neighbouring bases) instead of over
+    # the bases of one joint
+    "pi2 g16_la3 b40 L10 cov0.003 blocks per basis (7 x 7)": 1462.5,
+    "pi2 g16_la3 b40 L10 cov0.003 blocks per two bases (14 x 14)": 1464.4,
 }
 
 
