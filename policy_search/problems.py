@@ -10,6 +10,13 @@ episode and returns ``-return`` (``= J_KL`` on ``spil/ICubSequencing-v0``, whose
 otherwise the actions of the env's ``basis_policy(theta)`` (with its ``theta_shape``), and
 for an env with neither (e.g. ``spil/KukaWriting-v0`` and ``spil/KukaPolishing-v0``) the
 generic :class:`GaussianBasisPolicy` over its ``Box`` action space.
+
+In dmpbbo's terms (Stulp's Task / TaskSolver split) the iCub task is already split: the
+cost of a parameter vector is :class:`spil.envs.icub.task.SequencingTask` (no env, no
+pybullet; :class:`ICubTaskProblem` exposes it as ``rollout(theta, seed)`` and a batched
+``rollout.batch``), the Gymnasium env ``spil/ICubSequencing-v0`` is only the step-by-step
+env the SB3 baselines use, and the optimiser loop is
+:func:`spil.policy_search.runner.run_policy_search` over the ask/tell protocol.
 """
 
 from __future__ import annotations

@@ -110,7 +110,7 @@ def problem_with_task(problem: Problem, task: dict | None) -> Problem:
 def method_problem(method: str, problem: Problem) -> Problem:
     """The problem ``method`` is compared on: ``problem`` with :data:`METHOD_TASKS` options.
 
-    ``method_problem("pi2_best", icub)`` is the iCub task with 20 bases per joint; a method
+    ``method_problem("pi2_best", icub)`` is the iCub task with 40 bases per joint; a method
     without task options (``pi2_thesis``, ``ppo``, ``sac``) gets ``problem`` itself.
     """
     return problem_with_task(problem, METHOD_TASKS.get(method))
