@@ -76,6 +76,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="PI^BB or pycma's CMA-ES (default: %(default)s)",
     )
     p.add_argument(
+        "--method",
+        choices=_BLACK_BOX_METHODS,
+        default=None,
+        help="run a configuration of spil.policy_search.configs instead (its optimiser, "
+        "bases per joint and start Theta_0, e.g. pi2_best: the tuned PI^BB from the iCub "
+        "prior's posture start); the optimiser flags are then ignored (default: none)",
+    )
+    p.add_argument(
         "--budget",
         type=int,
         default=100,
@@ -191,6 +199,9 @@ def _parse_kwargs(text: str) -> dict:
     return out
 
 
+_BLACK_BOX_METHODS = ("pi2_thesis", "pi2_best", "cma", "pi2_zero", "cma_zero", "cma_diag")
+
+
 def make_optimizer(args, problem, covariance: float = 1e-2):
     from spil.policy_search.cma_es import CMAES
     from spil.policy_search.pi2 import PI2
@@ -279,10 +290,24 @@ def main(argv: list[str] | None = None) -> dict:
     from spil.policy_search.problems import make_problem
 
     problem = make_problem(args.env, _parse_kwargs(args.env_kwargs))
+    if args.method is not None:
+        from spil.policy_search.sweep import make_optimizer as method_optimizer
+        from spil.policy_search.sweep import method_problem
+
+        problem = method_problem(args.method, problem)
+        try:
+            args.samples = method_optimizer(args.method, problem, args.seed).n_samples
+        except ValueError as exc:
+            raise SystemExit(f"--method {args.method}: {exc}") from None
+        args.algo = "cma" if args.method.startswith("cma") else "pi2"
     if args.budget < 1 or args.budget % args.samples:
         raise SystemExit(f"--budget must be a positive multiple of --samples ({args.samples})")
     out = Path(
-        args.out or ROOT / "results" / "train_pi2" / f"{problem.name}_{args.algo}_seed{args.seed}"
+        args.out
+        or ROOT
+        / "results"
+        / "train_pi2"
+        / f"{problem.name}_{args.method or args.algo}_seed{args.seed}"
     )
     try:
         with DirectoryLock(out):
@@ -304,15 +329,22 @@ def _main_locked(args, problem, out: Path) -> dict:
     if mode == "restart":
         _delete_run(out)
     rollout = problem.make_rollout()
-    if args.algo == "pi2" and args.covariance == "auto":
+    if args.method is not None:
+        from spil.policy_search.sweep import make_optimizer as method_optimizer
+        from spil.policy_search.sweep import method_options
+
+        optimizer = method_optimizer(args.method, problem, args.seed)
+        exploration = {"method": args.method, "options": repr(method_options(args.method))}
+    elif args.algo == "pi2" and args.covariance == "auto":
         exploration = default_exploration(problem, rollout)
     elif args.algo == "pi2":
         exploration = {"covariance": args.covariance, "source": "--covariance"}
     else:
         exploration = None
-    optimizer = make_optimizer(
-        args, problem, exploration["covariance"] if exploration else args.sigma0
-    )
+    if args.method is None:
+        optimizer = make_optimizer(
+            args, problem, exploration["covariance"] if exploration else args.sigma0
+        )
     pool = None
     map_fn = None
     if args.workers > 1:
@@ -353,6 +385,7 @@ def _main_locked(args, problem, out: Path) -> dict:
     summary = {
         "env": args.env,
         "algo": args.algo,
+        "method": args.method,
         "seed": args.seed,
         "budget": args.budget,
         "optimizer": optimizer.config(),

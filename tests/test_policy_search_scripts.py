@@ -433,3 +433,23 @@ def test_policy_class_floor_from_the_posture_start(tmp_path):
     assert out["plain_ik_cost"] == pytest.approx(plain, rel=1e-12)
     with pytest.raises(SystemExit, match="--start posture"):
         floor.main(["--env", "toy", "--start", "posture", "--json", str(path)])
+
+
+def test_train_pi2_runs_a_configured_method(tmp_path):
+    # --method takes optimiser, bases and start from spil.policy_search.configs: on the
+    # iCub task pi2_best runs with 40 bases from the posture start, L = 10.
+    from spil.policy_search.configs import METHOD_CONFIGS
+    from spil.policy_search.problems import ICubTaskProblem, initial_parameters
+    from spil.policy_search.sweep import method_problem
+
+    train = _load("train_pi2")
+    out = tmp_path / "run"
+    res = train.main(["--method", "pi2_best", "--budget", "20", "--no-progress", "--out", str(out)])
+    assert res["method"] == "pi2_best" and res["algo"] == "pi2"
+    assert res["optimizer"]["n_samples"] == 10 and res["optimizer"]["theta0_shape"] == [40, 7]
+    problem = method_problem("pi2_best", ICubTaskProblem())
+    start = initial_parameters(problem, METHOD_CONFIGS["pi2_best"].start).ravel()
+    assert res["curve"]["mean_cost"][0] == pytest.approx(problem.make_rollout()(start, 0))
+    assert res["final_cost"] < res["curve"]["mean_cost"][0] < res["plain_cost"]
+    with pytest.raises(SystemExit, match="multiple of --samples"):
+        train.main(["--method", "pi2_best", "--budget", "25", "--out", str(tmp_path / "b")])
