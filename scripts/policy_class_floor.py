@@ -23,7 +23,10 @@ Usage::
         [--start zeros|posture]
 
 ``--start posture`` starts from the iCub prior's posture start instead of 0 (the start of
-``pi2_best`` and ``cma``); each run then also records its ``start_cost``.
+``pi2_best`` and ``cma``); each run then also records its ``start_cost``. ``--hessian``
+adds the eigenvalues of the finite-difference Hessian at the start and at the best point
+(``hessian_at_start``, ``hessian_at_best``: extremes, number of negative ones, quantiles
+of the positive ones and max / median): how ill-conditioned the search is.
 
 JSON: ``{"description", "plain_ik_cost", "T", "max_iter", "n_basis": {"<O>": {"n_params",
 "best_cost", "n_rollouts", "n_iterations", "reached_iteration_limit", "message",
@@ -71,7 +74,47 @@ def batched_value_and_gradient(batch, n: int, fd_step: float):
     return fun
 
 
-def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5, theta0=None) -> dict:
+def fd_hessian(batch, x: np.ndarray, step: float = 1e-3) -> np.ndarray:
+    """Finite-difference Hessian ``(n, n)`` of ``batch(thetas) -> costs`` at ``x``.
+
+    ``H_ij = (J(x + h e_i + h e_j) - J(x + h e_i) - J(x + h e_j) + J(x)) / h^2`` (exact for
+    a quadratic up to rounding; O(h) otherwise), from ``n (n + 1) / 2 + n + 1`` rollouts in
+    ``n + 1`` batched calls; symmetric by construction.
+    """
+    x = np.asarray(x, dtype=np.float64).ravel()
+    n = x.size
+    steps = step * np.eye(n)
+    f0 = float(np.asarray(batch(x[None]))[0])
+    fi = np.asarray(batch(x + steps), dtype=float)
+    upper = np.zeros((n, n))
+    for i in range(n):  # row i: the points x + h e_i + h e_j, j >= i, in one call
+        fij = np.asarray(batch(x + steps[i] + steps[i:]), dtype=float)
+        upper[i, i:] = (fij - fi[i] - fi[i:] + f0) / step**2
+    return upper + np.triu(upper, 1).T
+
+
+def curvature(hessian: np.ndarray) -> dict:
+    """Eigenvalue summary of a Hessian: extremes, negatives, positive quantiles, spread.
+
+    Eigenvalues within ``1e-9 max |eig|`` of 0 count as zero (rounding), neither negative
+    nor positive.
+    """
+    w = np.linalg.eigvalsh(hessian)
+    tol = 1e-9 * np.abs(w).max()
+    pos = w[w > tol]
+    q10, q50, q90 = np.percentile(pos, [10, 50, 90]) if pos.size else (np.nan,) * 3
+    return {
+        "eig_min": float(w[0]),
+        "eig_max": float(w[-1]),
+        "n_negative": int(np.sum(w < -tol)),
+        "positive_eig_q10_q50_q90": [float(q10), float(q50), float(q90)],
+        "eig_max_over_median_positive": float(w[-1] / q50) if pos.size else None,
+    }
+
+
+def lbfgs_best_cost(
+    problem, max_iter: int, fd_step: float = 1e-5, theta0=None, hessian: bool = False
+) -> dict:
     """L-BFGS-B from ``theta0`` (default ``Theta = 0``) on ``problem``'s rollout (seed 0);
     see the module notes.
 
@@ -111,6 +154,15 @@ def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5, theta0=None) 
     )
     if not np.isfinite(res.fun):
         raise RuntimeError(f"L-BFGS-B ended at a non-finite cost ({res.fun})")
+    extra = {}
+    if hessian:
+        batch = getattr(rollout, "batch", None) or (
+            lambda thetas: np.array([rollout(t, 0) for t in thetas])
+        )
+        extra = {
+            "hessian_at_start": curvature(fd_hessian(batch, x0)),
+            "hessian_at_best": curvature(fd_hessian(batch, res.x)),
+        }
     return {
         "n_params": n,
         "best_cost": float(res.fun),
@@ -122,6 +174,7 @@ def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5, theta0=None) 
         "wall_s": time.perf_counter() - start,
         "start_cost": start_cost,
         "curve": curve,
+        **extra,
     }
 
 
@@ -137,6 +190,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--n-basis", default="5,10", help="comma-separated bases per joint O")
     p.add_argument("--max-iter", type=int, default=100, help="L-BFGS-B iterations per O")
+    p.add_argument(
+        "--hessian",
+        action="store_true",
+        help="also the finite-difference Hessian's eigenvalues at the start and at the best "
+        "point (n (n + 1) / 2 + n + 1 rollouts each; fd_hessian)",
+    )
     p.add_argument(
         "--start",
         choices=("zeros", "posture"),
@@ -189,7 +248,9 @@ def main(argv: list[str] | None = None) -> dict:
                 theta0 = initial_parameters(problem, POSTURE_START)
             except ValueError as exc:
                 raise SystemExit(f"--start posture: {exc}") from None
-        r = out["n_basis"][str(n_basis)] = lbfgs_best_cost(problem, args.max_iter, theta0=theta0)
+        r = out["n_basis"][str(n_basis)] = lbfgs_best_cost(
+            problem, args.max_iter, theta0=theta0, hessian=args.hessian
+        )
         # Theta = 0 gives zero actions whatever O is: one plain-IK cost for all sizes.
         out["T"] = int(problem.T)
         if theta0 is None:

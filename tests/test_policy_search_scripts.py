@@ -453,3 +453,21 @@ def test_train_pi2_runs_a_configured_method(tmp_path):
     assert res["final_cost"] < res["curve"]["mean_cost"][0] < res["plain_cost"]
     with pytest.raises(SystemExit, match="multiple of --samples"):
         train.main(["--method", "pi2_best", "--budget", "25", "--out", str(tmp_path / "b")])
+
+
+def test_fd_hessian_is_the_closed_form_on_the_quadratic_toy():
+    from spil.policy_search.toy import ToySequencingCost
+
+    floor = _load("policy_class_floor")
+    toy = ToySequencingCost(n_basis=3)
+    exact = toy._design.T @ toy._design / toy.pred_var  # J = |D theta - r|^2 / (2 s^2)
+    x = np.random.default_rng(0).normal(size=toy.n_params)
+    got = floor.fd_hessian(lambda thetas: np.array([toy(t) for t in thetas]), x, step=1e-2)
+    np.testing.assert_allclose(got, exact, rtol=1e-5, atol=1e-6 * np.abs(exact).max())
+    summary = floor.curvature(exact)
+    w = np.linalg.eigvalsh(exact)
+    assert summary["eig_max"] == pytest.approx(w[-1]) and summary["n_negative"] == 0
+    rank = toy.n_basis * (toy.n_joints - 3)  # the design acts through a rank d - 3 projector
+    assert np.sum(w > 1e-9 * w[-1]) == rank
+    positive = np.sort(w)[-rank:]
+    assert summary["eig_max_over_median_positive"] == pytest.approx(w[-1] / np.median(positive))
