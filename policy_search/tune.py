@@ -73,7 +73,7 @@ def tune_variants(
     ----------
     variants : dict
         ``label -> options`` of ``method`` (as in ``scripts/compare_policy_search.py``'s
-        ``VARIANTS``).
+        ``PI2_GRID``).
     problem, seeds, n_rollouts, root
         As for :func:`variant_jobs` (``root``: a path or fsspec URL every node reaches).
     grace_updates : int
