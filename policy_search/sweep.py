@@ -32,6 +32,7 @@ import numpy as np
 
 from spil.imitation._checks import check_int
 from spil.imitation.io import load_json, save_json
+from spil.policy_search.configs import METHOD_CONFIGS, POSTURE_START, SAC_PER_EPISODE
 from spil.policy_search.storage import is_url, join
 
 if TYPE_CHECKING:
@@ -46,6 +47,11 @@ __all__ = [
     "method_problem",
     "problem_with_task",
     "METHOD_TASKS",
+    "METHOD_STARTS",
+    "METHOD_CONFIGS",
+    "POSTURE_START",
+    "SAC_PER_EPISODE",
+    "method_start",
     "make_optimizer",
     "run_job",
     "run_sweep",
@@ -57,49 +63,23 @@ __all__ = [
 
 METHODS = ("pi2_thesis", "pi2_best", "cma", "ppo", "sac")
 
-#: The thesis setting (Sec. 10.3): Theta_0 = 0, Sigma_eps = 1e-2 I, lambda = 0.3, L = 5.
-PI2_THESIS = {
-    "covariance": 1e-2,
-    "n_samples": 5,
-    "weighting": {"kind": "exponential", "temperature": 0.3},
-    "exploration": {"kind": "fixed"},
-}
+# The configurations live in spil.policy_search.configs (one place, documented there); the
+# names below are the views of them the sweep and older callers use.
+PI2_THESIS = METHOD_CONFIGS["pi2_thesis"].optimizer.options()
+PI2_BEST = METHOD_CONFIGS["pi2_best"].optimizer.options()
+PI2_ZERO = METHOD_CONFIGS["pi2_zero"].optimizer.options()
+CMA = METHOD_CONFIGS["cma"].optimizer.options()
+CMA_ZERO = METHOD_CONFIGS["cma_zero"].optimizer.options()
 
-#: Chosen by the tuning study of scripts/compare_policy_search.py (PI2_GRID: 20 settings x
-#: seeds 100-109 x 1,000 rollouts; results/compare_policy_search_tuning.json) as the lowest
-#: median J_KL at 1,000 rollouts over the tuning seeds, 1610: O = 20 bases per joint (140
-#: parameters), range-normalised weights (h = 10), per-joint block covariance adaptation
-#: (learning rate 0.5, variance floor 1e-4), Sigma_0 = 1e-2 I and L = 5. The runner-up levers
-#: (diagonal adaptation, adaptive temperature, rank weights, reuse of past rollouts with
-#: importance weights, L = 10, smaller Sigma_0) all land between 1634 and 1700; 5 bases give
-#: 1942 and 10 bases 1638. The evaluation seeds 0-9 were never used for the choice.
-PI2_BEST = {
-    "covariance": 1e-2,
-    "n_samples": 5,
-    "weighting": {"kind": "range", "eliteness": 10.0},
-    "exploration": {"kind": "block", "learning_rate": 0.5, "floor": 1e-4},
-    "reuse": 0,
-    "importance": True,
-}
+#: The policy class of each method with one (``{"n_basis": O}``; :func:`method_problem`):
+#: 40 bases per joint for pi2_best and cma, 20 for pi2_zero and cma_zero; the others run
+#: on the problem they are given (pi2_thesis: the thesis's O = 5).
+METHOD_TASKS = {m: c.task for m, c in METHOD_CONFIGS.items() if c.task is not None}
 
-#: pycma's CMA-ES with its default strategy parameters (termination off, see CMAES), tuned
-#: with the same budget as PI2_BEST (CMA_GRID: 20 settings of bases per joint, sigma0 and
-#: popsize, seeds 100-109, 1,000 rollouts): O = 20 bases per joint, sigma0 = 0.05, popsize 5
-#: (median 1599 on the tuning seeds, against 1718 with sigma0 = 0.1 and 1917 with 5 bases).
-CMA = {"sigma0": 0.05, "popsize": 5, "diagonal": False}
-
-#: The policy class each tuned method was chosen with: task options merged into the
-#: comparison's problem by :func:`method_problem` (20 bases per joint for pi2_best and cma;
-#: pi2_thesis keeps the thesis's O = 5). A job given a problem directly runs on that problem.
-METHOD_TASKS = {"pi2_best": {"n_basis": 20}, "cma": {"n_basis": 20}}
-
-
-_BLACK_BOX_TABLE = {
-    "pi2_thesis": PI2_THESIS,
-    "pi2_best": PI2_BEST,
-    "cma": CMA,
-    "cma_diag": {**CMA, "diagonal": True},
-}
+#: The Theta_0 each tuned method was chosen with on the iCub task (:func:`method_start`):
+#: the prior's posture start. Other problems (toy, generic envs) have no prior to start
+#: from, so these methods start there at Theta_0 = 0, as every method of the thesis.
+METHOD_STARTS = {m: dict(c.start) for m, c in METHOD_CONFIGS.items() if c.start is not None}
 
 
 def problem_with_task(problem: Problem, task: dict | None) -> Problem:
@@ -130,33 +110,46 @@ def problem_with_task(problem: Problem, task: dict | None) -> Problem:
 def method_problem(method: str, problem: Problem) -> Problem:
     """The problem ``method`` is compared on: ``problem`` with :data:`METHOD_TASKS` options.
 
-    ``method_problem("pi2_best", icub)`` is the iCub task with 20 bases per joint; a method
+    ``method_problem("pi2_best", icub)`` is the iCub task with 40 bases per joint; a method
     without task options (``pi2_thesis``, ``ppo``, ``sac``) gets ``problem`` itself.
     """
     return problem_with_task(problem, METHOD_TASKS.get(method))
 
 
 def method_options(method: str) -> dict:
-    """A copy of the settings a method runs with."""
-    table = _BLACK_BOX_TABLE
-    if method in table:
-        return {k: (dict(v) if isinstance(v, dict) else v) for k, v in table[method].items()}
-    if method in ("ppo", "sac"):
-        from spil.policy_search.sb3_baselines import HYPERPARAMS
+    """A copy of the settings a method runs with (:data:`METHOD_CONFIGS`)."""
+    if method in METHOD_CONFIGS:
+        return METHOD_CONFIGS[method].optimizer.options()
+    raise ValueError(f"method must be one of {sorted(METHOD_CONFIGS)}, got {method!r}")
 
-        return dict(HYPERPARAMS[method])
-    raise ValueError(f"method must be one of {sorted(set(METHODS) | {'cma_diag'})}, got {method!r}")
+
+def method_start(method: str, problem: Problem, options: dict | None = None) -> dict | None:
+    """The ``theta0`` spec a black-box run starts from
+    (:func:`spil.policy_search.problems.initial_parameters`).
+
+    An explicit ``options["theta0"]`` wins (and must suit the problem); otherwise
+    :data:`METHOD_STARTS` on the iCub task, and ``None`` (``Theta_0 = 0``) elsewhere.
+    """
+    from spil.policy_search.problems import ICubTaskProblem
+
+    if options is not None and "theta0" in options:
+        return options["theta0"]
+    if isinstance(problem, ICubTaskProblem):
+        return METHOD_STARTS.get(method)
+    return None
 
 
 def make_optimizer(
     method: str, problem: Problem, seed: int, options: dict | None = None
 ) -> PI2 | CMAES:
-    """The ask/tell optimiser of a black-box method, at ``Theta_0 = 0``."""
+    """The ask/tell optimiser of a black-box method, at the ``Theta_0`` of
+    :func:`method_start` (``0`` unless the options or :data:`METHOD_STARTS` name another)."""
     from spil.policy_search.cma_es import CMAES
     from spil.policy_search.pi2 import PI2
+    from spil.policy_search.problems import initial_parameters
 
     opts = method_options(method) if options is None else dict(options)
-    theta0 = np.zeros(problem.theta_shape)
+    theta0 = initial_parameters(problem, method_start(method, problem, opts))
     n_basis = opts.get("task", {}).get("n_basis")
     if n_basis is not None and problem.theta_shape[0] != n_basis:
         raise ValueError(
@@ -392,9 +385,12 @@ def _error(job: Job, exc: BaseException, elapsed: float) -> dict:
 def _run_job_here(job: Job, on_update, on_checkpoint) -> dict:
     existing = read_curve(job.directory)
     if existing and job.method not in ("ppo", "sac"):
+        from spil.policy_search.problems import initial_parameters
         from spil.policy_search.runner import probe_theta, rollout_seed
 
-        theta0 = np.zeros(int(np.prod(job.problem.theta_shape)))
+        options = {**method_options(job.method), **dict(job.options)}
+        start = method_start(job.method, job.problem, options)
+        theta0 = initial_parameters(job.problem, start).ravel()
         rollout = job.problem.make_rollout()
         eval_seed = rollout_seed(job.seed, 0, -1)
         checks = [(theta0, existing["cost"][0])]

@@ -20,6 +20,13 @@ comparison budgets.
 Usage::
 
     python scripts/policy_class_floor.py [--n-basis 5,10] [--max-iter 100] [--json PATH]
+        [--start zeros|posture]
+
+``--start posture`` starts from the iCub prior's posture start instead of 0 (the start of
+``pi2_best`` and ``cma``); each run then also records its ``start_cost``. ``--hessian``
+adds the eigenvalues of the finite-difference Hessian at the start and at the best point
+(``hessian_at_start``, ``hessian_at_best``: extremes, number of negative ones, quantiles
+of the positive ones and max / median): how ill-conditioned the search is.
 
 JSON: ``{"description", "plain_ik_cost", "T", "max_iter", "n_basis": {"<O>": {"n_params",
 "best_cost", "n_rollouts", "n_iterations", "reached_iteration_limit", "message",
@@ -63,8 +70,49 @@ def batched_value_and_gradient(batch, n: int, fd_step: float):
     return fun
 
 
-def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
-    """L-BFGS-B from ``Theta = 0`` on ``problem``'s rollout (seed 0); see the module notes.
+def fd_hessian(batch, x: np.ndarray, step: float = 1e-3) -> np.ndarray:
+    """Finite-difference Hessian ``(n, n)`` of ``batch(thetas) -> costs`` at ``x``.
+
+    ``H_ij = (J(x + h e_i + h e_j) - J(x + h e_i) - J(x + h e_j) + J(x)) / h^2`` (exact for
+    a quadratic up to rounding; O(h) otherwise), from ``n (n + 1) / 2 + n + 1`` rollouts in
+    ``n + 1`` batched calls; symmetric by construction.
+    """
+    x = np.asarray(x, dtype=np.float64).ravel()
+    n = x.size
+    steps = step * np.eye(n)
+    f0 = float(np.asarray(batch(x[None]))[0])
+    fi = np.asarray(batch(x + steps), dtype=float)
+    upper = np.zeros((n, n))
+    for i in range(n):  # row i: the points x + h e_i + h e_j, j >= i, in one call
+        fij = np.asarray(batch(x + steps[i] + steps[i:]), dtype=float)
+        upper[i, i:] = (fij - fi[i] - fi[i:] + f0) / step**2
+    return upper + np.triu(upper, 1).T
+
+
+def curvature(hessian: np.ndarray) -> dict:
+    """Eigenvalue summary of a Hessian: extremes, negatives, positive quantiles, spread.
+
+    Eigenvalues within ``1e-9 max |eig|`` of 0 count as zero (rounding), neither negative
+    nor positive.
+    """
+    w = np.linalg.eigvalsh(hessian)
+    tol = 1e-9 * np.abs(w).max()
+    pos = w[w > tol]
+    q10, q50, q90 = np.percentile(pos, [10, 50, 90]) if pos.size else (np.nan,) * 3
+    return {
+        "eig_min": float(w[0]),
+        "eig_max": float(w[-1]),
+        "n_negative": int(np.sum(w < -tol)),
+        "positive_eig_q10_q50_q90": [float(q10), float(q50), float(q90)],
+        "eig_max_over_median_positive": float(w[-1] / q50) if pos.size else None,
+    }
+
+
+def lbfgs_best_cost(
+    problem, max_iter: int, fd_step: float = 1e-5, theta0=None, hessian: bool = False
+) -> dict:
+    """L-BFGS-B from ``theta0`` (default ``Theta = 0``) on ``problem``'s rollout (seed 0);
+    see the module notes.
 
     With a batched rollout (``rollout.batch``, the iCub task) the ``n + 1`` rollouts of a
     finite-difference gradient run in one call; otherwise scipy differentiates the scalar
@@ -73,7 +121,8 @@ def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
     rollout = problem.make_rollout()
     n = int(np.prod(problem.theta_shape))
     start = time.perf_counter()
-    start_cost = float(rollout(np.zeros(n), 0))
+    x0 = np.zeros(n) if theta0 is None else np.asarray(theta0, dtype=np.float64).ravel()
+    start_cost = float(rollout(x0, 0))
     if hasattr(rollout, "batch"):
         fun, jac = batched_value_and_gradient(rollout.batch, n, fd_step), True
     else:
@@ -93,7 +142,7 @@ def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
 
     res = minimize(
         counted,
-        np.zeros(n),
+        x0,
         jac=jac,
         method="L-BFGS-B",
         options={"maxiter": int(max_iter), "eps": fd_step},
@@ -101,6 +150,15 @@ def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
     )
     if not np.isfinite(res.fun):
         raise RuntimeError(f"L-BFGS-B ended at a non-finite cost ({res.fun})")
+    extra = {}
+    if hessian:
+        batch = getattr(rollout, "batch", None) or (
+            lambda thetas: np.array([rollout(t, 0) for t in thetas])
+        )
+        extra = {
+            "hessian_at_start": curvature(fd_hessian(batch, x0)),
+            "hessian_at_best": curvature(fd_hessian(batch, res.x)),
+        }
     return {
         "n_params": n,
         "best_cost": float(res.fun),
@@ -112,6 +170,7 @@ def lbfgs_best_cost(problem, max_iter: int, fd_step: float = 1e-5) -> dict:
         "wall_s": time.perf_counter() - start,
         "start_cost": start_cost,
         "curve": curve,
+        **extra,
     }
 
 
@@ -127,6 +186,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--n-basis", default="5,10", help="comma-separated bases per joint O")
     p.add_argument("--max-iter", type=int, default=100, help="L-BFGS-B iterations per O")
+    p.add_argument(
+        "--hessian",
+        action="store_true",
+        help="also the finite-difference Hessian's eigenvalues at the start and at the best "
+        "point (n (n + 1) / 2 + n + 1 rollouts each; fd_hessian)",
+    )
+    p.add_argument(
+        "--start",
+        choices=("zeros", "posture"),
+        default="zeros",
+        help="Theta_0: 0 (plain IK) or the iCub prior's posture start "
+        "(spil.policy_search.sweep.POSTURE_START)",
+    )
     p.add_argument(
         "--json",
         type=Path,
@@ -153,6 +225,7 @@ def main(argv: list[str] | None = None) -> dict:
         "env": args.env,
         "description": DESCRIPTION,
         "max_iter": args.max_iter,
+        "start": args.start,
         "n_basis": {},
     }
     for n_basis in sizes:
@@ -162,9 +235,25 @@ def main(argv: list[str] | None = None) -> dict:
             problem = make_problem(args.env, {"n_basis": n_basis})
         else:  # envs without their own basis policy: the generic one with O bases
             problem = make_problem(args.env, n_basis=n_basis)
-        r = out["n_basis"][str(n_basis)] = lbfgs_best_cost(problem, args.max_iter)
+        theta0 = None
+        if args.start == "posture":
+            from spil.policy_search.configs import POSTURE_START
+            from spil.policy_search.problems import initial_parameters
+
+            try:
+                theta0 = initial_parameters(problem, POSTURE_START)
+            except ValueError as exc:
+                raise SystemExit(f"--start posture: {exc}") from None
+        r = out["n_basis"][str(n_basis)] = lbfgs_best_cost(
+            problem, args.max_iter, theta0=theta0, hessian=args.hessian
+        )
         # Theta = 0 gives zero actions whatever O is: one plain-IK cost for all sizes.
-        out["plain_ik_cost"], out["T"] = r.pop("start_cost"), int(problem.T)
+        out["T"] = int(problem.T)
+        if theta0 is None:
+            out["plain_ik_cost"] = r.pop("start_cost")
+        else:
+            zeros = np.zeros(int(np.prod(problem.theta_shape)))
+            out["plain_ik_cost"] = float(problem.make_rollout()(zeros, 0))
         limit = ", iteration limit reached" if r["reached_iteration_limit"] else ""
         print(
             f"O = {n_basis}: J_KL {r['best_cost']:.1f} after {r['n_rollouts']} rollouts "

@@ -153,10 +153,10 @@ def cluster():
 
 def test_a_sweep_on_two_nodes_through_shared_storage_matches_serial(cluster, tmp_path):
     shared = f"file://{tmp_path / 'shared'}"  # what every node reaches (an fsspec URL)
-    jobs = [Job(m, s, 20, PROBLEM, shared) for m in ("pi2_best", "cma") for s in (0, 1)]
+    jobs = [Job(m, s, 20, PROBLEM, shared) for m in ("pi2_zero", "cma") for s in (0, 1)]
     serial = [dataclasses.replace(j, root=str(tmp_path / "serial")) for j in jobs]
     # Custom resources pin the methods to nodes: PI^BB runs on the worker node only.
-    resources = {"pi2_best": {"resources": {"worker": 0.5}}, "cma": {"resources": {"head": 0.5}}}
+    resources = {"pi2_zero": {"resources": {"worker": 0.5}}, "cma": {"resources": {"head": 0.5}}}
     remote = run_sweep(
         jobs,
         backend="ray",
@@ -172,7 +172,7 @@ def test_a_sweep_on_two_nodes_through_shared_storage_matches_serial(cluster, tmp
         on_disk = read_curve(tmp_path / "shared" / PROBLEM.name / job.method / f"seed_{job.seed}")
         assert on_disk["complete"] and on_disk["cost"] == a["cost"]
     names = sorted(
-        p.name for p in (tmp_path / "shared" / PROBLEM.name / "pi2_best" / "seed_0").rglob("*")
+        p.name for p in (tmp_path / "shared" / PROBLEM.name / "pi2_zero" / "seed_0").rglob("*")
     )
     assert names == ["checkpoint", "checkpoint.json", "curve.json", "log.jsonl", "state_000004.npz"]
     # A deadline in the past starts nothing on Ray either.
@@ -233,3 +233,38 @@ def test_ray_tune_asha_full_length_trials_match_run_sweep(cluster, tmp_path):
         trial = got[job.label][0]
         assert trial["complete"] and trial["rollouts"][-1] == 30
         assert trial["cost"] == curve["cost"] and trial["final_theta"] == curve["final_theta"]
+
+
+def test_ray_tune_asha_stops_a_losing_trial(cluster, tmp_path):
+    # One trial at a time: "good" runs first and sets every rung; "bad" (uniform weights of
+    # samples with standard deviation 10) is far worse at its first rung, so ASHA stops it
+    # there, and its curve, read back from its checkpoint, is incomplete.
+    pytest.importorskip("ray.tune")
+    from spil.policy_search.tune import tune_variants
+
+    variants = {
+        "good": {
+            "weighting": {"kind": "range", "eliteness": 10.0},
+            "exploration": {"kind": "fixed"},
+        },
+        "bad": {
+            "covariance": 1e2,
+            "weighting": {"kind": "exponential", "temperature": 1e9},
+            "exploration": {"kind": "fixed"},
+        },
+    }
+    got = tune_variants(
+        variants,
+        PROBLEM,
+        [0],
+        30,
+        str(tmp_path / "tune_runs"),
+        grace_updates=1,
+        reduction_factor=2.0,
+        max_concurrent_trials=1,
+        storage_path=str(tmp_path / "tune_state"),
+    )
+    good, bad = got["good"][0], got["bad"][0]
+    assert good["complete"] and good["rollouts"][-1] == 30
+    assert not bad["complete"] and 0 < bad["rollouts"][-1] < 30
+    assert bad["cost"][-1] > good["cost"][-1]

@@ -412,3 +412,62 @@ def test_calibrated_exploration_does_not_depend_on_the_cost_scale(scale, sign):
     # J(0) = +-100 scale; 0.01 adds ~ 219 scale (beyond 25 scale), 0.003 adds ~ 20 scale.
     assert got["std"] == 0.003
     assert got["plain_cost"] == scale * sign * 100.0
+
+
+def test_policy_class_floor_from_the_posture_start(tmp_path):
+    from spil.envs.icub.task import cached_task
+
+    floor = _load("policy_class_floor")
+    path = tmp_path / "f.json"
+    out = floor.main(
+        ["--start", "posture", "--n-basis", "5", "--max-iter", "1", "--json", str(path)]
+    )
+    task = cached_task(n_basis=5)
+    run = out["n_basis"]["5"]
+    assert out["start"] == "posture"
+    warm = task.rollout_cost(task.posture_parameters(16.0, 3))
+    assert run["start_cost"] == pytest.approx(warm, rel=1e-12)  # batched vs loop rollout
+    assert run["curve"][0] == [0, run["start_cost"]]
+    assert run["best_cost"] <= run["start_cost"] < out["plain_ik_cost"]
+    plain = task.rollout_cost(np.zeros(task.n_parameters))
+    assert out["plain_ik_cost"] == pytest.approx(plain, rel=1e-12)
+    with pytest.raises(SystemExit, match="--start posture"):
+        floor.main(["--env", "toy", "--start", "posture", "--json", str(path)])
+
+
+def test_train_pi2_runs_a_configured_method(tmp_path):
+    # --method takes optimiser, bases and start from spil.policy_search.configs: on the
+    # iCub task pi2_best runs with 40 bases from the posture start, L = 10.
+    from spil.policy_search.configs import METHOD_CONFIGS
+    from spil.policy_search.problems import ICubTaskProblem, initial_parameters
+    from spil.policy_search.sweep import method_problem
+
+    train = _load("train_pi2")
+    out = tmp_path / "run"
+    res = train.main(["--method", "pi2_best", "--budget", "20", "--no-progress", "--out", str(out)])
+    assert res["method"] == "pi2_best" and res["algo"] == "pi2"
+    assert res["optimizer"]["n_samples"] == 10 and res["optimizer"]["theta0_shape"] == [40, 7]
+    problem = method_problem("pi2_best", ICubTaskProblem())
+    start = initial_parameters(problem, METHOD_CONFIGS["pi2_best"].start).ravel()
+    assert res["curve"]["mean_cost"][0] == pytest.approx(problem.make_rollout()(start, 0))
+    assert res["final_cost"] < res["curve"]["mean_cost"][0] < res["plain_cost"]
+    with pytest.raises(SystemExit, match="multiple of --samples"):
+        train.main(["--method", "pi2_best", "--budget", "25", "--out", str(tmp_path / "b")])
+
+
+def test_fd_hessian_is_the_closed_form_on_the_quadratic_toy():
+    from spil.policy_search.toy import ToySequencingCost
+
+    floor = _load("policy_class_floor")
+    toy = ToySequencingCost(n_basis=3)
+    exact = toy._design.T @ toy._design / toy.pred_var  # J = |D theta - r|^2 / (2 s^2)
+    x = np.random.default_rng(0).normal(size=toy.n_params)
+    got = floor.fd_hessian(lambda thetas: np.array([toy(t) for t in thetas]), x, step=1e-2)
+    np.testing.assert_allclose(got, exact, rtol=1e-5, atol=1e-6 * np.abs(exact).max())
+    summary = floor.curvature(exact)
+    w = np.linalg.eigvalsh(exact)
+    assert summary["eig_max"] == pytest.approx(w[-1]) and summary["n_negative"] == 0
+    rank = toy.n_basis * (toy.n_joints - 3)  # the design acts through a rank d - 3 projector
+    assert np.sum(w > 1e-9 * w[-1]) == rank
+    positive = np.sort(w)[-rank:]
+    assert summary["eig_max_over_median_positive"] == pytest.approx(w[-1] / np.median(positive))
