@@ -11,6 +11,7 @@ import sys
 import numpy as np
 import pytest
 
+from spil.imitation._compiled import numba_installed
 from spil.imitation.manifolds import (
     ManifoldStructuredPredictionEstimator,
     Sphere,
@@ -208,7 +209,7 @@ def test_small_batches_do_not_import_numba():
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
     )
-    has_numba = _fused.importlib.util.find_spec("numba") is not None
+    has_numba = numba_installed()
     assert out.stdout.split() == ["False", "False", str(has_numba), str(has_numba)]
 
 
@@ -216,7 +217,7 @@ def test_a_broken_numba_falls_back_with_a_warning(monkeypatch):
     _fused._kernels.cache_clear()
     monkeypatch.setitem(sys.modules, "spil.imitation.manifolds._sphere_kernels", None)
     try:
-        if _fused.importlib.util.find_spec("numba") is None:
+        if not numba_installed():
             assert not _fused.enabled()
             return
         with pytest.warns(RuntimeWarning, match="numpy path"):

@@ -19,29 +19,17 @@ seconds more).
 from __future__ import annotations
 
 import functools
-import importlib
-import importlib.util
-import os
-import warnings
 from types import ModuleType
 
+from spil.imitation._compiled import NUMBA_ALLOWED, load_compiled
+
 #: Use the compiled ticks when numba is available (default: unless ``SPIL_DISABLE_NUMBA``).
-USE_NUMBA = not os.environ.get("SPIL_DISABLE_NUMBA")
+USE_NUMBA = NUMBA_ALLOWED
 
 
 @functools.cache
 def _load() -> ModuleType | None:
-    if importlib.util.find_spec("numba") is None:
-        return None
-    try:
-        return importlib.import_module("spil.envs.core._tick_kernels")
-    except ImportError as exc:  # e.g. a numba release too old for this numpy
-        warnings.warn(
-            f"numba is installed but failed to import ({exc}); using the numpy ticks",
-            RuntimeWarning,
-            stacklevel=3,
-        )
-        return None
+    return load_compiled("spil.envs.core._tick_kernels", "the numpy ticks")
 
 
 def kernels() -> ModuleType | None:

@@ -30,10 +30,6 @@ measures both.
 from __future__ import annotations
 
 import functools
-import importlib
-import importlib.util
-import os
-import warnings
 from collections.abc import Sequence
 from functools import lru_cache
 from typing import Any
@@ -45,6 +41,7 @@ from spil.envs.icub.demonstrations import TASK_DURATIONS, TASKS, load_demonstrat
 from spil.envs.icub.ik import _DAMPING, NullSpaceIK, inverse3
 from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS, check_active_joints, hand_kinematics
 from spil.imitation._checks import as_float_array, check_int, check_positive
+from spil.imitation._compiled import NUMBA_ALLOWED, load_compiled
 from spil.imitation.gmm import GaussianMixture
 from spil.imitation.gmm_kl import mixture_self_term
 from spil.imitation.gmr import GaussianMixtureRegression
@@ -59,7 +56,7 @@ from spil.imitation.sequencing import (
 #: Run batched rollouts with the compiled loops of :mod:`spil.envs.icub._rollout_kernels`
 #: when numba is installed (the ``fast`` extra); ``SPIL_DISABLE_NUMBA=1`` or ``False`` here
 #: selects the numpy path.
-USE_NUMBA = not os.environ.get("SPIL_DISABLE_NUMBA")
+USE_NUMBA = NUMBA_ALLOWED
 
 CARTESIAN_NOISE = 0.005  # m, noise floor of the (t, x) task models
 JOINT_NOISE = 0.01  # rad, noise floor of the (t, q) task models
@@ -588,17 +585,7 @@ class SequencingTask:
 @functools.cache
 def _kernels():
     """The compiled rollout module, or ``None`` without a working numba (imported once)."""
-    if importlib.util.find_spec("numba") is None:
-        return None
-    try:
-        return importlib.import_module("spil.envs.icub._rollout_kernels")
-    except ImportError as exc:  # e.g. a numba release too old for this numpy
-        warnings.warn(
-            f"numba is installed but failed to import ({exc}); using the numpy rollouts",
-            RuntimeWarning,
-            stacklevel=3,
-        )
-        return None
+    return load_compiled("spil.envs.icub._rollout_kernels", "the numpy rollouts")
 
 
 def _use_compiled(compiled: bool | None) -> bool:

@@ -34,15 +34,13 @@ with ``A(0) = 1`` imposed) is accurate to ``1.3e-15`` relative in ``f`` and ``2.
 from __future__ import annotations
 
 import functools
-import importlib
-import importlib.util
-import os
-import warnings
 
 import numpy as np
 
+from spil.imitation._compiled import NUMBA_ALLOWED, load_compiled
+
 #: Use the compiled loops when numba is available (default: unless ``SPIL_DISABLE_NUMBA``).
-USE_NUMBA = not os.environ.get("SPIL_DISABLE_NUMBA")
+USE_NUMBA = NUMBA_ALLOWED
 
 # Degree-19 monomial coefficients of A(z) = atan(sqrt z) / sqrt z on [0, 1], from
 # ``atan_ratio_coefficients()`` (the test re-derives them).
@@ -90,18 +88,7 @@ def atan_ratio_coefficients(degree: int = 19) -> np.ndarray:
 @functools.cache
 def _kernels():
     """The compiled-loop module, or ``None`` without a working numba (imported once)."""
-    if importlib.util.find_spec("numba") is None:
-        return None
-    try:
-        kernels = importlib.import_module("spil.imitation.manifolds._sphere_kernels")
-    except ImportError as exc:  # e.g. a numba release too old for this numpy
-        warnings.warn(
-            f"numba is installed but failed to import ({exc}); using the numpy path",
-            RuntimeWarning,
-            stacklevel=3,
-        )
-        return None
-    return kernels
+    return load_compiled("spil.imitation.manifolds._sphere_kernels", "the numpy path")
 
 
 #: Smallest batch (queries x reference points) given to the compiled loops. Importing numba
