@@ -175,21 +175,18 @@ class CartesianResidualAction(ActionType):
         kernel = kernels.passive_ds_tick
         cp, cs, gp, gs = ctrl.params, ctrl.state, guard.params, guard.state
         mu0, mu1, v0, v1, push = seg.mu0, seg.mu1, seg.v0, seg.v1, self.push_speed
-        raw_state, raw_dynamics, normal_at, target_at = (
+        raw_state, raw_dynamics, geometry = (
             robot.raw_state,
             robot.raw_dynamics,
-            task.normal,
-            task.target_orientation,
+            task.contact_geometry,
         )
         for j in range(n_ticks):
             q, dq = raw_state()
             x, quat, jac, m, b = raw_dynamics(q, dq)
             if ctrl.reference_orientation is None:
                 ctrl.reference_orientation = quat
-            xa = np.array(x)
-            # writable float64 copies: one compiled specialisation for every task
-            normal = np.array(normal_at(xa), dtype=float)
-            target = np.array(target_at(xa), dtype=float)
+            # writable float64 arrays: one compiled specialisation for every task
+            normal, target = geometry(x)
             w = (j + 1) / n_ticks
             code = kernel(
                 q, dq, x, quat, jac, m, b, mu0, mu1, v0, v1, w, extra, push, normal, target,
@@ -197,6 +194,7 @@ class CartesianResidualAction(ActionType):
             )  # fmt: skip
             if code < 0:  # not factorisable (NaN state): the numpy tick, as it always was
                 qa, dqa, ma, ba = np.array(q), np.array(dq), np.array(m), np.array(b)
+                xa = np.array(x)
                 mu = mu0 + w * (mu1 - mu0)
                 v = v0 + w * (v1 - v0)
                 desired = ctrl.desired_velocity(xa, mu, v, extra - push * normal)
@@ -286,16 +284,14 @@ class JointTanhAction(ActionType):
         robot, task = self.robot, self.task
         q, _ = robot.raw_state()
         x, quat, jac = robot.raw_kinematics(q)
-        xa = np.array(x)
-        normal = np.array(task.normal(xa), dtype=float)  # see CartesianResidualAction
-        target = np.array(task.target_orientation(xa), dtype=float)
+        normal, target = task.contact_geometry(x)  # see CartesianResidualAction
         q_target, dq_ff = self._q_target, self._dq_ff
         if not kernels.servo_reference(
             q, x, quat, jac, seg.mu1, seg.v1, normal, target, self.push_speed, a,
             self.scale, self._map_params, q_target, dq_ff,
         ):  # fmt: skip
             # NaN state: the numpy step, which reports it as it always did
-            qa = np.array(q)
+            qa, xa = np.array(q), np.array(x)
             q_ref, dq_ff = self.reference(qa, xa, np.array(quat), np.array(jac), seg.mu1, seg.v1)
             q_target = self.targets(q_ref, a)
         kernel, guard, sp = kernels.servo_tick, robot.guard, self.servo.params

@@ -18,6 +18,7 @@ once, at the control step nearest to its time.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -132,6 +133,28 @@ class SurfaceTask(ABC):
     def target_orientation(self, x: np.ndarray) -> np.ndarray:
         """Target tool quaternion ``(x, y, z, w)`` at ``x``: z along :meth:`tool_axis`."""
         return frame_quaternion(self.tool_axis(x), self.x_hint)
+
+    def contact_geometry(self, x: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`normal` and :meth:`target_orientation` at ``x`` together (one physics tick).
+
+        Parameters
+        ----------
+        x : sequence of 3 floats
+            Tool point (world, m), e.g. the tuple pybullet returned.
+
+        Returns
+        -------
+        normal : ndarray (3,)
+        orientation : ndarray (4,)
+            Fresh writable float64 arrays (the compiled ticks take one array type), equal
+            to ``normal(x)`` and ``target_orientation(x)``. Tasks override it to compute the
+            normal once for both (the default calls the two methods).
+        """
+        xa = np.array(x, dtype=float)
+        return (
+            np.array(self.normal(xa), dtype=float),
+            np.array(self.target_orientation(xa), dtype=float),
+        )
 
 
 def reward_terms(

@@ -108,3 +108,6 @@ class TranslatedTask(SurfaceTask):
 
     def target_orientation(self, x: np.ndarray) -> np.ndarray:
         return self.inner.target_orientation(x - self.offset)
+
+    def contact_geometry(self, x: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        return self.inner.contact_geometry(np.subtract(x, self.offset).tolist())

@@ -27,11 +27,14 @@ The finger points at the ball's centre.
 from __future__ import annotations
 
 import functools
+import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from spil.envs.core.control import frame_quaternion
 from spil.envs.core.priors import ManifoldEstimatorPrior
 from spil.envs.core.sim import BulletSim, Camera
 from spil.envs.core.task import SurfaceTask
@@ -192,3 +195,14 @@ class PolishingTask(SurfaceTask):
 
     def project(self, x: np.ndarray) -> np.ndarray:
         return BALL_CENTRE + BALL_RADIUS * self.normal(x)
+
+    def contact_geometry(self, x: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """The normal once, in plain floats, for both (equal to :meth:`normal` and
+        :meth:`~spil.envs.core.task.SurfaceTask.target_orientation`, tested)."""
+        dx, dy, dz = x[0] - _CX, x[1] - _CY, x[2] - _CZ
+        r = math.sqrt(dx * dx + dy * dy + dz * dz)
+        nx, ny, nz = dx / r, dy / r, dz / r
+        return np.array((nx, ny, nz)), frame_quaternion((-nx, -ny, -nz), self.x_hint)
+
+
+_CX, _CY, _CZ = BALL_CENTRE.tolist()

@@ -18,6 +18,7 @@ along the board normal (:class:`~spil.envs.core.priors.AffineEmbedding`).
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -178,6 +179,10 @@ class WritingTask(SurfaceTask):
 
     def target_orientation(self, x: np.ndarray) -> np.ndarray:
         return self._down.copy()
+
+    def contact_geometry(self, x: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """The board's constants (copies): the normal ``+z`` and the marker pointing down."""
+        return _UP.copy(), self._down.copy()
 
 
 _UP = np.array([0.0, 0.0, 1.0])
