@@ -334,6 +334,7 @@ class RobotTaskEnv(LifecycleEnv):
             self.track = _lru_get(self._base_tracks, key, lambda: prior.track(self.n_steps))
         self._via_steps = [int(round(v.time * self.control_hz)) for v in vps]
         self.via_errors = [math.nan] * len(vps)
+        self._prior_obs = self._prior_observations()
 
         self.sim.restore_state("initial")
         self._start_scene()
@@ -373,8 +374,10 @@ class RobotTaskEnv(LifecycleEnv):
         seg = Segment(tr.means[k], tr.means[k + 1], tr.velocities[k], tr.velocities[k + 1])
         self.action_map.run(a, seg, self.n_substeps, self._tick)
         self.k = k = k + 1
-        q, dq = self.robot.joint_state()
-        _check_finite_state(q, dq)
+        qt, dqt = self.robot.raw_state()
+        q, dq = np.array(qt), np.array(dqt)
+        if not math.isfinite(sum(qt) + sum(dqt)):  # a float sum: the exact check if it isn't
+            _check_finite_state(q, dq)
         x = self._x = self.robot.tool_position()
         d = self.task.signed_distance(x)
         if self.markers is not None and k % 2 == 0 and abs(d) <= INK_DISTANCE:
@@ -473,16 +476,26 @@ class RobotTaskEnv(LifecycleEnv):
         self._external = kept
 
     # --------------------------------------------------------- observation
+    def _prior_observations(self) -> np.ndarray:
+        """The observation's prior entries of every step of the episode, ``(K + 1, 14)``:
+        ``[mu_k (3), chol lower triangle (6), next via-point position (3), its time to go /
+        duration (1), via-point flag (1)]`` (they depend on the step alone)."""
+        tr = self.track
+        via = np.broadcast_to(_NO_VIA_POINT, (tr.means.shape[0], 5)).copy()
+        if self._via_steps:
+            ahead = np.asarray(self._via_steps)[None, :] >= np.arange(via.shape[0])[:, None]
+            rows = np.flatnonzero(ahead.any(axis=1))
+            nxt = ahead[rows].argmax(axis=1)  # the first via-point at or after step k
+            times = np.array([v.time for v in self.via_points])[nxt]
+            togo = (times - tr.times[rows]) / tr.times[-1]
+            via[rows, :3] = np.array([v.position for v in self.via_points])[nxt]
+            via[rows, 3] = np.where(0.0 > togo, 0.0, togo)  # max(togo, 0.0)
+            via[rows, 4] = 1.0
+        return np.concatenate((tr.means, tr.tril, via), axis=1)
+
     def _observation(self, q: np.ndarray, dq: np.ndarray, x: np.ndarray) -> np.ndarray:
         k = self.k
-        tr = self.track
-        nxt = next((i for i, s in enumerate(self._via_steps) if s >= k), None)
-        if nxt is None:
-            via = _NO_VIA_POINT
-        else:
-            togo = (self.via_points[nxt].time - tr.times[k]) / tr.times[-1]
-            via = np.concatenate([self.via_points[nxt].position, [max(togo, 0.0), 1.0]])
-        obs = np.concatenate((q, dq, x, (k / self.n_steps,), tr.means[k], tr.tril[k], via))
+        obs = np.concatenate((q, dq, x, (k / self.n_steps,), self._prior_obs[k]))
         if not np.isfinite(obs).all():  # clipping would pass NaN through
             raise FloatingPointError(f"observation is not finite: {obs}")
         # np.clip's Python wrapper costs more than the two ufuncs (equal on finite values)
