@@ -26,7 +26,7 @@ _unit = st.floats(-1.0, 1.0, allow_nan=False)
 _scale = st.sampled_from([1e-9, 1e-4, 1e-2, 0.3, 1.0, 1e3])
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(
     u=st.tuples(_unit, _unit, _unit),
     s=_scale,

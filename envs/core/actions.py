@@ -25,6 +25,7 @@ the guard of a tick run as one compiled call instead, with the same results.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import TYPE_CHECKING
@@ -65,6 +66,15 @@ def validate_action(action: ArrayLike, space: spaces.Box) -> np.ndarray:
     ValueError
         If its shape is not ``space.shape`` or it contains NaN or inf.
     """
+    if (
+        type(action) is np.ndarray
+        and action.dtype.kind == "f"
+        and action.shape == space.shape
+        and len(space.shape) == 1
+    ):  # the usual case, in plain floats: the same values, a fraction of the ufunc calls
+        values = action.tolist()
+        if math.isfinite(sum(values)):  # a float sum is finite only if every entry is
+            return np.array([-1.0 if v < -1.0 else 1.0 if v > 1.0 else v for v in values])
     try:
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -282,7 +292,8 @@ class JointTanhAction(ActionType):
         """:meth:`run` through :func:`spil.envs.core._tick_kernels.servo_reference` and
         :func:`~spil.envs.core._tick_kernels.servo_tick`."""
         robot, task = self.robot, self.task
-        q, _ = robot.raw_state()
+        state = robot.raw_state()  # also the first tick's: nothing moves before it
+        q = state[0]
         x, quat, jac = robot.raw_kinematics(q)
         normal, target = task.contact_geometry(x)  # see CartesianResidualAction
         q_target, dq_ff = self._q_target, self._dq_ff
@@ -297,7 +308,8 @@ class JointTanhAction(ActionType):
         kernel, guard, sp = kernels.servo_tick, robot.guard, self.servo.params
         gp, gs = guard.params, guard.state
         for _ in range(n_ticks):
-            q, dq = robot.raw_state()
+            q, dq = state if state is not None else robot.raw_state()
+            state = None
             m, b = robot.raw_mass_bias(q, dq)
             code = kernel(q, dq, q_target, dq_ff, m, b, sp, gp, gs)
             if code < 0:  # singular M (NaN state): the numpy tick, as it always was
