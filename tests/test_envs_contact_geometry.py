@@ -1,5 +1,6 @@
 """``SurfaceTask.contact_geometry`` (one call per physics tick) equals ``normal`` and
-``target_orientation`` exactly, for every task's override, over scales of the tool point."""
+``target_orientation`` exactly, for every task's override, over scales of the tool point;
+so does the ball's plain-float ``signed_distance`` its numpy formula."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from hypothesis import strategies as st
 
 from spil.envs.core.task import SurfaceTask
 from spil.envs.core.variation import TranslatedTask
-from spil.envs.kuka.polishing import BALL_CENTRE, PolishingTask
+from spil.envs.kuka.polishing import BALL_CENTRE, BALL_RADIUS, PolishingTask
 from spil.envs.kuka.writing import BOARD_CENTRE, WritingTask
 
 
@@ -45,6 +46,10 @@ def test_contact_geometry_is_the_normal_and_target_orientation(tasks, u, s, name
     np.testing.assert_array_equal(target, ref_target)
     np.testing.assert_array_equal(normal, np.asarray(task.normal(x), dtype=float))
     np.testing.assert_array_equal(target, np.asarray(task.target_orientation(x), dtype=float))
+    if name == "polishing":  # its plain-float distance is the numpy formula's
+        d = x - BALL_CENTRE
+        assert task.signed_distance(x) == float(np.sqrt(d @ d)) - BALL_RADIUS
+        assert task.signed_distance(tuple(x.tolist())) == task.signed_distance(x)
     for a in (normal, target):  # what the compiled ticks take: fresh float64, writable
         assert a.dtype == np.float64 and a.flags.writeable
 

@@ -146,10 +146,16 @@ def slerp(q0: ArrayLike, q1: ArrayLike, w: float) -> np.ndarray:
 
 def frame_quaternion(z_axis: ArrayLike, x_hint: ArrayLike) -> np.ndarray:
     """Quaternion ``(x, y, z, w)`` of the frame with z along ``z_axis``, x closest to ``x_hint``."""
-    zx, zy, zz = _floats3(z_axis)
+    return frame_quaternion_floats(*_floats3(z_axis), *_floats3(x_hint))
+
+
+def frame_quaternion_floats(
+    zx: float, zy: float, zz: float, hx: float, hy: float, hz: float
+) -> np.ndarray:
+    """:func:`frame_quaternion` of ``z_axis = (zx, zy, zz)`` and ``x_hint = (hx, hy, hz)``
+    given as Python floats (the per-tick call of a task's contact geometry)."""
     n = math.sqrt(zx * zx + zy * zy + zz * zz)
     zx, zy, zz = zx / n, zy / n, zz / n
-    hx, hy, hz = _floats3(x_hint)
     for _ in range(2):
         d = hx * zx + hy * zy + hz * zz
         xx, xy, xz = hx - d * zx, hy - d * zy, hz - d * zz

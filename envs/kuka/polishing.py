@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil.envs.core.control import frame_quaternion
+from spil.envs.core.control import frame_quaternion_floats
 from spil.envs.core.priors import ManifoldEstimatorPrior
 from spil.envs.core.sim import BulletSim, Camera
 from spil.envs.core.task import SurfaceTask
@@ -186,8 +186,10 @@ class PolishingTask(SurfaceTask):
         return ManifoldEstimatorPrior(reference, duration)
 
     def signed_distance(self, x: np.ndarray) -> float:
-        d = x - BALL_CENTRE
-        return float(np.sqrt(d @ d)) - BALL_RADIUS
+        # plain floats: equal to float(np.sqrt(d @ d)) - BALL_RADIUS, d = x - BALL_CENTRE
+        x0, x1, x2 = x.tolist() if isinstance(x, np.ndarray) else x
+        dx, dy, dz = x0 - _CX, x1 - _CY, x2 - _CZ
+        return math.sqrt(dx * dx + dy * dy + dz * dz) - BALL_RADIUS
 
     def normal(self, x: np.ndarray) -> np.ndarray:
         d = x - BALL_CENTRE
@@ -202,7 +204,8 @@ class PolishingTask(SurfaceTask):
         dx, dy, dz = x[0] - _CX, x[1] - _CY, x[2] - _CZ
         r = math.sqrt(dx * dx + dy * dy + dz * dz)
         nx, ny, nz = dx / r, dy / r, dz / r
-        return np.array((nx, ny, nz)), frame_quaternion((-nx, -ny, -nz), self.x_hint)
+        hx, hy, hz = self.x_hint.tolist()
+        return np.array((nx, ny, nz)), frame_quaternion_floats(-nx, -ny, -nz, hx, hy, hz)
 
 
 _CX, _CY, _CZ = BALL_CENTRE.tolist()
