@@ -42,13 +42,16 @@ def test_contact_geometry_is_the_normal_and_target_orientation(tasks, u, s, name
     x = centre + s * direction
     normal, target = task.contact_geometry(tuple(x.tolist()))
     ref_normal, ref_target = SurfaceTask.contact_geometry(task, tuple(x.tolist()))
-    np.testing.assert_array_equal(normal, ref_normal)
-    np.testing.assert_array_equal(target, ref_target)
-    np.testing.assert_array_equal(normal, np.asarray(task.normal(x), dtype=float))
-    np.testing.assert_array_equal(target, np.asarray(task.target_orientation(x), dtype=float))
+    # to the rounding of a 3-vector dot's summation order (equal with this machine's BLAS)
+    close = {"rtol": 0.0, "atol": 1e-15}
+    np.testing.assert_allclose(normal, ref_normal, **close)
+    np.testing.assert_allclose(target, ref_target, **close)
+    np.testing.assert_allclose(normal, np.asarray(task.normal(x), dtype=float), **close)
+    np.testing.assert_allclose(target, np.asarray(task.target_orientation(x)), **close)
     if name == "polishing":  # its plain-float distance is the numpy formula's
         d = x - BALL_CENTRE
-        assert task.signed_distance(x) == float(np.sqrt(d @ d)) - BALL_RADIUS
+        ref = float(np.sqrt(d @ d)) - BALL_RADIUS
+        assert task.signed_distance(x) == pytest.approx(ref, rel=1e-15, abs=1e-16)
         assert task.signed_distance(tuple(x.tolist())) == task.signed_distance(x)
     for a in (normal, target):  # what the compiled ticks take: fresh float64, writable
         assert a.dtype == np.float64 and a.flags.writeable

@@ -1,5 +1,7 @@
 """The observation's prior block, precomputed per episode, equals the per-step definition
-(module docstring of :mod:`spil.envs.core.env`) at every step, with and without via-points."""
+(module docstring of :mod:`spil.envs.core.env`) at every step, with and without via-points;
+info's tracking error and joint-limit margin are their numpy definitions; a non-finite
+state is an error, a finite one whose float sum overflows is clipped."""
 
 from __future__ import annotations
 
@@ -49,9 +51,31 @@ def test_prior_block_is_the_per_step_definition(via_points):
         low, high = env.observation_space.low, env.observation_space.high
         rng = np.random.default_rng(0)
         for k in range(1, 6):
-            obs, *_ = env.step(rng.uniform(-1, 1, 3))
+            obs, _, _, _, info = env.step(rng.uniform(-1, 1, 3))
+            x, q = u._x, u.robot.joint_state()[0]
+            ref = np.linalg.norm(x - u.track.means[k])
+            assert info["tracking_error"] == pytest.approx(ref, rel=1e-15, abs=1e-18)
+            assert info["joint_limit_margin"] == u.robot.limit_margins(q).min()
             want = np.clip(_reference_prior_block(u, k).astype(np.float32), low[-14:], high[-14:])
             np.testing.assert_array_equal(obs[2 * n + 4 :], want)
             assert obs[2 * n + 3] == np.float32(k / u.n_steps)
+    finally:
+        env.close()
+
+
+def test_a_non_finite_state_gives_nan_margins_and_an_error():
+    env = gym.make("spil/KukaPolishing-v0", duration=SHORT)
+    try:
+        u = env.unwrapped
+        env.reset(seed=0)
+        q = np.full(u.robot.n_joints, np.nan)
+        info = u._info(u._x, None, 0.0, q)
+        assert np.isnan(info["joint_limit_margin"])
+        with pytest.raises(FloatingPointError, match="not finite"):
+            u._observation(q, np.zeros_like(q), u._x)
+        huge = np.full(u.robot.n_joints, 1e308)  # finite: its sum overflows, clipped into bounds
+        with pytest.warns(RuntimeWarning, match="overflow"):  # numpy's cast to float32
+            obs = u._observation(huge, np.zeros_like(q), u._x)
+        np.testing.assert_array_equal(obs[: u.robot.n_joints], env.observation_space.high[:7])
     finally:
         env.close()

@@ -496,10 +496,14 @@ class RobotTaskEnv(LifecycleEnv):
     def _observation(self, q: np.ndarray, dq: np.ndarray, x: np.ndarray) -> np.ndarray:
         k = self.k
         obs = np.concatenate((q, dq, x, (k / self.n_steps,), self._prior_obs[k]))
-        if not np.isfinite(obs).all():  # clipping would pass NaN through
+        # clipping would pass NaN through; a float sum is finite only if every entry is
+        # (the exact check when it is not: finite entries may overflow it)
+        if not math.isfinite(sum(obs.tolist())) and not np.isfinite(obs).all():
             raise FloatingPointError(f"observation is not finite: {obs}")
         # np.clip's Python wrapper costs more than the two ufuncs (equal on finite values)
-        return np.minimum(np.maximum(obs.astype(np.float32), self._obs_low), self._obs_high)
+        out = obs.astype(np.float32)
+        np.maximum(out, self._obs_low, out=out)
+        return np.minimum(out, self._obs_high, out=out)
 
     def _info(self, x: np.ndarray, terms: dict | None, d: float | None = None, q=None) -> dict:
         k = self.k
@@ -507,9 +511,16 @@ class RobotTaskEnv(LifecycleEnv):
             d = self.task.signed_distance(x)
         if q is None:
             q, _ = self.robot.joint_state()
-        r = x - self.track.means[k]
-        tracking = math.sqrt(float(r @ r))  # np.linalg.norm's own formula, without its checks
+        # the distance to the mean in plain floats (np.linalg.norm's sqrt of the sum of
+        # squares, to the rounding of its dot's summation order)
+        x0, x1, x2 = x.tolist()
+        m0, m1, m2 = self.track.mean_floats(k)
+        r0, r1, r2 = x0 - m0, x1 - m1, x2 - m2
+        tracking = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
         margins = self.robot.limit_margins(q)
+        values = margins.tolist()
+        # min() of finite floats is margins.min(); NaN (or inf) takes numpy's reduction
+        margin = min(values) if math.isfinite(sum(values)) else float(_min(margins))
         info = {
             "phase": k / self.n_steps,
             "time": float(self.track.times[k]),
@@ -518,7 +529,7 @@ class RobotTaskEnv(LifecycleEnv):
             "tracking_error": tracking,
             "surface_distance": float(d),
             "joint_limit_margins": margins,
-            "joint_limit_margin": float(margins.min()),
+            "joint_limit_margin": margin,
             "joint_limit_guard_saturated": self._guard_saturated,
         }
         self._guard_saturated = False
@@ -545,6 +556,9 @@ class RobotTaskEnv(LifecycleEnv):
             return
         self._closed = True
         self.sim.close()
+
+
+_min = np.minimum.reduce
 
 
 def _lru_get(cache: OrderedDict, key: Hashable, build: Callable[[], Any]) -> Any:
