@@ -152,9 +152,10 @@ class PriorTrack:
         rows, cols = np.tril_indices(3)
         object.__setattr__(self, "tril", self.cholesky[:, rows, cols])
 
-    def mean_floats(self, k: int) -> list[float]:
-        """``means[k]`` as Python floats (the per-step reward's and info's arithmetic)."""
-        return self._means[k]
+    def mean_floats(self, k: int) -> tuple[float, float, float]:
+        """``means[k]`` as Python floats (the per-step info's arithmetic)."""
+        m0, m1, m2 = self._means[k]
+        return m0, m1, m2
 
     def log_likelihood(self, k: int, x: np.ndarray) -> float:
         """``log N(x | mu_k, Sigma_k)`` for a tool position ``x`` (3,).
