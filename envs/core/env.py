@@ -334,6 +334,7 @@ class RobotTaskEnv(LifecycleEnv):
             self.track = _lru_get(self._base_tracks, key, lambda: prior.track(self.n_steps))
         self._via_steps = [int(round(v.time * self.control_hz)) for v in vps]
         self.via_errors = [math.nan] * len(vps)
+        self._prior_obs = self._prior_observations()
 
         self.sim.restore_state("initial")
         self._start_scene()
@@ -373,8 +374,10 @@ class RobotTaskEnv(LifecycleEnv):
         seg = Segment(tr.means[k], tr.means[k + 1], tr.velocities[k], tr.velocities[k + 1])
         self.action_map.run(a, seg, self.n_substeps, self._tick)
         self.k = k = k + 1
-        q, dq = self.robot.joint_state()
-        _check_finite_state(q, dq)
+        qt, dqt = self.robot.raw_state()
+        q, dq = np.array(qt), np.array(dqt)
+        if not math.isfinite(sum(qt) + sum(dqt)):  # a float sum: the exact check if it isn't
+            _check_finite_state(q, dq)
         x = self._x = self.robot.tool_position()
         d = self.task.signed_distance(x)
         if self.markers is not None and k % 2 == 0 and abs(d) <= INK_DISTANCE:
@@ -473,20 +476,34 @@ class RobotTaskEnv(LifecycleEnv):
         self._external = kept
 
     # --------------------------------------------------------- observation
+    def _prior_observations(self) -> np.ndarray:
+        """The observation's prior entries of every step of the episode, ``(K + 1, 14)``:
+        ``[mu_k (3), chol lower triangle (6), next via-point position (3), its time to go /
+        duration (1), via-point flag (1)]`` (they depend on the step alone)."""
+        tr = self.track
+        via = np.broadcast_to(_NO_VIA_POINT, (tr.means.shape[0], 5)).copy()
+        if self._via_steps:
+            ahead = np.asarray(self._via_steps)[None, :] >= np.arange(via.shape[0])[:, None]
+            rows = np.flatnonzero(ahead.any(axis=1))
+            nxt = ahead[rows].argmax(axis=1)  # the first via-point at or after step k
+            times = np.array([v.time for v in self.via_points])[nxt]
+            togo = (times - tr.times[rows]) / tr.times[-1]
+            via[rows, :3] = np.array([v.position for v in self.via_points])[nxt]
+            via[rows, 3] = np.where(0.0 > togo, 0.0, togo)  # max(togo, 0.0)
+            via[rows, 4] = 1.0
+        return np.concatenate((tr.means, tr.tril, via), axis=1)
+
     def _observation(self, q: np.ndarray, dq: np.ndarray, x: np.ndarray) -> np.ndarray:
         k = self.k
-        tr = self.track
-        nxt = next((i for i, s in enumerate(self._via_steps) if s >= k), None)
-        if nxt is None:
-            via = _NO_VIA_POINT
-        else:
-            togo = (self.via_points[nxt].time - tr.times[k]) / tr.times[-1]
-            via = np.concatenate([self.via_points[nxt].position, [max(togo, 0.0), 1.0]])
-        obs = np.concatenate((q, dq, x, (k / self.n_steps,), tr.means[k], tr.tril[k], via))
-        if not np.isfinite(obs).all():  # clipping would pass NaN through
+        obs = np.concatenate((q, dq, x, (k / self.n_steps,), self._prior_obs[k]))
+        # clipping would pass NaN through; a float sum is finite only if every entry is
+        # (the exact check when it is not: finite entries may overflow it)
+        if not math.isfinite(sum(obs.tolist())) and not np.isfinite(obs).all():
             raise FloatingPointError(f"observation is not finite: {obs}")
         # np.clip's Python wrapper costs more than the two ufuncs (equal on finite values)
-        return np.minimum(np.maximum(obs.astype(np.float32), self._obs_low), self._obs_high)
+        out = obs.astype(np.float32)
+        np.maximum(out, self._obs_low, out=out)
+        return np.minimum(out, self._obs_high, out=out)
 
     def _info(self, x: np.ndarray, terms: dict | None, d: float | None = None, q=None) -> dict:
         k = self.k
@@ -494,9 +511,16 @@ class RobotTaskEnv(LifecycleEnv):
             d = self.task.signed_distance(x)
         if q is None:
             q, _ = self.robot.joint_state()
-        r = x - self.track.means[k]
-        tracking = math.sqrt(float(r @ r))  # np.linalg.norm's own formula, without its checks
+        # the distance to the mean in plain floats (np.linalg.norm's sqrt of the sum of
+        # squares, to the rounding of its dot's summation order)
+        x0, x1, x2 = x.tolist()
+        m0, m1, m2 = self.track.mean_floats(k)
+        r0, r1, r2 = x0 - m0, x1 - m1, x2 - m2
+        tracking = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
         margins = self.robot.limit_margins(q)
+        values = margins.tolist()
+        # min() of finite floats is margins.min(); NaN (or inf) takes numpy's reduction
+        margin = min(values) if math.isfinite(sum(values)) else float(_min(margins))
         info = {
             "phase": k / self.n_steps,
             "time": float(self.track.times[k]),
@@ -505,7 +529,7 @@ class RobotTaskEnv(LifecycleEnv):
             "tracking_error": tracking,
             "surface_distance": float(d),
             "joint_limit_margins": margins,
-            "joint_limit_margin": float(margins.min()),
+            "joint_limit_margin": margin,
             "joint_limit_guard_saturated": self._guard_saturated,
         }
         self._guard_saturated = False
@@ -532,6 +556,9 @@ class RobotTaskEnv(LifecycleEnv):
             return
         self._closed = True
         self.sim.close()
+
+
+_min = np.minimum.reduce
 
 
 def _lru_get(cache: OrderedDict, key: Hashable, build: Callable[[], Any]) -> Any:
