@@ -576,6 +576,10 @@ def _train(
         "model_path": str(final_path),
         "final_cost": final_cost,
         "final_cost_of": "model.zip" + (" with vecnormalize.pkl" if normalize else ""),
+        # what scripts/enjoy.py checks before it unpickles the saved files
+        "model_sha256": {
+            p.name: sha256_file(p) for p in (final_path, final_vecnorm) if p.is_file()
+        },
         "requested_episodes": n_episodes,
         "trained_episodes": trained_episodes,
         "gradient_updates": gradient_updates,

@@ -14,8 +14,11 @@ generic Gaussian-basis one with ``--n-basis`` bases). A PPO model trained with
 ``VecNormalize`` needs its statistics: ``--vecnormalize PATH``.
 
 SECURITY: an SB3 zip (and a VecNormalize .pkl) is loaded with pickle, and loading an
-untrusted one runs arbitrary code. Only the path you give is loaded; give only files you
-produced. ``theta.npz`` files are read with ``allow_pickle=False``.
+untrusted one runs arbitrary code. So an SB3 file is loaded only when the ``result.json``
+that ``scripts/train_sb3.py`` wrote beside it records its sha256 (``model_sha256``); the
+run's ``vecnormalize.pkl`` is then found and checked the same way. ``--trust-pickle``
+loads a file without that record: give it only for files you produced. ``theta.npz``
+files are read with ``allow_pickle=False``.
 
 Frames are rendered in ``rgb_array`` mode (headless); ``--video OUT.mp4`` writes them with
 imageio and imageio-ffmpeg (the ``video`` extra: ``pip install 'spil-robotics[video]'``) at
@@ -51,7 +54,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="SB3 .zip (unpickled: only a file you trust) or PI^BB theta.npz",
     )
     p.add_argument("--algo", choices=ALGOS, default="auto", help="SB3 class (default: %(default)s)")
-    p.add_argument("--vecnormalize", type=Path, default=None, help="VecNormalize .pkl (PPO)")
+    p.add_argument(
+        "--vecnormalize",
+        type=Path,
+        default=None,
+        help="VecNormalize .pkl (PPO; default: the one the run's result.json records)",
+    )
+    p.add_argument(
+        "--trust-pickle",
+        action="store_true",
+        help="load SB3 files that no result.json records (they unpickle: yours only)",
+    )
     p.add_argument("--n-basis", type=int, default=5, help="generic basis policy's bases")
     p.add_argument("--episodes", type=int, default=1, help="episodes (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="reset seed of the first episode")
@@ -78,6 +91,41 @@ def sb3_algo(path: Path, algo: str) -> str:
     if "common.policies" in module or "ppo" in module:
         return "ppo"
     raise ValueError(f"--model {path}: cannot tell its algorithm from {module!r}; pass --algo")
+
+
+def verified_sb3_files(model: Path, vecnormalize: Path | None, trust: bool):
+    """``(model, vecnormalize)`` once their sha256 match the run's ``result.json``.
+
+    SB3 zips and VecNormalize pickles run code when loaded, so only files that a
+    ``train_sb3`` run recorded beside them are accepted (``trust`` skips the check for a
+    file the user vouches for). The run's own ``vecnormalize.pkl`` is used when
+    ``vecnormalize`` is ``None`` and the run recorded one.
+    """
+    if trust:
+        return model, vecnormalize
+    from spil.imitation.io import load_json
+    from spil.policy_search._files import sha256_file
+
+    record_path = model.parent / "result.json"
+    recorded = load_json(record_path).get("model_sha256") if record_path.is_file() else None
+    if not isinstance(recorded, dict):
+        raise ValueError(
+            f"--model {model}: no result.json of train_sb3 beside it records its sha256; SB3 "
+            "files unpickle, so only recorded ones are loaded (--trust-pickle for a file "
+            "you produced)"
+        )
+    if vecnormalize is None and "vecnormalize.pkl" in recorded:
+        vecnormalize = model.parent / "vecnormalize.pkl"
+    for flag, path in (("--model", model), ("--vecnormalize", vecnormalize)):
+        if path is None:
+            continue
+        digest = recorded.get(path.name) if path.parent == model.parent else None
+        if digest is None or not path.is_file() or sha256_file(path) != digest:
+            raise ValueError(
+                f"{flag} {path} is not a file {record_path} records (or its sha256 differs): "
+                "refusing to unpickle it (--trust-pickle for a file you produced)"
+            )
+    return model, vecnormalize
 
 
 def load_policy(args, env):
@@ -107,14 +155,15 @@ def load_policy(args, env):
 
         return open_loop, f"open-loop basis policy {shape} from {path.name}"
     algo = sb3_algo(path, args.algo)
+    path, vecnormalize = verified_sb3_files(path, args.vecnormalize, args.trust_pickle)
     from stable_baselines3 import PPO, SAC
 
     model = (SAC if algo == "sac" else PPO).load(path, device="cpu")
     norm = None
-    if args.vecnormalize is not None:
+    if vecnormalize is not None:
         import pickle
 
-        with open(args.vecnormalize, "rb") as f:  # the user's own file (see --help)
+        with open(vecnormalize, "rb") as f:  # checked above (or vouched for)
             norm = pickle.load(f)
 
     def closed_loop(obs, t):

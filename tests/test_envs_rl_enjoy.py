@@ -37,7 +37,33 @@ def sac_zip(tmp_path_factory):
     path = tmp_path_factory.mktemp("enjoy") / "model.zip"
     model.save(path)
     env.close()
+    from spil.imitation.io import save_json
+    from spil.policy_search._files import sha256_file
+
+    save_json(path.parent / "result.json", {"model_sha256": {"model.zip": sha256_file(path)}})
     return path
+
+
+def test_enjoy_unpickles_only_what_a_run_recorded(sac_zip, tmp_path, capsys):
+    enjoy = _load("enjoy")
+    stray = tmp_path / "model.zip"
+    stray.write_bytes(sac_zip.read_bytes())  # the same bytes, but no run records them here
+    with pytest.raises(SystemExit):
+        enjoy.main(["--env", ENV, "--model", str(stray), "--no-render"])
+    assert "no result.json of train_sb3" in capsys.readouterr().err
+    (tmp_path / "result.json").write_text(json.dumps({"model_sha256": {"model.zip": "0" * 64}}))
+    with pytest.raises(SystemExit):
+        enjoy.main(["--env", ENV, "--model", str(stray), "--no-render"])
+    assert "refusing to unpickle" in capsys.readouterr().err
+    planted = tmp_path / "vecnormalize.pkl"
+    planted.write_bytes(b"not checked")
+    with pytest.raises(SystemExit):
+        enjoy.main(
+            ["--env", ENV, "--model", str(sac_zip), "--vecnormalize", str(planted), "--no-render"]
+        )
+    assert "--vecnormalize" in capsys.readouterr().err
+    out = enjoy.main(["--env", ENV, "--model", str(stray), "--no-render", "--trust-pickle"])
+    assert out["episodes"][0]["steps"] == 100
 
 
 def test_enjoy_runs_a_saved_sb3_model_headless(sac_zip, tmp_path, monkeypatch):

@@ -167,6 +167,11 @@ def test_ppo_smoke_run_on_kuka_writing_through_the_script(tmp_path):
     )
     assert res["T"] == 120 and res["episodes"] == [0, 1, 2]
     assert np.all(np.isfinite(res["cost"]))
+    from spil.policy_search._files import sha256_file
+
+    assert res["model_sha256"] == {
+        name: sha256_file(tmp_path / name) for name in ("model.zip", "vecnormalize.pkl")
+    }  # what enjoy.py checks before unpickling them
     assert (tmp_path / "model.zip").exists() and (tmp_path / "learning_curve.png").exists()
 
 
