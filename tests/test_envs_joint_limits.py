@@ -2,7 +2,8 @@
 adversarial rollouts per KUKA env at the registered defaults, positions read straight from
 pybullet; large pushes beyond the effort limits are reported in ``info``.
 
-Budget: the two 10^5-step rollouts dominate (about 60 s each on an idle core).
+Budget: the two 10^5-step rollouts and the two 20,000-step RL-id rollouts dominate (about
+25-40 s each on an idle core).
 """
 
 import gymnasium as gym
@@ -74,6 +75,22 @@ def test_cartesian_residual_keeps_urdf_limits(env_id):
         out = _adversarial_rollout(env, 6 * env.n_steps, seed=3)
     finally:
         env.close()
+    assert out["worst_margin"] >= 0.0, out
+
+
+@pytest.mark.parametrize("env_id", ["spil/KukaWritingVaried-v0", "spil/KukaPolishingVaried-v0"])
+def test_varied_rl_ids_keep_urdf_limits_at_their_registered_defaults(env_id):
+    """The RL ids act at 20 Hz with 1 m/s of residual velocity per unit action: 20,000
+    adversarial steps are 2.4e5 physics ticks, more simulated time than the 10^5 steps at
+    120 Hz above. Their residual can ask for more than the effort limits (reported as
+    saturation, not asserted away); the limits must hold regardless."""
+    env = gym.make(env_id).unwrapped
+    try:
+        out = _adversarial_rollout(env, 20_000, seed=5)
+    finally:
+        env.close()
+    print(env_id, out)
+    assert out["steps"] == 20_000
     assert out["worst_margin"] >= 0.0, out
 
 
