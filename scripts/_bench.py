@@ -110,6 +110,33 @@ def write_json(path: str | os.PathLike | None, result: Mapping[str, Any]) -> Pat
     return save_json(path, json_part(result))
 
 
+def run_experiment(
+    parser: Any,
+    experiment: Any,
+    config: Mapping[str, Any],
+    json_path: str | os.PathLike | None,
+    out: str | os.PathLike | None,
+    report: Callable[[dict], str] | None = None,
+) -> dict:
+    """The command line of an experiment of ``scripts/experiments/``, after parsing.
+
+    Builds ``experiment.Config(**config)`` (a bad setting becomes ``parser.error`` naming
+    it), runs it, writes the JSON to ``json_path`` only and the figures to ``out`` only
+    (``experiment.plot``), prints ``report(result)`` (default ``experiment.report``) and
+    returns the JSON part of the result.
+    """
+    try:
+        settings = experiment.Config(**config)
+    except ValueError as exc:
+        parser.error(str(exc))
+    result = experiment.run(settings)
+    write_json(json_path, result)
+    if out is not None:
+        experiment.plot(result, out)
+    print((report or experiment.report)(result))
+    return json_part(result)
+
+
 def pyplot():
     """``matplotlib.pyplot`` on the non-interactive Agg backend (scripts never open windows)."""
     import matplotlib

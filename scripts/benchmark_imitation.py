@@ -33,20 +33,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--repeats", type=int, default=5, help="timing repeats (median)")
     parser.add_argument("--no-scale", action="store_true", help="skip the N = 100,000 run")
     args = parser.parse_args(argv)
-    try:
-        config = imitation.Config(
-            shapes=tuple(s for s in args.shapes.split(",") if s),
-            repeats=args.repeats,
-            scale=not args.no_scale,
-        )
-    except ValueError as exc:
-        parser.error(str(exc))
-    result = imitation.run(config)
-    _bench.write_json(args.json, result)
-    if args.out is not None:
-        imitation.plot(result, args.out)
-    print(imitation.report(result))
-    return _bench.json_part(result)
+    shapes = tuple(s for s in args.shapes.split(",") if s)
+    config = {"shapes": shapes, "repeats": args.repeats, "scale": not args.no_scale}
+    return _bench.run_experiment(parser, imitation, config, args.json, args.out)
 
 
 if __name__ == "__main__":

@@ -37,20 +37,9 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument("--repeats", type=int, default=3, help="timing repeats (median)")
     args = parser.parse_args(argv)
-    try:
-        config = lasa.Config(
-            shapes=tuple(s for s in args.shapes.split(",") if s),
-            folds=args.folds,
-            repeats=args.repeats,
-        )
-    except ValueError as exc:
-        parser.error(str(exc))
-    result = lasa.run(config)
-    _bench.write_json(args.json, result)
-    if args.out is not None:
-        lasa.plot(result, args.out)
-    print(lasa.report(result))
-    return _bench.json_part(result)
+    shapes = tuple(s for s in args.shapes.split(",") if s)
+    config = {"shapes": shapes, "folds": args.folds, "repeats": args.repeats}
+    return _bench.run_experiment(parser, lasa, config, args.json, args.out)
 
 
 if __name__ == "__main__":

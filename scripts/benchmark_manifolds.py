@@ -39,16 +39,8 @@ def main(argv: list[str] | None = None) -> dict:
         "use the kappa chosen by leave-one-demonstration-out (not in --quick)",
     )
     args = parser.parse_args(argv)
-    try:
-        config = manifolds.Config(quick=args.quick, kappa=args.kappa)
-    except ValueError as exc:
-        parser.error(str(exc))
-    result = manifolds.run(config)
-    if args.out is not None:
-        manifolds.plot(result, args.out)
-    _bench.write_json(args.json, result)
-    print(manifolds.report(result))
-    return _bench.json_part(result)
+    config = {"quick": args.quick, "kappa": args.kappa}
+    return _bench.run_experiment(parser, manifolds, config, args.json, args.out)
 
 
 if __name__ == "__main__":

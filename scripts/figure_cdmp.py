@@ -25,19 +25,12 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument("--repeats", type=int, default=300, help="timing repeats (median)")
     args = parser.parse_args(argv)
-    try:
-        config = cdmp.Config(repeats=args.repeats)
-    except ValueError as exc:
-        parser.error(str(exc))
-    result = cdmp.run(config)
-    if args.out is not None:
-        cdmp.plot(result, args.out)
-    if args.json is not None:
-        _bench.write_json(args.json, result)
-    print(cdmp.report(result, args.repeats))
+    config = {"repeats": args.repeats}
+    report = lambda result: cdmp.report(result, args.repeats)  # noqa: E731
+    out = _bench.run_experiment(parser, cdmp, config, args.json, args.out, report)
     if args.json is not None:
         print(f"wrote {args.json}")
-    return _bench.json_part(result)
+    return out
 
 
 if __name__ == "__main__":

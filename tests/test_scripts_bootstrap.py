@@ -110,3 +110,36 @@ def test_reproduce_reads_its_steps_from_one_place_and_every_step_names_a_real_op
         for flag, value in zip(step.argv, step.argv[1:]):
             if flag in ("--json", "--out"):
                 assert value.startswith("results"), (step.name, flag, value)
+
+
+def test_run_experiment_writes_json_and_figures_only_where_told(tmp_path, capsys):
+    import argparse
+    import types
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True)
+    class Config:
+        n: int = 1
+
+        def __post_init__(self):
+            if self.n < 1:
+                raise ValueError(f"n must be >= 1, got {self.n}")
+
+    plotted = []
+    experiment = types.SimpleNamespace(
+        Config=Config,
+        run=lambda c: {"n": c.n, "_arrays": np.zeros(3)},
+        plot=lambda result, out: plotted.append(out),
+        report=lambda result: f"n = {result['n']}",
+    )
+    parser = argparse.ArgumentParser(prog="x")
+    out = _bench.run_experiment(parser, experiment, {"n": 2}, None, None)
+    assert out == {"n": 2} and plotted == [] and list(tmp_path.iterdir()) == []
+    assert capsys.readouterr().out.strip() == "n = 2"
+    path = tmp_path / "r.json"
+    _bench.run_experiment(parser, experiment, {"n": 3}, path, tmp_path / "figs")
+    assert load_json(path)["n"] == 3 and "_arrays" not in load_json(path)
+    assert plotted == [tmp_path / "figs"]
+    with pytest.raises(SystemExit):
+        _bench.run_experiment(parser, experiment, {"n": 0}, path, None)
+    assert "n must be >= 1, got 0" in capsys.readouterr().err
