@@ -170,8 +170,7 @@ def _numpy_ds_tick(c: dict) -> np.ndarray:
 def _compiled_ds_tick(c: dict) -> np.ndarray:
     ctrl, guard, seg = c["ctrl"], c["guard"], c["seg"]
     code = kernels.passive_ds_tick(
-        tuple(c["q"]), tuple(c["dq"]), tuple(c["x"]), tuple(c["quat"]),
-        tuple(map(tuple, c["jac"])), tuple(map(tuple, c["m"])), tuple(c["bias"]),
+        c["q"], c["dq"], c["x"], c["quat"], c["jac"], c["m"], c["bias"],
         seg[0], seg[1], seg[2], seg[3], c["w"], c["extra"], 0.01, c["normal"], c["target"],
         ctrl.params, ctrl.state, guard.params, guard.state,
     )  # fmt: skip
@@ -235,8 +234,7 @@ def test_compiled_servo_tick_equals_the_numpy_classes(scale, near_limit):
         tau = servo.torques(case["q"], case["dq"], q_target, dq_ff, case["m"], case["bias"])
         tau_numpy = case["guard"].torques(tau, case["q"], case["dq"], case["m"], case["bias"])
         code = kernels.servo_tick(
-            tuple(twin["q"]), tuple(twin["dq"]), q_target, dq_ff,
-            tuple(map(tuple, twin["m"])), tuple(twin["bias"]),
+            twin["q"], twin["dq"], q_target, dq_ff, twin["m"], twin["bias"],
             servo.params, twin["guard"].params, twin["guard"].state,
         )  # fmt: skip
         _assert_same_tick(case, twin, tau_numpy, _finish(code, twin))
@@ -249,8 +247,7 @@ def test_compiled_ticks_report_a_singular_system():
     ctrl, guard, seg = case["ctrl"], case["guard"], case["seg"]
     before = ctrl.state.copy(), guard.state.copy()
     code = kernels.passive_ds_tick(
-        tuple(case["q"]), tuple(case["dq"]), tuple(case["x"]), tuple(case["quat"]),
-        tuple(map(tuple, case["jac"])), tuple(map(tuple, case["m"])), tuple(case["bias"]),
+        case["q"], case["dq"], case["x"], case["quat"], case["jac"], case["m"], case["bias"],
         seg[0], seg[1], seg[2], seg[3], 0.5, case["extra"], 0.01, case["normal"],
         case["target"], ctrl.params, ctrl.state, guard.params, guard.state,
     )  # fmt: skip
@@ -292,7 +289,7 @@ def test_compiled_servo_reference_equals_the_numpy_step(name):
             q_target = am.targets(q_ref, a)
             got_t, got_ff = np.zeros(7), np.zeros(7)
             ok = kernels.servo_reference(
-                tuple(q), tuple(x), tuple(quat), tuple(map(tuple, jac)), mu, v,
+                q, x, quat, jac, mu, v,
                 np.array(task.normal(x)), task.target_orientation(x), am.push_speed, a, am.scale,
                 am._map_params, got_t, got_ff,
             )  # fmt: skip

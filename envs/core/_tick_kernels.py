@@ -42,19 +42,6 @@ S_SCALARS = 3  # scalar entries of servo_params before the band
 
 
 @_jit
-def _matrix(rows):  # pragma: no cover - compiled
-    """A nested tuple of floats (pybullet's matrices) as a C array: the one place that
-    indexes the tuples, so that the loops below compile as array code."""
-    r, c = len(rows), len(rows[0])
-    out = np.empty((r, c))
-    for i in range(r):
-        row = rows[i]
-        for j in range(c):
-            out[i, j] = row[j]
-    return out
-
-
-@_jit
 def _lu_solve(a, b, n):  # pragma: no cover - compiled
     """Solve ``a x = b`` in place (``a`` (n, n) and ``b`` (n,) overwritten); False if singular."""
     for k in range(n):
@@ -157,7 +144,6 @@ def passive_ds_tick(
     as it always did on such input.
     """
     n = len(q)
-    jac, m = _matrix(jac), _matrix(m)
     d1, d2, h, v_eps = cp[0], cp[1], cp[2], cp[3]
     k_rot, d_rot, k_null, d_null = cp[4], cp[5], cp[6], cp[7]
     slerp_w, dt = cp[8], cp[9]
@@ -317,7 +303,6 @@ def passive_ds_tick(
 def servo_tick(q, dq, q_target, dq_ff, m, bias, sp, gp, gs):  # pragma: no cover - compiled
     """One tick of :meth:`JointTanhAction.run`: servo torque, then the guard (see above)."""
     n = len(q)
-    m = _matrix(m)
     kv, kd, v_max = sp[0], sp[1], sp[2]
     lo, hi = sp[S_SCALARS : S_SCALARS + n], sp[S_SCALARS + n : S_SCALARS + 2 * n]
     u = np.empty(n)
@@ -350,7 +335,6 @@ def servo_reference(
     the numpy step, which reports such input as it always did.
     """
     n = len(q)
-    jac = _matrix(jac)
     ax, ay, az, aw = target[0], target[1], target[2], target[3]
     bx, by, bz, bw = -quat[0], -quat[1], -quat[2], quat[3]
     ex = aw * bx + ax * bw + ay * bz - az * by
@@ -425,3 +409,203 @@ def servo_reference(
         q_target[i] = qt[i]
         dq_ff[i] = ff[i]
     return True
+
+
+# ------------------------------------------------------------ from the reading array
+# The entry points below take what pybullet reported as one float64 array (the layout of
+# spil.envs.core.readings.ReadingLayout) and the surface as a geometry array
+# (spil.envs.core.geometry), and call the kernels above.
+
+
+@_jit
+def _block(buf, start, rows, cols):  # pragma: no cover - compiled
+    """``buf[start : start + rows * cols]`` as a (rows, cols) C array (row by row)."""
+    out = np.empty((rows, cols))
+    for i in range(rows):
+        for j in range(cols):
+            out[i, j] = buf[start + i * cols + j]
+    return out
+
+
+@_jit
+def tool_point(buf, n, tool):  # pragma: no cover - compiled
+    """The tool point (3,): the link position plus the link quaternion applied to ``tool``
+    (the arithmetic of :func:`spil.envs.core.robot._tool_point`)."""
+    p, o = 2 * n, 2 * n + 3
+    x, y, z, w = buf[o], buf[o + 1], buf[o + 2], buf[o + 3]
+    vx, vy, vz = tool[0], tool[1], tool[2]
+    tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
+    out = np.empty(3)
+    out[0] = buf[p] + (vx + w * tx + (y * tz - z * ty))
+    out[1] = buf[p + 1] + (vy + w * ty + (z * tx - x * tz))
+    out[2] = buf[p + 2] + (vz + w * tz + (x * ty - y * tx))
+    return out
+
+
+@_jit
+def _shepperd(r00, r01, r02, r10, r11, r12, r20, r21, r22, out):  # pragma: no cover
+    """:func:`spil.envs.core.control._shepperd` into ``out`` (4,)."""
+    tr = r00 + r11 + r22
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q0, q1, q2, q3 = (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s, 0.25 * s
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        q0, q1, q2, q3 = 0.25 * s, (r01 + r10) / s, (r02 + r20) / s, (r21 - r12) / s
+    elif r11 > r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        q0, q1, q2, q3 = (r01 + r10) / s, 0.25 * s, (r12 + r21) / s, (r02 - r20) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        q0, q1, q2, q3 = (r02 + r20) / s, (r12 + r21) / s, 0.25 * s, (r10 - r01) / s
+    nq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    out[0], out[1], out[2], out[3] = q0 / nq, q1 / nq, q2 / nq, q3 / nq
+
+
+@_jit
+def _frame_quaternion(zx, zy, zz, hx, hy, hz, out):  # pragma: no cover - compiled
+    """:func:`spil.envs.core.control.frame_quaternion_floats` into ``out`` (4,)."""
+    nz = math.sqrt(zx * zx + zy * zy + zz * zz)
+    zx, zy, zz = zx / nz, zy / nz, zz / nz
+    xx = xy = xz = nx = 0.0
+    for _ in range(2):
+        d = hx * zx + hy * zy + hz * zz
+        xx, xy, xz = hx - d * zx, hy - d * zy, hz - d * zz
+        nx = math.sqrt(xx * xx + xy * xy + xz * xz)
+        if nx > 1e-9:
+            break
+        if abs(zx) < 0.9:
+            hx, hy, hz = 1.0, 0.0, 0.0
+        else:
+            hx, hy, hz = 0.0, 1.0, 0.0
+    xx, xy, xz = xx / nx, xy / nx, xz / nx
+    yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
+    _shepperd(xx, yx, zx, xy, yy, zy, xz, yz, zz, out)
+
+
+@_jit
+def contact(x, geom, normal, target):  # pragma: no cover - compiled
+    """Normal (3,) and target orientation (4,) at ``x`` into ``normal`` and ``target``;
+    returns the signed distance (the layout of :mod:`spil.envs.core.geometry`)."""
+    ox, oy, oz = x[0] - geom[1], x[1] - geom[2], x[2] - geom[3]  # the surface's frame
+    if geom[0] == 0.0:  # plane: a the normal, b a point
+        for i in range(3):
+            normal[i] = geom[4 + i]
+        for i in range(4):
+            target[i] = geom[11 + i]
+        return geom[4] * (ox - geom[7]) + geom[5] * (oy - geom[8]) + geom[6] * (oz - geom[9])
+    dx, dy, dz = ox - geom[4], oy - geom[5], oz - geom[6]
+    r = math.sqrt(dx * dx + dy * dy + dz * dz)
+    nx, ny, nz = dx / r, dy / r, dz / r
+    normal[0], normal[1], normal[2] = nx, ny, nz
+    _frame_quaternion(-nx, -ny, -nz, geom[15], geom[16], geom[17], target)
+    return r - geom[10]
+
+
+@_jit
+def passive_ds_reading_tick(
+    buf, seg, a, speed, w, push, geom, tool, cp, cs, gp, gs
+):  # pragma: no cover - compiled
+    """:func:`passive_ds_tick` on a reading array: the tool point from the link pose and
+    ``tool`` (its offset in the link frame), the contact geometry from ``geom``, the
+    segment ``seg`` = ``[mu0, mu1, v0, v1]`` (12) and the residual velocity ``speed * a``.
+    The same return codes."""
+    n = (len(gp) - G_SCALARS) // 3
+    x = tool_point(buf, n, tool)
+    normal, target = np.empty(3), np.empty(4)
+    contact(x, geom, normal, target)
+    extra = np.empty(3)
+    for i in range(3):
+        extra[i] = speed * a[i]
+    o = 2 * n + 3
+    return passive_ds_tick(
+        buf[0:n], buf[n : 2 * n], x, buf[o : o + 4], _block(buf, 2 * n + 7, 6, n),
+        _block(buf, 8 * n + 7, n, n), buf[8 * n + 7 + n * n : 9 * n + 7 + n * n],
+        seg[0:3], seg[3:6], seg[6:9], seg[9:12], w, extra, push, normal, target,
+        cp, cs, gp, gs,
+    )  # fmt: skip
+
+
+@_jit
+def servo_reading_tick(buf, q_target, dq_ff, sp, gp, gs):  # pragma: no cover - compiled
+    """:func:`servo_tick` on a reading array (joint state, mass matrix and bias)."""
+    n = len(q_target)
+    return servo_tick(
+        buf[0:n], buf[n : 2 * n], q_target, dq_ff, _block(buf, 8 * n + 7, n, n),
+        buf[8 * n + 7 + n * n : 9 * n + 7 + n * n], sp, gp, gs,
+    )  # fmt: skip
+
+
+@_jit
+def servo_reading_reference(
+    buf, seg, push, geom, tool, a, scale, mp, q_target, dq_ff
+):  # pragma: no cover - compiled
+    """:func:`servo_reference` on a reading array (joint state, link pose, Jacobian),
+    towards the end of the segment ``seg`` = ``[mu0, mu1, v0, v1]`` (12)."""
+    n = len(q_target)
+    x = tool_point(buf, n, tool)
+    normal, target = np.empty(3), np.empty(4)
+    contact(x, geom, normal, target)
+    o = 2 * n + 3
+    return servo_reference(
+        buf[0:n], x, buf[o : o + 4], _block(buf, 2 * n + 7, 6, n), seg[3:6], seg[9:12],
+        normal, target, push, a, scale, mp, q_target, dq_ff,
+    )  # fmt: skip
+
+
+@_jit
+def step_outcome(
+    k, phase, buf, tool, geom, means, chol, log_norm, prior_obs, lower, upper,
+    obs_low, obs_high, obs, out,
+):  # fmt: skip  # pragma: no cover - compiled
+    """What a KUKA env reports after a step, from the reading of its end (joint state and
+    tool link pose): ``out`` = ``[x (3), signed distance, tracking error, log N(x | mu_k,
+    Sigma_k), smallest joint-limit margin, margins (n)]`` and the float32 observation
+    ``obs`` ``[q, q_dot, x, phase, prior_obs[k]]`` clipped into ``[obs_low, obs_high]``
+    (the arithmetic of :meth:`spil.envs.core.env.RobotTaskEnv._observation`,
+    :meth:`~spil.envs.core.env.RobotTaskEnv._info` and
+    :meth:`spil.envs.core.priors.PriorTrack.log_likelihood`).
+
+    Returns 0, or 1 if the joint state is not finite, 2 if the observation is not (then
+    ``obs`` and ``out`` are incomplete and the caller raises).
+    """
+    n = len(lower)
+    for i in range(2 * n):
+        if not math.isfinite(buf[i]):
+            return 1
+    x = tool_point(buf, n, tool)
+    normal, target = np.empty(3), np.empty(4)
+    d = contact(x, geom, normal, target)
+    m0, m1, m2 = means[k, 0], means[k, 1], means[k, 2]
+    r0, r1, r2 = x[0] - m0, x[1] - m1, x[2] - m2
+    out[0], out[1], out[2], out[3] = x[0], x[1], x[2], d
+    out[4] = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    z0 = r0 / chol[k, 0, 0]
+    z1 = (r1 - chol[k, 1, 0] * z0) / chol[k, 1, 1]
+    z2 = (r2 - chol[k, 2, 0] * z0 - chol[k, 2, 1] * z1) / chol[k, 2, 2]
+    out[5] = log_norm[k] - 0.5 * (z0 * z0 + z1 * z1 + z2 * z2)
+    smallest = math.inf
+    for i in range(n):
+        margin = min(buf[i] - lower[i], upper[i] - buf[i])
+        out[7 + i] = margin
+        smallest = min(smallest, margin)
+    out[6] = smallest
+    if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])):
+        return 2
+    if not math.isfinite(phase):
+        return 2
+    width = prior_obs.shape[1]
+    for i in range(width):
+        if not math.isfinite(prior_obs[k, i]):
+            return 2
+    # float64 values, then float32 (a finite value beyond float32 becomes inf), then clipped
+    for i in range(2 * n):
+        obs[i] = buf[i]
+    for i in range(3):
+        obs[2 * n + i] = x[i]
+    obs[2 * n + 3] = phase
+    for i in range(width):
+        obs[2 * n + 4 + i] = prior_obs[k, i]
+    for i in range(2 * n + 4 + width):
+        obs[i] = min(max(obs[i], obs_low[i]), obs_high[i])
+    return 0

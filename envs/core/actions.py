@@ -34,7 +34,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
-from spil.envs.core import fast
+from spil.envs.core import fast, geometry
 from spil.envs.core.control import (
     JointServoController,
     PassiveDSController,
@@ -87,15 +87,6 @@ def validate_action(action: ArrayLike, space: spaces.Box) -> np.ndarray:
     return np.minimum(np.maximum(a, -1.0), 1.0)
 
 
-class Segment:
-    """The prior over one control step: means and velocities at its two ends, each (3,)."""
-
-    __slots__ = ("mu0", "mu1", "v0", "v1")
-
-    def __init__(self, mu0, mu1, v0, v1) -> None:
-        self.mu0, self.mu1, self.v0, self.v1 = mu0, mu1, v0, v1
-
-
 class ActionType(ABC):
     """An action type: its space and the control loop of one step.
 
@@ -114,17 +105,52 @@ class ActionType(ABC):
         self.robot = robot
         self.task = task
         self.push_speed = float(push_speed)
+        self._geometry: np.ndarray | None = None
 
-    def reset(self, q: np.ndarray, orientation: np.ndarray) -> None:  # noqa: B027
+    def reset(self, q: np.ndarray, orientation: np.ndarray) -> None:
         """Start an episode at configuration ``q`` with tool orientation ``orientation``."""
+        self.reset_geometry()
 
     @abstractmethod
-    def run(self, a: np.ndarray, seg: Segment, n_ticks: int, tick: Callable[[], None]) -> None:
+    def run(self, a: np.ndarray, seg: np.ndarray, n_ticks: int, tick: Callable[[], None]) -> None:
         """Control ``n_ticks`` physics ticks for action ``a`` (validated, clipped).
 
-        Each tick computes torques, sends them with ``robot.command`` and calls ``tick()``
-        (external pushes, then one physics step).
+        ``seg`` (12,) is the prior over the step, ``[mu_0, mu_1, v_0, v_1]``: its means and
+        velocities at the step's two ends (a row of
+        :attr:`spil.envs.core.priors.PriorTrack.segments`). Each tick computes torques,
+        sends them with ``robot.command`` and calls ``tick()`` (external pushes, then one
+        physics step).
         """
+
+    def reset_geometry(self) -> None:
+        """Read the task's :meth:`~spil.envs.core.task.SurfaceTask.compiled_geometry` (at
+        every reset: a varied surface moves between episodes)."""
+        self._geometry = self.task.compiled_geometry()
+
+    def _tick_geometry(self) -> np.ndarray:
+        """The geometry array of this tick: the task's, or for a task without one a plane
+        carrying :meth:`~spil.envs.core.task.SurfaceTask.contact_geometry` at the tool point
+        of :attr:`robot.reading <spil.envs.core.robot.ArmRobot.reading>` (its normal and
+        target orientation are all a tick reads)."""
+        geom = self._geometry
+        if geom is not None:
+            return geom
+        normal, target = self.task.contact_geometry(self.robot.reading_tool_point().tolist())
+        return geometry.plane(normal, np.zeros(3), target)
+
+    def _reading(self) -> tuple[np.ndarray, ...]:
+        """Copies of the reading's ``q, q_dot, x, quaternion, J, M, b`` (the numpy path's)."""
+        robot = self.robot
+        r, lay, n = robot.reading, robot.layout, robot.n_joints
+        return (
+            r[lay.q : lay.q + n].copy(),
+            r[lay.dq : lay.dq + n].copy(),
+            robot.reading_tool_point(),
+            r[lay.quaternion : lay.quaternion + 4].copy(),
+            r[lay.jacobian : lay.mass].reshape(6, n).copy(),
+            r[lay.mass : lay.bias].reshape(n, n).copy(),
+            r[lay.bias : lay.bias + n].copy(),
+        )
 
 
 class CartesianResidualAction(ActionType):
@@ -157,18 +183,20 @@ class CartesianResidualAction(ActionType):
         return self.max_speed * a
 
     def reset(self, q: np.ndarray, orientation: np.ndarray) -> None:
+        super().reset(q, orientation)
         self.controller.reset(orientation, posture=q)
 
-    def run(self, a: np.ndarray, seg: Segment, n_ticks: int, tick: Callable[[], None]) -> None:
+    def run(self, a: np.ndarray, seg: np.ndarray, n_ticks: int, tick: Callable[[], None]) -> None:
         kernels = fast.kernels()
         if kernels is not None:
             return self._run_compiled(kernels, a, seg, n_ticks, tick)
         robot, task, ctrl = self.robot, self.task, self.controller
         extra = self.residual_velocity(a)
+        mu0, mu1, v0, v1 = seg[0:3], seg[3:6], seg[6:9], seg[9:12]
         for j in range(n_ticks):
             w = (j + 1) / n_ticks
-            mu = seg.mu0 + w * (seg.mu1 - seg.mu0)
-            v = seg.v0 + w * (seg.v1 - seg.v0)
+            mu = mu0 + w * (mu1 - mu0)
+            v = v0 + w * (v1 - v0)
             q, dq = robot.joint_state()
             x, quat, jac = robot.tool_kinematics(q)
             desired = ctrl.desired_velocity(x, mu, v, extra - self.push_speed * task.normal(x))
@@ -177,41 +205,35 @@ class CartesianResidualAction(ActionType):
             robot.command(tau, q, dq, m, b)
             tick()
 
-    def _run_compiled(self, kernels, a, seg: Segment, n_ticks: int, tick) -> None:
-        """:meth:`run` through :func:`spil.envs.core._tick_kernels.passive_ds_tick`."""
-        robot, task, ctrl = self.robot, self.task, self.controller
+    def _run_compiled(self, kernels, a, seg: np.ndarray, n_ticks: int, tick) -> None:
+        """:meth:`run` through :func:`spil.envs.core._tick_kernels.passive_ds_reading_tick`."""
+        robot, ctrl = self.robot, self.controller
         guard = robot.guard
-        extra = self.residual_velocity(a)
-        kernel = kernels.passive_ds_tick
+        kernel, read, send = kernels.passive_ds_reading_tick, robot.read_dynamics, robot.send
         cp, cs, gp, gs = ctrl.params, ctrl.state, guard.params, guard.state
-        mu0, mu1, v0, v1, push = seg.mu0, seg.mu1, seg.v0, seg.v1, self.push_speed
-        raw_state, raw_dynamics, geometry = (
-            robot.raw_state,
-            robot.raw_dynamics,
-            task.contact_geometry,
-        )
+        buf, tool, torque = robot.reading, robot.tool_offset, guard.torque
+        push, speed = self.push_speed, self.max_speed
         for j in range(n_ticks):
-            q, dq = raw_state()
-            x, quat, jac, m, b = raw_dynamics(q, dq)
-            if ctrl.reference_orientation is None:
-                ctrl.reference_orientation = quat
-            # writable float64 arrays: one compiled specialisation for every task
-            normal, target = geometry(x)
+            read()
+            if ctrl.reference_orientation is None:  # no reset yet: start at the tool's
+                lay = robot.layout
+                ctrl.reference_orientation = buf[lay.quaternion : lay.quaternion + 4].copy()
             w = (j + 1) / n_ticks
-            code = kernel(
-                q, dq, x, quat, jac, m, b, mu0, mu1, v0, v1, w, extra, push, normal, target,
-                cp, cs, gp, gs
-            )  # fmt: skip
-            if code < 0:  # not factorisable (NaN state): the numpy tick, as it always was
-                qa, dqa, ma, ba = np.array(q), np.array(dq), np.array(m), np.array(b)
-                xa = np.array(x)
-                mu = mu0 + w * (mu1 - mu0)
-                v = v0 + w * (v1 - v0)
-                desired = ctrl.desired_velocity(xa, mu, v, extra - push * normal)
-                tau = ctrl.torques(qa, dqa, np.array(jac), ma, ba, desired, np.array(quat), target)
-                robot.command(tau, qa, dqa, ma, ba)
-            else:
-                _send(robot, code, q, dq, m, b)
+            geom = self._geometry if self._geometry is not None else self._tick_geometry()
+            code = kernel(buf, seg, a, speed, w, push, geom, tool, cp, cs, gp, gs)
+            if code == 0:
+                send(torque.tolist())
+            elif code > 0:
+                _send_braked(robot)
+            else:  # not factorisable (NaN state): the numpy tick, as it always was
+                q, dq, x, quat, jac, m, b = self._reading()
+                mu = seg[0:3] + w * (seg[3:6] - seg[0:3])
+                v = seg[6:9] + w * (seg[9:12] - seg[6:9])
+                normal, target = self.task.contact_geometry(x.tolist())
+                extra = self.residual_velocity(a) - push * normal
+                desired = ctrl.desired_velocity(x, mu, v, extra)
+                tau = ctrl.torques(q, dq, jac, m, b, desired, quat, target)
+                robot.command(tau, q, dq, m, b)
             tick()
 
 
@@ -273,14 +295,14 @@ class JointTanhAction(ActionType):
         dq_ff = jac.T @ np.linalg.solve(jjt, np.concatenate([v, np.zeros(3)]))
         return q + dq, dq_ff
 
-    def run(self, a: np.ndarray, seg: Segment, n_ticks: int, tick: Callable[[], None]) -> None:
+    def run(self, a: np.ndarray, seg: np.ndarray, n_ticks: int, tick: Callable[[], None]) -> None:
         robot = self.robot
         kernels = fast.kernels()
         if kernels is not None:
             return self._run_compiled(kernels, a, seg, n_ticks, tick)
         q, dq = robot.joint_state()
         x, quat, jac = robot.tool_kinematics(q)
-        q_ref, dq_ff = self.reference(q, x, quat, jac, seg.mu1, seg.v1)
+        q_ref, dq_ff = self.reference(q, x, quat, jac, seg[3:6], seg[9:12])
         q_target = self.targets(q_ref, a)
         for _ in range(n_ticks):
             q, dq = robot.joint_state()
@@ -288,52 +310,50 @@ class JointTanhAction(ActionType):
             robot.command(self.servo.torques(q, dq, q_target, dq_ff, m, b), q, dq, m, b)
             tick()
 
-    def _run_compiled(self, kernels, a, seg: Segment, n_ticks: int, tick) -> None:
-        """:meth:`run` through :func:`spil.envs.core._tick_kernels.servo_reference` and
-        :func:`~spil.envs.core._tick_kernels.servo_tick`."""
-        robot, task = self.robot, self.task
-        state = robot.raw_state()  # also the first tick's: nothing moves before it
-        q = state[0]
-        x, quat, jac = robot.raw_kinematics(q)
-        normal, target = task.contact_geometry(x)  # see CartesianResidualAction
+    def _run_compiled(self, kernels, a, seg: np.ndarray, n_ticks: int, tick) -> None:
+        """:meth:`run` through :func:`spil.envs.core._tick_kernels.servo_reading_reference`
+        and :func:`~spil.envs.core._tick_kernels.servo_reading_tick`."""
+        robot = self.robot
+        buf = robot.reading
+        q, dq = robot.read_kinematics()  # also the first tick's state: nothing moves before it
         q_target, dq_ff = self._q_target, self._dq_ff
-        if not kernels.servo_reference(
-            q, x, quat, jac, seg.mu1, seg.v1, normal, target, self.push_speed, a,
+        if not kernels.servo_reading_reference(
+            buf, seg, self.push_speed, self._tick_geometry(), robot.tool_offset, a,
             self.scale, self._map_params, q_target, dq_ff,
         ):  # fmt: skip
             # NaN state: the numpy step, which reports it as it always did
-            qa, xa = np.array(q), np.array(x)
-            q_ref, dq_ff = self.reference(qa, xa, np.array(quat), np.array(jac), seg.mu1, seg.v1)
+            qa, _, xa, quat, jac, _, _ = self._reading()
+            q_ref, dq_ff = self.reference(qa, xa, quat, jac, seg[3:6], seg[9:12])
             q_target = self.targets(q_ref, a)
-        kernel, guard, sp = kernels.servo_tick, robot.guard, self.servo.params
-        gp, gs = guard.params, guard.state
-        for _ in range(n_ticks):
-            q, dq = state if state is not None else robot.raw_state()
-            state = None
-            m, b = robot.raw_mass_bias(q, dq)
-            code = kernel(q, dq, q_target, dq_ff, m, b, sp, gp, gs)
-            if code < 0:  # singular M (NaN state): the numpy tick, as it always was
-                qa, dqa, ma, ba = np.array(q), np.array(dq), np.array(m), np.array(b)
+        kernel, guard, sp = kernels.servo_reading_tick, robot.guard, self.servo.params
+        gp, gs, torque, send = guard.params, guard.state, guard.torque, robot.send
+        for j in range(n_ticks):
+            if j:
+                q, dq = robot.read_joints()
+            robot.read_mass_bias(q, dq)
+            code = kernel(buf, q_target, dq_ff, sp, gp, gs)
+            if code == 0:
+                send(torque.tolist())
+            elif code > 0:
+                _send_braked(robot)
+            else:  # singular M (NaN state): the numpy tick, as it always was
+                qa, dqa, _, _, _, ma, ba = self._reading()
                 tau = self.servo.torques(qa, dqa, q_target, dq_ff, ma, ba)
                 robot.command(tau, qa, dqa, ma, ba)
-            else:
-                _send(robot, code, q, dq, m, b)
             tick()
 
 
-def _send(robot: ArmRobot, code: int, q, dq, m, b) -> None:
-    """Send the torque a compiled tick left in the guard's state (``code`` 0), or after
-    the guard's numpy brake (``code`` 1: a joint near its limit)."""
+def _send_braked(robot: ArmRobot) -> None:
+    """Send the torque of a compiled tick that needs the guard's numpy brake (a joint near
+    its limit: the kernel left the controller's torque and ``v_free`` in the guard's state)."""
     guard = robot.guard
-    if code == 0:
-        robot.send(guard.torque.tolist())
-        return
+    r, lay, n = robot.reading, robot.layout, robot.n_joints
     tau = guard.finish_braking(
         guard.torque.copy(),
-        np.array(q),
-        np.array(dq),
-        np.array(m),
-        np.array(b),
+        r[lay.q : lay.q + n].copy(),
+        r[lay.dq : lay.dq + n].copy(),
+        r[lay.mass : lay.bias].reshape(n, n).copy(),
+        r[lay.bias : lay.bias + n].copy(),
         guard.v_free.copy(),
     )
     robot.send(tau.tolist())

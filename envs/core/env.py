@@ -84,11 +84,11 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
+from spil.envs.core import fast
 from spil.envs.core.actions import (
     ACTION_TYPES,
     CartesianResidualAction,
     JointTanhAction,
-    Segment,
     validate_action,
 )
 from spil.envs.core.control import PassiveDSGains
@@ -198,6 +198,8 @@ class RobotTaskEnv(LifecycleEnv):
         self._closed = False
         try:
             self.robot = robot_factory(self.sim, task.tool)
+            self._guard_state = self.robot.guard.state
+            self._step_physics = self.sim.step_once
             task.build(self.sim)
             # Visual-only task markers, only in envs that render (see markers.py).
             self.markers = TaskMarkers(self.sim) if render_mode is not None else None
@@ -245,6 +247,10 @@ class RobotTaskEnv(LifecycleEnv):
         self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
         self._n = n
         self.track: PriorTrack | None = None
+        self._geometry: np.ndarray | None = None
+        # what the compiled step writes (spil.envs.core._tick_kernels.step_outcome)
+        self._outcome = np.zeros(7 + n)
+        self._obs = np.zeros(low.shape[0], dtype=np.float32)
         # pending pushes: (link, force (3,), ticks left, world point (3,) or None)
         self._external: list[tuple[int, np.ndarray, int, list[float] | None]] = []
 
@@ -338,6 +344,14 @@ class RobotTaskEnv(LifecycleEnv):
 
         self.sim.restore_state("initial")
         self._start_scene()
+        self._geometry = geom = self.task.compiled_geometry()
+        robot, tr = self.robot, self.track
+        # the episode's constant arguments of the compiled step's outcome
+        self._outcome_args = (
+            robot.reading, robot.tool_offset, geom, tr.means, tr.cholesky, tr.log_norm,
+            self._prior_obs, robot.limits.lower, robot.limits.upper, self._obs_low,
+            self._obs_high, self._obs, self._outcome,
+        )  # fmt: skip
         if self.markers is not None:
             self.markers.show_plan(self.track.means, [v.position for v in vps])
         start = self.track.means[0]
@@ -371,9 +385,29 @@ class RobotTaskEnv(LifecycleEnv):
         a = validate_action(action, self.action_space)
         self._record("step", a)
         k, tr = self.k, self.track
-        seg = Segment(tr.means[k], tr.means[k + 1], tr.velocities[k], tr.velocities[k + 1])
-        self.action_map.run(a, seg, self.n_substeps, self._tick)
+        self.action_map.run(a, tr.segments[k], self.n_substeps, self._tick)
         self.k = k = k + 1
+        kernels = fast.kernels()
+        if kernels is None or self._geometry is None:
+            return self._step_outcome(k)
+        self.robot.read_pose()
+        out = self._outcome
+        code = kernels.step_outcome(k, k / self.n_steps, *self._outcome_args)
+        if code:
+            self._raise_not_finite(code)
+        x0, x1, x2, d, tracking, log_likelihood, margin = out[:7].tolist()
+        x = self._x = out[:3].copy()
+        if self.markers is not None and k % 2 == 0 and abs(d) <= INK_DISTANCE:
+            self.markers.ink(x)
+        terms = reward_terms(
+            self.reward_weights, tr, k, x, d, self._record_via_points(k, x), log_likelihood
+        )
+        info = self._assemble_info(x, terms, d, tracking, out[7:].copy(), margin)
+        obs = self._extend_observation(self._obs.copy(), x)
+        return obs, terms["reward"], False, k >= self.n_steps, info
+
+    def _step_outcome(self, k: int) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """The end of :meth:`step` in numpy (no numba, or a task without a compiled geometry)."""
         qt, dqt = self.robot.raw_state()
         q, dq = np.array(qt), np.array(dqt)
         if not math.isfinite(sum(qt) + sum(dqt)):  # a float sum: the exact check if it isn't
@@ -382,9 +416,22 @@ class RobotTaskEnv(LifecycleEnv):
         d = self.task.signed_distance(x)
         if self.markers is not None and k % 2 == 0 and abs(d) <= INK_DISTANCE:
             self.markers.ink(x)
+        tr = self.track
         terms = reward_terms(self.reward_weights, tr, k, x, d, self._record_via_points(k, x))
         info = self._info(x, terms, d, q)
         return self._observation(q, dq, x), terms["reward"], False, k >= self.n_steps, info
+
+    def _raise_not_finite(self, code: int) -> None:
+        """Raise the ``FloatingPointError`` of a compiled step's code (1 state, 2 observation)."""
+        robot = self.robot
+        lay, n = robot.layout, robot.n_joints
+        q = robot.reading[lay.q : lay.q + n].copy()
+        dq = robot.reading[lay.dq : lay.dq + n].copy()
+        if code == 1:
+            _check_finite_state(q, dq)
+        x = robot.reading_tool_point()
+        obs = np.concatenate((q, dq, x, (self.k / self.n_steps,), self._prior_obs[self.k]))
+        raise FloatingPointError(f"observation is not finite: {obs}")
 
     def _check_steppable(self) -> None:
         self._check_open()
@@ -397,8 +444,9 @@ class RobotTaskEnv(LifecycleEnv):
         """One physics tick: pending external pushes, then the step; guard saturation noted."""
         if self._external:
             self._apply_external()
-        self.sim.step()
-        self._guard_saturated |= self.robot.guard.saturated
+        self._step_physics()
+        if self._guard_state[2]:  # JointLimitGuard.saturated
+            self._guard_saturated = True
 
     def _record_via_points(self, k: int, x: np.ndarray) -> list[float]:
         """Distances (m) to the via-points whose step is ``k`` (recorded for ``info``)."""
@@ -503,7 +551,13 @@ class RobotTaskEnv(LifecycleEnv):
         # np.clip's Python wrapper costs more than the two ufuncs (equal on finite values)
         out = obs.astype(np.float32)
         np.maximum(out, self._obs_low, out=out)
-        return np.minimum(out, self._obs_high, out=out)
+        return self._extend_observation(np.minimum(out, self._obs_high, out=out), x)
+
+    def _extend_observation(self, base: np.ndarray, x: np.ndarray) -> Any:
+        """The observation returned for the base one ``base`` (float32, clipped) at tool
+        point ``x`` (here ``base`` itself; the varied envs of :mod:`spil.envs.core.goal`
+        append their entries)."""
+        return base
 
     def _info(self, x: np.ndarray, terms: dict | None, d: float | None = None, q=None) -> dict:
         k = self.k
@@ -521,9 +575,22 @@ class RobotTaskEnv(LifecycleEnv):
         values = margins.tolist()
         # min() of finite floats is margins.min(); NaN (or inf) takes numpy's reduction
         margin = min(values) if math.isfinite(sum(values)) else float(_min(margins))
+        return self._assemble_info(x, terms, d, tracking, margins, margin)
+
+    def _assemble_info(
+        self,
+        x: np.ndarray,
+        terms: dict | None,
+        d: float,
+        tracking: float,
+        margins: np.ndarray,
+        margin: float,
+    ) -> dict:
+        """The step's info (module docstring) from its measured figures; updates success."""
+        k = self.k
         info = {
             "phase": k / self.n_steps,
-            "time": float(self.track.times[k]),
+            "time": self.track.time_floats[k],
             "tool_position": x.copy(),
             "prior_mean": self.track.means[k].copy(),
             "tracking_error": tracking,
@@ -542,6 +609,11 @@ class RobotTaskEnv(LifecycleEnv):
         info["is_success"] = bool(
             self._on_course and all(not e > crit.via_point for e in self.via_errors)
         )
+        return self._extend_info(info, x)
+
+    def _extend_info(self, info: dict, x: np.ndarray) -> dict:
+        """The info returned for the base one ``info`` at tool point ``x`` (here ``info``
+        itself; the varied envs of :mod:`spil.envs.core.goal` change and add entries)."""
         return info
 
     # --------------------------------------------------------------- render

@@ -289,8 +289,7 @@ class VariedTaskEnv(RobotTaskEnv):
     def _normal(self) -> np.ndarray:
         return np.array(self.task.inner.normal(self.track.means[self.k]), dtype=np.float64)
 
-    def _observation(self, q: np.ndarray, dq: np.ndarray, x: np.ndarray) -> Any:
-        base = super()._observation(q, dq, x)
+    def _extend_observation(self, base: np.ndarray, x: np.ndarray) -> Any:
         n = self._normal().astype(np.float32)
         if self.goal_conditioned:
             achieved, desired = self._goals(x)
@@ -305,8 +304,7 @@ class VariedTaskEnv(RobotTaskEnv):
         ).astype(np.float32)
         return np.concatenate([base, extra, n])
 
-    def _info(self, x: np.ndarray, terms: dict | None, d: float | None = None, q=None) -> dict:
-        info = super()._info(x, terms, d, q)
+    def _extend_info(self, info: dict, x: np.ndarray) -> dict:
         for key in _THESIS_REWARD_KEYS:
             info.pop(key, None)
         achieved, desired = self._goals(x)

@@ -132,6 +132,13 @@ class PriorTrack:
         Lower Cholesky factors of ``covariances``.
     tril : ndarray (K + 1, 6)
         Their lower triangles, row by row (``cholesky[k][np.tril_indices(3)]``), derived.
+    log_norm : ndarray (K + 1,)
+        ``log N(mu_k | mu_k, Sigma_k)``, the normalising constants, derived.
+    time_floats : list of float
+        ``times`` as Python floats, derived.
+    segments : ndarray (K, 12)
+        Step ``k``'s segment ``[mu_k, mu_k+1, v_k, v_k+1]``, what the action types
+        interpolate over the step's physics ticks, derived.
     """
 
     times: np.ndarray
@@ -144,13 +151,17 @@ class PriorTrack:
         log_norm = -0.5 * (3 * _LOG_2PI) - np.log(np.diagonal(self.cholesky, axis1=1, axis2=2)).sum(
             axis=1
         )
+        object.__setattr__(self, "log_norm", log_norm)
         object.__setattr__(self, "_log_norm", log_norm.tolist())
+        object.__setattr__(self, "time_floats", self.times.tolist())
         # Plain floats for the per-step reward (a 3x3 substitution costs less in Python
         # than one numpy call).
         object.__setattr__(self, "_means", self.means.tolist())
         object.__setattr__(self, "_chol", self.cholesky.tolist())
         rows, cols = np.tril_indices(3)
         object.__setattr__(self, "tril", self.cholesky[:, rows, cols])
+        m, v = self.means, self.velocities
+        object.__setattr__(self, "segments", np.concatenate((m[:-1], m[1:], v[:-1], v[1:]), axis=1))
 
     def mean_floats(self, k: int) -> tuple[float, float, float]:
         """``means[k]`` as Python floats (the per-step info's arithmetic)."""

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from spil.envs.core.limits import JointLimitGuard
+from spil.envs.core.readings import ReadingLayout, packer
 from spil.envs.core.sim import BulletSim
 
 
@@ -129,6 +130,18 @@ class ArmRobot:
         self._motor_array = c.setJointMotorControlArray
         self._torque_mode = c.TORQUE_CONTROL
         self._zero = [0.0] * self.n_joints
+        n = self.n_joints
+        self.layout = layout = ReadingLayout(n)
+        # pack_into writes into a bytearray several times faster than into an ndarray's
+        # buffer; ``reading`` is the float64 view of it the compiled ticks read
+        self._reading_bytes = bytearray(8 * layout.size)
+        self.reading = np.frombuffer(self._reading_bytes)
+        pose = [(0, n), (0, n), (0, 3), (0, 4)]
+        self._pack_pose = packer(0, pose)
+        self._pack_joints = packer(0, pose[:2])
+        self._pack_kinematics = packer(0, [*pose, (3, n), (3, n)])
+        self._pack_mass_bias = packer(layout.mass, [(n, n), (0, n)])
+        self._pack_dynamics = packer(0, [*pose, (3, n), (3, n), (n, n), (0, n)])
         self.guard = JointLimitGuard(
             self.limits.lower, self.limits.upper, self.limits.effort, sim.timestep
         )
@@ -163,35 +176,64 @@ class ArmRobot:
         states = self._get_joint_states(self.body, self.joint_indices)
         return tuple([s[0] for s in states]), tuple([s[1] for s in states])
 
-    def raw_dynamics(self, q: tuple, dq: tuple) -> tuple[tuple, tuple, tuple, tuple, tuple]:
-        """pybullet's readings of a tick at the state ``q, dq`` (from :meth:`raw_state`),
-        as it returns them: tool point ``(3,)`` and link quaternion ``(4,)`` (as
-        :meth:`tool_kinematics`), Jacobian rows ``(6, n)``, mass matrix ``(n, n)`` and bias
-        ``(n,)``, each a (nested) tuple of floats. The same calls in the same order as
-        :meth:`tool_kinematics`, :meth:`mass_matrix` and :meth:`bias_torques`.
-        """
+    # -------------------------------------------------- readings (compiled ticks)
+    def read_dynamics(self) -> None:
+        """Read a tick into :attr:`reading` (:class:`~spil.envs.core.readings.ReadingLayout`):
+        joint state, tool link pose, Jacobian at the tool point, mass matrix and bias, from
+        the same pybullet calls in the same order as :meth:`joint_state`,
+        :meth:`tool_kinematics`, :meth:`mass_matrix` and :meth:`bias_torques`."""
         body, link, zero = self.body, self.tool_link, self._zero
-        st = self._get_link_state(body, link, computeForwardKinematics=1)
-        quat = st[5]
-        x = _tool_point(st, self._tool_offset_list)
+        states = self._get_joint_states(body, self.joint_indices)
+        q = [s[0] for s in states]
+        dq = [s[1] for s in states]
+        st = self._get_link_state(body, link, 0, 1)
         lin, ang = self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
         m = self._mass_matrix(body, q)
         b = self._inverse_dynamics(body, q, dq, zero)
-        return x, quat, lin + ang, m, b
+        self._pack_dynamics(self._reading_bytes, q, dq, st[4], st[5], lin, ang, m, b)
 
-    def raw_kinematics(self, q: tuple) -> tuple[tuple, tuple, tuple]:
-        """The tool point, link quaternion and Jacobian rows of :meth:`raw_dynamics` alone
-        (the same calls as :meth:`tool_kinematics`)."""
+    def read_kinematics(self) -> tuple[list[float], list[float]]:
+        """Read the joint state, tool link pose and Jacobian into :attr:`reading` (the calls
+        of :meth:`joint_state` and :meth:`tool_kinematics`); returns ``q, q_dot`` as lists."""
         body, link, zero = self.body, self.tool_link, self._zero
-        st = self._get_link_state(body, link, computeForwardKinematics=1)
-        quat = st[5]
-        x = _tool_point(st, self._tool_offset_list)
+        states = self._get_joint_states(body, self.joint_indices)
+        q = [s[0] for s in states]
+        dq = [s[1] for s in states]
+        st = self._get_link_state(body, link, 0, 1)
         lin, ang = self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
-        return x, quat, lin + ang
+        self._pack_kinematics(self._reading_bytes, q, dq, st[4], st[5], lin, ang)
+        return q, dq
 
-    def raw_mass_bias(self, q: tuple, dq: tuple) -> tuple[tuple, tuple]:
-        """Mass matrix and bias of :meth:`raw_dynamics` alone (the joint servo's tick)."""
-        return self._mass_matrix(self.body, q), self._inverse_dynamics(self.body, q, dq, self._zero)
+    def read_joints(self) -> tuple[list[float], list[float]]:
+        """Read the joint state into :attr:`reading`; returns ``q, q_dot`` as lists."""
+        states = self._get_joint_states(self.body, self.joint_indices)
+        q = [s[0] for s in states]
+        dq = [s[1] for s in states]
+        self._pack_joints(self._reading_bytes, q, dq)
+        return q, dq
+
+    def read_mass_bias(self, q: list[float], dq: list[float]) -> None:
+        """Read the mass matrix and bias at ``q, q_dot`` (the current state, from
+        :meth:`read_joints` or :meth:`read_kinematics`) into :attr:`reading`."""
+        body = self.body
+        m = self._mass_matrix(body, q)
+        b = self._inverse_dynamics(body, q, dq, self._zero)
+        self._pack_mass_bias(self._reading_bytes, m, b)
+
+    def read_pose(self) -> None:
+        """Read the joint state and tool link pose into :attr:`reading` (the calls of
+        :meth:`joint_state` and :meth:`tool_position`)."""
+        states = self._get_joint_states(self.body, self.joint_indices)
+        st = self._get_link_state(self.body, self.tool_link, 0, 1)
+        self._pack_pose(
+            self._reading_bytes, [s[0] for s in states], [s[1] for s in states], st[4], st[5]
+        )
+
+    def reading_tool_point(self) -> np.ndarray:
+        """The tool point (3,) of the pose in :attr:`reading` (as :meth:`tool_position`)."""
+        o = self.layout.position
+        values = self.reading[o : o + 7].tolist()
+        return np.array(_point(values[:3], values[3:], self._tool_offset_list))
 
     def send(self, tau: list[float]) -> None:
         """Send torques that already passed the guard (the compiled ticks' last step)."""
@@ -355,6 +397,10 @@ def _rotated(q, v) -> tuple[float, float, float]:
 
 def _tool_point(st: tuple, offset: list[float]) -> tuple[float, float, float]:
     """Tool point of a ``getLinkState`` result: link frame origin plus the rotated offset."""
-    p = st[4]
-    r = _rotated(st[5], offset)
+    return _point(st[4], st[5], offset)
+
+
+def _point(p, quaternion, offset: list[float]) -> tuple[float, float, float]:
+    """``p + R(quaternion) offset`` in plain floats."""
+    r = _rotated(quaternion, offset)
     return (p[0] + r[0], p[1] + r[1], p[2] + r[2])

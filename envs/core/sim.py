@@ -226,6 +226,9 @@ class BulletSim:
         c.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
         # Bound once: BulletClient.__getattr__ builds a partial on every attribute access.
         self._step_simulation = c.stepSimulation
+        #: One physics step with no checks (:meth:`step` checks that the sim is open): the
+        #: per-tick call of an env that checked it at the start of its ``step``.
+        self.step_once = self._step_simulation
 
     # ------------------------------------------------------------------ bodies
     def load_urdf(

@@ -156,6 +156,16 @@ class SurfaceTask(ABC):
             np.array(self.target_orientation(xa), dtype=float),
         )
 
+    def compiled_geometry(self) -> np.ndarray | None:
+        """The surface as a :mod:`spil.envs.core.geometry` array, or ``None``.
+
+        With an array the compiled ticks compute the normal, the target orientation and
+        the signed distance themselves (equal to :meth:`contact_geometry` and
+        :meth:`signed_distance` to rounding, tested); with ``None`` (the default, any
+        surface) they call those methods. Environments read it at every reset.
+        """
+        return None
+
 
 def reward_terms(
     weights: RewardWeights,
@@ -164,15 +174,19 @@ def reward_terms(
     x: np.ndarray,
     signed_distance: float,
     via_errors: list[float],
+    log_likelihood: float | None = None,
 ) -> dict[str, float]:
     """The reward's terms at control step ``k`` (prior index) for tool position ``x``.
 
-    ``via_errors`` are the distances (m) to the via-points whose time step is ``k``.
+    ``via_errors`` are the distances (m) to the via-points whose time step is ``k``;
+    ``log_likelihood`` is ``track.log_likelihood(k, x)`` when the caller computed it.
     Returns a dict of the separately weighted terms and their sum under ``"reward"``.
     """
     tol = weights.contact_tolerance
+    if log_likelihood is None:
+        log_likelihood = track.log_likelihood(k, x)
     terms = {
-        "reward_log_likelihood": weights.log_likelihood * track.log_likelihood(k, x),
+        "reward_log_likelihood": weights.log_likelihood * log_likelihood,
         "reward_off_surface": -weights.off_surface * max(signed_distance - tol, 0.0),
         "reward_penetration": -weights.penetration * max(-signed_distance - tol, 0.0),
         "reward_via_point": -weights.via_point * float(sum(via_errors)),

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from spil.envs.core import geometry
 from spil.envs.core.priors import TrajectoryPrior
 from spil.envs.core.sim import BulletSim
 from spil.envs.core.task import SurfaceTask
@@ -111,3 +112,7 @@ class TranslatedTask(SurfaceTask):
 
     def contact_geometry(self, x: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
         return self.inner.contact_geometry(np.subtract(x, self.offset).tolist())
+
+    def compiled_geometry(self) -> np.ndarray | None:
+        inner = self.inner.compiled_geometry()
+        return None if inner is None else geometry.translated(inner, self.offset)

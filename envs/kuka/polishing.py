@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
+from spil.envs.core import geometry
 from spil.envs.core.control import frame_quaternion_floats
 from spil.envs.core.priors import ManifoldEstimatorPrior
 from spil.envs.core.sim import BulletSim, Camera
@@ -206,6 +207,10 @@ class PolishingTask(SurfaceTask):
         nx, ny, nz = dx / r, dy / r, dz / r
         hx, hy, hz = self.x_hint.tolist()
         return np.array((nx, ny, nz)), frame_quaternion_floats(-nx, -ny, -nz, hx, hy, hz)
+
+    def compiled_geometry(self) -> np.ndarray:
+        """The ball, for the compiled ticks."""
+        return geometry.sphere(BALL_CENTRE, BALL_RADIUS, self.x_hint)
 
 
 _CX, _CY, _CZ = BALL_CENTRE.tolist()

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from spil.envs.core import geometry
 from spil.envs.core.control import frame_quaternion
 from spil.envs.core.priors import AffineEmbedding, EuclideanEstimatorPrior
 from spil.envs.core.sim import BulletSim, Camera
@@ -183,6 +184,10 @@ class WritingTask(SurfaceTask):
     def contact_geometry(self, x: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
         """The board's constants (copies): the normal ``+z`` and the marker pointing down."""
         return _UP.copy(), self._down.copy()
+
+    def compiled_geometry(self) -> np.ndarray:
+        """The board's top plane, for the compiled ticks."""
+        return geometry.plane(_UP, BOARD_CENTRE, self._down)
 
 
 _UP = np.array([0.0, 0.0, 1.0])
