@@ -4,8 +4,9 @@ For every registered id (``spil.envs.ENV_IDS``) and for ``PandaReach-v3`` (panda
 bench-only dependency imported here only), all through ``gymnasium.make`` with the
 default wrappers:
 
-* ``steps_per_s``: env steps per second with uniformly random actions, timing only the
-  ``step`` calls (resets on truncation/termination are excluded and timed separately);
+* ``steps_per_s``: env steps per second with uniformly random actions (drawn before the
+  round), timing only the ``step`` calls: the clocks are read around each run of steps
+  between resets (resets on truncation/termination are excluded and timed separately);
 * ``steps_per_s_incl_resets``: the same loop including its resets;
 * ``reset_s``: median ``reset()`` time; for the KUKA ids also ``reset_via_points_s``, a
   reset that adapts the prior to two via-points (estimator refit + phase-grid evaluation);
@@ -79,16 +80,24 @@ class _Runner:
         self.cpu_rates: list[float] = []
 
     def round(self, n_steps: int) -> None:
+        """``n_steps`` steps of actions drawn before the round; the clocks are read around
+        each run of steps between two resets, not around every step (a ``process_time``
+        read costs about 1.4 us here, which the replay's rounds do not pay per step)."""
         env = self.env
+        actions = [env.action_space.sample() for _ in range(n_steps)]
         step_time = cpu_time = 0.0
         start_all = time.perf_counter()
-        for _ in range(n_steps):
-            action = env.action_space.sample()
+        i = 0
+        while i < n_steps:
+            ended = False
             c0, t0 = time.process_time(), time.perf_counter()
-            _, _, terminated, truncated, _ = env.step(action)
+            while i < n_steps and not ended:
+                _, _, terminated, truncated, _ = env.step(actions[i])
+                ended = terminated or truncated
+                i += 1
             step_time += time.perf_counter() - t0
             cpu_time += time.process_time() - c0
-            if terminated or truncated:
+            if ended:
                 t0 = time.perf_counter()
                 env.reset()
                 self.resets.append(time.perf_counter() - t0)
