@@ -22,9 +22,11 @@ that list, from the same saved state, through the bare pybullet functions is the
 the env's physics and queries with no Python of its own: the control law's torques are in
 the recorded ``setJointMotorControlArray`` arguments. A first replay asserts that every
 query returns exactly what the env saw (the replay reproduces the trajectory bit for bit);
-the timed ones follow, interleaved with rounds of the env itself (a fresh instance, no
-recorder), one BLAS thread, medians. ``ceiling_fraction = env steps/s / replay steps/s``
-(target >= 0.5), in ``ceiling[id][action_type]`` with the per-step call count. Every rate
+the timed ones follow, each right after a round of the env itself (a fresh instance, no
+recorder; the replay repeats the episode for about as many steps), one BLAS thread.
+``ceiling_fraction`` is the median over rounds of ``env steps/s / replay steps/s`` of the
+paired rounds (target >= 0.5; every round's ratio in ``ceiling_fraction_rounds``), in
+``ceiling[id][action_type]`` with the per-step call count. Every rate
 is also given in CPU time of this process (``cpu_steps_per_s``, ``ceiling_fraction_cpu``,
 ``cpu_ratio_vs_panda_reach``): on a shared machine the wall clock also counts the time
 other processes hold the core, which CPU time does not.
@@ -230,32 +232,46 @@ class _Ceiling:
                     f"{_name(fn)}: {got!r} != {out!r}"
                 )
 
-    def round(self) -> None:
-        self._restore()
+    def round(self, n_steps: int) -> None:
+        """Replay the episode (from its saved state) until about ``n_steps`` steps ran."""
         calls = self.calls
-        c0, t0 = time.process_time(), time.perf_counter()
-        for fn, args, kwargs in calls:
-            fn(*args, **kwargs)
-        self.rates.append(self.n_steps / (time.perf_counter() - t0))
-        self.cpu_rates.append(self.n_steps / (time.process_time() - c0))
+        wall = cpu = 0.0
+        repeats = max(1, round(n_steps / self.n_steps))
+        for _ in range(repeats):
+            self._restore()
+            c0, t0 = time.process_time(), time.perf_counter()
+            for fn, args, kwargs in calls:
+                fn(*args, **kwargs)
+            wall += time.perf_counter() - t0
+            cpu += time.process_time() - c0
+        self.rates.append(repeats * self.n_steps / wall)
+        self.cpu_rates.append(repeats * self.n_steps / cpu)
 
     def close(self) -> None:
         self.env.close()
 
 
 def ceiling_summary(ceiling: _Ceiling, runner: _Runner) -> dict:
-    """Medians of the interleaved env and replay rounds, and their ratio (wall clock, and
-    CPU time of this process, which a loaded machine disturbs less)."""
+    """Medians of the env and replay rounds, and the median of their paired ratios (each
+    env round is followed by its replay round, so that a load change hits both), in wall
+    clock and in CPU time of this process (which a loaded machine disturbs less)."""
     env_rate, replay_rate = statistics.median(runner.rates), statistics.median(ceiling.rates)
     env_cpu = statistics.median(runner.cpu_rates)
     replay_cpu = statistics.median(ceiling.cpu_rates)
     return {
         "steps_per_s": env_rate,
         "replay_steps_per_s": replay_rate,
-        "ceiling_fraction": env_rate / replay_rate,
+        "ceiling_fraction": statistics.median(
+            e / r for e, r in zip(runner.rates, ceiling.rates, strict=True)
+        ),
+        "ceiling_fraction_rounds": [
+            e / r for e, r in zip(runner.rates, ceiling.rates, strict=True)
+        ],
         "cpu_steps_per_s": env_cpu,
         "replay_cpu_steps_per_s": replay_cpu,
-        "ceiling_fraction_cpu": env_cpu / replay_cpu,
+        "ceiling_fraction_cpu": statistics.median(
+            e / r for e, r in zip(runner.cpu_rates, ceiling.cpu_rates, strict=True)
+        ),
         "pybullet_calls_per_step": ceiling.calls_per_step,
         "pybullet_functions": ceiling.names,
         "replayed_steps": ceiling.n_steps,
@@ -351,10 +367,13 @@ def main(argv: list[str] | None = None) -> dict:
         for r in range(args.repeats):
             for runner in runners:
                 runner.round(args.steps)
+                for ceiling, paired in pairs:
+                    if paired is runner:
+                        ceiling.round(args.steps)
             for ceiling, runner in pairs:
                 if runner not in runners:
                     runner.round(args.steps)
-                ceiling.round()
+                    ceiling.round(args.steps)
             print(
                 f"round {r + 1}/{args.repeats}: "
                 + ", ".join(f"{x.env_id} {x.rates[-1]:.0f}/s" for x in runners)

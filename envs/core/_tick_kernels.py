@@ -609,3 +609,17 @@ def step_outcome(
     for i in range(2 * n + 4 + width):
         obs[i] = min(max(obs[i], obs_low[i]), obs_high[i])
     return 0
+
+
+@_jit
+def servo_reference_tick(
+    buf, seg, push, geom, tool, a, scale, mp, q_target, dq_ff, sp, gp, gs
+):  # pragma: no cover - compiled
+    """The first tick of a :meth:`JointTanhAction.run` step in one call:
+    :func:`servo_reading_reference`, then :func:`servo_reading_tick` at the same state (the
+    reading holds the Jacobian, mass matrix and bias of that state). Returns the tick's
+    code, or -2 (nothing written) if the reference step failed: the caller then computes
+    the targets in numpy and runs the tick with :func:`servo_reading_tick`."""
+    if not servo_reading_reference(buf, seg, push, geom, tool, a, scale, mp, q_target, dq_ff):
+        return -2
+    return servo_reading_tick(buf, q_target, dq_ff, sp, gp, gs)

@@ -311,27 +311,31 @@ class JointTanhAction(ActionType):
             tick()
 
     def _run_compiled(self, kernels, a, seg: np.ndarray, n_ticks: int, tick) -> None:
-        """:meth:`run` through :func:`spil.envs.core._tick_kernels.servo_reading_reference`
-        and :func:`~spil.envs.core._tick_kernels.servo_reading_tick`."""
+        """:meth:`run` through :func:`spil.envs.core._tick_kernels.servo_reference_tick`
+        (the targets and the first tick) and
+        :func:`~spil.envs.core._tick_kernels.servo_reading_tick` (the other ticks)."""
         robot = self.robot
-        buf = robot.reading
-        q, dq = robot.read_kinematics()  # also the first tick's state: nothing moves before it
+        buf, guard, sp = robot.reading, robot.guard, self.servo.params
+        gp, gs, torque, send = guard.params, guard.state, guard.torque, robot.send
         q_target, dq_ff = self._q_target, self._dq_ff
-        if not kernels.servo_reading_reference(
-            buf, seg, self.push_speed, self._tick_geometry(), robot.tool_offset, a,
-            self.scale, self._map_params, q_target, dq_ff,
-        ):  # fmt: skip
-            # NaN state: the numpy step, which reports it as it always did
+        # the state, Jacobian, mass matrix and bias of the step's start (the reference
+        # step's and the first tick's: nothing moves between them)
+        robot.read_dynamics()
+        geom = self._geometry if self._geometry is not None else self._tick_geometry()
+        code = kernels.servo_reference_tick(
+            buf, seg, self.push_speed, geom, robot.tool_offset, a, self.scale,
+            self._map_params, q_target, dq_ff, sp, gp, gs,
+        )  # fmt: skip
+        if code == -2:  # NaN state: the numpy step, which reports it as it always did
             qa, _, xa, quat, jac, _, _ = self._reading()
             q_ref, dq_ff = self.reference(qa, xa, quat, jac, seg[3:6], seg[9:12])
             q_target = self.targets(q_ref, a)
-        kernel, guard, sp = kernels.servo_reading_tick, robot.guard, self.servo.params
-        gp, gs, torque, send = guard.params, guard.state, guard.torque, robot.send
+            code = kernels.servo_reading_tick(buf, q_target, dq_ff, sp, gp, gs)
+        kernel = kernels.servo_reading_tick
         for j in range(n_ticks):
             if j:
-                q, dq = robot.read_joints()
-            robot.read_mass_bias(q, dq)
-            code = kernel(buf, q_target, dq_ff, sp, gp, gs)
+                robot.read_mass_bias(*robot.read_joints())
+                code = kernel(buf, q_target, dq_ff, sp, gp, gs)
             if code == 0:
                 send(torque.tolist())
             elif code > 0:
