@@ -178,13 +178,8 @@ def _compiled_ds_tick(c: dict) -> np.ndarray:
 
 
 def _finish(code: int, c: dict) -> np.ndarray:
-    guard = c["guard"]
-    assert code in (0, 1)
-    if code == 0:
-        return guard.torque.copy()
-    return guard.finish_braking(
-        guard.torque.copy(), c["q"], c["dq"], c["m"], c["bias"], guard.v_free.copy()
-    )
+    assert code == 0
+    return c["guard"].torque.copy()
 
 
 def _copy_case(c: dict) -> dict:

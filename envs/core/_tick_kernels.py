@@ -5,9 +5,8 @@ physics tick: the passive DS controller of :class:`spil.envs.core.control.Passiv
 (slerp reference, damping matrix, null-space projector, backward-Euler damping) or the joint
 servo of :class:`spil.envs.core.control.JointServoController`, followed by the joint-limit
 guard of :class:`spil.envs.core.limits.JointLimitGuard` (prediction, disturbance observer,
-fast-path test, effort clip). The guard's active-set brake, which only runs next to a
-limit, is left to the numpy code (the kernel returns ``1`` and the velocity it predicted);
-so is a tick whose linear systems cannot be factorised (a NaN state, return ``-1``).
+fast-path test, the active-set brake next to a limit, effort clip). A tick whose linear
+systems cannot be factorised (a NaN state, return ``-1``) is left to the numpy code.
 
 The numpy classes are the twins: the same operations, in their order, except the 6x6 and
 7x7 solves (Cholesky and partial-pivoting LU written out here instead of LAPACK's blocked
@@ -73,9 +72,85 @@ def _lu_solve(a, b, n):  # pragma: no cover - compiled
 
 
 @_jit
+def _bound(s, dt, deceleration):  # pragma: no cover - compiled
+    """:meth:`JointLimitGuard._bound` of one joint's distance ``s`` to an edge."""
+    linear = s / (2.0 * dt)
+    if s >= 0.0:
+        return min(linear, math.sqrt(2.0 * deceleration * s))
+    return linear
+
+
+@_jit
+def _brake(out, q, v_free, m, params, state, n):  # pragma: no cover - compiled
+    """:meth:`JointLimitGuard._brake` on ``out`` (in place): the joints whose end-of-tick
+    velocity ``v_free`` beats their bound are put on it, the active set growing until no
+    other joint beats its own. False if ``M`` cannot be inverted."""
+    dt, deceleration = params[0], params[1]
+    g = G_SCALARS
+    lower, upper = params[g : g + n], params[g + n : g + 2 * n]
+    v_min, v_max = np.empty(n), np.empty(n)
+    active = np.zeros(n, dtype=np.bool_)
+    any_active = False
+    for i in range(n):
+        v_min[i] = -_bound(q[i] - lower[i], dt, deceleration)
+        v_max[i] = _bound(upper[i] - q[i], dt, deceleration)
+        active[i] = v_free[i] > v_max[i] or v_free[i] < v_min[i]
+        any_active = any_active or active[i]
+    state[1] = 1.0 if any_active else 0.0
+    if not any_active:
+        return True
+    m_inv = np.empty((n, n))  # np.linalg.inv: M^-1 column by column
+    a = np.empty((n, n))
+    col = np.empty(n)
+    for j in range(n):
+        for i in range(n):
+            col[i] = 1.0 if i == j else 0.0
+            for c in range(n):
+                a[i, c] = m[i, c]
+        if not _lu_solve(a, col, n):
+            return False
+        for i in range(n):
+            m_inv[i, j] = col[i]
+    target = np.empty(n)
+    for i in range(n):
+        target[i] = min(max(v_free[i], v_min[i]), v_max[i])
+    idx = np.empty(n, dtype=np.int64)
+    delta = np.empty(n)
+    k = 0
+    for _ in range(n):
+        k = 0
+        for i in range(n):
+            if active[i]:
+                idx[k] = i
+                k += 1
+        sub = np.empty((k, k))
+        for r in range(k):
+            delta[r] = (target[idx[r]] - v_free[idx[r]]) / dt
+            for c in range(k):
+                sub[r, c] = m_inv[idx[r], idx[c]]
+        if not _lu_solve(sub, delta, k):
+            return False
+        more = False
+        for i in range(n):
+            acc = 0.0
+            for r in range(k):
+                acc += m_inv[i, idx[r]] * delta[r]
+            v = v_free[i] + dt * acc
+            if (v > v_max[i] + 1e-12 or v < v_min[i] - 1e-12) and not active[i]:
+                target[i] = min(max(v, v_min[i]), v_max[i])
+                active[i] = True  # only joint i's own test reads active[i]
+                more = True
+        if not more:
+            break
+    for r in range(k):
+        out[idx[r]] += delta[r]
+    return True
+
+
+@_jit
 def _guard(tau, q, dq, m, bias, params, state, n):  # pragma: no cover - compiled
-    """The guard up to its brake: 0 done (the torque in ``state`` is final), 1 brake
-    needed (the controller's torque and ``v_free`` are in ``state``), -1 singular ``M``."""
+    """The guard on the controller's torque ``tau``: 0 done (the torque to send is in
+    ``state``), -1 singular ``M`` (NaN state)."""
     dt = params[0]
     g = G_SCALARS
     lower, upper, effort = params[g : g + n], params[g + n : g + 2 * n], params[g + 2 * n :]
@@ -105,9 +180,12 @@ def _guard(tau, q, dq, m, bias, params, state, n):  # pragma: no cover - compile
         s = min(s, q[i] - lower[i])
     for i in range(n):
         out[i] = tau[i]
-    if not (s > 0.0 and min(0.5 * s / dt, math.sqrt(2.0 * params[1] * s)) >= speed):
-        return 1
-    state[1] = 0.0
+    braked = not (s > 0.0 and min(0.5 * s / dt, math.sqrt(2.0 * params[1] * s)) >= speed)
+    if braked:
+        if not _brake(out, q, v_free, m, params, state, n):
+            return -1
+    else:
+        state[1] = 0.0
     saturated = False
     for i in range(n):
         if abs(out[i]) > effort[i]:
@@ -117,7 +195,7 @@ def _guard(tau, q, dq, m, bias, params, state, n):  # pragma: no cover - compile
         for i in range(n):
             out[i] = min(max(out[i], -effort[i]), effort[i])
     if observer:
-        if saturated:
+        if saturated or braked:
             for i in range(n):
                 acc[i] = out[i] - bias[i]
                 for j in range(n):

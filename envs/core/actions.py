@@ -223,8 +223,6 @@ class CartesianResidualAction(ActionType):
             code = kernel(buf, seg, a, speed, w, push, geom, tool, cp, cs, gp, gs)
             if code == 0:
                 send(torque.tolist())
-            elif code > 0:
-                _send_braked(robot)
             else:  # not factorisable (NaN state): the numpy tick, as it always was
                 q, dq, x, quat, jac, m, b = self._reading()
                 mu = seg[0:3] + w * (seg[3:6] - seg[0:3])
@@ -338,29 +336,11 @@ class JointTanhAction(ActionType):
                 code = kernel(buf, q_target, dq_ff, sp, gp, gs)
             if code == 0:
                 send(torque.tolist())
-            elif code > 0:
-                _send_braked(robot)
             else:  # singular M (NaN state): the numpy tick, as it always was
                 qa, dqa, _, _, _, ma, ba = self._reading()
                 tau = self.servo.torques(qa, dqa, q_target, dq_ff, ma, ba)
                 robot.command(tau, qa, dqa, ma, ba)
             tick()
-
-
-def _send_braked(robot: ArmRobot) -> None:
-    """Send the torque of a compiled tick that needs the guard's numpy brake (a joint near
-    its limit: the kernel left the controller's torque and ``v_free`` in the guard's state)."""
-    guard = robot.guard
-    r, lay, n = robot.reading, robot.layout, robot.n_joints
-    tau = guard.finish_braking(
-        guard.torque.copy(),
-        r[lay.q : lay.q + n].copy(),
-        r[lay.dq : lay.dq + n].copy(),
-        r[lay.mass : lay.bias].reshape(n, n).copy(),
-        r[lay.bias : lay.bias + n].copy(),
-        guard.v_free.copy(),
-    )
-    robot.send(tau.tolist())
 
 
 ACTION_CLASSES: dict[str, type[ActionType]] = {

@@ -381,7 +381,8 @@ class RobotTaskEnv(LifecycleEnv):
 
     # ------------------------------------------------------------------ step
     def step(self, action: ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict]:
-        self._check_steppable()
+        if self._closed or self.track is None or self.k >= self.n_steps:
+            self._check_steppable()  # raises the error of the case
         a = validate_action(action, self.action_space)
         self._record("step", a)
         k, tr = self.k, self.track
@@ -399,9 +400,8 @@ class RobotTaskEnv(LifecycleEnv):
         x = self._x = out[:3].copy()
         if self.markers is not None and k % 2 == 0 and abs(d) <= INK_DISTANCE:
             self.markers.ink(x)
-        terms = reward_terms(
-            self.reward_weights, tr, k, x, d, self._record_via_points(k, x), log_likelihood
-        )
+        via = self._record_via_points(k, x) if self._via_steps else ()
+        terms = reward_terms(self.reward_weights, tr, k, x, d, via, log_likelihood)
         info = self._assemble_info(x, terms, d, tracking, out[7:].copy(), margin)
         obs = self._extend_observation(self._obs.copy(), x)
         return obs, terms["reward"], False, k >= self.n_steps, info
@@ -607,7 +607,8 @@ class RobotTaskEnv(LifecycleEnv):
         crit = self.task.success
         self._on_course &= tracking <= crit.tracking and abs(d) <= crit.surface
         info["is_success"] = bool(
-            self._on_course and all(not e > crit.via_point for e in self.via_errors)
+            self._on_course
+            and (not self.via_errors or all(not e > crit.via_point for e in self.via_errors))
         )
         return self._extend_info(info, x)
 

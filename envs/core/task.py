@@ -173,7 +173,7 @@ def reward_terms(
     k: int,
     x: np.ndarray,
     signed_distance: float,
-    via_errors: list[float],
+    via_errors: Sequence[float],
     log_likelihood: float | None = None,
 ) -> dict[str, float]:
     """The reward's terms at control step ``k`` (prior index) for tool position ``x``.
