@@ -66,11 +66,12 @@ def validate_action(action: ArrayLike, space: spaces.Box) -> np.ndarray:
     ValueError
         If its shape is not ``space.shape`` or it contains NaN or inf.
     """
+    shape = space.shape
     if (
         type(action) is np.ndarray
         and action.dtype.kind == "f"
-        and action.shape == space.shape
-        and len(space.shape) == 1
+        and action.shape == shape
+        and len(shape) == 1
     ):  # the usual case, in plain floats: the same values, a fraction of the ufunc calls
         values = action.tolist()
         if math.isfinite(sum(values)):  # a float sum is finite only if every entry is
@@ -213,11 +214,13 @@ class CartesianResidualAction(ActionType):
         cp, cs, gp, gs = ctrl.params, ctrl.state, guard.params, guard.state
         buf, tool, torque = robot.reading, robot.tool_offset, guard.torque
         push, speed = self.push_speed, self.max_speed
+        unreferenced = ctrl.reference_orientation is None  # no reset yet
         for j in range(n_ticks):
             read()
-            if ctrl.reference_orientation is None:  # no reset yet: start at the tool's
+            if unreferenced:  # start the slerp reference at the tool's orientation
                 lay = robot.layout
                 ctrl.reference_orientation = buf[lay.quaternion : lay.quaternion + 4].copy()
+                unreferenced = False
             w = (j + 1) / n_ticks
             geom = self._geometry if self._geometry is not None else self._tick_geometry()
             code = kernel(buf, seg, a, speed, w, push, geom, tool, cp, cs, gp, gs)

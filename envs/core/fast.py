@@ -18,7 +18,6 @@ seconds more).
 
 from __future__ import annotations
 
-import functools
 from types import ModuleType
 
 from spil.imitation._compiled import NUMBA_ALLOWED, load_compiled
@@ -27,11 +26,18 @@ from spil.imitation._compiled import NUMBA_ALLOWED, load_compiled
 USE_NUMBA = NUMBA_ALLOWED
 
 
-@functools.cache
+_LOADED: list[ModuleType | None] = []  # the module (or None: numba failed), once tried
+
+
 def _load() -> ModuleType | None:
-    return load_compiled("spil.envs.core._tick_kernels", "the numpy ticks")
+    if not _LOADED:
+        _LOADED.append(load_compiled("spil.envs.core._tick_kernels", "the numpy ticks"))
+    return _LOADED[0]
 
 
 def kernels() -> ModuleType | None:
-    """The compiled-tick module, or ``None`` when the numpy path is to run."""
-    return _load() if USE_NUMBA else None
+    """The compiled-tick module, or ``None`` when the numpy path is to run (called at every
+    step: a list read once loaded)."""
+    if not USE_NUMBA:
+        return None
+    return _LOADED[0] if _LOADED else _load()

@@ -83,3 +83,19 @@ def packer(offset: int, blocks: Sequence[tuple[int, int]]) -> Callable[..., None
     pack = struct.Struct(f"{count}d").pack_into
     source = f"lambda buffer, {', '.join(names)}: pack(buffer, {8 * offset}, {', '.join(parts)})"
     return eval(source, {"pack": pack})  # noqa: S307  (the source is built above from ints)
+
+
+def joint_columns(n: int) -> Callable[[Sequence], tuple[list[float], list[float]]]:
+    """``columns(states) -> (q, q_dot)``: the positions and velocities (lists of ``n``
+    floats) of a ``getJointStates`` result, each entry ``(position, velocity, reaction
+    forces, applied torque)``.
+
+    Written out as source for ``n`` (``[s[0][0], s[1][0], ...]``): half the cost of two
+    list comprehensions, which pay for a frame and an iterator each.
+    """
+    n = int(n)
+    if n < 1:
+        raise ValueError(f"n must be a positive number of joints, got {n!r}")
+    q = ", ".join(f"s[{i}][0]" for i in range(n))
+    dq = ", ".join(f"s[{i}][1]" for i in range(n))
+    return eval(f"lambda s: ([{q}], [{dq}])")  # noqa: S307  (the source is built from ints)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from spil.envs.core.limits import JointLimitGuard
-from spil.envs.core.readings import ReadingLayout, packer
+from spil.envs.core.readings import ReadingLayout, joint_columns, packer
 from spil.envs.core.sim import BulletSim
 
 
@@ -136,6 +136,7 @@ class ArmRobot:
         # buffer; ``reading`` is the float64 view of it the compiled ticks read
         self._reading_bytes = bytearray(8 * layout.size)
         self.reading = np.frombuffer(self._reading_bytes)
+        self._columns = joint_columns(n)
         pose = [(0, n), (0, n), (0, 3), (0, 4)]
         self._pack_pose = packer(0, pose)
         self._pack_joints = packer(0, pose[:2])
@@ -183,9 +184,7 @@ class ArmRobot:
         the same pybullet calls in the same order as :meth:`joint_state`,
         :meth:`tool_kinematics`, :meth:`mass_matrix` and :meth:`bias_torques`."""
         body, link, zero = self.body, self.tool_link, self._zero
-        states = self._get_joint_states(body, self.joint_indices)
-        q = [s[0] for s in states]
-        dq = [s[1] for s in states]
+        q, dq = self._columns(self._get_joint_states(body, self.joint_indices))
         st = self._get_link_state(body, link, 0, 1)
         lin, ang = self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
         m = self._mass_matrix(body, q)
@@ -196,9 +195,7 @@ class ArmRobot:
         """Read the joint state, tool link pose and Jacobian into :attr:`reading` (the calls
         of :meth:`joint_state` and :meth:`tool_kinematics`); returns ``q, q_dot`` as lists."""
         body, link, zero = self.body, self.tool_link, self._zero
-        states = self._get_joint_states(body, self.joint_indices)
-        q = [s[0] for s in states]
-        dq = [s[1] for s in states]
+        q, dq = self._columns(self._get_joint_states(body, self.joint_indices))
         st = self._get_link_state(body, link, 0, 1)
         lin, ang = self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
         self._pack_kinematics(self._reading_bytes, q, dq, st[4], st[5], lin, ang)
@@ -206,9 +203,7 @@ class ArmRobot:
 
     def read_joints(self) -> tuple[list[float], list[float]]:
         """Read the joint state into :attr:`reading`; returns ``q, q_dot`` as lists."""
-        states = self._get_joint_states(self.body, self.joint_indices)
-        q = [s[0] for s in states]
-        dq = [s[1] for s in states]
+        q, dq = self._columns(self._get_joint_states(self.body, self.joint_indices))
         self._pack_joints(self._reading_bytes, q, dq)
         return q, dq
 
@@ -223,11 +218,9 @@ class ArmRobot:
     def read_pose(self) -> None:
         """Read the joint state and tool link pose into :attr:`reading` (the calls of
         :meth:`joint_state` and :meth:`tool_position`)."""
-        states = self._get_joint_states(self.body, self.joint_indices)
+        q, dq = self._columns(self._get_joint_states(self.body, self.joint_indices))
         st = self._get_link_state(self.body, self.tool_link, 0, 1)
-        self._pack_pose(
-            self._reading_bytes, [s[0] for s in states], [s[1] for s in states], st[4], st[5]
-        )
+        self._pack_pose(self._reading_bytes, q, dq, st[4], st[5])
 
     def reading_tool_point(self) -> np.ndarray:
         """The tool point (3,) of the pose in :attr:`reading` (as :meth:`tool_position`)."""
