@@ -33,6 +33,8 @@ import math
 import numba
 import numpy as np
 
+from spil.envs.core import readings
+
 _jit = numba.njit(cache=True, error_model="numpy")
 
 C_SCALARS = 10  # scalar entries of ctrl_params before the posture
@@ -148,7 +150,7 @@ def _brake(out, q, v_free, m, params, state, n):  # pragma: no cover - compiled
 
 
 @_jit
-def _guard(tau, q, dq, m, bias, params, state, n):  # pragma: no cover - compiled
+def _guard(tau, q, dq, m, bias, params, state, n, work):  # pragma: no cover - compiled
     """The guard on the controller's torque ``tau``: 0 done (the torque to send is in
     ``state``), -1 singular ``M`` (NaN state)."""
     dt = params[0]
@@ -158,8 +160,8 @@ def _guard(tau, q, dq, m, bias, params, state, n):  # pragma: no cover - compile
     dist = state[g + n : g + 2 * n]
     v_free = state[g + 2 * n : g + 3 * n]
     out = state[g + 3 * n : g + 4 * n]
-    a = np.empty((n, n))
-    acc = np.empty(n)
+    a = work[0 : n * n].reshape((n, n))
+    acc = work[n * n : n * n + n]
     for i in range(n):
         acc[i] = tau[i] - bias[i]
         for j in range(n):
@@ -208,11 +210,28 @@ def _guard(tau, q, dq, m, bias, params, state, n):  # pragma: no cover - compile
     return 0
 
 
+_work_size = _jit(readings.work_size)
+
+
 @_jit
 def passive_ds_tick(
     q, dq, x, quat, jac, m, bias, mu0, mu1, v0, v1, w, extra, push, normal, target, cp, cs, gp, gs
 ):  # pragma: no cover - compiled
-    """One tick of :meth:`CartesianResidualAction.run` (controller, then guard).
+    """:func:`_passive_ds` with its own scratch space."""
+    work = np.empty(_work_size(len(q)))
+    return _passive_ds(
+        q, dq, x, quat, jac, m, bias, mu0, mu1, v0, v1, w, extra, push, normal, target,
+        cp, cs, gp, gs, work,
+    )  # fmt: skip
+
+
+@_jit
+def _passive_ds(
+    q, dq, x, quat, jac, m, bias, mu0, mu1, v0, v1, w, extra, push, normal, target, cp, cs, gp,
+    gs, work,
+):  # fmt: skip  # pragma: no cover - compiled
+    """One tick of :meth:`CartesianResidualAction.run` (controller, then guard); ``work``
+    (:func:`spil.envs.core.readings.work_size` floats) holds the temporaries.
 
     ``mu0, mu1, v0, v1`` (3,): the segment, interpolated at ``w``; ``extra``
     the residual velocity, ``push`` the push speed along ``-normal``; ``target`` the
@@ -227,7 +246,9 @@ def passive_ds_tick(
     slerp_w, dt = cp[8], cp[9]
     posture = cp[C_SCALARS : C_SCALARS + n]
     # desired velocity, eq. (9.2) with feed-forward (as desired_velocity, interpolated)
-    des = np.empty(3)
+    o = 0
+    des = work[o : o + 3]
+    o += 3
     for i in range(3):
         mu = mu0[i] + w * (mu1[i] - mu0[i])
         v = v0[i] + w * (v1[i] - v0[i])
@@ -265,7 +286,9 @@ def passive_ds_tick(
     en = math.sqrt(ex * ex + ey * ey + ez * ez)
     scale = 2.0 if en < 1e-12 else 2.0 * math.atan2(en, ew) / en
     # gain [D, d_rot I] (control.damping_matrix) and wrench
-    gain = np.zeros((6, 6))
+    gain = work[o : o + 36].reshape((6, 6))
+    o += 36
+    gain[:, :] = 0.0
     speed = math.sqrt(des[0] * des[0] + des[1] * des[1] + des[2] * des[2])
     if speed <= 0.0 or d1 == d2:
         for i in range(3):
@@ -278,14 +301,16 @@ def passive_ds_tick(
                 gain[i, j] = (d2 if i == j else 0.0) + c * (des[i] * des[j])
     for i in range(3, 6):
         gain[i, i] = d_rot
-    wrench = np.empty(6)
+    wrench = work[o : o + 6]
+    o += 6
     for i in range(3):
         wrench[i] = gain[i, 0] * des[0] + gain[i, 1] * des[1] + gain[i, 2] * des[2]
     wrench[3] = k_rot * (scale * ex)
     wrench[4] = k_rot * (scale * ey)
     wrench[5] = k_rot * (scale * ez)
     # J J^T + 1e-4 I, Cholesky, X = (J J^T + l^2 I)^-1 J
-    jjt = np.empty((6, 6))
+    jjt = work[o : o + 36].reshape((6, 6))
+    o += 36
     for i in range(6):
         for j in range(i + 1):
             acc = 0.0
@@ -294,7 +319,9 @@ def passive_ds_tick(
             jjt[i, j] = acc
             jjt[j, i] = acc
         jjt[i, i] += 1e-4
-    low = np.zeros((6, 6))
+    low = work[o : o + 36].reshape((6, 6))
+    o += 36
+    low[:, :] = 0.0
     for j in range(6):
         acc = jjt[j, j]
         for k in range(j):
@@ -308,7 +335,8 @@ def passive_ds_tick(
             for k in range(j):
                 acc -= low[i, k] * low[j, k]
             low[i, j] = acc / d
-    xs = np.empty((6, n))
+    xs = work[o : o + 6 * n].reshape((6, n))
+    o += 6 * n
     for col in range(n):
         for i in range(6):
             acc = jac[i, col]
@@ -321,17 +349,20 @@ def passive_ds_tick(
                 acc -= low[k, i] * xs[k, col]
             xs[i, col] = acc / low[i, i]
     # N^T = I - J^T X, tau_0, B = J^T G J + d_null N^T
-    null_t = np.empty((n, n))
+    null_t = work[o : o + n * n].reshape((n, n))
+    o += n * n
     for i in range(n):
         for j in range(n):
             acc = 0.0
             for k in range(6):
                 acc += jac[k, i] * xs[k, j]
             null_t[i, j] = (1.0 if i == j else 0.0) - acc
-    e = np.empty(n)
+    e = work[o : o + n]
+    o += n
     for i in range(n):
         e[i] = q[i] - posture[i]
-    tau0 = np.empty(n)
+    tau0 = work[o : o + n]
+    o += n
     for i in range(n):
         acc = 0.0
         for k in range(6):
@@ -340,14 +371,16 @@ def passive_ds_tick(
         for j in range(n):
             acc2 += null_t[i, j] * e[j]
         tau0[i] = acc - k_null * acc2
-    gj = np.empty((6, n))
+    gj = work[o : o + 6 * n].reshape((6, n))
+    o += 6 * n
     for i in range(6):
         for j in range(n):
             acc = 0.0
             for k in range(6):
                 acc += gain[i, k] * jac[k, j]
             gj[i, j] = acc
-    b_mat = np.empty((n, n))
+    b_mat = work[o : o + n * n].reshape((n, n))
+    o += n * n
     for i in range(n):
         for j in range(n):
             acc = 0.0
@@ -355,8 +388,10 @@ def passive_ds_tick(
                 acc += jac[k, i] * gj[k, j]
             b_mat[i, j] = acc + d_null * null_t[i, j]
     # backward-Euler damping: (M + dt B) dq+ = M dq + dt tau_0
-    a = np.empty((n, n))
-    rhs = np.empty(n)
+    a = work[o : o + n * n].reshape((n, n))
+    o += n * n
+    rhs = work[o : o + n]
+    o += n
     for i in range(n):
         acc = 0.0
         for j in range(n):
@@ -365,13 +400,14 @@ def passive_ds_tick(
         rhs[i] = acc + dt * tau0[i]
     if not _lu_solve(a, rhs, n):
         return -1
-    tau = np.empty(n)
+    tau = work[o : o + n]
+    o += n
     for i in range(n):
         acc = 0.0
         for j in range(n):
             acc += b_mat[i, j] * rhs[j]
         tau[i] = tau0[i] - acc + bias[i]
-    code = _guard(tau, q, dq, m, bias, gp, gs, n)
+    code = _guard(tau, q, dq, m, bias, gp, gs, n, work[o:])
     if code >= 0:  # the tick is done: keep the new reference (on -1 nothing changed)
         r[0], r[1], r[2], r[3] = ax, ay, az, aw
     return code
@@ -379,23 +415,30 @@ def passive_ds_tick(
 
 @_jit
 def servo_tick(q, dq, q_target, dq_ff, m, bias, sp, gp, gs):  # pragma: no cover - compiled
+    """:func:`_servo` with its own scratch space."""
+    work = np.empty(_work_size(len(q)))
+    return _servo(q, dq, q_target, dq_ff, m, bias, sp, gp, gs, work)
+
+
+@_jit
+def _servo(q, dq, q_target, dq_ff, m, bias, sp, gp, gs, work):  # pragma: no cover - compiled
     """One tick of :meth:`JointTanhAction.run`: servo torque, then the guard (see above)."""
     n = len(q)
     kv, kd, v_max = sp[0], sp[1], sp[2]
     lo, hi = sp[S_SCALARS : S_SCALARS + n], sp[S_SCALARS + n : S_SCALARS + 2 * n]
-    u = np.empty(n)
+    u = work[0:n]
     for i in range(n):
         v = kv * (q_target[i] - q[i]) + dq_ff[i]
         v = min(max(v, kv * (lo[i] - q[i])), kv * (hi[i] - q[i]))
         v = min(max(v, -v_max), v_max)
         u[i] = kd * (v - dq[i])
-    tau = np.empty(n)
+    tau = work[n : 2 * n]
     for i in range(n):
         acc = 0.0
         for j in range(n):
             acc += m[i, j] * u[j]
         tau[i] = acc + bias[i]
-    return _guard(tau, q, dq, m, bias, gp, gs, n)
+    return _guard(tau, q, dq, m, bias, gp, gs, n, work[2 * n :])
 
 
 @_jit
@@ -496,28 +539,24 @@ def servo_reference(
 
 
 @_jit
-def _block(buf, start, rows, cols):  # pragma: no cover - compiled
-    """``buf[start : start + rows * cols]`` as a (rows, cols) C array (row by row)."""
-    out = np.empty((rows, cols))
-    for i in range(rows):
-        for j in range(cols):
-            out[i, j] = buf[start + i * cols + j]
+def tool_point(buf, n, tool):  # pragma: no cover - compiled
+    """The tool point (3,): the link position plus the link quaternion applied to ``tool``
+    (the arithmetic of :func:`spil.envs.core.robot._tool_point`)."""
+    out = np.empty(3)
+    _tool_point_into(buf, n, tool, out)
     return out
 
 
 @_jit
-def tool_point(buf, n, tool):  # pragma: no cover - compiled
-    """The tool point (3,): the link position plus the link quaternion applied to ``tool``
-    (the arithmetic of :func:`spil.envs.core.robot._tool_point`)."""
+def _tool_point_into(buf, n, tool, out):  # pragma: no cover - compiled
+    """:func:`tool_point` into ``out`` (3,)."""
     p, o = 2 * n, 2 * n + 3
     x, y, z, w = buf[o], buf[o + 1], buf[o + 2], buf[o + 3]
     vx, vy, vz = tool[0], tool[1], tool[2]
     tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
-    out = np.empty(3)
     out[0] = buf[p] + (vx + w * tx + (y * tz - z * ty))
     out[1] = buf[p + 1] + (vy + w * ty + (z * tx - x * tz))
     out[2] = buf[p + 2] + (vz + w * tz + (x * ty - y * tx))
-    return out
 
 
 @_jit
@@ -582,51 +621,52 @@ def contact(x, geom, normal, target):  # pragma: no cover - compiled
 
 @_jit
 def passive_ds_reading_tick(
-    buf, seg, a, speed, w, push, geom, tool, cp, cs, gp, gs
+    buf, seg, a, speed, w, push, geom, tool, cp, cs, gp, gs, work
 ):  # pragma: no cover - compiled
     """:func:`passive_ds_tick` on a reading array: the tool point from the link pose and
     ``tool`` (its offset in the link frame), the contact geometry from ``geom``, the
-    segment ``seg`` = ``[mu0, mu1, v0, v1]`` (12) and the residual velocity ``speed * a``.
+    segment ``seg`` = ``[mu0, mu1, v0, v1]`` (12) and the residual velocity ``speed * a``;
+    ``work`` (:func:`spil.envs.core.readings.work_size` floats) holds the temporaries.
     The same return codes."""
     n = (len(gp) - G_SCALARS) // 3
-    x = tool_point(buf, n, tool)
-    normal, target = np.empty(3), np.empty(4)
+    x, normal, target, extra = work[0:3], work[3:6], work[6:10], work[10:13]
+    _tool_point_into(buf, n, tool, x)
     contact(x, geom, normal, target)
-    extra = np.empty(3)
     for i in range(3):
         extra[i] = speed * a[i]
-    o = 2 * n + 3
-    return passive_ds_tick(
-        buf[0:n], buf[n : 2 * n], x, buf[o : o + 4], _block(buf, 2 * n + 7, 6, n),
-        _block(buf, 8 * n + 7, n, n), buf[8 * n + 7 + n * n : 9 * n + 7 + n * n],
+    o, j, mm = 2 * n + 3, 2 * n + 7, 8 * n + 7
+    return _passive_ds(
+        buf[0:n], buf[n : 2 * n], x, buf[o : o + 4], buf[j : j + 6 * n].reshape((6, n)),
+        buf[mm : mm + n * n].reshape((n, n)), buf[mm + n * n : mm + n * n + n],
         seg[0:3], seg[3:6], seg[6:9], seg[9:12], w, extra, push, normal, target,
-        cp, cs, gp, gs,
+        cp, cs, gp, gs, work[16:],
     )  # fmt: skip
 
 
 @_jit
-def servo_reading_tick(buf, q_target, dq_ff, sp, gp, gs):  # pragma: no cover - compiled
+def servo_reading_tick(buf, q_target, dq_ff, sp, gp, gs, work):  # pragma: no cover - compiled
     """:func:`servo_tick` on a reading array (joint state, mass matrix and bias)."""
     n = len(q_target)
-    return servo_tick(
-        buf[0:n], buf[n : 2 * n], q_target, dq_ff, _block(buf, 8 * n + 7, n, n),
-        buf[8 * n + 7 + n * n : 9 * n + 7 + n * n], sp, gp, gs,
+    mm = 8 * n + 7
+    return _servo(
+        buf[0:n], buf[n : 2 * n], q_target, dq_ff, buf[mm : mm + n * n].reshape((n, n)),
+        buf[mm + n * n : mm + n * n + n], sp, gp, gs, work,
     )  # fmt: skip
 
 
 @_jit
 def servo_reading_reference(
-    buf, seg, push, geom, tool, a, scale, mp, q_target, dq_ff
+    buf, seg, push, geom, tool, a, scale, mp, q_target, dq_ff, work
 ):  # pragma: no cover - compiled
     """:func:`servo_reference` on a reading array (joint state, link pose, Jacobian),
     towards the end of the segment ``seg`` = ``[mu0, mu1, v0, v1]`` (12)."""
     n = len(q_target)
-    x = tool_point(buf, n, tool)
-    normal, target = np.empty(3), np.empty(4)
+    x, normal, target = work[0:3], work[3:6], work[6:10]
+    _tool_point_into(buf, n, tool, x)
     contact(x, geom, normal, target)
-    o = 2 * n + 3
+    o, j = 2 * n + 3, 2 * n + 7
     return servo_reference(
-        buf[0:n], x, buf[o : o + 4], _block(buf, 2 * n + 7, 6, n), seg[3:6], seg[9:12],
+        buf[0:n], x, buf[o : o + 4], buf[j : j + 6 * n].reshape((6, n)), seg[3:6], seg[9:12],
         normal, target, push, a, scale, mp, q_target, dq_ff,
     )  # fmt: skip
 
@@ -691,13 +731,15 @@ def step_outcome(
 
 @_jit
 def servo_reference_tick(
-    buf, seg, push, geom, tool, a, scale, mp, q_target, dq_ff, sp, gp, gs
+    buf, seg, push, geom, tool, a, scale, mp, q_target, dq_ff, sp, gp, gs, work
 ):  # pragma: no cover - compiled
     """The first tick of a :meth:`JointTanhAction.run` step in one call:
     :func:`servo_reading_reference`, then :func:`servo_reading_tick` at the same state (the
     reading holds the Jacobian, mass matrix and bias of that state). Returns the tick's
     code, or -2 (nothing written) if the reference step failed: the caller then computes
     the targets in numpy and runs the tick with :func:`servo_reading_tick`."""
-    if not servo_reading_reference(buf, seg, push, geom, tool, a, scale, mp, q_target, dq_ff):
+    if not servo_reading_reference(
+        buf, seg, push, geom, tool, a, scale, mp, q_target, dq_ff, work
+    ):  # fmt: skip
         return -2
-    return servo_reading_tick(buf, q_target, dq_ff, sp, gp, gs)
+    return servo_reading_tick(buf, q_target, dq_ff, sp, gp, gs, work)

@@ -41,6 +41,7 @@ from spil.envs.core.control import (
     PassiveDSGains,
     rotation_error,
 )
+from spil.envs.core.readings import work_size
 
 if TYPE_CHECKING:
     from spil.envs.core.robot import ArmRobot
@@ -107,6 +108,7 @@ class ActionType(ABC):
         self.task = task
         self.push_speed = float(push_speed)
         self._geometry: np.ndarray | None = None
+        self._work = np.empty(work_size(robot.n_joints))  # the compiled ticks' scratch
 
     def reset(self, q: np.ndarray, orientation: np.ndarray) -> None:
         """Start an episode at configuration ``q`` with tool orientation ``orientation``."""
@@ -213,7 +215,7 @@ class CartesianResidualAction(ActionType):
         kernel, read, send = kernels.passive_ds_reading_tick, robot.read_dynamics, robot.send
         cp, cs, gp, gs = ctrl.params, ctrl.state, guard.params, guard.state
         buf, tool, torque = robot.reading, robot.tool_offset, guard.torque
-        push, speed = self.push_speed, self.max_speed
+        push, speed, work = self.push_speed, self.max_speed, self._work
         unreferenced = ctrl.reference_orientation is None  # no reset yet
         for j in range(n_ticks):
             read()
@@ -223,7 +225,7 @@ class CartesianResidualAction(ActionType):
                 unreferenced = False
             w = (j + 1) / n_ticks
             geom = self._geometry if self._geometry is not None else self._tick_geometry()
-            code = kernel(buf, seg, a, speed, w, push, geom, tool, cp, cs, gp, gs)
+            code = kernel(buf, seg, a, speed, w, push, geom, tool, cp, cs, gp, gs, work)
             if code == 0:
                 send(torque.tolist())
             else:  # not factorisable (NaN state): the numpy tick, as it always was
@@ -323,20 +325,21 @@ class JointTanhAction(ActionType):
         # step's and the first tick's: nothing moves between them)
         robot.read_dynamics()
         geom = self._geometry if self._geometry is not None else self._tick_geometry()
+        work = self._work
         code = kernels.servo_reference_tick(
             buf, seg, self.push_speed, geom, robot.tool_offset, a, self.scale,
-            self._map_params, q_target, dq_ff, sp, gp, gs,
+            self._map_params, q_target, dq_ff, sp, gp, gs, work,
         )  # fmt: skip
         if code == -2:  # NaN state: the numpy step, which reports it as it always did
             qa, _, xa, quat, jac, _, _ = self._reading()
             q_ref, dq_ff = self.reference(qa, xa, quat, jac, seg[3:6], seg[9:12])
             q_target = self.targets(q_ref, a)
-            code = kernels.servo_reading_tick(buf, q_target, dq_ff, sp, gp, gs)
+            code = kernels.servo_reading_tick(buf, q_target, dq_ff, sp, gp, gs, work)
         kernel = kernels.servo_reading_tick
         for j in range(n_ticks):
             if j:
                 robot.read_mass_bias(*robot.read_joints())
-                code = kernel(buf, q_target, dq_ff, sp, gp, gs)
+                code = kernel(buf, q_target, dq_ff, sp, gp, gs, work)
             if code == 0:
                 send(torque.tolist())
             else:  # singular M (NaN state): the numpy tick, as it always was

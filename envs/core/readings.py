@@ -99,3 +99,10 @@ def joint_columns(n: int) -> Callable[[Sequence], tuple[list[float], list[float]
     q = ", ".join(f"s[{i}][0]" for i in range(n))
     dq = ", ".join(f"s[{i}][1]" for i in range(n))
     return eval(f"lambda s: ([{q}], [{dq}])")  # noqa: S307  (the source is built from ints)
+
+
+def work_size(n: int) -> int:
+    """Floats of scratch space the compiled ticks (:mod:`spil.envs.core._tick_kernels`)
+    need for an arm of ``n`` joints: the owner allocates it once and passes it at every
+    tick, so that a tick allocates nothing."""
+    return 256 + 32 * n + 8 * n * n
