@@ -327,7 +327,7 @@ def _make_panda() -> gym.Env:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--json", default="results/benchmark_envs.json")
+    parser.add_argument("--json", default=None, help="write the results here (else print only)")
     parser.add_argument("--steps", type=int, default=2000, help="steps per round")
     parser.add_argument("--repeats", type=int, default=5, help="rounds")
     parser.add_argument("--ids", default="", help="comma-separated subset of the spil ids")

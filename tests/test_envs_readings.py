@@ -173,3 +173,30 @@ def test_compiled_outcome_equals_the_numpy_outcome(monkeypatch, env_id, action_t
                 np.testing.assert_allclose(value, info2[key], rtol=1e-12, atol=1e-15, err_msg=key)
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("action_type", ["cartesian_residual", "joint_tanh"])
+def test_a_task_without_compiled_geometry_gives_the_same_episode(monkeypatch, env_id, action_type):
+    """A surface the compiled ticks do not know (``compiled_geometry`` is ``None``) runs
+    through the task's Python geometry and the numpy step outcome: the same episode."""
+
+    def run(geometry_known: bool) -> list[np.ndarray]:
+        env = gym.make(env_id, action_type=action_type)
+        try:
+            task = env.unwrapped.task
+            if not geometry_known:
+                monkeypatch.setattr(task, "compiled_geometry", lambda: None)
+            obs, _ = env.reset(seed=0)
+            rng = np.random.default_rng(11)
+            out = [obs]
+            for _ in range(60):
+                obs, reward, _, _, info = env.step(rng.uniform(-1, 1, env.action_space.shape))
+                out += [obs, np.array([reward]), info["tool_position"], info["joint_limit_margins"]]
+            assert env.unwrapped._geometry is None or geometry_known
+            return out
+        finally:
+            env.close()
+
+    for got, want in zip(run(False), run(True), strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)

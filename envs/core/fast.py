@@ -2,8 +2,14 @@
 
 With numba installed (the ``fast`` extra) the control of a physics tick, from the
 pybullet readings to the torque sent, runs as one compiled call
-(:mod:`spil.envs.core._tick_kernels`): the passive DS controller or the joint servo, then
-the joint-limit guard. Without numba, with ``SPIL_DISABLE_NUMBA=1`` or with
+(:mod:`spil.envs.core._tick_kernels`): the tool point and the surface geometry
+(:mod:`spil.envs.core.geometry`), the passive DS controller or the joint servo, then the
+joint-limit guard (its brake included). So does the end of a step: observation, reward
+figures and joint-limit margins from the step's last reading. The robot packs what
+pybullet returns into one float64 array first (:mod:`spil.envs.core.readings`). A task
+without a :meth:`~spil.envs.core.task.SurfaceTask.compiled_geometry` keeps the compiled
+ticks (its normal and orientation are computed in Python) and ends its steps in numpy.
+Without numba, with ``SPIL_DISABLE_NUMBA=1`` or with
 :data:`USE_NUMBA` set to ``False``, the numpy classes
 (:class:`~spil.envs.core.control.PassiveDSController`,
 :class:`~spil.envs.core.control.JointServoController`,

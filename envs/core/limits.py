@@ -229,8 +229,8 @@ class JointLimitGuard:
         bias: np.ndarray,
         v_free: np.ndarray,
     ) -> np.ndarray:
-        """The rest of :meth:`torques` once the fast path failed (also after the compiled
-        tick, which stops there): brake, effort clip, observer update."""
+        """The rest of :meth:`torques` once the fast path failed: brake, effort clip,
+        observer update (the compiled tick has its twin, ``_tick_kernels._brake``)."""
         tau = self._brake(tau, q, v_free, mass_matrix)
         return self._finish(tau, dq, mass_matrix, bias, None)
 
