@@ -5,7 +5,8 @@ there)::
 
     python scripts/benchmark_adaptation.py [--json PATH] [--out DIR] [--quick]
 
-``--json PATH`` writes only the JSON; the figures only with ``--out``.
+The report is printed; ``--json PATH`` writes only the JSON (none without it), the
+figures only with ``--out``.
 """
 
 from __future__ import annotations
@@ -19,7 +20,9 @@ from experiments import adaptation
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--json", default="results/benchmark_adaptation.json")
+    parser.add_argument(
+        "--json", default=None, help="write the results JSON here (none if omitted)"
+    )
     parser.add_argument("--out", default=None, help="directory for the figures (none if omitted)")
     parser.add_argument("--quick", action="store_true", help="small references (for tests)")
     parser.add_argument(

@@ -21,6 +21,9 @@ Targets: ``compiled_10000_rollouts_s <= 60``. Thetas are drawn with standard dev
 Usage::
 
     python scripts/benchmark_icub_rollouts.py [--json PATH] [--repeats R]
+
+The figures are printed; the JSON is written only to ``--json PATH`` (the committed run:
+``--json results/benchmark_icub_rollouts.json``).
 """
 
 from __future__ import annotations
@@ -50,7 +53,9 @@ def _panda_steps(env, n: int) -> float:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--json", default="results/benchmark_icub_rollouts.json")
+    parser.add_argument(
+        "--json", default=None, help="write the results JSON here (none if omitted)"
+    )
     parser.add_argument("--repeats", type=int, default=7, help="alternating rounds")
     parser.add_argument("--no-panda", action="store_true", help="skip PandaReach-v3")
     args = parser.parse_args(argv)

@@ -6,8 +6,8 @@ there)::
     python scripts/benchmark_imitation.py [--shapes NShape,Sshape,WShape,PShape] [--json PATH]
         [--out DIR] [--repeats 5] [--no-scale]
 
-``--json PATH`` writes only the JSON; ``DIR/table_9_1.md`` and ``DIR/figure_9_1.png`` only
-with ``--out``.
+The report is printed; ``--json PATH`` writes only the JSON (none without it),
+``DIR/table_9_1.md`` and ``DIR/figure_9_1.png`` only with ``--out``.
 """
 
 from __future__ import annotations
@@ -24,7 +24,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument(
         "--shapes", default=",".join(imitation.DEFAULT_SHAPES), help="LASA shape names"
     )
-    parser.add_argument("--json", default="results/benchmark_imitation.json", help="output JSON")
+    parser.add_argument(
+        "--json", default=None, help="write the results JSON here (none if omitted)"
+    )
     parser.add_argument(
         "--out",
         default=None,

@@ -5,9 +5,9 @@ The command line of :mod:`experiments.lasa` (the protocol is documented there)::
     python scripts/benchmark_lasa.py [--shapes NShape,Sshape] [--folds 7] [--json PATH]
         [--out DIR] [--repeats 3]
 
-``--json PATH`` writes only the JSON; ``DIR/benchmark_lasa.png`` (and
-``DIR/figure_9_1_protocol.png`` when the run holds the four letters of Table 9.1) only with
-``--out``.
+The report is printed; ``--json PATH`` writes only the JSON (none without it),
+``DIR/benchmark_lasa.png`` (and ``DIR/figure_9_1_protocol.png`` when the run holds the four
+letters of Table 9.1) only with ``--out``.
 """
 
 from __future__ import annotations
@@ -28,7 +28,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--shapes", default="", help="comma-separated LASA shapes (default all)")
     parser.add_argument("--folds", type=int, default=7, help="held-out demonstrations (1-7)")
-    parser.add_argument("--json", default="results/benchmark_lasa.json", help="output JSON")
+    parser.add_argument(
+        "--json", default=None, help="write the results JSON here (none if omitted)"
+    )
     parser.add_argument(
         "--out",
         default=None,

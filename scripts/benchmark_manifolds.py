@@ -4,7 +4,8 @@ The command line of :mod:`experiments.manifolds` (the experiments are documented
 
     python scripts/benchmark_manifolds.py [--json PATH] [--out DIR] [--quick] [--kappa K]
 
-``--json PATH`` writes only the JSON; the figures only with ``--out``.
+The report is printed; ``--json PATH`` writes only the JSON (none without it), the
+figures only with ``--out``.
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ def __getattr__(name: str):
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--json", default="results/benchmark_manifolds.json")
+    parser.add_argument(
+        "--json", default=None, help="write the results JSON here (none if omitted)"
+    )
     parser.add_argument("--out", default=None, help="directory for the figures (none if omitted)")
     parser.add_argument(
         "--quick",

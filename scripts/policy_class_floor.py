@@ -22,6 +22,8 @@ Usage::
     python scripts/policy_class_floor.py [--n-basis 5,10] [--max-iter 100] [--json PATH]
         [--start zeros|posture]
 
+Each size's line is printed; the JSON is written only to ``--json PATH``.
+
 ``--start posture`` starts from the iCub prior's posture start instead of 0 (the start of
 ``pi2_best`` and ``cma``); each run then also records its ``start_cost``. ``--hessian``
 adds the eigenvalues of the finite-difference Hessian at the start and at the best point
@@ -202,8 +204,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--json",
         type=Path,
-        default=ROOT / "results" / "policy_class_floor.json",
-        help="where to write the JSON",
+        default=None,
+        help="write the JSON here (none if omitted; the committed run: "
+        "results/policy_class_floor.json)",
     )
     return p
 
@@ -264,7 +267,8 @@ def main(argv: list[str] | None = None) -> dict:
     if compare.exists():
         ppo = load_json(compare).get("budgets", {}).get("10000", {}).get("ppo")
         out["ppo_10000_median"] = None if not ppo else ppo.get("median")
-    save_json(args.json, out)
+    if args.json is not None:
+        save_json(args.json, out)
     return out
 
 

@@ -16,7 +16,10 @@ otherwise) for ``--episodes`` episodes, i.e. the 10 warm-up episodes without upd
 
 Usage::
 
-    python scripts/sac_budget.py [--json results/sac_budget.json] [--episodes 20]
+    python scripts/sac_budget.py [--json PATH] [--episodes 20]
+
+Each setting's line is printed; the JSON is written only to ``--json PATH`` (the committed
+run: ``--json results/sac_budget.json``).
 """
 
 from __future__ import annotations
@@ -40,7 +43,9 @@ SETTINGS = (
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--json", default="results/sac_budget.json")
+    parser.add_argument(
+        "--json", default=None, help="write the results JSON here (none if omitted)"
+    )
     parser.add_argument("--episodes", type=int, default=20, help="10 warm-up + training")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)

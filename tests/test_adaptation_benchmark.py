@@ -60,15 +60,21 @@ def test_benchmark_adaptation_quick(tmp_path, benchmark_adaptation):
         assert (tmp_path / f"{name}.png").stat().st_size > 10_000
 
 
-def test_protocol_cases_use_the_lasa_selection(tmp_path, benchmark_adaptation):
+def _files(root: Path) -> dict:
+    return {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
+
+
+def test_protocol_cases_use_the_lasa_selection(tmp_path, monkeypatch, benchmark_adaptation):
     """Figure 9.2 under the LASA protocol: the parameters are the protocol's own selection
-    on the CShape (re-run here), every via-point is met by SP, and the figure is written
-    only with --out."""
+    on the CShape (re-run here), every via-point is met by SP; and a run without --json
+    and --out writes nothing, neither where it runs nor in the repository's results/."""
     from experiments import lasa as benchmark_lasa
 
-    json_path = tmp_path / "a.json"
-    result = benchmark_adaptation.main(["--quick", "--json", str(json_path)])
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json"]  # no --out: no figure
+    results = SCRIPTS.parent / "results"
+    before = _files(results)
+    monkeypatch.chdir(tmp_path)
+    result = benchmark_adaptation.main(["--quick"])
+    assert list(tmp_path.rglob("*")) == [] and _files(results) == before
     protocol = result["protocol"]["cshape"]
     assert set(protocol["cases"]) == {"cshape_start", "cshape_mid", "cshape_end"}
     demos = benchmark_lasa.load_lasa("CShape", n_points=100)

@@ -250,6 +250,17 @@ def test_policy_class_floor_reaches_the_toy_optimum(tmp_path):
     assert [on_disk["n_basis"][k]["reached_iteration_limit"] for k in ("3", "5")] == [False] * 2
 
 
+def test_policy_class_floor_writes_no_json_unless_asked(tmp_path, monkeypatch, capsys):
+    floor = _load("policy_class_floor")
+    committed = SCRIPTS.parent / "results" / "policy_class_floor.json"
+    before = committed.stat().st_mtime_ns if committed.exists() else None
+    monkeypatch.chdir(tmp_path)
+    out = floor.main(["--env", "toy", "--n-basis", "2", "--max-iter", "3"])
+    assert list(tmp_path.rglob("*")) == []
+    assert (committed.stat().st_mtime_ns if committed.exists() else None) == before
+    assert set(out["n_basis"]) == {"2"} and "O = 2: J_KL" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("bad", [["--n-basis", "x"], ["--n-basis", "0"], ["--max-iter", "0"]])
 def test_policy_class_floor_rejects_bad_flags(bad, tmp_path):
     floor = _load("policy_class_floor")
