@@ -32,11 +32,26 @@ and commits-ready ``<runs-dir>_manifest.json`` (sha256 of every file, format ver
 ``--archive PATH`` verifies such an archive against the committed manifest and unpacks it,
 after which the sweep resumes or extends every black-box job bit-identically.
 
+Outputs: the table is printed; the summary JSON is written only to ``--json PATH`` (the
+tuning study, with ``--tune``, next to it as ``<json stem>_tuning.json``), the figures
+``<stem>_curves.png`` and ``<stem>_joints.png`` only into ``--out DIR`` (``<stem>``: the
+JSON's stem; without ``--json``, ``compare_policy_search``, ``_quick`` with ``--quick``).
+The jobs' checkpoints go to ``--runs-dir`` (not in git).
+
+``--plot-only SUMMARY`` runs nothing and writes only ``<SUMMARY stem>_curves.png`` into
+``--out``: the learning curves of the seeds that ``SUMMARY`` (a JSON this script wrote)
+reports at some budget, read from ``<runs-dir>_curves.json`` (``--write-archive``'s
+committed curves), so the committed figure can be redrawn on a fresh clone without the runs
+directory. The joints figure needs the runs' final parameters, which that file does not
+keep; ``--aggregate-only`` on the runs directory redraws both.
+
 Usage::
 
-    python scripts/compare_policy_search.py --quick   # reduced budget: *_quick.json, runs_quick/
-    python scripts/compare_policy_search.py --json results/compare_policy_search.json
-    python scripts/compare_policy_search.py --aggregate-only --archive runs.tar.gz
+    python scripts/compare_policy_search.py --json results/compare_policy_search.json --out results
+    python scripts/compare_policy_search.py --quick --json results/compare_policy_search_quick.json
+    python scripts/compare_policy_search.py --aggregate-only --archive runs.tar.gz --json PATH
+    python scripts/compare_policy_search.py --plot-only results/compare_policy_search.json \
+        --out results
 """
 
 from __future__ import annotations
@@ -48,7 +63,7 @@ from pathlib import Path
 import _bench  # noqa: E402, F401  (the scripts' bootstrap: BLAS threads, sys.path)
 import numpy as np  # noqa: E402
 
-from spil.imitation.io import save_figure, save_json  # noqa: E402
+from spil.imitation.io import load_json, save_figure, save_json  # noqa: E402
 from spil.imitation.metrics import iqr_summary, mahalanobis_to_mixture  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -265,7 +280,6 @@ def tune(args, base_problem) -> dict:
     chosen setting of each method is the lowest median ``J_KL`` at the budget over the
     tuning seeds.
     """
-    from spil.imitation.io import load_json
     from spil.policy_search.sweep import problem_with_task
 
     path = args.json.with_name(f"{args.json.stem}_tuning.json")
@@ -322,11 +336,19 @@ def build_parser() -> argparse.ArgumentParser:
         "--json",
         type=Path,
         default=None,
-        help="where to write the summary JSON (default: results/compare_policy_search.json, "
-        "or results/compare_policy_search_quick.json with --quick)",
+        help="write the summary JSON here (none if omitted; the committed run: "
+        "results/compare_policy_search.json)",
     )
     p.add_argument(
-        "--out", type=Path, default=None, help="figure directory (default: the JSON's directory)"
+        "--out", type=Path, default=None, help="figure directory (no figures if omitted)"
+    )
+    p.add_argument(
+        "--plot-only",
+        type=Path,
+        default=None,
+        metavar="SUMMARY",
+        help="run nothing: draw <SUMMARY stem>_curves.png into --out from the summary JSON "
+        "SUMMARY and the learning curves of <runs-dir>_curves.json",
     )
     p.add_argument(
         "--runs-dir",
@@ -390,7 +412,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--tune",
         action="store_true",
         help="first run the tuning study (PI2_GRID and CMA_GRID, 1,000 rollouts on seeds "
-        "100-109; writes <json stem>_tuning.json)",
+        "100-109; writes <json stem>_tuning.json, so it needs --json)",
     )
     p.add_argument(
         "--aggregate-only",
@@ -630,15 +652,34 @@ def aggregate(
     return table, curves
 
 
-def figure_learning_curves(curves, plain_cost, path: Path) -> None:
+def curve_label(method: str, by_seed: dict, min_seeds: int = 2) -> str:
+    """The legend entry of ``method``'s curves (``{seed: curve}``): the number of seeds, then
+    for every later end of a run (its last rollout count) that fewer seeds reach, how many
+    reach it, e.g. ``"ppo (10 seeds; 3 at 10,000)"``. An end reached by fewer than
+    ``min(min_seeds, n)`` seeds is left out (the curve is not drawn there); a run that
+    stopped before its budget (``"complete": False``) adds ``", unfinished"``."""
+    ends = [c["rollouts"][-1] for c in by_seed.values() if c.get("rollouts")]
+    n = len(by_seed)
+    parts = [f"{n} seed{'' if n == 1 else 's'}"]
+    for end in sorted(set(ends))[1:]:  # the first end is reached by every seed with a curve
+        reached = sum(e >= end for e in ends)
+        if reached >= min(min_seeds, n):
+            parts.append(f"{reached} at {end:,}")
+    unfinished = any(c.get("complete") is False for c in by_seed.values())
+    return f"{method} ({'; '.join(parts)}{', unfinished' if unfinished else ''})"
+
+
+def figure_learning_curves(curves, plain_cost, path: Path) -> list[str]:
     """Median / IQR learning curves: every method (left, log-log) and the end game around
-    the target (right, J_KL 1420-1560, linear)."""
+    the target (right, J_KL 1420-1560, linear). Returns the methods' legend entries
+    (:func:`curve_label`)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
+    labels = []
     for m, by_seed in curves.items():
         xs = sorted({x for c in by_seed.values() for x in c["rollouts"]})
         med, lo, hi, keep = [], [], [], []
@@ -653,8 +694,8 @@ def figure_learning_curves(curves, plain_cost, path: Path) -> None:
                 hi.append(np.percentile(vals, 75))
         if not keep:
             continue
-        unfinished = any(c.get("complete") is False for c in by_seed.values())
-        label = f"{m} ({len(by_seed)} seeds{', unfinished' if unfinished else ''})"
+        label = curve_label(m, by_seed)
+        labels.append(label)
         for ax in axes:
             ax.plot(keep, med, color=COLORS.get(m), label=label)
             ax.fill_between(keep, lo, hi, color=COLORS.get(m), alpha=0.2, linewidth=0)
@@ -678,18 +719,42 @@ def figure_learning_curves(curves, plain_cost, path: Path) -> None:
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
     plt.close(fig)
+    return labels
 
 
-def figure_joints(problem, theta, path: Path, label: str = "optimised") -> dict:
-    """Figure 10.5 analogue: optimised vs plain-IK joints against the task references."""
+def figure_joints(problem, theta, path: Path | None, label: str = "optimised") -> dict:
+    """Figure 10.5 analogue: optimised vs plain-IK joints against the task references.
+
+    Returns the figure's numbers (J_KL and the activation-weighted mean Mahalanobis
+    distance to the joint GMM, plain IK and optimised); the figure is drawn to ``path``
+    only when it is given."""
+    task = problem.task()
+    plain = task.rollout(task.actions_from_parameters(np.zeros(task.n_parameters)))
+    best = task.rollout(task.actions_from_parameters(np.asarray(theta)))
+    mix = task.reference.joint
+    m_plain = mahalanobis_to_mixture(plain["q"], mix.weights, mix.means, mix.covariances)
+    m_best = mahalanobis_to_mixture(best["q"], mix.weights, mix.means, mix.covariances)
+    if path is not None:
+        title = (
+            f"{label}: J_KL {plain['J_KL']:.0f} (plain IK) -> {best['J_KL']:.0f}; mean "
+            f"Mahalanobis distance to the joint GMM {m_plain.mean():.2f} -> {m_best.mean():.2f}"
+        )
+        _draw_joints(task, plain, best, title, path)
+    return {
+        "mean_mahalanobis_plain_ik": float(m_plain.mean()),
+        "mean_mahalanobis_optimised": float(m_best.mean()),
+        "J_KL_plain_ik": plain["J_KL"],
+        "J_KL_optimised": best["J_KL"],
+        "max_cartesian_error_m_optimised": float(best["cartesian_error"].max()),
+    }
+
+
+def _draw_joints(task, plain: dict, best: dict, title: str, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    task = problem.task()
-    plain = task.rollout(task.actions_from_parameters(np.zeros(task.n_parameters)))
-    best = task.rollout(task.actions_from_parameters(np.asarray(theta)))
     mix = task.reference.joint
     t = task.times
     d = task.n_joints
@@ -727,39 +792,31 @@ def figure_joints(problem, theta, path: Path, label: str = "optimised") -> dict:
     axes.flat[0].legend(fontsize=6)
     fig.supxlabel("t (s)")
     fig.supylabel("joint angle (rad)")
-    m_plain = mahalanobis_to_mixture(plain["q"], mix.weights, mix.means, mix.covariances)
-    m_best = mahalanobis_to_mixture(best["q"], mix.weights, mix.means, mix.covariances)
-    fig.suptitle(
-        f"{label}: J_KL {plain['J_KL']:.0f} (plain IK) -> {best['J_KL']:.0f}; mean Mahalanobis "
-        f"distance to the joint GMM {m_plain.mean():.2f} -> {m_best.mean():.2f}",
-        fontsize=9,
-    )
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
     plt.close(fig)
-    return {
-        "mean_mahalanobis_plain_ik": float(m_plain.mean()),
-        "mean_mahalanobis_optimised": float(m_best.mean()),
-        "J_KL_plain_ik": plain["J_KL"],
-        "J_KL_optimised": best["J_KL"],
-        "max_cartesian_error_m_optimised": float(best["cartesian_error"].max()),
-    }
 
 
 def main(argv: list[str] | None = None) -> dict:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     suffix = "_quick" if args.quick else ""
-    if args.json is None:
-        args.json = ROOT / "results" / f"compare_policy_search{suffix}.json"
     if args.runs_dir is None:
         args.runs_dir = ROOT / "results" / f"policy_search_runs{suffix}"
+    if args.plot_only is not None:
+        return plot_only(parser, args)
+    if args.tune and args.json is None:
+        parser.error(
+            "--tune writes its study next to the summary (<json stem>_tuning.json): "
+            "give --json PATH"
+        )
     from spil.policy_search.problems import make_problem
     from spil.policy_search.sweep import run_sweep
 
     problem = make_problem(args.env, _parse_kwargs(args.env_kwargs))
     budgets = plan(args)
-    out_dir = args.out or args.json.parent
-    out_dir.mkdir(parents=True, exist_ok=True)
+    stem = args.json.stem if args.json is not None else f"compare_policy_search{suffix}"
     t_start = time.time()
     deadline = None if args.deadline_min is None else t_start + 60.0 * args.deadline_min
     errors = []
@@ -808,11 +865,12 @@ def main(argv: list[str] | None = None) -> dict:
         "errors": [{k: e.get(k) for k in ("method", "seed", "error")} for e in errors],
         "tuning_seeds": list(TUNING_SEEDS),
         "eval_seeds": sorted({s for b in budgets.values() for seeds in b.values() for s in seeds}),
-        "pi2_variant_study": _load_study(args.json),
+        "pi2_variant_study": None if args.json is None else _load_study(args.json),
         "stale_runs_excluded": [f"{m} seed {s}" for m, s in stale],
         "elapsed_s": time.time() - t_start,
     }
-    figure_learning_curves(curves, plain_cost, out_dir / f"{args.json.stem}_curves.png")
+    if args.out is not None:
+        figure_learning_curves(curves, plain_cost, args.out / f"{stem}_curves.png")
     best_theta = _best_theta(curves)
     if best_theta is not None and hasattr(problem, "task"):
         from spil.policy_search.sweep import method_problem
@@ -820,20 +878,88 @@ def main(argv: list[str] | None = None) -> dict:
         summary["figure_10_5"] = figure_joints(
             method_problem(best_theta[2], problem),
             best_theta[1],
-            out_dir / f"{args.json.stem}_joints.png",
+            None if args.out is None else args.out / f"{stem}_joints.png",
             best_theta[0],
         )
         summary["figure_10_5"]["from"] = best_theta[0]
-    save_json(args.json, summary)
+    if args.json is not None:
+        save_json(args.json, summary)
     if args.write_archive is not None:
         pack_archive(args.write_archive, args.runs_dir)
+    print(report(summary))
+    return summary
+
+
+def report(summary: dict) -> str:
+    """The printed table: per budget and method the median, IQR and seeds (of planned)."""
+    lines = [
+        f"{budget:>6} {m:<11} median {v['median']} iqr {v['iqr']} "
+        f"seeds {len(v['per_seed_final'])}/{v['n_seeds_planned']}"
+        for budget, entry in summary["budgets"].items()
+        for m, v in entry.items()
+    ]
+    return "\n".join([*lines, f"plain IK: {summary['plain_ik_cost']}"])
+
+
+def plot_only(parser: argparse.ArgumentParser, args: argparse.Namespace) -> dict:
+    """``--plot-only SUMMARY``: ``<SUMMARY stem>_curves.png`` into ``--out`` from the summary
+    and the committed learning curves ``<runs-dir>_curves.json``; runs and writes nothing
+    else. The curves drawn are those of the seeds the summary reports at some budget (the
+    runs :func:`aggregate` kept), each method's read from its own problem's directory."""
+    from spil.policy_search.archive import CURVES_FORMAT
+    from spil.policy_search.problems import make_problem
+    from spil.policy_search.sweep import method_problem
+
+    if args.out is None:
+        parser.error("--plot-only draws into --out: give --out DIR")
+    given = {
+        "--json": args.json is not None,
+        "--tune": args.tune,
+        "--aggregate-only": args.aggregate_only,
+        "--archive": args.archive is not None,
+        "--write-archive": args.write_archive is not None,
+    }
+    clash = [flag for flag, on in given.items() if on]
+    if clash:
+        parser.error(f"--plot-only runs and writes nothing but the figure; drop {', '.join(clash)}")
+    curves_path = _sidecar(args.runs_dir, "curves")
+    try:
+        summary = load_json(args.plot_only)
+        runs_file = load_json(curves_path)
+    except ValueError as exc:  # FileFormatError: the file and what is wrong with it
+        parser.error(f"--plot-only: {exc}")
+    if not isinstance(summary, dict) or not {"budgets", "plain_ik_cost", "problem"} <= set(summary):
+        parser.error(
+            f"--plot-only: {args.plot_only} is not a summary of this script (it needs "
+            "'budgets', 'plain_ik_cost' and 'problem')"
+        )
+    if not isinstance(runs_file, dict) or runs_file.get("format") != CURVES_FORMAT:
+        parser.error(f"--plot-only: {curves_path} is not a curves file ({CURVES_FORMAT})")
+    problem = make_problem(args.env, _parse_kwargs(args.env_kwargs))
+    if problem.name != summary["problem"]:
+        parser.error(
+            f"--plot-only: {args.plot_only} is of problem {summary['problem']!r}, --env "
+            f"{args.env!r} gives {problem.name!r}"
+        )
+    runs = runs_file["runs"]
+    curves: dict[str, dict[int, dict]] = {}
+    for entry in summary["budgets"].values():
+        for m, stats in entry.items():
+            for s in stats.get("seeds", []):
+                key = f"{method_problem(m, problem).name}/{m}/seed_{s}"
+                if key not in runs:
+                    parser.error(f"--plot-only: {curves_path} has no curve {key!r}")
+                curves.setdefault(m, {})[s] = runs[key]
+    if not curves:
+        parser.error(f"--plot-only: {args.plot_only} reports no seeds at any budget")
+    path = args.out / f"{args.plot_only.stem}_curves.png"
+    labels = figure_learning_curves(curves, float(summary["plain_ik_cost"]), path)
+    print(f"{path}:\n  " + "\n  ".join(labels))
     return summary
 
 
 def _load_study(json_path: Path):
     """The tuning summary written by :func:`tune` next to the JSON, if there is one."""
-    from spil.imitation.io import load_json
-
     path = json_path.with_name(f"{json_path.stem}_tuning.json")
     return load_json(path) if path.exists() else None
 
@@ -857,11 +983,4 @@ def _describe(method: str):
 
 
 if __name__ == "__main__":
-    result = main()
-    for budget, entry in result["budgets"].items():
-        for m, v in entry.items():
-            print(
-                f"{budget:>6} {m:<11} median {v['median']} iqr {v['iqr']} "
-                f"seeds {len(v['per_seed_final'])}/{v['n_seeds_planned']}"
-            )
-    print("plain IK:", result["plain_ik_cost"])
+    main()

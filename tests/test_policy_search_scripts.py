@@ -108,7 +108,7 @@ def test_calibrated_exploration_backs_off_until_samples_stay_near_the_plain_cost
         calibrate_exploration(cost, (2,), tolerance=0.0)
 
 
-def test_compare_writes_the_documented_schema(tmp_path):
+def test_compare_writes_the_documented_schema(tmp_path, monkeypatch, capsys):
     compare = _load("compare_policy_search")
     out = compare.main(
         [
@@ -127,6 +127,8 @@ def test_compare_writes_the_documented_schema(tmp_path):
             "--no-progress",
             "--json",
             str(tmp_path / "c.json"),
+            "--out",
+            str(tmp_path),
             "--runs-dir",
             str(tmp_path / "runs"),
             "--write-archive",
@@ -147,7 +149,11 @@ def test_compare_writes_the_documented_schema(tmp_path):
             assert len(stats["per_seed_final"]) == 2
     assert on_disk["budgets"]["100"]["pi2_best"]["median"] < on_disk["plain_ik_cost"]
     assert (tmp_path / "c_curves.png").exists()
-    # Aggregating again without running reproduces the numbers.
+    # Aggregating again without running reproduces the numbers; without --json and --out
+    # it only prints them (nothing written where it runs, nor next to the runs).
+    (tmp_path / "cwd").mkdir()
+    monkeypatch.chdir(tmp_path / "cwd")
+    written = sorted(tmp_path.rglob("*"))
     again = compare.main(
         [
             "--env",
@@ -161,13 +167,29 @@ def test_compare_writes_the_documented_schema(tmp_path):
             "--seeds",
             "2",
             "--aggregate-only",
-            "--json",
-            str(tmp_path / "d.json"),
             "--runs-dir",
             str(tmp_path / "runs"),
         ]
     )
     assert again["budgets"] == out["budgets"]
+    assert sorted(tmp_path.rglob("*")) == written
+    printed = capsys.readouterr().out
+    assert f"plain IK: {out['plain_ik_cost']}" in printed and "    10 cma " in printed
+    # The committed curves redraw the figure alone (no run, no JSON), one label a method.
+    compare.main(
+        [
+            *["--env", "toy", "--runs-dir", str(tmp_path / "runs")],
+            *["--plot-only", str(tmp_path / "c.json"), "--out", str(tmp_path / "figs")],
+        ]
+    )
+    assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == ["c_curves.png"]
+    assert sorted(tmp_path.rglob("*")) == sorted(
+        [*written, tmp_path / "figs", *(tmp_path / "figs").iterdir()]
+    )
+    printed = capsys.readouterr().out.splitlines()
+    assert [p.strip() for p in printed[1:]] == [
+        f"{m} (2 seeds)" for m in ("pi2_thesis", "pi2_best", "cma")
+    ]
     # On a "fresh clone": the archive, verified against the manifest, rebuilds the runs.
     (tmp_path / "clone").mkdir()
     (tmp_path / "clone" / "runs_manifest.json").write_text(json.dumps(manifest))
@@ -482,3 +504,84 @@ def test_fd_hessian_is_the_closed_form_on_the_quadratic_toy():
     assert np.sum(w > 1e-9 * w[-1]) == rank
     positive = np.sort(w)[-rank:]
     assert summary["eig_max_over_median_positive"] == pytest.approx(w[-1] / np.median(positive))
+
+
+def _curve(end, step=10, complete=None):
+    rollouts = list(range(0, end + 1, step))
+    curve = {"rollouts": rollouts, "cost": [1000.0 / (1 + r) + 5 for r in rollouts]}
+    return curve if complete is None else {**curve, "complete": complete}
+
+
+def test_curve_labels_count_the_seeds_at_each_later_end():
+    """PPO's 10 seeds reach 1,000 rollouts, 3 of them 10,000: the label says both (the
+    figure's legend entries are these labels: test_compare_writes_the_documented_schema)."""
+    compare = _load("compare_policy_search")
+    ppo = {s: _curve(10_000 if s < 3 else 1000, step=100) for s in range(10)}
+    assert compare.curve_label("ppo", ppo) == "ppo (10 seeds; 3 at 10,000)"
+    three_ends = {0: _curve(730), **{s: _curve(10_000 if s < 4 else 1000) for s in range(1, 10)}}
+    assert compare.curve_label("m", three_ends) == "m (10 seeds; 9 at 1,000; 3 at 10,000)"
+    same = {s: _curve(1000, step=100) for s in range(10)}
+    assert compare.curve_label("cma", same) == "cma (10 seeds)"
+    # one seed alone past the others is not drawn there, so not counted there
+    assert compare.curve_label("m", {0: _curve(100), 1: _curve(100), 2: _curve(1000)}) == (
+        "m (3 seeds)"
+    )
+    assert compare.curve_label("m", {0: _curve(1000)}) == "m (1 seed)"
+    late = {0: _curve(100, complete=False), 1: _curve(1000, complete=True)}
+    assert compare.curve_label("m", late, min_seeds=1) == "m (2 seeds; 1 at 1,000, unfinished)"
+
+
+def _plot_only_inputs(tmp_path, seeds=(0,), problem="toy_sequencing"):
+    from spil.imitation.io import save_json
+    from spil.policy_search.archive import CURVES_FORMAT
+
+    summary = {
+        "budgets": {"10": {"cma": {"seeds": list(seeds)}}},
+        "plain_ik_cost": 500.0,
+        "problem": problem,
+    }
+    save_json(tmp_path / "s.json", summary)
+    runs = {"toy_sequencing_basis40/cma/seed_0": _curve(10, step=5)}
+    save_json(tmp_path / "runs_curves.json", {"format": CURVES_FORMAT, "runs": runs})
+    return ["--env", "toy", "--runs-dir", str(tmp_path / "runs")]
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        ([], "--plot-only draws into --out"),
+        (["--out", "F", "--json", "x.json"], "drop --json"),
+        (["--out", "F", "--tune", "--archive", "a.tar.gz"], "drop --tune, --archive"),
+        (["--out", "F", "--env", "spil/ICubSequencing-v0"], "is of problem 'toy_sequencing'"),
+    ],
+)
+def test_plot_only_refuses_what_it_cannot_do(tmp_path, capsys, extra, message):
+    compare = _load("compare_policy_search")
+    argv = [*_plot_only_inputs(tmp_path), "--plot-only", str(tmp_path / "s.json"), *extra]
+    with pytest.raises(SystemExit):
+        compare.main([a if a != "F" else str(tmp_path / "figs") for a in argv])
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "figs").exists()
+
+
+def test_plot_only_names_a_missing_curve_or_file(tmp_path, capsys):
+    compare = _load("compare_policy_search")
+    argv = [*_plot_only_inputs(tmp_path, seeds=(0, 1)), "--out", str(tmp_path / "figs")]
+    with pytest.raises(SystemExit):
+        compare.main([*argv, "--plot-only", str(tmp_path / "s.json")])
+    assert "has no curve 'toy_sequencing_basis40/cma/seed_1'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        compare.main([*argv, "--plot-only", str(tmp_path / "missing.json")])
+    assert "missing.json" in capsys.readouterr().err
+    (tmp_path / "runs_curves.json").unlink()
+    with pytest.raises(SystemExit):
+        compare.main([*argv, "--plot-only", str(tmp_path / "s.json")])
+    assert "runs_curves.json" in capsys.readouterr().err
+    assert not (tmp_path / "figs").exists()
+
+
+def test_tune_needs_json(capsys):
+    compare = _load("compare_policy_search")
+    with pytest.raises(SystemExit):
+        compare.main(["--env", "toy", "--tune"])
+    assert "--tune writes its study next to the summary" in capsys.readouterr().err

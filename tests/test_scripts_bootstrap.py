@@ -38,6 +38,56 @@ def test_every_script_imports_the_bootstrap_before_numpy_and_copies_none_of_it()
             assert line["_bench"] < line["numpy"], path
 
 
+def _json_options(path: Path) -> list[ast.Call]:
+    """The ``add_argument("--json", ...)`` calls of a script."""
+    return [
+        node
+        for node in ast.walk(ast.parse(path.read_text()))
+        if isinstance(node, ast.Call)
+        and isinstance(node.func, ast.Attribute)
+        and node.func.attr == "add_argument"
+        and node.args
+        and isinstance(node.args[0], ast.Constant)
+        and node.args[0].value == "--json"
+    ]
+
+
+WITH_JSON = sorted(p for p in SCRIPTS.rglob("*.py") if _json_options(p))
+
+
+@pytest.mark.parametrize(
+    "path",
+    [
+        pytest.param(
+            p,
+            marks=pytest.mark.xfail(
+                strict=True, reason="benchmark_envs.py still defaults --json under results/"
+            ),
+        )
+        if p.name == "benchmark_envs.py"
+        else p
+        for p in WITH_JSON
+    ],
+    ids=lambda p: p.name,
+)
+def test_json_is_written_only_when_asked(path):
+    """``--json`` defaults to ``None`` and is never filled in later (``args.json = ...``): a
+    bare run prints its report and writes no JSON, so it cannot overwrite a committed
+    result."""
+    for call in _json_options(path):
+        default = [k.value for k in call.keywords if k.arg == "default"]
+        assert all(isinstance(d, ast.Constant) and d.value is None for d in default), path
+    for node in ast.walk(ast.parse(path.read_text())):
+        targets = node.targets if isinstance(node, ast.Assign) else []
+        for target in targets:
+            assert not (isinstance(target, ast.Attribute) and target.attr == "json"), path
+
+
+def test_the_json_option_check_sees_the_scripts():
+    names = {p.name for p in WITH_JSON}
+    assert {"benchmark_adaptation.py", "compare_policy_search.py", "sac_budget.py"} <= names
+
+
 def test_bootstrap_pins_blas_and_puts_scripts_on_the_path():
     import subprocess
     import sys
@@ -106,10 +156,13 @@ def test_reproduce_reads_its_steps_from_one_place_and_every_step_names_a_real_op
         source = script.read_text()
         for flag in (a for a in step.argv if a.startswith("--")):
             assert re.search(rf"[\"']{flag}[\"']", source), (step.name, flag)
-        # every step writes its JSON and figures only where its command line says
+        # every step writes its JSON and figures only where its command line says, and a
+        # script with a --json option writes none without it
         for flag, value in zip(step.argv, step.argv[1:]):
             if flag in ("--json", "--out"):
                 assert value.startswith("results"), (step.name, flag, value)
+        if _json_options(script):
+            assert "--json" in step.argv, step.name
 
 
 def test_run_experiment_writes_json_and_figures_only_where_told(tmp_path, capsys):

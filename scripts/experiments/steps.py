@@ -3,7 +3,8 @@ imitation -> adaptation -> manifolds -> DMP/CDMP -> environments -> policy searc
 
 One place for the list: ``reproduce.py`` runs it, ``--list`` prints it. Each step is a
 script of ``scripts/`` exposing ``main(argv) -> dict`` and the command line it is given; its
-JSON goes to ``--json`` and its figures to ``--out``, both under ``results/``.
+JSON goes to ``--json`` and its figures to ``--out``, both under ``results/`` (a script
+writes no JSON without ``--json``, so every step that has the option passes it).
 """
 
 from __future__ import annotations
@@ -60,8 +61,14 @@ STEPS: tuple[Step, ...] = (
     Step("kuka", "figure_kuka", ("--json", "results/figure_kuka.json", "--out", "results")),
     Step("icub", "figure_icub", ("--json", "results/figure_icub.json", "--out", "results/icub")),
     Step("envs", "benchmark_envs", ("--json", "results/benchmark_envs.json")),
-    # reduced budget in the main job; the full sweep: python scripts/compare_policy_search.py
-    Step("policy_search", "compare_policy_search", ("--quick",)),
+    # reduced budget in the main job; the full sweep (the committed results):
+    # python scripts/compare_policy_search.py --json results/compare_policy_search.json \
+    #     --out results
+    Step(
+        "policy_search",
+        "compare_policy_search",
+        ("--quick", "--json", "results/compare_policy_search_quick.json", "--out", "results"),
+    ),
     # a smoke run in the main job (a few CPU minutes); the committed full run
     # (results/benchmark_rl.json): python scripts/benchmark_rl.py --json ... --out results
     Step(
