@@ -75,7 +75,7 @@ class _Meter:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--json", type=Path, default=None, help="write the figures here")
+    p.add_argument("--json", type=Path, default=None, help="write the measured numbers (JSON) here")
     p.add_argument("--updates", type=int, default=40, help="timed updates per run")
     p.add_argument(
         "--start",
