@@ -55,21 +55,7 @@ def _json_options(path: Path) -> list[ast.Call]:
 WITH_JSON = sorted(p for p in SCRIPTS.rglob("*.py") if _json_options(p))
 
 
-@pytest.mark.parametrize(
-    "path",
-    [
-        pytest.param(
-            p,
-            marks=pytest.mark.xfail(
-                strict=True, reason="benchmark_envs.py still defaults --json under results/"
-            ),
-        )
-        if p.name == "benchmark_envs.py"
-        else p
-        for p in WITH_JSON
-    ],
-    ids=lambda p: p.name,
-)
+@pytest.mark.parametrize("path", WITH_JSON, ids=lambda p: p.name)
 def test_json_is_written_only_when_asked(path):
     """``--json`` defaults to ``None`` and is never filled in later (``args.json = ...``): a
     bare run prints its report and writes no JSON, so it cannot overwrite a committed
