@@ -620,14 +620,14 @@ def contact(x, geom, normal, target):  # pragma: no cover - compiled
 
 
 @_jit
-def passive_ds_reading_tick(
-    buf, seg, a, speed, w, push, geom, tool, cp, cs, gp, gs, work
-):  # pragma: no cover - compiled
-    """:func:`passive_ds_tick` on a reading array: the tool point from the link pose and
-    ``tool`` (its offset in the link frame), the contact geometry from ``geom``, the
-    segment ``seg`` = ``[mu0, mu1, v0, v1]`` (12) and the residual velocity ``speed * a``;
-    ``work`` (:func:`spil.envs.core.readings.work_size` floats) holds the temporaries.
-    The same return codes."""
+def passive_ds_reading_tick(buf, seg, a, w, consts, cp, cs, gp, gs, work):  # pragma: no cover
+    """:func:`passive_ds_tick` on a reading array, the segment ``seg`` = ``[mu0, mu1, v0,
+    v1]`` (12) and the action ``a``. ``consts`` = ``[speed, push, tool (3), geometry]``: the
+    residual velocity is ``speed * a``, the tool point the link pose applied to ``tool`` (its
+    offset in the link frame), the contact geometry from the geometry block; ``work``
+    (:func:`spil.envs.core.readings.work_size` floats) holds the temporaries. The same
+    return codes."""
+    speed, push, tool, geom = consts[0], consts[1], consts[2:5], consts[5:23]
     n = (len(gp) - G_SCALARS) // 3
     x, normal, target, extra = work[0:3], work[3:6], work[6:10], work[10:13]
     _tool_point_into(buf, n, tool, x)
@@ -655,11 +655,11 @@ def servo_reading_tick(buf, q_target, dq_ff, sp, gp, gs, work):  # pragma: no co
 
 
 @_jit
-def servo_reading_reference(
-    buf, seg, push, geom, tool, a, scale, mp, q_target, dq_ff, work
-):  # pragma: no cover - compiled
+def servo_reading_reference(buf, seg, a, consts, q_target, dq_ff, work):  # pragma: no cover
     """:func:`servo_reference` on a reading array (joint state, link pose, Jacobian),
-    towards the end of the segment ``seg`` = ``[mu0, mu1, v0, v1]`` (12)."""
+    towards the end of the segment ``seg`` = ``[mu0, mu1, v0, v1]`` (12). ``consts`` =
+    ``[push, scale, tool (3), geometry, the tanh map's parameters]``."""
+    push, scale, tool, geom, mp = consts[0], consts[1], consts[2:5], consts[5:23], consts[23:]
     n = len(q_target)
     x, normal, target = work[0:3], work[3:6], work[6:10]
     _tool_point_into(buf, n, tool, x)
@@ -672,36 +672,42 @@ def servo_reading_reference(
 
 
 @_jit
-def step_outcome(
-    k, phase, buf, tool, geom, means, chol, log_norm, prior_obs, lower, upper,
-    obs_low, obs_high, obs, out,
-):  # fmt: skip  # pragma: no cover - compiled
+def step_outcome(k, phase, buf, table, consts, obs, out):  # pragma: no cover - compiled
     """What a KUKA env reports after a step, from the reading of its end (joint state and
     tool link pose): ``out`` = ``[x (3), signed distance, tracking error, log N(x | mu_k,
     Sigma_k), smallest joint-limit margin, margins (n)]`` and the float32 observation
-    ``obs`` ``[q, q_dot, x, phase, prior_obs[k]]`` clipped into ``[obs_low, obs_high]``
-    (the arithmetic of :meth:`spil.envs.core.env.RobotTaskEnv._observation`,
+    ``obs`` ``[q, q_dot, x, phase, prior row]`` clipped into its bounds (the arithmetic of
+    :meth:`spil.envs.core.env.RobotTaskEnv._observation`,
     :meth:`~spil.envs.core.env.RobotTaskEnv._info` and
     :meth:`spil.envs.core.priors.PriorTrack.log_likelihood`).
+
+    ``table`` (K + 1, 13 + w): step ``k``'s ``[mu_k (3), L_k row by row (9), log-normaliser,
+    the observation's prior entries (w)]``; ``consts``: ``[tool (3), geometry, lower (n),
+    upper (n), observation low (m), observation high (m)]`` (the float32 bounds as float64).
 
     Returns 0, or 1 if the joint state is not finite, 2 if the observation is not (then
     ``obs`` and ``out`` are incomplete and the caller raises).
     """
-    n = len(lower)
+    n = len(out) - 7
+    m = len(obs)
+    tool, geom = consts[0:3], consts[3:21]
+    lower, upper = consts[21 : 21 + n], consts[21 + n : 21 + 2 * n]
+    obs_low, obs_high = consts[21 + 2 * n : 21 + 2 * n + m], consts[21 + 2 * n + m :]
     for i in range(2 * n):
         if not math.isfinite(buf[i]):
             return 1
     x = tool_point(buf, n, tool)
     normal, target = np.empty(3), np.empty(4)
     d = contact(x, geom, normal, target)
-    m0, m1, m2 = means[k, 0], means[k, 1], means[k, 2]
+    row = table[k]
+    m0, m1, m2 = row[0], row[1], row[2]
     r0, r1, r2 = x[0] - m0, x[1] - m1, x[2] - m2
     out[0], out[1], out[2], out[3] = x[0], x[1], x[2], d
     out[4] = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-    z0 = r0 / chol[k, 0, 0]
-    z1 = (r1 - chol[k, 1, 0] * z0) / chol[k, 1, 1]
-    z2 = (r2 - chol[k, 2, 0] * z0 - chol[k, 2, 1] * z1) / chol[k, 2, 2]
-    out[5] = log_norm[k] - 0.5 * (z0 * z0 + z1 * z1 + z2 * z2)
+    z0 = r0 / row[3]
+    z1 = (r1 - row[6] * z0) / row[7]
+    z2 = (r2 - row[9] * z0 - row[10] * z1) / row[11]
+    out[5] = row[12] - 0.5 * (z0 * z0 + z1 * z1 + z2 * z2)
     smallest = math.inf
     for i in range(n):
         margin = min(buf[i] - lower[i], upper[i] - buf[i])
@@ -712,9 +718,10 @@ def step_outcome(
         return 2
     if not math.isfinite(phase):
         return 2
-    width = prior_obs.shape[1]
+    width = len(row) - 13
+    prior_obs = row[13:]
     for i in range(width):
-        if not math.isfinite(prior_obs[k, i]):
+        if not math.isfinite(prior_obs[i]):
             return 2
     # float64 values, then float32 (a finite value beyond float32 becomes inf), then clipped
     for i in range(2 * n):
@@ -723,23 +730,21 @@ def step_outcome(
         obs[2 * n + i] = x[i]
     obs[2 * n + 3] = phase
     for i in range(width):
-        obs[2 * n + 4 + i] = prior_obs[k, i]
-    for i in range(2 * n + 4 + width):
+        obs[2 * n + 4 + i] = prior_obs[i]
+    for i in range(m):
         obs[i] = min(max(obs[i], obs_low[i]), obs_high[i])
     return 0
 
 
 @_jit
 def servo_reference_tick(
-    buf, seg, push, geom, tool, a, scale, mp, q_target, dq_ff, sp, gp, gs, work
+    buf, seg, a, consts, q_target, dq_ff, sp, gp, gs, work
 ):  # pragma: no cover - compiled
     """The first tick of a :meth:`JointTanhAction.run` step in one call:
     :func:`servo_reading_reference`, then :func:`servo_reading_tick` at the same state (the
     reading holds the Jacobian, mass matrix and bias of that state). Returns the tick's
     code, or -2 (nothing written) if the reference step failed: the caller then computes
     the targets in numpy and runs the tick with :func:`servo_reading_tick`."""
-    if not servo_reading_reference(
-        buf, seg, push, geom, tool, a, scale, mp, q_target, dq_ff, work
-    ):  # fmt: skip
+    if not servo_reading_reference(buf, seg, a, consts, q_target, dq_ff, work):
         return -2
     return servo_reading_tick(buf, q_target, dq_ff, sp, gp, gs, work)

@@ -48,6 +48,7 @@ if TYPE_CHECKING:
     from spil.envs.core.task import SurfaceTask
 
 ACTION_TYPES = ("cartesian_residual", "joint_tanh")
+_GEOMETRY = 5  # offset of the geometry block in the compiled ticks' constants
 
 
 def validate_action(action: ArrayLike, space: spaces.Box) -> np.ndarray:
@@ -108,6 +109,7 @@ class ActionType(ABC):
         self.task = task
         self.push_speed = float(push_speed)
         self._geometry: np.ndarray | None = None
+        self._consts = np.zeros(0)  # set by reset_geometry, once the subclass is set up
         self._work = np.empty(work_size(robot.n_joints))  # the compiled ticks' scratch
 
     def reset(self, q: np.ndarray, orientation: np.ndarray) -> None:
@@ -127,19 +129,37 @@ class ActionType(ABC):
 
     def reset_geometry(self) -> None:
         """Read the task's :meth:`~spil.envs.core.task.SurfaceTask.compiled_geometry` (at
-        every reset: a varied surface moves between episodes)."""
-        self._geometry = self.task.compiled_geometry()
+        every reset: a varied surface moves between episodes) into the compiled ticks'
+        constants."""
+        self._geometry = geom = self.task.compiled_geometry()
+        block = geom if geom is not None else np.zeros(geometry.SIZE)
+        self._consts = np.concatenate(
+            (self._scalars(), self.robot.tool_offset, block, self._tail())
+        )
 
-    def _tick_geometry(self) -> np.ndarray:
-        """The geometry array of this tick: the task's, or for a task without one a plane
+    def _scalars(self) -> tuple[float, float]:
+        """The two scalars the compiled ticks' constants start with (see :meth:`_constants`)."""
+        raise NotImplementedError
+
+    def _tail(self) -> np.ndarray:
+        """What the compiled ticks' constants end with (nothing by default)."""
+        return np.zeros(0)
+
+    def _constants(self) -> np.ndarray:
+        """The compiled ticks' constants: ``[2 scalars (:meth:`_scalars`), tool offset (3),
+        surface geometry (:data:`spil.envs.core.geometry.SIZE`), tail (:meth:`_tail`)]``.
+
+        For a task without a compiled geometry the geometry block is, at every tick, a plane
         carrying :meth:`~spil.envs.core.task.SurfaceTask.contact_geometry` at the tool point
         of :attr:`robot.reading <spil.envs.core.robot.ArmRobot.reading>` (its normal and
         target orientation are all a tick reads)."""
-        geom = self._geometry
-        if geom is not None:
-            return geom
-        normal, target = self.task.contact_geometry(self.robot.reading_tool_point().tolist())
-        return geometry.plane(normal, np.zeros(3), target)
+        consts = self._consts
+        if self._geometry is None:
+            normal, target = self.task.contact_geometry(self.robot.reading_tool_point().tolist())
+            consts[_GEOMETRY : _GEOMETRY + geometry.SIZE] = geometry.plane(
+                normal, np.zeros(3), target
+            )
+        return consts
 
     def _reading(self) -> tuple[np.ndarray, ...]:
         """Copies of the reading's ``q, q_dot, x, quaternion, J, M, b`` (the numpy path's)."""
@@ -181,6 +201,10 @@ class CartesianResidualAction(ActionType):
         self.max_speed = float(max_speed)
         self.space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self.controller = PassiveDSController(gains, robot.home, dt)
+        self.reset_geometry()
+
+    def _scalars(self) -> tuple[float, float]:
+        return self.max_speed, self.push_speed
 
     def residual_velocity(self, a: np.ndarray) -> np.ndarray:
         return self.max_speed * a
@@ -214,8 +238,7 @@ class CartesianResidualAction(ActionType):
         guard = robot.guard
         kernel, read, send = kernels.passive_ds_reading_tick, robot.read_dynamics, robot.send
         cp, cs, gp, gs = ctrl.params, ctrl.state, guard.params, guard.state
-        buf, tool, torque = robot.reading, robot.tool_offset, guard.torque
-        push, speed, work = self.push_speed, self.max_speed, self._work
+        buf, torque, work, push = robot.reading, guard.torque, self._work, self.push_speed
         unreferenced = ctrl.reference_orientation is None  # no reset yet
         for j in range(n_ticks):
             read()
@@ -224,8 +247,8 @@ class CartesianResidualAction(ActionType):
                 ctrl.reference_orientation = buf[lay.quaternion : lay.quaternion + 4].copy()
                 unreferenced = False
             w = (j + 1) / n_ticks
-            geom = self._geometry if self._geometry is not None else self._tick_geometry()
-            code = kernel(buf, seg, a, speed, w, push, geom, tool, cp, cs, gp, gs, work)
+            consts = self._consts if self._geometry is not None else self._constants()
+            code = kernel(buf, seg, a, w, consts, cp, cs, gp, gs, work)
             if code == 0:
                 send(torque.tolist())
             else:  # not factorisable (NaN state): the numpy tick, as it always was
@@ -279,6 +302,13 @@ class JointTanhAction(ActionType):
         self._map_params = np.concatenate(([mp.t_max], mp.lower, mp.upper, mp.q_o, mp.q_e))
         n = limits.lower.shape[0]
         self._q_target, self._dq_ff = np.zeros(n), np.zeros(n)
+        self.reset_geometry()
+
+    def _scalars(self) -> tuple[float, float]:
+        return self.push_speed, self.scale
+
+    def _tail(self) -> np.ndarray:
+        return self._map_params
 
     def targets(self, q_ref: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Joint targets ``(n,)`` strictly inside the limits for any ``q_ref`` and action."""
@@ -324,12 +354,9 @@ class JointTanhAction(ActionType):
         # the state, Jacobian, mass matrix and bias of the step's start (the reference
         # step's and the first tick's: nothing moves between them)
         robot.read_dynamics()
-        geom = self._geometry if self._geometry is not None else self._tick_geometry()
+        consts = self._consts if self._geometry is not None else self._constants()
         work = self._work
-        code = kernels.servo_reference_tick(
-            buf, seg, self.push_speed, geom, robot.tool_offset, a, self.scale,
-            self._map_params, q_target, dq_ff, sp, gp, gs, work,
-        )  # fmt: skip
+        code = kernels.servo_reference_tick(buf, seg, a, consts, q_target, dq_ff, sp, gp, gs, work)
         if code == -2:  # NaN state: the numpy step, which reports it as it always did
             qa, _, xa, quat, jac, _, _ = self._reading()
             q_ref, dq_ff = self.reference(qa, xa, quat, jac, seg[3:6], seg[9:12])

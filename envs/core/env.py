@@ -84,7 +84,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
-from spil.envs.core import fast
+from spil.envs.core import fast, geometry
 from spil.envs.core.actions import (
     ACTION_TYPES,
     CartesianResidualAction,
@@ -346,12 +346,21 @@ class RobotTaskEnv(LifecycleEnv):
         self._start_scene()
         self._geometry = geom = self.task.compiled_geometry()
         robot, tr = self.robot, self.track
-        # the episode's constant arguments of the compiled step's outcome
-        self._outcome_args = (
-            robot.reading, robot.tool_offset, geom, tr.means, tr.cholesky, tr.log_norm,
-            self._prior_obs, robot.limits.lower, robot.limits.upper, self._obs_low,
-            self._obs_high, self._obs, self._outcome,
-        )  # fmt: skip
+        # the episode's arguments of the compiled step's outcome (_tick_kernels.step_outcome)
+        table = np.concatenate(
+            (tr.means, tr.cholesky.reshape(-1, 9), tr.log_norm[:, None], self._prior_obs), axis=1
+        )
+        consts = np.concatenate(
+            (
+                robot.tool_offset,
+                geom if geom is not None else np.zeros(geometry.SIZE),
+                robot.limits.lower,
+                robot.limits.upper,
+                self._obs_low,
+                self._obs_high,
+            )
+        )
+        self._outcome_args = (robot.reading, table, consts, self._obs, self._outcome)
         if self.markers is not None:
             self.markers.show_plan(self.track.means, [v.position for v in vps])
         start = self.track.means[0]
