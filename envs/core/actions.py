@@ -138,8 +138,9 @@ class ActionType(ABC):
         )
 
     def _scalars(self) -> tuple[float, float]:
-        """The two scalars the compiled ticks' constants start with (see :meth:`_constants`)."""
-        raise NotImplementedError
+        """The two scalars the compiled ticks' constants start with (see :meth:`_constants`;
+        an action type whose ticks read none keeps these zeros)."""
+        return 0.0, 0.0
 
     def _tail(self) -> np.ndarray:
         """What the compiled ticks' constants end with (nothing by default)."""
