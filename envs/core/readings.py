@@ -98,7 +98,7 @@ def joint_columns(n: int) -> Callable[[Sequence], tuple[list[float], list[float]
         raise ValueError(f"n must be a positive number of joints, got {n!r}")
     q = ", ".join(f"s[{i}][0]" for i in range(n))
     dq = ", ".join(f"s[{i}][1]" for i in range(n))
-    return eval(f"lambda s: ([{q}], [{dq}])")  # noqa: S307  (the source is built from ints)
+    return eval(f"lambda s: ([{q}], [{dq}])", {})  # noqa: S307  (the source is built from ints)
 
 
 def work_size(n: int) -> int:
