@@ -74,6 +74,51 @@ def _lu_solve(a, b, n):  # pragma: no cover - compiled
 
 
 @_jit
+def _damped_cholesky(jac, n, jjt, low):  # pragma: no cover - compiled
+    """The lower Cholesky factor of ``J J^T + 1e-4 I`` (6x6) into ``low`` (``jjt`` is
+    scratch); False if it is not positive definite (a NaN state)."""
+    for i in range(6):
+        for j in range(i + 1):
+            acc = 0.0
+            for k in range(n):
+                acc += jac[i, k] * jac[j, k]
+            jjt[i, j] = acc
+            jjt[j, i] = acc
+        jjt[i, i] += 1e-4
+    low[:, :] = 0.0
+    for j in range(6):
+        acc = jjt[j, j]
+        for k in range(j):
+            acc -= low[j, k] * low[j, k]
+        if not acc > 0.0:
+            return False
+        d = math.sqrt(acc)
+        low[j, j] = d
+        for i in range(j + 1, 6):
+            acc = jjt[i, j]
+            for k in range(j):
+                acc -= low[i, k] * low[j, k]
+            low[i, j] = acc / d
+    return True
+
+
+@_jit
+def _cholesky_solve(low, b):  # pragma: no cover - compiled
+    """Solve ``L L^T x = b`` in place for every column of ``b`` (6, c)."""
+    for col in range(b.shape[1]):
+        for i in range(6):
+            acc = b[i, col]
+            for k in range(i):
+                acc -= low[i, k] * b[k, col]
+            b[i, col] = acc / low[i, i]
+        for i in range(5, -1, -1):
+            acc = b[i, col]
+            for k in range(i + 1, 6):
+                acc -= low[k, i] * b[k, col]
+            b[i, col] = acc / low[i, i]
+
+
+@_jit
 def _bound(s, dt, deceleration):  # pragma: no cover - compiled
     """:meth:`JointLimitGuard._bound` of one joint's distance ``s`` to an edge."""
     linear = s / (2.0 * dt)
@@ -310,44 +355,14 @@ def _passive_ds(
     wrench[5] = k_rot * (scale * ez)
     # J J^T + 1e-4 I, Cholesky, X = (J J^T + l^2 I)^-1 J
     jjt = work[o : o + 36].reshape((6, 6))
-    o += 36
-    for i in range(6):
-        for j in range(i + 1):
-            acc = 0.0
-            for k in range(n):
-                acc += jac[i, k] * jac[j, k]
-            jjt[i, j] = acc
-            jjt[j, i] = acc
-        jjt[i, i] += 1e-4
-    low = work[o : o + 36].reshape((6, 6))
-    o += 36
-    low[:, :] = 0.0
-    for j in range(6):
-        acc = jjt[j, j]
-        for k in range(j):
-            acc -= low[j, k] * low[j, k]
-        if not acc > 0.0:
-            return -1
-        d = math.sqrt(acc)
-        low[j, j] = d
-        for i in range(j + 1, 6):
-            acc = jjt[i, j]
-            for k in range(j):
-                acc -= low[i, k] * low[j, k]
-            low[i, j] = acc / d
+    low = work[o + 36 : o + 72].reshape((6, 6))
+    o += 72
+    if not _damped_cholesky(jac, n, jjt, low):
+        return -1
     xs = work[o : o + 6 * n].reshape((6, n))
     o += 6 * n
-    for col in range(n):
-        for i in range(6):
-            acc = jac[i, col]
-            for k in range(i):
-                acc -= low[i, k] * xs[k, col]
-            xs[i, col] = acc / low[i, i]
-        for i in range(5, -1, -1):
-            acc = xs[i, col]
-            for k in range(i + 1, 6):
-                acc -= low[k, i] * xs[k, col]
-            xs[i, col] = acc / low[i, i]
+    xs[:, :] = jac
+    _cholesky_solve(low, xs)
     # N^T = I - J^T X, tau_0, B = J^T G J + d_null N^T
     null_t = work[o : o + n * n].reshape((n, n))
     o += n * n
@@ -472,40 +487,10 @@ def servo_reference(
         rhs[i, 0] = mu[i] - x[i] - c * normal[i]
         rhs[i, 1] = v[i]
     rhs[3, 0], rhs[4, 0], rhs[5, 0] = sc * ex, sc * ey, sc * ez
-    jjt = np.empty((6, 6))
-    for i in range(6):
-        for j in range(i + 1):
-            acc = 0.0
-            for k in range(n):
-                acc += jac[i, k] * jac[j, k]
-            jjt[i, j] = acc
-            jjt[j, i] = acc
-        jjt[i, i] += 1e-4
-    low = np.zeros((6, 6))
-    for j in range(6):
-        acc = jjt[j, j]
-        for k in range(j):
-            acc -= low[j, k] * low[j, k]
-        if not acc > 0.0:
-            return False
-        d = math.sqrt(acc)
-        low[j, j] = d
-        for i in range(j + 1, 6):
-            acc = jjt[i, j]
-            for k in range(j):
-                acc -= low[i, k] * low[j, k]
-            low[i, j] = acc / d
-    for col in range(2):
-        for i in range(6):
-            acc = rhs[i, col]
-            for k in range(i):
-                acc -= low[i, k] * rhs[k, col]
-            rhs[i, col] = acc / low[i, i]
-        for i in range(5, -1, -1):
-            acc = rhs[i, col]
-            for k in range(i + 1, 6):
-                acc -= low[k, i] * rhs[k, col]
-            rhs[i, col] = acc / low[i, i]
+    jjt, low = np.empty((6, 6)), np.empty((6, 6))
+    if not _damped_cholesky(jac, n, jjt, low):
+        return False
+    _cholesky_solve(low, rhs)
     t_max = mp[0]
     lo, hi = mp[1 : 1 + n], mp[1 + n : 1 + 2 * n]
     q_o, q_e = mp[1 + 2 * n : 1 + 3 * n], mp[1 + 3 * n : 1 + 4 * n]
