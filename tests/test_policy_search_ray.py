@@ -6,10 +6,16 @@ machine (node start-up and Tune's own start-up take most of it).
 Loopback: the nodes are started on 127.0.0.1, but Ray 2.x resolves a loopback address to
 the machine's outward IP for multi-node clusters (a worker node refuses Ray's loopback-only
 mode) and its gRPC servers listen on all interfaces; nothing is reachable beyond what the
-machine's own firewall allows."""
+machine's own firewall allows.
+
+Token authentication: Ray 2.61 starts every cluster with ``RAY_AUTH_MODE=token`` and refuses
+a node without a token.
+The fixture generates one token per cluster and hands it, through ``RAY_AUTH_TOKEN``, to both
+nodes and to this driver, as the docs' cluster recipe tells users to do."""
 
 import dataclasses
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -56,8 +62,8 @@ def _node_args(ports, worker_ports):
     ]
 
 
-def _start(args, temp_dir, extra_env=None):
-    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", **ENV, **(extra_env or {})}
+def _start(args, temp_dir, auth_env):
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", **ENV, **auth_env}
     return subprocess.Popen(
         [sys.executable, "-m", "ray.scripts.scripts", "start", *args],
         stdout=subprocess.DEVNULL,
@@ -101,6 +107,10 @@ def _wait_until_listening(proc, port, timeout=120.0):
 
 @pytest.fixture(scope="module")
 def cluster():
+    # One token for this cluster, on every node and in the driver (this process).
+    auth_env = {"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32)}
+    saved_env = {key: os.environ.get(key) for key in auth_env}
+    os.environ.update(auth_env)
     temp_dir = tempfile.mkdtemp(prefix="r", dir="/tmp")  # short: Ray's socket paths
     ports = _free_ports(2 + 2 * 6 + 2 * 8)
     gcs = ports[0]
@@ -116,6 +126,7 @@ def cluster():
             *_node_args(head_ports, ports[14:22]),
         ],
         temp_dir,
+        auth_env,
     )
     procs = [head]
     try:
@@ -128,6 +139,7 @@ def cluster():
                 *_node_args(worker_ports, ports[22:30]),
             ],
             temp_dir,
+            auth_env,
         )
         procs.append(worker)
         deadline = time.monotonic() + 120
@@ -149,6 +161,11 @@ def cluster():
         for proc in reversed(procs):
             _stop(proc)
         shutil.rmtree(temp_dir, ignore_errors=True)
+        for key, value in saved_env.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
 
 
 def test_a_sweep_on_two_nodes_through_shared_storage_matches_serial(cluster, tmp_path):
