@@ -105,7 +105,7 @@ def write_json(path: str | os.PathLike | None, result: Mapping[str, Any]) -> Pat
     parent folders made); nothing when ``path`` is ``None``. Returns the path written."""
     if path is None:
         return None
-    from spil.imitation.io import save_json
+    from spil.io import save_json
 
     return save_json(path, json_part(result))
 
@@ -149,7 +149,7 @@ def pyplot():
 
 def save_plot(fig, path: str | os.PathLike, dpi: int = 100, **savefig_kwargs: Any) -> Path:
     """Save ``fig`` atomically to ``path`` (parent folders made) and close it."""
-    from spil.imitation.io import save_figure
+    from spil.io import save_figure
 
     try:
         return save_figure(fig, path, dpi=dpi, **savefig_kwargs)

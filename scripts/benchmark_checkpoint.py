@@ -31,7 +31,7 @@ from pathlib import Path
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 
 import spil.policy_search.runner as runner  # noqa: E402
-from spil.imitation.io import save_json  # noqa: E402
+from spil.io import save_json  # noqa: E402
 from spil.policy_search.problems import make_problem  # noqa: E402
 from spil.policy_search.runner import run_policy_search  # noqa: E402
 from spil.policy_search.sweep import make_optimizer  # noqa: E402

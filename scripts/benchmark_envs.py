@@ -60,7 +60,7 @@ import gymnasium as gym
 import numpy as np
 
 import spil.envs
-from spil.imitation.io import save_json
+from spil.io import save_json
 
 PANDA_ID = "PandaReach-v3"
 PANDA_STEP_S = 0.04  # s: panda-gym's 20 physics ticks of 2 ms per step

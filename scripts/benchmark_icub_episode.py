@@ -22,7 +22,7 @@ import time
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
 
-from spil.imitation.io import save_json
+from spil.io import save_json
 
 _median_time = _bench.median_time
 

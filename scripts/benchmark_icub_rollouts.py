@@ -36,7 +36,7 @@ import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
 
 from spil.envs.icub.task import _use_compiled, cached_task
-from spil.imitation.io import save_json
+from spil.io import save_json
 
 
 def _panda_steps(env, n: int) -> float:

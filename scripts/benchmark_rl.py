@@ -186,7 +186,7 @@ def plot(env_id: str, entry: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from spil.imitation.io import save_figure
+    from spil.io import save_figure
 
     fig, ax = plt.subplots(figsize=(6.0, 4.0))
     colours = {"ppo": "tab:blue", "sac": "tab:orange", "sac_her": "tab:green"}
@@ -305,7 +305,7 @@ def main(argv: list[str] | None = None) -> dict:
             stem = env_id.split("/")[-1]
             plot(env_id, entry, args.out / f"benchmark_rl_{stem}.png")
         if args.json is not None:  # after every id: a long run keeps what it has
-            from spil.imitation.io import save_json
+            from spil.io import save_json
 
             save_json(args.json, out)
     return out

@@ -63,8 +63,8 @@ from pathlib import Path
 import _bench  # noqa: E402, F401  (the scripts' bootstrap: BLAS threads, sys.path)
 import numpy as np  # noqa: E402
 
-from spil.imitation.io import load_json, save_figure, save_json  # noqa: E402
 from spil.imitation.metrics import iqr_summary, mahalanobis_to_mixture  # noqa: E402
+from spil.io import load_json, save_figure, save_json  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 BLACK_BOX = ("pi2_thesis", "pi2_best", "cma", "pi2_zero", "cma_zero")

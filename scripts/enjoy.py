@@ -103,7 +103,7 @@ def verified_sb3_files(model: Path, vecnormalize: Path | None, trust: bool):
     """
     if trust:
         return model, vecnormalize
-    from spil.imitation.io import load_json
+    from spil.io import load_json
     from spil.policy_search._files import sha256_file
 
     record_path = model.parent / "result.json"
@@ -134,7 +134,7 @@ def load_policy(args, env):
     if not path.is_file():
         raise FileNotFoundError(f"--model {path} does not exist")
     if path.suffix == ".npz":
-        from spil.imitation.io import load_npz
+        from spil.io import load_npz
         from spil.policy_search.problems import _env_policy_api, _episode_steps
 
         theta = load_npz(path, required=("theta",))["theta"]
@@ -238,7 +238,7 @@ def main(argv: list[str] | None = None) -> dict:
         out["video"] = str(args.video)
         print(f"wrote {args.video} ({frames} frames at {fps:g} fps)")
     if args.json is not None:
-        from spil.imitation.io import save_json
+        from spil.io import save_json
 
         save_json(args.json, out)
     return out

@@ -48,7 +48,7 @@ import _bench  # noqa: E402, F401  (the scripts' bootstrap: BLAS threads, sys.pa
 import numpy as np  # noqa: E402
 from scipy.optimize import minimize  # noqa: E402
 
-from spil.imitation.io import load_json, save_json  # noqa: E402
+from spil.io import load_json, save_json  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

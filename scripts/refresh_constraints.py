@@ -32,6 +32,8 @@ import tempfile
 import tomllib
 from pathlib import Path
 
+import _bench  # noqa: F401  (the scripts' bootstrap)
+
 ROOT = Path(__file__).resolve().parents[1]
 CONSTRAINTS = ROOT / "constraints.txt"
 TORCH = "torch==2.13.0"

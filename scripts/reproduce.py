@@ -23,7 +23,7 @@ from pathlib import Path
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 from experiments.steps import STEPS
 
-from spil.imitation.io import save_json
+from spil.io import save_json
 
 HERE = Path(__file__).resolve().parent
 

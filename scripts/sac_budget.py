@@ -30,7 +30,7 @@ from pathlib import Path
 
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 
-from spil.imitation.io import save_json
+from spil.io import save_json
 
 #: (label, train_freq, gradient_steps): the zoo schedule (8 steps, 8 updates: 200 per
 #: episode) and per-episode schedules with fewer updates.

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import _bench  # noqa: E402, F401  (the scripts' bootstrap: BLAS threads, sys.path)
 
-from spil.imitation.io import save_text  # noqa: E402
+from spil.io import save_text  # noqa: E402
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 

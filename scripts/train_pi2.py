@@ -38,7 +38,7 @@ import _bench  # noqa: E402, F401  (the scripts' bootstrap: BLAS threads, sys.pa
 import numpy as np  # noqa: E402
 from _runs import add_existing_flags, existing_mode, refusal  # noqa: E402
 
-from spil.imitation.io import load_npz, save_figure, save_json, save_npz  # noqa: E402
+from spil.io import load_npz, save_figure, save_json, save_npz  # noqa: E402
 from spil.policy_search._files import (  # noqa: E402
     CorruptStateError,
     DirectoryLock,

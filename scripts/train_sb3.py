@@ -39,7 +39,7 @@ from pathlib import Path
 import _bench  # noqa: E402, F401  (the scripts' bootstrap: BLAS threads, sys.path)
 from _runs import add_existing_flags, existing_mode  # noqa: E402
 
-from spil.imitation.io import save_figure, save_json  # noqa: E402
+from spil.io import save_figure, save_json  # noqa: E402
 from spil.policy_search._files import (  # noqa: E402
     CorruptStateError,
     DirectoryLock,

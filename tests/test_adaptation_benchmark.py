@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spil.imitation.io import load_json
+from spil.io import load_json
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 CASES = {"cshape_start", "cshape_mid", "cshape_end", "jshape_pos_vel"}

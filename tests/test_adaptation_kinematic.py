@@ -6,13 +6,13 @@ import pytest
 import scipy.linalg as sla
 from numpy.testing import assert_allclose
 
+from spil._util.linalg import is_spd
 from spil.imitation.adaptation.kinematic import KinematicEstimator, integrated_squared_jerk
 from spil.imitation.bordered import BorderedSystem
 from spil.imitation.derivative_kernels import (
     finite_difference_kernel,
     rbf_derivative_kernel,
 )
-from spil.imitation.linalg import is_spd
 from spil.imitation.reference import ReferenceTrajectory
 from spil.imitation.via_points import ViaPoint
 

@@ -5,8 +5,8 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.interpolate import RBFInterpolator
 
+from spil._util.linalg import is_spd
 from spil.imitation.adaptation.tps_transfer import ProbabilisticThinPlateSpline, transfer_reference
-from spil.imitation.linalg import is_spd
 from spil.imitation.reference import ReferenceTrajectory
 
 

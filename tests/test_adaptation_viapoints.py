@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from spil._util.linalg import is_spd
 from spil.imitation.adaptation.kinematic import KinematicEstimator
 from spil.imitation.adaptation.phase import FunctionPhase, LinearPhase, PhaseModulated, RatePhase
 from spil.imitation.adaptation.superposition import blend_references, superpose
 from spil.imitation.estimator import StructuredPredictionEstimator
-from spil.imitation.linalg import is_spd
 from spil.imitation.reference import ReferenceTrajectory
 from spil.imitation.via_points import ViaPoint, with_via_points
 

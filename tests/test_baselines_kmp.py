@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from spil._util.linalg import is_spd
 from spil.imitation.baselines import KMP
 from spil.imitation.data import Demonstrations, load_lasa
-from spil.imitation.linalg import is_spd
 from spil.imitation.reference import ReferenceTrajectory
 
 

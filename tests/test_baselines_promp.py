@@ -8,9 +8,9 @@ import pytest
 from movement_primitives.promp import ProMP as PeerProMP
 from numpy.testing import assert_allclose
 
+from spil._util.linalg import is_spd
 from spil.imitation.baselines import ProMP
 from spil.imitation.data import Demonstrations, load_lasa
-from spil.imitation.linalg import is_spd
 
 
 @pytest.fixture(scope="module")

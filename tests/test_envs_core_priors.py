@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
+from spil._util.linalg import is_spd
 from spil.envs.core.priors import (
     AffineEmbedding,
     EuclideanEstimatorPrior,
@@ -14,7 +15,6 @@ from spil.envs.core.priors import (
     ViaPointSpec,
     parse_via_points,
 )
-from spil.imitation.linalg import is_spd
 from spil.imitation.reference import ReferenceTrajectory
 
 DURATION = 4.0

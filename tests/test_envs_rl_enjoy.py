@@ -37,7 +37,7 @@ def sac_zip(tmp_path_factory):
     path = tmp_path_factory.mktemp("enjoy") / "model.zip"
     model.save(path)
     env.close()
-    from spil.imitation.io import save_json
+    from spil.io import save_json
     from spil.policy_search._files import sha256_file
 
     save_json(path.parent / "result.json", {"model_sha256": {"model.zip": sha256_file(path)}})
@@ -96,7 +96,7 @@ def test_enjoy_writes_a_video(sac_zip, tmp_path):
 
 
 def test_enjoy_runs_a_theta_npz_and_refuses_bad_models(tmp_path, capsys):
-    from spil.imitation.io import save_npz
+    from spil.io import save_npz
 
     enjoy = _load("enjoy")
     theta = tmp_path / "theta.npz"

@@ -4,6 +4,7 @@ Budget: < 15 s (regenerating the shipped file is most of it)."""
 import numpy as np
 import pytest
 
+from spil._util.linalg import is_spd
 from spil.envs.icub.demonstrations import (
     DATA_FILE,
     TASK_DURATIONS,
@@ -13,7 +14,6 @@ from spil.envs.icub.demonstrations import (
 )
 from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS, hand_kinematics
 from spil.envs.icub.task import SequencingTask, fit_task_models
-from spil.imitation.linalg import is_spd
 
 
 @pytest.fixture(scope="module")

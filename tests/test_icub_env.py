@@ -19,8 +19,8 @@ import pytest
 import spil.envs  # noqa: F401  (registers the ids)
 from spil.envs.icub.env import ICubSequencingEnv
 from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS, WRIST_JOINTS
-from spil.imitation.io import save_npz
 from spil.imitation.sequencing import ActivationSchedule
+from spil.io import save_npz
 
 ENV_ID = "spil/ICubSequencing-v0"
 

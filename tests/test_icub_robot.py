@@ -4,6 +4,7 @@ regularised covariance propagation of eq. (10.4). Budget: < 10 s."""
 import numpy as np
 import pytest
 
+from spil._util.linalg import is_spd
 from spil.envs.core.sim import BulletSim
 from spil.envs.icub.ik import NullSpaceIK, inverse3, null_space_covariance, null_space_precision
 from spil.envs.icub.robot import (
@@ -15,7 +16,6 @@ from spil.envs.icub.robot import (
     hand_kinematics,
     natural_configuration,
 )
-from spil.imitation.linalg import is_spd
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 import pytest
 
-from spil.imitation._checks import as_float_array, check_int, check_real, check_size
+from spil._util.checks import as_float_array, check_int, check_real, check_size
 from spil.imitation.adaptation import ViaPoint
 from spil.imitation.adaptation.phase import LinearPhase
 from spil.imitation.estimator import StructuredPredictionEstimator as SP

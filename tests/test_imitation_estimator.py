@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from spil._util.linalg import is_spd
 from spil.imitation.cancellation import scalar_shrink
 from spil.imitation.divergences import JEFFREYS
 from spil.imitation.estimator import StructuredPredictionEstimator as SP
-from spil.imitation.linalg import is_spd
 from spil.imitation.reference import ReferenceTrajectory
 from spil.imitation.solvers import ExactKernelWeights, NystromKernelWeights
 

@@ -7,10 +7,10 @@ import pytest
 from scipy.stats import multivariate_normal
 from sklearn.mixture import GaussianMixture as SklearnMixture
 
+from spil._util.linalg import is_spd
 from spil.imitation.data import load_lasa
 from spil.imitation.gaussian import log_gaussian
 from spil.imitation.gmm import ConvergenceWarning, GaussianMixture, NotFittedError, kmeans_plusplus
-from spil.imitation.linalg import is_spd
 
 
 def _blobs(n=300, seed=0):

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
+from spil._util.linalg import is_spd
 from spil.imitation.data import load_lasa
 from spil.imitation.gmm import GaussianMixture
 from spil.imitation.gmr import GaussianMixtureRegression, fit_gmr, fit_reference
-from spil.imitation.linalg import is_spd
 from spil.imitation.reference import ReferenceTrajectory
 
 

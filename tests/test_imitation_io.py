@@ -1,4 +1,4 @@
-"""Atomic writers of spil.imitation.io: text reports and matplotlib figures."""
+"""Atomic writers of spil.io: text reports and matplotlib figures."""
 
 import matplotlib
 
@@ -7,8 +7,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pytest  # noqa: E402
 
-import spil.imitation.io  # noqa: E402
-from spil.imitation.io import save_figure, save_text  # noqa: E402
+import spil.io  # noqa: E402
+from spil.io import save_figure, save_text  # noqa: E402
 
 
 def _figure():
@@ -51,7 +51,7 @@ def test_a_failed_write_leaves_the_previous_file(tmp_path, monkeypatch):
         def crash(src, dst):
             raise OSError("simulated crash before the rename")
 
-        monkeypatch.setattr(spil.imitation.io.os, "replace", crash)
+        monkeypatch.setattr(spil.io.os, "replace", crash)
         with pytest.raises(OSError, match="simulated"):
             save_figure(fig, path, dpi=30)
         with pytest.raises(OSError, match="simulated"):
@@ -67,8 +67,8 @@ def _probe_files(tmp_path):
     """Bad files of every kind a user hands a loader by mistake."""
     import numpy as np
 
-    from spil.imitation.io import save_json
     from spil.imitation.reference import ReferenceTrajectory
+    from spil.io import save_json
 
     t = np.linspace(0, 1, 10)
     good = tmp_path / "good.npz"
@@ -104,7 +104,7 @@ def _probe_files(tmp_path):
 
 def test_every_bad_file_raises_the_project_error_naming_it(tmp_path):
     from spil.imitation import GaussianMixture, ReferenceTrajectory
-    from spil.imitation.io import FileFormatError, load_json, load_npz
+    from spil.io import FileFormatError, load_json, load_npz
 
     good, probes = _probe_files(tmp_path)
     assert issubclass(FileFormatError, ValueError)
@@ -132,7 +132,7 @@ def test_zip_bomb_and_oversized_files_are_refused_before_decompressing(tmp_path)
 
     import numpy as np
 
-    from spil.imitation.io import MAX_LOAD_BYTES, FileFormatError, load_json, load_npz
+    from spil.io import MAX_LOAD_BYTES, FileFormatError, load_json, load_npz
 
     bomb = tmp_path / "bomb.npz"
     with zipfile.ZipFile(bomb, "w", compression=zipfile.ZIP_DEFLATED) as zf:
@@ -157,7 +157,7 @@ def test_format_version_written_and_checked(tmp_path):
 
     import numpy as np
 
-    from spil.imitation.io import (
+    from spil.io import (
         FORMAT_VERSION,
         FileFormatError,
         load_json,
@@ -186,7 +186,7 @@ def test_save_json_writes_null_for_non_finite_and_refuses_special_files(tmp_path
 
     import numpy as np
 
-    from spil.imitation.io import load_json, save_json
+    from spil.io import load_json, save_json
 
     path = save_json(tmp_path / "r.json", {"a": float("nan"), "b": [np.inf, np.float32(1.5)]})
     text = path.read_text()

@@ -6,6 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
+from spil._util.linalg import spd_inverse
 from spil.imitation.divergences import (
     JEFFREYS,
     KL,
@@ -14,7 +15,6 @@ from spil.imitation.divergences import (
     kl_rkl_combination,
 )
 from spil.imitation.estimator import StructuredPredictionEstimator as SP
-from spil.imitation.linalg import spd_inverse
 from spil.imitation.moment_decoding import cov_step, mean_step, weighted_moments
 from spil.imitation.reference import ReferenceTrajectory
 

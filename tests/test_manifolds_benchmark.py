@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from spil.imitation.io import load_json
+from spil.io import load_json
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 KEYS = {"max_on_manifold_err", "via_geodesic_err_rel", "C_m", "predict_1000_s", "predict_loop_s"}

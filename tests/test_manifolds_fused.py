@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from spil.imitation._compiled import numba_installed
+from spil._util.compiled import numba_installed
 from spil.imitation.manifolds import (
     ManifoldStructuredPredictionEstimator,
     Sphere,

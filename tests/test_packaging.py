@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGE_FOLDERS = {"imitation": "imitation", "envs": "envs", "policy_search": "policy_search"}
+SUBPACKAGES = ("imitation", "envs", "policy_search")
 NEIGHBOURS = ("imitation==1.0.1", "envs==1.4")
 
 
@@ -37,23 +37,28 @@ def _run(code: str, *, cwd: Path, pythonpath: str | None = None) -> subprocess.C
     )
 
 
-def test_package_list_matches_the_folders():
-    """Every folder with an ``__init__.py`` is a declared package, and nothing else is."""
-    config = _pyproject()["tool"]["setuptools"]
-    declared = set(config["packages"])
-    found = {"spil"}
-    for name, folder in PACKAGE_FOLDERS.items():
-        assert config["package-dir"][f"spil.{name}"] == folder
-        for init in (ROOT / folder).rglob("__init__.py"):
-            rel = init.parent.relative_to(ROOT / folder).parts
-            found.add(".".join(("spil", name, *rel)))
-    assert declared == found
+def test_the_source_tree_is_the_import_tree():
+    """``spil/`` holds the packages as they import (``spil/envs`` is ``spil.envs``), so
+    editors and type checkers resolve ``spil.*`` without an install; setuptools finds them
+    all, and nothing else sits beside ``spil`` as a package."""
+    assert _pyproject()["tool"]["setuptools"]["packages"]["find"]["include"] == [
+        "spil",
+        "spil.*",
+    ]
+    for name in SUBPACKAGES:
+        assert (ROOT / "spil" / name / "__init__.py").is_file()
+    stray = [p.name for p in ROOT.iterdir() if (p / "__init__.py").is_file()]
+    assert stray == ["spil"]
+    for folder in (ROOT / "spil").rglob("*"):
+        if folder.is_dir() and folder.name != "__pycache__" and any(folder.glob("*.py")):
+            assert (folder / "__init__.py").is_file(), f"{folder} lacks __init__.py"
 
 
 def test_no_bare_imports_of_the_folders():
-    """Code imports ``spil.imitation`` etc., never the bare folder names."""
+    """Code imports ``spil.imitation`` etc., never bare ``imitation`` / ``envs``, and nothing
+    outside ``spil`` reaches into ``spil._util`` but the tests."""
     bare = []
-    for folder in ("imitation", "envs", "policy_search", "scripts", "tests", "src"):
+    for folder in ("spil", "scripts", "tests"):
         for path in (ROOT / folder).rglob("*.py"):
             for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
                 if isinstance(node, ast.Import):
@@ -65,9 +70,25 @@ def test_no_bare_imports_of_the_folders():
                 bare += [
                     f"{path.relative_to(ROOT)}:{node.lineno} {n}"
                     for n in names
-                    if n.split(".")[0] in PACKAGE_FOLDERS
+                    if n.split(".")[0] in SUBPACKAGES
                 ]
     assert bare == []
+
+
+def test_envs_and_policy_search_import_no_private_module_of_imitation():
+    """Shared helpers live in ``spil._util`` and ``spil.io``; the envs and policy search use
+    only ``spil.imitation``'s public modules."""
+    private = []
+    for folder in ("envs", "policy_search"):
+        for path in (ROOT / "spil" / folder).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+                if isinstance(node, ast.ImportFrom) and (node.module or "").startswith(
+                    "spil.imitation"
+                ):
+                    parts = node.module.split(".")
+                    if any(part.startswith("_") for part in parts):
+                        private.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.module}")
+    assert private == []
 
 
 def test_declared_version_is_the_package_version():
@@ -136,8 +157,7 @@ def test_wheel_holds_only_the_spil_namespace(tmp_path):
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(ROOT / name, src / name)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
-    for folder in ("src", *PACKAGE_FOLDERS.values()):
-        shutil.copytree(ROOT / folder, src / folder, ignore=ignore)
+    shutil.copytree(ROOT / "spil", src / "spil", ignore=ignore)
     out = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation"]
         + ["-w", str(tmp_path / "dist"), str(src)],

@@ -7,7 +7,7 @@ import tarfile
 import numpy as np
 import pytest
 
-from spil.imitation.io import save_json, save_npz
+from spil.io import save_json, save_npz
 from spil.policy_search import PI2
 from spil.policy_search._files import CorruptStateError
 from spil.policy_search.archive import (

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spil.imitation.io import load_json, load_npz, save_json, save_npz
+from spil.io import load_json, load_npz, save_json, save_npz
 from spil.policy_search import CMAES, PI2
 from spil.policy_search._files import (
     CorruptStateError,

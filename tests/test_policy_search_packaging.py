@@ -36,5 +36,5 @@ def test_cma_is_in_the_extras_of_both_commands_not_a_runtime_dependency():
     assert "cma" not in {_name(r) for r in project["dependencies"]}
     extras = project["optional-dependencies"]
     for command in _readme_commands():
-        extra = re.search(r'pip install -e "\.\[(\w+)\]"', command).group(1)
+        extra = re.search(r'pip install (?:-c \S+ )?-e "\.\[(\w+)\]"', command).group(1)
         assert "cma" in {_name(r) for r in extras[extra]}, extra

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from spil.imitation.linalg import is_spd
+from spil._util.linalg import is_spd
 from spil.policy_search.pi2 import PI2, rng_from_json, rng_state_to_json
 from spil.policy_search.runner import rollout_seed, run_policy_search
 from spil.policy_search.toy import Quadratic, Rosenbrock, ToySequencingCost

@@ -216,7 +216,7 @@ def test_policy_class_floor_batched_gradient_is_the_forward_difference():
 
 @pytest.mark.parametrize("n", [2, 35, 140])
 def test_diagonal_floor_shortcut_is_the_eigenvalue_projection(n):
-    from spil.imitation.linalg import floor_eigenvalues
+    from spil._util.linalg import floor_eigenvalues
     from spil.policy_search.updates import DiagonalAdaptation
 
     rng = np.random.default_rng(n)

@@ -46,7 +46,7 @@ def test_train_pi2_resumes_and_extends(tmp_path):
         (longer["plain_cost"] - longer["final_cost"]) / longer["plain_cost"]
     )
     assert (tmp_path / "learning_curve.png").stat().st_size > 0
-    from spil.imitation.io import load_npz
+    from spil.io import load_npz
 
     theta = load_npz(tmp_path / "theta.npz")["theta"]
     assert theta.shape == (5, 7)
@@ -316,12 +316,12 @@ def test_summary_reports_the_lbfgs_result_as_an_upper_bound(tmp_path):
 
 def _refuse_replace(monkeypatch):
     """Make every atomic write fail at its final rename (a crash just before it)."""
-    import spil.imitation.io
+    import spil.io
 
     def refuse(src, dst):
         raise OSError("simulated crash before the rename")
 
-    monkeypatch.setattr(spil.imitation.io.os, "replace", refuse)
+    monkeypatch.setattr(spil.io.os, "replace", refuse)
 
 
 def test_summary_is_written_atomically(tmp_path, monkeypatch):
@@ -371,7 +371,7 @@ def test_train_pi2_runs_on_kuka_writing_with_the_generic_basis_policy(tmp_path):
     # Residual Cartesian velocities barely move the cost: the thesis std 0.1 is kept.
     assert out["exploration"]["source"] == "calibrated" and out["exploration"]["std"] == 0.1
     assert out["optimizer"]["initial_covariance_trace"] == pytest.approx(0.01 * 15)
-    from spil.imitation.io import load_npz
+    from spil.io import load_npz
 
     assert load_npz(tmp_path / "theta.npz")["theta"].shape == (5, 3)
     assert (tmp_path / "learning_curve.png").stat().st_size > 0
@@ -532,7 +532,7 @@ def test_curve_labels_count_the_seeds_at_each_later_end():
 
 
 def _plot_only_inputs(tmp_path, seeds=(0,), problem="toy_sequencing"):
-    from spil.imitation.io import save_json
+    from spil.io import save_json
     from spil.policy_search.archive import CURVES_FORMAT
 
     summary = {

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from spil.imitation.linalg import is_spd
+from spil._util.linalg import is_spd
 from spil.policy_search.updates import (
     BlockDiagonalAdaptation,
     DecayingExploration,

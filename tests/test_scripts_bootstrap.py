@@ -9,7 +9,7 @@ import _bench
 import numpy as np
 import pytest
 
-from spil.imitation.io import load_json
+from spil.io import load_json
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 

@@ -6,7 +6,7 @@ import pytest
 from scipy.integrate import cumulative_trapezoid
 from scipy.stats import multivariate_normal
 
-from spil.imitation.linalg import is_spd
+from spil._util.linalg import is_spd
 from spil.imitation.sequencing import (
     ActivationSchedule,
     TimeVaryingMixture,

@@ -77,6 +77,7 @@ from pathlib import Path
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
 
+from spil._util.linalg import is_spd
 from spil.imitation.adaptation import (
     KinematicEstimator,
     ViaPoint,
@@ -88,7 +89,6 @@ from spil.imitation.baselines import KMP, ProMP
 from spil.imitation.data import Demonstrations, load_lasa
 from spil.imitation.estimator import StructuredPredictionEstimator
 from spil.imitation.gmr import fit_reference
-from spil.imitation.linalg import is_spd
 from spil.imitation.metrics import mean_error
 from spil.imitation.reference import ReferenceTrajectory
 

@@ -44,7 +44,7 @@ from pathlib import Path  # noqa: E402
 import _bench  # noqa: F401  (the scripts' bootstrap: BLAS threads, sys.path)
 import numpy as np  # noqa: E402
 
-import spil.imitation as _pkg  # noqa: E402
+import spil as _pkg  # noqa: E402
 
 PACKAGE_DIR = str(Path(_pkg.__file__).resolve().parent)
 CLEAR_TYPES = (TypeError, ValueError, RuntimeError, FloatingPointError)
@@ -561,7 +561,7 @@ def _zip_bomb(path: Path) -> Path:
 
 def file_cases(w: World) -> list[Case]:
     from spil.imitation import GaussianMixture, ReferenceTrajectory
-    from spil.imitation.io import load_json, load_npz, save_json
+    from spil.io import load_json, load_npz, save_json
 
     probes = _probe_files(w)
     loaders = {

@@ -24,10 +24,10 @@ import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.special import logsumexp
 
+from spil._util.linalg import symmetrize
 from spil.imitation import gmm as gmm_module
 from spil.imitation.data import load_lasa
 from spil.imitation.gmm import GaussianMixture
-from spil.imitation.linalg import symmetrize
 
 LOG_2PI = np.log(2.0 * np.pi)
 

@@ -40,8 +40,8 @@ from spil.envs.icub.demonstrations import TASKS, load_demonstrations  # noqa: E4
 from spil.envs.icub.env import ICubSequencingEnv  # noqa: E402
 from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS  # noqa: E402
 from spil.envs.icub.task import fit_task_models  # noqa: E402
-from spil.imitation.io import load_npz  # noqa: E402
 from spil.imitation.metrics import mahalanobis_to_mixture  # noqa: E402
+from spil.io import load_npz  # noqa: E402
 
 TASK_COLOURS = {"pick_and_place": "tab:blue", "cleaning": "tab:red"}
 FEEDBACK_GAIN = 2.0  # 1/s

@@ -37,14 +37,14 @@ from pathlib import Path
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import numpy as np
 
+from spil._util.linalg import is_spd
 from spil.imitation.baselines import KMP, LPVDS, ProMP
 from spil.imitation.data import lasa_names, load_lasa
 from spil.imitation.estimator import StructuredPredictionEstimator
 from spil.imitation.gmr import fit_reference
-from spil.imitation.io import save_text
-from spil.imitation.linalg import is_spd
 from spil.imitation.metrics import covariance_error, mean_error
 from spil.imitation.reference import ReferenceTrajectory
+from spil.io import save_text
 
 DEFAULT_SHAPES = ("NShape", "Sshape", "WShape", "PShape")
 N_STATES = 10  # GMM states per letter (the thesis does not say); same for every shape
