@@ -290,8 +290,9 @@ def test_policy_class_floor_rejects_bad_flags(bad, tmp_path):
         floor.main(["--env", "toy", "--json", str(tmp_path / "f.json"), *bad])
 
 
-def test_summary_reports_the_lbfgs_result_as_an_upper_bound(tmp_path):
-    summarize = _load("summarize_results")
+def test_docs_report_the_lbfgs_result_as_an_upper_bound(tmp_path):
+    import build_docs_tables as tables
+
     (tmp_path / "policy_class_floor.json").write_text(
         json.dumps(
             {
@@ -304,14 +305,12 @@ def test_summary_reports_the_lbfgs_result_as_an_upper_bound(tmp_path):
             }
         )
     )
-    summarize.main(["--results", str(tmp_path)])
-    text = (tmp_path / "summary.md").read_text()
+    text = tables.expand("{{ table:lbfgs }}", tables.Results(tmp_path))
     assert "within 100 iterations" in text and "an upper bound" in text and "not a floor" in text
     assert (
         "O = 5: 1712 (3600 rollouts, stopped at the iteration limit), O = 10: 1500 "
         "(900 rollouts); PPO at 10,000 rollouts: 1438." in text
     )
-    assert "(compare_policy_search.json missing)" in text
 
 
 def _refuse_replace(monkeypatch):
@@ -325,11 +324,12 @@ def _refuse_replace(monkeypatch):
 
 
 def test_summary_is_written_atomically(tmp_path, monkeypatch):
-    summarize = _load("summarize_results")
+    import build_docs_tables as tables
+
     (tmp_path / "summary.md").write_text("previous summary\n")
     _refuse_replace(monkeypatch)
     with pytest.raises(OSError, match="simulated crash"):
-        summarize.main(["--results", str(tmp_path)])
+        tables.main(["--results", str(tmp_path), "--summary", str(tmp_path / "summary.md")])
     assert (tmp_path / "summary.md").read_text() == "previous summary\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.md"]  # no temp file left
 

@@ -82,5 +82,5 @@ STEPS: tuple[Step, ...] = (
             "results/benchmark_rl_quick",
         ),
     ),
-    Step("summary", "summarize_results"),
+    Step("summary", "build_docs_tables", ("--summary", "results/summary.md")),
 )

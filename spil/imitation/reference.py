@@ -122,15 +122,17 @@ class ReferenceTrajectory:
         covariances : array_like, shape (J, D, D)
             SPD.
 
-        Only the new rows are validated (as a reference of their own): this reference's rows
-        were checked when it was built, and re-running the SPD check on all ``N + J`` rows
-        would be most of the cost of an online via-point update.
-
         Raises
         ------
         TypeError, ValueError
             As the constructor, for the new rows; ``ValueError`` if their input or output
             dimension differs from this reference's.
+
+        Notes
+        -----
+        Only the new rows are validated (as a reference of their own): this reference's rows
+        were checked when it was built, and re-running the SPD check on all ``N + J`` rows
+        would be most of the cost of an online via-point update.
         """
         new = ReferenceTrajectory(inputs, means, covariances)
         if (new.input_dim, new.output_dim) != (self.input_dim, self.output_dim):
