@@ -142,11 +142,12 @@ def test_reproduce_reads_its_steps_from_one_place_and_every_step_names_a_real_op
         source = script.read_text()
         for flag in (a for a in step.argv if a.startswith("--")):
             assert re.search(rf"[\"']{flag}[\"']", source), (step.name, flag)
-        # every step writes its JSON and figures only where its command line says, and a
-        # script with a --json option writes none without it
+        # every step writes its JSON and figures only into the run's folder, and a script
+        # with a --json option writes none without it
         for flag, value in zip(step.argv, step.argv[1:]):
-            if flag in ("--json", "--out"):
-                assert value.startswith("results"), (step.name, flag, value)
+            if flag in ("--json", "--out", "--runs-dir", "--summary"):
+                assert value.startswith("{out}"), (step.name, flag, value)
+        assert not any(a == "results" or a.startswith("results/") for a in step.argv), step.name
         if _json_options(script):
             assert "--json" in step.argv, step.name
 
