@@ -51,7 +51,8 @@ def test_every_python_block_of_the_docs_runs_on_its_own(page, index, block):
 def test_every_placeholder_resolves_from_the_committed_results(page):
     tables = _tables()
     text = tables.expand(page.read_text(), tables.Results(ROOT / "results"))
-    assert not tables.PLACEHOLDER.search(text)
+    if page.name != "contributing.md":  # the one page that shows the syntax
+        assert "{{" not in text, "a placeholder inside `code` is not filled"
 
 
 def test_placeholders_format_scale_and_fail_loudly(tmp_path):
