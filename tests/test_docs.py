@@ -155,3 +155,13 @@ def test_the_site_builds_strict_and_its_reference_has_every_public_object(tmp_pa
     for image in (site / "results").rglob("*.png"):
         assert image.stat().st_size > 0
     assert (site / "results" / "figure_9_1.png").is_file()
+
+
+def test_the_hook_keeps_the_code_of_sphinx_roles_and_drops_the_role():
+    pytest.importorskip("mkdocs")
+    import runpy
+
+    hook = runpy.run_path(str(DOCS / "hooks" / "results.py"))
+    html = "see :func:<code>save_text</code> and :class:<code>~spil.io.FileFormatError</code>"
+    out = hook["on_page_content"](html, None, None, None)
+    assert out == "see <code>save_text</code> and <code>FileFormatError</code>"
