@@ -631,7 +631,14 @@ def compare(run: Results, committed: Results) -> list[dict]:
         if isinstance(ours, int | float) and isinstance(base, int | float) and base != 0:
             ratio = ours / base
         rows.append(
-            {"label": h.label, "run": ours, "committed": base, "ratio": ratio, "fmt": h.fmt}
+            {
+                "label": h.label,
+                "run": ours,
+                "committed": base,
+                "ratio": ratio,
+                "fmt": h.fmt,
+                "reduced": h.run_file is not None,
+            }
         )
     return rows
 
@@ -639,12 +646,17 @@ def compare(run: Results, committed: Results) -> list[dict]:
 def compare_text(rows: list[dict]) -> str:
     """The rows of :func:`compare` as a plain-text table."""
     out = [f"{'headline':56s} {'this run':>10s} {'committed':>10s} {'ratio':>7s}"]
+    reduced = False
     for r in rows:
         fmt = r["fmt"] if r["fmt"] != "d" else ""
         ours = "missing" if r["run"] is None else format_value(r["run"], fmt)
         base = "missing" if r["committed"] is None else format_value(r["committed"], fmt)
         ratio = "-" if r["ratio"] is None else f"{r['ratio']:.2f}"
-        out.append(f"{r['label'][:56]:56s} {ours:>10s} {base:>10s} {ratio:>7s}")
+        mark = " *" if r.get("reduced") else ""
+        reduced = reduced or bool(mark)
+        out.append(f"{r['label'][:56]:56s} {ours:>10s} {base:>10s} {ratio:>7s}{mark}")
+    if reduced:
+        out.append("* a step the main job runs at a reduced budget: not the committed setting")
     return "\n".join(out)
 
 
