@@ -28,7 +28,7 @@ from types import ModuleType
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil._util.checks import as_float_array, check_positive
+from spil._util.checks import as_float_array, check_int, check_positive
 
 __all__ = ["CMAES"]
 
@@ -224,11 +224,13 @@ class CMAES:
 
     def set_state(self, arrays: dict[str, np.ndarray], meta: dict) -> CMAES:
         """Rebuild the strategy by replaying the told history of :meth:`get_state`."""
-        samples = np.asarray(arrays["told_samples"], dtype=np.float64)
-        costs = np.asarray(arrays["told_costs"], dtype=np.float64)
-        if samples.shape[1:] != (self.popsize, self.n_params) or len(costs) != len(samples):
-            raise ValueError("checkpoint arrays do not match this optimiser's popsize / size")
-        if int(meta["iteration"]) != len(samples):
+        samples = as_float_array(
+            arrays["told_samples"], "state told_samples", shape=(None, self.popsize, self.n_params)
+        )
+        costs = as_float_array(arrays["told_costs"], "state told_costs", finite=False)
+        if costs.shape != samples.shape[:2] or np.any(costs == -np.inf):
+            raise ValueError("state told_costs must match told_samples and hold no -inf")
+        if check_int(meta.get("iteration"), "state iteration", 0) != len(samples):
             raise ValueError("checkpoint iteration does not match the stored history")
         self._build()
         for i, (x, c) in enumerate(zip(samples, costs)):

@@ -358,26 +358,71 @@ class PI2:
         return arrays, meta
 
     def set_state(self, arrays: dict[str, np.ndarray], meta: dict) -> PI2:
-        """Restore what :meth:`get_state` returned (bit-exactly)."""
-        mean = np.asarray(arrays["mean"], dtype=np.float64)
-        cov = np.asarray(arrays["covariance"], dtype=np.float64)
-        if mean.shape != self.mean_.shape or cov.shape != self.covariance_.shape:
-            raise ValueError("checkpoint arrays do not match this optimiser's parameter size")
-        self.mean_ = mean.copy()
-        self.covariance_ = cov.copy()
-        self.weights_ = np.asarray(arrays["weights"], dtype=np.float64).copy()
-        self.iteration_ = int(meta["iteration"])
+        """Restore what :meth:`get_state` returned (bit-exactly).
+
+        Raises
+        ------
+        ValueError
+            If an array has the wrong shape or holds a value no run can reach (a non-finite
+            mean, a covariance that is not SPD, negative weights, an iteration that is not
+            an int >= 0, ...): the message names the entry.
+        """
+        n = self.n_params
+        mean = as_float_array(arrays["mean"], "state mean", shape=(n,))
+        cov = as_float_array(arrays["covariance"], "state covariance", shape=(n, n))
+        if not is_spd(cov):
+            raise ValueError("state covariance must be symmetric positive definite")
+        weights = _state_weights(arrays["weights"])
+        iteration = meta.get("iteration")
+        iteration = check_int(iteration, "state iteration", 0)
         ess = meta.get("ess")
-        self.ess_ = float("nan") if ess is None else float(ess)
-        self._rng = rng_from_json(meta["rng_state"])
-        n_memory = int(meta.get("memory", 0))
+        if ess is not None and not (_is_number(ess) and math.isfinite(ess) and ess > 0):
+            raise ValueError(f"state ess must be null or a positive number, got {ess!r}")
+        n_memory = check_int(meta.get("memory", 0), "state memory", 0)
         if n_memory > self.reuse:
             raise ValueError(f"checkpoint remembers {n_memory} updates, reuse is {self.reuse}")
-        self._memory = [
-            tuple(
-                np.asarray(arrays[f"memory{i}_{key}"], dtype=np.float64).copy()
-                for key in ("samples", "costs", "mean", "chol")
+        try:
+            rng = rng_from_json(meta["rng_state"])
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ValueError(f"state rng_state is not a numpy bit generator state: {exc}") from None
+        memory = [
+            (
+                as_float_array(
+                    arrays[f"memory{i}_samples"], f"state memory{i}_samples", shape=(None, n)
+                ),
+                _state_costs(arrays[f"memory{i}_costs"], f"state memory{i}_costs"),
+                as_float_array(arrays[f"memory{i}_mean"], f"state memory{i}_mean", shape=(n,)),
+                as_float_array(arrays[f"memory{i}_chol"], f"state memory{i}_chol", shape=(n, n)),
             )
             for i in range(n_memory)
         ]
+        self.mean_, self.covariance_, self.weights_ = mean.copy(), cov.copy(), weights.copy()
+        self.iteration_ = iteration
+        self.ess_ = float("nan") if ess is None else float(ess)
+        self._rng = rng
+        self._memory = [tuple(a.copy() for a in m) for m in memory]  # type: ignore[misc]
         return self
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+
+
+def _state_weights(weights: object) -> np.ndarray:
+    """The stored weights: all NaN (before the first update) or non-negative, summing to 1."""
+    w = np.asarray(weights, dtype=np.float64)
+    if w.ndim != 1 or w.size == 0:
+        raise ValueError(f"state weights must have shape (L,), got {w.shape}")
+    if np.all(np.isnan(w)):
+        return w
+    if not np.all(np.isfinite(w)) or np.any(w < 0) or not np.isclose(w.sum(), 1.0):
+        raise ValueError("state weights must be finite, non-negative and sum to 1")
+    return w
+
+
+def _state_costs(costs: object, name: str) -> np.ndarray:
+    """Stored rollout costs: finite, +inf or NaN (failed rollouts), never -inf."""
+    c = np.asarray(costs, dtype=np.float64)
+    if c.ndim != 1 or np.any(c == -np.inf):
+        raise ValueError(f"{name} must have shape (L,) and no -inf, got shape {c.shape}")
+    return c

@@ -496,6 +496,55 @@ def _check_schedule(checkpoint_every: int | None, checkpoint_seconds: float | No
         check_positive(checkpoint_seconds, "checkpoint_seconds", allow_zero=True)
 
 
+@dataclass
+class _RunContext:
+    """Everything one call of :func:`run_policy_search` works with, set up once.
+
+    The settings (validated by :func:`run_policy_search`) and the state of the session: the
+    log, the fixed seed of the mean's evaluations, the session's clock and the iteration of
+    the last committed checkpoint.
+    """
+
+    optimizer: AskTellOptimizer
+    rollout: Callable[[np.ndarray, int], float]
+    n_updates: int
+    seed: int
+    directory: Path | None = None
+    checkpoint_every: int | None = None
+    checkpoint_seconds: float | None = None
+    map_fn: Callable[..., Iterable] = map
+    progress: bool = True
+    desc: str | None = None
+    on_update: Callable[[int, int, float], None] | None = None
+    on_checkpoint: Callable[[Path], None] | None = None
+    log: _Log | None = None
+    eval_seed: int = 0
+    t0: float = 0.0
+    wall_offset: float = 0.0
+    saved_at: int | None = None
+    resumed_from: int = 0
+
+    def evaluate(self, thetas: np.ndarray, seeds: list[int]) -> np.ndarray:
+        """Costs ``(len(seeds),)`` of the rows of ``thetas``."""
+        return _evaluate(self.rollout, thetas, seeds, self.map_fn)
+
+    def evaluate_one(self, theta: np.ndarray) -> float:
+        """Cost of one parameter vector at the mean's seed."""
+        return float(self.evaluate(np.asarray(theta)[None], [self.eval_seed])[0])
+
+    def elapsed(self) -> float:
+        """Wall seconds of the run so far, summed over resumed sessions."""
+        return self.wall_offset + time.perf_counter() - self.t0
+
+    def save(self) -> None:
+        """Commit a checkpoint (the directory must be set) and call the hook."""
+        assert self.directory is not None and self.log is not None
+        _save_checkpoint(self.directory, self.optimizer, self.seed, self.log)
+        self.saved_at = self.optimizer.iteration_
+        if self.on_checkpoint is not None:
+            self.on_checkpoint(self.directory)
+
+
 def run_policy_search(
     optimizer: AskTellOptimizer,
     rollout: Callable[[np.ndarray, int], float],
@@ -524,157 +573,78 @@ def run_policy_search(
         Total number of updates of the run (a resumed run continues up to it). The rollout
         budget is ``n_updates * L``.
     seed : int
-        Seeds the rollouts (:func:`rollout_seed`); the optimiser has its own seed.
+        Seeds the rollouts (:func:`rollout_seed`), an int >= 0; the optimiser has its own.
     checkpoint_dir : path, optional
-        Where to log and checkpoint. If it holds a checkpoint of the same run (same
-        optimiser config and seed) the run resumes from it, after checking its sha256
-        checksums (:class:`~spil.policy_search._files.CorruptStateError` for a modified
-        state) and that the rollout still gives the logged cost at the initial parameters
-        (ValueError otherwise: the cost function changed and resuming would mix two
-        problems). The directory is locked for the run
-        (:class:`~spil.policy_search._files.RunDirectoryBusy` if another run holds it), and
-        leftovers of a killed run (temporary files, unreferenced state files) are removed.
+        Where to log and checkpoint (module notes). A checkpoint of the same run (same
+        optimiser config and seed) is resumed after its sha256 checksums are verified
+        (:class:`~spil.policy_search._files.CorruptStateError` otherwise) and the rollout
+        is checked to give the logged costs at the initial parameters and at their probe
+        (ValueError otherwise: the problem changed). The directory is locked for the run
+        (:class:`~spil.policy_search._files.RunDirectoryBusy` while another process or
+        thread holds it) and a killed run's leftovers are removed.
     checkpoint_every, checkpoint_seconds : int, float or None
         Checkpoint after every ``checkpoint_every`` updates, or once ``checkpoint_seconds``
         have passed since the last checkpoint, whichever comes first (``None`` disables a
-        criterion; both ``None``: only at the end). The last update is always checkpointed
-        (and a fresh run of 0 updates writes its initial state). A kill loses at most the
-        updates since the last checkpoint (a run killed before its first one starts over),
-        and the resumed result is bit-identical either way. The default (10 s) keeps the
-        checkpoint I/O at about 1 % of the wall time on the iCub task
-        (``scripts/benchmark_checkpoint.py``).
+        criterion). The last update is always checkpointed (a fresh run of 0 updates writes
+        its initial state); a kill loses at most the updates since the last checkpoint and
+        the resumed result is bit-identical either way. The default (10 s) keeps the I/O at
+        about 1 % of the wall time on the iCub task (``scripts/benchmark_checkpoint.py``).
     map_fn : callable, optional
-        ``map``-like ``map_fn(rollout, thetas, seeds)``; e.g. ``executor.map`` to run the
+        ``map``-like ``map_fn(rollout, thetas, seeds)``, e.g. ``executor.map`` to run the
         ``L`` rollouts of an update in parallel. Default: built-in ``map``.
     progress : bool
-        Show a tqdm bar.
+        Show a tqdm bar (``desc`` its label).
     on_update : callable, optional
-        ``on_update(iteration, rollouts, mean_cost)`` after every update (e.g. to report
-        to Ray Tune); it may raise to stop the run, which is then resumable from its last
-        checkpoint.
+        ``on_update(iteration, rollouts, mean_cost)`` after every update (e.g. to report to
+        Ray Tune); it may raise to stop the run, resumable from its last checkpoint.
     on_checkpoint : callable, optional
-        ``on_checkpoint(checkpoint_dir)`` after every committed checkpoint (e.g. to copy the
-        directory to shared storage).
+        ``on_checkpoint(checkpoint_dir)`` after every committed checkpoint.
 
     Returns
     -------
     SearchResult
     """
-    optimizer = check_optimizer(optimizer)
-    n_updates = check_int(n_updates, "n_updates", 0)
+    ctx = _RunContext(
+        optimizer=check_optimizer(optimizer),
+        rollout=rollout,
+        n_updates=check_int(n_updates, "n_updates", 0),
+        seed=check_int(seed, "seed", 0),
+        directory=None if checkpoint_dir is None else Path(checkpoint_dir),
+        checkpoint_every=checkpoint_every,
+        checkpoint_seconds=checkpoint_seconds,
+        map_fn=map if map_fn is None else map_fn,
+        progress=bool(progress),
+        desc=desc,
+        on_update=on_update,
+        on_checkpoint=on_checkpoint,
+    )
     if not callable(rollout):
         raise TypeError("rollout must be callable as rollout(theta, seed) -> cost")
     _check_schedule(checkpoint_every, checkpoint_seconds)
-    map_fn = map if map_fn is None else map_fn
-    hooks = (on_update, on_checkpoint)
-    if checkpoint_dir is None:
-        return _run(
-            optimizer, rollout, n_updates, seed, None, None, None, map_fn, progress, desc, hooks
-        )
-    directory = Path(checkpoint_dir)
-    with DirectoryLock(directory):
-        return _run(
-            optimizer,
-            rollout,
-            n_updates,
-            seed,
-            directory,
-            checkpoint_every,
-            checkpoint_seconds,
-            map_fn,
-            progress,
-            desc,
-            hooks,
-        )
+    if ctx.directory is None:
+        return _run(ctx)
+    with DirectoryLock(ctx.directory):
+        return _run(ctx)
 
 
-def _run(
-    optimizer: AskTellOptimizer,
-    rollout: Callable,
-    n_updates: int,
-    seed: int,
-    directory: Path | None,
-    checkpoint_every: int | None,
-    checkpoint_seconds: float | None,
-    map_fn: Callable,
-    progress: bool,
-    desc: str | None,
-    hooks: tuple = (None, None),
-) -> SearchResult:
-    n_samples = int(optimizer.n_samples)
-    log = _restore(directory, optimizer, seed) if directory is not None else None
-    resumed_from = 0
-    eval_seed = rollout_seed(seed, 0, -1)
-    t0 = time.perf_counter()
-    wall_offset = 0.0
+def _run(ctx: _RunContext) -> SearchResult:
+    """Start or resume the log, run the updates, and collect the result."""
+    optimizer = ctx.optimizer
+    if ctx.directory is not None:
+        ctx.log = _restore(ctx.directory, optimizer, ctx.seed)
+    ctx.eval_seed = rollout_seed(ctx.seed, 0, -1)
+    ctx.t0 = time.perf_counter()
     try:
-        if log is None:
-            log = _Log(n_samples, optimizer.n_params)
-            mean_cost = float(_evaluate(rollout, optimizer.mean_[None], [eval_seed], map_fn)[0])
-            log.probe_cost = float(
-                _evaluate(rollout, probe_theta(optimizer.mean_)[None], [eval_seed], map_fn)[0]
-            )
-            if directory is not None:
-                log.open(directory / _LOG_NAME, None)
-            log.append(
-                0,
-                mean_cost,
-                None,
-                float("nan"),
-                optimizer.exploration_trace_,
-                time.perf_counter() - t0,
-                optimizer.mean_,
-            )
-            saved_at = None  # nothing committed yet
+        if ctx.log is None:
+            _start_log(ctx)
         else:
-            saved_at = optimizer.iteration_
-            resumed_from = optimizer.iteration_
-            # A resumed run must optimise the same cost: re-evaluate the logged initial
-            # point. (Relative 1e-9, not bit equality: a refactoring of the cost that changes
-            # it in the last digits must not block a resume; a changed problem changes it
-            # far more.)
-            points = [(log.means[0], log.mean_cost[0])]
-            if log.probe_cost is not None:
-                points.append((probe_theta(log.means[0]), log.probe_cost))
-            for theta, logged in points:
-                again = float(_evaluate(rollout, theta[None], [eval_seed], map_fn)[0])
-                same = np.isclose(again, logged, rtol=1e-9, atol=0.0) or (
-                    np.isnan(again) & np.isnan(logged)
-                )
-                if not same:
-                    raise ValueError(
-                        f"{directory}: the rollout cost changed since the checkpoint was "
-                        f"written (cost {again!r} != logged {logged!r}); resuming would mix "
-                        "two problems"
-                    )
-            if resumed_from > n_updates:
-                raise ValueError(
-                    f"checkpoint is at update {resumed_from}, beyond the requested {n_updates}"
-                )
-            wall_offset = log.wall[-1]
-        _loop(
-            optimizer,
-            rollout,
-            n_updates,
-            seed,
-            directory,
-            checkpoint_every,
-            checkpoint_seconds,
-            map_fn,
-            progress,
-            desc,
-            log,
-            eval_seed,
-            t0,
-            wall_offset,
-            saved_at,
-            hooks,
-        )
+            _check_resume(ctx)
+        _loop(ctx)
     finally:
-        if log is not None:
-            log.close()
-
-    arrays = log.arrays()
+        if ctx.log is not None:
+            ctx.log.close()
+    assert ctx.log is not None
+    arrays = ctx.log.arrays()
     costs = arrays["costs"]
     return SearchResult(
         mean=optimizer.mean_.copy(),
@@ -687,84 +657,120 @@ def _run(
         wall_s=arrays["wall"],
         means=arrays["means"],
         optimizer=optimizer,
-        resumed_from=resumed_from,
-        probe_cost=log.probe_cost,
+        resumed_from=ctx.resumed_from,
+        probe_cost=ctx.log.probe_cost,
     )
 
 
-def _loop(
-    optimizer: AskTellOptimizer,
-    rollout: Callable,
-    n_updates: int,
-    seed: int,
-    directory: Path | None,
-    checkpoint_every: int | None,
-    checkpoint_seconds: float | None,
-    map_fn: Callable,
-    progress: bool,
-    desc: str | None,
-    log: _Log,
-    eval_seed: int,
-    t0: float,
-    wall_offset: float,
-    saved_at: int | None,
-    hooks: tuple,
-) -> None:
+def _start_log(ctx: _RunContext) -> None:
+    """A fresh run: point 0 of the curve (the mean's cost) and the probe's cost."""
+    optimizer = ctx.optimizer
+    log = ctx.log = _Log(int(optimizer.n_samples), optimizer.n_params)
+    mean_cost = ctx.evaluate_one(optimizer.mean_)
+    log.probe_cost = ctx.evaluate_one(probe_theta(optimizer.mean_))
+    if ctx.directory is not None:
+        log.open(ctx.directory / _LOG_NAME, None)
+    log.append(
+        0,
+        mean_cost,
+        None,
+        float("nan"),
+        optimizer.exploration_trace_,
+        time.perf_counter() - ctx.t0,
+        optimizer.mean_,
+    )
+    ctx.saved_at = None  # nothing committed yet
+
+
+def _check_resume(ctx: _RunContext) -> None:
+    """A resumed run must optimise the same cost: re-evaluate the logged initial point and
+    probe. (Relative 1e-9, not bit equality: a refactoring of the cost that changes it in
+    the last digits must not block a resume; a changed problem changes it far more.)"""
+    log = ctx.log
+    assert log is not None
+    ctx.saved_at = ctx.resumed_from = ctx.optimizer.iteration_
+    points = [(log.means[0], log.mean_cost[0])]
+    if log.probe_cost is not None:
+        points.append((probe_theta(log.means[0]), log.probe_cost))
+    for theta, logged in points:
+        again = ctx.evaluate_one(theta)
+        same = np.isclose(again, logged, rtol=1e-9, atol=0.0) or (
+            np.isnan(again) & np.isnan(logged)
+        )
+        if not same:
+            raise ValueError(
+                f"{ctx.directory}: the rollout cost changed since the checkpoint was "
+                f"written (cost {again!r} != logged {logged!r}); resuming would mix "
+                "two problems"
+            )
+    if ctx.resumed_from > ctx.n_updates:
+        raise ValueError(
+            f"checkpoint is at update {ctx.resumed_from}, beyond the requested {ctx.n_updates}"
+        )
+    ctx.wall_offset = log.wall[-1]
+
+
+def _checkpoint_due(ctx: _RunContext, since: int, last_save: float) -> bool:
+    """Whether the update just done is to be checkpointed (see :func:`run_policy_search`)."""
+    it = ctx.optimizer.iteration_
+    return (
+        it == ctx.n_updates
+        or (ctx.checkpoint_every is not None and it - since >= ctx.checkpoint_every)
+        or (
+            ctx.checkpoint_seconds is not None
+            and time.perf_counter() - last_save >= ctx.checkpoint_seconds
+        )
+    )
+
+
+def _update(ctx: _RunContext) -> float:
+    """One ask / evaluate / tell / evaluate-the-mean step, logged; the mean's cost."""
+    optimizer, log = ctx.optimizer, ctx.log
+    assert log is not None
+    it = optimizer.iteration_
+    samples = optimizer.ask()
+    costs = ctx.evaluate(samples, [rollout_seed(ctx.seed, it, j) for j in range(len(samples))])
+    optimizer.tell(samples, costs)
+    mean_cost = ctx.evaluate_one(optimizer.mean_)
+    log.append(
+        log.rollouts[-1] + samples.shape[0],
+        mean_cost,
+        costs,
+        float(optimizer.ess_),
+        optimizer.exploration_trace_,
+        ctx.elapsed(),
+        optimizer.mean_,
+    )
+    return mean_cost
+
+
+def _loop(ctx: _RunContext) -> None:
+    """The updates up to ``ctx.n_updates``, checkpointed on schedule and at the end."""
     from tqdm.auto import tqdm
 
-    on_update, on_checkpoint = hooks
-
-    def save() -> None:
-        _save_checkpoint(directory, optimizer, seed, log)
-        if on_checkpoint is not None:
-            on_checkpoint(directory)
-
+    optimizer, log = ctx.optimizer, ctx.log
+    assert log is not None
     bar = tqdm(
-        total=n_updates,
+        total=ctx.n_updates,
         initial=optimizer.iteration_,
-        disable=not progress,
-        desc=desc,
+        disable=not ctx.progress,
+        desc=ctx.desc,
         unit="update",
         leave=False,
     )
     last_save = time.perf_counter()
     since = optimizer.iteration_  # updates are counted from here for checkpoint_every
     try:
-        while optimizer.iteration_ < n_updates:
-            it = optimizer.iteration_
-            samples = optimizer.ask()
-            seeds = [rollout_seed(seed, it, j) for j in range(samples.shape[0])]
-            costs = _evaluate(rollout, samples, seeds, map_fn)
-            optimizer.tell(samples, costs)
-            mean_cost = float(_evaluate(rollout, optimizer.mean_[None], [eval_seed], map_fn)[0])
-            log.append(
-                log.rollouts[-1] + samples.shape[0],
-                mean_cost,
-                costs,
-                float(optimizer.ess_),
-                optimizer.exploration_trace_,
-                wall_offset + time.perf_counter() - t0,
-                optimizer.mean_,
-            )
-            if directory is not None:
-                now = time.perf_counter()
-                due = (
-                    optimizer.iteration_ == n_updates
-                    or (
-                        checkpoint_every is not None
-                        and optimizer.iteration_ - since >= checkpoint_every
-                    )
-                    or (checkpoint_seconds is not None and now - last_save >= checkpoint_seconds)
-                )
-                if due:
-                    save()
-                    last_save, since = time.perf_counter(), optimizer.iteration_
-                    saved_at = optimizer.iteration_
+        while optimizer.iteration_ < ctx.n_updates:
+            mean_cost = _update(ctx)
+            if ctx.directory is not None and _checkpoint_due(ctx, since, last_save):
+                ctx.save()
+                last_save, since = time.perf_counter(), optimizer.iteration_
             bar.update(1)
             bar.set_postfix(cost=f"{mean_cost:.4g}")
-            if on_update is not None:
-                on_update(optimizer.iteration_, log.rollouts[-1], mean_cost)
-        if directory is not None and saved_at != optimizer.iteration_:
-            save()  # e.g. a fresh 0-update run
+            if ctx.on_update is not None:
+                ctx.on_update(optimizer.iteration_, log.rollouts[-1], mean_cost)
+        if ctx.directory is not None and ctx.saved_at != optimizer.iteration_:
+            ctx.save()  # e.g. a fresh 0-update run
     finally:
         bar.close()

@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike
 
 from spil._util.checks import as_float_array, check_positive
 from spil._util.linalg import floor_eigenvalues, symmetrize
+from spil.policy_search._registry import KindRegistry
 
 __all__ = [
     "weighted_mean_update",
@@ -68,8 +69,11 @@ class ExplorationUpdate:
     """Base class: ``update(covariance (n,n), mean (n,), samples (L,n), weights (L,), iteration)``.
 
     Implementations are stateless (everything they need is in the arguments), so the
-    optimiser's checkpoint does not have to store them beyond their parameters.
+    optimiser's checkpoint does not have to store them beyond their parameters
+    (:meth:`get_params`, from which :func:`make_exploration` rebuilds them).
     """
+
+    kind = ""
 
     def update(
         self,
@@ -101,11 +105,18 @@ class ExplorationUpdate:
         raise NotImplementedError  # pragma: no cover - interface
 
     def get_params(self) -> dict:
-        raise NotImplementedError  # pragma: no cover - interface
+        """``{"kind": ..., **options}``: what :func:`make_exploration` rebuilds this from."""
+        return {"kind": self.kind}
 
 
+_EXPLORATIONS: KindRegistry[ExplorationUpdate] = KindRegistry("exploration", ExplorationUpdate)
+
+
+@_EXPLORATIONS.register
 class FixedExploration(ExplorationUpdate):
     """Keep ``Sigma_eps`` constant (the thesis: ``Sigma_eps = 1e-2 I`` throughout)."""
+
+    kind = "fixed"
 
     def update(
         self,
@@ -117,10 +128,8 @@ class FixedExploration(ExplorationUpdate):
     ) -> np.ndarray:
         return np.array(covariance, dtype=np.float64, copy=True)
 
-    def get_params(self) -> dict:
-        return {"kind": "fixed"}
 
-
+@_EXPLORATIONS.register
 class DecayingExploration(ExplorationUpdate):
     """``Sigma_{i+1} = max(decay * Sigma_i, floor)`` in eigenvalues.
 
@@ -131,6 +140,8 @@ class DecayingExploration(ExplorationUpdate):
     floor : float
         Smallest eigenvalue (a variance) allowed, > 0.
     """
+
+    kind = "decay"
 
     def __init__(self, decay: float = 0.95, floor: float = 1e-4) -> None:
         self.decay = check_positive(decay, "decay")
@@ -149,20 +160,45 @@ class DecayingExploration(ExplorationUpdate):
         return floor_eigenvalues(self.decay * np.asarray(covariance, dtype=float), self.floor)
 
     def get_params(self) -> dict:
-        return {"kind": "decay", "decay": self.decay, "floor": self.floor}
+        return {"kind": self.kind, "decay": self.decay, "floor": self.floor}
 
 
 class _Adaptation(ExplorationUpdate):
-    kind = ""
+    """PI^2-CMA: ``Sigma = (1 - a) P(Sigma) + a E``, floored, one implementation for all.
 
-    def __init__(self, learning_rate: float = 1.0, floor: float = 1e-4) -> None:
+    ``E`` is the weighted scatter ``sum_l P_l eps_l eps_l^T`` restricted to a pattern
+    (:meth:`_estimate`: its diagonal, all of it, or per-parameter blocks). ``P`` keeps the
+    old covariance as it is, or — with block ``labels`` — projects it onto the same block
+    pattern, so the result is block diagonal even from a full start. The floor bounds every
+    eigenvalue (of every block, with labels).
+    """
+
+    def __init__(
+        self, learning_rate: float = 1.0, floor: float = 1e-4, labels: ArrayLike | None = None
+    ) -> None:
         self.learning_rate = check_positive(learning_rate, "learning_rate")
         if self.learning_rate > 1:
             raise ValueError(f"learning_rate must be in (0, 1], got {learning_rate!r}")
         self.floor = check_positive(floor, "floor")
+        self.labels: np.ndarray | None = None
+        if labels is not None:
+            lab = np.asarray(labels)
+            if lab.ndim != 1 or lab.size == 0 or not np.issubdtype(lab.dtype, np.integer):
+                raise ValueError(
+                    f"labels must be a non-empty integer array of shape (n,), got {lab!r}"
+                )
+            self.labels = lab.astype(np.int64)
 
     def _estimate(self, mean: np.ndarray, samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
         raise NotImplementedError  # pragma: no cover - interface
+
+    def _mask(self, n: int) -> np.ndarray | None:
+        """The block pattern ``(n, n)`` of ``labels`` (``None`` without labels)."""
+        if self.labels is None:
+            return None
+        if self.labels.size != n:
+            raise ValueError(f"labels has {self.labels.size} entries but theta has {n}")
+        return self.labels[:, None] == self.labels[None, :]
 
     def update(
         self,
@@ -173,13 +209,22 @@ class _Adaptation(ExplorationUpdate):
         iteration: int,
     ) -> np.ndarray:
         cov = np.asarray(covariance, dtype=float)
+        mask = self._mask(cov.shape[0])
         estimate = self._estimate(
             np.asarray(mean, float), np.asarray(samples, float), np.asarray(weights, float)
         )
-        blended = (1.0 - self.learning_rate) * cov + self.learning_rate * estimate
-        return self._floor(blended)
+        kept = (1.0 - self.learning_rate) * cov
+        if mask is not None:
+            kept = np.where(mask, kept, 0.0)
+        return self._floor(kept + self.learning_rate * estimate)
 
     def _floor(self, cov: np.ndarray) -> np.ndarray:
+        if self.labels is not None:
+            out = np.zeros_like(cov)
+            for block in np.unique(self.labels):
+                idx = np.flatnonzero(self.labels == block)
+                out[np.ix_(idx, idx)] = floor_eigenvalues(cov[np.ix_(idx, idx)], self.floor)
+            return out
         if not np.any(cov[~np.eye(len(cov), dtype=bool)]):
             # A diagonal matrix's eigenvalues are its diagonal: floor it directly (the
             # eigendecomposition's O(n^3) per update dominates 140-parameter runs otherwise).
@@ -187,9 +232,13 @@ class _Adaptation(ExplorationUpdate):
         return floor_eigenvalues(cov, self.floor)
 
     def get_params(self) -> dict:
-        return {"kind": self.kind, "learning_rate": self.learning_rate, "floor": self.floor}
+        params = {"kind": self.kind, "learning_rate": self.learning_rate, "floor": self.floor}
+        if self.labels is not None:
+            params["labels"] = self.labels.tolist()
+        return params
 
 
+@_EXPLORATIONS.register
 class DiagonalAdaptation(_Adaptation):
     """Diagonal PI^2-CMA: ``Sigma = (1-a) Sigma + a diag(sum_l P_l eps_l^2)``, floored.
 
@@ -206,20 +255,28 @@ class DiagonalAdaptation(_Adaptation):
 
     kind = "diagonal"
 
+    def __init__(self, learning_rate: float = 1.0, floor: float = 1e-4) -> None:
+        super().__init__(learning_rate, floor)
+
     def _estimate(self, mean: np.ndarray, samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
         eps = samples - mean
         return np.diag(weights @ (eps**2))
 
 
+@_EXPLORATIONS.register
 class FullAdaptation(_Adaptation):
     """Full PI^2-CMA ``sum_l P_l eps_l eps_l^T`` (rank <= L; not recommended for L << n)."""
 
     kind = "full"
 
+    def __init__(self, learning_rate: float = 1.0, floor: float = 1e-4) -> None:
+        super().__init__(learning_rate, floor)
+
     def _estimate(self, mean: np.ndarray, samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
         return _weighted_scatter(mean, samples, weights)
 
 
+@_EXPLORATIONS.register
 class BlockDiagonalAdaptation(_Adaptation):
     """PI^2-CMA restricted to blocks of parameters (e.g. the basis weights of one joint).
 
@@ -235,52 +292,12 @@ class BlockDiagonalAdaptation(_Adaptation):
     kind = "block"
 
     def __init__(self, labels: ArrayLike, learning_rate: float = 1.0, floor: float = 1e-4) -> None:
-        super().__init__(learning_rate=learning_rate, floor=floor)
-        lab = np.asarray(labels)
-        if lab.ndim != 1 or lab.size == 0 or not np.issubdtype(lab.dtype, np.integer):
-            raise ValueError(f"labels must be a non-empty integer array of shape (n,), got {lab!r}")
-        self.labels = lab.astype(np.int64)
-
-    def _mask(self) -> np.ndarray:
-        return self.labels[:, None] == self.labels[None, :]
-
-    def _check(self, n: int) -> None:
-        if self.labels.size != n:
-            raise ValueError(f"labels has {self.labels.size} entries but theta has {n}")
+        super().__init__(learning_rate, floor, labels=labels)
 
     def _estimate(self, mean: np.ndarray, samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
-        self._check(mean.size)
-        return np.where(self._mask(), _weighted_scatter(mean, samples, weights), 0.0)
-
-    def update(
-        self,
-        covariance: ArrayLike,
-        mean: ArrayLike,
-        samples: ArrayLike,
-        weights: ArrayLike,
-        iteration: int,
-    ) -> np.ndarray:
-        cov = np.asarray(covariance, dtype=float)
-        self._check(cov.shape[0])
-        estimate = self._estimate(
-            np.asarray(mean, float), np.asarray(samples, float), np.asarray(weights, float)
-        )
-        # The old covariance is projected onto the block pattern too, so the result is
-        # block diagonal even when the search started from a full covariance.
-        blended = np.where(self._mask(), (1.0 - self.learning_rate) * cov, 0.0)
-        return self._floor(blended + self.learning_rate * estimate)
-
-    def _floor(self, cov: np.ndarray) -> np.ndarray:
-        out = np.zeros_like(cov)
-        for block in np.unique(self.labels):
-            idx = np.flatnonzero(self.labels == block)
-            out[np.ix_(idx, idx)] = floor_eigenvalues(cov[np.ix_(idx, idx)], self.floor)
-        return out
-
-    def get_params(self) -> dict:
-        params = super().get_params()
-        params["labels"] = self.labels.tolist()
-        return params
+        mask = self._mask(mean.size)
+        assert mask is not None  # a block adaptation always has labels
+        return np.where(mask, _weighted_scatter(mean, samples, weights), 0.0)
 
 
 def joint_block_labels(n_basis: int, n_joints: int) -> np.ndarray:
@@ -299,29 +316,7 @@ def joint_block_labels(n_basis: int, n_joints: int) -> np.ndarray:
 def make_exploration(spec: ExplorationUpdate | str | dict) -> ExplorationUpdate:
     """Build an exploration update from an instance, a kind string or a ``{"kind": ...}`` dict.
 
-    Kinds: ``"fixed"``, ``"decay"``, ``"diagonal"``, ``"block"`` (needs ``labels``), ``"full"``.
+    Kinds: ``"fixed"``, ``"decay"``, ``"diagonal"``, ``"block"`` (needs ``labels``), ``"full"``
+    (:class:`~spil.policy_search._registry.KindRegistry` says how a spec is read).
     """
-    if isinstance(spec, ExplorationUpdate):
-        return spec
-    if isinstance(spec, str):
-        spec = {"kind": spec}
-    if not isinstance(spec, dict) or "kind" not in spec:
-        raise TypeError(
-            "exploration must be an ExplorationUpdate, a kind string or a dict with a 'kind' key,"
-            f" got {spec!r}"
-        )
-    params = dict(spec)
-    kind = params.pop("kind")
-    classes = {
-        "fixed": FixedExploration,
-        "decay": DecayingExploration,
-        "diagonal": DiagonalAdaptation,
-        "block": BlockDiagonalAdaptation,
-        "full": FullAdaptation,
-    }
-    if kind not in classes:
-        raise ValueError(f"exploration kind must be one of {sorted(classes)}, got {kind!r}")
-    try:
-        return classes[kind](**params)
-    except TypeError as exc:
-        raise TypeError(f"bad options for exploration {kind!r}: {exc}") from None
+    return _EXPLORATIONS.make(spec)

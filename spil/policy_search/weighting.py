@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spil._util.checks import check_positive
+from spil.policy_search._registry import KindRegistry
 
 __all__ = [
     "CostWeighting",
@@ -56,6 +57,17 @@ def _validated_costs(costs: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     return arr, finite
 
 
+def _unit_range(arr: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """``(arr - lo) / (hi - lo)``, in ``[0, 1]`` on ``[lo, hi]`` even when ``hi - lo``
+    overflows (costs near ``+-1.8e308``: the halved form is exact in binary floating point
+    except for subnormals, where a last bit is lost)."""
+    with np.errstate(over="ignore"):
+        span = hi - lo
+    if np.isfinite(span):
+        return (arr - lo) / span
+    return (arr / 2 - lo / 2) / (hi / 2 - lo / 2)
+
+
 def _normalised_exp(exponents: np.ndarray, finite: np.ndarray) -> np.ndarray:
     weights = np.zeros_like(exponents)
     weights[finite] = np.exp(exponents[finite])
@@ -65,6 +77,8 @@ def _normalised_exp(exponents: np.ndarray, finite: np.ndarray) -> np.ndarray:
 class CostWeighting:
     """Base class: ``weights(costs (L,)) -> (L,)`` non-negative, summing to 1."""
 
+    kind = ""
+
     def weights(self, costs: ArrayLike) -> np.ndarray:  # pragma: no cover - interface
         """Normalised weights ``P (L,)`` of the costs ``J (L,)``."""
         raise NotImplementedError
@@ -73,9 +87,14 @@ class CostWeighting:
         return self.weights(costs)
 
     def get_params(self) -> dict:
-        raise NotImplementedError
+        """``{"kind": ..., **options}``: what :func:`make_weighting` rebuilds this from."""
+        raise NotImplementedError  # pragma: no cover - interface
 
 
+_WEIGHTINGS: KindRegistry[CostWeighting] = KindRegistry("weighting", CostWeighting)
+
+
+@_WEIGHTINGS.register
 class ExponentialWeighting(CostWeighting):
     """The thesis's weighting, Eq. (10.16): ``P_l ∝ exp(-J_l / lambda)``.
 
@@ -88,19 +107,23 @@ class ExponentialWeighting(CostWeighting):
         weight). See :class:`RangeNormalizedWeighting` for the scale-free variant.
     """
 
+    kind = "exponential"
+
     def __init__(self, temperature: float = 0.3) -> None:
         self.temperature = check_positive(temperature, "temperature")
 
     def weights(self, costs: ArrayLike) -> np.ndarray:
         arr, finite = _validated_costs(costs)
         shift = arr[finite].min()
-        exponents = np.where(finite, -(arr - shift) / self.temperature, 0.0)
+        with np.errstate(over="ignore"):  # an overflow is a -inf exponent: weight 0, exact
+            exponents = np.where(finite, -(arr - shift) / self.temperature, 0.0)
         return _normalised_exp(exponents, finite)
 
     def get_params(self) -> dict:
-        return {"kind": "exponential", "temperature": self.temperature}
+        return {"kind": self.kind, "temperature": self.temperature}
 
 
+@_WEIGHTINGS.register
 class RangeNormalizedWeighting(CostWeighting):
     """Scale-invariant weighting of PI^2 (Theodorou et al. 2010; Stulp & Sigaud 2013).
 
@@ -113,22 +136,29 @@ class RangeNormalizedWeighting(CostWeighting):
         ``h > 0`` (default 10). Larger is greedier.
     """
 
+    kind = "range"
+
     def __init__(self, eliteness: float = 10.0) -> None:
         self.eliteness = check_positive(eliteness, "eliteness")
 
     def weights(self, costs: ArrayLike) -> np.ndarray:
         arr, finite = _validated_costs(costs)
         lo, hi = arr[finite].min(), arr[finite].max()
+        with np.errstate(over="ignore"):
+            scaled_span = self.eliteness * (hi - lo)
         if hi == lo:
             exponents = np.zeros_like(arr)
-        else:
+        elif np.isfinite(scaled_span):
             exponents = np.where(finite, -self.eliteness * (arr - lo) / (hi - lo), 0.0)
+        else:  # the spread (times h) overflows: scale to [0, 1] first
+            exponents = np.where(finite, -self.eliteness * _unit_range(arr, lo, hi), 0.0)
         return _normalised_exp(exponents, finite)
 
     def get_params(self) -> dict:
-        return {"kind": "range", "eliteness": self.eliteness}
+        return {"kind": self.kind, "eliteness": self.eliteness}
 
 
+@_WEIGHTINGS.register
 class TargetESSWeighting(CostWeighting):
     """Adaptive temperature: the exponential weighting whose effective sample size is a set
     fraction of the finite samples.
@@ -149,6 +179,8 @@ class TargetESSWeighting(CostWeighting):
         Upper bound of ``h``.
     """
 
+    kind = "ess"
+
     def __init__(self, target: float = 0.5, max_eliteness: float = 1e3) -> None:
         self.target = check_positive(target, "target")
         if self.target > 1:
@@ -162,7 +194,7 @@ class TargetESSWeighting(CostWeighting):
         lo, hi = c.min(), c.max()
         if hi == lo or self.target == 1:
             return 0.0
-        scaled = (c - lo) / (hi - lo)
+        scaled = _unit_range(c, lo, hi)
         goal = self.target * c.size
 
         def ess(h: float) -> float:
@@ -188,13 +220,14 @@ class TargetESSWeighting(CostWeighting):
             return _normalised_exp(np.zeros_like(arr), finite)
         # Scale to [0, 1] first, as eliteness() does: h / (hi - lo) overflows when the
         # spread of the costs is subnormal.
-        exponents = np.where(finite, -h * ((arr - lo) / (hi - lo)), 0.0)
+        exponents = np.where(finite, -h * _unit_range(arr, lo, hi), 0.0)
         return _normalised_exp(exponents, finite)
 
     def get_params(self) -> dict:
-        return {"kind": "ess", "target": self.target, "max_eliteness": self.max_eliteness}
+        return {"kind": self.kind, "target": self.target, "max_eliteness": self.max_eliteness}
 
 
+@_WEIGHTINGS.register
 class RankWeighting(CostWeighting):
     """CMA-ES's rank weights: the best ``mu`` samples get ``ln(mu + 1/2) - ln(rank)``.
 
@@ -208,6 +241,8 @@ class RankWeighting(CostWeighting):
     fraction : float in (0, 1]
         ``mu / L`` (CMA-ES default 0.5).
     """
+
+    kind = "rank"
 
     def __init__(self, fraction: float = 0.5) -> None:
         self.fraction = check_positive(fraction, "fraction")
@@ -225,7 +260,7 @@ class RankWeighting(CostWeighting):
         return weights / weights.sum()
 
     def get_params(self) -> dict:
-        return {"kind": "rank", "fraction": self.fraction}
+        return {"kind": self.kind, "fraction": self.fraction}
 
 
 def effective_sample_size(weights: ArrayLike) -> float:
@@ -245,28 +280,7 @@ def effective_sample_size(weights: ArrayLike) -> float:
 def make_weighting(spec: CostWeighting | str | dict) -> CostWeighting:
     """Build a weighting from an instance, a kind or a dict ``{"kind": ..., **params}``.
 
-    Kinds: ``"exponential"``, ``"range"``, ``"ess"`` (adaptive temperature), ``"rank"``.
+    Kinds: ``"exponential"``, ``"range"``, ``"ess"`` (adaptive temperature), ``"rank"``
+    (:class:`~spil.policy_search._registry.KindRegistry` says how a spec is read).
     """
-    if isinstance(spec, CostWeighting):
-        return spec
-    if isinstance(spec, str):
-        spec = {"kind": spec}
-    if not isinstance(spec, dict) or "kind" not in spec:
-        raise TypeError(
-            "weighting must be a CostWeighting, 'exponential', 'range' or a dict with a 'kind'"
-            f" key, got {spec!r}"
-        )
-    params = dict(spec)
-    kind = params.pop("kind")
-    classes = {
-        "exponential": ExponentialWeighting,
-        "range": RangeNormalizedWeighting,
-        "ess": TargetESSWeighting,
-        "rank": RankWeighting,
-    }
-    if kind not in classes:
-        raise ValueError(f"weighting kind must be one of {sorted(classes)}, got {kind!r}")
-    try:
-        return classes[kind](**params)
-    except TypeError as exc:
-        raise TypeError(f"bad options for weighting {kind!r}: {exc}") from None
+    return _WEIGHTINGS.make(spec)
