@@ -307,3 +307,105 @@ def test_hooks_see_every_update_and_checkpoint_and_a_raising_hook_stops_resumabl
     resumed = _run(tmp_path, 6)
     assert resumed.resumed_from == 2
     np.testing.assert_array_equal(resumed.mean_cost, reference.mean_cost)
+
+
+@pytest.mark.parametrize("plant", ["symlink", "dangling", "hardlink", "other_file", "directory"])
+def test_a_planted_lock_is_refused_and_nothing_outside_is_written(tmp_path, plant):
+    """``ln -s ../victim D/.lock`` (and its variants) must not truncate or write the victim."""
+    run_dir = tmp_path / "D"
+    run_dir.mkdir()
+    victim = tmp_path / "victim"
+    victim.write_text("precious\n")
+    lock = run_dir / ".lock"
+    if plant == "symlink":
+        lock.symlink_to(Path("..") / "victim")
+    elif plant == "dangling":
+        lock.symlink_to(tmp_path / "not_there")
+    elif plant == "hardlink":
+        os.link(victim, lock)
+    elif plant == "other_file":
+        lock.write_text("not a pid\n")
+    else:
+        lock.mkdir()
+    with pytest.raises(RunDirectoryBusy, match="not a lock file"):
+        _run(run_dir, 1)
+    assert victim.read_text() == "precious\n"
+    assert not (tmp_path / "not_there").exists()
+    assert not (run_dir / "checkpoint.json").exists()
+
+
+def test_the_lock_of_a_finished_or_killed_run_is_taken_over(tmp_path, held_elsewhere):
+    with held_elsewhere(tmp_path) as pid:  # the holder is killed with SIGKILL on exit
+        assert (tmp_path / ".lock").read_text().strip() == str(pid)
+    assert (tmp_path / ".lock").read_text().strip() == str(pid)  # stale: its pid stays
+    _run(tmp_path, 1)
+    assert (tmp_path / ".lock").read_text().strip() == str(os.getpid())
+    (tmp_path / ".lock").write_bytes(b"")  # created, killed before its pid was written
+    _run(tmp_path, 2)
+
+
+def test_a_second_thread_is_refused_like_a_second_process(tmp_path):
+    import threading
+
+    entered, release = threading.Event(), threading.Event()
+    outcome = {}
+
+    def holder():
+        with DirectoryLock(tmp_path):
+            with DirectoryLock(tmp_path):  # nested in the same thread: fine
+                entered.set()
+                release.wait(30)
+
+    def intruder():
+        try:
+            with DirectoryLock(tmp_path):
+                outcome["intruder"] = "entered"
+        except RunDirectoryBusy as exc:
+            outcome["intruder"] = str(exc)
+
+    first = threading.Thread(target=holder)
+    first.start()
+    assert entered.wait(30)
+    second = threading.Thread(target=intruder)
+    second.start()
+    second.join(30)
+    release.set()
+    first.join(30)
+    assert "another thread of this process" in outcome["intruder"]
+    with DirectoryLock(tmp_path):  # released by the holder: free again
+        pass
+
+
+def test_two_threads_running_on_one_directory_one_runs_the_other_is_refused(tmp_path):
+    import threading
+
+    reference = run_policy_search(_pi2(), COST, 3, seed=1, progress=False)
+    started = threading.Event()
+    results, errors = [], []
+
+    def slow(theta, seed):
+        started.set()
+        time.sleep(0.01)
+        return COST(theta, seed)
+
+    def worker(rollout):
+        try:
+            results.append(
+                run_policy_search(
+                    _pi2(), rollout, 3, seed=1, checkpoint_dir=tmp_path, progress=False
+                )
+            )
+        except RunDirectoryBusy as exc:
+            errors.append(exc)
+
+    first = threading.Thread(target=worker, args=(slow,))
+    first.start()
+    assert started.wait(30)
+    second = threading.Thread(target=worker, args=(COST,))
+    second.start()
+    second.join(60)
+    first.join(60)
+    assert len(results) == 1 and len(errors) == 1
+    np.testing.assert_array_equal(results[0].mean, reference.mean)
+    resumed = _run(tmp_path, 3)  # the committed checkpoint is whole and of the same run
+    np.testing.assert_array_equal(resumed.mean_cost, reference.mean_cost)

@@ -1,9 +1,11 @@
 """File safety of run directories: one writer per directory, confined names, checksums.
 
-* :class:`DirectoryLock` — an exclusive, non-blocking ``flock`` on ``<dir>/.lock``. The
-  kernel drops it when the process dies (``kill -9`` included), so a stale lock never
-  blocks the next run; a second live run in the same directory fails at once with
-  :class:`RunDirectoryBusy` instead of racing the first one.
+* :class:`DirectoryLock` — an exclusive, non-blocking ``flock`` on ``<dir>/.lock``, opened
+  with ``O_NOFOLLOW`` (created with ``O_EXCL``), so a planted symlink or a file that is not
+  a lock is refused, never written through. The kernel drops the ``flock`` when the process
+  dies (``kill -9`` included), so a stale lock never blocks the next run; a second live run
+  in the same directory — another process or another thread of this one — fails at once
+  with :class:`RunDirectoryBusy` instead of racing the first one.
 * :func:`confined_file` — a file name read from a checkpoint may only name a plain file
   *inside* its directory (no ``..``, no separators, no absolute path).
 * :func:`sha256_file` / :func:`sha256_json` — checksums recorded next to a state so that a
@@ -18,6 +20,9 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
+import stat
+import threading
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -33,16 +38,58 @@ __all__ = [
 ]
 
 LOCK_NAME = ".lock"
-#: Directories this process holds the lock of, with their nesting depth.
-_HELD: dict[str, int] = {}
+#: Largest lock file read (a pid and a newline); anything longer is not a lock file.
+_LOCK_BYTES = 32
+#: Directories this process holds the lock of: ``key -> [owning thread id, nesting depth]``.
+_HELD: dict[str, list[int]] = {}
+_HELD_GUARD = threading.Lock()
 
 
 class RunDirectoryBusy(RuntimeError):
-    """Another live process holds the lock of a run directory."""
+    """Another live process, or another thread of this one, holds a run directory's lock."""
 
 
 class CorruptStateError(ValueError):
     """A stored state does not match its recorded checksum (modified or corrupted)."""
+
+
+def _open_lock_file(path: Path) -> int:
+    """A descriptor of the lock file ``path``, created if missing, never through a link.
+
+    ``O_CREAT | O_EXCL | O_NOFOLLOW`` creates it only where nothing stands; an existing one
+    (a finished or killed run's) is reopened with ``O_NOFOLLOW`` and accepted only if it is
+    a regular file with one link holding at most a pid. A symlink, a hard link to another
+    file, a directory or a file with other content is refused before a byte is written.
+    """
+    flags = os.O_RDWR | os.O_NOFOLLOW | os.O_CLOEXEC
+    try:
+        return os.open(path, flags | os.O_CREAT | os.O_EXCL, 0o644)
+    except FileExistsError:
+        pass
+    try:
+        fd = os.open(path, flags | os.O_NONBLOCK)
+    except OSError as exc:  # ELOOP: a symlink; EISDIR, ENXIO (a fifo, socket), ...
+        raise RunDirectoryBusy(
+            f"{path} is not a lock file ({os.strerror(exc.errno or 0)}): refusing to "
+            "open or write it; remove it if it is yours"
+        ) from None
+    try:
+        info = os.fstat(fd)
+        text = os.pread(fd, _LOCK_BYTES + 1, 0)
+        if (
+            not stat.S_ISREG(info.st_mode)
+            or info.st_nlink != 1
+            or len(text) > _LOCK_BYTES
+            or not re.fullmatch(rb"(\d+\n?)?", text)
+        ):
+            raise RunDirectoryBusy(
+                f"{path} exists and is not a lock file (a link, or other content): "
+                "refusing to write it; remove it if it is yours"
+            )
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
 
 
 class DirectoryLock:
@@ -52,41 +99,57 @@ class DirectoryLock:
     ----------
     directory : path
         Created if missing. The lock file ``.lock`` holds the owner's pid (informative only:
-        the ``flock`` is what excludes).
+        the ``flock`` is what excludes; the kernel drops it when its holder dies, so a lock
+        left by a ``kill -9`` never blocks the next run).
 
     Raises
     ------
     RunDirectoryBusy
-        On entry, if another process holds the lock.
+        On entry, if another process or another thread of this process holds the lock, or
+        if ``.lock`` is a symlink or an existing file that is not a lock file.
 
     Notes
     -----
-    Re-entrant within a process: a nested lock of a directory this process already holds
-    (a CLI that locks its ``--out`` around a library call locking the same directory)
-    succeeds and releases nothing on exit.
+    Re-entrant within a thread: a nested lock of a directory the same thread holds (a CLI
+    that locks its ``--out`` around a library call locking the same directory) succeeds and
+    releases nothing on exit. Every other thread is refused as another process is.
     """
 
     def __init__(self, directory: str | os.PathLike) -> None:
         self.directory = Path(directory)
         self._fd: int | None = None
+        self._key: str | None = None
         self._nested = False
 
     def __enter__(self) -> DirectoryLock:
         self.directory.mkdir(parents=True, exist_ok=True)
         key = str(self.directory.resolve())
-        if key in _HELD:  # this process holds it already (e.g. a CLI around a library call)
-            _HELD[key] += 1
-            self._nested = True
-            return self
-        path = self.directory / LOCK_NAME
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            import fcntl
+        me = threading.get_ident()
+        with _HELD_GUARD:
+            held = _HELD.get(key)
+            if held is not None:
+                if held[0] != me:
+                    raise RunDirectoryBusy(
+                        f"{self.directory} is in use by another thread of this process "
+                        f"(pid {os.getpid()}); use another output directory"
+                    )
+                held[1] += 1
+                self._key, self._nested = key, True
+                return self
+            self._fd = self._acquire()
+            _HELD[key] = [me, 1]
+            self._key = key
+        return self
 
+    def _acquire(self) -> int:
+        import fcntl
+
+        fd = _open_lock_file(self.directory / LOCK_NAME)
+        try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             try:
-                owner = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+                owner = os.pread(fd, _LOCK_BYTES, 0).decode(errors="replace").strip() or "?"
             finally:
                 os.close(fd)
             raise RunDirectoryBusy(
@@ -98,20 +161,21 @@ class DirectoryLock:
             raise
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        self._fd = fd
-        _HELD[key] = 1
-        return self
+        return fd
 
     def __exit__(self, *exc: object) -> None:
-        key = str(self.directory.resolve())
-        if self._nested:
-            _HELD[key] -= 1
-            self._nested = False
+        if self._key is None:
             return
-        if self._fd is not None:
-            _HELD.pop(key, None)
-            os.close(self._fd)  # closing releases the flock
-            self._fd = None
+        with _HELD_GUARD:
+            if self._nested:
+                _HELD[self._key][1] -= 1
+                self._nested = False
+            else:
+                _HELD.pop(self._key, None)
+                if self._fd is not None:
+                    os.close(self._fd)  # closing releases the flock
+                    self._fd = None
+            self._key = None
 
 
 def confined_file(directory: str | os.PathLike, name: object, what: str) -> Path:
