@@ -93,7 +93,7 @@ def test_sac_runs_and_other_seed_dir_is_refused(tmp_path):
         progress=False,
     )
     assert res["episodes"] == [0, 1, 2] and np.isfinite(res["final_cost"])
-    assert (tmp_path / "checkpoint_replay_buffer.pkl").exists()
+    assert (tmp_path / "checkpoint_replay_buffer.npz").exists()
     with pytest.raises(ValueError, match="another algo/seed"):
         train_sb3(
             "sac",
@@ -110,7 +110,7 @@ def test_sac_runs_and_other_seed_dir_is_refused(tmp_path):
 
 def test_bad_arguments(tmp_path):
     with pytest.raises(ValueError, match="algo"):
-        train_sb3("td3", "Pendulum-v1", n_episodes=1, out_dir=tmp_path)
+        train_sb3("a2c", "Pendulum-v1", n_episodes=1, out_dir=tmp_path)
     with pytest.raises(TypeError, match="n_episodes"):
         train_sb3("ppo", "Pendulum-v1", n_episodes=1.5, out_dir=tmp_path)
     with pytest.raises(TypeError, match="hyperparams"):
@@ -170,15 +170,16 @@ def test_ppo_smoke_run_on_kuka_writing_through_the_script(tmp_path):
     from spil.policy_search._files import sha256_file
 
     assert res["model_sha256"] == {
-        name: sha256_file(tmp_path / name) for name in ("model.zip", "vecnormalize.pkl")
-    }  # what enjoy.py checks before unpickling them
+        name: sha256_file(tmp_path / name) for name in ("model.zip", "vecnormalize.npz")
+    }
     assert (tmp_path / "model.zip").exists() and (tmp_path / "learning_curve.png").exists()
 
 
 def test_model_saves_are_fsynced_before_the_rename(tmp_path, monkeypatch):
     import os
+    import zipfile
 
-    from spil.policy_search import sb3_baselines
+    from spil.policy_search import sb3_files
 
     events = []
     real_fsync, real_replace = os.fsync, os.replace
@@ -191,26 +192,20 @@ def test_model_saves_are_fsynced_before_the_rename(tmp_path, monkeypatch):
         events.append(("replace", os.path.basename(dst)))
         real_replace(src, dst)
 
-    def write(path, data):
-        with open(path, "wb") as fh:
-            fh.write(data)
-
     class FakeModel:
+        num_timesteps = 7
+
         def save(self, path):
-            write(path, b"model bytes")
+            with zipfile.ZipFile(path, "w") as z:
+                z.writestr("data", "{}")
 
     monkeypatch.setattr(os, "fsync", fsync)
     monkeypatch.setattr(os, "replace", replace)
-    sb3_baselines._atomic_model_save(FakeModel(), tmp_path / "model.zip")
-    sb3_baselines._atomic_pickle_save(lambda p: write(p, b"stats"), tmp_path / "vecnormalize.pkl")
-    assert events == [
-        "fsync",
-        ("replace", "model.zip"),
-        "fsync",
-        ("replace", "vecnormalize.pkl"),
-    ]
-    assert (tmp_path / "model.zip").read_bytes() == b"model bytes"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.zip", "vecnormalize.pkl"]
+    sb3_files.save_model(FakeModel(), tmp_path / "model.zip", {"format": "x"})
+    assert events == ["fsync", ("replace", "model.zip")]
+    with zipfile.ZipFile(tmp_path / "model.zip") as z:
+        assert sorted(z.namelist()) == ["data", "spil.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.zip"]
 
 
 def _manual_return(model, obs_rms, clip_obs, seed, epsilon=1e-8):
@@ -236,7 +231,8 @@ def _manual_return(model, obs_rms, clip_obs, seed, epsilon=1e-8):
 def test_final_cost_is_the_cost_of_the_saved_model_and_overshoot_is_reported(tmp_path):
     """PPO with normalisation, 1 episode requested, updates of 2 x 200 steps (2 episodes)."""
     from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecNormalize
+
+    from spil.policy_search.sb3_files import load_vecnormalize
 
     hp = {**TINY_PPO, "n_steps": 200, "batch_size": 100, "normalize": True}
     res = train_sb3(
@@ -250,10 +246,10 @@ def test_final_cost_is_the_cost_of_the_saved_model_and_overshoot_is_reported(tmp
         progress=False,
     )
     model = PPO.load(tmp_path / "model.zip", device="cpu")
-    stats = VecNormalize.load(str(tmp_path / "vecnormalize.pkl"), venv=_dummy_venv())
+    stats = load_vecnormalize(tmp_path / "vecnormalize.npz", _dummy_venv())
     want = _manual_return(model, stats.obs_rms, stats.clip_obs, seed=10_000)
     assert res["final_cost"] == pytest.approx(want, rel=1e-5)
-    assert res["final_cost_of"] == "model.zip with vecnormalize.pkl"
+    assert res["final_cost_of"] == "model.zip with vecnormalize.npz"
     assert res["requested_episodes"] == 1 and res["trained_episodes"] == 2
     assert res["gradient_updates"] >= 1 and res["episodes"] == [0]
     assert (
@@ -303,7 +299,7 @@ def test_resume_is_explicit_and_only_from_files_this_run_wrote(
         train_sb3("ppo", "Pendulum-v1", n_episodes=2, **kw)
     with held_elsewhere(tmp_path), pytest.raises(RunDirectoryBusy):
         train_sb3("ppo", "Pendulum-v1", n_episodes=2, existing="resume", **kw)
-    # A planted checkpoint (here: any other zip) is refused before it is unpickled.
+    # A modified checkpoint (here: any other bytes) is refused before it is opened.
     (tmp_path / "checkpoint.zip").write_bytes((tmp_path / "model.zip").read_bytes() + b"\0")
     loads = []
     monkeypatch.setattr(PPO, "load", classmethod(lambda cls, *a, **k: loads.append(a)))
@@ -319,11 +315,11 @@ def test_resume_is_explicit_and_only_from_files_this_run_wrote(
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         ".lock",
         "checkpoint.zip",
-        "checkpoint_vecnormalize.pkl",
+        "checkpoint_vecnormalize.npz",
         "curve.json",
         "model.zip",
         "notes.txt",
-        "vecnormalize.pkl",
+        "vecnormalize.npz",
     ]
     with pytest.raises(ValueError, match="existing"):
         train_sb3("ppo", "Pendulum-v1", n_episodes=1, existing="overwrite", **kw)

@@ -1,53 +1,45 @@
-"""stable-baselines3 PPO and SAC baselines on any spil env, budgeted in episodes.
+"""stable-baselines3 baselines (SAC, TQC, TD3, PPO, ARS) on any Gymnasium id, budgeted in
+episodes.
 
-The hyperparameters are rl-baselines3-zoo's tuned values for the pybullet locomotion tasks
-(``HalfCheetahBulletEnv-v0`` defaults in ``hyperparams/ppo.yml`` and ``sac.yml``), with
-the changes this problem forces, each stated in :data:`HYPERPARAMS`:
+The learners, their rl-baselines3-zoo hyperparameters and the HER / gSDE choices on goal
+and discrete ids are :mod:`spil.policy_search.sb3_algos`. Everything runs on
+``device="cpu"`` with one torch thread unless the hyperparameters say ``device="cuda"``
+(e.g. for a sweep job given a GPU through Ray resources). The deterministic policy is
+evaluated in a separate environment every ``eval_every_episodes`` episodes of training;
+its episode return is ``-J`` (spil envs reward ``-KL_t`` per step), so the learning curve
+is the cost of the deterministic policy, comparable to the PI^BB / CMA-ES mean. The point
+at ``B`` episodes evaluates the policy SB3 holds after ``B`` episodes of interaction (for
+PPO and ARS: the last *completed* update).
 
-* PPO runs 4 environments instead of 16 (a 2-core machine; it also keeps 10 episodes per
-  update, so the 100-episode budget gets 10 policy updates instead of 2).
-* SAC warms up for 10 episodes (the zoo's ``learning_starts = 10000`` steps would be half
-  of the 100-episode budget at T = 200; the zoo's own real-robot entry also uses
-  "10 episodes of warm-up").
-
-Everything runs on ``device="cpu"`` with one torch thread unless the hyperparameters say
-``device="cuda"`` (e.g. for a sweep job given a GPU through Ray resources). Evaluation uses SB3's
-``EvalCallback`` with ``deterministic=True`` in a separate environment; its episode
-return is ``-J`` (spil envs reward ``-KL_t`` per step), so the learning curve is the cost
-of the deterministic policy, comparable to the PI^BB / CMA-ES mean. The point at ``B``
-episodes evaluates the policy SB3 holds after ``B`` episodes of interaction (for PPO: the
-last *completed* update; data of a partially collected rollout buffer is not used yet).
-
-Security note
--------------
-Models are saved as SB3 ``.zip`` files (plus ``vecnormalize.pkl`` and, for SAC, the replay
-buffer). SB3 stores parts of them with (cloud)pickle, so **loading an untrusted SB3 zip runs
-arbitrary code**: only load files you produced yourself. :func:`train_sb3` therefore resumes
-only when asked (``existing="resume"``), and only from checkpoint files whose sha256 the
-run recorded in its ``curve.json`` when it wrote them; a planted or altered file is refused
-before it is opened.
+Files and trust
+---------------
+A run writes, into its ``out_dir`` only: ``model.zip`` and ``checkpoint.zip`` (SB3 zips
+with the run's spec inside, :mod:`spil.policy_search.sb3_files`), the VecNormalize
+statistics and the replay buffer as spil ``.npz`` files, ``curve.json`` and, with
+TensorBoard, ``tb/`` — SB3's logger is pointed there (never at the system temp dir).
+Nothing is ever unpickled: a resume rebuilds the model from the checkpoint's spec and loads
+only its tensors, so a planted checkpoint cannot run code whatever JSON is planted beside
+it. The sha256 recorded in ``curve.json`` guards against a modified or corrupted checkpoint
+(integrity), not against an author.
 
 Reproducibility
 ---------------
 A run is seeded (``seed`` for the model and the training envs, ``seed + 10_000`` for the
 evaluation env) and repeatable on the same machine and library versions. Resuming from a
 checkpoint continues the run statistically, not bit-identically: the torch RNG and the
-PPO rollout buffer are not part of an SB3 zip.
+PPO rollout buffer are not part of a checkpoint.
 """
 
 from __future__ import annotations
 
 import importlib.util
-import os
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from spil._util.checks import check_choice
+from spil._util.checks import check_choice, check_int
 from spil.io import load_json, save_json
 from spil.policy_search._files import (
     CorruptStateError,
@@ -56,165 +48,57 @@ from spil.policy_search._files import (
     remove_orphans,
     sha256_file,
 )
+from spil.policy_search.sb3_algos import (
+    ALGORITHMS,
+    HYPERPARAMS,
+    EnvIdError,
+    _register,
+    model_spec,
+    probe_env,
+)
+from spil.policy_search.sb3_files import (
+    load_model,
+    load_replay_buffer,
+    load_vecnormalize,
+    save_model,
+    save_replay_buffer,
+    save_vecnormalize,
+)
 
-__all__ = ["HYPERPARAMS", "EXISTING", "RUN_FILES", "delete_run", "episode_length", "train_sb3"]
+__all__ = [
+    "ALGORITHMS",
+    "HYPERPARAMS",
+    "EXISTING",
+    "RUN_FILES",
+    "EnvIdError",
+    "delete_run",
+    "episode_length",
+    "sb3_run_spec",
+    "train_sb3",
+]
 
-HYPERPARAMS: dict[str, dict] = {
-    "ppo": {
-        # rl-zoo3 ppo.yml, HalfCheetahBulletEnv-v0 (&pybullet-defaults)
-        "normalize": True,
-        "n_envs": 4,  # zoo: 16
-        "n_steps": 512,
-        "batch_size": 128,
-        "gamma": 0.99,
-        "gae_lambda": 0.9,
-        "n_epochs": 20,
-        "ent_coef": 0.0,
-        "sde_sample_freq": 4,
-        "max_grad_norm": 0.5,
-        "vf_coef": 0.5,
-        "learning_rate": 3e-5,
-        "use_sde": True,
-        "clip_range": 0.4,
-        "policy_kwargs": {
-            "log_std_init": -2.0,
-            "ortho_init": False,
-            "activation_fn": "relu",
-            "net_arch": {"pi": [256, 256], "vf": [256, 256]},
-        },
-    },
-    "sac": {
-        # rl-zoo3 sac.yml, HalfCheetahBulletEnv-v0 (&pybullet-defaults)
-        "normalize": False,
-        "n_envs": 1,
-        "learning_rate": 7.3e-4,
-        "buffer_size": 300_000,
-        "batch_size": 256,
-        "ent_coef": "auto",
-        "gamma": 0.98,
-        "tau": 0.02,
-        "train_freq": 8,
-        "gradient_steps": 8,
-        "learning_starts_episodes": 10,  # zoo: learning_starts = 10000 steps
-        "use_sde": True,
-        "policy_kwargs": {"log_std_init": -3.0, "net_arch": [400, 300]},
-    },
-}
-
-
-def _register(env_id: str) -> None:
-    if env_id.startswith("spil/"):
-        import spil.envs  # noqa: F401  (registers the spil/ ids in this process)
-
-
-def episode_length(env_id: str, env_kwargs: dict | None = None) -> int:
-    """Steps per episode ``T``: the first of the env's ``max_episode_steps`` (the registered
-    ``TimeLimit``) and its own ``T``/``n_steps`` (an env made shorter truncates itself)."""
-    import gymnasium
-
-    _register(env_id)
-
-    env = gymnasium.make(env_id, **(env_kwargs or {}))
-    try:
-        limit = None
-        if env.spec is not None and env.spec.max_episode_steps:
-            limit = int(env.spec.max_episode_steps)
-        for owner in (env.unwrapped, getattr(env.unwrapped, "task", None)):
-            for name in ("T", "n_steps", "episode_steps"):
-                value = getattr(owner, name, None)
-                if isinstance(value, (int, np.integer)) and value > 0:
-                    return int(value) if limit is None else min(int(value), limit)
-        if limit is not None:
-            return limit
-        # Fall back to counting the steps of one episode with zero actions.
-        env.reset(seed=0)
-        zero = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
-        for steps in range(1, 1_000_001):
-            _, _, terminated, truncated, _ = env.step(zero)
-            if terminated or truncated:
-                return steps
-    finally:
-        env.close()
-    raise ValueError(f"cannot tell the episode length of {env_id}; give max_episode_steps")
-
-
-def _merged(algo: str, overrides: dict | None) -> dict:
-    if algo not in HYPERPARAMS:
-        raise ValueError(f"algo must be one of {sorted(HYPERPARAMS)}, got {algo!r}")
-    if overrides is not None and not isinstance(overrides, dict):
-        raise TypeError(f"hyperparams must be a dict, got {type(overrides).__name__}")
-    # Any SB3 constructor argument may be overridden; a misspelt one is a TypeError from SB3.
-    return {**HYPERPARAMS[algo], **(overrides or {})}
-
-
-def _policy_kwargs(raw: dict) -> dict:
-    import torch
-
-    out = dict(raw)
-    act = out.get("activation_fn")
-    if isinstance(act, str):
-        table = {"relu": torch.nn.ReLU, "tanh": torch.nn.Tanh, "gelu": torch.nn.GELU}
-        if act not in table:
-            raise ValueError(f"activation_fn must be one of {sorted(table)}, got {act!r}")
-        out["activation_fn"] = table[act]
-    return out
-
-
-def _make_envs(
-    env_id: str,
-    env_kwargs: dict | None,
-    n_envs: int,
-    seed: int,
-    normalize: bool,
-    gamma: float,
-    training: bool,
-) -> Any:
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=dict(env_kwargs or {}))
-    if normalize:
-        venv = VecNormalize(
-            venv, norm_obs=True, norm_reward=training, gamma=gamma, training=training
-        )
-    return venv
-
-
-def _fsync(path: Path) -> None:
-    """Flush ``path``'s data to disk (SB3 writes and closes the file itself)."""
-    with open(path, "rb") as fh:
-        os.fsync(fh.fileno())
-
-
-def _atomic_model_save(model: Any, path: Path) -> None:
-    tmp = path.with_name(f".{path.stem}.tmp.zip")
-    model.save(tmp)
-    _fsync(tmp)
-    os.replace(tmp, path)
-
-
-def _atomic_pickle_save(save_fn: Callable[[Path], object], path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    save_fn(tmp)
-    _fsync(tmp)
-    os.replace(tmp, path)
-
+_ = _register  # re-exported: pool workers register the spil ids through it
 
 #: What ``train_sb3`` does when ``out_dir`` already holds a run.
 EXISTING = ("error", "resume", "restart")
 
+_CKPT = {
+    "model": "checkpoint.zip",
+    "vecnormalize": "checkpoint_vecnormalize.npz",
+    "replay_buffer": "checkpoint_replay_buffer.npz",
+}
+_FINAL = {"model": "model.zip", "vecnormalize": "vecnormalize.npz"}
+#: The pickle files of runs written by older spil versions (deleted by a restart).
+_LEGACY = ("vecnormalize.pkl", "checkpoint_vecnormalize.pkl", "checkpoint_replay_buffer.pkl")
 #: The files of a run in ``out_dir`` (``tb/`` too); ``existing="restart"`` deletes them.
 RUN_FILES = (
-    "model.zip",
-    "vecnormalize.pkl",
-    "checkpoint.zip",
-    "checkpoint_vecnormalize.pkl",
-    "checkpoint_replay_buffer.pkl",
+    *_FINAL.values(),
+    *_CKPT.values(),
+    *_LEGACY,
     "curve.json",
     "result.json",
     "learning_curve.png",
 )
-_CKPT_FILES = ("checkpoint.zip", "checkpoint_vecnormalize.pkl", "checkpoint_replay_buffer.pkl")
 
 
 def delete_run(out_dir: str | Path) -> list[str]:
@@ -233,30 +117,35 @@ def delete_run(out_dir: str | Path) -> list[str]:
     return removed
 
 
-def _verified_checkpoint(out: Path, curve: dict) -> dict[str, Path]:
-    """The checkpoint files this run wrote, after checking their sha256 against ``curve``.
+def episode_length(env_id: str, env_kwargs: dict | None = None) -> int:
+    """Steps per episode ``T``: the first of the env's ``max_episode_steps`` (the registered
+    ``TimeLimit``) and its own ``T``/``n_steps`` (an env made shorter truncates itself)."""
+    return probe_env(env_id, env_kwargs).T
 
-    SB3 zips and ``.pkl`` files unpickle, so only files whose hash this run recorded in its
-    ``curve.json`` are loaded; anything else is refused before it is opened.
+
+def sb3_run_spec(
+    algo: str,
+    env_id: str,
+    env_kwargs: Mapping | None = None,
+    hyperparams: Mapping | None = None,
+    seed: int = 0,
+) -> dict:
+    """The spec of a :func:`train_sb3` run, validated against the env's own constraints
+    before anything trains (the env is built once with ``env_kwargs``).
+
+    Raises
+    ------
+    EnvIdError
+        For an id Gymnasium does not know.
+    ValueError, TypeError
+        For env kwargs the env refuses, an algorithm that cannot act in its spaces, or a
+        hyperparameter that is not the algorithm's; the message names it.
     """
-    recorded = curve.get("checkpoint_sha256")
-    if not isinstance(recorded, dict) or "checkpoint.zip" not in recorded:
-        raise CorruptStateError(
-            f"{out / 'curve.json'} records no checkpoint hash (written by an older spil, or "
-            "not by train_sb3): refusing to unpickle its checkpoint; restart the run"
-        )
-    files = {}
-    for name, digest in recorded.items():
-        if name not in _CKPT_FILES:
-            raise CorruptStateError(f"{out / 'curve.json'} names an unexpected file {name!r}")
-        path = confined_file(out, name, "checkpoint file")
-        if not path.is_file() or sha256_file(path) != digest:
-            raise CorruptStateError(
-                f"{path} is not the file this run wrote (its sha256 differs from the one in "
-                "curve.json): refusing to unpickle it"
-            )
-        files[name] = path
-    return files
+    seed = check_int(seed, "seed", 0)
+    if algo not in ALGORITHMS:
+        raise ValueError(f"algo must be one of {sorted(ALGORITHMS)}, got {algo!r}")
+    env = probe_env(env_id, env_kwargs)
+    return model_spec(algo, env, env_kwargs, hyperparams, seed=seed)
 
 
 def train_sb3(
@@ -274,26 +163,22 @@ def train_sb3(
     progress: bool = True,
     existing: str = "error",
 ) -> dict:
-    """Train PPO or SAC for ``n_episodes`` episodes; evaluate the deterministic policy.
+    """Train an SB3 learner for ``n_episodes`` episodes; evaluate the deterministic policy.
 
     Parameters
     ----------
-    algo : {"ppo", "sac"}
+    algo : {"sac", "tqc", "td3", "ppo", "ars"}
     env_id : str
         Any registered Gymnasium id (``import spil.envs`` registers the ``spil/`` ones).
     n_episodes : int
-        Budget in episodes of ``T`` steps (``n_episodes * T`` environment steps). PPO trains
-        in whole updates of ``n_steps * n_envs`` steps, so it may train past the budget
+        Budget in episodes of ``T`` steps (``n_episodes * T`` environment steps). PPO and
+        ARS train in whole updates, so they may train past the budget
         (``trained_episodes`` in the result says how far; ``notes`` says why).
     seed : int
     out_dir : path
-        Receives ``model.zip`` and ``vecnormalize.pkl`` (the final model and, for PPO, its
-        normalisation statistics), ``checkpoint.zip`` (+ ``checkpoint_vecnormalize.pkl`` /
-        ``checkpoint_replay_buffer.pkl``), ``curve.json`` (the learning curve and the
-        sha256 of the checkpoint files, written at every evaluation) and ``tb/``
-        (TensorBoard logs). Locked for the run (a second run in it fails with
-        :class:`~spil.policy_search._files.RunDirectoryBusy`); temporary files of a killed
-        run are removed.
+        Receives the files listed in the module notes. Locked for the run (a second run in
+        it fails with :class:`~spil.policy_search._files.RunDirectoryBusy`); temporary files
+        of a killed run are removed.
     eval_every_episodes : int
         Evaluation (and checkpoint) period. Raised (with a warning) to the next value for
         which ``eval_every_episodes * T`` is divisible by ``n_envs``, so that evaluations fall
@@ -301,316 +186,378 @@ def train_sb3(
     n_eval_episodes : int
         Deterministic evaluation episodes per point (1 suffices for a deterministic env).
     hyperparams : dict, optional
-        Overrides of :data:`HYPERPARAMS` (any SB3 constructor argument).
+        Overrides of :data:`HYPERPARAMS` (SB3 constructor arguments or spil's own keys), as
+        JSON values.
     existing : {"error", "resume", "restart"}
         If ``out_dir`` holds a run (``curve.json``): refuse (``FileExistsError``, default),
-        continue it from its checkpoint — only if every checkpoint file still has the
-        sha256 this run recorded (:class:`~spil.policy_search._files.CorruptStateError`
-        otherwise, before anything is unpickled) — or delete its files and start over.
+        continue it from its checkpoint (only if every checkpoint file still has the sha256
+        the run recorded: :class:`~spil.policy_search._files.CorruptStateError` otherwise),
+        or delete its files and start over.
 
     Returns
     -------
     dict
         ``{"episodes": [...], "cost": [...], "wall_s": [...], "final_cost",
         "trained_episodes", "gradient_updates", "notes", "T", "algo", "seed",
-        "model_path"}``; ``cost`` is ``-return`` of the deterministic policy at each
+        "model_path", ...}``; ``cost`` is ``-return`` of the deterministic policy at each
         evaluation within the budget, and ``final_cost`` that of ``model.zip`` as saved,
-        re-loaded and evaluated with its own ``vecnormalize.pkl`` in a fresh env.
+        re-loaded (tensors only) and evaluated with its own statistics in a fresh env.
     """
     check_choice(existing, "existing", EXISTING)
-    if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)):
-        raise TypeError(f"n_episodes must be an int, got {type(n_episodes).__name__}")
-    if n_episodes < 1 or eval_every_episodes < 1 or n_eval_episodes < 1:
-        raise ValueError("n_episodes, eval_every_episodes and n_eval_episodes must be >= 1")
-    params = _merged(algo, hyperparams)
+    n_episodes = check_int(n_episodes, "n_episodes", 1)
+    eval_every_episodes = check_int(eval_every_episodes, "eval_every_episodes", 1)
+    n_eval_episodes = check_int(n_eval_episodes, "n_eval_episodes", 1)
+    spec = sb3_run_spec(algo, env_id, env_kwargs, hyperparams, seed)
+    device = str((hyperparams or {}).get("device", "cpu"))
     out = Path(out_dir)
     with DirectoryLock(out):
         remove_orphans(out)
         if existing == "restart":
             delete_run(out)
-        return _train(
-            algo,
-            env_id,
-            int(n_episodes),
-            seed,
-            out,
-            env_kwargs,
-            int(eval_every_episodes),
-            int(n_eval_episodes),
-            params,
-            tensorboard,
-            progress,
-            resume=existing == "resume",
-        )
+        run = _Run(spec, out, n_episodes, eval_every_episodes, n_eval_episodes, device)
+        return run.train(resume=existing == "resume", tensorboard=tensorboard, progress=progress)
 
 
-def _evaluate_saved(
-    cls: Any,
-    model_path: Path,
-    vecnorm_path: Path | None,
-    env_id: str,
-    env_kwargs: dict | None,
-    seed: int,
-    n_eval_episodes: int,
-) -> float:
-    """``-return`` of the deterministic policy of a saved model, in a fresh env."""
-    from stable_baselines3.common.evaluation import evaluate_policy
-    from stable_baselines3.common.vec_env import VecNormalize
+class _Run:
+    """One :func:`train_sb3` call, in named steps: prepare the envs, restore or start the
+    model, learn with evaluations and checkpoints, save and re-evaluate the final model."""
 
-    venv = _make_envs(env_id, env_kwargs, 1, seed, False, 0.99, training=False)
-    if vecnorm_path is not None:
-        venv = VecNormalize.load(str(vecnorm_path), venv)
-        venv.training, venv.norm_reward = False, False
-    try:
-        model = cls.load(model_path, device="cpu")
-        ret, _ = evaluate_policy(model, venv, n_eval_episodes=n_eval_episodes, deterministic=True)
-    finally:
-        venv.close()
-    return -float(ret)
+    def __init__(
+        self, spec: dict, out: Path, n_episodes: int, eval_every: int, n_eval: int, device: str
+    ) -> None:
+        self.spec, self.out, self.device = spec, out, device
+        self.algo, self.T, self.n_envs = spec["algo"], int(spec["T"]), int(spec["n_envs"])
+        self.n_episodes, self.n_eval = n_episodes, n_eval
+        self.normalize = spec["normalize"]
+        self.gamma = float(spec["kwargs"].get("gamma", 0.99))
+        self.eval_every = _episode_aligned(eval_every, self.T, self.n_envs)
+        self.curve_path = out / "curve.json"
+        self.curve: dict = {}
+        self.model: Any = None
+        self.t0 = time.perf_counter()
+        self.wall_offset = 0.0
 
+    # --- envs ----------------------------------------------------------------------------
+    def make_envs(self, n_envs: int, seed: int, training: bool) -> Any:
+        """``n_envs`` envs of the spec, normalised as it says (frozen for evaluation)."""
+        from stable_baselines3.common.env_util import make_vec_env
+        from stable_baselines3.common.vec_env import VecNormalize
 
-def _train(
-    algo: str,
-    env_id: str,
-    n_episodes: int,
-    seed: int,
-    out: Path,
-    env_kwargs: dict | None,
-    eval_every_episodes: int,
-    n_eval_episodes: int,
-    params: dict,
-    tensorboard: bool,
-    progress: bool,
-    resume: bool,
-) -> dict:
-    import torch
-    from stable_baselines3 import PPO, SAC
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
-    from stable_baselines3.common.evaluation import evaluate_policy
+        spec = self.spec
+        venv = make_vec_env(spec["env_id"], n_envs=n_envs, seed=seed, env_kwargs=spec["env_kwargs"])
+        if self.normalize:
+            venv = VecNormalize(
+                venv,
+                norm_obs=True,
+                norm_reward=training and self.normalize is True,
+                gamma=self.gamma,
+                training=training,
+            )
+        return venv
 
-    torch.set_num_threads(1)
-    n_envs = int(params.pop("n_envs"))
-    normalize = bool(params.pop("normalize"))
-    device = params.pop("device", "cpu")  # e.g. "cuda" for a job given a GPU by Ray
-    T = episode_length(env_id, env_kwargs)
-    if "learning_starts_episodes" in params:
-        params["learning_starts"] = int(params.pop("learning_starts_episodes")) * T
-    params["policy_kwargs"] = _policy_kwargs(params.get("policy_kwargs", {}))
-    requested = int(eval_every_episodes)
-    while (eval_every_episodes * T) % n_envs:
-        eval_every_episodes += 1
-    if eval_every_episodes != requested:
-        warnings.warn(
-            f"eval_every_episodes raised from {requested} to {eval_every_episodes} so that "
-            f"evaluations fall on episode boundaries (T = {T}, n_envs = {n_envs})",
-            stacklevel=3,
-        )
-    curve_path = out / "curve.json"
-    ckpt_path = out / "checkpoint.zip"
-    ckpt_vecnorm, ckpt_buffer = (
-        out / "checkpoint_vecnormalize.pkl",
-        out / ("checkpoint_replay_buffer.pkl"),
-    )
-    final_path, final_vecnorm = out / "model.zip", out / "vecnormalize.pkl"
-    total_steps = n_episodes * T
-    gamma = float(params.get("gamma", 0.99))
+    # --- the steps -----------------------------------------------------------------------
+    def train(self, resume: bool, tensorboard: bool, progress: bool) -> dict:
+        import torch
 
-    curve = None
-    if curve_path.exists():
+        torch.set_num_threads(1)
+        curve = self.existing_curve(resume)
+        seed = int(self.spec["seed"])
+        self.venv = self.make_envs(self.n_envs, seed, training=True)
+        self.eval_env = self.make_envs(1, seed + 10_000, training=False)
+        try:
+            if curve is not None:
+                self.restore(curve)
+            else:
+                self.start()
+            _attach_logger(self.model, self.out, tensorboard, self.algo)
+            self.learn(progress)
+            self.save_final()
+        finally:
+            self.venv.close()
+            self.eval_env.close()
+        return self.result()
+
+    def existing_curve(self, resume: bool) -> dict | None:
+        """The curve of the run ``out`` holds, if it is to be resumed (checked to be this run)."""
+        if not self.curve_path.exists():
+            return None
         if not resume:
             raise FileExistsError(
-                f"{out} holds a run already ({curve_path.name}): resume it (--resume, "
+                f"{self.out} holds a run already ({self.curve_path.name}): resume it (--resume, "
                 "existing='resume'), start over (--fresh, existing='restart') or choose "
                 "another output directory"
             )
-        curve = load_json(curve_path)
-        if curve.get("algo") != algo or curve.get("seed") != seed or curve.get("T") != T:
-            raise ValueError(f"{out} holds a run of another algo/seed/env; use another out_dir")
-        if curve.get("checkpoint_sha256") is None and len(curve.get("episodes", [])) == 1:
-            curve = None  # killed before its first checkpoint: nothing to resume
-    venv = _make_envs(env_id, env_kwargs, n_envs, seed, normalize, gamma, training=True)
-    eval_env = _make_envs(env_id, env_kwargs, 1, seed + 10_000, normalize, gamma, training=False)
-    cls = {"ppo": PPO, "sac": SAC}[algo]
-    if curve is not None:
-        files = _verified_checkpoint(out, curve)
-        if normalize:
-            from stable_baselines3.common.vec_env import VecNormalize
-
-            venv = VecNormalize.load(str(files["checkpoint_vecnormalize.pkl"]), venv.venv)
-            venv.training = True
-        model = cls.load(files["checkpoint.zip"], env=venv, device=device)
-        if "checkpoint_replay_buffer.pkl" in files:
-            model.load_replay_buffer(files["checkpoint_replay_buffer.pkl"])
-    else:
-        if tensorboard and importlib.util.find_spec("tensorboard") is None:
-            warnings.warn(
-                "tensorboard is not installed (pip install 'spil[bench]'); no TensorBoard logs",
-                stacklevel=3,
+        curve = load_json(self.curve_path)
+        spec = self.spec
+        same = (curve.get("algo"), curve.get("seed"), curve.get("T"), curve.get("env_id")) == (
+            self.algo,
+            spec["seed"],
+            self.T,
+            spec["env_id"],
+        )
+        if not same:
+            raise ValueError(
+                f"{self.out} holds a run of another algo/seed/env; use another out_dir"
             )
-            tensorboard = False
-        tb = str(out / "tb") if tensorboard else None
-        model = cls(
-            "MlpPolicy", venv, seed=seed, device=device, verbose=0, tensorboard_log=tb, **params
-        )
-        # Point 0 of the curve: the untrained deterministic policy.
-        if normalize:
-            from stable_baselines3.common.vec_env import sync_envs_normalization
+        if curve.get("checkpoint_sha256") is None and len(curve.get("episodes", [])) == 1:
+            return None  # killed before its first checkpoint: nothing to resume
+        return curve
 
-            sync_envs_normalization(venv, eval_env)
-        ret, _ = evaluate_policy(
-            model, eval_env, n_eval_episodes=n_eval_episodes, deterministic=True
+    def restore(self, curve: dict) -> None:
+        """The model, statistics and replay buffer of the checkpoint the curve records."""
+        files = _verified_checkpoint(self.out, curve)
+        if self.normalize:
+            stats = files[_CKPT["vecnormalize"]]
+            self.venv = load_vecnormalize(stats, self.venv.venv, training=True)
+            self.venv.norm_reward = self.normalize is True
+        self.model, _ = load_model(
+            files[_CKPT["model"]], self.venv, device=self.device, for_training=True
         )
-        curve = {
-            "algo": algo,
-            "seed": seed,
-            "T": T,
-            "env_id": env_id,
+        if _CKPT["replay_buffer"] in files:
+            load_replay_buffer(self.model, files[_CKPT["replay_buffer"]])
+        self.curve = curve
+        self.wall_offset = float(curve["wall_s"][-1])
+
+    def start(self) -> None:
+        """A new model, and point 0 of the curve: the untrained deterministic policy."""
+        from spil.policy_search.sb3_algos import build_model
+
+        self.model = build_model(self.spec, self.venv, device=self.device)
+        spec = self.spec
+        self.curve = {
+            "algo": self.algo,
+            "seed": spec["seed"],
+            "T": self.T,
+            "env_id": spec["env_id"],
             "episodes": [0],
-            "cost": [-float(ret)],
+            "cost": [self.evaluate()],
             "wall_s": [0.0],
-            "hyperparams": repr(params),
+            "hyperparams": spec["kwargs"],
             "checkpoint_sha256": None,
         }
-        save_json(curve_path, curve)
+        save_json(self.curve_path, self.curve)
 
-    done_steps = int(curve["episodes"][-1]) * T
-    wall_offset = float(curve["wall_s"][-1])
-    t0 = time.perf_counter()
+    def evaluate(self) -> float:
+        """``-return`` of the deterministic policy in the evaluation env (statistics synced)."""
+        from stable_baselines3.common.evaluation import evaluate_policy
+        from stable_baselines3.common.vec_env import sync_envs_normalization
 
-    class _RecordAndCheckpoint(BaseCallback):
-        """Called by EvalCallback after each evaluation: log the point, then checkpoint."""
-
-        def _on_step(self) -> bool:
-            episodes = int(round(self.num_timesteps / T))
-            curve["episodes"].append(episodes)
-            curve["cost"].append(-float(self.parent.last_mean_reward))
-            curve["wall_s"].append(wall_offset + time.perf_counter() - t0)
-            written = [ckpt_path]
-            _atomic_model_save(self.model, ckpt_path)
-            if normalize:
-                _atomic_pickle_save(
-                    lambda p: self.model.get_vec_normalize_env().save(str(p)), ckpt_vecnorm
-                )
-                written.append(ckpt_vecnorm)
-            if algo == "sac":
-                _atomic_pickle_save(self.model.save_replay_buffer, ckpt_buffer)
-                written.append(ckpt_buffer)
-            curve["checkpoint_sha256"] = {p.name: sha256_file(p) for p in written}
-            save_json(curve_path, curve)  # written last: the commit marker
-            return True
-
-    remaining = total_steps - done_steps
-    if remaining > 0:
-        eval_cb = EvalCallback(
-            eval_env,
-            callback_after_eval=_RecordAndCheckpoint(),
-            n_eval_episodes=n_eval_episodes,
-            eval_freq=eval_every_episodes * T // n_envs,
-            deterministic=True,
-            verbose=0,
-            warn=False,
+        if self.normalize:
+            sync_envs_normalization(self.venv, self.eval_env)
+        ret, _ = evaluate_policy(
+            self.model, self.eval_env, n_eval_episodes=self.n_eval, deterministic=True, warn=False
         )
-        callbacks = [eval_cb]
-        bar = None
-        if progress:
-            from tqdm.auto import tqdm
+        return -float(ret)
 
-            bar = tqdm(
-                total=n_episodes,
-                initial=done_steps // T,
-                unit="episode",
-                desc=f"{algo} {env_id}",
-                leave=False,
-            )
+    def checkpoint(self) -> None:
+        """Log the point just evaluated, then write the checkpoint; ``curve.json`` last."""
+        written = [save_model(self.model, self.out / _CKPT["model"], self.spec)]
+        if self.normalize:
+            written.append(save_vecnormalize(self.venv, self.out / _CKPT["vecnormalize"]))
+        if ALGORITHMS[self.algo].off_policy:
+            written.append(save_replay_buffer(self.model, self.out / _CKPT["replay_buffer"]))
+        self.curve["checkpoint_sha256"] = {p.name: sha256_file(p) for p in written}
+        save_json(self.curve_path, self.curve)  # written last: the commit marker
 
-            class _Progress(BaseCallback):
-                def _on_step(self) -> bool:
-                    bar.n = min(self.num_timesteps // T, n_episodes)
-                    if self.n_calls % 50 == 0:
-                        bar.refresh()
-                    return True
-
-            callbacks.append(_Progress())
+    def learn(self, progress: bool) -> None:
+        """Train up to the budget, evaluating and checkpointing every ``eval_every`` episodes."""
+        done = int(self.curve["episodes"][-1]) * self.T
+        remaining = self.n_episodes * self.T - done
+        if remaining <= 0:
+            return
+        callbacks, bar = _callbacks(self, done, progress)
         try:
-            model.learn(
+            self.model.learn(
                 total_timesteps=remaining,
-                callback=CallbackList(callbacks),
+                callback=callbacks,
                 reset_num_timesteps=False,
-                tb_log_name=algo,
+                tb_log_name=self.algo,
             )
         finally:
             if bar is not None:
                 bar.close()
-    _atomic_model_save(model, final_path)
-    if normalize:
-        _atomic_pickle_save(lambda p: model.get_vec_normalize_env().save(str(p)), final_vecnorm)
-    elif final_vecnorm.exists():
-        final_vecnorm.unlink()
-    venv.close()
-    eval_env.close()
-    final_cost = _evaluate_saved(
-        cls,
-        final_path,
-        final_vecnorm if normalize else None,
-        env_id,
-        env_kwargs,
-        seed + 10_000,
-        n_eval_episodes,
-    )
-    trained_steps = int(model.num_timesteps)
-    trained_episodes = trained_steps / T
-    if trained_episodes == int(trained_episodes):
-        trained_episodes = int(trained_episodes)
-    gradient_updates = int(getattr(model, "_n_updates", 0))
-    notes = _notes(algo, params, n_envs, T, n_episodes, trained_steps, gradient_updates)
-    # Only evaluation points within the budget count (PPO may overshoot to a full update).
-    keep = [i for i, e in enumerate(curve["episodes"]) if e <= n_episodes]
-    result = {
-        "algo": algo,
-        "seed": seed,
-        "T": T,
-        "env_id": env_id,
-        "episodes": [curve["episodes"][i] for i in keep],
-        "cost": [curve["cost"][i] for i in keep],
-        "wall_s": [curve["wall_s"][i] for i in keep],
-        "model_path": str(final_path),
-        "final_cost": final_cost,
-        "final_cost_of": "model.zip" + (" with vecnormalize.pkl" if normalize else ""),
-        # what scripts/enjoy.py checks before it unpickles the saved files
-        "model_sha256": {
-            p.name: sha256_file(p) for p in (final_path, final_vecnorm) if p.is_file()
-        },
-        "requested_episodes": n_episodes,
-        "trained_episodes": trained_episodes,
-        "gradient_updates": gradient_updates,
-        "notes": notes,
-    }
-    return result
+
+    def save_final(self) -> None:
+        """``model.zip`` (and its statistics), written atomically."""
+        save_model(self.model, self.out / _FINAL["model"], self.spec)
+        final_norm = self.out / _FINAL["vecnormalize"]
+        if self.normalize:
+            save_vecnormalize(self.venv, final_norm)
+        elif final_norm.exists():
+            final_norm.unlink()
+
+    def evaluate_saved(self) -> float:
+        """``-return`` of ``model.zip`` as saved, loaded (tensors only) in a fresh env."""
+        from stable_baselines3.common.evaluation import evaluate_policy
+
+        venv = self.make_envs(1, int(self.spec["seed"]) + 10_000, training=False)
+        try:
+            if self.normalize:
+                venv = load_vecnormalize(self.out / _FINAL["vecnormalize"], venv.venv)
+            model, _ = load_model(self.out / _FINAL["model"], venv, device="cpu")
+            ret, _ = evaluate_policy(model, venv, n_eval_episodes=self.n_eval, deterministic=True)
+        finally:
+            venv.close()
+        return -float(ret)
+
+    def result(self) -> dict:
+        """The result dict of :func:`train_sb3` (only points within the budget)."""
+        trained_steps = int(self.model.num_timesteps)
+        trained: float | int = trained_steps / self.T
+        if trained == int(trained):
+            trained = int(trained)
+        updates = int(getattr(self.model, "_n_updates", 0))
+        keep = [i for i, e in enumerate(self.curve["episodes"]) if e <= self.n_episodes]
+        final_path = self.out / _FINAL["model"]
+        files = [final_path, self.out / _FINAL["vecnormalize"]]
+        return {
+            "algo": self.algo,
+            "seed": self.spec["seed"],
+            "T": self.T,
+            "env_id": self.spec["env_id"],
+            "policy": self.spec["policy"],
+            "her": self.spec["her"] is not None,
+            **{k: [self.curve[k][i] for i in keep] for k in ("episodes", "cost", "wall_s")},
+            "model_path": str(final_path),
+            "final_cost": self.evaluate_saved(),
+            "final_cost_of": "model.zip" + (" with vecnormalize.npz" if self.normalize else ""),
+            "model_sha256": {p.name: sha256_file(p) for p in files if p.is_file()},
+            "requested_episodes": self.n_episodes,
+            "trained_episodes": trained,
+            "gradient_updates": updates,
+            "notes": _notes(self, trained_steps, updates),
+        }
 
 
-def _notes(
-    algo: str,
-    params: dict,
-    n_envs: int,
-    T: int,
-    n_episodes: int,
-    trained_steps: int,
-    gradient_updates: int,
-) -> list[str]:
+def _episode_aligned(eval_every: int, T: int, n_envs: int) -> int:
+    """The first period from ``eval_every`` whose steps ``n_envs`` divides (warns if raised)."""
+    requested = eval_every
+    while (eval_every * T) % n_envs:
+        eval_every += 1
+    if eval_every != requested:
+        warnings.warn(
+            f"eval_every_episodes raised from {requested} to {eval_every} so that "
+            f"evaluations fall on episode boundaries (T = {T}, n_envs = {n_envs})",
+            stacklevel=4,
+        )
+    return eval_every
+
+
+def _attach_logger(model: Any, out: Path, tensorboard: bool, algo: str) -> None:
+    """SB3's logger into ``out`` (``tb/<algo>_<n>`` with TensorBoard, else no output), so
+    that nothing lands in the system temp dir."""
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.utils import get_latest_run_id
+
+    if tensorboard and importlib.util.find_spec("tensorboard") is None:
+        warnings.warn(
+            "tensorboard is not installed (pip install 'spil[bench]'); no TensorBoard logs",
+            stacklevel=4,
+        )
+        tensorboard = False
+    if tensorboard:
+        run_id = get_latest_run_id(str(out / "tb"), algo) + 1
+        model.set_logger(configure(str(out / "tb" / f"{algo}_{run_id}"), ["tensorboard"]))
+    else:
+        model.set_logger(configure(str(out), []))
+
+
+def _callbacks(run: _Run, done_steps: int, progress: bool) -> tuple[Any, Any]:
+    """``(callback, progress bar or None)`` for ``model.learn``: evaluate and checkpoint each
+    time the trained steps pass a multiple of the period, and move the bar."""
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+
+    period = run.eval_every * run.T
+
+    class EvalAndCheckpoint(BaseCallback):
+        next_eval = done_steps + period
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next_eval:
+                run.curve["episodes"].append(int(round(self.num_timesteps / run.T)))
+                run.curve["cost"].append(run.evaluate())
+                run.curve["wall_s"].append(run.wall_offset + time.perf_counter() - run.t0)
+                run.checkpoint()
+                while self.next_eval <= self.num_timesteps:
+                    self.next_eval += period
+            return True
+
+    callbacks: list[BaseCallback] = [EvalAndCheckpoint()]
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(
+            total=run.n_episodes,
+            initial=done_steps // run.T,
+            unit="episode",
+            desc=f"{run.algo} {run.spec['env_id']}",
+            leave=False,
+        )
+        shown = bar
+
+        class Progress(BaseCallback):
+            def _on_step(self) -> bool:
+                shown.n = min(self.num_timesteps // run.T, run.n_episodes)
+                if self.n_calls % 50 == 0:
+                    shown.refresh()
+                return True
+
+        callbacks.append(Progress())
+    return CallbackList(callbacks), bar
+
+
+def _verified_checkpoint(out: Path, curve: dict) -> dict[str, Path]:
+    """The checkpoint files the run recorded, after checking their sha256 (integrity: a
+    modified or corrupted checkpoint is refused; nothing in them is ever unpickled)."""
+    recorded = curve.get("checkpoint_sha256")
+    if not isinstance(recorded, dict) or _CKPT["model"] not in recorded:
+        raise CorruptStateError(
+            f"{out / 'curve.json'} records no checkpoint hash (written by an older spil, or "
+            "not by train_sb3); restart the run"
+        )
+    files = {}
+    for name, digest in recorded.items():
+        if name in _LEGACY:
+            raise CorruptStateError(
+                f"{out / 'curve.json'} names {name}, a pickle file of an older spil (never "
+                "loaded); restart the run (--fresh)"
+            )
+        if name not in _CKPT.values():
+            raise CorruptStateError(f"{out / 'curve.json'} names an unexpected file {name!r}")
+        path = confined_file(out, name, "checkpoint file")
+        if not path.is_file() or sha256_file(path) != digest:
+            raise CorruptStateError(
+                f"{path} is not the file this run wrote (its sha256 differs from the one in "
+                "curve.json): refusing to resume from it"
+            )
+        files[name] = path
+    return files
+
+
+def _notes(run: _Run, trained_steps: int, gradient_updates: int) -> list[str]:
     """Plain statements of what the budget bought, for the CLI to print."""
     notes = []
-    if algo == "ppo":
-        per_update = int(params.get("n_steps", 2048)) * n_envs
-        if trained_steps > n_episodes * T:
-            notes.append(
-                f"PPO trains in whole updates of n_steps x n_envs = {per_update} steps "
-                f"({per_update / T:g} episodes): {n_episodes} episode(s) requested, "
-                f"{trained_steps / T:g} trained ({gradient_updates} gradient steps)"
+    algo, T, n_episodes = run.algo, run.T, run.n_episodes
+    kwargs = run.spec["kwargs"]
+    if algo in ("ppo", "ars") and trained_steps > n_episodes * T:
+        if algo == "ppo":
+            per_update = int(kwargs.get("n_steps", 2048)) * run.n_envs
+            unit = (
+                f"whole updates of n_steps x n_envs = {per_update} steps "
+                f"({per_update / T:g} episodes)"
             )
-    if algo == "sac" and gradient_updates == 0:
-        starts = int(params.get("learning_starts", 100))
+        else:
+            unit = f"whole updates of 2 x n_delta = {2 * int(kwargs.get('n_delta', 8))} episodes"
         notes.append(
-            f"SAC did not train: learning_starts = {starts} steps ({starts / T:g} episodes) "
-            f"is not below the {n_episodes}-episode budget; model.zip is the untrained policy"
+            f"{algo.upper()} trains in {unit}: {n_episodes} episode(s) requested, "
+            f"{trained_steps / T:g} trained ({gradient_updates} gradient steps)"
+        )
+    if ALGORITHMS[algo].off_policy and gradient_updates == 0:
+        starts = int(kwargs.get("learning_starts", 100))
+        notes.append(
+            f"{algo.upper()} did not train: learning_starts = {starts} steps ({starts / T:g} "
+            f"episodes) is not below the {n_episodes}-episode budget; model.zip is the "
+            "untrained policy"
         )
     return notes
