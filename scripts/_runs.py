@@ -1,6 +1,16 @@
-"""What the training CLIs do with an output directory that already holds a run.
+"""The shared preamble of the training CLIs (``train_pi2.py``, ``train_sb3.py``) and the
+value checks every spil CLI uses.
 
-One meaning for both ``train_pi2.py`` and ``train_sb3.py``:
+* :func:`run_parser` — the parser with the flags both training CLIs have: ``--env``,
+  ``--env-kwargs``, ``--seed``, ``--out``, ``--resume`` / ``--fresh``, ``--json``,
+  ``--no-progress``.
+* :func:`int_at_least`, :func:`positive_float` — argparse types: a bad value is an argparse
+  error naming the flag, never a traceback later.
+* :func:`parse_kwargs_flag` — ``key=value,...`` of a flag, or an argparse error naming it.
+* :func:`run_in` — the body of a run, with ``--out`` locked: a held, planted or corrupt
+  directory and a refused resume end in a one-line message, not a traceback.
+
+What the CLIs do with an output directory that already holds a run (one meaning for both):
 
 * neither flag: refuse, naming the two flags (a second command never silently continues
   or overwrites the first one's results);
@@ -12,12 +22,70 @@ One meaning for both ``train_pi2.py`` and ``train_sb3.py``:
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+T = TypeVar("T")
 
 RESUME_HELP = (
     "continue the run in --out from its checkpoint (only from files this run wrote: their "
     "sha256 is verified first); starts the run if --out holds none"
 )
 FRESH_HELP = "delete the run's files in --out (only those) and start over"
+
+
+def int_at_least(minimum: int) -> Callable[[str], int]:
+    """An argparse type: an integer ``>= minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < minimum:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {text!r}")
+        return value
+
+    parse.__name__ = f"int >= {minimum}"
+    return parse
+
+
+def positive_float(text: str) -> float:
+    """An argparse type: a finite number ``> 0``."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def run_parser(doc: str, default_env: str, env_help: str) -> argparse.ArgumentParser:
+    """The parser of a training CLI with its shared flags (the script adds its own)."""
+    p = argparse.ArgumentParser(
+        description=doc.split("\n\n")[0],
+        epilog=doc.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--env", default=default_env, help=f"{env_help} (default: %(default)s)")
+    p.add_argument(
+        "--env-kwargs", default="", help="env options as key=value,key=value (default: none)"
+    )
+    p.add_argument(
+        "--seed", type=int_at_least(0), default=0, help="seed of the run (an integer >= 0)"
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output directory (default: results/<script>/<env>_<algo>_seed<seed>)",
+    )
+    add_existing_flags(p)
+    p.add_argument("--json", type=Path, default=None, help="also write the result JSON here")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    return p
 
 
 def add_existing_flags(parser: argparse.ArgumentParser) -> None:
@@ -42,3 +110,31 @@ def refusal(out: object) -> str:
         f"{out} holds a run already: pass --resume to continue it, --fresh to delete it and "
         "start over, or choose another --out"
     )
+
+
+def parse_kwargs_flag(parser: argparse.ArgumentParser, flag: str, text: str) -> dict[str, Any]:
+    """``key=value,...`` of ``flag`` (:func:`_bench.parse_kwargs`), or an argparse error."""
+    import _bench
+
+    try:
+        return _bench.parse_kwargs(text)
+    except ValueError as exc:
+        parser.error(f"{flag}: {exc}")
+
+
+def run_in(out: Path, body: Callable[[], T]) -> T:
+    """``body()`` with ``out`` locked; refusals become a one-line exit message.
+
+    A directory another run (or thread) holds, a planted lock, a modified checkpoint, an
+    ``--out`` holding a run and neither flag, or a checkpoint of another run end the CLI
+    with the reason (exit status 1), never a traceback.
+    """
+    from spil.policy_search._files import CorruptStateError, DirectoryLock, RunDirectoryBusy
+
+    try:
+        with DirectoryLock(out):
+            return body()
+    except FileExistsError:
+        raise SystemExit(refusal(out)) from None
+    except (RunDirectoryBusy, CorruptStateError) as exc:
+        raise SystemExit(f"error: {exc}") from None

@@ -135,7 +135,8 @@ def load_policy(args, env):
         raise FileNotFoundError(f"--model {path} does not exist")
     if path.suffix == ".npz":
         from spil.io import load_npz
-        from spil.policy_search.problems import _env_policy_api, _episode_steps
+        from spil.policy_search._env_checks import episode_length
+        from spil.policy_search.problems import _env_policy_api
 
         theta = load_npz(path, required=("theta",))["theta"]
         shape, _, basis, generic = _env_policy_api(env.unwrapped, args.n_basis)
@@ -148,7 +149,7 @@ def load_policy(args, env):
 
         def open_loop(obs, t):
             if t == 0 or "actions" not in cache:
-                plan = generic.actions(theta, _episode_steps(env)) if generic else basis(theta)
+                plan = generic.actions(theta, episode_length(env)) if generic else basis(theta)
                 cache["actions"] = plan
             plan = cache["actions"]
             return plan(t) if callable(plan) else np.asarray(plan)[t]

@@ -34,42 +34,45 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import _bench  # noqa: E402, F401  (the scripts' bootstrap: BLAS threads, sys.path)
-import numpy as np  # noqa: E402
-from _runs import add_existing_flags, existing_mode, refusal  # noqa: E402
-
-from spil.io import load_npz, save_figure, save_json, save_npz  # noqa: E402
-from spil.policy_search._files import (  # noqa: E402
-    CorruptStateError,
-    DirectoryLock,
-    RunDirectoryBusy,
-    remove_orphans,
+import _bench  # noqa: F401  (the scripts' bootstrap: BLAS threads, sys.path)
+import numpy as np
+from _runs import (
+    existing_mode,
+    int_at_least,
+    parse_kwargs_flag,
+    positive_float,
+    refusal,
+    run_in,
+    run_parser,
 )
 
+from spil.io import load_npz, save_figure, save_json, save_npz
+from spil.policy_search._files import remove_orphans
+
 ROOT = Path(__file__).resolve().parents[1]
+_BLACK_BOX_METHODS = ("pi2_thesis", "pi2_best", "cma", "pi2_zero", "cma_zero", "cma_diag")
+
+
+def _unit_interval(text: str) -> float:
+    """An argparse type: a number in (0, 1]."""
+    value = positive_float(text)
+    if value > 1:
+        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {text!r}")
+    return value
+
+
+def _covariance(text: str) -> float | str:
+    return text if text == "auto" else positive_float(text)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0],
-        epilog=__doc__.split("\n\n", 1)[1],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+    p = run_parser(
+        __doc__,
+        "spil/ICubSequencing-v0",
+        "any registered spil/ env id (spil.envs.ENV_IDS), or 'toy' (synthetic "
+        "linear-Gaussian cost)",
     )
-    p.add_argument(
-        "--env",
-        default="spil/ICubSequencing-v0",
-        help="any registered spil/ env id (spil.envs.ENV_IDS), or 'toy' "
-        "(synthetic linear-Gaussian cost) (default: %(default)s)",
-    )
-    p.add_argument(
-        "--env-kwargs", default="", help="env options as key=value,key=value (default: none)"
-    )
-    p.add_argument(
-        "--algo",
-        choices=("pi2", "cma"),
-        default="pi2",
-        help="PI^BB or pycma's CMA-ES (default: %(default)s)",
-    )
+    p.add_argument("--algo", choices=("pi2", "cma"), default="pi2", help="PI^BB or pycma's CMA-ES")
     p.add_argument(
         "--method",
         choices=_BLACK_BOX_METHODS,
@@ -80,17 +83,29 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--budget",
-        type=int,
+        type=int_at_least(1),
         default=100,
         help="rollouts (episodes), a multiple of --samples (default: %(default)s, "
         "the thesis's 20 updates x 5)",
     )
     p.add_argument(
         "--samples",
-        type=int,
+        type=int_at_least(1),
         default=5,
-        help="rollouts per update, L (PI^BB) or popsize (CMA-ES) (default: %(default)s)",
+        help="rollouts per update, L (PI^BB) or popsize (CMA-ES, >= 2) (default: %(default)s)",
     )
+    p.add_argument(
+        "--workers",
+        type=int_at_least(1),
+        default=1,
+        help="processes evaluating the rollouts of an update in parallel (default: %(default)s)",
+    )
+    _optimizer_flags(p)
+    return p
+
+
+def _optimizer_flags(p: argparse.ArgumentParser) -> None:
+    """The settings of the two optimisers (ignored with --method)."""
     p.add_argument(
         "--covariance",
         type=_covariance,
@@ -107,17 +122,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="PI^BB cost-to-weight map: exp(-J/lambda) (thesis) or the "
         "range-normalised exp(-h (J-Jmin)/(Jmax-Jmin)) (default: %(default)s)",
     )
-    p.add_argument(
-        "--temperature",
-        type=float,
-        default=0.3,
-        help="lambda of the exponential weighting (default: %(default)s)",
-    )
-    p.add_argument(
-        "--eliteness",
-        type=float,
-        default=10.0,
-        help="h of the range-normalised weighting (default: %(default)s)",
+    floats = (
+        ("--temperature", positive_float, 0.3, "lambda of the exponential weighting"),
+        ("--eliteness", positive_float, 10.0, "h of the range-normalised weighting"),
+        ("--decay", _unit_interval, 0.95, "factor per update for --exploration decay, (0, 1]"),
+        (
+            "--learning-rate",
+            _unit_interval,
+            0.5,
+            "blend of the new covariance estimate for the adaptive explorations, (0, 1]",
+        ),
+        ("--floor", positive_float, 1e-4, "smallest exploration variance allowed"),
+        ("--sigma0", positive_float, 0.1, "CMA-ES initial step size"),
     )
     p.add_argument(
         "--exploration",
@@ -127,66 +143,11 @@ def build_parser() -> argparse.ArgumentParser:
         "block covariance adaptation, or full adaptation (collapses for L << n; "
         "not recommended) (default: %(default)s)",
     )
-    p.add_argument(
-        "--decay",
-        type=float,
-        default=0.95,
-        help="factor per update for --exploration decay (default: %(default)s)",
-    )
-    p.add_argument(
-        "--learning-rate",
-        type=float,
-        default=0.5,
-        help="blend of the new covariance estimate for the adaptive explorations "
-        "(default: %(default)s)",
-    )
-    p.add_argument(
-        "--floor",
-        type=float,
-        default=1e-4,
-        help="smallest exploration variance allowed (default: %(default)s)",
-    )
-    p.add_argument(
-        "--sigma0", type=float, default=0.1, help="CMA-ES initial step size (default: %(default)s)"
-    )
+    for flag, kind, default, text in floats:
+        p.add_argument(flag, type=kind, default=default, help=f"{text} (default: %(default)s)")
     p.add_argument(
         "--cma-diagonal", action="store_true", help="separable CMA-ES (learn variances only)"
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the optimiser and the rollouts")
-    p.add_argument(
-        "--workers",
-        type=int,
-        default=1,
-        help="processes evaluating the rollouts of an update in parallel (default: %(default)s)",
-    )
-    p.add_argument(
-        "--out",
-        type=Path,
-        default=None,
-        help="output directory (default: results/train_pi2/<env>_<algo>_seed<seed>)",
-    )
-    add_existing_flags(p)
-    p.add_argument("--json", type=Path, default=None, help="also write the result JSON here")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    return p
-
-
-def _covariance(text: str) -> float | str:
-    if text == "auto":
-        return text
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not (np.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number or 'auto', got {text!r}")
-    return value
-
-
-_parse_kwargs = _bench.parse_kwargs
-
-
-_BLACK_BOX_METHODS = ("pi2_thesis", "pi2_best", "cma", "pi2_zero", "cma_zero", "cma_diag")
 
 
 def make_optimizer(args, problem, covariance: float = 1e-2):
@@ -203,17 +164,13 @@ def make_optimizer(args, problem, covariance: float = 1e-2):
         if args.weighting == "exponential"
         else {"kind": "range", "eliteness": args.eliteness}
     )
+    adapt = {"learning_rate": args.learning_rate, "floor": args.floor}
     exploration = {
         "fixed": {"kind": "fixed"},
         "decay": {"kind": "decay", "decay": args.decay, "floor": args.floor},
-        "diagonal": {"kind": "diagonal", "learning_rate": args.learning_rate, "floor": args.floor},
-        "block": {
-            "kind": "block",
-            "labels": problem.block_labels(),
-            "learning_rate": args.learning_rate,
-            "floor": args.floor,
-        },
-        "full": {"kind": "full", "learning_rate": args.learning_rate, "floor": args.floor},
+        "diagonal": {"kind": "diagonal", **adapt},
+        "block": {"kind": "block", "labels": problem.block_labels(), **adapt},
+        "full": {"kind": "full", **adapt},
     }[args.exploration]
     return PI2(
         theta0,
@@ -226,11 +183,7 @@ def make_optimizer(args, problem, covariance: float = 1e-2):
 
 
 def plot_curve(result, plain_cost, path: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _bench.pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.8))
     ax.plot(result.rollouts, result.mean_cost, "-o", ms=2, label="noise-free mean")
     upd = result.rollouts[1:]
@@ -272,23 +225,47 @@ def _delete_run(out: Path) -> None:
         shutil.rmtree(out / "checkpoint")
 
 
-def main(argv: list[str] | None = None) -> dict:
-    args = build_parser().parse_args(argv)
+def validated_problem(parser: argparse.ArgumentParser, args: argparse.Namespace):
+    """The problem of ``--env`` / ``--env-kwargs`` / ``--method``, checked by the env itself,
+    with ``--samples`` and ``--budget`` checked against the optimiser; argparse errors."""
+    from spil.policy_search._env_checks import EnvIdError
     from spil.policy_search.problems import make_problem
 
-    problem = make_problem(args.env, _parse_kwargs(args.env_kwargs))
+    env_kwargs = parse_kwargs_flag(parser, "--env-kwargs", args.env_kwargs)
+    try:
+        problem = make_problem(args.env, env_kwargs)
+    except EnvIdError as exc:
+        parser.error(f"--env: {exc}")
+    except (TypeError, ValueError) as exc:
+        parser.error(f"--env-kwargs {args.env_kwargs!r}: {exc}")
     if args.method is not None:
         from spil.policy_search.sweep import make_optimizer as method_optimizer
         from spil.policy_search.sweep import method_problem
 
-        problem = method_problem(args.method, problem)
         try:
+            problem = method_problem(args.method, problem)
             args.samples = method_optimizer(args.method, problem, args.seed).n_samples
-        except ValueError as exc:
-            raise SystemExit(f"--method {args.method}: {exc}") from None
+        except (TypeError, ValueError) as exc:
+            parser.error(f"--method {args.method}: {exc}")
         args.algo = "cma" if args.method.startswith("cma") else "pi2"
-    if args.budget < 1 or args.budget % args.samples:
-        raise SystemExit(f"--budget must be a positive multiple of --samples ({args.samples})")
+    if args.algo == "cma" and args.samples < 2:
+        parser.error(f"--samples: CMA-ES needs a population of at least 2, got {args.samples}")
+    if args.budget % args.samples:
+        parser.error(f"--budget must be a positive multiple of --samples ({args.samples})")
+    if args.method is None:
+        try:  # the optimiser's own checks (e.g. the memory an update of --samples needs)
+            make_optimizer(args, problem, 1e-2 if args.algo == "pi2" else args.sigma0)
+        except ImportError as exc:
+            parser.error(f"--algo {args.algo}: {exc}")
+        except (TypeError, ValueError) as exc:
+            parser.error(f"--samples {args.samples}: {exc}")
+    return problem
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    problem = validated_problem(parser, args)
     out = Path(
         args.out
         or ROOT
@@ -296,44 +273,34 @@ def main(argv: list[str] | None = None) -> dict:
         / "train_pi2"
         / f"{problem.name}_{args.method or args.algo}_seed{args.seed}"
     )
-    try:
-        with DirectoryLock(out):
-            return _main_locked(args, problem, out)
-    except (RunDirectoryBusy, CorruptStateError) as exc:
-        raise SystemExit(str(exc)) from None
+    return run_in(out, lambda: _main_locked(args, problem, out))
 
 
-def _main_locked(args, problem, out: Path) -> dict:
+def _optimizer(args, problem, rollout):
+    """``(optimizer, exploration record)`` of the flags (or of ``--method``)."""
     from spil.policy_search.problems import default_exploration
-    from spil.policy_search.runner import run_policy_search
 
-    ckpt = out / "checkpoint"
-    remove_orphans(out)  # temporary files of a killed run's atomic writes (we hold the lock)
-    mode = existing_mode(args)
-    holds_run = (ckpt / "checkpoint.json").exists() or (out / "result.json").exists()
-    if holds_run and mode == "error":
-        raise SystemExit(refusal(out))
-    if mode == "restart":
-        _delete_run(out)
-    rollout = problem.make_rollout()
     if args.method is not None:
         from spil.policy_search.sweep import make_optimizer as method_optimizer
         from spil.policy_search.sweep import method_options
 
         optimizer = method_optimizer(args.method, problem, args.seed)
-        exploration = {"method": args.method, "options": repr(method_options(args.method))}
-    elif args.algo == "pi2" and args.covariance == "auto":
+        return optimizer, {"method": args.method, "options": repr(method_options(args.method))}
+    if args.algo == "pi2" and args.covariance == "auto":
         exploration = default_exploration(problem, rollout)
     elif args.algo == "pi2":
         exploration = {"covariance": args.covariance, "source": "--covariance"}
     else:
         exploration = None
-    if args.method is None:
-        optimizer = make_optimizer(
-            args, problem, exploration["covariance"] if exploration else args.sigma0
-        )
-    pool = None
-    map_fn = None
+    covariance = exploration["covariance"] if exploration else args.sigma0
+    return make_optimizer(args, problem, covariance), exploration
+
+
+def _search(args, problem, optimizer, rollout, ckpt: Path, out: Path):
+    """:func:`run_policy_search` into ``ckpt``, on ``--workers`` processes."""
+    from spil.policy_search.runner import run_policy_search
+
+    pool = map_fn = None
     if args.workers > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
@@ -341,7 +308,7 @@ def _main_locked(args, problem, out: Path) -> dict:
         pool = ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn"))
         map_fn = pool.map
     try:
-        result = run_policy_search(
+        return run_policy_search(
             optimizer,
             rollout,
             args.budget // args.samples,
@@ -354,21 +321,33 @@ def _main_locked(args, problem, out: Path) -> dict:
     except ValueError as exc:
         if "different run" in str(exc) or "rollout cost changed" in str(exc):
             raise SystemExit(f"{exc}\n(--fresh deletes the run in {out} and starts over)") from None
+        if "beyond the requested" in str(exc):
+            raise SystemExit(f"--budget: {exc} (give a larger --budget)") from None
         raise
     finally:
         if pool is not None:
             pool.shutdown()
+
+
+def _main_locked(args, problem, out: Path) -> dict:
+    ckpt = out / "checkpoint"
+    remove_orphans(out)  # temporary files of a killed run's atomic writes (we hold the lock)
+    mode = existing_mode(args)
+    holds_run = (ckpt / "checkpoint.json").exists() or (out / "result.json").exists()
+    if holds_run and mode == "error":
+        raise SystemExit(refusal(out))
+    if mode == "restart":
+        _delete_run(out)
+    rollout = problem.make_rollout()
+    optimizer, exploration = _optimizer(args, problem, rollout)
+    result = _search(args, problem, optimizer, rollout, ckpt, out)
     save_npz(out / "theta.npz", theta=result.mean.reshape(problem.theta_shape))
     # The reported cost is that of the saved parameters, read back from theta.npz.
     saved = load_npz(out / "theta.npz")["theta"]
     plain_cost = float(rollout(np.zeros(saved.size), 0))
     final_cost = float(rollout(saved.ravel(), 0))
-    plot_curve(
-        result,
-        plain_cost,
-        out / "learning_curve.png",
-        f"{args.algo} on {problem.name}, seed {args.seed}",
-    )
+    title = f"{args.algo} on {problem.name}, seed {args.seed}"
+    plot_curve(result, plain_cost, out / "learning_curve.png", title)
     summary = {
         "env": args.env,
         "algo": args.algo,

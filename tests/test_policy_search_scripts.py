@@ -468,7 +468,7 @@ def test_policy_class_floor_from_the_posture_start(tmp_path):
         floor.main(["--env", "toy", "--start", "posture", "--json", str(path)])
 
 
-def test_train_pi2_runs_a_configured_method(tmp_path):
+def test_train_pi2_runs_a_configured_method(tmp_path, capsys):
     # --method takes optimiser, bases and start from spil.policy_search.configs: on the
     # iCub task pi2_best runs with 40 bases from the posture start, L = 10.
     from spil.policy_search.configs import METHOD_CONFIGS
@@ -484,8 +484,9 @@ def test_train_pi2_runs_a_configured_method(tmp_path):
     start = initial_parameters(problem, METHOD_CONFIGS["pi2_best"].start).ravel()
     assert res["curve"]["mean_cost"][0] == pytest.approx(problem.make_rollout()(start, 0))
     assert res["final_cost"] < res["curve"]["mean_cost"][0] < res["plain_cost"]
-    with pytest.raises(SystemExit, match="multiple of --samples"):
+    with pytest.raises(SystemExit):
         train.main(["--method", "pi2_best", "--budget", "25", "--out", str(tmp_path / "b")])
+    assert "--budget must be a positive multiple of --samples (10)" in capsys.readouterr().err
 
 
 def test_fd_hessian_is_the_closed_form_on_the_quadratic_toy():

@@ -21,6 +21,7 @@ env the SB3 baselines use, and the optimiser loop is
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -29,6 +30,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from spil.policy_search._env_checks import episode_length, probe_env
 from spil.policy_search.toy import ToySequencingCost
 from spil.policy_search.updates import joint_block_labels
 
@@ -102,6 +104,13 @@ class _ICubTaskRollout:
         return self.batch(np.asarray(list(thetas), dtype=np.float64), list(seeds))
 
 
+@functools.lru_cache(maxsize=64)
+def _check_env_kwargs(env_id: str, items: tuple) -> None:
+    """Build ``env_id`` with the options ``items`` once: what it refuses is refused (with its
+    own message: TypeError / ValueError naming the option)."""
+    probe_env(env_id, dict(items))
+
+
 @dataclass(frozen=True)
 class ICubTaskProblem:
     """The iCub sequencing cost ``J_KL(Theta)`` of ``spil/ICubSequencing-v0``, evaluated by
@@ -114,6 +123,9 @@ class ICubTaskProblem:
     name: str = ""
 
     def __post_init__(self) -> None:
+        # The task rollout never builds the env, but takes only what the env takes: the
+        # env's own constructor validates the options (once per process and options).
+        _check_env_kwargs(self.env_id, tuple(sorted(self.task_kwargs)))
         if not self.name:
             suffix = "".join(f"_{k}{v}" for k, v in sorted(self.task_kwargs))
             object.__setattr__(self, "name", "icub_sequencing" + suffix)
@@ -238,27 +250,6 @@ class GaussianBasisPolicy:
         return self.policy.actions(theta, np.linspace(0.0, 1.0, int(n_steps)))
 
 
-def _episode_steps(env: Any) -> int:
-    """Steps of the episode just reset: the first of ``max_episode_steps`` (the registered
-    ``TimeLimit``) and the env's own ``n_steps``/``T`` (an env made shorter through its
-    constructor truncates itself first)."""
-    spec = env.spec
-    limits = []
-    if spec is not None and spec.max_episode_steps:
-        limits.append(int(spec.max_episode_steps))
-    for name in ("n_steps", "T"):
-        value = getattr(env.unwrapped, name, None)
-        if isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value > 0:
-            limits.append(int(value))
-            break
-    if limits:
-        return min(limits)
-    raise TypeError(
-        f"{type(env.unwrapped).__name__} declares no episode length (max_episode_steps, "
-        "n_steps or T), which the generic open-loop basis policy needs"
-    )
-
-
 def _env_policy_api(
     unwrapped: Any, n_basis: int
 ) -> tuple[tuple[int, ...], Callable | None, Callable | None, GaussianBasisPolicy | None]:
@@ -335,7 +326,7 @@ class EnvRollout:
             return float(self._cost(theta, seed))
         obs, _ = env.reset(seed=int(seed))
         if self._generic is not None:
-            policy = self._generic.actions(theta, _episode_steps(env))
+            policy = self._generic.actions(theta, episode_length(env))
         else:
             policy = self._basis(theta)
         if not callable(policy):
@@ -389,8 +380,8 @@ class EnvProblem:
         env = roll._ensure()
         try:
             env.reset(seed=0)
-            T = _episode_steps(env)
-        except TypeError:
+            T = episode_length(env)
+        except (TypeError, ValueError):
             T = None
         finally:
             shape = roll.theta_shape
@@ -528,10 +519,22 @@ def make_problem(name: str, env_kwargs: dict | None = None, *, n_basis: int = 5)
     Returns
     -------
     ToyProblem, ICubTaskProblem or EnvProblem
+
+    Raises
+    ------
+    spil.policy_search._env_checks.EnvIdError
+        For a name that is no registered env id.
+    TypeError, ValueError
+        For env kwargs the env refuses (its own validation: the env is built once).
     """
+    if env_kwargs is not None and not isinstance(env_kwargs, dict):
+        raise TypeError(f"env_kwargs must be a dict, got {type(env_kwargs).__name__}")
     items = tuple(sorted((env_kwargs or {}).items()))
     if name in ("toy", "toy_sequencing"):
+        if items:
+            raise ValueError(f"the toy problem takes no env_kwargs, got {dict(items)}")
         return ToyProblem()
     if name in ("icub", "spil/ICubSequencing-v0"):
         return ICubTaskProblem(items)
+    _check_env_kwargs(name, items)
     return EnvProblem(name, items, n_basis=n_basis)

@@ -41,6 +41,7 @@ from typing import Any
 
 from spil._util.checks import check_choice, check_int
 from spil.io import load_json, save_json
+from spil.policy_search._env_checks import EnvIdError, _register, probe_env
 from spil.policy_search._files import (
     CorruptStateError,
     DirectoryLock,
@@ -48,14 +49,7 @@ from spil.policy_search._files import (
     remove_orphans,
     sha256_file,
 )
-from spil.policy_search.sb3_algos import (
-    ALGORITHMS,
-    HYPERPARAMS,
-    EnvIdError,
-    _register,
-    model_spec,
-    probe_env,
-)
+from spil.policy_search.sb3_algos import ALGORITHMS, HYPERPARAMS, model_spec
 from spil.policy_search.sb3_files import (
     load_model,
     load_replay_buffer,
