@@ -6,7 +6,9 @@ value checks every spil CLI uses.
   ``--no-progress``.
 * :func:`int_at_least`, :func:`positive_float` — argparse types: a bad value is an argparse
   error naming the flag, never a traceback later.
-* :func:`parse_kwargs_flag` — ``key=value,...`` of a flag, or an argparse error naming it.
+* :func:`parse_kwargs_flag` — ``key=value,...`` of a flag, or an argparse error naming it;
+  :func:`problem_from_flags` — the policy-search problem of ``--env`` / ``--env-kwargs``,
+  checked by the env's own constructor.
 * :func:`run_in` — the body of a run, with ``--out`` locked: a held, planted or corrupt
   directory and a refused resume end in a one-line message, not a traceback.
 
@@ -120,6 +122,21 @@ def parse_kwargs_flag(parser: argparse.ArgumentParser, flag: str, text: str) -> 
         return _bench.parse_kwargs(text)
     except ValueError as exc:
         parser.error(f"{flag}: {exc}")
+
+
+def problem_from_flags(parser: argparse.ArgumentParser, env: str, env_kwargs: str):
+    """The policy-search problem of ``--env`` / ``--env-kwargs``, checked by the env's own
+    constructor (:func:`spil.policy_search.problems.make_problem`), or an argparse error."""
+    from spil.policy_search._env_checks import EnvIdError
+    from spil.policy_search.problems import make_problem
+
+    kwargs = parse_kwargs_flag(parser, "--env-kwargs", env_kwargs)
+    try:
+        return make_problem(env, kwargs)
+    except EnvIdError as exc:
+        parser.error(f"--env: {exc}")
+    except (TypeError, ValueError) as exc:
+        parser.error(f"--env-kwargs {env_kwargs!r}: {exc}")
 
 
 def run_in(out: Path, body: Callable[[], T]) -> T:

@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
+from _runs import int_at_least  # noqa: E402
 
 import spil.policy_search.runner as runner  # noqa: E402
 from spil.io import save_json  # noqa: E402
@@ -36,6 +37,8 @@ from spil.policy_search.problems import make_problem  # noqa: E402
 from spil.policy_search.runner import run_policy_search  # noqa: E402
 from spil.policy_search.sweep import make_optimizer  # noqa: E402
 
+#: The black-box methods of the comparison (spil.policy_search.configs) it can time.
+BLACK_BOX_METHODS = ("pi2_thesis", "pi2_best", "pi2_zero", "cma", "cma_zero", "cma_diag")
 CONFIGS = {
     "default": {},
     "every_update": {"checkpoint_every": 1, "checkpoint_seconds": None},
@@ -76,14 +79,14 @@ class _Meter:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--json", type=Path, default=None, help="write the measured numbers (JSON) here")
-    p.add_argument("--updates", type=int, default=40, help="timed updates per run")
+    p.add_argument("--updates", type=int_at_least(1), default=40, help="timed updates per run")
     p.add_argument(
         "--start",
-        type=int,
+        type=int_at_least(0),
         default=400,
         help="updates already done when the timing starts (the state's size grows with it)",
     )
-    p.add_argument("--repeats", type=int, default=5, help="rounds (median over them)")
+    p.add_argument("--repeats", type=int_at_least(1), default=5, help="rounds (median over them)")
     p.add_argument(
         "--methods", default="pi2_best,cma", help="comma-separated methods of the comparison"
     )
@@ -113,15 +116,18 @@ def _end_to_end(method, problem, rollout, work: Path | None, n_updates) -> float
 
 
 def main(argv: list[str] | None = None) -> dict:
-    args = build_parser().parse_args(argv)
-    if args.updates < 1 or args.start < 0 or args.repeats < 1:
-        raise SystemExit("--updates and --repeats must be >= 1, --start >= 0")
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    methods = [m for m in args.methods.split(",") if m]
+    unknown = sorted(set(methods) - set(BLACK_BOX_METHODS))
+    if unknown or not methods:
+        parser.error(f"--methods: {unknown or 'none'} not among {BLACK_BOX_METHODS}")
     problem = make_problem("spil/ICubSequencing-v0")
     rollout = problem.make_rollout()
     out = {"task": problem.name, "updates": args.updates, "start": args.start, "methods": {}}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for method in args.methods.split(","):
+        for method in methods:
             start_dir = tmp / f"{method}_start"
             run_policy_search(
                 make_optimizer(method, problem, 0),

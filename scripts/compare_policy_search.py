@@ -62,6 +62,7 @@ from pathlib import Path
 
 import _bench  # noqa: E402, F401  (the scripts' bootstrap: BLAS threads, sys.path)
 import numpy as np  # noqa: E402
+from _runs import int_at_least, positive_float, problem_from_flags  # noqa: E402
 
 from spil.imitation.metrics import iqr_summary, mahalanobis_to_mixture  # noqa: E402
 from spil.io import load_json, save_figure, save_json  # noqa: E402
@@ -362,34 +363,53 @@ def build_parser() -> argparse.ArgumentParser:
         default=",".join(ALL_METHODS),
         help="comma-separated subset of " + ",".join(ALL_METHODS),
     )
-    p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 at the 100/1,000 budgets")
+    _budget_flags(p)
+    _execution_flags(p)
+    return p
+
+
+def _budget_flags(p: argparse.ArgumentParser) -> None:
+    """Seeds and budgets of the study."""
+    p.add_argument(
+        "--seeds", type=int_at_least(1), default=10, help="seeds 0..N-1 at the 100/1,000 budgets"
+    )
     p.add_argument(
         "--budget-scale",
-        type=float,
+        type=positive_float,
         default=1.0,
         help="multiply every budget (e.g. 0.1 for a smoke run); rounded to x5",
     )
     p.add_argument(
-        "--max-budget", type=int, default=10_000, help="drop budgets above this (before scaling)"
+        "--max-budget",
+        type=int_at_least(1),
+        default=10_000,
+        help="drop budgets above this (before scaling)",
     )
     p.add_argument(
         "--quick",
         action="store_true",
         help="reduced run for the main job: budget 100 only, 3 seeds, no SAC",
     )
-    p.add_argument("--sac-seeds-100", type=int, default=10, help="SAC seeds at budget 100")
-    p.add_argument(
-        "--sac-seeds-1000",
-        type=int,
-        default=5,
-        help="seeds of sac_episode (SAC, one 20-step update phase per episode) at 1,000",
+    seed_counts = (
+        ("--sac-seeds-100", 10, "SAC seeds at budget 100"),
+        (
+            "--sac-seeds-1000",
+            5,
+            "seeds of sac_episode (SAC, one 20-step update phase per episode) at 1,000",
+        ),
+        ("--ppo-seeds-1000", 10, "PPO seeds at budget 1,000"),
+        ("--seeds-10000", 10, "black-box seeds at 10,000 (not pi2_thesis)"),
+        ("--ppo-seeds-10000", 3, "PPO seeds at 10,000"),
     )
-    p.add_argument("--ppo-seeds-1000", type=int, default=10, help="PPO seeds at budget 1,000")
+    for flag, default, text in seed_counts:
+        p.add_argument(flag, type=int_at_least(0), default=default, help=text)
+
+
+def _execution_flags(p: argparse.ArgumentParser) -> None:
+    """Where and how the jobs run, and the run archive."""
     p.add_argument(
-        "--seeds-10000", type=int, default=10, help="black-box seeds at 10,000 (not pi2_thesis)"
+        "--workers", type=int_at_least(1), default=2, help="parallel jobs (one per core)"
     )
-    p.add_argument("--ppo-seeds-10000", type=int, default=3, help="PPO seeds at 10,000")
-    p.add_argument("--workers", type=int, default=2, help="parallel jobs (one per core)")
     p.add_argument(
         "--backend",
         choices=("process", "ray", "serial"),
@@ -404,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--deadline-min",
-        type=float,
+        type=positive_float,
         default=None,
         help="start no new job after this many minutes (running ones finish)",
     )
@@ -436,7 +456,6 @@ def build_parser() -> argparse.ArgumentParser:
         "<runs-dir>_curves.json (the two files git keeps)",
     )
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
-    return p
 
 
 def _sidecar(runs_dir: Path, what: str) -> Path:
@@ -466,9 +485,6 @@ def pack_archive(archive: Path, runs_dir: Path) -> dict:
     save_json(_sidecar(runs_dir, "manifest"), manifest)
     export_curves(runs_dir, _sidecar(runs_dir, "curves"))
     return manifest
-
-
-_parse_kwargs = _bench.parse_kwargs
 
 
 def plan(args) -> dict[int, dict[str, list[int]]]:
@@ -811,15 +827,12 @@ def main(argv: list[str] | None = None) -> dict:
             "--tune writes its study next to the summary (<json stem>_tuning.json): "
             "give --json PATH"
         )
-    from spil.policy_search.problems import make_problem
-    from spil.policy_search.sweep import run_sweep
-
-    problem = make_problem(args.env, _parse_kwargs(args.env_kwargs))
+    unknown = {m for m in args.methods.split(",") if m} - set(ALL_METHODS) - {"cma_diag"}
+    if unknown:
+        parser.error(f"--methods: unknown methods {sorted(unknown)} (known: {ALL_METHODS})")
+    problem = problem_from_flags(parser, args.env, args.env_kwargs)
     budgets = plan(args)
-    stem = args.json.stem if args.json is not None else f"compare_policy_search{suffix}"
     t_start = time.time()
-    deadline = None if args.deadline_min is None else t_start + 60.0 * args.deadline_min
-    errors = []
     if args.archive is not None:
         unpacked = unpack_archive(args.archive, args.runs_dir)
         print(
@@ -828,17 +841,39 @@ def main(argv: list[str] | None = None) -> dict:
         )
     if args.tune and not args.aggregate_only:
         tune(args, problem)
-    if not args.aggregate_only:
-        for stage in make_jobs(args, problem, budgets):
-            results = run_sweep(
-                stage,
-                backend=args.backend,
-                n_workers=args.workers,
-                progress=not args.no_progress,
-                deadline=deadline,
-                ray_address=args.ray_address,
-            )
-            errors += [r for r in results if r and "error" in r]
+    errors = [] if args.aggregate_only else run_stages(args, problem, budgets, t_start)
+    summary, curves = summarise(args, problem, budgets, errors, t_start)
+    stem = args.json.stem if args.json is not None else f"compare_policy_search{suffix}"
+    write_figures(args, problem, summary, curves, stem)
+    if args.json is not None:
+        save_json(args.json, summary)
+    if args.write_archive is not None:
+        pack_archive(args.write_archive, args.runs_dir)
+    print(report(summary))
+    return summary
+
+
+def run_stages(args, problem, budgets, t_start: float) -> list[dict]:
+    """Run the jobs stage by stage (:func:`make_jobs`); the failed jobs' results."""
+    from spil.policy_search.sweep import run_sweep
+
+    deadline = None if args.deadline_min is None else t_start + 60.0 * args.deadline_min
+    errors = []
+    for stage in make_jobs(args, problem, budgets):
+        results = run_sweep(
+            stage,
+            backend=args.backend,
+            n_workers=args.workers,
+            progress=not args.no_progress,
+            deadline=deadline,
+            ray_address=args.ray_address,
+        )
+        errors += [r for r in results if r and "error" in r]
+    return errors
+
+
+def summarise(args, problem, budgets, errors: list, t_start: float) -> tuple[dict, dict]:
+    """``(summary, curves)`` of the runs in ``--runs-dir`` (:func:`aggregate`)."""
     rollout = problem.make_rollout()
     plain_cost = float(rollout(np.zeros(int(np.prod(problem.theta_shape))), 0))
     stale: list = []
@@ -869,8 +904,13 @@ def main(argv: list[str] | None = None) -> dict:
         "stale_runs_excluded": [f"{m} seed {s}" for m, s in stale],
         "elapsed_s": time.time() - t_start,
     }
+    return summary, curves
+
+
+def write_figures(args, problem, summary: dict, curves: dict, stem: str) -> None:
+    """The learning curves into ``--out``, and the Figure 10.5 record (its figure too)."""
     if args.out is not None:
-        figure_learning_curves(curves, plain_cost, args.out / f"{stem}_curves.png")
+        figure_learning_curves(curves, summary["plain_ik_cost"], args.out / f"{stem}_curves.png")
     best_theta = _best_theta(curves)
     if best_theta is not None and hasattr(problem, "task"):
         from spil.policy_search.sweep import method_problem
@@ -882,12 +922,6 @@ def main(argv: list[str] | None = None) -> dict:
             best_theta[0],
         )
         summary["figure_10_5"]["from"] = best_theta[0]
-    if args.json is not None:
-        save_json(args.json, summary)
-    if args.write_archive is not None:
-        pack_archive(args.write_archive, args.runs_dir)
-    print(report(summary))
-    return summary
 
 
 def report(summary: dict) -> str:
@@ -907,7 +941,6 @@ def plot_only(parser: argparse.ArgumentParser, args: argparse.Namespace) -> dict
     else. The curves drawn are those of the seeds the summary reports at some budget (the
     runs :func:`aggregate` kept), each method's read from its own problem's directory."""
     from spil.policy_search.archive import CURVES_FORMAT
-    from spil.policy_search.problems import make_problem
     from spil.policy_search.sweep import method_problem
 
     if args.out is None:
@@ -935,7 +968,7 @@ def plot_only(parser: argparse.ArgumentParser, args: argparse.Namespace) -> dict
         )
     if not isinstance(runs_file, dict) or runs_file.get("format") != CURVES_FORMAT:
         parser.error(f"--plot-only: {curves_path} is not a curves file ({CURVES_FORMAT})")
-    problem = make_problem(args.env, _parse_kwargs(args.env_kwargs))
+    problem = problem_from_flags(parser, args.env, args.env_kwargs)
     if problem.name != summary["problem"]:
         parser.error(
             f"--plot-only: {args.plot_only} is of problem {summary['problem']!r}, --env "

@@ -39,8 +39,8 @@ import numpy as np
 from _runs import (
     existing_mode,
     int_at_least,
-    parse_kwargs_flag,
     positive_float,
+    problem_from_flags,
     refusal,
     run_in,
     run_parser,
@@ -228,16 +228,7 @@ def _delete_run(out: Path) -> None:
 def validated_problem(parser: argparse.ArgumentParser, args: argparse.Namespace):
     """The problem of ``--env`` / ``--env-kwargs`` / ``--method``, checked by the env itself,
     with ``--samples`` and ``--budget`` checked against the optimiser; argparse errors."""
-    from spil.policy_search._env_checks import EnvIdError
-    from spil.policy_search.problems import make_problem
-
-    env_kwargs = parse_kwargs_flag(parser, "--env-kwargs", args.env_kwargs)
-    try:
-        problem = make_problem(args.env, env_kwargs)
-    except EnvIdError as exc:
-        parser.error(f"--env: {exc}")
-    except (TypeError, ValueError) as exc:
-        parser.error(f"--env-kwargs {args.env_kwargs!r}: {exc}")
+    problem = problem_from_flags(parser, args.env, args.env_kwargs)
     if args.method is not None:
         from spil.policy_search.sweep import make_optimizer as method_optimizer
         from spil.policy_search.sweep import method_problem

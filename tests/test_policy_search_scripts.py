@@ -586,3 +586,54 @@ def test_tune_needs_json(capsys):
     with pytest.raises(SystemExit):
         compare.main(["--env", "toy", "--tune"])
     assert "--tune writes its study next to the summary" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("script", "argv", "flag"),
+    [
+        ("train_pi2", ["--env-kwargs", "max_null_speed=9"], "--env-kwargs"),
+        ("train_pi2", ["--env", "spil/NoSuchEnv-v0"], "--env"),
+        ("train_pi2", ["--samples", "0"], "--samples"),
+        ("train_pi2", ["--budget", "-5"], "--budget"),
+        ("train_pi2", ["--budget", "7"], "--budget"),
+        ("train_pi2", ["--seed", "1.5"], "--seed"),
+        ("train_pi2", ["--workers", "0"], "--workers"),
+        ("train_pi2", ["--temperature", "nan"], "--temperature"),
+        ("train_pi2", ["--decay", "2"], "--decay"),
+        ("train_pi2", ["--algo", "cma", "--samples", "1"], "--samples"),
+        ("train_pi2", ["--samples", "1000000000", "--budget", "1000000000"], "--samples"),
+        ("train_pi2", ["--env", "toy", "--env-kwargs", "a=1"], "--env-kwargs"),
+        ("train_pi2", ["--env-kwargs", "nonsense"], "--env-kwargs"),
+        ("compare_policy_search", ["--env", "toy", "--seeds", "-1"], "--seeds"),
+        ("compare_policy_search", ["--env", "toy", "--budget-scale", "nan"], "--budget-scale"),
+        ("compare_policy_search", ["--env", "toy", "--methods", "foo"], "--methods"),
+        ("compare_policy_search", ["--env", "spil/NoSuchEnv-v0"], "--env"),
+        ("compare_policy_search", ["--env", "toy", "--env-kwargs", "x"], "--env-kwargs"),
+        ("benchmark_checkpoint", ["--updates", "0"], "--updates"),
+        ("benchmark_checkpoint", ["--methods", "ppo"], "--methods"),
+    ],
+)
+def test_bad_values_are_argparse_errors_naming_the_flag(tmp_path, capsys, script, argv, flag):
+    """Each refused before anything runs or is written; before, e.g. --samples 0 ended in a
+    ZeroDivisionError and --env-kwargs max_null_speed=9 ran to the end."""
+    with pytest.raises(SystemExit) as info:
+        _load(script).main(
+            [*argv, *(["--out", str(tmp_path / "o")] if script == "train_pi2" else [])]
+        )
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert flag in err.splitlines()[-1] and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_train_pi2_refuses_a_planted_lock_without_touching_its_target(tmp_path):
+    out = tmp_path / "D"
+    out.mkdir()
+    victim = tmp_path / "victim"
+    victim.write_text("precious\n")
+    (out / ".lock").symlink_to("../victim")
+    with pytest.raises(SystemExit, match="not a lock file"):
+        _load("train_pi2").main(
+            ["--env", "toy", "--budget", "5", "--no-progress", "--out", str(out)]
+        )
+    assert victim.read_text() == "precious\n"
