@@ -369,3 +369,40 @@ def test_an_update_too_large_for_memory_is_refused_with_the_estimate():
     with pytest.raises(ValueError, match=r"n_samples = 1000000000 .* 782 GiB per update"):
         PI2(np.zeros(35), n_samples=10**9)
     PI2(np.zeros(35), n_samples=10**4)  # 8 MiB: fine
+
+
+@pytest.mark.parametrize(
+    ("entry", "value", "match"),
+    [
+        ("mean", np.full(35, np.nan), "state mean contains NaN"),
+        ("mean", np.zeros(34), "state mean must have shape"),
+        ("covariance", -np.eye(35), "symmetric positive definite"),
+        ("covariance", np.full((35, 35), np.inf), "state covariance contains NaN"),
+        ("weights", np.array([0.5, 0.5, 0.5, -0.5, 0.0]), "state weights"),
+        ("iteration", 1.5, "state iteration"),
+        ("iteration", -1, "state iteration"),
+        ("ess", float("nan"), "state ess"),
+        ("rng_state", {"bit_generator": "os.system"}, "rng_state"),
+    ],
+)
+def test_set_state_refuses_what_no_run_can_reach(entry, value, match):
+    opt = PI2(np.zeros(35), seed=0)
+    opt.tell(opt.ask(), np.arange(5.0))
+    arrays, meta = opt.get_state()
+    if entry in arrays:
+        arrays[entry] = value
+    else:
+        meta[entry] = value
+    fresh = PI2(np.zeros(35), seed=0)
+    before = fresh.get_state()
+    with pytest.raises((ValueError, TypeError), match=match):
+        fresh.set_state(arrays, meta)
+    np.testing.assert_array_equal(fresh.get_state()[0]["mean"], before[0]["mean"])
+
+
+@pytest.mark.parametrize("seed", [1.5, -1, "3", True, None])
+def test_run_policy_search_refuses_a_seed_that_is_not_an_int(seed):
+    from spil.policy_search.runner import run_policy_search
+
+    with pytest.raises((TypeError, ValueError), match="seed"):
+        run_policy_search(PI2(np.zeros(3), seed=0), lambda t, s: 0.0, 1, seed=seed, progress=False)

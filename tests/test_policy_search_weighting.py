@@ -8,6 +8,8 @@ from hypothesis import strategies as st
 from spil.policy_search.weighting import (
     ExponentialWeighting,
     RangeNormalizedWeighting,
+    RankWeighting,
+    TargetESSWeighting,
     effective_sample_size,
     make_weighting,
 )
@@ -96,3 +98,19 @@ def test_bad_inputs_and_factory():
         make_weighting("softmax")
     with pytest.raises(TypeError, match="bad options"):
         make_weighting({"kind": "range", "temperature": 1.0})
+
+
+@pytest.mark.parametrize(
+    "weighting",
+    [RangeNormalizedWeighting(), TargetESSWeighting(), ExponentialWeighting(), RankWeighting()],
+    ids=lambda w: w.kind,
+)
+def test_costs_at_the_float_limits_give_finite_weights(weighting):
+    """The spread 1.7e308 - (-1.7e308) overflows; the range weights used to be NaN."""
+    costs = np.array([1.7e308, -1.7e308, 0.0, np.inf, np.nan])
+    w = weighting.weights(costs)
+    assert np.all(np.isfinite(w)) and w.sum() == pytest.approx(1.0) and np.all(w >= 0)
+    assert w[1] == w.max() and w[3] == w[4] == 0.0
+    if weighting.kind != "exponential":  # scale-free: the halved form agrees at any scale
+        small = np.array([3.0, -1.0, 0.5])
+        np.testing.assert_allclose(weighting.weights(small), weighting.weights(small * 1e300))
