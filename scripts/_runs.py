@@ -64,8 +64,9 @@ def positive_float(text: str) -> float:
     return value
 
 
-def run_parser(doc: str, default_env: str, env_help: str) -> argparse.ArgumentParser:
+def run_parser(doc: str | None, default_env: str, env_help: str) -> argparse.ArgumentParser:
     """The parser of a training CLI with its shared flags (the script adds its own)."""
+    doc = doc or "\n\n"
     p = argparse.ArgumentParser(
         description=doc.split("\n\n")[0],
         epilog=doc.split("\n\n", 1)[1],

@@ -69,15 +69,17 @@ class _Meter:
             finally:
                 meter.seconds += time.perf_counter() - t0
 
-        runner._save_checkpoint, runner._Log.append = save, append
+        runner._save_checkpoint = save
+        setattr(runner._Log, "append", append)  # noqa: B010 (a method patched)
         return self
 
     def __exit__(self, *exc) -> None:
-        runner._save_checkpoint, runner._Log.append = self._save, self._append
+        runner._save_checkpoint = self._save
+        setattr(runner._Log, "append", self._append)  # noqa: B010
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--json", type=Path, default=None, help="write the measured numbers (JSON) here")
     p.add_argument("--updates", type=int_at_least(1), default=40, help="timed updates per run")
     p.add_argument(

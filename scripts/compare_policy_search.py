@@ -254,7 +254,7 @@ def tuning_run(method: str, options: dict, problem, seed: int, budget: int) -> d
     from spil.policy_search.sweep import make_optimizer
 
     opt = make_optimizer(method, problem, seed, {"theta0": None, **options})
-    n_samples = opt.n_samples if method.startswith("pi2") else opt.popsize
+    n_samples = opt.n_samples
     rollout = problem.make_rollout()
     result = run_policy_search(
         opt,
@@ -324,7 +324,7 @@ def tune(args, base_problem) -> dict:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0],
+        description=(__doc__ or "").split("\n\n")[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument(

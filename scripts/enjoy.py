@@ -45,8 +45,8 @@ ALGOS = ("auto", "ppo", "sac", "tqc", "td3", "ars")
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0],
-        epilog=__doc__.split("\n\n", 1)[1],
+        description=(__doc__ or "").split("\n\n")[0],
+        epilog=(__doc__ or "").split("\n\n", 1)[1],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--env", required=True, help="a registered id (spil.envs.RL_ENV_IDS, ...)")
@@ -200,7 +200,11 @@ def _open_loop_policy(args, env):
 
     def open_loop(obs, t):
         if t == 0 or "actions" not in cache:
-            plan = generic.actions(theta, episode_length(env)) if generic else basis(theta)
+            if generic is not None:
+                plan = generic.actions(theta, episode_length(env))
+            else:
+                assert basis is not None  # _env_policy_api gives one or the other
+                plan = basis(theta)
             cache["actions"] = plan
         plan = cache["actions"]
         return plan(t) if callable(plan) else np.asarray(plan)[t]

@@ -66,7 +66,7 @@ def probe_env(env_id: str, env_kwargs: Mapping | None = None) -> EnvInfo:
         obs = env.observation_space
         goal = (
             type(obs).__name__ == "Dict"
-            and _GOAL_KEYS <= set(obs.spaces)
+            and _GOAL_KEYS <= set(getattr(obs, "spaces", {}))
             and callable(getattr(env.unwrapped, "compute_reward", None))
         )
         return EnvInfo(env_id, obs, env.action_space, T, bool(goal))

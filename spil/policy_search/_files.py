@@ -188,8 +188,13 @@ def confined_file(directory: str | os.PathLike, name: object, what: str) -> Path
         or resolves outside ``directory`` (e.g. through a symlink).
     """
     directory = Path(directory)
+    if not isinstance(name, str):
+        name = repr(name)  # refused below: a file name from a pointer must be a string
+        bad = True
+    else:
+        bad = False
     bad = (
-        not isinstance(name, str)
+        bad
         or not name
         or name.startswith(".")
         or "/" in name

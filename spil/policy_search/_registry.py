@@ -16,6 +16,7 @@ from typing import Any, Generic, TypeVar
 __all__ = ["KindRegistry"]
 
 T = TypeVar("T")
+C = TypeVar("C", bound=type)
 
 
 class KindRegistry(Generic[T]):
@@ -34,7 +35,7 @@ class KindRegistry(Generic[T]):
         self.base = base
         self._classes: dict[str, Callable[..., T]] = {}
 
-    def register(self, cls: type[T]) -> type[T]:
+    def register(self, cls: C) -> C:
         """Class decorator: file ``cls`` under its ``kind`` attribute (unique)."""
         kind = getattr(cls, "kind", None)
         if not isinstance(kind, str) or not kind or kind in self._classes:

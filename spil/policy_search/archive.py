@@ -147,7 +147,10 @@ def read_manifest(path: str | os.PathLike) -> dict:
             first = tar.next()
             if first is None or first.name != _MANIFEST or not first.isfile():
                 raise CorruptStateError(f"{path}: the first member is not {_MANIFEST}")
-            manifest = json.loads(tar.extractfile(first).read())
+            handle = tar.extractfile(first)
+            if handle is None:
+                raise CorruptStateError(f"{path}: {_MANIFEST} cannot be read")
+            manifest = json.loads(handle.read())
     except (tarfile.TarError, OSError, json.JSONDecodeError, EOFError) as exc:
         raise CorruptStateError(f"{path} is not a readable run archive: {exc}") from None
     found = manifest.get("format") if isinstance(manifest, dict) else None
@@ -194,46 +197,13 @@ def extract_archive(
         )
         if want != manifest:
             raise CorruptStateError(f"{path}: its manifest differs from the expected one")
-    files = manifest.get("files")
-    if not isinstance(files, list):
-        raise CorruptStateError(f"{path}: manifest has no file list")
-    listed: dict[str, dict] = {}
-    for entry in files:
-        name = entry.get("path") if isinstance(entry, dict) else None
-        if not isinstance(name, str) or not _plain_relative(name) or name in listed:
-            raise CorruptStateError(f"{path}: manifest entry {entry!r} is not a plain path")
-        if _skipped(PurePosixPath(name)):
-            raise CorruptStateError(f"{path}: {name!r} is not a file type an archive carries")
-        listed[name] = entry
+    listed = _listed_files(path, manifest)
     root = Path(runs_dir)
     root.mkdir(parents=True, exist_ok=True)
     written, unchanged = [], []
     with tempfile.TemporaryDirectory(prefix=".extract-", dir=root) as staging:
         staging = Path(staging)
-        seen = set()
-        with tarfile.open(path, "r:gz") as tar:
-            for index, member in enumerate(tar):
-                name = member.name
-                if index == 0:  # the manifest, read and checked above
-                    continue
-                if not member.isfile() or name not in listed or name in seen:
-                    raise CorruptStateError(
-                        f"{path}: member {name!r} is not a regular file listed once in the manifest"
-                    )
-                seen.add(name)
-                entry = listed[name]
-                if member.size != entry["bytes"]:
-                    raise CorruptStateError(f"{path}: {name} has the wrong size")
-                dest = staging / name
-                dest.parent.mkdir(parents=True, exist_ok=True)
-                with tar.extractfile(member) as src, open(dest, "wb") as dst:
-                    while chunk := src.read(1 << 20):
-                        dst.write(chunk)
-                if sha256_file(dest) != entry["sha256"]:
-                    raise CorruptStateError(f"{path}: {name} does not match its sha256")
-        missing = sorted(set(listed) - seen)
-        if missing:
-            raise CorruptStateError(f"{path}: {len(missing)} listed file(s) missing: {missing[0]}")
+        _stage_members(path, listed, staging)
         conflicts = [
             n
             for n in listed
@@ -252,6 +222,52 @@ def extract_archive(
             os.replace(staging / name, root / name)
             written.append(name)
     return {"manifest": manifest, "written": written, "unchanged": unchanged}
+
+
+def _listed_files(path: str | os.PathLike, manifest: dict) -> dict[str, dict]:
+    """The manifest's entries by path, after checking each is a plain path of a carried type."""
+    files = manifest.get("files")
+    if not isinstance(files, list):
+        raise CorruptStateError(f"{path}: manifest has no file list")
+    listed: dict[str, dict] = {}
+    for entry in files:
+        name = entry.get("path") if isinstance(entry, dict) else None
+        if not isinstance(name, str) or not _plain_relative(name) or name in listed:
+            raise CorruptStateError(f"{path}: manifest entry {entry!r} is not a plain path")
+        if _skipped(PurePosixPath(name)):
+            raise CorruptStateError(f"{path}: {name!r} is not a file type an archive carries")
+        listed[name] = entry
+    return listed
+
+
+def _stage_members(path: str | os.PathLike, listed: dict[str, dict], staging: Path) -> None:
+    """Unpack every member into ``staging``, checking it is a listed regular file (once) of
+    the recorded size and sha256, and that no listed file is missing."""
+    seen = set()
+    with tarfile.open(path, "r:gz") as tar:
+        for index, member in enumerate(tar):
+            name = member.name
+            if index == 0:  # the manifest, read and checked by read_manifest
+                continue
+            if not member.isfile() or name not in listed or name in seen:
+                raise CorruptStateError(
+                    f"{path}: member {name!r} is not a regular file listed once in the manifest"
+                )
+            seen.add(name)
+            entry = listed[name]
+            source = tar.extractfile(member)
+            if member.size != entry["bytes"] or source is None:
+                raise CorruptStateError(f"{path}: {name} has the wrong size")
+            dest = staging / name
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            with source as src, open(dest, "wb") as dst:
+                while chunk := src.read(1 << 20):
+                    dst.write(chunk)
+            if sha256_file(dest) != entry["sha256"]:
+                raise CorruptStateError(f"{path}: {name} does not match its sha256")
+    missing = sorted(set(listed) - seen)
+    if missing:
+        raise CorruptStateError(f"{path}: {len(missing)} listed file(s) missing: {missing[0]}")
 
 
 def export_curves(runs_dir: str | os.PathLike, path: str | os.PathLike) -> dict:

@@ -57,7 +57,9 @@ class BasisPolicy:
         self.low = self.high = None
         if low is not None:
             self.low = as_float_array(low, "low", shape=(self.action_dim,), finite=False)
-            self.high = as_float_array(high, "high", shape=(self.action_dim,), finite=False)
+            self.high = as_float_array(
+                np.asarray(high), "high", shape=(self.action_dim,), finite=False
+            )
             if np.any(self.low >= self.high) or np.isnan(self.low).any():
                 raise ValueError("low must be below high in every dimension")
             self._bounded = np.isfinite(self.low) & np.isfinite(self.high)

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import os
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -51,7 +52,7 @@ from spil.policy_search.weighting import (
 __all__ = ["PI2", "rng_state_to_json", "rng_from_json"]
 
 
-def rng_state_to_json(rng: np.random.Generator) -> dict:
+def rng_state_to_json(rng: np.random.Generator) -> Any:
     """The bit generator state as a JSON-safe dict (PCG64's 128-bit ints become strings)."""
     state = rng.bit_generator.state
 

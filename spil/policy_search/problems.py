@@ -68,6 +68,11 @@ class ToyProblem:
     def theta_shape(self) -> tuple[int, int]:
         return (self.n_basis, self.n_joints)
 
+    @property
+    def kwargs(self) -> dict:
+        """No options (the problems' common interface)."""
+        return {}
+
     def block_labels(self) -> np.ndarray:
         """Per-joint block labels of ``Theta`` (see :func:`joint_block_labels`)."""
         return joint_block_labels(self.n_basis, self.n_joints)
@@ -328,6 +333,7 @@ class EnvRollout:
         if self._generic is not None:
             policy = self._generic.actions(theta, episode_length(env))
         else:
+            assert self._basis is not None  # _env_policy_api gives one of the three
             policy = self._basis(theta)
         if not callable(policy):
             actions = np.asarray(policy)
@@ -389,7 +395,7 @@ class EnvProblem:
         return shape, T
 
     @property
-    def theta_shape(self) -> tuple[int, int]:
+    def theta_shape(self) -> tuple[int, ...]:
         return self._info[0]
 
     @property

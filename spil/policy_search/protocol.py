@@ -25,41 +25,52 @@ class AskTellOptimizer(Protocol):
     @property
     def n_samples(self) -> int:
         """Samples per :meth:`ask` (``L`` of PI^BB, ``popsize`` of CMA-ES)."""
+        ...
 
     @property
     def n_params(self) -> int:
         """Number of parameters ``n``."""
+        ...
 
     @property
     def mean_(self) -> np.ndarray:
         """The noise-free parameters ``(n,)``."""
+        ...
 
     @property
     def iteration_(self) -> int:
         """Completed :meth:`tell` calls."""
+        ...
 
     @property
     def ess_(self) -> float:
         """Effective sample size of the last update (NaN before the first)."""
+        ...
 
     @property
     def exploration_trace_(self) -> float:
         """Trace of the current exploration covariance."""
+        ...
 
     def ask(self) -> np.ndarray:
         """``(n_samples, n)`` parameter vectors to evaluate."""
+        ...
 
     def tell(self, samples: ArrayLike, costs: ArrayLike) -> AskTellOptimizer:
         """Update from the costs ``(n_samples,)`` of ``samples``."""
+        ...
 
     def config(self) -> dict:
         """JSON-safe hyperparameters."""
+        ...
 
     def get_state(self) -> tuple[dict[str, np.ndarray], dict]:
         """``(arrays, meta)`` of the full state."""
+        ...
 
     def set_state(self, arrays: dict[str, np.ndarray], meta: dict) -> AskTellOptimizer:
         """Restore :meth:`get_state` bit-exactly."""
+        ...
 
 
 def check_optimizer(optimizer: object, name: str = "optimizer") -> AskTellOptimizer:

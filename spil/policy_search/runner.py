@@ -212,6 +212,7 @@ class _Log:
 
     def sync(self) -> int:
         """Flush and fsync the file; its size in bytes."""
+        assert self._fh is not None, "the log has no open file"
         self._fh.flush()
         os.fsync(self._fh.fileno())
         return self._fh.tell()

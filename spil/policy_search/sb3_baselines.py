@@ -37,7 +37,7 @@ import time
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from spil._util.checks import check_choice, check_int
 from spil.io import load_json, save_json
@@ -333,15 +333,11 @@ class _Run:
 
     def evaluate(self) -> float:
         """``-return`` of the deterministic policy in the evaluation env (statistics synced)."""
-        from stable_baselines3.common.evaluation import evaluate_policy
         from stable_baselines3.common.vec_env import sync_envs_normalization
 
         if self.normalize:
             sync_envs_normalization(self.venv, self.eval_env)
-        ret, _ = evaluate_policy(
-            self.model, self.eval_env, n_eval_episodes=self.n_eval, deterministic=True, warn=False
-        )
-        return -float(ret)
+        return _cost_of(self.model, self.eval_env, self.n_eval)
 
     def checkpoint(self) -> None:
         """Log the point just evaluated, then write the checkpoint; ``curve.json`` last."""
@@ -382,17 +378,14 @@ class _Run:
 
     def evaluate_saved(self) -> float:
         """``-return`` of ``model.zip`` as saved, loaded (tensors only) in a fresh env."""
-        from stable_baselines3.common.evaluation import evaluate_policy
-
         venv = self.make_envs(1, int(self.spec["seed"]) + 10_000, training=False)
         try:
             if self.normalize:
                 venv = load_vecnormalize(self.out / _FINAL["vecnormalize"], venv.venv)
             model, _ = load_model(self.out / _FINAL["model"], venv, device="cpu")
-            ret, _ = evaluate_policy(model, venv, n_eval_episodes=self.n_eval, deterministic=True)
+            return _cost_of(model, venv, self.n_eval)
         finally:
             venv.close()
-        return -float(ret)
 
     def result(self) -> dict:
         """The result dict of :func:`train_sb3` (only points within the budget)."""
@@ -421,6 +414,16 @@ class _Run:
             "gradient_updates": updates,
             "notes": _notes(self, trained_steps, updates),
         }
+
+
+def _cost_of(model: Any, venv: Any, n_episodes: int) -> float:
+    """``-`` the mean return of ``model``'s deterministic policy over ``n_episodes``."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    mean, _ = evaluate_policy(
+        model, venv, n_eval_episodes=n_episodes, deterministic=True, warn=False
+    )
+    return -float(cast(float, mean))
 
 
 def _episode_aligned(eval_every: int, T: int, n_envs: int) -> int:

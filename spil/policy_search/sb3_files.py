@@ -273,8 +273,16 @@ def load_vecnormalize(path: str | os.PathLike, venv: Any, *, training: bool = Fa
         raise CorruptStateError(f"{path} is not a VecNormalize statistics file: {exc}") from None
     if not all(np.isfinite(v) and v > 0 for v in settings.values()) or settings["gamma"] > 1:
         raise CorruptStateError(f"{path}: bad VecNormalize settings {settings}")
-    flags = {k: bool(v) for k, v in flags.items()}
-    norm = VecNormalize(venv, training=training, **flags, **settings)
+    norm = VecNormalize(
+        venv,
+        training=training,
+        norm_obs=bool(flags["norm_obs"]),
+        norm_reward=bool(flags["norm_reward"]),
+        clip_obs=settings["clip_obs"],
+        clip_reward=settings["clip_reward"],
+        gamma=settings["gamma"],
+        epsilon=settings["epsilon"],
+    )
     if norm.norm_obs:
         if isinstance(norm.obs_rms, dict):
             for key, rms in norm.obs_rms.items():

@@ -184,7 +184,7 @@ class Job:
     method: str
     seed: int
     n_rollouts: int
-    problem: object
+    problem: Problem
     root: str
     options: tuple = ()  # optional overrides, as sorted (key, value) pairs
     label: str = ""  # directory name instead of the method's (for variants of a method)
@@ -285,8 +285,9 @@ def _run_blackbox(job: Job, on_update=None, on_checkpoint=None) -> dict:
         "complete": True,
     }
     save_json(job.directory / "curve.json", curve)
-    if hasattr(rollout, "close"):
-        rollout.close()
+    close = getattr(rollout, "close", None)
+    if close is not None:
+        close()
     return curve
 
 
@@ -530,19 +531,10 @@ def run_sweep(
     """
     from tqdm.auto import tqdm
 
-    if backend not in ("serial", "process", "ray"):
-        raise ValueError(f"backend must be 'serial', 'process' or 'ray', got {backend!r}")
-    if n_workers is not None:
-        n_workers = check_int(n_workers, "n_workers", 1)
-    max_retries = check_int(max_retries, "max_retries", 0)
-    if runtime_env is not None and not isinstance(runtime_env, dict):
-        raise TypeError(f"runtime_env must be a dict, got {type(runtime_env).__name__}")
     jobs = list(jobs)
-    for job in jobs:
-        _resources(resources, job.method)  # validate before anything runs
-    dirs = [job.location for job in jobs]
-    if len(set(dirs)) != len(dirs):
-        raise ValueError("two jobs share a directory; give each (method, seed) once per sweep")
+    n_workers, max_retries = _check_sweep(
+        jobs, backend, n_workers, runtime_env, resources, max_retries
+    )
 
     def too_late() -> bool:
         return deadline is not None and time.time() > deadline
@@ -557,20 +549,35 @@ def run_sweep(
         elif backend == "process":
             _run_process(jobs, n_workers or 2, too_late, bar, results)
         else:
-            _run_ray(
-                jobs,
-                n_workers,
-                too_late,
-                bar,
-                results,
-                ray_address,
-                runtime_env,
-                resources,
-                max_retries,
-            )
+            ray_options = (ray_address, runtime_env, resources, max_retries)
+            _run_ray(jobs, n_workers, too_late, bar, results, *ray_options)
     finally:
         bar.close()
-    return results
+    return [r if r is not None else _skipped(job) for r, job in zip(results, jobs)]
+
+
+def _check_sweep(
+    jobs: list[Job],
+    backend: str,
+    n_workers: int | None,
+    runtime_env: dict | None,
+    resources: dict | None,
+    max_retries: int,
+) -> tuple[int | None, int]:
+    """Validate :func:`run_sweep`'s arguments before anything runs; ``(n_workers, retries)``."""
+    if backend not in ("serial", "process", "ray"):
+        raise ValueError(f"backend must be 'serial', 'process' or 'ray', got {backend!r}")
+    if n_workers is not None:
+        n_workers = check_int(n_workers, "n_workers", 1)
+    max_retries = check_int(max_retries, "max_retries", 0)
+    if runtime_env is not None and not isinstance(runtime_env, dict):
+        raise TypeError(f"runtime_env must be a dict, got {type(runtime_env).__name__}")
+    for job in jobs:
+        _resources(resources, job.method)
+    dirs = [job.location for job in jobs]
+    if len(set(dirs)) != len(dirs):
+        raise ValueError("two jobs share a directory; give each (method, seed) once per sweep")
+    return n_workers, max_retries
 
 
 def _skipped(job: Job) -> dict:

@@ -15,16 +15,20 @@ Dependency: ``ray[tune]`` (``pip install -e ".[tune]"``); imported when called.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from spil._util.checks import check_int, check_positive
 from spil.policy_search.sweep import Job, read_curve, run_job
+
+if TYPE_CHECKING:
+    from spil.policy_search.problems import Problem
 
 __all__ = ["variant_jobs", "tune_variants"]
 
 
 def variant_jobs(
     variants: dict[str, dict],
-    problem: object,
+    problem: Problem,
     seeds: list[int],
     n_rollouts: int,
     root: str,
@@ -52,9 +56,42 @@ def _import_tune():
     return tune, ASHAScheduler
 
 
+def _samples_per_variant(method: str, problem: Problem, jobs: list[Job]) -> dict[str, int]:
+    """Rollouts per update of each variant's optimiser (label -> ``L``)."""
+    from spil.policy_search.sweep import make_optimizer, method_options
+
+    samples = {}
+    for job in jobs:
+        opts = {**method_options(method), **dict(job.options)}
+        samples[job.label] = make_optimizer(method, problem, 0, opts).n_samples
+    return samples
+
+
+def _trainable(tune, jobs: list[Job], samples: dict[str, int]):
+    """The Tune function of one trial: run its sweep job, reporting after every update."""
+    by_key = {(job.label, job.seed): job for job in jobs}
+
+    def trainable(config: dict) -> None:
+        job = by_key[(config["label"], config["seed"])]
+        last = job.n_rollouts // samples[job.label]
+
+        def early(iteration: int, rollouts: int, cost: float) -> None:
+            # The last update is reported only once its curve.json is written: Tune stops
+            # a trial when it reports max_t, which must not cut the job short of its file.
+            if iteration < last:
+                tune.report({"cost": cost, "rollouts": rollouts})
+
+        curve = run_job(job, on_update=early)
+        if "error" in curve:
+            raise RuntimeError(f"{job.label} seed {job.seed}: {curve['error']}")
+        tune.report({"cost": curve["cost"][-1], "rollouts": curve["rollouts"][-1]})
+
+    return trainable
+
+
 def tune_variants(
     variants: dict[str, dict],
-    problem: object,
+    problem: Problem,
     seeds: list[int],
     n_rollouts: int,
     root: str,
@@ -99,33 +136,9 @@ def tune_variants(
     reduction_factor = check_positive(reduction_factor, "reduction_factor")
     if reduction_factor <= 1:
         raise ValueError(f"reduction_factor must be > 1, got {reduction_factor!r}")
-    from spil.policy_search.sweep import make_optimizer, method_options
-
-    samples = {}
-    for job in jobs:
-        opts = {**method_options(method), **dict(job.options)}
-        samples[job.label] = make_optimizer(method, problem, 0, opts).n_samples
+    samples = _samples_per_variant(method, problem, jobs)
     max_updates = max(n_rollouts // L for L in samples.values())
-    by_key = {(job.label, job.seed): job for job in jobs}
-
-    def trainable(config: dict) -> None:
-        job = by_key[(config["label"], config["seed"])]
-
-        def report(iteration: int, rollouts: int, cost: float) -> None:
-            tune.report({"cost": cost, "rollouts": rollouts})
-
-        last = job.n_rollouts // samples[job.label]
-
-        def early(iteration: int, rollouts: int, cost: float) -> None:
-            # The last update is reported only once its curve.json is written: Tune stops
-            # a trial when it reports max_t, which must not cut the job short of its file.
-            if iteration < last:
-                report(iteration, rollouts, cost)
-
-        curve = run_job(job, on_update=early)
-        if "error" in curve:
-            raise RuntimeError(f"{job.label} seed {job.seed}: {curve['error']}")
-        tune.report({"cost": curve["cost"][-1], "rollouts": curve["rollouts"][-1]})
+    trainable = _trainable(tune, jobs, samples)
 
     scheduler = ASHAScheduler(
         time_attr="training_iteration",
