@@ -119,15 +119,10 @@ def _copy(src: Path, dst: Path) -> Path:
 ZIP_PLANTS = ["data", "policy.pth", "pytorch_variables.pth", "extra.pth", "all"]
 
 
-@pytest.mark.parametrize("algo", ["ppo", "sac"])
-@pytest.mark.parametrize("where", ZIP_PLANTS)
-def test_resume_from_a_planted_checkpoint_with_forged_hashes_runs_nothing(
-    runs, tmp_path, algo, where
-):
-    out = _copy(runs[algo], tmp_path / "run")
-    marker = tmp_path / "MARKER"
-    ckpt = out / "checkpoint.zip"
-    with zipfile.ZipFile(ckpt) as z:
+def _plant_in_zip(path: Path, marker: Path, where: str) -> None:
+    """The payload in the zip's ``data`` entries, a parameter file, the torch variables, a
+    member of its own, or all of them."""
+    with zipfile.ZipFile(path) as z:
         data = z.read("data")
     evil = _payload(marker)
     plants = {
@@ -137,7 +132,18 @@ def test_resume_from_a_planted_checkpoint_with_forged_hashes_runs_nothing(
         "extra.pth": {"extra.pth": evil},
     }
     plants["all"] = {k: v for p in plants.values() for k, v in p.items()}
-    _rewrite_zip(ckpt, plants[where])
+    _rewrite_zip(path, plants[where])
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+@pytest.mark.parametrize("where", ZIP_PLANTS)
+def test_resume_from_a_planted_checkpoint_with_forged_hashes_runs_nothing(
+    runs, tmp_path, algo, where
+):
+    out = _copy(runs[algo], tmp_path / "run")
+    marker = tmp_path / "MARKER"
+    ckpt = out / "checkpoint.zip"
+    _plant_in_zip(ckpt, marker, where)
     for name in ("checkpoint_vecnormalize.npz", "checkpoint_replay_buffer.npz"):
         if (out / name).exists() and where == "all":
             _payload_npz(out / name, marker)
@@ -181,23 +187,13 @@ def test_enjoy_of_a_planted_model_with_a_forged_result_runs_nothing(runs, tmp_pa
     out = _copy(runs["ppo"], tmp_path / "run")
     marker = tmp_path / "MARKER"
     model = out / "model.zip"
-    with zipfile.ZipFile(model) as z:
-        data = z.read("data")
-    evil = _payload(marker)
-    zip_plants = {
-        "data": {"data": _poisoned_data(marker, data)},
-        "policy.pth": {"policy.pth": evil},
-        "pytorch_variables.pth": {"pytorch_variables.pth": evil},
-        "extra.pth": {"extra.pth": evil},
-        "all": {"data": _poisoned_data(marker, data), "policy.pth": evil, "x.pth": evil},
-    }
     argv = ["--env", "Pendulum-v1", "--model", str(model), "--no-render"]
-    if where in zip_plants:
-        _rewrite_zip(model, zip_plants[where])
+    if where in ZIP_PLANTS:
+        _plant_in_zip(model, marker, where)
     elif where == "vecnormalize.npz":
         _payload_npz(out / where, marker)
     else:
-        (out / where).write_bytes(evil)
+        (out / where).write_bytes(_payload(marker))
         argv += ["--vecnormalize", str(out / where)]
     _forge(out / "result.json", out, "model_sha256")
     enjoy = _load("enjoy")
