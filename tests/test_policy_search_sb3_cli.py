@@ -177,6 +177,9 @@ def test_statistics_and_replay_buffers_round_trip_exactly(tmp_path):
     venv = VecNormalize(make_vec_env(GOAL, n_envs=1, seed=0), gamma=0.9)
     spec = sb3_run_spec("sac", GOAL, hyperparams={"buffer_size": 300, "learning_starts": 150})
     model = build_model(spec, venv)
+    from stable_baselines3.common.logger import configure
+
+    model.set_logger(configure(str(tmp_path), []))  # not SB3's default temp folder
     model.learn(150)  # fills the buffer (no gradient step yet) and the statistics
     save_vecnormalize(venv, tmp_path / "stats.npz")
     save_replay_buffer(model, tmp_path / "buffer.npz")
