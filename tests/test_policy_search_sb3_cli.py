@@ -145,7 +145,11 @@ def test_sb3_logs_only_into_the_run_folder(tmp_path, monkeypatch):
     monkeypatch.delenv("SB3_LOGDIR", raising=False)
     monkeypatch.setattr(tempfile, "tempdir", str(temp))
     _train(tmp_path / "run", "Pendulum-v1", "ppo", 1)
-    assert list(temp.iterdir()) == []
+
+    def sb3_folders():  # (torch may keep its own compile cache there: not SB3's logs)
+        return [p for p in temp.iterdir() if p.name.startswith("SB3-")]
+
+    assert sb3_folders() == []
     pytest.importorskip("tensorboard")
     train = _load("train_sb3")
     train.main(
@@ -154,7 +158,7 @@ def test_sb3_logs_only_into_the_run_folder(tmp_path, monkeypatch):
             *["--no-progress", "--out", str(tmp_path / "tb_run")],
         ]
     )
-    assert list(temp.iterdir()) == []
+    assert sb3_folders() == []
     (events,) = (tmp_path / "tb_run" / "tb").iterdir()
     assert events.name == "ppo_1" and any(events.iterdir())
 
