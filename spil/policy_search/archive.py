@@ -12,8 +12,9 @@ unpacks it into a runs directory after checking that
 * every file's bytes match its recorded size and sha256 —
 
 and writes nothing at all if any check fails. Only spil's own non-pickle formats are
-archived (``.json``, ``.jsonl``, ``.npz``): SB3 ``.zip`` / ``.pkl`` files unpickle and stay
-out, so a finished SB3 job is reused from its curve but an unfinished one restarts.
+archived (``.json``, ``.jsonl``, ``.npz``): SB3 ``.zip`` files (a pickled ``data`` member
+beside the tensors) stay out, so a finished SB3 job is reused from its curve but an
+unfinished one restarts.
 :func:`export_curves` writes the learning curves of every finished job to one JSON, the
 report that git does keep.
 """
