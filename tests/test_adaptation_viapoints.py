@@ -38,8 +38,10 @@ def test_feature_layout_matches_the_estimator(mode, covariance):
     assert_allclose(est.reference_features(ref.means, ref.covariances), est.features_)
 
 
-@pytest.mark.parametrize("mode", ["kl", "rkl"])
-def test_online_update_equals_a_weighted_refit(mode):
+def test_online_update_equals_a_weighted_refit():
+    """The KL mode is the thesis's (6.6): the update is a refit with the via rows weighted
+    (the precision-weighted modes share the weight instead, see the next test)."""
+    mode = "kl"
     est = _est(mode)
     # Offsets of a few units and covariances inside the reference's range: otherwise the
     # estimator's cancellation and eigenvalue safeguards can engage near the via-points, and
@@ -72,6 +74,59 @@ def test_online_update_equals_a_weighted_refit(mode):
         assert_allclose(model.weights(q), refit.weights(q), atol=1e-8)
 
 
+def _bounded(cov, predicted, ratio=10.0):
+    """The generalised-eigenvalue clip of spil.imitation.via_reach, written out for one pair."""
+    w, v = np.linalg.eigh(predicted)
+    half = (v * np.sqrt(w)) @ v.T
+    inv_half = (v / np.sqrt(w)) @ v.T
+    mw, mv = np.linalg.eigh(inv_half @ cov @ inv_half)
+    return half @ (mv * np.clip(mw, 1.0 / ratio, 1.0)) @ mv.T @ half
+
+
+def _taper(u):
+    s = np.clip(3.0 - u, 0.0, 1.0)
+    return s * s * (3.0 - 2.0 * s)
+
+
+@pytest.mark.parametrize("chained", [False, True])
+def test_rkl_update_is_the_shared_weight_decoding(chained):
+    """Eq. (7.10)-(7.11) on the weights ``[(1 - sum omega) beta^0; omega]`` with the bounded
+    via precisions (spil.imitation.via_reach), written out with explicit weights."""
+    est = _est("rkl")
+    vias = [
+        ViaPoint(0.3, position=[20.0, 10.0], covariance=1e-6 * np.eye(2)),  # bounded above
+        ViaPoint(0.45, position=[0.0, 0.0], weight=30.0, covariance=np.diag([0.6, 0.9])),
+        ViaPoint(0.8, position=[-30.0, 5.0], covariance=1e3 * np.eye(2)),  # bounded below
+    ]
+    model = with_via_points(with_via_points(est, vias[:1]), vias[1:]) if chained else None
+    model = model if chained else with_via_points(est, vias)
+    # (inside the data, where the fitted estimator's cancellation bounds are inactive and it
+    # is eq. 7.10 with the plain weights; beyond, they engage in both the same way)
+    q = np.linspace(-0.02, 1.02, 105)
+    x_v = np.array([v.time for v in vias])
+    predicted = est.predict(x_v)[1]
+    if chained:  # the later via-points are bounded by the once-adapted prediction
+        predicted[1:] = with_via_points(est, vias[:1]).predict(x_v[1:])[1]
+    cov_v = np.array([_bounded(v.covariance, p) for v, p in zip(vias, predicted)])
+    alpha = model.weights(q)
+    omega = alpha[:, N:] / alpha.sum(axis=1, keepdims=True)
+    omega = np.clip(omega, 0.0, 1.0) * _taper(np.sqrt(100.0) * np.abs(q[:, None] - x_v))
+    beta0 = est.weights(q)
+    beta0 /= beta0.sum(axis=1, keepdims=True)
+    w = np.hstack([(1.0 - omega.sum(axis=1, keepdims=True)) * beta0, omega])
+    prec = np.linalg.inv(np.concatenate([est.reference_.covariances, cov_v]))
+    mus = np.vstack([est.reference_.means, [v.position for v in vias]])
+    psum = np.einsum("qn,nij->qij", w, prec)
+    expect = np.linalg.solve(psum, np.einsum("qn,nij,nj->qi", w, prec, mus)[..., None])[..., 0]
+    mean, cov = model.predict(q)
+    assert_allclose(mean, expect, rtol=1e-9, atol=1e-9)
+    assert_allclose(cov, np.linalg.inv(psum), rtol=1e-8, atol=1e-10)
+    assert_allclose(model.reference_.covariances[N:], cov_v, rtol=1e-10, atol=1e-14)
+    far = np.min(np.abs(q[:, None] - x_v), axis=1) >= 0.3  # three kernel widths
+    assert far.any()
+    assert_allclose(mean[far], est.predict(q[far])[0], rtol=1e-12, atol=1e-12)
+
+
 @pytest.mark.parametrize("solver", ["exact", "nystrom"])
 @pytest.mark.parametrize(
     "inputs", [[0.0], [0.5], [1.0], [0.0, 0.37, 0.5, 1.0]], ids=["start", "mid", "end", "several"]
@@ -95,10 +150,17 @@ def test_hard_via_points_are_met(solver, inputs):
 
 def test_numerically_decoded_modes_use_the_grown_system():
     est = _est("jeffreys", ref=_reference(n=100))
-    adapted = with_via_points(est, ViaPoint(0.5, position=[0.0, 0.0], covariance=np.eye(2)))
+    # a covariance within the bound of spil.imitation.via_reach is predicted at the input
+    inside = 0.5 * est.predict([0.5])[1][0]
+    adapted = with_via_points(est, ViaPoint(0.5, position=[0.0, 0.0], covariance=inside))
     mean, cov = adapted.predict([0.5])
     assert_allclose(mean, [[0.0, 0.0]], atol=1e-8)
-    assert_allclose(cov[0], np.eye(2), atol=1e-6)
+    assert_allclose(cov[0], inside, atol=1e-6)
+    # one beyond it (the identity is looser than the prediction) is predicted bounded
+    loose = with_via_points(est, ViaPoint(0.5, position=[0.0, 0.0], covariance=np.eye(2)))
+    assert_allclose(loose.predict([0.5])[1][0], loose.reference_.covariances[-1], atol=1e-6)
+    gap = est.predict([0.5])[1][0] - loose.reference_.covariances[-1]
+    assert np.linalg.eigvalsh(gap).min() > -1e-12
 
 
 def test_finite_weights_are_soft_constraints():

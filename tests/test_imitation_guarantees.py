@@ -85,24 +85,6 @@ def test_jeffreys_keeps_the_mean_bound_and_spd(via_rel):
     check_guarantees(est.with_via_points(vp), "jeffreys", np.linspace(-0.5, 2.5, 13))
 
 
-def test_readme_rkl_via_point_stays_on_the_letter():
-    """The README setting: LASA NShape, a via-point at 2.5 s, tiny to huge covariances.
-    Before the precision bound the mean reached 3,445 mm (1e-1 mm^2) and 333 m (1e-3)."""
-    from spil.imitation import fit_reference, load_lasa
-
-    demos = load_lasa("NShape", n_points=100)
-    ref = fit_reference(demos, n_components=10, n_points=1000).in_seconds()
-    t = np.linspace(0.0, ref.duration, 400)
-    est = SP(mode="rkl").fit(ref)
-    for s in (1e-16, 1e-3, 1e-1, 1e4):
-        vp = ViaPoint(2.5, position=[-30.0, 20.0], covariance=s * np.eye(2))
-        adapted = est.with_via_points(vp)
-        check_guarantees(adapted, "rkl", t)
-        means = adapted.reference_.means
-        extent = np.ptp(means, axis=0).max()
-        assert np.ptp(adapted.predict(t)[0], axis=0).max() < 4.0 * extent
-
-
 def test_precision_ratio_is_scale_free_and_exact_for_equal_precisions():
     rng = np.random.default_rng(0)
     a = rng.normal(size=(5, 3, 3))

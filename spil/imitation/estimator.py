@@ -93,6 +93,7 @@ from spil.imitation.numerical_decoding import decode
 from spil.imitation.reference import ReferenceTrajectory
 from spil.imitation.solvers import make_kernel_weights
 from spil.imitation.via_points import ViaPoint, as_via_points
+from spil.imitation.via_reach import bound_via_covariances, via_shares
 
 _CLOSED_FORM = ("kl", "rkl")
 
@@ -125,6 +126,16 @@ def _check_hard_pairs(
             f"{hard[j].input.tolist()}: hard constraints there contradict or repeat each other; "
             "merge them or give one a finite weight"
         )
+
+
+def _share_coefficients(solver, coef: np.ndarray, n_base: int) -> np.ndarray:
+    """Coefficients whose evaluation gives ``[sum_n alpha_n(x), alpha_V(x)]`` in the grown
+    system: the constant feature's column of ``coef`` and one indicator per via row."""
+    n_all = solver.n_points_
+    indicator = np.zeros((n_all, n_all - n_base))
+    indicator[n_base:] = np.eye(n_all - n_base)
+    via = solver.coefficients(indicator, base_solution=np.zeros((n_base, n_all - n_base)))
+    return np.hstack([coef[:, :1], via])
 
 
 # Default gate of the KL mode (see the ``gate`` parameter).
@@ -194,6 +205,9 @@ class StructuredPredictionEstimator(BaseEstimator):
         Smallest and largest eigenvalue over the reference covariances.
     via_points_ : tuple of ViaPoint
         The via-points added by :meth:`with_via_points` (empty after ``fit``).
+    fitted_ : StructuredPredictionEstimator or None
+        Precision-weighted modes after :meth:`with_via_points`: the fitted estimator whose
+        weights the via-points share (:mod:`spil.imitation.via_reach`); ``None`` otherwise.
 
     Examples
     --------
@@ -273,6 +287,7 @@ class StructuredPredictionEstimator(BaseEstimator):
         precisions = None if self.mode_ == "kl" else spd_inverse(cov)
         features = self.reference_features(mu, cov, precisions)
         coef = solver.coefficients(features)
+        self.fitted_ = None  # an adapted estimator's fitted one (precision-weighted modes)
         return self._set_state(
             reference, solver, self.center_, eig_bounds, precisions, features, coef, coef, ()
         )
@@ -358,9 +373,14 @@ class StructuredPredictionEstimator(BaseEstimator):
         Regulariser decision: the via rows get ``c / w_j`` with ``c`` the fitted model's
         regulariser (``N lambda`` for an unweighted fit), not ``N' lambda`` with
         ``N' = N + sum_j w_j`` as (6.6) reads, which would re-regularise the whole reference
-        (and makes ``w_j = inf`` meaningless). The adapted estimator equals a full refit with
-        ``sample_weight = [1, ..., 1, w_1, ..., w_J]`` and ``reg = lambda N / N'`` (tested).
-        See :mod:`spil.imitation.via_points` for how a weight and a covariance enter.
+        (and makes ``w_j = inf`` meaningless). The adapted KL estimator equals a full refit
+        with ``sample_weight = [1, ..., 1, w_1, ..., w_J]`` and ``reg = lambda N / N'``
+        (tested). The precision-weighted modes (reverse KL, the numerical decodings) deviate
+        (:mod:`spil.imitation.via_reach`): each via-point's precision is bounded by the
+        prediction it corrects, and the via-points take a share of the weight at the query
+        (their weights in the grown system, normalised, non-negative, truncated beyond three
+        kernel widths) beside the fitted estimator's own weights, scaled. See
+        :mod:`spil.imitation.via_points` for how a weight and a covariance enter.
 
         Parameters
         ----------
@@ -375,7 +395,9 @@ class StructuredPredictionEstimator(BaseEstimator):
         -------
         StructuredPredictionEstimator
             A new estimator predicting from ``D u D_v``; ``self`` is not modified. Its
-            ``via_points_`` lists all via-points so far.
+            ``via_points_`` lists all via-points so far (as given); its ``reference_`` has
+            the via rows as decoded (in the precision-weighted modes, with the bounded
+            covariances).
 
         Raises
         ------
@@ -385,21 +407,12 @@ class StructuredPredictionEstimator(BaseEstimator):
             On a velocity, mismatched dimensions, or two hard via-points at one input.
         """
         check_is_fitted(self)
-        ref = self.reference_
-        vps = as_via_points(via_points)
-        if any(v.velocity is not None for v in vps):
-            raise ValueError(
-                "StructuredPredictionEstimator predicts positions only; use "
-                "spil.imitation.adaptation.kinematic.KinematicEstimator for via-velocities"
-            )
-        as_via_points(vps, input_dim=ref.input_dim, output_dim=ref.output_dim)
-        _check_hard_pairs(self.via_points_, vps, self.kernel_)
-        # (shapes are checked above: np.array stacks them like np.stack, with less overhead)
+        vps = self._checked_via_points(via_points)
+        # (shapes are checked: np.array stacks them like np.stack, with less overhead)
         x_new = np.array([v.input for v in vps])
         mu_new = np.array([v.position for v in vps])
         cov_new = self._via_covariances(vps, x_new)
-        weights = np.array([v.weight for v in vps])
-        solver = self.weights_solver_.extended(x_new, weights)
+        solver = self.weights_solver_.extended(x_new, np.array([v.weight for v in vps]))
         features = np.vstack([self.features_, self.reference_features(mu_new, cov_new)])
         coef = solver.coefficients(features, base_solution=self.via_base_coef_)
         precisions = self.precisions_
@@ -412,8 +425,11 @@ class StructuredPredictionEstimator(BaseEstimator):
         out = type(self)(**self.get_params())
         out._validate_params()
         out.kernel_ = self.kernel_  # the one object its solver holds too
+        out.fitted_ = None
+        if precisions is not None:  # the shares of spil.imitation.via_reach
+            out._share_with(self if self.fitted_ is None else self.fitted_, solver, coef)
         return out._set_state(
-            ref.with_points(x_new, mu_new, cov_new),
+            self.reference_.with_points(x_new, mu_new, cov_new),
             solver,
             self.center_,
             eig_bounds,
@@ -424,20 +440,52 @@ class StructuredPredictionEstimator(BaseEstimator):
             self.via_points_ + tuple(vps),
         )
 
+    def _share_with(self, fitted: StructuredPredictionEstimator, solver, coef) -> None:
+        """Decode from the fitted estimator's weights shared with the via rows of ``solver``."""
+        self.fitted_ = fitted
+        self.share_coef_ = _share_coefficients(solver, coef, fitted.reference_.n_points)
+
+    def _fitted(self) -> StructuredPredictionEstimator:
+        if self.fitted_ is None:
+            raise RuntimeError("only adapted precision-weighted estimators share weights")
+        return self.fitted_
+
+    def _checked_via_points(self, via_points) -> list[ViaPoint]:
+        """Position-only via-points of this estimator's dimensions, no two hard at one input."""
+        ref = self.reference_
+        vps = as_via_points(via_points)
+        if any(v.velocity is not None for v in vps):
+            raise ValueError(
+                "StructuredPredictionEstimator predicts positions only; use "
+                "spil.imitation.adaptation.kinematic.KinematicEstimator for via-velocities"
+            )
+        as_via_points(vps, input_dim=ref.input_dim, output_dim=ref.output_dim)
+        _check_hard_pairs(self.via_points_, vps, self.kernel_)
+        return vps
+
     def _via_covariances(self, vps: list[ViaPoint], x_new: np.ndarray) -> np.ndarray:
-        """The via-points' covariances ``(J, D, D)``: given, else the current prediction."""
+        """The via-points' covariances ``(J, D, D)`` as decoded.
+
+        Given, else the current prediction at ``x_j``; in the precision-weighted modes then
+        bounded by that prediction (:func:`~spil.imitation.via_reach.bound_via_covariances`).
+        """
         missing = [i for i, v in enumerate(vps) if v.covariance is None]
-        # one query per missing covariance, at already validated inputs
+        bound = self.mode_ != "kl"
+        # one query per via-point that needs the prediction, at already validated inputs
         if len(missing) == len(vps):
             return self._predict(x_new)[1]
         d = self.reference_.output_dim
         cov = np.empty((len(vps), d, d))
-        if missing:
+        predicted = None
+        if bound:
+            predicted = self._predict(x_new)[1]
+            cov[missing] = predicted[missing]
+        elif missing:
             cov[missing] = self._predict(x_new[missing])[1]
         for i, v in enumerate(vps):
             if v.covariance is not None:
                 cov[i] = v.covariance
-        return cov
+        return cov if predicted is None else bound_via_covariances(cov, predicted)
 
     # --------------------------------------------------------------- prediction
     def weights(self, inputs: ArrayLike) -> np.ndarray:
@@ -510,9 +558,30 @@ class StructuredPredictionEstimator(BaseEstimator):
         vals[check] = pos_f - c[:, None] * neg_f
         return vals
 
+    def _shares(self, q: np.ndarray) -> np.ndarray:
+        """The via-points' shares ``omega (Q, J)`` of the weight at ``q``
+        (:func:`~spil.imitation.via_reach.via_shares`; precision-weighted modes only)."""
+        both, _ = self.weights_solver_._evaluate_checked(q, self.share_coef_, rescaled=True)
+        n_base = self._fitted().reference_.n_points
+        return via_shares(self.kernel_, self.reference_.inputs[n_base:], q, both[:, 1:], both[:, 0])
+
+    def _shared_sums(self, q: np.ndarray) -> np.ndarray:
+        """Feature sums of the weights ``[(1 - sum omega) beta^0; omega]`` of
+        :mod:`spil.imitation.via_reach` (the first column, their total, is one)."""
+        fitted = self._fitted()
+        ref = fitted._weighted_sums(q)
+        omega = self._shares(q)
+        rest = 1.0 - omega.sum(axis=1, keepdims=True)
+        return rest * (ref / ref[:, :1]) + omega @ self.features_[fitted.reference_.n_points :]
+
     def _effective_weights(self, q: np.ndarray) -> np.ndarray:
         """Normalised, cancellation-bounded weights, shape ``(Q, N)`` (scalar bound and
-        precision cap of :mod:`spil.imitation.cancellation`)."""
+        precision cap of :mod:`spil.imitation.cancellation`; with via-points in the
+        precision-weighted modes, the shared weights of :mod:`spil.imitation.via_reach`)."""
+        if self.fitted_ is not None:
+            omega = self._shares(q)
+            rest = 1.0 - omega.sum(axis=1, keepdims=True)
+            return np.hstack([rest * self._fitted()._effective_weights(q), omega])
         alpha = self.weights_solver_.weights(q, rescaled=True)
         pos = np.maximum(alpha, 0.0)
         neg = pos - alpha
@@ -556,7 +625,7 @@ class StructuredPredictionEstimator(BaseEstimator):
 
     def _predict_closed_form(self, q: np.ndarray):
         d = self.reference_.output_dim
-        vals = self._weighted_sums(q)
+        vals = self._weighted_sums(q) if self.fitted_ is None else self._shared_sums(q)
         s = vals[:, :1]
         lo, hi = self.eig_bounds_
         if self.mode_ == "kl":

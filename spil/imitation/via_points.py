@@ -28,9 +28,14 @@ adapting would also over-smooth the rest of the trajectory, and it would force a
 how strongly the weights ``alpha(x_j)`` concentrate on the via-point, i.e. how exactly the
 adapted mean passes through it. The *covariance* ``Sigma_j`` is the Gaussian the via-point
 contributes to the decoding (6.10)-(6.11): in the KL mode it is averaged into the predicted
-covariance (7.6) and does not move the mean; in the reverse-KL mode its precision also weights
-the mean (7.10), so a small covariance pulls harder. When no covariance is given, the
-estimator's current prediction at ``x_j`` is used, so the uncertainty profile is kept.
+covariance (7.6) and does not move the mean; in the reverse-KL mode (and the numerical
+decodings) its precision also weights the mean (7.10), so a small covariance pulls harder --
+within a decade: there the covariance is bounded by the prediction it corrects,
+``Sigma^0(x_j) / 10 <= Sigma_j <= Sigma^0(x_j)``, and the via-point takes a share of the
+weight that vanishes three kernel widths from ``x_j`` (deviations from the thesis derived in
+:mod:`spil.imitation.via_reach`: without them a tiny covariance moved the mean far from the
+via-point and a loose one made it jump). When no covariance is given, the estimator's
+current prediction at ``x_j`` is used, so the uncertainty profile is kept.
 For ProMP and KMP a missing covariance means each model's default (a tiny fraction of its
 own variance there, see their ``with_via_points``).
 """
