@@ -18,7 +18,8 @@ members, beyond ``max_bytes`` (default :data:`MAX_LOAD_BYTES`, 1 GiB) is refused
 anything is decompressed, so a small zip bomb cannot allocate gigabytes.
 
 JSON is strict: NaN and infinities, which the JSON grammar lacks, are written as ``null``
-(and read back as ``None``).
+(and read back as ``None``); reading refuses ``NaN`` / ``Infinity`` tokens and numbers beyond
+float64's range (``1e999``, which Python's parser would turn into inf).
 """
 
 from __future__ import annotations
@@ -244,7 +245,8 @@ def load_json(path: str | os.PathLike, max_bytes: float = MAX_LOAD_BYTES) -> Any
     Raises
     ------
     FileFormatError
-        Naming the file: missing, not a regular file, too large, not UTF-8, not JSON, or a
+        Naming the file: missing, not a regular file, too large, not UTF-8, not JSON (also
+        ``NaN``, ``Infinity`` and numbers beyond float64's range such as ``1e999``), or a
         newer format version.
     """
     path = Path(path)
@@ -258,7 +260,7 @@ def load_json(path: str | os.PathLike, max_bytes: float = MAX_LOAD_BYTES) -> Any
     except OSError as exc:
         raise FileFormatError(path, f"cannot be read ({exc.strerror})") from None
     try:
-        obj = json.loads(text, parse_constant=_refuse_constant)
+        obj = json.loads(text, parse_constant=_refuse_constant, parse_float=_finite_float)
     except (json.JSONDecodeError, ValueError) as exc:
         raise FileFormatError(path, f"is not valid JSON ({exc})") from None
     except RecursionError:
@@ -270,6 +272,14 @@ def load_json(path: str | os.PathLike, max_bytes: float = MAX_LOAD_BYTES) -> Any
 
 def _refuse_constant(name: str):
     raise ValueError(f"{name} is not a JSON value")
+
+
+def _finite_float(text: str) -> float:
+    """A JSON number as a float; one beyond float64's range (``1e999``) is refused, not inf."""
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(f"the number {text} is beyond the range of a float")
+    return value
 
 
 def _json_clean(obj: Any) -> Any:

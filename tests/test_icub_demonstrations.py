@@ -149,3 +149,24 @@ def test_kl_at_a_singular_jacobian_raises_instead_of_returning_nan(task):
             task.kl_step(1, q, bad)
     with pytest.raises(FloatingPointError, match="rank deficient at step 4"):
         task.kl_terms(np.array([3, 4]), np.stack([q, q]), np.stack([jac, flat]))
+
+
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (lambda a: a["cleaning_joints"].__setitem__((0, 3, 2), np.nan), "cleaning joints"),
+        (lambda a: a.__setitem__("cleaning_joints", a["cleaning_joints"][:, :-1]), "joints"),
+        (lambda a: a.__setitem__("pick_and_place_times", a["pick_and_place_times"][::-1]), "inc"),
+        (lambda a: a.pop("cleaning_positions"), "cleaning_positions"),
+        (lambda a: a.__setitem__("joint_names", a["joint_names"][::-1]), "joint_names"),
+        (lambda a: a["pick_and_place_positions"].__setitem__((1, 0, 0), np.inf), "positions"),
+    ],
+)
+def test_a_bad_demonstration_file_is_refused_naming_the_array(tmp_path, edit, match):
+    from spil.io import FileFormatError, load_npz, save_npz
+
+    arrays = {k: np.array(v) for k, v in load_npz(DATA_FILE).items()}
+    edit(arrays)
+    save_npz(tmp_path / "demos.npz", **arrays)
+    with pytest.raises(FileFormatError, match=match):
+        load_demonstrations(tmp_path / "demos.npz")

@@ -183,6 +183,29 @@ def test_save_load_roundtrip(tmp_path, lasa_data):
     assert back.converged_ == gmm.converged_ and back.lower_bound_ == gmm.lower_bound_
 
 
+@pytest.mark.parametrize(
+    "key, value, match",
+    [
+        ("n_components", np.int64(3), "n_components = 3 does not match the 4 components"),
+        ("n_components", np.float64(4.0), "n_components must be a scalar"),
+        ("tol", np.float64(np.nan), "tol"),
+        ("max_iter", np.int64(0), "max_iter"),
+        ("init_params", np.str_("bogus"), "init_params"),
+        ("n_iter", np.int64(-1), "n_iter"),
+        ("lower_bound", np.float64(np.nan), "lower_bound"),
+    ],
+)
+def test_load_refuses_scalars_that_do_not_match_the_arrays(tmp_path, lasa_data, key, value, match):
+    from spil.io import FileFormatError, load_npz, save_npz
+
+    GaussianMixture(4, random_state=0).fit(lasa_data).save(tmp_path / "gmm.npz")
+    arrays = load_npz(tmp_path / "gmm.npz")
+    arrays[key] = value
+    save_npz(tmp_path / "bad.npz", **arrays)
+    with pytest.raises(FileFormatError, match=match):
+        GaussianMixture.load(tmp_path / "bad.npz")
+
+
 def test_information_criteria_prefer_true_count():
     X, _ = _blobs(600, seed=8)
     bics = [GaussianMixture(k, random_state=0, n_init=2).fit(X).bic(X) for k in (1, 2, 3, 5)]

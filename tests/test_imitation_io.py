@@ -202,3 +202,12 @@ def test_save_json_writes_null_for_non_finite_and_refuses_special_files(tmp_path
     if os.path.exists("/dev/null"):
         with pytest.raises(ValueError, match="not a regular file"):
             save_json("/dev/null", {"a": 1})
+
+
+@pytest.mark.parametrize("text", ['{"a": 1e999}', "[-1e999]", '{"a": NaN}', "Infinity"])
+def test_load_json_refuses_numbers_a_float_cannot_hold(tmp_path, text):
+    (tmp_path / "x.json").write_text(text)
+    with pytest.raises(spil.io.FileFormatError, match="x.json"):
+        spil.io.load_json(tmp_path / "x.json")
+    (tmp_path / "ok.json").write_text('{"a": 1e308, "b": 123456789012345678901234567890}')
+    assert spil.io.load_json(tmp_path / "ok.json")["a"] == 1e308

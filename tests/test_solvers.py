@@ -118,3 +118,9 @@ def test_exact_nearest_distance_from_the_kernel_log_scale():
         searched = solver.nearest_sq_distance(q)
         assert_allclose(solver.nearest_sq_distance(q, log_scale), searched, rtol=1e-14)
     assert solvers["via"].nearest_sq_distance([1.234])[0] == 0.0  # via inputs are inputs
+
+
+@pytest.mark.parametrize("solver", [ExactKernelWeights, NystromKernelWeights])
+def test_solvers_refuse_a_missing_kernel(solver):
+    with pytest.raises(TypeError, match="kernel must be"):
+        solver(None).fit(np.linspace(0.0, 1.0, 10))

@@ -357,24 +357,56 @@ class GaussianMixture(BaseEstimator):
 
     @classmethod
     def _from_arrays(cls, data: dict) -> GaussianMixture:
-        gmm = cls(
-            n_components=int(data["n_components"]),
-            tol=float(data["tol"]),
-            reg_covar=float(data["reg_covar"]),
-            max_iter=int(data["max_iter"]),
-            n_init=int(data["n_init"]),
-            init_params=str(data["init_params"]),
-            random_state=int(data["random_state"]) if "random_state" in data else None,
-        )
+        """The mixture of ``data``; every scalar is checked as ``fit`` checks it, and
+        ``n_components`` must be the number of components the arrays hold."""
+        scalar = {key: _stored_scalar(data, key) for key in _STORED_SCALARS}
+        seed = None
+        if "random_state" in data:
+            seed = check_int(_stored_scalar(data, "random_state"), "random_state", 0)
+        gmm = cls(**scalar, random_state=seed)
+        k = gmm._check_hyperparameters()
         weights, means, covs = _check_parameters(
             data["weights"], data["means"], data["covariances"], None, None,
             names=("weights", "means", "covariances"),
         )  # fmt: skip
+        if weights.shape[0] != k:
+            raise ValueError(
+                f"n_components = {k} does not match the {weights.shape[0]} components of "
+                "weights, means and covariances"
+            )
         gmm._set_parameters(weights, means, covs)
-        gmm.converged_ = bool(data["converged"])
-        gmm.n_iter_ = int(data["n_iter"])
-        gmm.lower_bound_ = float(data["lower_bound"])
+        gmm.converged_ = _stored_scalar(data, "converged")
+        gmm.n_iter_ = check_int(_stored_scalar(data, "n_iter"), "n_iter", 0)
+        gmm.lower_bound_ = _stored_scalar(data, "lower_bound")
+        if np.isnan(gmm.lower_bound_) or gmm.lower_bound_ == np.inf:
+            raise ValueError(f"lower_bound must be a number or -inf, got {gmm.lower_bound_!r}")
         return gmm
+
+
+# the scalars :meth:`GaussianMixture.save` writes, with the kind each must have on loading
+_STORED_SCALARS = {
+    "n_components": "i",
+    "tol": "f",
+    "reg_covar": "f",
+    "max_iter": "i",
+    "n_init": "i",
+    "init_params": "U",
+}
+_STORED_KINDS = {**_STORED_SCALARS, "random_state": "i", "converged": "b", "n_iter": "i"}
+_STORED_KINDS["lower_bound"] = "f"
+
+
+def _stored_scalar(data: dict, key: str):
+    """The 0-d array ``data[key]`` as a Python scalar of its documented kind, or an error
+    naming the key (a fractional ``n_components``, a string ``tol``, an array...)."""
+    arr = np.asarray(data[key])
+    kind = _STORED_KINDS[key]
+    ok = arr.shape == () and (arr.dtype.kind == kind or (kind == "f" and arr.dtype.kind == "i"))
+    if not ok:
+        raise TypeError(
+            f"{key} must be a scalar of kind {kind!r}, got dtype {arr.dtype} shape {arr.shape}"
+        )
+    return arr.item() if kind != "f" else float(arr)
 
 
 # -- EM steps ---------------------------------------------------------------------------

@@ -71,6 +71,8 @@ class _KernelWeightsBase(BaseEstimator):
         self.reg = reg
 
     def _validate_params(self) -> None:
+        if self.kernel is None:  # no kappa= convenience here: None would mean a silent default
+            raise TypeError("kernel must be a GaussianKernel or a number (its kappa), got None")
         self.kernel_ = as_kernel(self.kernel)
         check_positive(self.reg, "reg")
 

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from spil._util.checks import as_float_array
 from spil.envs.icub.ik import NullSpaceIK
 from spil.envs.icub.robot import (
     ALL_CHAIN_JOINTS,
@@ -40,7 +41,7 @@ from spil.envs.icub.robot import (
     NATURAL_POSE,
     hand_kinematics,
 )
-from spil.io import load_npz, save_npz
+from spil.io import FileFormatError, load_npz, save_npz
 
 DATA_FILE = Path(__file__).parent / "data" / "icub_demonstrations.npz"
 TASKS = ("pick_and_place", "cleaning")
@@ -106,6 +107,25 @@ class TaskDemonstrations:
     positions: np.ndarray
     joints: np.ndarray
     joint_names: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        # validated once here, so a loaded file with NaN joints or mismatched arrays is
+        # refused naming the array instead of reaching the learner
+        times = as_float_array(self.times, f"{self.name} times", ndim=1)
+        if times.size < 2 or not np.all(np.diff(times) > 0):
+            raise ValueError(f"{self.name} times must be >= 2 strictly increasing values")
+        pos = as_float_array(self.positions, f"{self.name} positions", shape=(None, times.size, 3))
+        if pos.shape[0] < 1:
+            raise ValueError(f"{self.name} positions must hold at least one demonstration")
+        names = tuple(self.joint_names)
+        if not all(isinstance(n, str) for n in names) or len(set(names)) != len(names):
+            raise ValueError(f"joint_names must be distinct strings, got {names!r}")
+        shape = (pos.shape[0], times.size, len(names))
+        joints = as_float_array(self.joints, f"{self.name} joints", shape=shape)
+        object.__setattr__(self, "times", times)
+        object.__setattr__(self, "positions", pos)
+        object.__setattr__(self, "joints", joints)
+        object.__setattr__(self, "joint_names", names)
 
     @property
     def n_demos(self) -> int:
@@ -201,15 +221,31 @@ def save_demonstrations(
 
 
 def load_demonstrations(path: str | os.PathLike = DATA_FILE) -> dict[str, TaskDemonstrations]:
-    """Read the shipped (or a regenerated) demonstration file."""
-    data = load_npz(path)
+    """Read the shipped (or a regenerated) demonstration file.
+
+    Raises
+    ------
+    FileFormatError
+        Naming the file and the array: a missing array, joint names that are not
+        :data:`~spil.envs.icub.robot.ALL_CHAIN_JOINTS`, mismatched shapes, NaN or inf values.
+    """
+    keys = ("joint_names",) + tuple(f"{t}_{a}" for t in TASKS for a in _ARRAYS)
+    data = load_npz(path, required=keys)
+    if data["joint_names"].dtype.kind != "U":
+        raise FileFormatError(path, "joint_names must be an array of strings")
     names = tuple(str(n) for n in data["joint_names"])
-    return {
-        task: TaskDemonstrations(
-            task, data[f"{task}_times"], data[f"{task}_positions"], data[f"{task}_joints"], names
-        )
-        for task in TASKS
-    }
+    if names != ALL_CHAIN_JOINTS:
+        raise FileFormatError(path, f"joint_names must be {ALL_CHAIN_JOINTS}, got {names}")
+    try:
+        return {
+            task: TaskDemonstrations(task, *(data[f"{task}_{a}"] for a in _ARRAYS), names)
+            for task in TASKS
+        }
+    except (TypeError, ValueError) as exc:
+        raise FileFormatError(path, f"is not a valid demonstration file ({exc})") from None
+
+
+_ARRAYS = ("times", "positions", "joints")
 
 
 def main(argv: list[str] | None = None) -> dict:
