@@ -1,11 +1,14 @@
-"""A seeded sample of scripts/bad_input_battery.py: no unclear crash, no silently wrong result,
-no hang (the full battery is the script; the zip bomb is covered by test_imitation_io)."""
+"""scripts/bad_input_battery.py, the whole battery (about 3,100 inputs, 15-20 s): no unclear
+crash, no silently wrong result, no hang, and the committed report is the current one."""
 
 import importlib.util
+import json
 import sys
 from pathlib import Path
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "bad_input_battery.py"
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "scripts" / "bad_input_battery.py"
+REPORT = ROOT / "results" / "bad_input_battery.json"
 
 
 def _battery():
@@ -16,13 +19,20 @@ def _battery():
     return mod
 
 
-def test_a_sample_of_the_battery_fails_clearly_or_answers_right():
+def test_the_whole_battery_fails_clearly_or_answers_right():
     battery = _battery()
-    report = battery.run(sample=150, seed=18, timeout=30.0, exclude=("zip_bomb",))
-    assert report["n_cases_in_battery"] >= 1000
+    report = battery.run(timeout=30.0)
+    assert report["n_cases"] == report["n_cases_in_battery"] >= 2500
     totals = report["totals"]
+    assert list(totals) == list(battery.OUTCOMES)  # clear, valid, unclear, wrong, hang
     assert totals["unclear"] == totals["wrong"] == totals["hang"] == 0, report["problems"]
     assert totals["clear"] > 0 and totals["valid"] > 0
+    for group in ("via_reach", "gmm_load", "icub_load", "json", "policy_search"):
+        assert sum(report["by_group"][group].values()) > 0, group
+    # the committed report is regenerated whenever the battery or its outcomes change
+    committed = json.loads(REPORT.read_text())
+    assert committed["n_cases_in_battery"] == report["n_cases_in_battery"]
+    assert committed["totals"] == totals and committed["by_group"] == report["by_group"]
 
 
 def test_the_classifier_tells_clear_from_unclear_and_wrong():
@@ -47,3 +57,5 @@ def test_the_classifier_tells_clear_from_unclear_and_wrong():
         assert battery.classify(case, 5.0)[0] == outcome
     zero = battery.Case("t", "zero", lambda: 1 / 0)
     assert battery.classify(zero, 5.0)[0] == "unclear"
+    hang = battery.Case("t", "hang", lambda: __import__("time").sleep(5))
+    assert battery.classify(hang, 0.2)[0] == "hang"

@@ -1,7 +1,7 @@
-"""A battery of bad inputs across spil.imitation's public API, with totals by outcome.
+"""A battery of bad inputs across spil's public API, with totals by outcome.
 
-Every case calls one public entry point with one bad (or borderline) argument and is
-classified as
+Every case calls one public entry point with one bad (or borderline) argument -- or checks
+one documented fault property -- and is classified as
 
 - ``clear``: a ``TypeError`` / ``ValueError`` / ``RuntimeError`` / ``FloatingPointError``
   raised from spil's own code (the innermost frame inside the package), not a numpy/scipy
@@ -14,6 +14,14 @@ classified as
   ``MemoryError`` under the battery's address-space limit...);
 - ``wrong``: a result for an input that must be refused, or a result failing its check;
 - ``hang``: no answer within the per-case time limit.
+
+The groups: ``scalar``, ``count``, ``array``, ``guarantee``, ``size`` and ``file`` here
+(spil.imitation's estimators, references, via-points, files); ``scalar2``, ``count2``,
+``choice``, ``array2`` and ``policy_search`` in :mod:`experiments.battery_api` (the DMP,
+manifold, sequencing and kernel helpers, the optimisers and weightings); ``via_reach``,
+``gmm_load``, ``icub_load`` and ``json`` in :mod:`experiments.battery_faults` (reverse-KL
+via-points that stay local and continuous, and the loaders' refusals). The report's
+``totals`` and ``by_group`` count the five outcomes.
 
 The experiment is :func:`run` (a :class:`Config` -> the report); the command line is
 ``scripts/bad_input_battery.py``::
@@ -307,8 +315,9 @@ def count_cases(w: World) -> list[Case]:
         "DMP.n_basis": lambda v: DMP(n_basis=v).fit(t, np.c_[t, t]),
         "Sphere.dim": lambda v: Sphere(v),
         "Euclidean.dim": lambda v: Euclidean(v),
-        "Nystrom.n_inducing": lambda v: NystromKernelWeights(n_inducing=v),
-        "Nystrom.block_size": lambda v: NystromKernelWeights(block_size=v),
+        # hyperparameters are checked where they enter, in fit (spil.imitation.base)
+        "Nystrom.n_inducing": lambda v: NystromKernelWeights(n_inducing=v).fit(t),
+        "Nystrom.block_size": lambda v: NystromKernelWeights(block_size=v).fit(t),
     }
     cases = []
     for slot, fn in slots.items():
@@ -546,9 +555,10 @@ def _probe_files(w: World) -> dict[str, Path]:
 
 
 def _zip_bomb(path: Path) -> Path:
-    """An ``.npz`` of about 1 MB that decompresses to 1.1 GiB of zeros."""
+    """An ``.npz`` of about 5 MB that decompresses to 1.1 GiB of zeros (the fastest deflate
+    level: the archive is 220 times smaller than its contents and written in seconds)."""
     if not path.exists():
-        with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
             with zf.open("a.npy", "w", force_zip64=True) as fh:
                 fh.write(np.lib.format.magic(1, 0))
                 header = "{'descr': '<f8', 'fortran_order': False, 'shape': (144179200,), }"
@@ -636,6 +646,8 @@ def file_cases(w: World) -> list[Case]:
 
 
 def all_cases(w: World) -> list[Case]:
+    from experiments import battery_api, battery_faults
+
     return (
         scalar_cases(w)
         + count_cases(w)
@@ -643,6 +655,8 @@ def all_cases(w: World) -> list[Case]:
         + guarantee_cases(w)
         + size_cases(w)
         + file_cases(w)
+        + battery_api.all_cases(w)
+        + battery_faults.all_cases(w)
     )
 
 

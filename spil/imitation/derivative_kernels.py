@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil._util.checks import as_float_array, check_positive
+from spil._util.checks import as_float_array, check_int, check_positive
 
 __all__ = ["rbf_derivative_kernel", "finite_difference_kernel", "hermite_derivatives"]
 
@@ -34,6 +34,7 @@ def hermite_derivatives(
 
     Returns shape ``(max_order + 1, *r.shape)``.
     """
+    max_order = check_int(max_order, "max_order", 0)
     sk = np.sqrt(kappa)
     u = sk * r
     base = np.exp(log_shift - kappa * r * r)

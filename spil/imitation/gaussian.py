@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import solve_triangular
 
-from spil._util.checks import as_float_array
+from spil._util.checks import as_float_array, check_magnitude
 
 __all__ = ["LOG_2PI", "cholesky_factors", "whiten", "log_density_from_whitened", "log_gaussian"]
 
@@ -87,6 +87,7 @@ def log_gaussian(x: ArrayLike, mean: ArrayLike, covariance: ArrayLike) -> np.nda
     mean = as_float_array(mean, "mean", ndim=1)
     d = mean.shape[0]
     x = as_float_array(x, "x", shape=(None, d))
+    check_magnitude(x - mean, "x - mean")  # its square must not overflow
     cov = as_float_array(covariance, "covariance", shape=(d, d))
     chol = cholesky_factors(cov[None], "covariance")
     return log_density_from_whitened(whiten(x, mean[None], chol), chol)[:, 0]

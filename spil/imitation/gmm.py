@@ -211,7 +211,7 @@ class GaussianMixture(BaseEstimator):
     def _em(self, X, w, params):
         weights, means, covs = params
         # User covariances were validated already; estimated ones may be singular.
-        chols = _cholesky_or_explain(covs, self.reg_covar)
+        chols = cholesky_or_explain(covs, self.reg_covar)
         lower_bound = -np.inf
         converged = False
         n_iter = 0
@@ -221,7 +221,7 @@ class GaussianMixture(BaseEstimator):
             log_norm, log_resp = _e_step(X, weights, means, chols)
             lower_bound = float(np.dot(w, log_norm) / w.sum())
             weights, means, covs = _m_step(X, w, np.exp(log_resp), self.reg_covar)
-            chols = _cholesky_or_explain(covs, self.reg_covar)
+            chols = cholesky_or_explain(covs, self.reg_covar)
             if abs(lower_bound - previous) < self.tol:
                 converged = True
                 break
@@ -255,7 +255,8 @@ class GaussianMixture(BaseEstimator):
     # -- inference ----------------------------------------------------------------------
     def _check_X(self, X) -> np.ndarray:
         check_is_fitted(self)
-        return as_float_array(X, "X", shape=(None, self.means_.shape[1]))
+        # beyond 1e150 the squared Mahalanobis distances overflow (inf / NaN densities)
+        return check_magnitude(as_float_array(X, "X", shape=(None, self.means_.shape[1])), "X")
 
     def _weighted_log_prob(self, X) -> np.ndarray:
         z = whiten(X, self.means_, self._chols)
@@ -459,7 +460,7 @@ def _m_step(X, w, resp, reg_covar):
     return nk / nk.sum(), means, covs
 
 
-def _cholesky_or_explain(covs, reg_covar):
+def cholesky_or_explain(covs, reg_covar):
     try:
         return np.linalg.cholesky(covs)
     except np.linalg.LinAlgError:

@@ -71,7 +71,7 @@ class ReferenceTrajectory:
         if not is_spd(cov):
             raise ValueError("covariances must all be symmetric positive definite")
         if self.duration is not None:
-            object.__setattr__(self, "duration", _check_duration(self.duration))
+            object.__setattr__(self, "duration", check_duration(self.duration))
         for attr, value in (("inputs", x), ("means", mu), ("covariances", symmetrize(cov))):
             value.setflags(write=False)
             object.__setattr__(self, attr, value)
@@ -178,7 +178,7 @@ class ReferenceTrajectory:
             raise FileFormatError(path, f"is not a valid reference trajectory ({exc})") from None
 
 
-def _check_duration(duration) -> float:
+def check_duration(duration) -> float:
     """``duration`` as a float after checking it is a positive finite real number."""
     if isinstance(duration, (bool, np.bool_)) or not isinstance(duration, numbers.Real):
         raise TypeError(

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil._util.checks import as_float_array, check_positive
+from spil._util.checks import as_float_array, check_int, check_positive
 from spil._util.linalg import batched_cholesky, spd_inverse, symmetrize
 
 __all__ = [
@@ -245,8 +245,7 @@ def normalized_gaussian_basis(
         Rows sum to one.
     """
     times = as_float_array(times, "times", ndim=1)
-    if not isinstance(n_basis, (int, np.integer)) or n_basis < 1:
-        raise ValueError(f"n_basis must be a positive integer, got {n_basis!r}")
+    n_basis = check_int(n_basis, "n_basis")
     duration = check_positive(duration, "duration")
     centres = np.linspace(0.0, duration, n_basis)
     if h is None:

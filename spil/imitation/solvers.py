@@ -417,6 +417,7 @@ class NystromKernelWeights(_KernelWeightsBase):
         super()._validate_params()
         if self.n_inducing is not None:
             check_int(self.n_inducing, "n_inducing")
+        check_int(self.random_state, "random_state", 0)
         check_positive(self.rank_tol, "rank_tol")
         check_int(self.block_size, "block_size")
         check_positive(self.memory_budget, "memory_budget")

@@ -403,6 +403,10 @@ class KMP(BaseEstimator):
             raise TypeError("max_system_size must be an int")
         if self.max_system_size < 2:
             raise ValueError(f"max_system_size must be >= 2, got {self.max_system_size}")
+        if self.replace_tol is not None:  # used by with_via_points, checked where it enters
+            check_positive(self.replace_tol, "replace_tol", allow_zero=True)
+        if self.duration is not None:
+            check_positive(self.duration, "duration")
 
 
 def _block_diag(covs: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil._util.checks import as_float_array, check_positive
+from spil._util.checks import as_float_array, check_magnitude, check_positive
 
 
 class GaussianObstacleCoupling:
@@ -31,7 +31,9 @@ class GaussianObstacleCoupling:
     """
 
     def __init__(self, center: ArrayLike, strength: float, width: float) -> None:
-        self.center = as_float_array(center, "center", ndim=1)
+        self.center = check_magnitude(as_float_array(center, "center", ndim=1), "center")
+        if self.center.size == 0:
+            raise ValueError("center must have shape (D,) with D >= 1, got (0,)")
         self.strength = check_positive(strength, "strength", allow_zero=True)
         self.width = check_positive(width, "width")
 

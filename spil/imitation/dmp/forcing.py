@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import linalg
 
-from spil._util.checks import as_float_array, check_int, check_positive
+from spil._util.checks import as_float_array, check_int, check_magnitude, check_positive
 
 
 class NormalizedGaussianBasis:
@@ -121,7 +121,7 @@ def ridge_weights(features: ArrayLike, targets: ArrayLike, reg: float = 1e-10) -
     -------
     ndarray, shape (D, p)
     """
-    A = as_float_array(features, "features", ndim=2)
+    A = check_magnitude(as_float_array(features, "features", ndim=2), "features")
     F = as_float_array(targets, "targets", ndim=2)
     if F.shape[0] != A.shape[0]:
         raise ValueError(

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from spil._util.checks import check_int
 from spil.imitation.manifolds.cylinder import GeneralizedCylinder
 from spil.imitation.manifolds.quaternion import (
     align_signs,
@@ -45,6 +46,7 @@ def sphere_u_demos(
     """
     from spil.imitation.data import load_lasa
 
+    n_points, n_demos = _check_counts(n_points, n_demos, max_demos=7)  # LASA has 7 per shape
     sphere = Sphere(2, radius=1.0) if sphere is None else sphere
     if sphere.dim != 2:
         raise ValueError("sphere_u_demos needs a 2-sphere")
@@ -74,6 +76,7 @@ def cylinder_demos(n_points: int = 200, n_demos: int = 4) -> tuple[np.ndarray, n
     times : (n_demos, n_points)
     points : (n_demos, n_points, 4)
     """
+    n_points, n_demos = _check_counts(n_points, n_demos)
     t = np.linspace(0.0, 1.0, n_points)
     k = np.arange(n_demos)[:, None] - (n_demos - 1) / 2
     r = 1.3 + 0.1 * np.sin(np.pi * t) + 0.03 * k * (1 + t)
@@ -96,6 +99,7 @@ def orientation_demos(n_points: int = 200, n_demos: int = 4) -> tuple[np.ndarray
     times : (n_demos, n_points)
     quaternions : (n_demos, n_points, 4), sign-continuous in time
     """
+    n_points, n_demos = _check_counts(n_points, n_demos)
     t = np.linspace(0.0, 1.0, n_points)
     k = np.arange(n_demos)[:, None] - (n_demos - 1) / 2
     rotvec = np.stack(
@@ -109,3 +113,7 @@ def orientation_demos(n_points: int = 200, n_demos: int = 4) -> tuple[np.ndarray
     down = quaternion_from_rotvec(np.array([np.pi, 0.0, 0.0]))
     q = quaternion_multiply(down, quaternion_from_rotvec(rotvec))
     return np.broadcast_to(t, (n_demos, n_points)).copy(), align_signs(q, axis=1)
+
+
+def _check_counts(n_points, n_demos, max_demos: int | None = None) -> tuple[int, int]:
+    return check_int(n_points, "n_points", 2), check_int(n_demos, "n_demos", 1, max_demos)

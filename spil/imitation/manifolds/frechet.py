@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spil._util.checks import as_float_array
+from spil._util.checks import as_float_array, check_int, check_positive
 from spil.imitation.manifolds._fused import signed_row_sums
 from spil.imitation.manifolds.base import Manifold
 
@@ -227,6 +227,9 @@ def frechet_mean_fixed_step(
     mean : (A,)
     n_iter : int
     """
+    eta = check_positive(eta, "eta")
+    tol = check_positive(tol, "tol", allow_zero=True)
+    max_iter = check_int(max_iter, "max_iter")
     points = np.asarray(points, dtype=float)
     w = np.asarray(weights, dtype=float)
     total = w.sum()

@@ -31,6 +31,7 @@ from scipy.special import logsumexp
 
 from spil._util.checks import check_int, check_positive
 from spil._util.linalg import symmetrize
+from spil.imitation.gmm import cholesky_or_explain
 from spil.imitation.manifolds.base import Manifold
 from spil.imitation.manifolds.frechet import weighted_frechet_mean
 
@@ -130,7 +131,7 @@ class RiemannianGaussianMixture:
         prev = -np.inf
         self.converged_ = False
         for it in range(1, self.max_iter + 1):  # noqa: B007 - reported as n_iter_
-            chols = np.linalg.cholesky(covs)
+            chols = cholesky_or_explain(covs, self.reg_covar)
             log_resp, norm = self._log_resp(self._tangent_coords(x, means), weights, chols)
             ll = float(np.mean(norm))
             resp = np.exp(log_resp)

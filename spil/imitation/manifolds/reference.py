@@ -10,6 +10,7 @@ import numpy as np
 from spil._util.checks import as_float_array
 from spil._util.linalg import symmetrize
 from spil.imitation.manifolds.base import Manifold
+from spil.imitation.reference import check_duration
 
 
 @dataclass(frozen=True)
@@ -62,8 +63,8 @@ class ManifoldReference:
         lam_min, _ = m.tangent_spd_error(mu, projected)
         if np.any(lam_min <= 0):
             raise ValueError("covariances must be positive definite on the tangent space")
-        if self.duration is not None and not (np.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(f"duration must be a positive finite number, got {self.duration!r}")
+        if self.duration is not None:
+            object.__setattr__(self, "duration", check_duration(self.duration))
         for attr, value in (("inputs", x), ("means", mu), ("covariances", projected)):
             value.setflags(write=False)
             object.__setattr__(self, attr, value)

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil._util.checks import check_int, check_positive
+from spil._util.checks import as_float_array, check_int, check_magnitude, check_positive
 from spil.imitation.manifolds import _fused
 from spil.imitation.manifolds.base import Manifold
 
@@ -88,10 +88,8 @@ class Sphere(Manifold):
         self.radius = check_positive(radius, "radius")
         if center is None:
             center = np.zeros(self.ambient_dim)
-        center = np.asarray(center, dtype=float)
-        if center.shape != (self.ambient_dim,) or not np.all(np.isfinite(center)):
-            raise ValueError(f"center must be a finite vector of shape ({self.ambient_dim},)")
-        self.center = center
+        center = as_float_array(center, "center", shape=(self.ambient_dim,))
+        self.center = check_magnitude(center, "center")
 
     def __repr__(self) -> str:
         c = "" if not np.any(self.center) else f", center={self.center.tolist()}"
