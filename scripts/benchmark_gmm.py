@@ -1,8 +1,9 @@
-"""EM speed of :class:`spil.imitation.gmm.GaussianMixture` against its previous E/M steps.
+"""EM speed of :class:`spil.imitation.gmm.GaussianMixture` against scikit-learn's, interleaved.
 
-The command line of :mod:`experiments.gmm` (what is timed is documented there)::
+The command line of :mod:`experiments.gmm` (what is timed and counted is documented there)::
 
-    python scripts/benchmark_gmm.py [--repeats 5] [--n-iter 50] [--json PATH]
+    python scripts/benchmark_gmm.py [--repeats 7] [--n-iter 50] [--sizes 2800 14000]
+        [--no-fresh] [--json PATH]
 """
 
 from __future__ import annotations
@@ -15,18 +16,27 @@ from experiments import gmm
 
 
 def __getattr__(name: str):
-    """The experiment's names (``previous_e_step``, ``gmm_module``, ...) through this module."""
+    """The experiment's names (``allocating_em``, ``gmm_module``, ...) through this module."""
     return getattr(gmm, name)
 
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeats", type=int, default=5, help="timing repeats (median)")
+    parser.add_argument("--repeats", type=int, default=7, help="interleaved rounds (median)")
     parser.add_argument("--n-iter", type=int, default=50, help="EM iterations per fit")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[2800, 14000], help="N")
+    parser.add_argument(
+        "--no-fresh", action="store_true", help="skip the fresh-interpreter page-fault count"
+    )
     parser.add_argument("--json", default=None, help="write the results to this JSON file")
     args = parser.parse_args(argv)
     try:
-        config = gmm.Config(repeats=args.repeats, n_iter=args.n_iter)
+        config = gmm.Config(
+            repeats=args.repeats,
+            n_iter=args.n_iter,
+            sizes=tuple(args.sizes),
+            fresh=not args.no_fresh,
+        )
     except ValueError as exc:
         parser.error(str(exc))
     result = gmm.run(config)

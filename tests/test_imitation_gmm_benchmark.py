@@ -1,4 +1,4 @@
-"""scripts/benchmark_gmm.py end to end with few iterations (budget: < 15 s)."""
+"""scripts/benchmark_gmm.py end to end with few iterations (budget: < 20 s)."""
 
 import importlib
 import json
@@ -19,15 +19,28 @@ def benchmark_gmm():
         sys.path.remove(str(SCRIPTS))
 
 
-def test_benchmark_gmm_writes_ratios_and_equal_iterates(tmp_path, benchmark_gmm):
+def test_benchmark_gmm_interleaves_and_counts_faults(tmp_path, benchmark_gmm):
     path = tmp_path / "gmm.json"
-    result = benchmark_gmm.main(["--repeats", "1", "--n-iter", "3", "--json", str(path)])
-    on_disk = json.loads(path.read_text())
-    em = on_disk["em"]
-    assert em["n_iter"] == 3 and em["n_points"] == 2800
-    assert em["speedup_vs_previous"] == pytest.approx(em["previous_fit_s"] / em["fit_s"])
-    # the previous steps are the peer: same iterates up to rounding
-    assert em["max_param_diff"] < 1e-10
-    assert result["em"]["fit_s"] > 0
-    # the peer's steps were restored after timing
-    assert benchmark_gmm.gmm_module._e_step is not benchmark_gmm.previous_e_step
+    argv = ["--repeats", "2", "--n-iter", "3", "--sizes", "2800", "--json", str(path)]
+    result = benchmark_gmm.main(argv)
+    row = json.loads(path.read_text())["sizes"]["2800"]
+    assert row["n_iter"] == 3 and row["n_points"] == 2800 and row["n_components"] == 10
+    for name in ("spil", "allocating", "sklearn"):
+        assert row[name]["fit_s"] > 0 and row[name]["page_faults_per_fit"] >= 0
+    ratio = row["sklearn_over_spil"]
+    assert ratio["min"] <= ratio["median"] <= ratio["max"]
+    # the work buffers change the iterates by rounding only; so does scikit-learn's EM
+    assert row["max_param_diff_allocating"] < 1e-12
+    assert row["max_param_diff_sklearn"] < 1e-10
+    fresh = row["fresh_process"]
+    assert fresh["sklearn_imported"] is False
+    assert set(fresh) == {"spil", "allocating", "sklearn_imported"}
+    assert result["sizes"]["2800"]["spil"]["fit_s"] > 0
+
+
+def test_benchmark_gmm_refuses_bad_settings(benchmark_gmm, capsys):
+    for argv in (["--sizes", "100"], ["--repeats", "0"]):
+        with pytest.raises(SystemExit) as info:
+            benchmark_gmm.main(argv)
+        assert info.value.code == 2
+    assert "sizes must be among" in capsys.readouterr().err

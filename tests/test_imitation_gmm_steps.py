@@ -14,8 +14,8 @@ from spil.imitation import gmm as gmm_module
 from spil.imitation.gmm import ConvergenceWarning, GaussianMixture
 
 
-def reference_e_step(X, weights, means, chols):
-    # one triangular solve per component, scipy's logsumexp
+def reference_e_step(X, weights, means, chols, work=None):
+    # one triangular solve per component, scipy's logsumexp (``work``: the fast step's buffers)
     k, d = means.shape
     log_prob = np.empty((X.shape[0], k))
     for j in range(k):
@@ -26,10 +26,10 @@ def reference_e_step(X, weights, means, chols):
             - 0.5 * (d * np.log(2 * np.pi) + np.sum(z * z, axis=0))
         )
     log_norm = logsumexp(log_prob, axis=1)
-    return log_norm, log_prob - log_norm[:, None]
+    return log_norm, np.exp(log_prob - log_norm[:, None])  # (N,), responsibilities (N, K)
 
 
-def reference_m_step(X, w, resp, reg_covar):
+def reference_m_step(X, w, resp, reg_covar, work=None):
     wr = resp * w[:, None]
     nk = wr.sum(axis=0) + gmm_module._EPS
     means = (wr.T @ X) / nk[:, None]
@@ -65,15 +65,15 @@ def test_steps_equal_per_component_reference(seed, d, k, log_scale, offset):
     scale = 10.0**log_scale
     X, weights, means, covs = _problem(seed, 80, d, k, scale, offset * scale)
     chols = np.linalg.cholesky(covs)
-    log_norm, log_resp = gmm_module._e_step(X, weights, means, chols)
+    log_norm, resp = gmm_module._e_step(X, weights, means, chols)
     ref_norm, ref_resp = reference_e_step(X, weights, means, chols)
-    assert log_resp.shape == (80, k)
+    assert resp.shape == (80, k)
     assert_allclose(log_norm, ref_norm, rtol=1e-10, atol=1e-10)
-    assert_allclose(np.exp(log_resp), np.exp(ref_resp), atol=1e-10)
+    assert_allclose(resp, ref_resp, atol=1e-10)
     w = np.random.default_rng(seed).uniform(0.0, 2.0, 80)
     for ours, ref in zip(
-        gmm_module._m_step(X, w, np.exp(ref_resp), 1e-6 * scale**2),
-        reference_m_step(X, w, np.exp(ref_resp), 1e-6 * scale**2),
+        gmm_module._m_step(X, w, ref_resp, 1e-6 * scale**2),
+        reference_m_step(X, w, ref_resp, 1e-6 * scale**2),
     ):
         assert_allclose(ours, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
 
@@ -82,11 +82,12 @@ def test_extreme_log_densities_stay_finite():
     # points millions of standard deviations from every component: no over/underflow
     X, weights, means, covs = _problem(0, 20, 2, 3, 1.0, 0.0)
     X[:5] += 1e7
-    log_norm, log_resp = gmm_module._e_step(X, weights, means, np.linalg.cholesky(covs))
+    log_norm, resp = gmm_module._e_step(X, weights, means, np.linalg.cholesky(covs))
     ref_norm, ref_resp = reference_e_step(X, weights, means, np.linalg.cholesky(covs))
-    assert np.all(np.isfinite(log_norm)) and np.all(np.isfinite(log_resp))
+    assert np.all(np.isfinite(log_norm)) and np.all(np.isfinite(resp))
     assert_allclose(log_norm, ref_norm, rtol=1e-12)
-    assert_allclose(np.exp(log_resp).sum(axis=1), 1.0)
+    assert_allclose(resp.sum(axis=1), 1.0)
+    assert_allclose(resp, ref_resp, atol=1e-14)
 
 
 @pytest.mark.parametrize("k", [1, 5])
@@ -107,3 +108,20 @@ def test_em_iterates_equal_the_reference_steps(k, monkeypatch):
     assert_allclose(ours.weights_, ref.weights_, rtol=1e-8, atol=1e-12)
     assert_allclose(ours.means_, ref.means_, rtol=1e-8)
     assert_allclose(ours.covariances_, ref.covariances_, rtol=1e-8, atol=1e-10)
+
+
+def test_steps_with_and_without_work_buffers_are_bit_identical():
+    X, weights, means, covs = _problem(5, 300, 3, 4, 3.0, 20.0)
+    chols = np.linalg.cholesky(covs)
+    work = gmm_module._EMWork(X, 4)
+    w = np.random.default_rng(5).uniform(0.5, 1.5, 300)
+    for _ in range(2):  # the second pass reuses buffers that hold the first pass's values
+        norm_a, resp_a = gmm_module._e_step(X, weights, means, chols)
+        norm_b, resp_b = gmm_module._e_step(X, weights, means, chols, work)
+        np.testing.assert_array_equal(norm_a, norm_b)
+        np.testing.assert_array_equal(resp_a, resp_b)
+        resp = resp_a.copy()
+        for a, b in zip(
+            gmm_module._m_step(X, w, resp, 1e-6), gmm_module._m_step(X, w, resp, 1e-6, work)
+        ):
+            np.testing.assert_array_equal(a, b)
