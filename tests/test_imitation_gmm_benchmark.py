@@ -29,8 +29,8 @@ def test_benchmark_gmm_interleaves_and_counts_faults(tmp_path, benchmark_gmm):
         assert row[name]["fit_s"] > 0 and row[name]["page_faults_per_fit"] >= 0
     ratio = row["sklearn_over_spil"]
     assert ratio["min"] <= ratio["median"] <= ratio["max"]
-    # the work buffers change the iterates by rounding only; so does scikit-learn's EM
-    assert row["max_param_diff_allocating"] < 1e-12
+    # the work buffers change no iterate; scikit-learn's EM agrees to rounding
+    assert row["max_param_diff_allocating"] == 0.0
     assert row["max_param_diff_sklearn"] < 1e-10
     fresh = row["fresh_process"]
     assert fresh["sklearn_imported"] is False

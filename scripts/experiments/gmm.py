@@ -6,8 +6,8 @@ the same number of iterations (``tol = 0``), so the ratios are per EM iteration:
 
 * ``spil``: ``GaussianMixture.fit`` (work buffers reused across iterations);
 * ``allocating``: spil's E/M steps before the work buffers, allocating their temporaries at
-  every iteration and taking a second ``exp`` for the responsibilities (kept below as the
-  in-run peer; the same iterates to rounding, ``max_param_diff_allocating``);
+  every iteration (kept below as the in-run peer; the same iterates bit for bit,
+  ``max_param_diff_allocating = 0``);
 * ``sklearn``: scikit-learn's ``GaussianMixture`` with the same weights, means and
   precisions to start from (when installed).
 

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import os
 import warnings
+from typing import Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -142,9 +143,7 @@ class GaussianMixture(BaseEstimator):
         means : array_like, shape (K, D)
         covariances : array_like, shape (K, D, D)
         """
-        weights, means, covariances = _check_parameters(
-            weights, means, covariances, None, None, names=("weights", "means", "covariances")
-        )
+        weights, means, covariances = _complete_parameters(weights, means, covariances)
         gmm = cls(n_components=weights.shape[0])
         gmm._set_parameters(weights, means, covariances)
         gmm.converged_ = False
@@ -188,11 +187,10 @@ class GaussianMixture(BaseEstimator):
         rng = np.random.default_rng(self.random_state)
         n_init = 1 if all(p is not None for p in user) else int(self.n_init)
 
-        best = None
-        for _ in range(n_init):
-            params = self._initial_parameters(X, w, user, rng)
-            result = self._em(X, w, params)
-            if best is None or result[1] > best[1]:
+        best = self._em(X, w, self._initial_parameters(X, w, user, rng))
+        for _ in range(n_init - 1):
+            result = self._em(X, w, self._initial_parameters(X, w, user, rng))
+            if result[1] > best[1]:
                 best = result
         (weights, means, covs), lower_bound, n_iter, converged = best
         if not converged:
@@ -361,54 +359,56 @@ class GaussianMixture(BaseEstimator):
     def _from_arrays(cls, data: dict) -> GaussianMixture:
         """The mixture of ``data``; every scalar is checked as ``fit`` checks it, and
         ``n_components`` must be the number of components the arrays hold."""
-        scalar = {key: _stored_scalar(data, key) for key in _STORED_SCALARS}
         seed = None
         if "random_state" in data:
-            seed = check_int(_stored_scalar(data, "random_state"), "random_state", 0)
-        gmm = cls(**scalar, random_state=seed)
+            seed = check_int(_stored(data, "random_state", "i"), "random_state", 0)
+        gmm = cls(
+            n_components=_stored(data, "n_components", "i"),
+            tol=_stored(data, "tol", "f"),
+            reg_covar=_stored(data, "reg_covar", "f"),
+            max_iter=_stored(data, "max_iter", "i"),
+            n_init=_stored(data, "n_init", "i"),
+            init_params=_stored(data, "init_params", "U"),
+            random_state=seed,
+        )
         k = gmm._check_hyperparameters()
-        weights, means, covs = _check_parameters(
-            data["weights"], data["means"], data["covariances"], None, None,
-            names=("weights", "means", "covariances"),
-        )  # fmt: skip
+        weights, means, covs = _complete_parameters(
+            data["weights"], data["means"], data["covariances"]
+        )
         if weights.shape[0] != k:
             raise ValueError(
                 f"n_components = {k} does not match the {weights.shape[0]} components of "
                 "weights, means and covariances"
             )
         gmm._set_parameters(weights, means, covs)
-        gmm.converged_ = _stored_scalar(data, "converged")
-        gmm.n_iter_ = check_int(_stored_scalar(data, "n_iter"), "n_iter", 0)
-        gmm.lower_bound_ = _stored_scalar(data, "lower_bound")
+        gmm.converged_ = _stored(data, "converged", "b")
+        gmm.n_iter_ = check_int(_stored(data, "n_iter", "i"), "n_iter", 0)
+        gmm.lower_bound_ = _stored(data, "lower_bound", "f")
         if np.isnan(gmm.lower_bound_) or gmm.lower_bound_ == np.inf:
             raise ValueError(f"lower_bound must be a number or -inf, got {gmm.lower_bound_!r}")
         return gmm
 
 
-# the scalars :meth:`GaussianMixture.save` writes, with the kind each must have on loading
-_STORED_SCALARS = {
-    "n_components": "i",
-    "tol": "f",
-    "reg_covar": "f",
-    "max_iter": "i",
-    "n_init": "i",
-    "init_params": "U",
-}
-_STORED_KINDS = {**_STORED_SCALARS, "random_state": "i", "converged": "b", "n_iter": "i"}
-_STORED_KINDS["lower_bound"] = "f"
-
-
-def _stored_scalar(data: dict, key: str):
-    """The 0-d array ``data[key]`` as a Python scalar of its documented kind, or an error
-    naming the key (a fractional ``n_components``, a string ``tol``, an array...)."""
+@overload
+def _stored(data: dict, key: str, kind: Literal["i"]) -> int: ...
+@overload
+def _stored(data: dict, key: str, kind: Literal["f"]) -> float: ...
+@overload
+def _stored(data: dict, key: str, kind: Literal["U"]) -> str: ...
+@overload
+def _stored(data: dict, key: str, kind: Literal["b"]) -> bool: ...
+def _stored(data: dict, key: str, kind: str) -> int | float | str | bool:
+    """The 0-d array ``data[key]`` (written by :meth:`GaussianMixture.save`) as a Python
+    scalar of ``kind`` -- integer, float (an integer is accepted), string or bool -- or an
+    error naming the key (a fractional ``n_components``, a string ``tol``, an array...)."""
     arr = np.asarray(data[key])
-    kind = _STORED_KINDS[key]
     ok = arr.shape == () and (arr.dtype.kind == kind or (kind == "f" and arr.dtype.kind == "i"))
     if not ok:
         raise TypeError(
             f"{key} must be a scalar of kind {kind!r}, got dtype {arr.dtype} shape {arr.shape}"
         )
-    return arr.item() if kind != "f" else float(arr)
+    converter = {"i": int, "f": float, "U": str, "b": bool}[kind]
+    return converter(arr.item())
 
 
 # -- EM steps ---------------------------------------------------------------------------
@@ -423,9 +423,9 @@ def _stored_scalar(data: dict, key: str):
 # every iteration (``out=`` everywhere): a temporary of that size is beyond the allocator's
 # mmap threshold, so allocating it each iteration maps and unmaps fresh pages -- a page
 # fault per 4 KiB touched, about 15,000 faults and 45 ms of system time per fit at
-# N = 2,800 in a fresh process. The arithmetic is that of the allocating steps except that
-# the responsibilities are ``e / s`` from the log-sum-exp's own exponentials (see
-# :func:`_e_step`); the iterates agree with the allocating steps' to about 1e-15 (tested).
+# N = 2,800 in a fresh process. The arithmetic is the allocating steps' operation for
+# operation, so the iterates are theirs bit for bit (tested); ``exp`` skips the entries whose
+# value is exactly zero (:func:`_exp_in_place`), which libm would compute slowly.
 class _EMWork:
     """The work buffers of one EM run on ``X (N, D)`` with ``k`` components."""
 
@@ -434,9 +434,10 @@ class _EMWork:
         self.XT = np.ascontiguousarray(X.T)  # (D, N)
         self.diff = np.empty((k, d, n))  # residuals x - mu_k
         self.z = np.empty((k, d, n))  # whitened residuals; in the M-step, weighted ones
-        self.log_prob = np.empty((k, n))  # log eta_k N(x_i), then pi_ik
+        self.log_prob = np.empty((k, n))  # log eta_k N(x_i), then log pi_ik, then pi_ik
         self.expo = np.empty((k, n))  # exp(log_prob - max) of the log-sum-exp
         self.resp = np.empty((k, n))  # w_i pi_ik
+        self.mask = np.empty((k, n), dtype=bool)
         self.top = np.empty(n)
         self.total = np.empty(n)
         self.log_norm = np.empty(n)
@@ -445,21 +446,29 @@ class _EMWork:
 def _e_step(X, weights, means, chols, work: _EMWork | None = None):
     """Eq. (2.14): returns ``log p(x_i)`` (N,) and the responsibilities ``pi_ij`` (N, K).
 
-    Computed in log-space: with ``a_ki = log eta_k N(x_i | k)`` and ``m_i = max_k a_ki``,
-    ``pi_ik = e_ki / s_i`` with ``e_ki = exp(a_ki - m_i)`` and ``s_i = sum_k e_ki``, and
-    ``log p(x_i) = m_i + log s_i``: one exponential per entry, shared by both (the
-    responsibilities equal ``exp(a_ki - log p(x_i))`` to rounding, and cost no second pass
-    of ``exp``, the E-step's most expensive operation). With ``work`` the results are views
-    of its buffers, valid until the next step.
+    In log-space (log-sum-exp over the components), ``pi_ij = exp(log pi_ij)``. With
+    ``work`` the results are views of its buffers, valid until the next step.
     """
     work = _EMWork(X, means.shape[0]) if work is None else work
     log_prob = _weighted_log_density(work, weights, means, chols)
     top = np.max(log_prob, axis=0, out=work.top)
-    expo = np.exp(np.subtract(log_prob, top, out=work.expo), out=work.expo)
+    expo = _exp_in_place(np.subtract(log_prob, top, out=work.expo), work.mask)
     total = np.sum(expo, axis=0, out=work.total)
-    resp = np.divide(expo, total, out=log_prob)  # (K, N); log_prob is no longer needed
     log_norm = np.add(top, np.log(total, out=work.log_norm), out=work.log_norm)
+    resp = _exp_in_place(np.subtract(log_prob, log_norm, out=log_prob), work.mask)
     return log_norm, resp.T
+
+
+# exp(x) is exactly 0.0 in float64 for x below log(2^-1075) = -745.13 (half the smallest
+# subnormal); libm takes its slow path there, and far components put most entries there.
+_EXP_ZERO_BELOW = -746.0
+
+
+def _exp_in_place(a: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``exp(a)`` in place, bit for bit, without evaluating the entries that are exactly 0."""
+    np.less(a, _EXP_ZERO_BELOW, out=mask)
+    np.copyto(a, 0.0, where=mask)
+    return np.exp(a, out=a, where=np.logical_not(mask, out=mask))
 
 
 def _weighted_log_density(work: _EMWork, weights, means, chols):
@@ -619,6 +628,15 @@ def _check_sample_weight(sample_weight, n):
         raise ValueError("sample_weight must have a positive sum")
     # Mean 1 keeps unit weights bit-identical to the unweighted algorithm.
     return w * (n / total)
+
+
+def _complete_parameters(weights, means, covs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_check_parameters` of a whole mixture (``weights``, ``means``, ``covariances``)."""
+    names = ("weights", "means", "covariances")
+    w, m, c = _check_parameters(weights, means, covs, None, None, names=names)
+    if w is None or m is None or c is None:
+        raise TypeError("a Gaussian mixture needs weights, means and covariances, got None")
+    return w, m, c
 
 
 def _check_parameters(weights, means, covs, k, d, *, names):
