@@ -8,13 +8,14 @@ instead of propagating into a silently wrong answer.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TypeGuard
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 
 def as_float_array(
-    value: ArrayLike,
+    value: object,
     name: str,
     *,
     ndim: int | Sequence[int] | None = None,
@@ -75,7 +76,7 @@ def as_float_array(
     return arr
 
 
-def as_sample_weight(sample_weight: ArrayLike, n: int) -> np.ndarray:
+def as_sample_weight(sample_weight: ArrayLike | None, n: int) -> np.ndarray:
     """Per-point weights ``(n,)``, all strictly positive; ``None`` means ones (eq. 6.5)."""
     if sample_weight is None:
         return np.ones(n)
@@ -106,7 +107,7 @@ def _check_real_dtype(arr: np.ndarray, name: str) -> None:
                 raise TypeError(f"{name} must be real numbers, got None")
 
 
-def _is_real_scalar(value: object) -> bool:
+def _is_real_scalar(value: object) -> TypeGuard[int | float | np.integer | np.floating]:
     if isinstance(value, (bool, np.bool_)):
         return False
     return isinstance(value, (int, float, np.integer, np.floating))

@@ -20,7 +20,10 @@ bordering, the fitted factor is only read.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg.blas import dtrsm, dtrsv
+from scipy.linalg import get_blas_funcs
+
+# the double-precision triangular solves (BLAS dtrsm / dtrsv), looked up once
+dtrsm, dtrsv = get_blas_funcs(("trsm", "trsv"), dtype=np.float64)
 
 __all__ = ["BorderedSystem"]
 

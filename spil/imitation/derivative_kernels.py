@@ -131,8 +131,8 @@ def finite_difference_kernel(
     s = _times(s, "s")
     if not (np.isscalar(order_t) and np.isscalar(order_s)):
         raise ValueError("finite_difference_kernel takes scalar orders")
-    st, wt = _central_stencil(int(order_t), delta)
-    ss, ws = _central_stencil(int(order_s), delta)
+    st, wt = _central_stencil(check_int(order_t, "order_t", 0), delta)
+    ss, ws = _central_stencil(check_int(order_s, "order_s", 0), delta)
     out = np.zeros((t.shape[0], s.shape[0]))
     for dt, cw in zip(st, wt):
         for ds, cv in zip(ss, ws):

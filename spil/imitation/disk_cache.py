@@ -161,7 +161,7 @@ def cached_reference(
         ref = build()
         out = {"inputs": ref.inputs, "means": ref.means, "covariances": ref.covariances}
         if ref.duration is not None:
-            out["duration"] = np.float64(ref.duration)
+            out["duration"] = np.asarray(ref.duration, dtype=np.float64)
         return out
 
     keyed = dict(inputs)

@@ -34,11 +34,15 @@ All functions are batched: ``mu (Q, D)``, ``Sigma (Q, D, D)``, expert statistics
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from spil._util.checks import check_positive
+
+#: ``(mu, Sigma, Sigma^{-1}, mu_n, Sigma_n, P_n) -> (loss (Q, N), gradient)``
+LossFunction = Callable[..., tuple[np.ndarray, np.ndarray]]
 
 
 def _mahalanobis(diff: np.ndarray, prec: np.ndarray) -> np.ndarray:
@@ -63,8 +67,8 @@ class DivergenceSplit:
     """
 
     name: str
-    mean_loss: object
-    cov_loss: object
+    mean_loss: LossFunction
+    cov_loss: LossFunction
     kl_rkl_weights: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
@@ -148,10 +152,13 @@ def kl_rkl_combination(
     return DivergenceSplit(name or f"{a:g} kl + {b:g} rkl", mean_loss, cov_loss, (a, b))
 
 
-def _combine(a, kl, b, rkl):
+def _combine(a: float, kl, b: float, rkl) -> tuple[np.ndarray, np.ndarray]:
+    """``a kl + b rkl`` of ``(loss, grad)`` pairs, leaving out a ``None`` part (weight 0)."""
     parts = [(c, lg) for c, lg in ((a, kl), (b, rkl)) if lg is not None]
-    loss = sum(c * lg[0] for c, lg in parts)
-    grad = sum(c * lg[1] for c, lg in parts)
+    (c0, (loss, grad)), rest = parts[0], parts[1:]
+    loss, grad = c0 * loss, c0 * grad
+    for c, (part_loss, part_grad) in rest:
+        loss, grad = loss + c * part_loss, grad + c * part_grad
     return loss, grad
 
 

@@ -348,7 +348,7 @@ class StructuredPredictionEstimator(BaseEstimator):
         cov = np.asarray(covariances, dtype=float)
         n, d = mu_c.shape
         if self.mode_ == "rkl":
-            prec = spd_inverse(cov) if precisions is None else precisions
+            prec = spd_inverse(cov) if precisions is None else np.asarray(precisions, dtype=float)
             pm = np.einsum("nij,nj->ni", prec, mu_c)
             feats = [np.ones((n, 1)), prec.reshape(n, d * d), pm]
         elif self.mode_ == "kl" and self.covariance == "full":
@@ -616,7 +616,7 @@ class StructuredPredictionEstimator(BaseEstimator):
     def _predict(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`predict` at already validated queries ``q (Q, D_in)``."""
         if isinstance(self.mode_, DivergenceSplit):
-            mean, cov = self._predict_generic(q)
+            mean, cov = self._predict_generic(q, self.mode_)
         else:
             mean, cov = self._predict_closed_form(q)
         if not (np.isfinite(mean).all() and np.isfinite(cov).all()):
@@ -651,11 +651,11 @@ class StructuredPredictionEstimator(BaseEstimator):
         cov = symmetrize((v * w[:, None, :]) @ np.swapaxes(v, 1, 2))
         return mean_c + self.center_, cov
 
-    def _predict_generic(self, q: np.ndarray):
+    def _predict_generic(self, q: np.ndarray, split: DivergenceSplit):
         """The numerical decoding (6.10)-(6.11) of :mod:`spil.imitation.numerical_decoding`."""
         ref = self.reference_
         return decode(
-            self.mode_,
+            split,
             self._effective_weights(q),
             ref.means,
             ref.covariances,

@@ -38,7 +38,7 @@ Intelligent Service Robotics 9(1), 2016.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -359,10 +359,9 @@ def _mixture_parameters(gmm):
 def _check_dims(dims, name, d) -> tuple[int, ...]:
     if isinstance(dims, (int, np.integer)) and not isinstance(dims, bool):
         dims = (dims,)
-    try:
-        items = list(dims)
-    except TypeError:
-        raise TypeError(f"{name} must be a sequence of ints, got {type(dims).__name__}") from None
+    if not isinstance(dims, Iterable):
+        raise TypeError(f"{name} must be a sequence of ints, got {type(dims).__name__}")
+    items = list(dims)
     if not all(isinstance(j, (int, np.integer)) and not isinstance(j, bool) for j in items):
         raise TypeError(f"{name} must be a sequence of ints, got {dims!r}")
     out = tuple(int(j) for j in items)

@@ -7,6 +7,7 @@ are fitted on it.
 
 from __future__ import annotations
 
+import math
 import numbers
 import os
 from dataclasses import dataclass
@@ -134,7 +135,8 @@ class ReferenceTrajectory:
         were checked when it was built, and re-running the SPD check on all ``N + J`` rows
         would be most of the cost of an online via-point update.
         """
-        new = ReferenceTrajectory(inputs, means, covariances)
+        # (np.asarray keeps strings and objects as they are: the constructor refuses them)
+        new = ReferenceTrajectory(np.asarray(inputs), np.asarray(means), np.asarray(covariances))
         if (new.input_dim, new.output_dim) != (self.input_dim, self.output_dim):
             raise ValueError(
                 f"the new rows must have input and output dimensions ({self.input_dim}, "
@@ -185,6 +187,7 @@ def check_duration(duration) -> float:
             f"duration must be a positive finite number (seconds) or None, "
             f"got {type(duration).__name__}"
         )
-    if not (np.isfinite(duration) and duration > 0):
+    value = float(duration)
+    if not (math.isfinite(value) and value > 0):
         raise ValueError(f"duration must be a positive finite number, got {duration!r}")
-    return float(duration)
+    return value

@@ -41,7 +41,7 @@ __all__ = [
 ]
 
 
-def _log_cosh(x: np.ndarray) -> np.ndarray:
+def _log_cosh(x: np.ndarray | float) -> np.ndarray:
     # log cosh x = |x| + log(1 + exp(-2|x|)) - log 2, without overflow for large |x|.
     a = np.abs(x)
     return a + np.log1p(np.exp(-2.0 * a)) - np.log(2.0)

@@ -107,6 +107,26 @@ class _KernelWeightsBase(BaseEstimator):
         check_is_fitted(self)
         return as_inputs(queries, "queries", dim=self.inputs_.shape[1])
 
+    # -- what each solver implements ---------------------------------------------------
+    def weights(self, queries: ArrayLike, rescaled: bool = False) -> np.ndarray:
+        """The weights ``alpha(x_q)``, shape ``(Q, N)`` (row-rescaled if ``rescaled``)."""
+        raise NotImplementedError
+
+    def coefficients(
+        self, targets: ArrayLike, base_solution: ArrayLike | None = None
+    ) -> np.ndarray:
+        """Coefficients of ``targets (N, P)`` that :meth:`evaluate` turns into
+        ``alpha(x_q)^T F``."""
+        raise NotImplementedError
+
+    def _basis_inputs(self) -> np.ndarray:
+        """The inputs the kernel is evaluated against (training or inducing inputs)."""
+        raise NotImplementedError
+
+    def _features_to_output(self, kq: np.ndarray) -> np.ndarray:
+        """The kernel row block ``kq`` in the basis the coefficients are expressed in."""
+        raise NotImplementedError
+
     def _check_targets(self, targets) -> np.ndarray:
         check_is_fitted(self)
         f = as_float_array(targets, "targets", ndim=(1, 2))
@@ -140,9 +160,9 @@ class _KernelWeightsBase(BaseEstimator):
                 d = np.minimum(d, np.abs(q[:, 0] - srt[pos - 1]))
             return d * d
         if not hasattr(self, "_tree"):
-            from scipy.spatial import cKDTree
+            from scipy.spatial import KDTree
 
-            self._tree = cKDTree(x)
+            self._tree = KDTree(x)
         d, _ = self._tree.query(q)
         return d * d
 
@@ -293,6 +313,10 @@ class BorderedKernelWeights(ExactKernelWeights):
         The regularisers of the added rows.
     """
 
+    system_: BorderedSystem
+    n_base_: int
+    row_reg_: np.ndarray
+
     def fit(  # noqa: D102
         self, inputs: ArrayLike, sample_weight: ArrayLike | None = None
     ) -> NoReturn:
@@ -330,7 +354,8 @@ class BorderedKernelWeights(ExactKernelWeights):
         """``A'^{-1} F`` for ``F (N + J, P)``; ``base_solution = A^{-1} F[:N]`` (the fitted
         system's solution) makes it ``O(N J P)``."""
         f = self._check_targets(targets)
-        return self.system_.solve(f, base_solution=base_solution)
+        base = None if base_solution is None else np.asarray(base_solution, dtype=float)
+        return self.system_.solve(f, base_solution=base)
 
     def weights(self, queries: ArrayLike, rescaled: bool = False) -> np.ndarray:
         """The weights ``alpha'(x_q)`` of eq. (6.6), shape ``(Q, N + J)``."""

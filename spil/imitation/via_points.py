@@ -44,7 +44,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, TypeGuard, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -145,7 +145,10 @@ class ViaPoint:
     @property
     def output_dim(self) -> int:
         """``D``, the dimension of the position (or velocity)."""
-        return (self.position if self.position is not None else self.velocity).shape[0]
+        given = self.position if self.position is not None else self.velocity
+        if given is None:  # the constructor refuses a via-point without both
+            raise ValueError("a via-point needs a position, a velocity or both")
+        return given.shape[0]
 
     @property
     def time(self) -> float:
@@ -208,7 +211,7 @@ def as_via_points(
     return items
 
 
-def is_via_point_input(value: object) -> bool:
+def is_via_point_input(value: object) -> TypeGuard[ViaPoint | Sequence[ViaPoint]]:
     """Whether ``value`` is a :class:`ViaPoint` or a non-empty sequence of them (not arrays)."""
     if isinstance(value, ViaPoint):
         return True
@@ -244,8 +247,9 @@ def parse_via_points(
                 "ViaPoint objects, positions/velocities/covariances belong in each ViaPoint"
             )
         return as_via_points(via_points, input_dim=input_dim, output_dim=output_dim)
+    times = cast(ArrayLike, via_points)  # not ViaPoint objects (tested above): the array form
     return via_points_from_arrays(
-        via_points,
+        times,
         positions,
         velocities,
         position_covariances,
@@ -330,7 +334,7 @@ def via_points_from_arrays(
     return out
 
 
-def _parse_values(value, name: str, n_via: int, dim: int):
+def _parse_values(value, name: str, n_via: int, dim: int) -> tuple[np.ndarray, np.ndarray]:
     if value is None:
         return np.full((n_via, dim), np.nan), np.zeros(n_via, dtype=bool)
     arr = as_float_array(value, name, ndim=(1, 2), finite=False)
@@ -350,7 +354,7 @@ def _parse_values(value, name: str, n_via: int, dim: int):
             f"{name}[{int(np.argmax(partial))}] is partly NaN; a row must be all finite "
             "(constrained) or all NaN (free)"
         )
-    return arr, ~nan.all(axis=1)
+    return arr, np.logical_not(np.all(nan, axis=1))
 
 
 def _parse_covariances(value, name: str, n_via: int, dim: int):

@@ -32,8 +32,20 @@ from spil.imitation.reference import ReferenceTrajectory
 __all__ = ["normalize_priorities", "blend_references", "superpose"]
 
 
+Priority = Callable[[np.ndarray], ArrayLike]
+
+
+def _priority_functions(priorities: object) -> list[Priority] | None:
+    """The callables of a non-empty sequence of them, else ``None``."""
+    if isinstance(priorities, Sequence) and not isinstance(priorities, (str, bytes)):
+        items = list(priorities)
+        if items and all(callable(p) for p in items):
+            return items
+    return None
+
+
 def normalize_priorities(
-    priorities: ArrayLike, inputs: np.ndarray, n_references: int
+    priorities: ArrayLike | Sequence[Priority], inputs: np.ndarray, n_references: int
 ) -> np.ndarray:
     """Priorities as an ``(H, N)`` array normalised over ``h`` at every input.
 
@@ -41,8 +53,9 @@ def normalize_priorities(
     callables mapping inputs ``(N, D_in)`` to ``(N,)``.
     """
     n = inputs.shape[0]
-    if isinstance(priorities, Sequence) and priorities and all(callable(p) for p in priorities):
-        w = np.stack([np.asarray(p(inputs), dtype=float).reshape(n) for p in priorities])
+    functions = _priority_functions(priorities)
+    if functions is not None:
+        w = np.stack([np.asarray(p(inputs), dtype=float).reshape(n) for p in functions])
     else:
         w = as_float_array(priorities, "priorities", ndim=(1, 2))
         if w.ndim == 1:

@@ -188,7 +188,7 @@ class ProbabilisticThinPlateSpline(BaseEstimator):
         system = gram + lam * block.reshape(p * d, p * d)
         poly = np.kron(np.hstack([x, np.ones((p, 1))]), eye_d)  # (PD, (D+1)D)
 
-        q, r = sla.qr(poly, mode="full")
+        q, r = np.linalg.qr(poly, mode="complete")
         n_affine = poly.shape[1]
         diag = np.abs(np.diag(r[:n_affine]))
         if diag.min() <= 1e-10 * max(diag.max(), 1e-300):

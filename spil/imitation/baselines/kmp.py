@@ -369,7 +369,7 @@ class KMP(BaseEstimator):
         if self.replace_tol is not None:
             return check_positive(self.replace_tol, "replace_tol", allow_zero=True)
         if self.input_dim_ == 1:
-            spacing = np.diff(np.sort(self.inputs_[:, 0]))
+            spacing: np.ndarray = np.diff(np.sort(self.inputs_[:, 0]))
             spacing = spacing[spacing > 0]
             # A hair above one half, so that a via-point exactly midway between two
             # reference points (t = 0.5 on an even grid) still replaces one of them.

@@ -33,13 +33,13 @@ class IdentityMap:
         self, y: ArrayLike, yd: ArrayLike, ydd: ArrayLike
     ) -> tuple[np.ndarray, np.ndarray]:
         """Output velocity and acceleration from the internal ones (unchanged here)."""
-        return yd, ydd
+        return np.asarray(yd), np.asarray(ydd)
 
     def forward(
         self, y: ArrayLike, yd: ArrayLike, ydd: ArrayLike
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Output positions, velocities and accelerations from the internal ones."""
-        return y, yd, ydd
+        return np.asarray(y), np.asarray(yd), np.asarray(ydd)
 
     def internal_bounds(self, n_dims: int) -> tuple[np.ndarray, np.ndarray]:
         """Box the internal goal and start are clipped to (unbounded here)."""

@@ -224,6 +224,7 @@ class TanhJointMap:
         ~1e-12 relative inside the band, where ``|tanh| <= 1 - margin``).
         """
         t = np.tanh(y)
+        yd, ydd = np.asarray(yd), np.asarray(ydd)
         inside = np.abs(t) < self.t_max
         t = np.clip(t, -self.t_max, self.t_max)
         q = self.q_o + self.q_e * t

@@ -117,7 +117,7 @@ class SpringDamperSystem:
         return _transition(self.alpha, self.beta, du)
 
     def acceleration(
-        self, y: ArrayLike, z: ArrayLike, goal: ArrayLike, drive_extra: ArrayLike
+        self, y: np.ndarray, z: np.ndarray, goal: np.ndarray, drive_extra: np.ndarray | float
     ) -> np.ndarray:
         """``dz/du = alpha (beta (g - y) - z) + f + P`` (normalised time), broadcasting."""
         return self.alpha * (self.beta * (goal - y) - z) + drive_extra

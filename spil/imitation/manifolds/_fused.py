@@ -34,6 +34,7 @@ with ``A(0) = 1`` imposed) is accurate to ``1.3e-15`` relative in ``f`` and ``2.
 from __future__ import annotations
 
 import functools
+from types import ModuleType
 
 import numpy as np
 
@@ -91,6 +92,14 @@ def _kernels():
     return load_compiled("spil.imitation.manifolds._sphere_kernels", "the numpy path")
 
 
+def _loops() -> ModuleType:
+    """The compiled loops, on the paths :func:`enabled` chose (they need numba)."""
+    kernels = _kernels()
+    if kernels is None:
+        raise RuntimeError("the compiled sphere loops need numba, which is not available")
+    return kernels
+
+
 #: Smallest batch (queries x reference points) given to the compiled loops. Importing numba
 #: and loading the cached loops costs about a second per process, which the loops only win
 #: back on large batches; smaller ones (an environment's prior at reset: 721 x 200) take the
@@ -115,7 +124,7 @@ def sphere_log_sum(
     With ``antipodal`` each pair is first flipped into one hemisphere (``p ~ -p``). Rows
     with a cosine below ``cut`` are ``flagged``: their sums are not accurate and must be
     recomputed by the exact path. The sums are not projected onto the tangent space."""
-    return _kernels().log_sum(um, up_t, w, 1.0 if antipodal else 0.0, cut)
+    return _loops().log_sum(um, up_t, w, 1.0 if antipodal else 0.0, cut)
 
 
 def transport_terms(
@@ -124,7 +133,7 @@ def transport_terms(
     """Per-pair factors of ``Sphere.weighted_transported_covariance`` for a block of
     cosines ``c (k, N)`` (``1 + c >= 1e-4``): ``c <- w / (1 + c)`` and
     ``h <- w (u^T S_n u) / (1 + c)^2``, with ``u^T S_n u = uu @ flat_t`` (packed)."""
-    _kernels().transport_terms(c, w, uu, flat_t, h)
+    _loops().transport_terms(c, w, uu, flat_t, h)
 
 
 def transport_terms_signed(
@@ -134,14 +143,14 @@ def transport_terms_signed(
     ``c (k, N)``: each pair is first flipped into one hemisphere (``s = -1`` where ``c < 0``,
     ``c <- |c|``), and ``c <- s w / (1 + |c|)`` carries the sign of the flipped point
     (``h`` has none, as ``p p^T`` does not change). Saves three passes over the block."""
-    _kernels().transport_terms_signed(c, w, uu, flat_t, h)
+    _loops().transport_terms_signed(c, w, uu, flat_t, h)
 
 
 def signed_row_sums(a: np.ndarray, block_rows: int = 64) -> tuple[np.ndarray, np.ndarray]:
     """Row sums and absolute row sums ``||a_q||_1`` of a ``(Q, N)`` array in one pass
     (compiled when :func:`enabled`, else in cache-sized row blocks). NaN propagates."""
     if a.dtype == np.float64 and a.ndim == 2 and enabled(a.size):
-        return _kernels().row_sums(a)
+        return _loops().row_sums(a)
     total = a.sum(axis=1)
     l1 = np.empty(len(a))
     buf = np.empty((min(block_rows, len(a)), a.shape[1]))

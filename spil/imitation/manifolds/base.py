@@ -83,7 +83,11 @@ class Manifold(ABC):
         return ()
 
     def __eq__(self, other: object) -> bool:
-        return type(self) is type(other) and self._identity() == other._identity()
+        return (
+            isinstance(other, Manifold)
+            and type(self) is type(other)
+            and (self._identity() == other._identity())
+        )
 
     def __hash__(self) -> int:
         return hash((type(self).__name__, self._identity()))
@@ -178,10 +182,10 @@ class Manifold(ABC):
         return symmetrize(full)
 
     # ------------------------------------------------------------ batched sums
-    def _check_sum_args(self, mu, points, weights, covs=None):
-        """Float arrays ``mu (Q, A)``, ``points (N, A)``, ``weights (Q, N)`` (and ``covs
-        (N, A, A)``) for the batched sums, or a ``ValueError`` naming the wrong shape (the
-        compiled loops do not check bounds)."""
+    def _check_sum_args(self, mu, points, weights) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Float arrays ``mu (Q, A)``, ``points (N, A)``, ``weights (Q, N)`` for the batched
+        sums, or a ``ValueError`` naming the wrong shape (the compiled loops do not check
+        bounds)."""
         a = self.ambient_dim
         mu = np.asarray(mu, dtype=float)
         points = np.asarray(points, dtype=float)
@@ -194,14 +198,17 @@ class Manifold(ABC):
             raise ValueError(
                 f"weights must have shape (Q, N) = ({len(mu)}, {len(points)}), got {weights.shape}"
             )
-        if covs is None:
-            return mu, points, weights
+        return mu, points, weights
+
+    def _check_sum_covs(self, covs, n_points: int) -> np.ndarray:
+        """Float ``covs (N, A, A)`` beside :meth:`_check_sum_args`'s points."""
+        a = self.ambient_dim
         covs = np.asarray(covs, dtype=float)
-        if covs.shape != (len(points), a, a):
+        if covs.shape != (n_points, a, a):
             raise ValueError(
-                f"covs must have shape (N, A, A) = ({len(points)}, {a}, {a}), got {covs.shape}"
+                f"covs must have shape (N, A, A) = ({n_points}, {a}, {a}), got {covs.shape}"
             )
-        return mu, points, weights, covs
+        return covs
 
     def initial_means(self, points: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """Starting points ``(Q, A)`` for weighted Frechet means: the heaviest point."""
@@ -238,7 +245,8 @@ class Manifold(ABC):
         chunk: int = 64,
     ) -> np.ndarray:
         """``sum_n w_qn Gamma_{p_n -> mu_q} S_n Gamma^T``, ``(Q, A, A)`` (eq. 8.9 numerator)."""
-        mu, points, weights, covs = self._check_sum_args(mu, points, weights, covs)
+        mu, points, weights = self._check_sum_args(mu, points, weights)
+        covs = self._check_sum_covs(covs, len(points))
         out = np.empty((mu.shape[0], self.ambient_dim, self.ambient_dim))
         for start in range(0, mu.shape[0], chunk):
             sl = slice(start, start + chunk)

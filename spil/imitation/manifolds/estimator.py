@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -203,6 +204,14 @@ class ManifoldStructuredPredictionEstimator(BaseEstimator):
         alpha = self.weights_solver_.weights(self._queries(inputs), rescaled=True)
         return _bound_cancellation(alpha, self.max_cancellation)
 
+    @overload
+    def predict_mean(
+        self, inputs: ArrayLike, return_result: Literal[False] = ...
+    ) -> np.ndarray: ...
+    @overload
+    def predict_mean(
+        self, inputs: ArrayLike, return_result: Literal[True]
+    ) -> tuple[np.ndarray, FrechetResult]: ...
     def predict_mean(
         self, inputs: ArrayLike, return_result: bool = False
     ) -> np.ndarray | tuple[np.ndarray, FrechetResult]:
@@ -219,6 +228,14 @@ class ManifoldStructuredPredictionEstimator(BaseEstimator):
         self._check_means(result.means)
         return (result.means, result) if return_result else result.means
 
+    @overload
+    def predict(
+        self, inputs: ArrayLike, return_result: Literal[False] = ...
+    ) -> tuple[np.ndarray, np.ndarray]: ...
+    @overload
+    def predict(
+        self, inputs: ArrayLike, return_result: Literal[True]
+    ) -> tuple[np.ndarray, np.ndarray, FrechetResult]: ...
     def predict(
         self, inputs: ArrayLike, return_result: bool = False
     ) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, FrechetResult]:

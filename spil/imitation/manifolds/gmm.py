@@ -89,7 +89,7 @@ class RiemannianGaussianMixture:
         z = np.linalg.solve(chols[None], coords[..., None])[..., 0]
         logdet = 2 * np.sum(np.log(np.diagonal(chols, axis1=-2, axis2=-1)), axis=-1)
         logp = -0.5 * (np.sum(z * z, -1) + logdet + d * np.log(2 * np.pi)) + np.log(weights)
-        norm = logsumexp(logp, axis=1)
+        norm = np.asarray(logsumexp(logp, axis=1))
         return logp - norm[:, None], norm
 
     def _karcher(self, data, resp_t, init):

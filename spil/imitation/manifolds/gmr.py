@@ -121,7 +121,7 @@ class RiemannianGMR:
     def reference(self, inputs: ArrayLike, duration: float | None = None) -> ManifoldReference:
         """The probabilistic reference ``{x_n, (mu_n, Sigma_n)}`` at ``inputs``."""
         mean, cov = self.predict(inputs)
-        return ManifoldReference(self.output_manifold, inputs, mean, cov, duration)
+        return ManifoldReference(self.output_manifold, np.asarray(inputs), mean, cov, duration)
 
 
 def fit_manifold_reference(

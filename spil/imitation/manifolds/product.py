@@ -97,7 +97,7 @@ class ProductManifold(Manifold):
     def weighted_log_sum(
         self, mu: np.ndarray, points: np.ndarray, weights: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        steps, objective = [], 0.0
+        steps, objective = [], np.zeros(len(mu))
         for f, m, p in zip(self.factors, self.split(mu), self.split(points)):
             s, o = f.weighted_log_sum(m, p, weights)
             steps.append(s)

@@ -389,7 +389,8 @@ class Sphere(Manifold):
         On antipodally identified spheres (unit quaternions) each reference point is first
         flipped into its query's hemisphere; ``Gamma S Gamma^T`` does not depend on the sign.
         """
-        mu, points, weights, covs = self._check_sum_args(mu, points, weights, covs)
+        mu, points, weights = self._check_sum_args(mu, points, weights)
+        covs = self._check_sum_covs(covs, len(points))
         a_dim, n = self.ambient_dim, len(points)
         um, up = self._unit(mu), self._unit(points)
         n_query = len(um)
