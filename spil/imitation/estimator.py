@@ -364,11 +364,10 @@ class StructuredPredictionEstimator(BaseEstimator):
         """A new estimator that also passes ``via_points`` (Algorithm 1, eqs. 6.4-6.6).
 
         Every via-point is one extra weighted row of the kernel system, so it grows to
-        ``(N + J) x (N + J)`` and never to ``N' x N'``; nothing is refitted from scratch
-        (``solver.extended``): the exact solver borders its fitted Cholesky factor
-        (``O(N^2 J)``, and the coefficients are updated in ``O(N J P)`` from the fitted
-        ones), the Nystrom solver adds each via input as an inducing input and updates its
-        small feature system. Adding via-points to an adapted estimator borders again.
+        ``(N + J) x (N + J)``, never to ``N' x N'``, and nothing is refitted
+        (``solver.extended``): the exact solver borders its fitted Cholesky factor (``O(N^2
+        J)``; coefficients in ``O(N J P)``), the Nystrom solver adds each via input as an
+        inducing input. Adding via-points to an adapted estimator borders again.
 
         Regulariser decision: the via rows get ``c / w_j`` with ``c`` the fitted model's
         regulariser (``N lambda`` for an unweighted fit), not ``N' lambda`` with

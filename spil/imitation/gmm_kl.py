@@ -131,17 +131,33 @@ def gaussian_entropy(cov: ArrayLike) -> np.ndarray:
     return 0.5 * d * _LOG_2PI_E + _half_logdet(_cholesky(cov, "cov"))
 
 
-def _check_mixture(weights, means, covariances):
-    means = as_float_array(means, "means", ndim=3)
-    t, k, d = means.shape
-    weights = as_float_array(weights, "weights", shape=(t, k))
-    covariances = as_float_array(covariances, "covariances", shape=(t, k, d, d))
-    if np.any(weights < 0):
+def check_mixture(
+    weights: ArrayLike, means: ArrayLike, covariances: ArrayLike, *, sum_tol: float | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Time-varying mixture arrays ``weights (T, K)``, ``means (T, K, D)``, ``covariances
+    (T, K, D, D)`` (eq. 10.5) as float arrays, each error naming the array.
+
+    The weights must be non-negative and, with ``sum_tol``, sum to one within it at every
+    time step; with ``sum_tol=None`` (activations, eq. 10.1) every row needs a positive
+    entry instead. The covariances are not factorised here.
+    """
+    mu = as_float_array(means, "means", ndim=3)
+    t, k, d = mu.shape
+    w = as_float_array(weights, "weights", shape=(t, k))
+    cov = as_float_array(covariances, "covariances", shape=(t, k, d, d))
+    if np.any(w < 0):
         raise ValueError("weights must be non-negative")
-    total = weights.sum(axis=1)
-    if np.any(np.abs(total - 1.0) > 1e-6):
+    total = w.sum(axis=1)
+    if sum_tol is None and np.any(total <= 0):
+        raise ValueError("every row of weights needs at least one positive activation")
+    if sum_tol is not None and np.any(np.abs(total - 1.0) > sum_tol):
         raise ValueError("weights must sum to 1 over the components at every time step")
-    return weights / total[:, None], means, covariances
+    return w, mu, cov
+
+
+def _check_mixture(weights, means, covariances):
+    weights, means, covariances = check_mixture(weights, means, covariances, sum_tol=1e-6)
+    return weights / weights.sum(axis=1)[:, None], means, covariances
 
 
 def _self_term_from_factors(weights, means, chols) -> np.ndarray:

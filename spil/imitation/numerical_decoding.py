@@ -150,26 +150,11 @@ def decode(
     Newton iteration per query run for all queries together (:func:`minimize_separable`),
     so the cost is linear in the number of queries.
     """
-    w = np.array(weights, dtype=float)
     scale = float(np.sqrt(np.mean(np.var(means, axis=0)))) or 1.0
     mu_n = (means - center) / scale
     sig_n = covariances / scale**2
     p_n = precisions * scale**2
-    d = means.shape[1]
-    # Well-posedness screen. For the KL / reverse-KL / Jeffreys family the weighted
-    # objectives are bounded below iff the weighted second moment
-    # M = sum_n w_n (Sigma_n + d_n d_n^T) and the weighted precision sum_n w_n P_n are
-    # positive definite. Signed weights can break that; such queries use the convex
-    # (positive-part) weights instead, for which both always hold.
-    moments = weighted_moments(w, mu_n, sig_n, p_n)
-    second = moments.spread(moments.mean)
-    ill = (np.linalg.eigvalsh(second)[:, 0] <= 0) | (
-        np.linalg.eigvalsh(moments.precision)[:, 0] <= 0
-    )
-    if np.any(ill):
-        convex = np.maximum(w[ill], 0.0)
-        w[ill] = convex / convex.sum(axis=1, keepdims=True)
-        moments = weighted_moments(w, mu_n, sig_n, p_n)
+    w, moments = _screened_weights(np.array(weights, dtype=float), mu_n, sig_n, p_n)
     # start from the convex-combination (KL, eq. 7.6) solution
     mu = w @ mu_n
     sig = np.einsum("qn,nij->qij", w, sig_n)
@@ -179,50 +164,15 @@ def decode(
         # a KL + b RKL: closed-form block minimisers from the moments
         mu, sig = decode_from_moments(*div.kl_rkl_weights, moments, mu, sig, n_alternations)
         return _finish(mu, sig, scale, center, lo)
-    tril = np.tril_indices(d)
-    diag_pos = np.flatnonzero(tril[0] == tril[1])
-
-    def unpack(theta):
-        t = theta.copy()
-        t[:, diag_pos] = np.exp(np.clip(t[:, diag_pos], -_MAX_LOG_DIAG, _MAX_LOG_DIAG))
-        chol = np.zeros((theta.shape[0], d, d))
-        chol[:, tril[0], tril[1]] = t
-        return chol
-
-    def pack(chol):
-        t = chol[:, tril[0], tril[1]].copy()
-        t[:, diag_pos] = np.log(t[:, diag_pos])
-        return t
-
     # Each query alternates until its own iterates stop changing, so a prediction does
     # not depend on which other queries share the batch.
     rows = np.arange(w.shape[0])
+    reference = (mu_n, sig_n, p_n)
     for _ in range(n_alternations):
-        sig_inv = spd_inverse(sig[rows])
-
-        def f_mean(x, idx, rows=rows, sig_inv=sig_inv):
-            r = rows[idx]
-            loss, grad = div.mean_loss(x, sig[r], sig_inv[idx], mu_n, sig_n, p_n)
-            return np.sum(w[r] * loss, axis=1), np.einsum("qn,qni->qi", w[r], grad)
-
-        mu_new = minimize_separable(f_mean, mu[rows], max_iter)
-
-        def f_cov(theta, idx, rows=rows, mu_new=mu_new):
-            r = rows[idx]
-            chol = unpack(theta)
-            s_ = chol @ np.swapaxes(chol, 1, 2)
-            linv = np.linalg.solve(chol, np.broadcast_to(np.eye(d), chol.shape))
-            s_inv = symmetrize(np.swapaxes(linv, 1, 2) @ linv)
-            loss, grad = div.cov_loss(mu_new[idx], s_, s_inv, mu_n, sig_n, p_n)
-            g = symmetrize(np.einsum("qn,qnij->qij", w[r], grad))
-            g_chol = 2.0 * g @ chol
-            gt = g_chol[:, tril[0], tril[1]]
-            gt[:, diag_pos] *= chol[:, tril[0][diag_pos], tril[1][diag_pos]]
-            return np.sum(w[r] * loss, axis=1), gt
-
-        theta = minimize_separable(f_cov, pack(np.linalg.cholesky(sig[rows])), max_iter)
-        chol = unpack(theta)
-        sig_new = symmetrize(chol @ np.swapaxes(chol, 1, 2))
+        mu_new = minimize_separable(
+            _mean_objective(div, w, rows, sig, reference), mu[rows], max_iter
+        )
+        sig_new = _covariance_step(div, w, rows, mu_new, sig, reference, max_iter)
         change = np.maximum(
             np.abs(mu_new - mu[rows]).max(axis=1), np.abs(sig_new - sig[rows]).max(axis=(1, 2))
         )
@@ -231,6 +181,91 @@ def decode(
         if rows.size == 0:
             break
     return _finish(mu, sig, scale, center, lo)
+
+
+def _screened_weights(w: np.ndarray, mu_n, sig_n, p_n):
+    """``(weights, moments)`` after the well-posedness screen of :func:`decode`.
+
+    For the KL / reverse-KL / Jeffreys family the weighted objectives are bounded below iff
+    the weighted second moment ``M = sum_n w_n (Sigma_n + d_n d_n^T)`` and the weighted
+    precision ``sum_n w_n P_n`` are positive definite. Signed weights can break that; such
+    queries use the convex (positive-part) weights instead, for which both always hold.
+    """
+    moments = weighted_moments(w, mu_n, sig_n, p_n)
+    second = moments.spread(moments.mean)
+    ill = (np.linalg.eigvalsh(second)[:, 0] <= 0) | (
+        np.linalg.eigvalsh(moments.precision)[:, 0] <= 0
+    )
+    if np.any(ill):
+        convex = np.maximum(w[ill], 0.0)
+        w[ill] = convex / convex.sum(axis=1, keepdims=True)
+        moments = weighted_moments(w, mu_n, sig_n, p_n)
+    return w, moments
+
+
+def _mean_objective(div: DivergenceSplit, w, rows, sig, reference):
+    """The mean objective (6.10) of the queries ``rows`` at their covariances ``sig``, in the
+    form :func:`minimize_separable` takes."""
+    mu_n, sig_n, p_n = reference
+    sig_inv = spd_inverse(sig[rows])
+
+    def f_mean(x, idx):
+        r = rows[idx]
+        loss, grad = div.mean_loss(x, sig[r], sig_inv[idx], mu_n, sig_n, p_n)
+        return np.sum(w[r] * loss, axis=1), np.einsum("qn,qni->qi", w[r], grad)
+
+    return f_mean
+
+
+def _covariance_step(div: DivergenceSplit, w, rows, mu_new, sig, reference, max_iter):
+    """Minimise the covariance objective (6.11) of the queries ``rows`` at the means
+    ``mu_new``, over ``Sigma = L L^T`` with ``L``'s diagonal in log-space."""
+    mu_n, sig_n, p_n = reference
+    chol_param = _CholeskyParameters(sig.shape[-1])
+
+    def f_cov(theta, idx):
+        r = rows[idx]
+        chol = chol_param.unpack(theta)
+        s_ = chol @ np.swapaxes(chol, 1, 2)
+        linv = np.linalg.solve(chol, np.broadcast_to(np.eye(chol_param.d), chol.shape))
+        s_inv = symmetrize(np.swapaxes(linv, 1, 2) @ linv)
+        loss, grad = div.cov_loss(mu_new[idx], s_, s_inv, mu_n, sig_n, p_n)
+        g = symmetrize(np.einsum("qn,qnij->qij", w[r], grad))
+        return np.sum(w[r] * loss, axis=1), chol_param.gradient(2.0 * g @ chol, chol)
+
+    start = chol_param.pack(np.linalg.cholesky(sig[rows]))
+    chol = chol_param.unpack(minimize_separable(f_cov, start, max_iter))
+    return symmetrize(chol @ np.swapaxes(chol, 1, 2))
+
+
+class _CholeskyParameters:
+    """Lower-triangular factors ``L (Q, D, D)`` as vectors: the packed lower triangle with
+    the diagonal as logarithms (so ``L L^T`` stays SPD for any parameters)."""
+
+    def __init__(self, d: int) -> None:
+        self.d = d
+        self.tril = np.tril_indices(d)
+        self.diag_pos = np.flatnonzero(self.tril[0] == self.tril[1])
+
+    def unpack(self, theta: np.ndarray) -> np.ndarray:
+        t = theta.copy()
+        diag = self.diag_pos
+        t[:, diag] = np.exp(np.clip(t[:, diag], -_MAX_LOG_DIAG, _MAX_LOG_DIAG))
+        chol = np.zeros((theta.shape[0], self.d, self.d))
+        chol[:, self.tril[0], self.tril[1]] = t
+        return chol
+
+    def pack(self, chol: np.ndarray) -> np.ndarray:
+        t = chol[:, self.tril[0], self.tril[1]].copy()
+        t[:, self.diag_pos] = np.log(t[:, self.diag_pos])
+        return t
+
+    def gradient(self, g_chol: np.ndarray, chol: np.ndarray) -> np.ndarray:
+        """The gradient in the parameters from the one in ``L`` (chain rule of the log)."""
+        gt = g_chol[:, self.tril[0], self.tril[1]]
+        pos = self.diag_pos
+        gt[:, pos] *= chol[:, self.tril[0][pos], self.tril[1][pos]]
+        return gt
 
 
 def _finish(mu: np.ndarray, sig: np.ndarray, scale: float, center: np.ndarray, lo: float):

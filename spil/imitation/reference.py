@@ -20,8 +20,30 @@ from spil._util.linalg import is_spd, symmetrize
 from spil.io import FileFormatError, load_npz, save_npz
 
 
+def set_read_only(obj: object, **arrays: np.ndarray) -> None:
+    """Store ``arrays`` on the frozen dataclass ``obj``, each made read-only (validated once,
+    in ``__post_init__``, so nothing may change them afterwards)."""
+    for name, value in arrays.items():
+        value.setflags(write=False)
+        object.__setattr__(obj, name, value)
+
+
+class InputPoints:
+    """The counts shared by the references: ``inputs (N, D_in)`` is set by the dataclass."""
+
+    inputs: np.ndarray
+
+    @property
+    def n_points(self) -> int:
+        return self.inputs.shape[0]
+
+    @property
+    def input_dim(self) -> int:
+        return self.inputs.shape[1]
+
+
 @dataclass(frozen=True)
-class ReferenceTrajectory:
+class ReferenceTrajectory(InputPoints):
     """A Gaussian per input point: ``N(mu_n, Sigma_n)`` at input ``x_n`` (eq. 2.10).
 
     Parameters
@@ -73,17 +95,7 @@ class ReferenceTrajectory:
             raise ValueError("covariances must all be symmetric positive definite")
         if self.duration is not None:
             object.__setattr__(self, "duration", check_duration(self.duration))
-        for attr, value in (("inputs", x), ("means", mu), ("covariances", symmetrize(cov))):
-            value.setflags(write=False)
-            object.__setattr__(self, attr, value)
-
-    @property
-    def n_points(self) -> int:
-        return self.inputs.shape[0]
-
-    @property
-    def input_dim(self) -> int:
-        return self.inputs.shape[1]
+        set_read_only(self, inputs=x, means=mu, covariances=symmetrize(cov))
 
     @property
     def output_dim(self) -> int:
@@ -157,9 +169,7 @@ class ReferenceTrajectory:
         so only this class's own methods can vouch for the arrays.
         """
         out = object.__new__(cls)
-        for name, value in (("inputs", inputs), ("means", means), ("covariances", covariances)):
-            value.setflags(write=False)
-            object.__setattr__(out, name, value)
+        set_read_only(out, inputs=inputs, means=means, covariances=covariances)
         object.__setattr__(out, "duration", duration)
         return out
 

@@ -29,6 +29,8 @@ from numpy.typing import ArrayLike
 
 from spil._util.checks import as_float_array, check_int, check_positive
 from spil._util.linalg import batched_cholesky, spd_inverse, symmetrize
+from spil.imitation.gmm_kl import check_mixture
+from spil.imitation.reference import set_read_only
 
 __all__ = [
     "ActivationSchedule",
@@ -157,14 +159,7 @@ def blend_gaussians(
     covariance : ndarray, shape (T, D, D)
         SPD.
     """
-    means = as_float_array(means, "means", ndim=3)
-    t, k, d = means.shape
-    weights = as_float_array(weights, "weights", shape=(t, k))
-    covariances = as_float_array(covariances, "covariances", shape=(t, k, d, d))
-    if np.any(weights < 0):
-        raise ValueError("weights must be non-negative")
-    if np.any(weights.sum(axis=1) <= 0):
-        raise ValueError("every row of weights needs at least one positive activation")
+    weights, means, covariances = check_mixture(weights, means, covariances, sum_tol=None)
     precisions = spd_inverse(covariances)
     weighted = weights[:, :, None, None] * precisions
     precision = symmetrize(weighted.sum(axis=1))
@@ -193,16 +188,9 @@ class TimeVaryingMixture:
     covariances: np.ndarray
 
     def __post_init__(self) -> None:
-        mu = as_float_array(self.means, "means", ndim=3)
-        t, k, d = mu.shape
-        w = as_float_array(self.weights, "weights", shape=(t, k))
-        cov = as_float_array(self.covariances, "covariances", shape=(t, k, d, d))
-        if np.any(w < 0) or np.any(np.abs(w.sum(axis=1) - 1.0) > 1e-8):
-            raise ValueError("weights must be non-negative and sum to 1 at every time step")
+        w, mu, cov = check_mixture(self.weights, self.means, self.covariances, sum_tol=1e-8)
         batched_cholesky(cov)
-        for name, value in (("weights", w), ("means", mu), ("covariances", symmetrize(cov))):
-            value.setflags(write=False)
-            object.__setattr__(self, name, value)
+        set_read_only(self, weights=w, means=mu, covariances=symmetrize(cov))
 
     @property
     def n_steps(self) -> int:

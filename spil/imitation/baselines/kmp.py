@@ -301,27 +301,10 @@ class KMP(BaseEstimator):
         current_means, _ = self.predict(via.times)
         tol = self._replace_tol()
         replaceable = np.ones(self.n_points_, dtype=bool)  # each original point replaced once
-        blocks = [(0, via.has_position, via.positions, via.position_covariances)]
-        if self.velocity:
-            blocks.append((d, via.has_velocity, via.velocities, via.velocity_covariances))
-
         new_inputs, new_means, new_covs = [], [], []
         for j in range(via.n_points):
             dist = np.linalg.norm(self.inputs_ - via.times[j], axis=1)
-            nearest = int(np.argmin(dist))
-            ref_cov = self.covariances_[nearest]
-            mean_j = current_means[j].copy()
-            cov_j = np.zeros_like(ref_cov)
-            for offset, has, values, given in blocks:
-                sl = slice(offset, offset + d)
-                if has[j]:
-                    mean_j[sl] = values[j]
-                    if given[j] is not None:
-                        cov_j[sl, sl] = given[j]
-                    else:
-                        cov_j[sl, sl] = default_via_covariance(ref_cov[None, sl, sl])[0]
-                else:
-                    cov_j[sl, sl] = ref_cov[sl, sl]
+            mean_j, cov_j = self._via_row(via, j, current_means[j], int(np.argmin(dist)))
             candidates = np.flatnonzero(replaceable & (dist <= tol))
             if candidates.size:
                 idx = candidates[np.argmin(dist[candidates])]
@@ -363,6 +346,29 @@ class KMP(BaseEstimator):
         grid[:, 1, :, 1] = c * c * (2.0 * h - 4.0 * h * h * r * r) * k
         full = np.einsum("paqb,de->padqbe", grid, eye)
         return full.reshape(a.shape[0] * 2 * d, b.shape[0] * 2 * d)
+
+    def _via_row(self, via, j: int, current: np.ndarray, nearest: int):
+        """``(mean, covariance)`` of via-point ``j``'s reference row: the given positions /
+        velocities and covariances (default :func:`default_via_covariance` of the nearest
+        reference point's block), the current prediction and covariance where it is free."""
+        d = self.n_dims_
+        blocks = [(0, via.has_position, via.positions, via.position_covariances)]
+        if self.velocity:
+            blocks.append((d, via.has_velocity, via.velocities, via.velocity_covariances))
+        ref_cov = self.covariances_[nearest]
+        mean_j = current.copy()
+        cov_j = np.zeros_like(ref_cov)
+        for offset, has, values, given in blocks:
+            sl = slice(offset, offset + d)
+            if not has[j]:
+                cov_j[sl, sl] = ref_cov[sl, sl]
+                continue
+            mean_j[sl] = values[j]
+            if given[j] is not None:
+                cov_j[sl, sl] = given[j]
+            else:
+                cov_j[sl, sl] = default_via_covariance(ref_cov[None, sl, sl])[0]
+        return mean_j, cov_j
 
     # -- helpers ------------------------------------------------------------------------
     def _replace_tol(self) -> float:

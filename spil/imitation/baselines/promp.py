@@ -258,13 +258,26 @@ class ProMP(BaseEstimator):
             output_dim=self.n_dims_,
         )
         via = stack_via_points(vps, self.n_dims_, "ProMP")
+        h, y, noise_blocks = self._observations(via)
+        new_mean, new_cov = self._conditioned(h, y, noise_blocks)
+        return ProMP(**self.get_params())._set_state(
+            self.centers_,
+            self.width_,
+            self.n_dims_,
+            self.duration_,
+            self.demo_weights_,
+            new_mean,
+            new_cov,
+        )
+
+    def _observations(self, via) -> tuple[np.ndarray, np.ndarray, list]:
+        """``H (n_obs, D K)``, ``y* (n_obs,)`` and the given covariance block (or ``None``)
+        of every constrained position / velocity of the stacked via-points ``via``."""
         z = via.times[:, 0]
-        d = self.n_dims_
         phi = _normalized_rbf(z, self.centers_, self.width_)
         dphi = _normalized_rbf_derivative(z, self.centers_, self.width_) / self.duration_
-
         rows, targets, noise_blocks = [], [], []
-        eye_d = np.eye(d)
+        eye_d = np.eye(self.n_dims_)
         for has, values, feats, given in (
             (via.has_position, via.positions, phi, via.position_covariances),
             (via.has_velocity, via.velocities, dphi, via.velocity_covariances),
@@ -273,10 +286,14 @@ class ProMP(BaseEstimator):
                 # Row block for output dims e: H[e, d*K + k] = delta_{ed} feats[j, k].
                 rows.append(np.kron(eye_d, feats[j][None, :]))
                 targets.append(values[j])
-                noise_blocks.append(given[j])  # None: the default below
-        h = np.concatenate(rows, axis=0)  # (n_obs, D*K)
-        y = np.concatenate(targets)
-        n_obs = h.shape[0]
+                noise_blocks.append(given[j])  # None: the default of _conditioned
+        return np.concatenate(rows, axis=0), np.concatenate(targets), noise_blocks
+
+    def _conditioned(
+        self, h: np.ndarray, y: np.ndarray, noise_blocks: list
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The weight mean and covariance conditioned on ``H w = y* + noise`` (eqs. 5-6)."""
+        d, n_obs = self.n_dims_, h.shape[0]
         s = self.weight_cov_
         sh = s @ h.T  # (D*K, n_obs)
         prior = symmetrize(h @ sh)
@@ -289,12 +306,10 @@ class ProMP(BaseEstimator):
         r = np.zeros((n_obs, n_obs))
         for i, block in enumerate(noise_blocks):
             r[i * d : (i + 1) * d, i * d : (i + 1) * d] = (
-                default * eye_d if block is None else block
+                default * np.eye(d) if block is None else block
             )
-
-        innovation_cov = prior + r
         try:
-            factor = cho_factor(innovation_cov, lower=True)
+            factor = cho_factor(prior + r, lower=True)
         except np.linalg.LinAlgError:
             raise ValueError(
                 "via-points are inconsistent (e.g. the same quantity constrained twice at "
@@ -302,17 +317,7 @@ class ProMP(BaseEstimator):
             ) from None
         gain_t = cho_solve(factor, sh.T)  # (n_obs, D*K) = (H S H^T + R)^{-1} H S
         new_mean = self.weight_mean_ + gain_t.T @ (y - h @ self.weight_mean_)
-        new_cov = symmetrize(s - sh @ gain_t)
-
-        return ProMP(**self.get_params())._set_state(
-            self.centers_,
-            self.width_,
-            self.n_dims_,
-            self.duration_,
-            self.demo_weights_,
-            new_mean,
-            new_cov,
-        )
+        return new_mean, symmetrize(s - sh @ gain_t)
 
     # -- helpers ------------------------------------------------------------------------
     def _resolved_width(self) -> float:

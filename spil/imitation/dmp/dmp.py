@@ -403,50 +403,15 @@ class DMP(BaseEstimator):
             Among others, if the rollout would have more than :data:`MAX_STEPS` samples.
         """
         check_is_fitted(self)
-        tau = self.tau_ if tau is None else check_positive(tau, "tau")
-        if not _TAU_RANGE[0] <= tau <= _TAU_RANGE[1]:
-            raise ValueError(f"tau must lie in [{_TAU_RANGE[0]}, {_TAU_RANGE[1]}] s, got {tau!r}")
-        dt = self.dt_ if dt is None else check_positive(dt, "dt")
-        if n_steps is None:
-            n_float = tau / dt + 1.0  # checked before rounding: tau / dt may be huge
-            if not n_float <= MAX_STEPS:
-                raise ValueError(
-                    f"dt={dt!r} s is too small for tau={tau!r} s: the rollout would have "
-                    f"{n_float:.3g} steps, more than MAX_STEPS = {MAX_STEPS:.0e}; "
-                    "use a larger dt or pass n_steps"
-                )
-            n_steps = int(round(tau / dt)) + 1
-        elif isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
-            raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
-        elif n_steps > MAX_STEPS:
-            raise ValueError(f"n_steps must be at most MAX_STEPS = {MAX_STEPS:.0e}, got {n_steps}")
-        flat = weights
-        weights, goal_from_params = self._split_weights(flat)
-        if goal_from_params is not None and goal is not None:
-            raise ValueError("goal is part of weights (learn_goal=True); do not pass goal as well")
-        y0 = self._internal_point(start, "start", self.internal_start_)
-        if goal_from_params is not None:
-            g_o = goal_from_params
-        else:
-            g_o = self._internal_point(goal, "goal", self.internal_goal_)
-        g_0 = None
-        if goal_start is not None:
-            g_0 = self._internal_point(goal_start, "goal_start", self.internal_goal_)
-        z0 = self._internal_velocity(start_velocity, y0, tau)
-
-        batched = (flat is not None and np.ndim(flat) == 2) or any(
+        tau, dt, n_steps = self._timing(n_steps, dt, tau)
+        w, y0, z0, g_o, g_0 = self._internal_inputs(
+            weights, start, goal, goal_start, start_velocity, tau
+        )
+        batched = (weights is not None and np.ndim(weights) == 2) or any(
             a is not None and np.ndim(a) == 2 for a in (start, goal, goal_start, start_velocity)
         )
-        sizes = {a.shape[0] for a in (weights, y0, g_o, z0) + (() if g_0 is None else (g_0,))}
-        sizes -= {1}
-        if len(sizes) > 1:
-            raise ValueError(f"inconsistent batch sizes {sorted(sizes)} across the inputs")
-        n_batch = sizes.pop() if sizes else 1
-        y0 = np.broadcast_to(y0, (n_batch, self.n_dims_))
-        z0 = np.broadcast_to(z0, (n_batch, self.n_dims_))
-
         u, y, z, dz = self._integrate(
-            int(n_steps), dt / tau, tau, weights, y0, z0, g_o, g_0, coupling, batched
+            int(n_steps), dt / tau, tau, w, y0, z0, g_o, g_0, coupling, batched
         )
         yd = z / tau
         ydd = dz / tau**2
@@ -459,6 +424,47 @@ class DMP(BaseEstimator):
         if not batched:
             y, yd, ydd, q, qd, qdd = (a[0] for a in (y, yd, ydd, q, qd, qdd))
         return Rollout(u * tau, q, qd, qdd, y, yd, ydd)
+
+    def _timing(self, n_steps, dt, tau) -> tuple[float, float, int]:
+        """``(tau, dt, n_steps)`` of :meth:`rollout`, defaults filled in and checked."""
+        tau = self.tau_ if tau is None else check_positive(tau, "tau")
+        if not _TAU_RANGE[0] <= tau <= _TAU_RANGE[1]:
+            raise ValueError(f"tau must lie in [{_TAU_RANGE[0]}, {_TAU_RANGE[1]}] s, got {tau!r}")
+        dt = self.dt_ if dt is None else check_positive(dt, "dt")
+        if n_steps is None:
+            n_float = tau / dt + 1.0  # checked before rounding: tau / dt may be huge
+            if not n_float <= MAX_STEPS:
+                raise ValueError(
+                    f"dt={dt!r} s is too small for tau={tau!r} s: the rollout would have "
+                    f"{n_float:.3g} steps, more than MAX_STEPS = {MAX_STEPS:.0e}; "
+                    "use a larger dt or pass n_steps"
+                )
+            return tau, dt, int(round(tau / dt)) + 1
+        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
+            raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
+        if n_steps > MAX_STEPS:
+            raise ValueError(f"n_steps must be at most MAX_STEPS = {MAX_STEPS:.0e}, got {n_steps}")
+        return tau, dt, int(n_steps)
+
+    def _internal_inputs(self, flat, start, goal, goal_start, start_velocity, tau: float):
+        """``(weights (B, D, p), y0 (B, D), z0 (B, D), g_o, g_0 or None)`` of :meth:`rollout`
+        in the integration space, defaults filled in and batch sizes checked."""
+        weights, goal_from_params = self._split_weights(flat)
+        if goal_from_params is not None and goal is not None:
+            raise ValueError("goal is part of weights (learn_goal=True); do not pass goal as well")
+        y0 = self._internal_point(start, "start", self.internal_start_)
+        if goal_from_params is not None:
+            g_o = goal_from_params
+        else:
+            g_o = self._internal_point(goal, "goal", self.internal_goal_)
+        g_0 = None
+        if goal_start is not None:
+            g_0 = self._internal_point(goal_start, "goal_start", self.internal_goal_)
+        z0 = self._internal_velocity(start_velocity, y0, tau)
+        n_batch = _batch_size(weights, y0, g_o, z0, g_0)
+        y0 = np.broadcast_to(y0, (n_batch, self.n_dims_))
+        z0 = np.broadcast_to(z0, (n_batch, self.n_dims_))
+        return weights, y0, z0, g_o, g_0
 
     def _split_weights(self, flat) -> tuple[np.ndarray, np.ndarray | None]:
         """Weights ``(B, D, p)`` and, with ``learn_goal``, the goal ``(B, D)`` from flat
@@ -564,3 +570,11 @@ def _store_coupling(value, out: np.ndarray) -> np.ndarray:
             f"coupling must return a numeric array broadcastable to {expected}, got {shape}: {exc}"
         ) from None
     return out
+
+
+def _batch_size(*arrays: np.ndarray | None) -> int:
+    """The common batch size ``B`` of the leading axes (size 1 broadcasts; ``None`` skipped)."""
+    sizes = {a.shape[0] for a in arrays if a is not None} - {1}
+    if len(sizes) > 1:
+        raise ValueError(f"inconsistent batch sizes {sorted(sizes)} across the inputs")
+    return sizes.pop() if sizes else 1

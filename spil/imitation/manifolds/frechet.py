@@ -134,6 +134,75 @@ def weighted_frechet_mean(
     -------
     FrechetResult
     """
+    points, weights, total, scale, mu = _frechet_inputs(manifold, points, weights, init, row_sums)
+    # The normalised weights abar = w / sum(w) enter only through sums over n, so the rows
+    # are not divided: the (Q, A) steps and (Q,) objectives are scaled instead.
+    inv_total = 1.0 / total
+    length = manifold.length_scale
+    # F is evaluated in floating point with absolute error ~ eps * sum|abar| L^2; the line
+    # search tolerates that much so it does not stall on rounding near the optimum.
+    noise = 64 * np.finfo(float).eps * scale * inv_total * length**2
+
+    def log_sum(x, rows):
+        w = weights if rows is None else weights[rows]
+        s, o = manifold.weighted_log_sum(x, points, w)
+        scale_rows = inv_total if rows is None else inv_total[rows]
+        return s * scale_rows[:, None], o * scale_rows
+
+    mu, step, n_iter, history = _karcher_steps(
+        manifold, log_sum, mu, len(weights), noise, tol * length, max_iter, armijo
+    )
+    grad_norm = 2.0 * np.linalg.norm(step, axis=1)
+    converged = grad_norm <= 2 * tol * length
+    if warn and not np.all(converged):
+        warnings.warn(
+            f"{int(np.sum(~converged))} of {len(converged)} Frechet means did not reach "
+            f"||grad|| <= {2 * tol * length:.2g} (max {grad_norm.max():.3g}) "
+            f"in {n_iter} iterations",
+            FrechetConvergenceWarning,
+            stacklevel=2,
+        )
+    return FrechetResult(mu, grad_norm, n_iter, converged, np.array(history))
+
+
+def _karcher_steps(manifold: Manifold, log_sum, mu, n_rows, noise, gtol, max_iter, armijo):
+    """The safeguarded Karcher iterations of :func:`weighted_frechet_mean` from ``mu``.
+
+    ``log_sum(x, rows)`` gives the normalised step and objective of queries ``rows`` (all
+    for ``None``) at points ``x``; each query steps ``mu <- R_mu(t m)`` with a backtracking
+    (Armijo) step ``t``, doubled after a success, until ``|m| <= gtol``. Returns
+    ``(mu, step, n_iter, objective history)``.
+    """
+    step, obj = log_sum(mu, None)
+    history = [obj.copy()]
+    t = np.ones(mu.shape[0])
+    active = np.ones(mu.shape[0], dtype=bool)
+    n_iter = 0
+    for n_iter in range(1, max_iter + 1):  # noqa: B007 - n_iter is reported
+        gnorm2 = np.sum(step * step, axis=1)
+        active &= np.sqrt(gnorm2) > gtol
+        active &= t > 1e-12
+        if not np.any(active):
+            n_iter -= 1
+            break
+        idx = np.flatnonzero(active)
+        trial = manifold.retract(mu[idx], t[idx, None] * step[idx])
+        # Only active queries are evaluated (most converge after one or two steps); a full
+        # batch avoids copying the weight matrix.
+        t_step, t_obj = log_sum(trial, None if len(idx) == n_rows else idx)
+        # Fbar(R(t m)) <= Fbar - 2 armijo t |m|^2: the directional derivative along m is -2|m|^2.
+        ok = t_obj <= obj[idx] - 2 * armijo * t[idx] * gnorm2[idx] + noise[idx]
+        acc = idx[ok]
+        mu[acc], step[acc], obj[acc] = trial[ok], t_step[ok], t_obj[ok]
+        t[acc] = np.minimum(1.0, 2.0 * t[acc])
+        t[idx[~ok]] *= 0.5
+        history.append(obj.copy())
+    return mu, step, n_iter, history
+
+
+def _frechet_inputs(manifold: Manifold, points, weights, init, row_sums):
+    """Checked ``points (N, A)``, ``weights (Q, N)``, their row sums and absolute row sums,
+    and the starting means ``(Q, A)`` of :func:`weighted_frechet_mean`."""
     points = manifold.check_points(points, "points")
     if points.ndim != 2:
         raise ValueError(f"points must have shape (N, {manifold.ambient_dim}), got {points.shape}")
@@ -147,64 +216,15 @@ def weighted_frechet_mean(
     else:
         total, scale = row_sums
         _check_finite(scale)
-    # The normalised weights abar = w / sum(w) enter only through sums over n, so the rows
-    # are not divided: the (Q, A) steps and (Q,) objectives are scaled instead.
-    inv_total = 1.0 / total
     if init is None:
-        mu = manifold.initial_means(points, weights)
-    else:
-        mu = manifold.check_points(init, "init", project=True)
-        if mu.shape != (weights.shape[0], manifold.ambient_dim):
-            raise ValueError(
-                f"init must have shape (Q, A) = ({weights.shape[0]}, {manifold.ambient_dim}), "
-                f"got {mu.shape}"
-            )
-    length = manifold.length_scale
-    # F is evaluated in floating point with absolute error ~ eps * sum|abar| L^2; the line
-    # search tolerates that much so it does not stall on rounding near the optimum.
-    noise = 64 * np.finfo(float).eps * scale * inv_total * length**2
-
-    def log_sum(x, rows):
-        w = weights if rows is None else weights[rows]
-        s, o = manifold.weighted_log_sum(x, points, w)
-        scale_rows = inv_total if rows is None else inv_total[rows]
-        return s * scale_rows[:, None], o * scale_rows
-
-    step, obj = log_sum(mu, None)
-    history = [obj.copy()]
-    t = np.ones(mu.shape[0])
-    active = np.ones(mu.shape[0], dtype=bool)
-    n_iter = 0
-    for n_iter in range(1, max_iter + 1):  # noqa: B007 - n_iter is reported
-        gnorm2 = np.sum(step * step, axis=1)
-        active &= np.sqrt(gnorm2) > tol * length
-        active &= t > 1e-12
-        if not np.any(active):
-            n_iter -= 1
-            break
-        idx = np.flatnonzero(active)
-        trial = manifold.retract(mu[idx], t[idx, None] * step[idx])
-        # Only active queries are evaluated (most converge after one or two steps); a full
-        # batch avoids copying the weight matrix.
-        t_step, t_obj = log_sum(trial, None if len(idx) == len(weights) else idx)
-        # Fbar(R(t m)) <= Fbar - 2 armijo t |m|^2: the directional derivative along m is -2|m|^2.
-        ok = t_obj <= obj[idx] - 2 * armijo * t[idx] * gnorm2[idx] + noise[idx]
-        acc = idx[ok]
-        mu[acc], step[acc], obj[acc] = trial[ok], t_step[ok], t_obj[ok]
-        t[acc] = np.minimum(1.0, 2.0 * t[acc])
-        t[idx[~ok]] *= 0.5
-        history.append(obj.copy())
-    grad_norm = 2.0 * np.linalg.norm(step, axis=1)
-    converged = grad_norm <= 2 * tol * length
-    if warn and not np.all(converged):
-        warnings.warn(
-            f"{int(np.sum(~converged))} of {len(converged)} Frechet means did not reach "
-            f"||grad|| <= {2 * tol * length:.2g} (max {grad_norm.max():.3g}) "
-            f"in {n_iter} iterations",
-            FrechetConvergenceWarning,
-            stacklevel=2,
+        return points, weights, total, scale, manifold.initial_means(points, weights)
+    mu = manifold.check_points(init, "init", project=True)
+    if mu.shape != (weights.shape[0], manifold.ambient_dim):
+        raise ValueError(
+            f"init must have shape (Q, A) = ({weights.shape[0]}, {manifold.ambient_dim}), "
+            f"got {mu.shape}"
         )
-    return FrechetResult(mu, grad_norm, n_iter, converged, np.array(history))
+    return points, weights, total, scale, mu
 
 
 def frechet_mean_fixed_step(

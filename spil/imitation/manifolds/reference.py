@@ -10,11 +10,11 @@ import numpy as np
 from spil._util.checks import as_float_array
 from spil._util.linalg import symmetrize
 from spil.imitation.manifolds.base import Manifold
-from spil.imitation.reference import check_duration
+from spil.imitation.reference import InputPoints, check_duration, set_read_only
 
 
 @dataclass(frozen=True)
-class ManifoldReference:
+class ManifoldReference(InputPoints):
     """A Riemannian Gaussian ``N_M(mu_n, Sigma_n)`` (eq. 8.1) per input point.
 
     Parameters
@@ -65,17 +65,7 @@ class ManifoldReference:
             raise ValueError("covariances must be positive definite on the tangent space")
         if self.duration is not None:
             object.__setattr__(self, "duration", check_duration(self.duration))
-        for attr, value in (("inputs", x), ("means", mu), ("covariances", projected)):
-            value.setflags(write=False)
-            object.__setattr__(self, attr, value)
-
-    @property
-    def n_points(self) -> int:
-        return self.inputs.shape[0]
-
-    @property
-    def input_dim(self) -> int:
-        return self.inputs.shape[1]
+        set_read_only(self, inputs=x, means=mu, covariances=projected)
 
     def intrinsic_covariances(self) -> np.ndarray:
         """``(N, d, d)`` covariances in the manifold's tangent basis."""

@@ -417,19 +417,8 @@ class Sphere(Manifold):
             near = None if fused_signs else self._split_near_cut(c, w)
             if near is not None:
                 w = near[3]
-            if fused_signs:
-                wg, h = c, h_buf
-                _fused.transport_terms_signed(c, w, uu[sl], flat_t, h)
-            elif compiled:
-                wg, h = c, h_buf
-                _fused.transport_terms(c, w, uu[sl], flat_t, h)
-            else:
-                np.add(c, 1.0, out=c)
-                g = np.reciprocal(c, out=c)  # 1 / (1 + c)
-                wg = np.multiply(w, g, out=wg_buf)
-                h = np.matmul(uu[sl], flat_t, out=h_buf)  # u^T S_n u
-                np.multiply(h, g, out=h)
-                np.multiply(h, wg, out=h)  # w (u^T S u) / (1 + c)^2
+            mode = "signed" if fused_signs else "compiled" if compiled else "numpy"
+            wg, h = _transport_factors(mode, c, w, uu[sl], flat_t, wg_buf, h_buf)
             if sg is not None:
                 np.multiply(wg, sg, out=wg)  # the sign of p_n; p_n p_n^T has none
             x = np.einsum(
@@ -441,10 +430,33 @@ class Sphere(Manifold):
                 rows, cols, w_near, _ = near
                 moved = Manifold.transport_covariance(self, points[cols], mu[sl][rows], covs[cols])
                 np.add.at(block, rows, w_near[:, None, None] * (moved - covs[cols]))
-            # P block P with P = I - u u^T, symmetrised
-            bu = np.einsum("qab,qb->qa", block, u)
-            ubu = np.einsum("qa,qa->q", bu, u)
-            block -= u[:, :, None] * bu[:, None, :] + bu[:, :, None] * u[:, None, :]
-            block += ubu[:, None, None] * u[:, :, None] * u[:, None, :]
-            out[sl] = 0.5 * (block + np.swapaxes(block, 1, 2))
+            out[sl] = _project_tangent_symmetric(block, u)
         return out
+
+
+def _transport_factors(mode: str, c, w, uu, flat_t, wg_buf, h_buf):
+    """The per-pair factors ``(w / (1 + c), w (u^T S_n u) / (1 + c)^2)`` of
+    :meth:`Sphere.weighted_transported_covariance` for a block of cosines ``c`` (overwritten):
+    by the compiled loops (``"signed"`` also folds antipodal signs) or with numpy."""
+    if mode == "signed":
+        _fused.transport_terms_signed(c, w, uu, flat_t, h_buf)
+        return c, h_buf
+    if mode == "compiled":
+        _fused.transport_terms(c, w, uu, flat_t, h_buf)
+        return c, h_buf
+    np.add(c, 1.0, out=c)
+    g = np.reciprocal(c, out=c)  # 1 / (1 + c)
+    wg = np.multiply(w, g, out=wg_buf)
+    h = np.matmul(uu, flat_t, out=h_buf)  # u^T S_n u
+    np.multiply(h, g, out=h)
+    return wg, np.multiply(h, wg, out=h)  # w (u^T S u) / (1 + c)^2
+
+
+def _project_tangent_symmetric(block: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``P B P`` with ``P = I - u u^T`` for unit ``u (Q, A)``, symmetrised (``block`` is
+    overwritten)."""
+    bu = np.einsum("qab,qb->qa", block, u)
+    ubu = np.einsum("qa,qa->q", bu, u)
+    block -= u[:, :, None] * bu[:, None, :] + bu[:, :, None] * u[:, None, :]
+    block += ubu[:, None, None] * u[:, :, None] * u[:, None, :]
+    return 0.5 * (block + np.swapaxes(block, 1, 2))
