@@ -14,6 +14,8 @@ import sys
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 from experiments import gmm
 
+DESCRIPTION = "EM speed of spil's GaussianMixture against scikit-learn's, interleaved."
+
 
 def __getattr__(name: str):
     """The experiment's names (``allocating_em``, ``gmm_module``, ...) through this module."""
@@ -21,7 +23,7 @@ def __getattr__(name: str):
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(description=DESCRIPTION)
     parser.add_argument("--repeats", type=int, default=7, help="interleaved rounds (median)")
     parser.add_argument("--n-iter", type=int, default=50, help="EM iterations per fit")
     parser.add_argument("--sizes", type=int, nargs="+", default=[2800, 14000], help="N")

@@ -10,6 +10,7 @@ Each slot is a function of one value and the set of value labels it may legitima
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -26,7 +27,8 @@ from experiments.battery import (
     bad_arrays,
 )
 
-Slots = dict[str, tuple[Callable[[object], object], set[str]]]
+# a slot takes any value on purpose (bad inputs are the point): its argument is Any
+Slots = dict[str, tuple[Callable[[Any], object], set[str]]]
 
 ZERO = {"zero"}
 NONE = {"none"}
@@ -60,37 +62,16 @@ def _t(n=30):
 
 
 # ------------------------------------------------------------------------- scalars
-def imitation_scalar_slots(w: World) -> Slots:
-    from spil.imitation import GaussianKernel
+def model_scalar_slots(w: World) -> Slots:
+    """The estimators' and solvers' real hyperparameters (checked at ``fit``)."""
     from spil.imitation.adaptation import KinematicEstimator
-    from spil.imitation.adaptation.phase import RatePhase
     from spil.imitation.baselines.kmp import KMP
     from spil.imitation.baselines.promp import ProMP
-    from spil.imitation.derivative_kernels import finite_difference_kernel
-    from spil.imitation.divergences import kl_rkl_combination
-    from spil.imitation.dmp import (
-        DMP,
-        CanonicalSystem,
-        NormalizedGaussianBasis,
-        SpringDamperSystem,
-        TanhJointMap,
-        ridge_weights,
-    )
-    from spil.imitation.gmr import fit_gmr
-    from spil.imitation.kernels import rbf_kernel
-    from spil.imitation.manifolds import Sphere
-    from spil.imitation.reference import ReferenceTrajectory
-    from spil.imitation.sequencing import ActivationSchedule, normalized_gaussian_basis
     from spil.imitation.solvers import NystromKernelWeights
 
     t = _t()
-    y = np.c_[np.sin(3 * t), t]
-    feats = np.c_[np.ones(30), t]
-    eye = np.tile(0.01 * np.eye(2), (40, 1, 1))
     small = w.small
     return {
-        "GaussianKernel.kappa": (lambda v: GaussianKernel(v).matrix(t[:3], t[:3]), set()),
-        "rbf_kernel.kappa": (lambda v: rbf_kernel(t, t, kappa=v), set()),
         "Kinematic.acceleration_weight": (
             lambda v: (
                 KinematicEstimator(minimize_jerk=True, acceleration_weight=v)
@@ -110,47 +91,12 @@ def imitation_scalar_slots(w: World) -> Slots:
         "KMP.time_scale": (lambda v: KMP(time_scale=v).fit(small).predict([0.5]), set()),
         "KMP.duration": (lambda v: KMP(duration=v).fit(small).predict([0.5]), NONE),
         "KMP.replace_tol": (lambda v: KMP(replace_tol=v).fit(small).predict([0.5]), NONE | ZERO),
-        "CanonicalSystem.alpha_s": (lambda v: CanonicalSystem(v).phase(t), set()),
-        "SpringDamperSystem.alpha": (lambda v: SpringDamperSystem(alpha=v), set()),
-        "SpringDamperSystem.beta": (lambda v: SpringDamperSystem(beta=v), set()),
-        "NormalizedGaussianBasis.alpha_s": (lambda v: NormalizedGaussianBasis(5, v), set()),
-        "NormalizedGaussianBasis.overlap": (
-            lambda v: NormalizedGaussianBasis(5, overlap=v),
-            set(),
-        ),
-        "ridge_weights.reg": (lambda v: ridge_weights(feats, y, reg=v), ZERO),
-        "TanhJointMap.margin": (lambda v: TanhJointMap([-1.0, -1.0], [1.0, 1.0], margin=v), set()),
-        "DMP.alpha_s": (lambda v: DMP(n_basis=10, alpha_s=v).fit(t, y).rollout(20), NONE),
-        "DMP.alpha_g": (lambda v: DMP(n_basis=10, alpha_g=v).fit(t, y).rollout(20), NONE),
-        "DMP.beta": (lambda v: DMP(n_basis=10, beta=v).fit(t, y).rollout(20), NONE),
-        "DMP.amplitude_tol": (lambda v: DMP(n_basis=10, amplitude_tol=v).fit(t, y), ZERO),
-        "Sphere.radius": (lambda v: Sphere(2, radius=v), set()),
         "Nystrom.memory_budget": (
             lambda v: NystromKernelWeights(memory_budget=v).fit(t),
             set(),
         ),
         "Nystrom.reg": (lambda v: NystromKernelWeights(reg=v).fit(t), set()),
         "Nystrom.kernel": (lambda v: NystromKernelWeights(v).fit(t), set()),
-        "kl_rkl_combination.kl_weight": (lambda v: kl_rkl_combination(v, 1.0), ZERO),
-        "kl_rkl_combination.rkl_weight": (lambda v: kl_rkl_combination(1.0, v), ZERO),
-        "ActivationSchedule.duration": (lambda v: ActivationSchedule(duration=v), set()),
-        "ActivationSchedule.transition": (lambda v: ActivationSchedule(transition=v), set()),
-        "normalized_gaussian_basis.duration": (
-            lambda v: normalized_gaussian_basis(t, 4, v),
-            set(),
-        ),
-        "normalized_gaussian_basis.h": (lambda v: normalized_gaussian_basis(t, 4, 1.0, v), NONE),
-        "fit_gmr.reg_covar": (lambda v: fit_gmr(w.demos, 2, reg_covar=v), ZERO),
-        "fit_gmr.tol": (lambda v: fit_gmr(w.demos, 2, tol=v), ZERO),
-        "finite_difference_kernel.delta": (
-            lambda v: finite_difference_kernel(t, t, 6.0, 1, 0, delta=v),
-            set(),
-        ),
-        "ReferenceTrajectory.duration": (
-            lambda v: ReferenceTrajectory(np.linspace(0, 1, 40), np.ones((40, 2)), eye, v),
-            NONE,
-        ),
-        "RatePhase.start": (lambda v: RatePhase(t, np.ones(30), v)(np.array([0.5])), ANY_SIGN),
         "ProMP.with_via_points.position_covariances": (
             lambda v: (
                 ProMP(n_basis=10)
@@ -178,6 +124,71 @@ def imitation_scalar_slots(w: World) -> Slots:
             ),
             {"inf"},
         ),
+    }
+
+
+def helper_scalar_slots(w: World) -> Slots:
+    """The real parameters of the kernels, DMP parts, sequencing and references."""
+    from spil.imitation import GaussianKernel
+    from spil.imitation.adaptation.phase import RatePhase
+    from spil.imitation.derivative_kernels import finite_difference_kernel
+    from spil.imitation.divergences import kl_rkl_combination
+    from spil.imitation.dmp import (
+        DMP,
+        CanonicalSystem,
+        NormalizedGaussianBasis,
+        SpringDamperSystem,
+        TanhJointMap,
+        ridge_weights,
+    )
+    from spil.imitation.gmr import fit_gmr
+    from spil.imitation.kernels import rbf_kernel
+    from spil.imitation.manifolds import Sphere
+    from spil.imitation.reference import ReferenceTrajectory
+    from spil.imitation.sequencing import ActivationSchedule, normalized_gaussian_basis
+
+    t = _t()
+    y = np.c_[np.sin(3 * t), t]
+    feats = np.c_[np.ones(30), t]
+    eye = np.tile(0.01 * np.eye(2), (40, 1, 1))
+    return {
+        "GaussianKernel.kappa": (lambda v: GaussianKernel(v).matrix(t[:3], t[:3]), set()),
+        "rbf_kernel.kappa": (lambda v: rbf_kernel(t, t, kappa=v), set()),
+        "CanonicalSystem.alpha_s": (lambda v: CanonicalSystem(v).phase(t), set()),
+        "SpringDamperSystem.alpha": (lambda v: SpringDamperSystem(alpha=v), set()),
+        "SpringDamperSystem.beta": (lambda v: SpringDamperSystem(beta=v), set()),
+        "NormalizedGaussianBasis.alpha_s": (lambda v: NormalizedGaussianBasis(5, v), set()),
+        "NormalizedGaussianBasis.overlap": (
+            lambda v: NormalizedGaussianBasis(5, overlap=v),
+            set(),
+        ),
+        "ridge_weights.reg": (lambda v: ridge_weights(feats, y, reg=v), ZERO),
+        "TanhJointMap.margin": (lambda v: TanhJointMap([-1.0, -1.0], [1.0, 1.0], margin=v), set()),
+        "DMP.alpha_s": (lambda v: DMP(n_basis=10, alpha_s=v).fit(t, y).rollout(20), NONE),
+        "DMP.alpha_g": (lambda v: DMP(n_basis=10, alpha_g=v).fit(t, y).rollout(20), NONE),
+        "DMP.beta": (lambda v: DMP(n_basis=10, beta=v).fit(t, y).rollout(20), NONE),
+        "DMP.amplitude_tol": (lambda v: DMP(n_basis=10, amplitude_tol=v).fit(t, y), ZERO),
+        "Sphere.radius": (lambda v: Sphere(2, radius=v), set()),
+        "kl_rkl_combination.kl_weight": (lambda v: kl_rkl_combination(v, 1.0), ZERO),
+        "kl_rkl_combination.rkl_weight": (lambda v: kl_rkl_combination(1.0, v), ZERO),
+        "ActivationSchedule.duration": (lambda v: ActivationSchedule(duration=v), set()),
+        "ActivationSchedule.transition": (lambda v: ActivationSchedule(transition=v), set()),
+        "normalized_gaussian_basis.duration": (
+            lambda v: normalized_gaussian_basis(t, 4, v),
+            set(),
+        ),
+        "normalized_gaussian_basis.h": (lambda v: normalized_gaussian_basis(t, 4, 1.0, v), NONE),
+        "fit_gmr.reg_covar": (lambda v: fit_gmr(w.demos, 2, reg_covar=v), ZERO),
+        "fit_gmr.tol": (lambda v: fit_gmr(w.demos, 2, tol=v), ZERO),
+        "finite_difference_kernel.delta": (
+            lambda v: finite_difference_kernel(t, t, 6.0, 1, 0, delta=v),
+            set(),
+        ),
+        "ReferenceTrajectory.duration": (
+            lambda v: ReferenceTrajectory(np.linspace(0, 1, 40), np.ones((40, 2)), eye, v),
+            NONE,
+        ),
+        "RatePhase.start": (lambda v: RatePhase(t, np.ones(30), v)(np.array([0.5])), ANY_SIGN),
     }
 
 
@@ -249,7 +260,7 @@ def manifold_scalar_slots(w: World) -> Slots:
             set(),
         ),
         "frechet_mean_fixed_step.eta": (
-            lambda v: frechet_mean_fixed_step(sphere, pts, wts, eta=v).means,
+            lambda v: frechet_mean_fixed_step(sphere, pts, wts, eta=v)[0],
             set(),
         ),
     }
@@ -294,7 +305,7 @@ def policy_search_scalar_slots(w: World) -> Slots:
 
 
 def scalar_cases(w: World) -> list[Case]:
-    slots = {**imitation_scalar_slots(w), **manifold_scalar_slots(w)}
+    slots = {**model_scalar_slots(w), **helper_scalar_slots(w), **manifold_scalar_slots(w)}
     return _cases("scalar2", slots, SCALAR_VALUES, _finite_spd) + _cases(
         "policy_search", policy_search_scalar_slots(w), SCALAR_VALUES
     )
@@ -443,12 +454,57 @@ def choice_cases(w: World) -> list[Case]:
 
 
 # -------------------------------------------------------------------------- arrays
-def array_slots(w: World) -> dict[str, tuple[tuple[int, ...], Callable, set[str]]]:
-    from spil.imitation import GaussianMixture, ViaPoint, metrics
+ArraySlots = dict[str, tuple[tuple[int, ...], Callable[[Any], object], set[str]]]
+BIG = {"huge_1e200", "huge_1e300"}
+
+
+def model_array_slots(w: World) -> ArraySlots:
+    """Array arguments of the mixtures, via-points and adapted models."""
+    from spil.imitation import GaussianMixture, ViaPoint
     from spil.imitation.adaptation import KinematicEstimator
-    from spil.imitation.adaptation.phase import RatePhase
     from spil.imitation.baselines.kmp import KMP
     from spil.imitation.baselines.promp import ProMP
+
+    kin = KinematicEstimator().fit(w.small)
+    promp = ProMP(n_basis=10).fit(w.demos)
+    kmp = KMP().fit(w.small)
+    big = BIG
+    return {
+        "GMM.score_samples": ((5, 2), lambda a: w.gmm.score_samples(a), {"empty"}),
+        "GMM.predict_proba": ((5, 2), lambda a: w.gmm.predict_proba(a), {"empty"}),
+        "GMM.fit.sample_weight": (
+            (80,),
+            lambda a: GaussianMixture(2).fit(w.x, sample_weight=a),
+            {"none", *big},
+        ),
+        "ViaPoint.velocity": ((2,), lambda a: ViaPoint(0.5, velocity=a), set()),
+        "Kinematic.with_via_points.velocity": (
+            (2,),
+            lambda a: kin.with_via_points(ViaPoint(0.5, velocity=a)).predict([0.5]),
+            set(),
+        ),
+        "ProMP.with_via_points.positions": (
+            (1, 2),
+            lambda a: promp.with_via_points([0.5], positions=a).predict([0.5]),
+            set(),
+        ),
+        "KMP.with_via_points.positions": (
+            (1, 2),
+            lambda a: kmp.with_via_points([0.5], positions=a).predict([0.5]),
+            set(),
+        ),
+        "SP.with_via_points.position": (
+            (2,),
+            lambda a: _sp(mode="rkl").fit(w.small).with_via_points(_via(0.5, a)).predict([0.5]),
+            set(),
+        ),
+    }
+
+
+def helper_array_slots(w: World) -> ArraySlots:
+    """Array arguments of the Gaussian, KL, metric, kernel, phase and DMP helpers."""
+    from spil.imitation import metrics
+    from spil.imitation.adaptation.phase import RatePhase
     from spil.imitation.dmp import GaussianObstacleCoupling, TanhJointMap, ridge_weights
     from spil.imitation.gaussian import log_gaussian
     from spil.imitation.gmm_kl import gaussian_kl, kl_gmm_gaussian
@@ -458,10 +514,7 @@ def array_slots(w: World) -> dict[str, tuple[tuple[int, ...], Callable, set[str]
 
     eye2 = np.eye(2)
     t = _t()
-    kin = KinematicEstimator().fit(w.small)
-    promp = ProMP(n_basis=10).fit(w.demos)
-    kmp = KMP().fit(w.small)
-    big = ("huge_1e200", "huge_1e300")
+    big = BIG
     return {
         "log_gaussian.x": ((5, 2), lambda a: log_gaussian(a, np.zeros(2), eye2), {"empty"}),
         "log_gaussian.covariance": (
@@ -511,40 +564,12 @@ def array_slots(w: World) -> dict[str, tuple[tuple[int, ...], Callable, set[str]
             lambda a: ridge_weights(a, np.ones((30, 2))),
             {"wrong_width"},
         ),
-        "GMM.score_samples": ((5, 2), lambda a: w.gmm.score_samples(a), {"empty"}),
-        "GMM.predict_proba": ((5, 2), lambda a: w.gmm.predict_proba(a), {"empty"}),
-        "GMM.fit.sample_weight": (
-            (80,),
-            lambda a: GaussianMixture(2).fit(w.x, sample_weight=a),
-            {"none", *big},
-        ),
-        "ViaPoint.velocity": ((2,), lambda a: ViaPoint(0.5, velocity=a), set()),
-        "Kinematic.with_via_points.velocity": (
-            (2,),
-            lambda a: kin.with_via_points(ViaPoint(0.5, velocity=a)).predict([0.5]),
-            set(),
-        ),
-        "ProMP.with_via_points.positions": (
-            (1, 2),
-            lambda a: promp.with_via_points([0.5], positions=a).predict([0.5]),
-            set(),
-        ),
-        "KMP.with_via_points.positions": (
-            (1, 2),
-            lambda a: kmp.with_via_points([0.5], positions=a).predict([0.5]),
-            set(),
-        ),
-        "SP.with_via_points.position": (
-            (2,),
-            lambda a: _sp(mode="rkl").fit(w.small).with_via_points(_via(0.5, a)).predict([0.5]),
-            set(),
-        ),
     }
 
 
 def array_cases(w: World) -> list[Case]:
     cases = []
-    for slot, (shape, fn, ok) in array_slots(w).items():
+    for slot, (shape, fn, ok) in {**model_array_slots(w), **helper_array_slots(w)}.items():
         for label, arr in bad_arrays(shape).items():
             cases.append(
                 Case(

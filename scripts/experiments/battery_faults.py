@@ -89,7 +89,7 @@ def via_reach_cases(w: World) -> list[Case]:
     small_size = float(np.linalg.norm(np.ptp(w.ref.means, axis=0)))
     for mode in ("rkl", "jeffreys"):
         est = StructuredPredictionEstimator(mode=mode, solver="exact").fit(w.ref)
-        t_v = 0.5 * w.ref.duration
+        t_v = 0.5 * float(w.ref.inputs[-1, 0])  # the small reference is in seconds
         target = est.predict([t_v])[0][0] + 0.3 * small_size
         for var in VIA_VARIANCES:
             call, check = _via_property(est, w.ref, small_size, t_v, target, var, np.inf)

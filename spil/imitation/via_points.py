@@ -73,7 +73,10 @@ def _spd(value, name: str, d: int) -> np.ndarray:
     return symmetrize(cov)
 
 
-@dataclass(frozen=True)
+_FIELDS = ("input", "position", "velocity", "covariance", "velocity_covariance", "weight")
+
+
+@dataclass(frozen=True, init=False)
 class ViaPoint:
     """A desired position and/or velocity at one input (time or phase).
 
@@ -112,8 +115,23 @@ class ViaPoint:
     velocity_covariance: np.ndarray | None = None
     weight: float = DEFAULT_VIA_WEIGHT
 
+    def __init__(
+        self,
+        input: float | ArrayLike,
+        position: ArrayLike | None = None,
+        velocity: ArrayLike | None = None,
+        covariance: ArrayLike | None = None,
+        velocity_covariance: ArrayLike | None = None,
+        weight: float = DEFAULT_VIA_WEIGHT,
+    ) -> None:
+        # The constructor takes array_like values; the attributes are the validated arrays.
+        given = (input, position, velocity, covariance, velocity_covariance, weight)
+        for name, value in zip(_FIELDS, given):
+            object.__setattr__(self, name, value)
+        self.__post_init__()
+
     def __post_init__(self) -> None:
-        # The frozen-dataclass idiom: __post_init__ stores the validated arrays once.
+        # The frozen-dataclass idiom: the validated arrays are stored once.
         x = np.atleast_1d(as_float_array(self.input, "input", ndim=(0, 1)))
         if x.size == 0:
             raise ValueError("input must hold at least one value (a time or a phase)")
