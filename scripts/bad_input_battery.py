@@ -12,12 +12,15 @@ directory that is removed).
 from __future__ import annotations
 
 import argparse
+import math
 import resource
 import sys
 from pathlib import Path
 
 import _bench  # noqa: F401  (the scripts' bootstrap: BLAS threads, sys.path)
 from experiments import battery
+
+DESCRIPTION = "A battery of bad inputs across spil's public API, with totals by outcome."
 
 # the keyword form ``run(sample=..., seed=..., timeout=..., exclude=...)`` of older callers
 run = battery.run_battery
@@ -29,7 +32,7 @@ def __getattr__(name: str):
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=DESCRIPTION)
     parser.add_argument("--json", type=Path, help="write the report here")
     parser.add_argument("--sample", type=int, help="run a seeded random subset of this size")
     parser.add_argument("--seed", type=int, default=0)
@@ -43,6 +46,8 @@ def main(argv: list[str] | None = None) -> dict:
         )
     except ValueError as exc:
         parser.error(str(exc))
+    if not (math.isfinite(args.memory_gib) and args.memory_gib > 0):
+        parser.error(f"--memory-gib must be a positive, finite number, got {args.memory_gib!r}")
     limit = int(args.memory_gib * 2**30)
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     report = battery.run(config)

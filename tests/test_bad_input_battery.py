@@ -1,4 +1,4 @@
-"""scripts/bad_input_battery.py, the whole battery (about 3,100 inputs, 15-20 s): no unclear
+"""scripts/bad_input_battery.py, the whole battery (about 3,200 inputs, 15-25 s): no unclear
 crash, no silently wrong result, no hang, and the committed report is the current one."""
 
 import importlib.util
@@ -27,7 +27,8 @@ def test_the_whole_battery_fails_clearly_or_answers_right():
     assert list(totals) == list(battery.OUTCOMES)  # clear, valid, unclear, wrong, hang
     assert totals["unclear"] == totals["wrong"] == totals["hang"] == 0, report["problems"]
     assert totals["clear"] > 0 and totals["valid"] > 0
-    for group in ("via_reach", "gmm_load", "icub_load", "json", "policy_search"):
+    groups = ("via_reach", "gmm_load", "icub_load", "json", "policy_search", "cli")
+    for group in (*groups, "policy_search_faults"):
         assert sum(report["by_group"][group].values()) > 0, group
     # the committed report is regenerated whenever the battery or its outcomes change
     committed = json.loads(REPORT.read_text())

@@ -19,8 +19,9 @@ The groups: ``scalar``, ``count``, ``array``, ``guarantee``, ``size`` and ``file
 (spil.imitation's estimators, references, via-points, files); ``scalar2``, ``count2``,
 ``choice``, ``array2`` and ``policy_search`` in :mod:`experiments.battery_api` (the DMP,
 manifold, sequencing and kernel helpers, the optimisers and weightings); ``via_reach``,
-``gmm_load``, ``icub_load`` and ``json`` in :mod:`experiments.battery_faults` (reverse-KL
-via-points that stay local and continuous, and the loaders' refusals). The report's
+``gmm_load``, ``icub_load``, ``json``, ``policy_search_faults`` and ``cli`` in
+:mod:`experiments.battery_faults` (reverse-KL via-points that stay local and continuous,
+the loaders' refusals, locks that hold, the command lines' argparse errors). The report's
 ``totals`` and ``by_group`` count the five outcomes.
 
 The experiment is :func:`run` (a :class:`Config` -> the report); the command line is
@@ -110,6 +111,8 @@ def classify(case: Case, timeout: float) -> tuple[str, str]:
         return "unclear", "MemoryError"
     except Exception as exc:  # noqa: BLE001 - classifying is the point
         detail = f"{type(exc).__name__}: {str(exc)[:160]}"
+        if type(exc).__name__ == "CliRefused":  # a command line's one-line argparse error
+            return "clear", detail
         module = type(exc).__module__ or ""
         clear = (
             isinstance(exc, CLEAR_TYPES)
@@ -425,7 +428,7 @@ def _rollout(dmp) -> tuple[np.ndarray, np.ndarray]:
     return r.position, r.velocity
 
 
-def _guarantee_check(est, mode: str, q: np.ndarray) -> Callable[[object], bool]:
+def _guarantee_check(est, mode: str) -> Callable[[object], bool]:
     def check(res) -> bool:
         m, c = res
         if not (np.isfinite(m).all() and np.isfinite(c).all()):
@@ -441,46 +444,46 @@ def _guarantee_check(est, mode: str, q: np.ndarray) -> Callable[[object], bool]:
     return check
 
 
+def _guarantee_case(name: str, est, mode: str, via: tuple, q: np.ndarray) -> Case:
+    """Adapt ``est`` to the via-point ``(input, position, covariance)`` and predict at ``q``;
+    the result must keep the documented mean bound and SPD covariances."""
+    from spil.imitation.adaptation import ViaPoint
+
+    box: dict = {}
+
+    def call():
+        t_via, pos, cov = via
+        box["adapted"] = est.with_via_points(ViaPoint(t_via, position=pos, covariance=cov))
+        return box["adapted"].predict(q)
+
+    def check(res) -> bool:
+        return _guarantee_check(box["adapted"], mode)(res)
+
+    return Case("guarantee", name, call, False, check)
+
+
 def guarantee_cases(w: World) -> list[Case]:
     """Via covariances at relative scales 1e-16..1e6 in every mode: bounded means, SPD covs."""
     from spil.imitation.adaptation import ViaPoint
 
     cases = []
-    q = np.linspace(0.0, w.ref.duration, 120)
+    duration = float(w.ref.inputs[-1, 0])  # the reference is in seconds
+    q = np.linspace(0.0, duration, 120)
     lam = float(np.mean(np.linalg.eigvalsh(w.ref.covariances)))
     for mode in ("kl", "rkl"):
         for solver in ("exact", "nystrom"):
             est = _sp(mode=mode, solver=solver).fit(w.ref)
             for rel in (1e-16, 1e-12, 1e-8, 1e-4, 1e-2, 1.0, 1e2, 1e4, 1e6):
                 for offset in (0.0, 30.0, -60.0):
-                    t_via = 0.5 * w.ref.duration
                     pos = w.ref.means[len(w.ref.means) // 2] + offset
-
-                    box: dict = {}
-
-                    def call(est=est, rel=rel, pos=pos, t_via=t_via, box=box):
-                        vp = ViaPoint(t_via, position=pos, covariance=rel * lam * np.eye(2))
-                        box["adapted"] = est.with_via_points(vp)
-                        return box["adapted"].predict(q)
-
-                    def check(res, box=box, mode=mode):
-                        return _guarantee_check(box["adapted"], mode, q)(res)
-
+                    via = (0.5 * duration, pos, rel * lam * np.eye(2))
                     name = f"{mode}/{solver}/via_cov={rel:g}/offset={offset:g}"
-                    cases.append(Case("guarantee", name, call, False, check))
+                    cases.append(_guarantee_case(name, est, mode, via, q))
     est = _sp(mode="jeffreys", solver="exact").fit(w.small)
+    q = np.linspace(-0.2, 1.2, 8)
     for rel in (1e-16, 1e-4, 1e6):
-        box: dict = {}
-
-        def call(rel=rel, box=box):
-            vp = ViaPoint(0.5, position=[1.0, -1.0], covariance=rel * 0.01 * np.eye(2))
-            box["adapted"] = est.with_via_points(vp)
-            return box["adapted"].predict(np.linspace(-0.2, 1.2, 8))
-
-        def check(res, box=box):
-            return _guarantee_check(box["adapted"], "jeffreys", None)(res)
-
-        cases.append(Case("guarantee", f"jeffreys/via_cov={rel:g}", call, False, check))
+        via = (0.5, np.array([1.0, -1.0]), rel * 0.01 * np.eye(2))
+        cases.append(_guarantee_case(f"jeffreys/via_cov={rel:g}", est, "jeffreys", via, q))
     # two contradictory hard via-points at one input: both solvers must refuse
     for solver in ("exact", "nystrom", "auto"):
         for dx in (0.0, 1e-9):
@@ -618,8 +621,11 @@ def file_cases(w: World) -> list[Case]:
                 continue
             cases.append(Case("file", f"{lname}({pname})", lambda f=loader, p=path: f(p)))
 
-    def strict_json(path: Path) -> bool:
-        json.loads(path.read_text(), parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)))
+    def strict_json(path: object) -> bool:
+        json.loads(
+            Path(str(path)).read_text(),
+            parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)),
+        )
         return True
 
     def nan_json(value, name):
@@ -715,8 +721,11 @@ class Config:
     def __post_init__(self) -> None:
         if self.sample is not None and (not isinstance(self.sample, int) or self.sample < 1):
             raise ValueError(f"sample must be an int >= 1, got {self.sample!r}")
-        if not (isinstance(self.timeout, (int, float)) and self.timeout > 0):
-            raise ValueError(f"timeout must be a positive number of seconds, got {self.timeout!r}")
+        ok = isinstance(self.timeout, (int, float)) and not isinstance(self.timeout, bool)
+        if not (ok and math.isfinite(self.timeout) and self.timeout > 0):
+            raise ValueError(
+                f"timeout must be a positive, finite number of seconds, got {self.timeout!r}"
+            )
 
 
 def run(config: Config) -> dict:

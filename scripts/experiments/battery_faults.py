@@ -12,7 +12,14 @@ one feature rather than one bad argument:
 * ``icub_load``: :func:`spil.envs.icub.demonstrations.load_demonstrations` refuses NaN, inf,
   missing or mismatched arrays;
 * ``json``: :func:`spil.io.load_json` refuses numbers a float cannot hold (``1e999``) and the
-  non-JSON tokens ``NaN`` / ``Infinity``.
+  non-JSON tokens ``NaN`` / ``Infinity``;
+* ``policy_search_faults``: a planted ``.lock`` (symlink, dangling symlink, hard link, other
+  file, directory) is refused without writing outside its folder, a second thread is
+  refused like a second process, range-normalised weights of costs near the float limits
+  stay finite, ``PI2.set_state`` refuses non-finite or unreachable states and
+  ``run_policy_search`` a seed that is not a non-negative int;
+* ``cli``: the training, replay, benchmark and battery command lines refuse every bad flag
+  value with argparse's one-line error (exit 2, no traceback), before any run starts.
 """
 
 from __future__ import annotations
@@ -252,5 +259,212 @@ def json_cases(w: World) -> list[Case]:
     return cases
 
 
+# ------------------------------------------------------------------- policy search
+def _lock_plant(root: Path, plant: str):
+    """A run folder with a planted ``.lock`` and the file outside it the plant aims at."""
+    import os
+
+    run_dir, victim = root / f"lock_{plant}", root / f"victim_{plant}"
+    run_dir.mkdir()
+    victim.write_text("precious\n")
+    lock = run_dir / ".lock"
+    if plant == "symlink":
+        lock.symlink_to(Path("..") / victim.name)
+    elif plant == "dangling":
+        lock.symlink_to(root / f"not_there_{plant}")
+    elif plant == "hardlink":
+        os.link(victim, lock)
+    elif plant == "other_file":
+        lock.write_text("not a pid\n")
+    else:
+        lock.mkdir()
+    return run_dir, victim
+
+
+def _planted_lock_call(root: Path, plant: str):
+    """Enter the lock of a folder with a planted ``.lock``: the refusal counts only if the
+    file outside the folder is untouched (else an ``AssertionError``, an unclear crash)."""
+    from spil.policy_search._files import DirectoryLock
+
+    run_dir, victim = _lock_plant(root, plant)
+
+    def call():
+        try:
+            with DirectoryLock(run_dir):
+                pass
+        finally:
+            intact = victim.read_text() == "precious\n"
+            intact &= not (root / f"not_there_{plant}").exists()
+            if not intact:
+                raise AssertionError(f"the planted {plant} lock wrote outside its folder")
+
+    return call
+
+
+def _second_thread_refused(root: Path) -> bool:
+    """A second thread entering a folder's lock while the first holds it is refused."""
+    import threading
+
+    from spil.policy_search._files import DirectoryLock, RunDirectoryBusy
+
+    entered, release, outcome = threading.Event(), threading.Event(), {}
+
+    def holder():
+        with DirectoryLock(root):
+            entered.set()
+            release.wait(10)
+
+    def intruder():
+        try:
+            with DirectoryLock(root):
+                outcome["intruder"] = "entered"
+        except RunDirectoryBusy:
+            outcome["intruder"] = "refused"
+
+    first = threading.Thread(target=holder)
+    first.start()
+    entered.wait(10)
+    second = threading.Thread(target=intruder)
+    second.start()
+    second.join(10)
+    release.set()
+    first.join(10)
+    return outcome.get("intruder") == "refused"
+
+
+def policy_search_cases(w: World) -> list[Case]:
+    from spil.policy_search.pi2 import PI2
+    from spil.policy_search.runner import run_policy_search
+    from spil.policy_search.weighting import RangeNormalizedWeighting
+
+    root = Path(w.tmp) / "policy_search"
+    root.mkdir()
+    cases = []
+    for plant in ("symlink", "dangling", "hardlink", "other_file", "directory"):
+        cases.append(
+            Case("policy_search_faults", f"lock({plant})", _planted_lock_call(root, plant))
+        )
+    threads = root / "threads"
+    cases.append(
+        Case("policy_search_faults", "lock(two threads)", lambda: _second_thread_refused(threads),
+             False, bool)
+    )  # fmt: skip
+    for costs in ([-1.7e308, 1.7e308, 0.0], [1.7e308, 1.7e308, -1.7e308], [1e308, -1e308]):
+
+        def weights_ok(res) -> bool:
+            return bool(np.all(np.isfinite(res)) and abs(res.sum() - 1.0) < 1e-9)
+
+        cases.append(
+            Case("policy_search_faults", f"RangeNormalizedWeighting({costs})",
+                 lambda c=costs: RangeNormalizedWeighting()(np.array(c)), False, weights_ok)
+        )  # fmt: skip
+    arrays, meta = PI2(np.zeros(3), 0.1).get_state()
+    bad_states = {
+        "mean=nan": {"mean": np.full(3, np.nan)},
+        "mean=inf": {"mean": np.full(3, np.inf)},
+        "mean=wrong_shape": {"mean": np.zeros(4)},
+        "covariance=inf": {"covariance": np.full((3, 3), np.inf)},
+        "covariance=indefinite": {"covariance": -np.eye(3)},
+    }
+    for name, edit in bad_states.items():
+        state = {**arrays, **edit}
+        cases.append(
+            Case("policy_search_faults", f"PI2.set_state({name})",
+                 lambda a=state: PI2(np.zeros(3), 0.1).set_state(a, meta))
+        )  # fmt: skip
+    cases.append(
+        Case("policy_search_faults", "PI2.set_state(iteration=-1)",
+             lambda: PI2(np.zeros(3), 0.1).set_state(arrays, {**meta, "iteration": -1}))
+    )  # fmt: skip
+
+    def search(seed):
+        return run_policy_search(PI2(np.zeros(2), 0.1), _quadratic, 1, seed=seed, progress=False)
+
+    for seed in (1.5, True, "1", -1, None, float("nan")):
+        cases.append(Case("policy_search_faults", f"run_policy_search(seed={seed!r})",
+                          lambda s=seed: search(s)))  # fmt: skip
+    return cases
+
+
+def _quadratic(theta, seed) -> float:
+    return float(theta @ theta)
+
+
+# ------------------------------------------------------------------------------ cli
+_INT_FLAG_BAD = ("0", "-1", "1.5", "abc", "", "1e999")
+_SEED_BAD = ("-1", "1.5", "abc", "")
+_FLOAT_FLAG_BAD = ("-1", "nan", "inf", "abc", "", "1e999")
+
+
+def _cli_argvs(out: Path) -> dict[str, list[list[str]]]:
+    """``script -> argv lists`` each with one bad flag (the rest valid)."""
+    icub = ["--env", "spil/ICubSequencing-v0", "--out", str(out / "run")]
+    argvs: dict[str, list[list[str]]] = {"train_pi2": [], "train_sb3": [], "enjoy": []}
+    for flag in ("--samples", "--budget", "--workers"):
+        argvs["train_pi2"] += [[*icub, flag, v] for v in _INT_FLAG_BAD]
+    argvs["train_pi2"] += [[*icub, "--covariance", v] for v in (*_FLOAT_FLAG_BAD, "0")]
+    argvs["train_pi2"] += [[*icub, "--algo", "nope"], [*icub, "--env-kwargs", "nokey"]]
+    argvs["train_pi2"] += [["--env", "spil/Nope-v0", "--out", str(out / "run")]]
+    argvs["train_sb3"] += [[*icub, "--algo", "sac", "--episodes", v] for v in _INT_FLAG_BAD]
+    argvs["train_sb3"] += [[*icub, "--algo", "nope"], [*icub, "--algo", "sac", "--hp", "nokey"]]
+    for script in ("train_pi2", "train_sb3"):
+        argvs[script] += [[*icub, "--seed", v] for v in _SEED_BAD]
+    model = ["--env", "spil/ICubSequencing-v0", "--model", str(out / "missing.zip")]
+    for flag in ("--episodes", "--frame-skip", "--n-basis"):
+        argvs["enjoy"] += [[*model, flag, v] for v in _INT_FLAG_BAD]
+    argvs["enjoy"] += [[*model, "--seed", v] for v in _SEED_BAD]
+    argvs["enjoy"] += [["--model", str(out / "missing.zip")], []]
+    argvs["benchmark_gmm"] = [["--repeats", v] for v in _INT_FLAG_BAD]
+    argvs["benchmark_gmm"] += [["--n-iter", "0"], ["--sizes", "100"], ["--sizes", "abc"]]
+    argvs["bad_input_battery"] = [["--sample", v] for v in _INT_FLAG_BAD]
+    argvs["bad_input_battery"] += [["--timeout", v] for v in ("0", *_FLOAT_FLAG_BAD)]
+    argvs["bad_input_battery"] += [["--memory-gib", v] for v in ("0", *_FLOAT_FLAG_BAD)]
+    return argvs
+
+
+def _cli_call(script: str, argv: list[str]):
+    """Run ``script``'s ``main(argv)``: a refusal is ``SystemExit(2)`` whose last stderr line
+    is argparse's one-line error; that becomes a :class:`CliRefused` for the classifier."""
+    import contextlib
+    import importlib
+    import io
+
+    main = importlib.import_module(script).main
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            main(argv)
+    except SystemExit as exc:
+        text = err.getvalue()
+        lines = text.strip().splitlines()
+        if exc.code == 2 and lines and ": error: " in lines[-1] and "Traceback" not in text:
+            raise CliRefused(lines[-1]) from None
+        raise RuntimeError(f"exit {exc.code} without a one-line argparse error") from None
+    return "accepted"
+
+
+class CliRefused(ValueError):
+    """A command line refused with argparse's one-line error (classified as clear)."""
+
+
+def cli_cases(w: World) -> list[Case]:
+    out = Path(w.tmp) / "cli"
+    cases = []
+    for script, argvs in _cli_argvs(out).items():
+        for argv in argvs:
+            name = f"{script} {' '.join(a if a else repr(a) for a in argv)}"
+            cases.append(
+                Case("cli", name.replace(str(out), "OUT"), lambda s=script, a=argv: _cli_call(s, a))
+            )
+    return cases
+
+
 def all_cases(w: World) -> list[Case]:
-    return via_reach_cases(w) + gmm_load_cases(w) + icub_load_cases(w) + json_cases(w)
+    return (
+        via_reach_cases(w)
+        + gmm_load_cases(w)
+        + icub_load_cases(w)
+        + json_cases(w)
+        + policy_search_cases(w)
+        + cli_cases(w)
+    )
