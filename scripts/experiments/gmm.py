@@ -207,17 +207,18 @@ def fresh_process_faults(n_points: int, n_iter: int) -> dict:
 
 def _fresh_process(n_points: int, n_iter: int) -> dict:
     code = (
-        "import json, sys; sys.path.insert(0, sys.argv[1]); import _bench; "
-        "from experiments import gmm; "
-        "print(json.dumps(gmm.fresh_process_faults(int(sys.argv[2]), int(sys.argv[3]))))"
+        "import json, sys; import _bench; from experiments import gmm; "
+        "print(json.dumps(gmm.fresh_process_faults(int(sys.argv[1]), int(sys.argv[2]))))"
     )
+    env = os.environ.copy()  # the scripts folder first, as the command lines run
     scripts = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (scripts, env.get("PYTHONPATH", "")) if p)
     done = subprocess.run(
-        [sys.executable, "-c", code, scripts, str(n_points), str(n_iter)],
+        [sys.executable, "-c", code, str(n_points), str(n_iter)],
         capture_output=True,
         text=True,
         check=True,
-        env=os.environ.copy(),
+        env=env,
     )
     return json.loads(done.stdout.strip().splitlines()[-1])
 
