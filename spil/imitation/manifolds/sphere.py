@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil._util.checks import check_int, check_positive
+from spil._util.checks import as_float_array, check_int, check_magnitude, check_positive
 from spil.imitation.manifolds import _fused
 from spil.imitation.manifolds.base import Manifold
 
@@ -88,10 +88,8 @@ class Sphere(Manifold):
         self.radius = check_positive(radius, "radius")
         if center is None:
             center = np.zeros(self.ambient_dim)
-        center = np.asarray(center, dtype=float)
-        if center.shape != (self.ambient_dim,) or not np.all(np.isfinite(center)):
-            raise ValueError(f"center must be a finite vector of shape ({self.ambient_dim},)")
-        self.center = center
+        center = as_float_array(center, "center", shape=(self.ambient_dim,))
+        self.center = check_magnitude(center, "center")
 
     def __repr__(self) -> str:
         c = "" if not np.any(self.center) else f", center={self.center.tolist()}"
@@ -391,7 +389,8 @@ class Sphere(Manifold):
         On antipodally identified spheres (unit quaternions) each reference point is first
         flipped into its query's hemisphere; ``Gamma S Gamma^T`` does not depend on the sign.
         """
-        mu, points, weights, covs = self._check_sum_args(mu, points, weights, covs)
+        mu, points, weights = self._check_sum_args(mu, points, weights)
+        covs = self._check_sum_covs(covs, len(points))
         a_dim, n = self.ambient_dim, len(points)
         um, up = self._unit(mu), self._unit(points)
         n_query = len(um)
@@ -418,19 +417,8 @@ class Sphere(Manifold):
             near = None if fused_signs else self._split_near_cut(c, w)
             if near is not None:
                 w = near[3]
-            if fused_signs:
-                wg, h = c, h_buf
-                _fused.transport_terms_signed(c, w, uu[sl], flat_t, h)
-            elif compiled:
-                wg, h = c, h_buf
-                _fused.transport_terms(c, w, uu[sl], flat_t, h)
-            else:
-                np.add(c, 1.0, out=c)
-                g = np.reciprocal(c, out=c)  # 1 / (1 + c)
-                wg = np.multiply(w, g, out=wg_buf)
-                h = np.matmul(uu[sl], flat_t, out=h_buf)  # u^T S_n u
-                np.multiply(h, g, out=h)
-                np.multiply(h, wg, out=h)  # w (u^T S u) / (1 + c)^2
+            mode = "signed" if fused_signs else "compiled" if compiled else "numpy"
+            wg, h = _transport_factors(mode, c, w, uu[sl], flat_t, wg_buf, h_buf)
             if sg is not None:
                 np.multiply(wg, sg, out=wg)  # the sign of p_n; p_n p_n^T has none
             x = np.einsum(
@@ -442,10 +430,33 @@ class Sphere(Manifold):
                 rows, cols, w_near, _ = near
                 moved = Manifold.transport_covariance(self, points[cols], mu[sl][rows], covs[cols])
                 np.add.at(block, rows, w_near[:, None, None] * (moved - covs[cols]))
-            # P block P with P = I - u u^T, symmetrised
-            bu = np.einsum("qab,qb->qa", block, u)
-            ubu = np.einsum("qa,qa->q", bu, u)
-            block -= u[:, :, None] * bu[:, None, :] + bu[:, :, None] * u[:, None, :]
-            block += ubu[:, None, None] * u[:, :, None] * u[:, None, :]
-            out[sl] = 0.5 * (block + np.swapaxes(block, 1, 2))
+            out[sl] = _project_tangent_symmetric(block, u)
         return out
+
+
+def _transport_factors(mode: str, c, w, uu, flat_t, wg_buf, h_buf):
+    """The per-pair factors ``(w / (1 + c), w (u^T S_n u) / (1 + c)^2)`` of
+    :meth:`Sphere.weighted_transported_covariance` for a block of cosines ``c`` (overwritten):
+    by the compiled loops (``"signed"`` also folds antipodal signs) or with numpy."""
+    if mode == "signed":
+        _fused.transport_terms_signed(c, w, uu, flat_t, h_buf)
+        return c, h_buf
+    if mode == "compiled":
+        _fused.transport_terms(c, w, uu, flat_t, h_buf)
+        return c, h_buf
+    np.add(c, 1.0, out=c)
+    g = np.reciprocal(c, out=c)  # 1 / (1 + c)
+    wg = np.multiply(w, g, out=wg_buf)
+    h = np.matmul(uu, flat_t, out=h_buf)  # u^T S_n u
+    np.multiply(h, g, out=h)
+    return wg, np.multiply(h, wg, out=h)  # w (u^T S u) / (1 + c)^2
+
+
+def _project_tangent_symmetric(block: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``P B P`` with ``P = I - u u^T`` for unit ``u (Q, A)``, symmetrised (``block`` is
+    overwritten)."""
+    bu = np.einsum("qab,qb->qa", block, u)
+    ubu = np.einsum("qa,qa->q", bu, u)
+    block -= u[:, :, None] * bu[:, None, :] + bu[:, :, None] * u[:, None, :]
+    block += ubu[:, None, None] * u[:, :, None] * u[:, None, :]
+    return 0.5 * (block + np.swapaxes(block, 1, 2))
