@@ -162,7 +162,7 @@ def test_jacobian_matches_finite_differences(arm):
     _, robot = arm
     q0 = KUKA_HOME + RNG.uniform(-0.3, 0.3, 7)
     robot.set_joint_positions(q0)
-    _, _, jac = robot.tool_kinematics(q0)
+    _, _, jac = robot.tool_kinematics()
     # pybullet reports link poses in single precision (~5e-8 m), so the step must be large;
     # the five-point stencil keeps the truncation error at O(h^4) ~ 1e-8.
     h = 1e-2

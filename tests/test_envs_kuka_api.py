@@ -186,8 +186,6 @@ def test_external_forces_are_validated_and_keep_their_own_position():
                 env.step(np.zeros(3))
         obs, _ = env.reset(seed=0)  # reset restores a valid state
         assert np.all(np.isfinite(obs)) and np.isfinite(env.step(np.zeros(3))[1])
-        with pytest.raises(FloatingPointError, match="observation is not finite"):
-            u._observation(np.full(7, np.nan), np.zeros(7), u._x)
     finally:
         env.close()
 

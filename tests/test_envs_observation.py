@@ -63,19 +63,37 @@ def test_prior_block_is_the_per_step_definition(via_points):
         env.close()
 
 
-def test_a_non_finite_state_gives_nan_margins_and_an_error():
-    env = gym.make("spil/KukaPolishing-v0", duration=SHORT)
+@pytest.mark.parametrize("backend", ["python", "compiled"])
+def test_a_non_finite_state_is_an_error_and_a_huge_observation_is_clipped(backend):
+    from spil.envs.core.backend import clipped_observation, select_backend
+
+    env = gym.make("spil/KukaPolishing-v0", duration=SHORT, backend=backend)
     try:
         u = env.unwrapped
         env.reset(seed=0)
-        q = np.full(u.robot.n_joints, np.nan)
-        info = u._info(u._x, None, 0.0, q)
-        assert np.isnan(info["joint_limit_margin"])
-        with pytest.raises(FloatingPointError, match="not finite"):
-            u._observation(q, np.zeros_like(q), u._x)
-        huge = np.full(u.robot.n_joints, 1e308)  # finite: its sum overflows, clipped into bounds
-        with pytest.warns(RuntimeWarning, match="overflow"):  # numpy's cast to float32
-            obs = u._observation(huge, np.zeros_like(q), u._x)
-        np.testing.assert_array_equal(obs[: u.robot.n_joints], env.observation_space.high[:7])
+        env.step(np.zeros(3))
+        outcome = select_backend(backend).outcome(u)
+        robot = u.robot
+        robot.read_pose()
+        q = robot.reading.q.copy()
+        robot.read_pose = lambda: None  # the outcome reads this state
+        robot.reading.q[3] = np.nan
+        with pytest.raises(FloatingPointError, match="non-finite joint state"):
+            outcome(1)
+        robot.reading.q[:] = q
+        robot.reading.position[0] = np.inf  # the tool point, hence the observation
+        with pytest.raises(FloatingPointError, match="observation is not finite"):
+            outcome(1)
     finally:
         env.close()
+    low, high = u.observation_low, u.observation_high
+    obs = np.zeros(low.shape[0])
+    obs[3] = np.nan
+    with pytest.raises(FloatingPointError, match="not finite"):
+        clipped_observation(obs, low, high)
+    obs[:7] = 1e308  # finite: its sum overflows, clipped into bounds
+    obs[3] = 1e308
+    with pytest.warns(RuntimeWarning, match="overflow"):  # numpy's cast to float32
+        out = clipped_observation(obs, low, high)
+    np.testing.assert_array_equal(out[:7], high[:7])
+    assert out.dtype == np.float32

@@ -1,9 +1,10 @@
 """The reading array and the compiled geometry equal what they stand for.
 
-``ArmRobot.read_*`` must put pybullet's own numbers (the ones ``joint_state``,
-``tool_kinematics``, ``mass_matrix`` and ``bias_torques`` return) at the offsets of
-``ReadingLayout``; the compiled contact geometry must equal the tasks' Python methods; the
-compiled step outcome must equal the numpy step's observation and info.
+``ArmRobot.read_*`` must put pybullet's own numbers (those of ``getJointStates``,
+``getLinkState``, ``calculateJacobian``, ``calculateMassMatrix`` and
+``calculateInverseDynamics``, and the model queries ``mass_matrix`` and ``bias_torques``)
+at the offsets of ``ReadingLayout``; the compiled contact geometry must equal the tasks'
+Python methods; the compiled step outcome must equal the numpy step's observation and info.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from hypothesis import strategies as st
 
 import spil.envs  # noqa: F401  (registers the ids)
 from spil.envs.core import geometry
-from spil.envs.core.readings import ReadingLayout, packer
+from spil.envs.core.readings import Reading, ReadingLayout
 
 kernels = pytest.importorskip("spil.envs.core._tick_kernels")
 
@@ -45,22 +46,37 @@ def test_layout_offsets_tile_the_array():
         ReadingLayout(0)
 
 
-def test_packer_writes_rows_in_order_and_checks_lengths():
-    buf = bytearray(8 * 10)
-    view = np.frombuffer(buf)
-    pack = packer(2, [(0, 2), (2, 3)])
-    pack(buf, (1.0, 2.0), ((3.0, 4.0, 5.0), (6.0, 7.0, 8.0)))
-    np.testing.assert_array_equal(view, [0, 0, 1, 2, 3, 4, 5, 6, 7, 8])
+def test_packing_writes_rows_in_order_and_checks_lengths():
+    r = Reading(2)  # 2 joints: 4 + 7 + 12 + 4 + 2 floats
+    lay = r.layout
+    assert lay.size == r.array.shape[0] == 29
+    q, dq, p, o = (1.0, 2.0), (3.0, 4.0), (5.0, 6.0, 7.0), (8.0, 9.0, 10.0, 11.0)
+    lin = ((12.0, 13.0), (14.0, 15.0), (16.0, 17.0))
+    ang = ((18.0, 19.0), (20.0, 21.0), (22.0, 23.0))
+    m, b = ((24.0, 25.0), (26.0, 27.0)), (28.0, 29.0)
+    r.pack_dynamics(q, dq, p, o, lin, ang, m, b)
+    np.testing.assert_array_equal(r.array, np.arange(1.0, 30.0))
+    np.testing.assert_array_equal(r.jacobian, np.arange(12.0, 24.0).reshape(6, 2))
+    np.testing.assert_array_equal(r.mass, [[24.0, 25.0], [26.0, 27.0]])
+    r.array[:] = 0.0
+    r.pack_kinematics(q, dq, p, o, lin, ang)
+    r.pack_mass_bias(m, b)
+    np.testing.assert_array_equal(r.array, np.arange(1.0, 30.0))
+    r.pack_joints((-1.0, -2.0), (-3.0, -4.0))
+    np.testing.assert_array_equal(r.array[:5], [-1.0, -2.0, -3.0, -4.0, 5.0])
+    copies = r.arrays()
+    copies[0][:] = 7.0
+    assert r.q[0] == -1.0  # copies, not views
     with pytest.raises(struct.error):
-        pack(buf, (1.0,), ((3.0, 4.0, 5.0), (6.0, 7.0, 8.0)))
-    with pytest.raises(ValueError, match="blocks"):
-        packer(0, [(0, 0)])
-    with pytest.raises(ValueError, match="offset"):
-        packer(-1, [(0, 1)])
+        r.pack_joints((1.0,), (2.0, 3.0))
+    with pytest.raises(struct.error):
+        r.pack_mass_bias(((1.0, 2.0), (3.0,)), b)
+    with pytest.raises(ValueError):  # a Jacobian has three linear rows
+        r.pack_kinematics(q, dq, p, o, lin[:2], ang)
 
 
 @pytest.mark.parametrize("env_id", IDS)
-def test_readings_equal_the_robot_queries(env_id):
+def test_readings_equal_the_pybullet_queries(env_id):
     env = gym.make(env_id)
     try:
         env.reset(seed=0)
@@ -68,31 +84,58 @@ def test_readings_equal_the_robot_queries(env_id):
         rng = np.random.default_rng(1)
         for _ in range(5):
             env.step(rng.uniform(-1, 1, env.action_space.shape))
-        robot, lay, n = u.robot, u.robot.layout, u.robot.n_joints
-        q, dq = robot.joint_state()
-        x, quat, jac = robot.tool_kinematics(q)
-        m, b = robot.mass_matrix(q), robot.bias_torques(q, dq)
+        robot, n = u.robot, u.robot.n_joints
+        c, body, link = u.sim.client, robot.body, robot.tool_link
+        states = c.getJointStates(body, robot.joint_indices)
+        q, dq = [s[0] for s in states], [s[1] for s in states]
+        st = c.getLinkState(body, link, computeForwardKinematics=1)
+        zero = [0.0] * n
+        lin, ang = c.calculateJacobian(body, link, robot.tool_offset.tolist(), q, zero, zero)
+        m = c.calculateMassMatrix(body, q)
+        b = c.calculateInverseDynamics(body, q, dq, [0.0] * n)
         robot.read_dynamics()
-        r = robot.reading.copy()
-        np.testing.assert_array_equal(r[lay.q : lay.q + n], q)
-        np.testing.assert_array_equal(r[lay.dq : lay.dq + n], dq)
-        np.testing.assert_array_equal(r[lay.quaternion : lay.quaternion + 4], quat)
-        np.testing.assert_array_equal(r[lay.jacobian : lay.mass].reshape(6, n), jac)
-        np.testing.assert_array_equal(r[lay.mass : lay.bias].reshape(n, n), m)
-        np.testing.assert_array_equal(r[lay.bias : lay.bias + n], b)
-        np.testing.assert_allclose(robot.reading_tool_point(), x, rtol=0, atol=1e-15)
-        np.testing.assert_array_equal(robot.reading_tool_point(), robot.tool_position())
-        np.testing.assert_array_equal(
-            kernels.tool_point(robot.reading, n, robot.tool_offset), robot.tool_position()
+        r = robot.reading
+        full = r.array.copy()
+        np.testing.assert_array_equal(r.q, q)
+        np.testing.assert_array_equal(r.dq, dq)
+        np.testing.assert_array_equal(r.position, st[4])
+        np.testing.assert_array_equal(r.quaternion, st[5])
+        np.testing.assert_array_equal(r.jacobian, np.array(lin + ang))
+        np.testing.assert_array_equal(r.mass, m)
+        np.testing.assert_array_equal(r.bias, b)
+        np.testing.assert_array_equal(r.mass, robot.mass_matrix(np.array(q)))
+        np.testing.assert_array_equal(r.bias, robot.bias_torques(np.array(q), np.array(dq)))
+        # the tool point: the link position plus the rotated offset (a rotation by hand)
+        qx, qy, qz, qw = st[5]
+        rot = np.array(
+            [
+                [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
+                [2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)],
+                [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)],
+            ]
         )
-        robot.reading[:] = 0.0
+        want = np.array(st[4]) + rot @ robot.tool_offset
+        np.testing.assert_allclose(robot.tool_point(), want, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(robot.tool_point(), robot.tool_position())
+        np.testing.assert_array_equal(
+            kernels.tool_point(r.array, n, robot.tool_offset), robot.tool_position()
+        )
+        lay = r.layout
+        r.array[:] = 0.0
         robot.read_pose()
-        np.testing.assert_array_equal(robot.reading[: lay.jacobian], r[: lay.jacobian])
-        robot.reading[:] = 0.0
-        assert robot.read_kinematics() == (q.tolist(), dq.tolist())
-        np.testing.assert_array_equal(robot.reading[: lay.mass], r[: lay.mass])
-        robot.read_mass_bias(q.tolist(), dq.tolist())
-        np.testing.assert_array_equal(robot.reading, r)
+        np.testing.assert_array_equal(r.array[: lay.jacobian], full[: lay.jacobian])
+        r.array[:] = 0.0
+        assert robot.read_kinematics() == (q, dq)
+        np.testing.assert_array_equal(r.array[: lay.mass], full[: lay.mass])
+        robot.read_mass_bias(q, dq)
+        np.testing.assert_array_equal(r.array, full)
+        r.array[:] = 0.0
+        assert robot.read_joints() == (q, dq)
+        np.testing.assert_array_equal(r.array[: lay.position], full[: lay.position])
+        x, quat, jac = robot.tool_kinematics()
+        np.testing.assert_array_equal(x, robot.tool_point())
+        np.testing.assert_array_equal(quat, st[5])
+        np.testing.assert_array_equal(jac, np.array(lin + ang))
     finally:
         env.close()
 
@@ -152,37 +195,13 @@ def test_geometry_builders_check_their_arguments():
 
 @pytest.mark.parametrize("env_id", IDS)
 @pytest.mark.parametrize("action_type", ["cartesian_residual", "joint_tanh"])
-def test_compiled_outcome_equals_the_numpy_outcome(monkeypatch, env_id, action_type):
-    """Each step of a seeded episode: the compiled outcome against the numpy one, in the
-    same state (``_step_outcome`` reads the same pybullet state again)."""
-    env = gym.make(env_id, action_type=action_type)
-    try:
-        u = env.unwrapped
-        env.reset(seed=0)
-        rng = np.random.default_rng(5)
-        for _ in range(40):
-            a = rng.uniform(-1.5, 1.5, env.action_space.shape)
-            obs, reward, _, _, info = env.step(a)
-            # the numpy outcome of the same step, from the same state and step index (its
-            # success update repeats the same condition)
-            u._guard_saturated = info["joint_limit_guard_saturated"]
-            obs2, reward2, _, _, info2 = u._step_outcome(u.k)
-            np.testing.assert_allclose(obs, obs2, rtol=2e-7, atol=0)
-            assert reward == pytest.approx(reward2, rel=1e-12, abs=1e-12)
-            for key, value in info.items():
-                np.testing.assert_allclose(value, info2[key], rtol=1e-12, atol=1e-15, err_msg=key)
-    finally:
-        env.close()
-
-
-@pytest.mark.parametrize("env_id", IDS)
-@pytest.mark.parametrize("action_type", ["cartesian_residual", "joint_tanh"])
 def test_a_task_without_compiled_geometry_gives_the_same_episode(monkeypatch, env_id, action_type):
     """A surface the compiled ticks do not know (``compiled_geometry`` is ``None``) runs
-    through the task's Python geometry and the numpy step outcome: the same episode."""
+    through the task's Python geometry and the numpy step outcome: the same episode (the
+    compiled outcome is compared with the numpy one in ``test_envs_backends.py``)."""
 
     def run(geometry_known: bool) -> list[np.ndarray]:
-        env = gym.make(env_id, action_type=action_type)
+        env = gym.make(env_id, action_type=action_type, backend="compiled")
         try:
             task = env.unwrapped.task
             if not geometry_known:
@@ -193,7 +212,7 @@ def test_a_task_without_compiled_geometry_gives_the_same_episode(monkeypatch, en
             for _ in range(60):
                 obs, reward, _, _, info = env.step(rng.uniform(-1, 1, env.action_space.shape))
                 out += [obs, np.array([reward]), info["tool_position"], info["joint_limit_margins"]]
-            assert env.unwrapped._geometry is None or geometry_known
+            assert env.unwrapped.action_map.geometry is None or geometry_known
             return out
         finally:
             env.close()

@@ -37,9 +37,11 @@ EPISODES = (
 EVERY = 10
 
 
-def rollout(env_id: str, action_type: str, scenario: str) -> dict[str, np.ndarray]:
+def rollout(
+    env_id: str, action_type: str, scenario: str, backend: str = "auto"
+) -> dict[str, np.ndarray]:
     """One default episode from ``reset(seed=0)``; per-step figures as arrays."""
-    env = gym.make(env_id, action_type=action_type)
+    env = gym.make(env_id, action_type=action_type, backend=backend)
     u = env.unwrapped
     rng = np.random.default_rng(7)
     shape = env.action_space.shape
@@ -251,12 +253,9 @@ def test_compiled_ticks_report_a_singular_system():
     np.testing.assert_array_equal(guard.state, before[1])
 
 
-def test_the_numpy_path_gives_the_same_episode(monkeypatch, reference):
-    """``SPIL_DISABLE_NUMBA``'s path (the twin) reproduces the reference too."""
-    from spil.envs.core import fast
-
-    monkeypatch.setattr(fast, "USE_NUMBA", False)
-    got = rollout(IDS["writing"], "joint_tanh", "held")
+def test_the_numpy_path_gives_the_same_episode(reference):
+    """The numpy backend (``SPIL_DISABLE_NUMBA``'s) reproduces the reference too."""
+    got = rollout(IDS["writing"], "joint_tanh", "held", backend="python")
     np.testing.assert_allclose(
         got["q"], reference["writing/joint_tanh/held/q"], rtol=1e-9, atol=1e-9
     )

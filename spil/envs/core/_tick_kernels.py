@@ -1,4 +1,4 @@
-"""Compiled physics-tick control behind :mod:`spil.envs.core.fast` (imported only with numba).
+"""The compiled tick backend's kernels (:mod:`spil.envs.core.backend`; imported only with numba).
 
 One call computes what a KUKA env does between reading pybullet and sending torques at a
 physics tick: the passive DS controller of :class:`spil.envs.core.control.PassiveDSController`

@@ -1,11 +1,15 @@
 """Action types: how a ``Box(-1, 1)`` action modifies what the prior asks of the arm.
 
 Each action type is one class that owns its control loop (:meth:`ActionType.run`): given
-the action and the prior's segment of this step, it computes torques at every physics
-tick and hands them to the robot's lowest layer (:meth:`spil.envs.core.robot.ArmRobot.command`,
-where the joint-limit guard of :mod:`spil.envs.core.limits` acts), then lets the env
-advance the world by one tick. With numba (:mod:`spil.envs.core.fast`) the controller and
-the guard of a tick run as one compiled call instead, with the same results.
+the action and the prior's segment of this step, it reads the robot at every physics tick
+(:mod:`spil.envs.core.readings`), lets the env's tick backend compute the torque
+(:mod:`spil.envs.core.backend`: the controller, then the joint-limit guard of
+:mod:`spil.envs.core.limits`), sends it and lets the env advance the world by one tick.
+The loop is the same on both backends; only the tick function differs.
+
+Adding an action type: a subclass of :class:`ActionType` (its ``name``, ``space`` and
+:meth:`~ActionType.run`), a row of :data:`ACTION_CLASSES`, and its tick function in both
+backends (:class:`spil.envs.core.backend.TickBackend`).
 
 ``"cartesian_residual"`` (:class:`CartesianResidualAction`, default)
     ``a (3,)`` is a residual tool velocity ``max_speed * a`` added to the desired
@@ -28,13 +32,14 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
-from spil.envs.core import fast, geometry
+from spil.envs.core import geometry
+from spil.envs.core.backend import PassiveDSTick, ServoTicks, TickBackend
 from spil.envs.core.control import (
     JointServoController,
     PassiveDSController,
@@ -93,24 +98,42 @@ def validate_action(action: ArrayLike, space: spaces.Box) -> np.ndarray:
 class ActionType(ABC):
     """An action type: its space and the control loop of one step.
 
+    The loop (:meth:`run`) is the same code on both tick backends
+    (:mod:`spil.envs.core.backend`): it reads the robot into its reading array, calls the
+    backend's tick function for this action type (bound at the first step of each
+    episode) and sends the torque that function left in the guard.
+
     Parameters
     ----------
     robot : ArmRobot
     task : SurfaceTask
     push_speed : float
         Desired speed into the surface (m/s) that keeps the tool in contact.
+    backend : TickBackend
+        The env's backend.
     """
 
     name: str
     space: spaces.Box
 
-    def __init__(self, robot: ArmRobot, task: SurfaceTask, push_speed: float) -> None:
+    def __init__(
+        self, robot: ArmRobot, task: SurfaceTask, push_speed: float, backend: TickBackend
+    ) -> None:
         self.robot = robot
         self.task = task
         self.push_speed = float(push_speed)
-        self._geometry: np.ndarray | None = None
-        self._consts = np.zeros(0)  # set by reset_geometry, once the subclass is set up
-        self._work = np.empty(work_size(robot.n_joints))  # the compiled ticks' scratch
+        self.backend = backend
+        #: The task's compiled geometry of this episode (``None``: a surface the compiled
+        #: ticks do not know, see :meth:`plane_at_tool`).
+        self.geometry: np.ndarray | None = None
+        #: The compiled ticks' constants (:meth:`_scalars`, tool offset, geometry,
+        #: :meth:`_tail`), updated in place at every reset.
+        self.constants = np.concatenate(
+            (self._scalars(), robot.tool_offset, np.zeros(geometry.SIZE), self._tail())
+        )
+        self.work = np.empty(work_size(robot.n_joints))  # the compiled ticks' scratch
+        self._torque = robot.guard.torque  # where a tick leaves the torque to send
+        self._ticks: Any = None  # the backend's tick functions, bound per episode
 
     def reset(self, q: np.ndarray, orientation: np.ndarray) -> None:
         """Start an episode at configuration ``q`` with tool orientation ``orientation``."""
@@ -122,58 +145,37 @@ class ActionType(ABC):
 
         ``seg`` (12,) is the prior over the step, ``[mu_0, mu_1, v_0, v_1]``: its means and
         velocities at the step's two ends (a row of
-        :attr:`spil.envs.core.priors.PriorTrack.segments`). Each tick computes torques,
-        sends them with ``robot.command`` and calls ``tick()`` (external pushes, then one
-        physics step).
+        :attr:`spil.envs.core.priors.PriorTrack.segments`). Each tick reads the robot,
+        computes the torque, sends it (the joint-limit guard acted on it) and calls
+        ``tick()`` (external pushes, then one physics step).
         """
 
     def reset_geometry(self) -> None:
         """Read the task's :meth:`~spil.envs.core.task.SurfaceTask.compiled_geometry` (at
-        every reset: a varied surface moves between episodes) into the compiled ticks'
-        constants."""
-        self._geometry = geom = self.task.compiled_geometry()
-        block = geom if geom is not None else np.zeros(geometry.SIZE)
-        self._consts = np.concatenate(
-            (self._scalars(), self.robot.tool_offset, block, self._tail())
-        )
+        every reset: a varied surface moves between episodes) into :attr:`constants`; the
+        tick functions are bound again at the next step."""
+        self.geometry = geom = self.task.compiled_geometry()
+        if geom is not None:
+            self.constants[_GEOMETRY : _GEOMETRY + geometry.SIZE] = geom
+        self._ticks = None
 
     def _scalars(self) -> tuple[float, float]:
-        """The two scalars the compiled ticks' constants start with (see :meth:`_constants`;
-        an action type whose ticks read none keeps these zeros)."""
+        """The two scalars the compiled ticks' constants start with (an action type whose
+        ticks read none keeps these zeros)."""
         return 0.0, 0.0
 
     def _tail(self) -> np.ndarray:
         """What the compiled ticks' constants end with (nothing by default)."""
         return np.zeros(0)
 
-    def _constants(self) -> np.ndarray:
-        """The compiled ticks' constants: ``[2 scalars (:meth:`_scalars`), tool offset (3),
-        surface geometry (:data:`spil.envs.core.geometry.SIZE`), tail (:meth:`_tail`)]``.
-
-        For a task without a compiled geometry the geometry block is, at every tick, a plane
-        carrying :meth:`~spil.envs.core.task.SurfaceTask.contact_geometry` at the tool point
-        of :attr:`robot.reading <spil.envs.core.robot.ArmRobot.reading>` (its normal and
-        target orientation are all a tick reads)."""
-        consts = self._consts
-        if self._geometry is None:
-            normal, target = self.task.contact_geometry(self.robot.reading_tool_point().tolist())
-            consts[_GEOMETRY : _GEOMETRY + geometry.SIZE] = geometry.plane(
-                normal, np.zeros(3), target
-            )
-        return consts
-
-    def _reading(self) -> tuple[np.ndarray, ...]:
-        """Copies of the reading's ``q, q_dot, x, quaternion, J, M, b`` (the numpy path's)."""
-        robot = self.robot
-        r, lay, n = robot.reading, robot.layout, robot.n_joints
-        return (
-            r[lay.q : lay.q + n].copy(),
-            r[lay.dq : lay.dq + n].copy(),
-            robot.reading_tool_point(),
-            r[lay.quaternion : lay.quaternion + 4].copy(),
-            r[lay.jacobian : lay.mass].reshape(6, n).copy(),
-            r[lay.mass : lay.bias].reshape(n, n).copy(),
-            r[lay.bias : lay.bias + n].copy(),
+    def plane_at_tool(self) -> None:
+        """For a task without a compiled geometry: the geometry block of :attr:`constants`
+        becomes a plane carrying :meth:`~spil.envs.core.task.SurfaceTask.contact_geometry`
+        at the tool point of the reading (its normal and target orientation are all a tick
+        reads); the compiled ticks call it at every tick."""
+        normal, target = self.task.contact_geometry(self.robot.tool_point().tolist())
+        self.constants[_GEOMETRY : _GEOMETRY + geometry.SIZE] = geometry.plane(
+            normal, np.zeros(3), target
         )
 
 
@@ -191,15 +193,17 @@ class CartesianResidualAction(ActionType):
         robot: ArmRobot,
         task: SurfaceTask,
         push_speed: float,
+        backend: TickBackend,
         *,
         gains: PassiveDSGains,
         dt: float,
         max_speed: float = 0.05,
     ) -> None:
-        super().__init__(robot, task, push_speed)
         if not (np.isfinite(max_speed) and max_speed > 0):
             raise ValueError(f"max_speed must be a positive finite number, got {max_speed!r}")
         self.max_speed = float(max_speed)
+        self.push_speed = float(push_speed)
+        super().__init__(robot, task, push_speed, backend)
         self.space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self.controller = PassiveDSController(gains, robot.home, dt)
         self.reset_geometry()
@@ -215,53 +219,22 @@ class CartesianResidualAction(ActionType):
         self.controller.reset(orientation, posture=q)
 
     def run(self, a: np.ndarray, seg: np.ndarray, n_ticks: int, tick: Callable[[], None]) -> None:
-        kernels = fast.kernels()
-        if kernels is not None:
-            return self._run_compiled(kernels, a, seg, n_ticks, tick)
-        robot, task, ctrl = self.robot, self.task, self.controller
-        extra = self.residual_velocity(a)
-        mu0, mu1, v0, v1 = seg[0:3], seg[3:6], seg[6:9], seg[9:12]
-        for j in range(n_ticks):
-            w = (j + 1) / n_ticks
-            mu = mu0 + w * (mu1 - mu0)
-            v = v0 + w * (v1 - v0)
-            q, dq = robot.joint_state()
-            x, quat, jac = robot.tool_kinematics(q)
-            desired = ctrl.desired_velocity(x, mu, v, extra - self.push_speed * task.normal(x))
-            m, b = robot.mass_matrix(q), robot.bias_torques(q, dq)
-            tau = ctrl.torques(q, dq, jac, m, b, desired, quat, task.target_orientation(x))
-            robot.command(tau, q, dq, m, b)
-            tick()
-
-    def _run_compiled(self, kernels, a, seg: np.ndarray, n_ticks: int, tick) -> None:
-        """:meth:`run` through :func:`spil.envs.core._tick_kernels.passive_ds_reading_tick`."""
-        robot, ctrl = self.robot, self.controller
-        guard = robot.guard
-        kernel, read, send = kernels.passive_ds_reading_tick, robot.read_dynamics, robot.send
-        cp, cs, gp, gs = ctrl.params, ctrl.state, guard.params, guard.state
-        buf, torque, work, push = robot.reading, guard.torque, self._work, self.push_speed
-        unreferenced = ctrl.reference_orientation is None  # no reset yet
+        law = self._ticks or self._bind()
+        read, send, torque = self.robot.read_dynamics, self.robot.send, self._torque
         for j in range(n_ticks):
             read()
-            if unreferenced:  # start the slerp reference at the tool's orientation
-                lay = robot.layout
-                ctrl.reference_orientation = buf[lay.quaternion : lay.quaternion + 4].copy()
-                unreferenced = False
-            w = (j + 1) / n_ticks
-            consts = self._consts if self._geometry is not None else self._constants()
-            code = kernel(buf, seg, a, w, consts, cp, cs, gp, gs, work)
-            if code == 0:
-                send(torque.tolist())
-            else:  # not factorisable (NaN state): the numpy tick, as it always was
-                q, dq, x, quat, jac, m, b = self._reading()
-                mu = seg[0:3] + w * (seg[3:6] - seg[0:3])
-                v = seg[6:9] + w * (seg[9:12] - seg[6:9])
-                normal, target = self.task.contact_geometry(x.tolist())
-                extra = self.residual_velocity(a) - push * normal
-                desired = ctrl.desired_velocity(x, mu, v, extra)
-                tau = ctrl.torques(q, dq, jac, m, b, desired, quat, target)
-                robot.command(tau, q, dq, m, b)
+            law(seg, a, (j + 1) / n_ticks)
+            send(torque.tolist())
             tick()
+
+    def _bind(self) -> PassiveDSTick:
+        """The backend's tick function; an episode run before any reset starts the slerp
+        reference at the tool's orientation."""
+        if self.controller.reference_orientation is None:
+            self.robot.read_pose()
+            self.controller.reference_orientation = self.robot.reading.quaternion.copy()
+        self._ticks = law = self.backend.passive_ds(self)
+        return law
 
 
 class JointTanhAction(ActionType):
@@ -272,11 +245,17 @@ class JointTanhAction(ActionType):
     robot : ArmRobot
     task : SurfaceTask
     push_speed : float
+    backend : TickBackend
     margin : float
         Fraction of the half range kept free at each limit (the band the targets live
         in; the servo's band clip keeps positions in it too, up to its lag).
     scale : float
         Tanh-space offset of a full action.
+
+    Attributes
+    ----------
+    q_target, dq_ff : ndarray (n,)
+        The step's joint targets and the velocity fed forward (written by the first tick).
     """
 
     name = "joint_tanh"
@@ -286,23 +265,24 @@ class JointTanhAction(ActionType):
         robot: ArmRobot,
         task: SurfaceTask,
         push_speed: float,
+        backend: TickBackend,
         *,
         margin: float = 0.05,
         scale: float = 0.5,
     ) -> None:
         from spil.imitation.dmp.tanh_space import TanhJointMap
 
-        super().__init__(robot, task, push_speed)
         limits = robot.limits
-        self.map = TanhJointMap(limits.lower, limits.upper, margin=margin)
+        self.map = mp = TanhJointMap(limits.lower, limits.upper, margin=margin)
         self.scale = float(scale)
-        self.space = spaces.Box(-1.0, 1.0, shape=(limits.lower.shape[0],), dtype=np.float32)
-        self.servo = JointServoController(self.map.lower, self.map.upper)
-        mp = self.map
+        self.push_speed = float(push_speed)
         # [t_max, band lower (n), band upper (n), q_o (n), q_e (n)] for the compiled step
         self._map_params = np.concatenate(([mp.t_max], mp.lower, mp.upper, mp.q_o, mp.q_e))
+        super().__init__(robot, task, push_speed, backend)
         n = limits.lower.shape[0]
-        self._q_target, self._dq_ff = np.zeros(n), np.zeros(n)
+        self.space = spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32)
+        self.servo = JointServoController(mp.lower, mp.upper)
+        self.q_target, self.dq_ff = np.zeros(n), np.zeros(n)
         self.reset_geometry()
 
     def _scalars(self) -> tuple[float, float]:
@@ -330,51 +310,24 @@ class JointTanhAction(ActionType):
         return q + dq, dq_ff
 
     def run(self, a: np.ndarray, seg: np.ndarray, n_ticks: int, tick: Callable[[], None]) -> None:
+        first, law = self._ticks or self._bind()
         robot = self.robot
-        kernels = fast.kernels()
-        if kernels is not None:
-            return self._run_compiled(kernels, a, seg, n_ticks, tick)
-        q, dq = robot.joint_state()
-        x, quat, jac = robot.tool_kinematics(q)
-        q_ref, dq_ff = self.reference(q, x, quat, jac, seg[3:6], seg[9:12])
-        q_target = self.targets(q_ref, a)
-        for _ in range(n_ticks):
-            q, dq = robot.joint_state()
-            m, b = robot.mass_matrix(q), robot.bias_torques(q, dq)
-            robot.command(self.servo.torques(q, dq, q_target, dq_ff, m, b), q, dq, m, b)
+        send, torque = robot.send, self._torque
+        # the first tick reads everything: the targets need the pose and the Jacobian
+        robot.read_dynamics()
+        first(seg, a)
+        send(torque.tolist())
+        tick()
+        read_joints, read_mass_bias = robot.read_joints, robot.read_mass_bias
+        for _ in range(n_ticks - 1):
+            read_mass_bias(*read_joints())
+            law()
+            send(torque.tolist())
             tick()
 
-    def _run_compiled(self, kernels, a, seg: np.ndarray, n_ticks: int, tick) -> None:
-        """:meth:`run` through :func:`spil.envs.core._tick_kernels.servo_reference_tick`
-        (the targets and the first tick) and
-        :func:`~spil.envs.core._tick_kernels.servo_reading_tick` (the other ticks)."""
-        robot = self.robot
-        buf, guard, sp = robot.reading, robot.guard, self.servo.params
-        gp, gs, torque, send = guard.params, guard.state, guard.torque, robot.send
-        q_target, dq_ff = self._q_target, self._dq_ff
-        # the state, Jacobian, mass matrix and bias of the step's start (the reference
-        # step's and the first tick's: nothing moves between them)
-        robot.read_dynamics()
-        consts = self._consts if self._geometry is not None else self._constants()
-        work = self._work
-        code = kernels.servo_reference_tick(buf, seg, a, consts, q_target, dq_ff, sp, gp, gs, work)
-        if code == -2:  # NaN state: the numpy step, which reports it as it always did
-            qa, _, xa, quat, jac, _, _ = self._reading()
-            q_ref, dq_ff = self.reference(qa, xa, quat, jac, seg[3:6], seg[9:12])
-            q_target = self.targets(q_ref, a)
-            code = kernels.servo_reading_tick(buf, q_target, dq_ff, sp, gp, gs, work)
-        kernel = kernels.servo_reading_tick
-        for j in range(n_ticks):
-            if j:
-                robot.read_mass_bias(*robot.read_joints())
-                code = kernel(buf, q_target, dq_ff, sp, gp, gs, work)
-            if code == 0:
-                send(torque.tolist())
-            else:  # singular M (NaN state): the numpy tick, as it always was
-                qa, dqa, _, _, _, ma, ba = self._reading()
-                tau = self.servo.torques(qa, dqa, q_target, dq_ff, ma, ba)
-                robot.command(tau, qa, dqa, ma, ba)
-            tick()
+    def _bind(self) -> ServoTicks:
+        self._ticks = ticks = self.backend.servo(self)
+        return ticks
 
 
 ACTION_CLASSES: dict[str, type[ActionType]] = {

@@ -224,7 +224,7 @@ class PassiveDSController:
         # Block-diagonal velocity gain [D(xi_dot_d), d_rot I]; D is refreshed each tick.
         self._gain = np.zeros((6, 6))
         self._gain[3:, 3:] = gains.d_rot * np.eye(3)
-        # Flat parameters and state shared with the compiled tick (spil.envs.core.fast):
+        # Flat parameters and state shared with the compiled tick (spil.envs.core.backend):
         # [d1, d2, h, v_eps, k_rot, d_rot, k_null, d_null, slerp_w, dt, posture (n)] and
         # the slerp reference (4).
         g = gains
@@ -373,7 +373,7 @@ class JointServoController:
         self.kv = float(kv)
         self.kd = float(kd)
         self.v_max = float(v_max)
-        # [kv, kd, v_max, lower (n), upper (n)] for the compiled tick (spil.envs.core.fast)
+        # [kv, kd, v_max, lower (n), upper (n)] for the compiled tick (spil.envs.core.backend)
         self.params = np.concatenate(([self.kv, self.kd, self.v_max], self.lower, self.upper))
 
     def torques(

@@ -85,13 +85,13 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike
 
 from spil._util.checks import as_float_array, check_positive
-from spil.envs.core import fast, geometry
 from spil.envs.core.actions import (
     ACTION_TYPES,
     CartesianResidualAction,
     JointTanhAction,
     validate_action,
 )
+from spil.envs.core.backend import PYTHON, StepFigures, select_backend
 from spil.envs.core.control import PassiveDSGains
 from spil.envs.core.lifecycle import LifecycleEnv, render_camera
 from spil.envs.core.markers import TaskMarkers
@@ -171,6 +171,7 @@ class RobotTaskEnv(LifecycleEnv):
         render_distance: float | None = None,
         render_yaw: float | None = None,
         render_pitch: float | None = None,
+        backend: str = "auto",
     ) -> None:
         super().__init__()
         self._check_render_mode(render_mode)
@@ -194,6 +195,7 @@ class RobotTaskEnv(LifecycleEnv):
         self.gains = gains if gains is not None else PassiveDSGains()
         self.push_speed = float(push_speed)
         self.reward_weights = reward_weights if reward_weights is not None else RewardWeights()
+        self.backend = select_backend(backend)
         self.sim = BulletSim(render_mode, timestep=1.0 / self.physics_hz, camera=camera)
         self._closed = False
         try:
@@ -225,12 +227,13 @@ class RobotTaskEnv(LifecycleEnv):
                 self.robot,
                 task,
                 self.push_speed,
+                self.backend,
                 gains=self.gains,
                 dt=1.0 / self.physics_hz,
                 max_speed=max_residual_speed,
             )
         else:
-            self.action_map = JointTanhAction(self.robot, task, self.push_speed)
+            self.action_map = JointTanhAction(self.robot, task, self.push_speed, self.backend)
         self.action_space = self.action_map.space
         n = self.robot.n_joints
         lim = self.robot.limits
@@ -242,15 +245,14 @@ class RobotTaskEnv(LifecycleEnv):
         high = np.concatenate(
             [lim.upper, vel, pos, [1.0], pos, np.full(6, _CHOLESKY_BOUND), pos, [1.0, 1.0]]
         )
-        self._obs_low = low.astype(np.float32)
-        self._obs_high = high.astype(np.float32)
-        self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
+        self.observation_low = low.astype(np.float32)
+        self.observation_high = high.astype(np.float32)
+        self.observation_space = spaces.Box(
+            self.observation_low, self.observation_high, dtype=np.float32
+        )
         self._n = n
         self.track: PriorTrack | None = None
-        self._geometry: np.ndarray | None = None
-        # what the compiled step writes (spil.envs.core._tick_kernels.step_outcome)
-        self._outcome = np.zeros(7 + n)
-        self._obs = np.zeros(low.shape[0], dtype=np.float32)
+        self._outcome: Callable[[int], StepFigures] | None = None  # bound per episode
         # pending pushes: (link, force (3,), ticks left, world point (3,) or None)
         self._external: list[tuple[int, np.ndarray, int, list[float] | None]] = []
 
@@ -340,33 +342,17 @@ class RobotTaskEnv(LifecycleEnv):
             self.track = _lru_get(self._base_tracks, key, lambda: prior.track(self.n_steps))
         self._via_steps = [int(round(v.time * self.control_hz)) for v in vps]
         self.via_errors = [math.nan] * len(vps)
-        self._prior_obs = self._prior_observations()
+        self.prior_observations = self._prior_observations()
 
         self.sim.restore_state("initial")
         self._start_scene()
-        self._geometry = geom = self.task.compiled_geometry()
-        robot, tr = self.robot, self.track
-        # the episode's arguments of the compiled step's outcome (_tick_kernels.step_outcome)
-        table = np.concatenate(
-            (tr.means, tr.cholesky.reshape(-1, 9), tr.log_norm[:, None], self._prior_obs), axis=1
-        )
-        consts = np.concatenate(
-            (
-                robot.tool_offset,
-                geom if geom is not None else np.zeros(geometry.SIZE),
-                robot.limits.lower,
-                robot.limits.upper,
-                self._obs_low,
-                self._obs_high,
-            )
-        )
-        self._outcome_args = (robot.reading, table, consts, self._obs, self._outcome)
+        self._outcome = None
         if self.markers is not None:
             self.markers.show_plan(self.track.means, [v.position for v in vps])
         start = self.track.means[0]
         self._place_tool(start)
         q, _ = self.robot.joint_state()
-        x, quat, _ = self.robot.tool_kinematics(q)
+        x, quat, _ = self.robot.tool_kinematics()
         self.action_map.reset(q, quat)
         self.robot.guard.reset()
         self._external = []
@@ -377,8 +363,11 @@ class RobotTaskEnv(LifecycleEnv):
         for i, step_i in enumerate(self._via_steps):
             if step_i == 0:  # a via-point at t = 0 is met (or not) by the initial placement
                 self.via_errors[i] = float(np.linalg.norm(x - vps[i].position))
-        obs = self._observation(q, np.zeros(self._n), x)
-        return obs, self._info(x, None)
+        # the start is measured in numpy, whatever the backend (once an episode)
+        f = PYTHON.outcome(self)(0)
+        d, tracking = f.surface_distance, f.tracking_error
+        info = self._assemble_info(x, None, d, tracking, f.margins, f.margin)
+        return self._extend_observation(f.observation, x), info
 
     def _start_scene(self) -> None:
         """Set up the episode's scene after the snapshot is restored (here: nothing; the
@@ -397,50 +386,20 @@ class RobotTaskEnv(LifecycleEnv):
         k, tr = self.k, self.track
         self.action_map.run(a, tr.segments[k], self.n_substeps, self._tick)
         self.k = k = k + 1
-        kernels = fast.kernels()
-        if kernels is None or self._geometry is None:
-            return self._step_outcome(k)
-        self.robot.read_pose()
-        out = self._outcome
-        code = kernels.step_outcome(k, k / self.n_steps, *self._outcome_args)
-        if code:
-            self._raise_not_finite(code)
-        x0, x1, x2, d, tracking, log_likelihood, margin = out[:7].tolist()
-        x = self._x = out[:3].copy()
+        f = (self._outcome or self._bind_outcome())(k)
+        x = self._x = f.x
+        d = f.surface_distance
         if self.markers is not None and k % 2 == 0 and abs(d) <= INK_DISTANCE:
             self.markers.ink(x)
         via = self._record_via_points(k, x) if self._via_steps else ()
-        terms = reward_terms(self.reward_weights, tr, k, x, d, via, log_likelihood)
-        info = self._assemble_info(x, terms, d, tracking, out[7:].copy(), margin)
-        obs = self._extend_observation(self._obs.copy(), x)
+        terms = reward_terms(self.reward_weights, tr, k, x, d, via, f.log_likelihood)
+        info = self._assemble_info(x, terms, d, f.tracking_error, f.margins, f.margin)
+        obs = self._extend_observation(f.observation, x)
         return obs, terms["reward"], False, k >= self.n_steps, info
 
-    def _step_outcome(self, k: int) -> tuple[np.ndarray, float, bool, bool, dict]:
-        """The end of :meth:`step` in numpy (no numba, or a task without a compiled geometry)."""
-        qt, dqt = self.robot.raw_state()
-        q, dq = np.array(qt), np.array(dqt)
-        if not math.isfinite(sum(qt) + sum(dqt)):  # a float sum: the exact check if it isn't
-            _check_finite_state(q, dq)
-        x = self._x = self.robot.tool_position()
-        d = self.task.signed_distance(x)
-        if self.markers is not None and k % 2 == 0 and abs(d) <= INK_DISTANCE:
-            self.markers.ink(x)
-        tr = self.track
-        terms = reward_terms(self.reward_weights, tr, k, x, d, self._record_via_points(k, x))
-        info = self._info(x, terms, d, q)
-        return self._observation(q, dq, x), terms["reward"], False, k >= self.n_steps, info
-
-    def _raise_not_finite(self, code: int) -> None:
-        """Raise the ``FloatingPointError`` of a compiled step's code (1 state, 2 observation)."""
-        robot = self.robot
-        lay, n = robot.layout, robot.n_joints
-        q = robot.reading[lay.q : lay.q + n].copy()
-        dq = robot.reading[lay.dq : lay.dq + n].copy()
-        if code == 1:
-            _check_finite_state(q, dq)
-        x = robot.reading_tool_point()
-        obs = np.concatenate((q, dq, x, (self.k / self.n_steps,), self._prior_obs[self.k]))
-        raise FloatingPointError(f"observation is not finite: {obs}")
+    def _bind_outcome(self) -> Callable[[int], StepFigures]:
+        self._outcome = outcome = self.backend.outcome(self)
+        return outcome
 
     def _check_steppable(self) -> None:
         self._check_open()
@@ -550,41 +509,11 @@ class RobotTaskEnv(LifecycleEnv):
             via[rows, 4] = 1.0
         return np.concatenate((tr.means, tr.tril, via), axis=1)
 
-    def _observation(self, q: np.ndarray, dq: np.ndarray, x: np.ndarray) -> np.ndarray:
-        k = self.k
-        obs = np.concatenate((q, dq, x, (k / self.n_steps,), self._prior_obs[k]))
-        # clipping would pass NaN through; a float sum is finite only if every entry is
-        # (the exact check when it is not: finite entries may overflow it)
-        if not math.isfinite(sum(obs.tolist())) and not np.isfinite(obs).all():
-            raise FloatingPointError(f"observation is not finite: {obs}")
-        # np.clip's Python wrapper costs more than the two ufuncs (equal on finite values)
-        out = obs.astype(np.float32)
-        np.maximum(out, self._obs_low, out=out)
-        return self._extend_observation(np.minimum(out, self._obs_high, out=out), x)
-
     def _extend_observation(self, base: np.ndarray, x: np.ndarray) -> Any:
         """The observation returned for the base one ``base`` (float32, clipped) at tool
         point ``x`` (here ``base`` itself; the varied envs of :mod:`spil.envs.core.goal`
         append their entries)."""
         return base
-
-    def _info(self, x: np.ndarray, terms: dict | None, d: float | None = None, q=None) -> dict:
-        k = self.k
-        if d is None:
-            d = self.task.signed_distance(x)
-        if q is None:
-            q, _ = self.robot.joint_state()
-        # the distance to the mean in plain floats (np.linalg.norm's sqrt of the sum of
-        # squares, to the rounding of its dot's summation order)
-        x0, x1, x2 = x.tolist()
-        m0, m1, m2 = self.track.mean_floats(k)
-        r0, r1, r2 = x0 - m0, x1 - m1, x2 - m2
-        tracking = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-        margins = self.robot.limit_margins(q)
-        values = margins.tolist()
-        # min() of finite floats is margins.min(); NaN (or inf) takes numpy's reduction
-        margin = min(values) if math.isfinite(sum(values)) else float(_min(margins))
-        return self._assemble_info(x, terms, d, tracking, margins, margin)
 
     def _assemble_info(
         self,
@@ -640,9 +569,6 @@ class RobotTaskEnv(LifecycleEnv):
         self.sim.close()
 
 
-_min = np.minimum.reduce
-
-
 def _lru_get(cache: OrderedDict, key: Hashable, build: Callable[[], Any]) -> Any:
     """``cache[key]``, built by ``build()`` if absent; keeps the ``_CACHE_SIZE`` latest keys."""
     if key in cache:
@@ -653,14 +579,6 @@ def _lru_get(cache: OrderedDict, key: Hashable, build: Callable[[], Any]) -> Any
     while len(cache) > _CACHE_SIZE:
         cache.popitem(last=False)
     return value
-
-
-def _check_finite_state(q: np.ndarray, dq: np.ndarray) -> None:
-    """Raise ``FloatingPointError`` if the simulated joint state is not finite."""
-    if not (np.isfinite(q).all() and np.isfinite(dq).all()):
-        raise FloatingPointError(
-            f"the physics produced a non-finite joint state (q = {q}, q_dot = {dq}); call reset()"
-        )
 
 
 def _bounded(value, name: str, low: float, high: float, *, open_low: bool = False) -> float:

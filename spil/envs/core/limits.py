@@ -122,7 +122,7 @@ class JointLimitGuard:
         self.deceleration = float(deceleration)
         n = lower.shape[0]
         self.n = n
-        # Flat parameters and state shared with the compiled tick (spil.envs.core.fast):
+        # Flat parameters and state shared with the compiled tick (spil.envs.core.backend):
         # params [dt, deceleration, observer, lower (n), upper (n), effort (n)],
         # state [has_predicted, active, saturated, predicted (n), disturbance (n),
         # v_free (n), torque (n)].

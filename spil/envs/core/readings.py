@@ -1,14 +1,15 @@
 """One float64 array holding what pybullet reports of an arm at a physics tick.
 
-The compiled ticks (:mod:`spil.envs.core._tick_kernels`) read the arm's state, tool link
-pose, Jacobian, mass matrix and bias from one flat array instead of pybullet's nested
-tuples: passing a nested tuple to a compiled function costs numba a type inspection and a
-conversion per float at every call (about 6 us a tick for a 7-joint arm), while
-:meth:`struct.Struct.pack_into` writes the same floats into a preallocated array in a
-quarter of that. :class:`ReadingLayout` gives the offsets; :func:`packer` builds the
-packing functions.
+Both tick backends (:mod:`spil.envs.core.backend`) read the arm's state, tool link pose,
+Jacobian, mass matrix and bias from this array: it is the one way the envs read the robot
+(:meth:`spil.envs.core.robot.ArmRobot.read_dynamics` and its siblings fill it). The
+compiled ticks take it as it is; the numpy ticks take copies of its blocks
+(:meth:`Reading.arrays`). Passing pybullet's nested tuples to a compiled function instead
+would cost numba a type inspection and a conversion per float at every call (about 6 us a
+tick for a 7-joint arm), while :meth:`struct.Struct.pack_into` writes the same floats into
+the preallocated array in a quarter of that.
 
-Layout for ``n`` joints (``ReadingLayout(n)``)::
+Layout for ``n`` joints (:class:`ReadingLayout`)::
 
     [q (n), q_dot (n), link position (3), link quaternion (4),
      Jacobian rows (6 n: linear rows, then angular rows), mass matrix (n n, row by row),
@@ -18,8 +19,13 @@ Layout for ``n`` joints (``ReadingLayout(n)``)::
 from __future__ import annotations
 
 import struct
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from itertools import chain
+
+import numpy as np
+
+_rows = chain.from_iterable  # the floats of a matrix given as rows, in order
 
 
 @dataclass(frozen=True)
@@ -49,56 +55,107 @@ class ReadingLayout:
             object.__setattr__(self, name, value)
 
 
-def packer(offset: int, blocks: Sequence[tuple[int, int]]) -> Callable[..., None]:
-    """``pack(buffer, *args)``: the floats of ``args`` written into ``buffer`` from ``offset``.
+class Reading:
+    """The reading array of an arm of ``n`` joints, the packing of pybullet's results into
+    it, and views of its blocks.
 
-    Parameters
+    Each ``pack_*`` method takes what the pybullet calls return (sequences of floats; the
+    Jacobian's and the mass matrix's rows as sequences of rows) and writes it at its
+    :class:`ReadingLayout` offsets; an argument of another length makes it raise
+    ``struct.error``. The Jacobian's linear and angular parts are three rows each whatever
+    ``n``, so they are unpacked row by row; the mass matrix's ``n`` rows are chained.
+
+    Attributes
     ----------
-    offset : int
-        Index of the first float written (a :class:`ReadingLayout` offset).
-    blocks : sequence of (rows, length)
-        One entry per argument: ``(0, length)`` for a flat sequence of ``length`` floats,
-        ``(rows, length)`` for ``rows`` rows of ``length`` floats each (a nested tuple, as
-        pybullet returns matrices). An argument of another length makes the call raise
-        ``struct.error``.
-
-    Notes
-    -----
-    The call unpacks every row into one argument list (``*a[0], *a[1], ...``), written out
-    as source once per block structure: iterating a chain of rows costs about twice as
-    much per call.
+    layout : ReadingLayout
+    array : ndarray (layout.size,)
+        The float64 array (a view of a ``bytearray``: ``pack_into`` writes into a
+        bytearray several times faster than into an ndarray's buffer).
+    q, dq, position, quaternion, bias : ndarray
+        Views of the blocks, ``(n,)``, ``(n,)``, ``(3,)``, ``(4,)``, ``(n,)``.
+    jacobian, mass : ndarray
+        Views ``(6, n)`` and ``(n, n)``.
     """
-    offset = int(offset)
-    if offset < 0:
-        raise ValueError(f"offset must be >= 0, got {offset!r}")
-    names = [f"a{i}" for i in range(len(blocks))]
-    parts: list[str] = []
-    count = 0
-    for name, (rows, length) in zip(names, blocks):
-        rows, length = int(rows), int(length)
-        if rows < 0 or length < 1:
-            raise ValueError(f"blocks must be (rows >= 0, length >= 1) pairs, got {list(blocks)}")
-        parts.extend([f"*{name}"] if rows == 0 else [f"*{name}[{j}]" for j in range(rows)])
-        count += max(rows, 1) * length
-    pack = struct.Struct(f"{count}d").pack_into
-    source = f"lambda buffer, {', '.join(names)}: pack(buffer, {8 * offset}, {', '.join(parts)})"
-    return eval(source, {"pack": pack})  # noqa: S307  (the source is built above from ints)
 
+    def __init__(self, n: int) -> None:
+        self.layout = lay = ReadingLayout(n)
+        n = lay.n
+        self._bytes = bytearray(8 * lay.size)
+        self.array = a = np.frombuffer(self._bytes)
+        self._joints = struct.Struct(f"{2 * n}d").pack_into
+        self._pose = struct.Struct(f"{2 * n + 7}d").pack_into
+        self._kinematics = struct.Struct(f"{lay.mass}d").pack_into
+        self._mass_bias = struct.Struct(f"{n * n + n}d").pack_into
+        self._dynamics = struct.Struct(f"{lay.size}d").pack_into
+        self._mass_offset = 8 * lay.mass
+        self.q, self.dq = a[lay.q : lay.q + n], a[lay.dq : lay.dq + n]
+        self.position = a[lay.position : lay.position + 3]
+        self.quaternion = a[lay.quaternion : lay.quaternion + 4]
+        self.jacobian = a[lay.jacobian : lay.mass].reshape(6, n)
+        self.mass = a[lay.mass : lay.bias].reshape(n, n)
+        self.bias = a[lay.bias : lay.bias + n]
 
-def joint_columns(n: int) -> Callable[[Sequence], tuple[list[float], list[float]]]:
-    """``columns(states) -> (q, q_dot)``: the positions and velocities (lists of ``n``
-    floats) of a ``getJointStates`` result, each entry ``(position, velocity, reaction
-    forces, applied torque)``.
+    def pack_joints(self, q: Sequence[float], dq: Sequence[float]) -> None:
+        """Write the joint positions and velocities."""
+        self._joints(self._bytes, 0, *q, *dq)
 
-    Written out as source for ``n`` (``[s[0][0], s[1][0], ...]``): half the cost of two
-    list comprehensions, which pay for a frame and an iterator each.
-    """
-    n = int(n)
-    if n < 1:
-        raise ValueError(f"n must be a positive number of joints, got {n!r}")
-    q = ", ".join(f"s[{i}][0]" for i in range(n))
-    dq = ", ".join(f"s[{i}][1]" for i in range(n))
-    return eval(f"lambda s: ([{q}], [{dq}])", {})  # noqa: S307  (the source is built from ints)
+    def pack_pose(
+        self, q: Sequence[float], dq: Sequence[float], position: Sequence, quaternion: Sequence
+    ) -> None:
+        """Write the joint state and the tool link's pose."""
+        self._pose(self._bytes, 0, *q, *dq, *position, *quaternion)
+
+    def pack_kinematics(
+        self,
+        q: Sequence[float],
+        dq: Sequence[float],
+        position: Sequence,
+        quaternion: Sequence,
+        linear: Sequence[Sequence[float]],
+        angular: Sequence[Sequence[float]],
+    ) -> None:
+        """Write the joint state, the tool link's pose and the Jacobian (3 + 3 rows)."""
+        l0, l1, l2 = linear
+        a0, a1, a2 = angular
+        self._kinematics(
+            self._bytes, 0, *q, *dq, *position, *quaternion, *l0, *l1, *l2, *a0, *a1, *a2
+        )
+
+    def pack_mass_bias(self, mass: Sequence[Sequence[float]], bias: Sequence[float]) -> None:
+        """Write the mass matrix (``n`` rows) and the bias torques."""
+        self._mass_bias(self._bytes, self._mass_offset, *_rows(mass), *bias)
+
+    def pack_dynamics(
+        self,
+        q: Sequence[float],
+        dq: Sequence[float],
+        position: Sequence,
+        quaternion: Sequence,
+        linear: Sequence[Sequence[float]],
+        angular: Sequence[Sequence[float]],
+        mass: Sequence[Sequence[float]],
+        bias: Sequence[float],
+    ) -> None:
+        """Write every block (:meth:`pack_kinematics`, then :meth:`pack_mass_bias`)."""
+        l0, l1, l2 = linear
+        a0, a1, a2 = angular
+        self._dynamics(
+            self._bytes, 0, *q, *dq, *position, *quaternion,
+            *l0, *l1, *l2, *a0, *a1, *a2, *_rows(mass), *bias,
+        )  # fmt: skip
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """Copies of ``q, q_dot, link position, link quaternion, J, M, b`` (what the numpy
+        ticks compute with)."""
+        return (
+            self.q.copy(),
+            self.dq.copy(),
+            self.position.copy(),
+            self.quaternion.copy(),
+            self.jacobian.copy(),
+            self.mass.copy(),
+            self.bias.copy(),
+        )
 
 
 def work_size(n: int) -> int:

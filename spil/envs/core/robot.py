@@ -15,11 +15,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from operator import itemgetter
 
 import numpy as np
 
 from spil.envs.core.limits import JointLimitGuard
-from spil.envs.core.readings import ReadingLayout, joint_columns, packer
+from spil.envs.core.readings import Reading
 from spil.envs.core.sim import BulletSim
 
 
@@ -130,19 +131,13 @@ class ArmRobot:
         self._motor_array = c.setJointMotorControlArray
         self._torque_mode = c.TORQUE_CONTROL
         self._zero = [0.0] * self.n_joints
-        n = self.n_joints
-        self.layout = layout = ReadingLayout(n)
-        # pack_into writes into a bytearray several times faster than into an ndarray's
-        # buffer; ``reading`` is the float64 view of it the compiled ticks read
-        self._reading_bytes = bytearray(8 * layout.size)
-        self.reading = np.frombuffer(self._reading_bytes)
-        self._columns = joint_columns(n)
-        pose = [(0, n), (0, n), (0, 3), (0, 4)]
-        self._pack_pose = packer(0, pose)
-        self._pack_joints = packer(0, pose[:2])
-        self._pack_kinematics = packer(0, [*pose, (3, n), (3, n)])
-        self._pack_mass_bias = packer(layout.mass, [(n, n), (0, n)])
-        self._pack_dynamics = packer(0, [*pose, (3, n), (3, n), (n, n), (0, n)])
+        #: What pybullet reported at the last read (spil.envs.core.readings)
+        self.reading = reading = Reading(self.n_joints)
+        self._pack_joints, self._pack_pose = reading.pack_joints, reading.pack_pose
+        self._pack_kinematics = reading.pack_kinematics
+        self._pack_mass_bias, self._pack_dynamics = reading.pack_mass_bias, reading.pack_dynamics
+        lay = reading.layout
+        self._pose_view = reading.array[lay.position : lay.position + 7]
         self.guard = JointLimitGuard(
             self.limits.lower, self.limits.upper, self.limits.effort, sim.timestep
         )
@@ -164,47 +159,31 @@ class ArmRobot:
             self.body, self.joint_indices, c.VELOCITY_CONTROL, forces=self._zero
         )
 
-    # -------------------------------------------------------------- state
-    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Joint positions and velocities, each ``(n,)``."""
-        states = self._get_joint_states(self.body, self.joint_indices)
-        q = np.array([s[0] for s in states])
-        dq = np.array([s[1] for s in states])
-        return q, dq
-
-    def raw_state(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        """:meth:`joint_state` as tuples of floats (the compiled ticks' input)."""
-        states = self._get_joint_states(self.body, self.joint_indices)
-        return tuple([s[0] for s in states]), tuple([s[1] for s in states])
-
-    # -------------------------------------------------- readings (compiled ticks)
-    def read_dynamics(self) -> None:
-        """Read a tick into :attr:`reading` (:class:`~spil.envs.core.readings.ReadingLayout`):
-        joint state, tool link pose, Jacobian at the tool point, mass matrix and bias, from
-        the same pybullet calls in the same order as :meth:`joint_state`,
-        :meth:`tool_kinematics`, :meth:`mass_matrix` and :meth:`bias_torques`."""
-        body, link, zero = self.body, self.tool_link, self._zero
-        q, dq = self._columns(self._get_joint_states(body, self.joint_indices))
-        st = self._get_link_state(body, link, 0, 1)
-        lin, ang = self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
-        m = self._mass_matrix(body, q)
-        b = self._inverse_dynamics(body, q, dq, zero)
-        self._pack_dynamics(self._reading_bytes, q, dq, st[4], st[5], lin, ang, m, b)
-
-    def read_kinematics(self) -> tuple[list[float], list[float]]:
-        """Read the joint state, tool link pose and Jacobian into :attr:`reading` (the calls
-        of :meth:`joint_state` and :meth:`tool_kinematics`); returns ``q, q_dot`` as lists."""
-        body, link, zero = self.body, self.tool_link, self._zero
-        q, dq = self._columns(self._get_joint_states(body, self.joint_indices))
-        st = self._get_link_state(body, link, 0, 1)
-        lin, ang = self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
-        self._pack_kinematics(self._reading_bytes, q, dq, st[4], st[5], lin, ang)
-        return q, dq
-
+    # ------------------------------------------ reading the state (the one way)
+    # Every reader fills :attr:`reading` (spil.envs.core.readings) from the same pybullet
+    # calls; the convenience queries below copy out of it.
     def read_joints(self) -> tuple[list[float], list[float]]:
         """Read the joint state into :attr:`reading`; returns ``q, q_dot`` as lists."""
-        q, dq = self._columns(self._get_joint_states(self.body, self.joint_indices))
-        self._pack_joints(self._reading_bytes, q, dq)
+        states = self._get_joint_states(self.body, self.joint_indices)
+        q, dq = [*map(_position, states)], [*map(_velocity, states)]
+        self._pack_joints(q, dq)
+        return q, dq
+
+    def read_pose(self) -> None:
+        """Read the joint state and the tool link pose into :attr:`reading`."""
+        states = self._get_joint_states(self.body, self.joint_indices)
+        st = self._get_link_state(self.body, self.tool_link, 0, 1)
+        self._pack_pose([*map(_position, states)], [*map(_velocity, states)], st[4], st[5])
+
+    def read_kinematics(self) -> tuple[list[float], list[float]]:
+        """Read the joint state, the tool link pose and the Jacobian at the tool point into
+        :attr:`reading`; returns ``q, q_dot`` as lists."""
+        body, link, zero = self.body, self.tool_link, self._zero
+        states = self._get_joint_states(body, self.joint_indices)
+        q, dq = [*map(_position, states)], [*map(_velocity, states)]
+        st = self._get_link_state(body, link, 0, 1)
+        lin, ang = self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
+        self._pack_kinematics(q, dq, st[4], st[5], lin, ang)
         return q, dq
 
     def read_mass_bias(self, q: list[float], dq: list[float]) -> None:
@@ -213,33 +192,36 @@ class ArmRobot:
         body = self.body
         m = self._mass_matrix(body, q)
         b = self._inverse_dynamics(body, q, dq, self._zero)
-        self._pack_mass_bias(self._reading_bytes, m, b)
+        self._pack_mass_bias(m, b)
 
-    def read_pose(self) -> None:
-        """Read the joint state and tool link pose into :attr:`reading` (the calls of
-        :meth:`joint_state` and :meth:`tool_position`)."""
-        q, dq = self._columns(self._get_joint_states(self.body, self.joint_indices))
-        st = self._get_link_state(self.body, self.tool_link, 0, 1)
-        self._pack_pose(self._reading_bytes, q, dq, st[4], st[5])
+    def read_dynamics(self) -> None:
+        """Read everything a tick may use into :attr:`reading`: joint state, tool link pose,
+        Jacobian at the tool point, mass matrix and bias (in the layout of
+        :class:`~spil.envs.core.readings.ReadingLayout`)."""
+        body, link, zero = self.body, self.tool_link, self._zero
+        states = self._get_joint_states(body, self.joint_indices)
+        q, dq = [*map(_position, states)], [*map(_velocity, states)]
+        st = self._get_link_state(body, link, 0, 1)
+        lin, ang = self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
+        m = self._mass_matrix(body, q)
+        b = self._inverse_dynamics(body, q, dq, zero)
+        self._pack_dynamics(q, dq, st[4], st[5], lin, ang, m, b)
 
-    def reading_tool_point(self) -> np.ndarray:
-        """The tool point (3,) of the pose in :attr:`reading` (as :meth:`tool_position`)."""
-        o = self.layout.position
-        values = self.reading[o : o + 7].tolist()
+    def tool_point(self) -> np.ndarray:
+        """The tool point (3,) of the pose in :attr:`reading`: the link position plus the
+        link quaternion applied to the tool offset, in plain floats."""
+        values = self._pose_view.tolist()
         return np.array(_point(values[:3], values[3:], self._tool_offset_list))
 
-    def send(self, tau: list[float]) -> None:
-        """Send torques that already passed the guard (the compiled ticks' last step)."""
-        self._motor_array(self.body, self.joint_indices, self._torque_mode, forces=tau)
+    # ------------------------------------------- convenience queries (resets, IK, tests)
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint positions and velocities, each ``(n,)`` (through :meth:`read_joints`)."""
+        q, dq = self.read_joints()
+        return np.array(q), np.array(dq)
 
-    def tool_kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Forward kinematics and geometric Jacobian of the tool point.
-
-        Parameters
-        ----------
-        q : ndarray (n,)
-            The current joint positions (pybullet's forward kinematics reads the body
-            state; ``q`` feeds the Jacobian and must be that same state).
+    def tool_kinematics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Forward kinematics and geometric Jacobian of the tool point at the current state
+        (through :meth:`read_kinematics`).
 
         Returns
         -------
@@ -251,14 +233,21 @@ class ArmRobot:
             Linear rows, then angular rows, world frame (``calculateJacobian`` at the
             tool point; checked against finite differences in the tests).
         """
-        st = self._get_link_state(self.body, self.tool_link, computeForwardKinematics=1)
-        quat = np.array(st[5])
-        p = np.array(st[4]) + _rotate(st[5], self._tool_offset_list)
-        lin, ang = self._jacobian(
-            self.body, self.tool_link, self._tool_offset_list, q.tolist(), self._zero, self._zero
-        )
-        return p, quat, np.array(lin + ang)
+        self.read_kinematics()
+        r = self.reading
+        return self.tool_point(), r.quaternion.copy(), r.jacobian.copy()
 
+    def tool_position(self) -> np.ndarray:
+        """Tool centre point (3,), world frame, at the current state (through
+        :meth:`read_pose`)."""
+        self.read_pose()
+        return self.tool_point()
+
+    def send(self, tau: list[float]) -> None:
+        """Send torques that already passed the guard (the end of every tick)."""
+        self._motor_array(self.body, self.joint_indices, self._torque_mode, forces=tau)
+
+    # ---------------------------------------------------- the model at a configuration
     def bias_torques(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """Gravity plus Coriolis torques ``(n,)``: inverse dynamics at zero acceleration."""
         return np.asarray(self._inverse_dynamics(self.body, q.tolist(), dq.tolist(), self._zero))
@@ -266,11 +255,6 @@ class ArmRobot:
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Joint-space inertia matrix ``(n, n)``."""
         return np.asarray(self._mass_matrix(self.body, q.tolist()), dtype=float)
-
-    def tool_position(self) -> np.ndarray:
-        """Tool centre point (3,), world frame, at the current state."""
-        st = self._get_link_state(self.body, self.tool_link, computeForwardKinematics=1)
-        return np.array(_tool_point(st, self._tool_offset_list))
 
     def set_joint_positions(self, q: np.ndarray) -> None:
         """Teleport the joints to ``q`` (n,) with zero velocity (resets only, not a control)."""
@@ -318,7 +302,7 @@ class ArmRobot:
         err = np.inf
         for _ in range(int(iterations)):
             self.set_joint_positions(q)
-            p, quat, jac = self.tool_kinematics(q)
+            p, quat, jac = self.tool_kinematics()
             e = np.concatenate([position - p, rotation_error(quaternion, quat)])
             err = float(np.linalg.norm(e[:3]))
             if err < tolerance and np.linalg.norm(e[3:]) < 1e-5:
@@ -340,8 +324,8 @@ class ArmRobot:
         """Send a controller's torque ``(n,)`` through the joint-limit guard.
 
         Every torque an environment sends goes through the guard
-        (:class:`spil.envs.core.limits.JointLimitGuard`), here or, on the compiled path
-        (:mod:`spil.envs.core.fast`), inside the tick's kernel before :meth:`send`: it
+        (:class:`spil.envs.core.limits.JointLimitGuard`), here or inside the tick function
+        of the env's backend (:mod:`spil.envs.core.backend`) before :meth:`send`: it
         changes the torque on the joints that would otherwise move towards a limit faster
         than its braking barrier allows.
         ``q, dq, mass_matrix, bias`` are the state the torque was computed at.
@@ -371,13 +355,8 @@ def quaternion_matrix(q: np.ndarray) -> np.ndarray:
     )
 
 
-def _rotate(q, v) -> np.ndarray:
-    """Rotate the 3-vector ``v`` by the unit quaternion ``q = (x, y, z, w)`` (plain floats)."""
-    return np.array(_rotated(q, v))
-
-
 def _rotated(q, v) -> tuple[float, float, float]:
-    """:func:`_rotate` as a tuple of floats."""
+    """The 3-vector ``v`` rotated by the unit quaternion ``q = (x, y, z, w)``, in floats."""
     x, y, z, w = q
     vx, vy, vz = v
     tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
@@ -388,12 +367,12 @@ def _rotated(q, v) -> tuple[float, float, float]:
     )
 
 
-def _tool_point(st: tuple, offset: list[float]) -> tuple[float, float, float]:
-    """Tool point of a ``getLinkState`` result: link frame origin plus the rotated offset."""
-    return _point(st[4], st[5], offset)
-
-
 def _point(p, quaternion, offset: list[float]) -> tuple[float, float, float]:
     """``p + R(quaternion) offset`` in plain floats."""
     r = _rotated(quaternion, offset)
     return (p[0] + r[0], p[1] + r[1], p[2] + r[2])
+
+
+# the positions and velocities of a getJointStates result (a C-level map is cheaper per
+# call than a comprehension, which pays for a frame)
+_position, _velocity = itemgetter(0), itemgetter(1)

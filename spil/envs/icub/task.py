@@ -21,7 +21,8 @@ steps of one rollout. :func:`rollout_costs` (and the method of the same name) ev
 stack of ``Theta`` at once, equal to :func:`rollout_cost` row by row to rounding (tested to
 1e-12 relative): with numba installed (the ``fast`` extra) by the compiled loops of
 :mod:`spil.envs.icub._rollout_kernels` (IK and cost per step in one pass, about 0.3 ms per
-rollout here against 30-40 ms for the reference loop), otherwise by numpy vectorised over the
+rollout here against 30-40 ms for the reference loop; the envs' one switch decides,
+:func:`spil.envs.core.backend.resolve`), otherwise by numpy vectorised over the
 rollouts (the Newton corrections of a step applied to the rollouts that still need them),
 which pays from batches of tens of rollouts. ``scripts/benchmark_icub_rollouts.py``
 measures both.
@@ -38,8 +39,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spil._util.checks import as_float_array, check_int, check_positive
-from spil._util.compiled import NUMBA_ALLOWED, load_compiled
+from spil._util.compiled import load_compiled
 from spil._util.linalg import logdet_spd, spd_inverse
+from spil.envs.core.backend import resolve
 from spil.envs.icub.demonstrations import TASK_DURATIONS, TASKS, load_demonstrations
 from spil.envs.icub.ik import _DAMPING, NullSpaceIK, inverse3
 from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS, check_active_joints, hand_kinematics
@@ -52,11 +54,6 @@ from spil.imitation.sequencing import (
     normalized_gaussian_basis,
     sequence_references,
 )
-
-#: Run batched rollouts with the compiled loops of :mod:`spil.envs.icub._rollout_kernels`
-#: when numba is installed (the ``fast`` extra); ``SPIL_DISABLE_NUMBA=1`` or ``False`` here
-#: selects the numpy path.
-USE_NUMBA = NUMBA_ALLOWED
 
 CARTESIAN_NOISE = 0.005  # m, noise floor of the (t, x) task models
 JOINT_NOISE = 0.01  # rad, noise floor of the (t, q) task models
@@ -420,9 +417,11 @@ class SequencingTask:
         thetas : array_like, shape (B, O * d) or (B, O, d)
         compiled : bool, optional
             ``True``: the compiled loops (numba, the ``fast`` extra; ``ImportError``
-            without it); ``False``: numpy, vectorised over the rollouts; default: compiled
-            when :data:`USE_NUMBA` and numba imports. Both agree with :meth:`rollout` to
-            rounding (tested); the compiled path is 10-40x faster (``scripts/benchmark_envs.py``).
+            without it); ``False``: numpy, vectorised over the rollouts; default: the
+            envs' one switch, :func:`spil.envs.core.backend.resolve` (compiled when numba
+            is installed and ``SPIL_DISABLE_NUMBA`` unset), if numba imports. Both agree
+            with :meth:`rollout` to rounding (tested); the compiled path is 10-40x faster
+            (``scripts/benchmark_icub_rollouts.py``).
 
         Raises
         ------
@@ -589,8 +588,10 @@ def _kernels():
 
 
 def _use_compiled(compiled: bool | None) -> bool:
+    """Whether the rollouts run compiled: ``compiled``, or by default the envs' one switch
+    (:func:`spil.envs.core.backend.resolve`) when the kernels import."""
     if compiled is None:
-        return USE_NUMBA and _kernels() is not None
+        return resolve("auto") == "compiled" and _kernels() is not None
     return bool(compiled)
 
 
