@@ -36,6 +36,9 @@ import numpy as np
 from spil.envs.core import readings
 
 _jit = numba.njit(cache=True, error_model="numpy")
+# the named steps of a kernel: inlined into it (numba's own inlining; LLVM's alone leaves
+# the calls and their array arguments, ~8% of a tick)
+_step = numba.njit(cache=True, error_model="numpy", inline="always")
 
 C_SCALARS = 10  # scalar entries of ctrl_params before the posture
 G_SCALARS = 3  # scalar entries of guard_params and guard_state before the per-joint blocks
@@ -284,22 +287,64 @@ def _passive_ds(
     ``J J^T + 1e-4 I`` or ``M + dt B`` cannot be factorised (NaN state): then neither
     state array was changed, and the caller runs the numpy tick instead, which behaves
     as it always did on such input.
+
+    The steps are those of :meth:`PassiveDSController.torques`, one helper each: the
+    desired velocity (eq. 9.2), the slerp reference and its rotation error, the gain
+    ``[D, d_rot I]`` and the wrench, the null-space projector, ``tau_0`` and ``B``, and the
+    backward-Euler damping; then the guard.
     """
     n = len(q)
     d1, d2, h, v_eps = cp[0], cp[1], cp[2], cp[3]
     k_rot, d_rot, k_null, d_null = cp[4], cp[5], cp[6], cp[7]
     slerp_w, dt = cp[8], cp[9]
     posture = cp[C_SCALARS : C_SCALARS + n]
-    # desired velocity, eq. (9.2) with feed-forward (as desired_velocity, interpolated)
-    o = 0
-    des = work[o : o + 3]
-    o += 3
+    # the temporaries, one block of work each
+    des, gain, wrench = work[0:3], work[3:39].reshape((6, 6)), work[39:45]
+    jjt, low = work[45:81].reshape((6, 6)), work[81:117].reshape((6, 6))
+    o = 117
+    xs, o = work[o : o + 6 * n].reshape((6, n)), o + 6 * n
+    gj, o = work[o : o + 6 * n].reshape((6, n)), o + 6 * n
+    null_t, o = work[o : o + n * n].reshape((n, n)), o + n * n
+    b_mat, o = work[o : o + n * n].reshape((n, n)), o + n * n
+    a, o = work[o : o + n * n].reshape((n, n)), o + n * n
+    e, tau0, rhs, tau = (
+        work[o : o + n],
+        work[o + n : o + 2 * n],
+        work[o + 2 * n : o + 3 * n],
+        work[o + 3 * n : o + 4 * n],
+    )
+    o += 4 * n
+    _desired_velocity(x, mu0, mu1, v0, v1, w, h, extra, push, normal, des)
+    ax, ay, az, aw = _slerp(cs, target, slerp_w)  # the new reference
+    rx, ry, rz = _rotation_vector(ax, ay, az, aw, quat)
+    _gain_and_wrench(des, d1, d2, v_eps, d_rot, k_rot, rx, ry, rz, gain, wrench)
+    if not _damped_cholesky(jac, n, jjt, low):
+        return -1
+    _null_space(jac, low, n, xs, null_t)
+    _task_torque(jac, wrench, null_t, q, posture, k_null, n, e, tau0)
+    _velocity_gain(jac, gain, null_t, d_null, n, gj, b_mat)
+    if not _backward_euler(m, dq, b_mat, tau0, bias, dt, n, a, rhs, tau):
+        return -1
+    code = _guard(tau, q, dq, m, bias, gp, gs, n, work[o:])
+    if code >= 0:  # the tick is done: keep the new reference (on -1 nothing changed)
+        cs[0], cs[1], cs[2], cs[3] = ax, ay, az, aw
+    return code
+
+
+@_step
+def _desired_velocity(x, mu0, mu1, v0, v1, w, h, extra, push, normal, des):  # pragma: no cover
+    """Eq. (9.2) with feed-forward, the segment interpolated at ``w``, into ``des`` (3,)
+    (:meth:`PassiveDSController.desired_velocity`)."""
     for i in range(3):
         mu = mu0[i] + w * (mu1[i] - mu0[i])
         v = v0[i] + w * (v1[i] - v0[i])
         des[i] = v + h * (mu - x[i]) + (extra[i] - push * normal[i])
-    # slerp reference (control.slerp)
-    r = cs
+
+
+@_step
+def _slerp(r, target, w):  # pragma: no cover - compiled
+    """The reference ``r`` (4,) moved towards ``target`` (4,) by :func:`control.slerp` at
+    ``w``, as four floats (``r`` is not written)."""
     a0, a1, a2, a3 = r[0], r[1], r[2], r[3]
     b0, b1, b2, b3 = target[0], target[1], target[2], target[3]
     dot = a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3
@@ -308,19 +353,24 @@ def _passive_ds(
         dot = -dot
     if dot > 0.9995:
         c0, c1, c2, c3 = (
-            a0 + slerp_w * (b0 - a0),
-            a1 + slerp_w * (b1 - a1),
-            a2 + slerp_w * (b2 - a2),
-            a3 + slerp_w * (b3 - a3),
+            a0 + w * (b0 - a0),
+            a1 + w * (b1 - a1),
+            a2 + w * (b2 - a2),
+            a3 + w * (b3 - a3),
         )
     else:
         omega = math.acos(dot)
         so = math.sin(omega)
-        f0, f1 = math.sin((1.0 - slerp_w) * omega) / so, math.sin(slerp_w * omega) / so
+        f0, f1 = math.sin((1.0 - w) * omega) / so, math.sin(w * omega) / so
         c0, c1, c2, c3 = f0 * a0 + f1 * b0, f0 * a1 + f1 * b1, f0 * a2 + f1 * b2, f0 * a3 + f1 * b3
     nn = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2 + c3 * c3)
-    ax, ay, az, aw = c0 / nn, c1 / nn, c2 / nn, c3 / nn  # the new reference
-    # rotation error log(q_r q^-1) (control.rotation_error / quat_log)
+    return c0 / nn, c1 / nn, c2 / nn, c3 / nn
+
+
+@_step
+def _rotation_vector(ax, ay, az, aw, quat):  # pragma: no cover - compiled
+    """``log(q_a q^-1)`` (3 floats) of ``q_a = (ax, ay, az, aw)`` and ``quat`` (4,)
+    (:func:`control.rotation_error`, :func:`control.quat_log`: the shortest way)."""
     bx, by, bz, bw = -quat[0], -quat[1], -quat[2], quat[3]
     ex = aw * bx + ax * bw + ay * bz - az * by
     ey = aw * by - ax * bz + ay * bw + az * bx
@@ -330,9 +380,15 @@ def _passive_ds(
         ex, ey, ez, ew = -ex, -ey, -ez, -ew
     en = math.sqrt(ex * ex + ey * ey + ez * ez)
     scale = 2.0 if en < 1e-12 else 2.0 * math.atan2(en, ew) / en
-    # gain [D, d_rot I] (control.damping_matrix) and wrench
-    gain = work[o : o + 36].reshape((6, 6))
-    o += 36
+    return scale * ex, scale * ey, scale * ez
+
+
+@_step
+def _gain_and_wrench(
+    des, d1, d2, v_eps, d_rot, k_rot, rx, ry, rz, gain, wrench
+):  # pragma: no cover
+    """The velocity gain ``[D(des), d_rot I]`` (6, 6) (:func:`control.damping_matrix`) and
+    the wrench ``[D des, k_rot r]`` (6,) for the rotation error ``r``."""
     gain[:, :] = 0.0
     speed = math.sqrt(des[0] * des[0] + des[1] * des[1] + des[2] * des[2])
     if speed <= 0.0 or d1 == d2:
@@ -346,38 +402,32 @@ def _passive_ds(
                 gain[i, j] = (d2 if i == j else 0.0) + c * (des[i] * des[j])
     for i in range(3, 6):
         gain[i, i] = d_rot
-    wrench = work[o : o + 6]
-    o += 6
     for i in range(3):
         wrench[i] = gain[i, 0] * des[0] + gain[i, 1] * des[1] + gain[i, 2] * des[2]
-    wrench[3] = k_rot * (scale * ex)
-    wrench[4] = k_rot * (scale * ey)
-    wrench[5] = k_rot * (scale * ez)
-    # J J^T + 1e-4 I, Cholesky, X = (J J^T + l^2 I)^-1 J
-    jjt = work[o : o + 36].reshape((6, 6))
-    low = work[o + 36 : o + 72].reshape((6, 6))
-    o += 72
-    if not _damped_cholesky(jac, n, jjt, low):
-        return -1
-    xs = work[o : o + 6 * n].reshape((6, n))
-    o += 6 * n
+    wrench[3] = k_rot * rx
+    wrench[4] = k_rot * ry
+    wrench[5] = k_rot * rz
+
+
+@_step
+def _null_space(jac, low, n, xs, null_t):  # pragma: no cover - compiled
+    """``N^T = I - J^T X`` (n, n) with ``X = (J J^T + l^2 I)^-1 J`` (6, n) into ``xs``, from
+    the Cholesky factor ``low`` of ``J J^T + l^2 I``."""
     xs[:, :] = jac
     _cholesky_solve(low, xs)
-    # N^T = I - J^T X, tau_0, B = J^T G J + d_null N^T
-    null_t = work[o : o + n * n].reshape((n, n))
-    o += n * n
     for i in range(n):
         for j in range(n):
             acc = 0.0
             for k in range(6):
                 acc += jac[k, i] * xs[k, j]
             null_t[i, j] = (1.0 if i == j else 0.0) - acc
-    e = work[o : o + n]
-    o += n
+
+
+@_step
+def _task_torque(jac, wrench, null_t, q, posture, k_null, n, e, tau0):  # pragma: no cover
+    """``tau_0 = J^T wrench - k_null N^T (q - posture)`` into ``tau0`` (``e`` is scratch)."""
     for i in range(n):
         e[i] = q[i] - posture[i]
-    tau0 = work[o : o + n]
-    o += n
     for i in range(n):
         acc = 0.0
         for k in range(6):
@@ -386,27 +436,29 @@ def _passive_ds(
         for j in range(n):
             acc2 += null_t[i, j] * e[j]
         tau0[i] = acc - k_null * acc2
-    gj = work[o : o + 6 * n].reshape((6, n))
-    o += 6 * n
+
+
+@_step
+def _velocity_gain(jac, gain, null_t, d_null, n, gj, b_mat):  # pragma: no cover - compiled
+    """``B = J^T G J + d_null N^T`` into ``b_mat`` (``gj`` = ``G J`` is scratch)."""
     for i in range(6):
         for j in range(n):
             acc = 0.0
             for k in range(6):
                 acc += gain[i, k] * jac[k, j]
             gj[i, j] = acc
-    b_mat = work[o : o + n * n].reshape((n, n))
-    o += n * n
     for i in range(n):
         for j in range(n):
             acc = 0.0
             for k in range(6):
                 acc += jac[k, i] * gj[k, j]
             b_mat[i, j] = acc + d_null * null_t[i, j]
-    # backward-Euler damping: (M + dt B) dq+ = M dq + dt tau_0
-    a = work[o : o + n * n].reshape((n, n))
-    o += n * n
-    rhs = work[o : o + n]
-    o += n
+
+
+@_step
+def _backward_euler(m, dq, b_mat, tau0, bias, dt, n, a, rhs, tau):  # pragma: no cover
+    """``tau = tau_0 - B dq+ + b`` with ``(M + dt B) dq+ = M dq + dt tau_0`` (``a`` and
+    ``rhs`` are scratch); False if ``M + dt B`` is singular."""
     for i in range(n):
         acc = 0.0
         for j in range(n):
@@ -414,18 +466,13 @@ def _passive_ds(
             acc += m[i, j] * dq[j]
         rhs[i] = acc + dt * tau0[i]
     if not _lu_solve(a, rhs, n):
-        return -1
-    tau = work[o : o + n]
-    o += n
+        return False
     for i in range(n):
         acc = 0.0
         for j in range(n):
             acc += b_mat[i, j] * rhs[j]
         tau[i] = tau0[i] - acc + bias[i]
-    code = _guard(tau, q, dq, m, bias, gp, gs, n, work[o:])
-    if code >= 0:  # the tick is done: keep the new reference (on -1 nothing changed)
-        r[0], r[1], r[2], r[3] = ax, ay, az, aw
-    return code
+    return True
 
 
 @_jit
@@ -471,22 +518,13 @@ def servo_reference(
     the numpy step, which reports such input as it always did.
     """
     n = len(q)
-    ax, ay, az, aw = target[0], target[1], target[2], target[3]
-    bx, by, bz, bw = -quat[0], -quat[1], -quat[2], quat[3]
-    ex = aw * bx + ax * bw + ay * bz - az * by
-    ey = aw * by - ax * bz + ay * bw + az * bx
-    ez = aw * bz + ax * by - ay * bx + az * bw
-    ew = aw * bw - ax * bx - ay * by - az * bz
-    if ew < 0.0:
-        ex, ey, ez, ew = -ex, -ey, -ez, -ew
-    en = math.sqrt(ex * ex + ey * ey + ez * ez)
-    sc = 2.0 if en < 1e-12 else 2.0 * math.atan2(en, ew) / en
+    rx, ry, rz = _rotation_vector(target[0], target[1], target[2], target[3], quat)
     c = 0.1 * push
     rhs = np.zeros((6, 2))
     for i in range(3):
         rhs[i, 0] = mu[i] - x[i] - c * normal[i]
         rhs[i, 1] = v[i]
-    rhs[3, 0], rhs[4, 0], rhs[5, 0] = sc * ex, sc * ey, sc * ez
+    rhs[3, 0], rhs[4, 0], rhs[5, 0] = rx, ry, rz
     jjt, low = np.empty((6, 6)), np.empty((6, 6))
     if not _damped_cholesky(jac, n, jjt, low):
         return False
