@@ -116,11 +116,10 @@ def test_metadata_is_a_constant(env_id):
 
 
 def test_render_fps_is_the_control_rate():
-    import inspect
-
+    from spil.envs.core.config import EnvConfig
     from spil.envs.core.env import RobotTaskEnv
 
-    default_hz = inspect.signature(RobotTaskEnv).parameters["control_hz"].default
+    default_hz = EnvConfig().control_hz
     assert RobotTaskEnv.metadata["render_fps"] == default_hz == 120.0
     env = _make("spil/KukaWriting-v0", control_hz=60.0, render_mode="rgb_array")
     try:

@@ -19,7 +19,7 @@ def _reference_prior_block(u, k: int) -> np.ndarray:
     first via-point (in the given order) whose step is at or after ``k``."""
     tr = u.track
     rows, cols = np.tril_indices(3)
-    nxt = next((i for i, s in enumerate(u._via_steps) if s >= k), None)
+    nxt = next((i for i, s in enumerate(u.episode.via_steps) if s >= k), None)
     if nxt is None:
         via = np.zeros(5)
     else:
@@ -44,7 +44,8 @@ def test_prior_block_is_the_per_step_definition(via_points):
         u = env.unwrapped
         obs, _ = env.reset(seed=0, options={"via_points": via_points} if via_points else None)
         n = u.robot.n_joints
-        block = u._prior_observations()
+        block = u.task.observation_entries(u.episode)
+        np.testing.assert_array_equal(block, u.prior_observations)
         assert block.shape == (u.n_steps + 1, 14)
         for k in range(u.n_steps + 1):
             np.testing.assert_array_equal(block[k], _reference_prior_block(u, k))

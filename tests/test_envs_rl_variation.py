@@ -18,8 +18,7 @@ from hypothesis import strategies as st
 
 import spil.envs  # noqa: F401  (registers the ids)
 from spil.envs.core.goal import normalised_error, surface_frame
-from spil.envs.kuka.envs import POLISHING_SHIFT, WRITING_SHIFT
-from spil.envs.registration import RL_ENV_IDS
+from spil.envs.registration import POLISHING_SHIFT, RL_ENV_IDS, WRITING_SHIFT
 
 WRITING = "spil/KukaWritingVaried-v0"
 POLISHING = "spil/KukaPolishingVaried-v0"
@@ -101,7 +100,7 @@ def _zero(obs, env):
 
 def _oracle(obs, env):
     """The residual that holds the tool on the moved surface: a = h g / V."""
-    return np.clip(25.0 * env.offset / env.action_map.max_speed, -1, 1).astype(np.float32)
+    return np.clip(25.0 * env.task.offset / env.action_map.max_speed, -1, 1).astype(np.float32)
 
 
 @pytest.mark.parametrize("env_id", [WRITING, POLISHING])
@@ -204,7 +203,7 @@ def test_copies_replay_the_drawn_task(envs):
         env.step(a)
     clone = copy.deepcopy(env)
     try:
-        np.testing.assert_array_equal(clone.offset, env.offset)
+        np.testing.assert_array_equal(clone.task.offset, env.task.offset)
         np.testing.assert_array_equal(clone.step(a)[0], env.step(a)[0])
         np.testing.assert_array_equal(
             clone.reset()[1]["scene_offset"], env.reset()[1]["scene_offset"]

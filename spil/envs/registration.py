@@ -1,7 +1,18 @@
 """The table of spil environments registered with Gymnasium under the ``spil/`` namespace.
 
-Add an environment by appending one row to ``_TABLE`` (the thesis settings, ``ENV_IDS``)
-or ``_RL_TABLE`` (the varied RL benchmark, ``RL_ENV_IDS``); the tests iterate over both.
+Adding an environment
+---------------------
+A task family is a task class (:class:`spil.envs.core.task.SurfaceTask`, see the recipe in
+that module's docstring) and a row of :data:`_TASK_TABLE`: ``TaskRow(id, "module:Class",
+max_episode_steps)``. Its id is then a :class:`~spil.envs.core.env.RobotTaskEnv` of the
+row's robot and that task, built by :func:`make_task_env`; ``gym.make(id, **kwargs)`` takes
+the task class's constructor arguments and the env options of
+:class:`~spil.envs.core.config.EnvConfig` (flat, as :meth:`EnvConfig.from_options
+<spil.envs.core.config.EnvConfig.from_options>` names them). A row with a ``shift`` is a
+varied id: its task is wrapped in a :class:`~spil.envs.core.goal.GoalTask` moving the surface
+in that box at every reset, which adds ``reward_type`` and ``goal_conditioned``. An
+environment with its own class (the iCub) is a row of :data:`_ENV_TABLE`. The tests iterate
+over :data:`ENV_IDS` and :data:`RL_ENV_IDS`.
 
 ``max_episode_steps`` is each env's own episode length at its registered defaults (the
 env truncates there itself; the tests check the two agree): KUKA writing ``round(T f)``
@@ -13,22 +24,79 @@ with the LASA "N" reference's duration ``T = 4.99 s`` at ``f = 120 Hz``, polishi
 
 from __future__ import annotations
 
+import importlib
+import inspect
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
 import gymnasium
 
-# (id, entry point, default kwargs, max_episode_steps)
-_TABLE: list[tuple[str, str, dict, int]] = [
-    ("spil/ICubSequencing-v0", "spil.envs.icub.env:ICubSequencingEnv", {}, 200),
-    ("spil/KukaWriting-v0", "spil.envs.kuka.envs:KukaWritingEnv", {}, 599),
-    ("spil/KukaPolishing-v0", "spil.envs.kuka.envs:KukaPolishingEnv", {}, 720),
-]
+if TYPE_CHECKING:
+    from spil.envs.core.env import RobotTaskEnv
 
+KUKA_IIWA = "spil.envs.kuka.robot:KukaIiwa"
+WRITING = "spil.envs.kuka.writing:WritingTask"
+POLISHING = "spil.envs.kuka.polishing:PolishingTask"
+# The varied ids' surface offsets (m, half widths of the uniform box per world axis): the
+# board (with its stand) +-2.5 cm in x and y, +-1 cm in z; the ball +-2 cm per axis.
+WRITING_SHIFT = (0.025, 0.025, 0.01)
+POLISHING_SHIFT = (0.02, 0.02, 0.02)
+GOAL_OPTIONS = ("reward_type", "goal_conditioned")  # what a shift adds (GoalTask's)
+
+
+@dataclass(frozen=True)
+class TaskRow:
+    """A task id: a :class:`~spil.envs.core.env.RobotTaskEnv` of ``robot`` and ``task``.
+
+    Attributes
+    ----------
+    env_id : str
+    task : str
+        ``"module:callable"`` returning the :class:`~spil.envs.core.task.SurfaceTask` (a
+        task class); its parameters are the id's task keyword arguments.
+    max_episode_steps : int
+    kwargs : mapping
+        Registered defaults (task arguments and env options).
+    shift : (3,) tuple of float, optional
+        A varied id: the half widths (m) of the surface's offset box.
+    robot : str
+        ``"module:callable"`` ``(sim, tool) -> ArmRobot``.
+    """
+
+    env_id: str
+    task: str
+    max_episode_steps: int
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
+    shift: tuple[float, float, float] | None = None
+    robot: str = KUKA_IIWA
+
+
+# (id, entry point, default kwargs, max_episode_steps): envs with their own class
+_ENV_TABLE: list[tuple[str, str, dict, int]] = [
+    ("spil/ICubSequencing-v0", "spil.envs.icub.env:ICubSequencingEnv", {}, 200),
+]
+# the thesis settings
+_TASK_TABLE: list[TaskRow] = [
+    TaskRow("spil/KukaWriting-v0", WRITING, 599),
+    TaskRow("spil/KukaPolishing-v0", POLISHING, 720),
+]
 # The RL benchmark (README "RL benchmark", :mod:`spil.envs.core.goal`): the surface moves at
 # every reset, by an offset drawn from ``np_random`` that the prior does not know; dense or
-# sparse rewards, Box or goal-conditioned Dict observations; 20 Hz, the thesis durations.
-_W, _P = "spil.envs.kuka.envs:KukaWritingVariedEnv", "spil.envs.kuka.envs:KukaPolishingVariedEnv"
-_RL_TABLE: list[tuple[str, str, dict, int]] = [
-    (f"spil/Kuka{name}Varied{variant}-v0", entry, kwargs, steps)
-    for name, entry, steps in (("Writing", _W, 100), ("Polishing", _P, 120))
+# sparse rewards, Box or goal-conditioned Dict observations; 20 Hz (a full residual action
+# 1 m/s), the thesis durations.
+_RL_TABLE: list[TaskRow] = [
+    TaskRow(
+        f"spil/Kuka{name}Varied{variant}-v0",
+        task,
+        steps,
+        {**kwargs, "control_hz": 20.0, "max_residual_speed": 1.0},
+        shift=shift,
+    )
+    for name, task, shift, steps in (
+        ("Writing", WRITING, WRITING_SHIFT, 100),
+        ("Polishing", POLISHING, POLISHING_SHIFT, 120),
+    )
     for variant, kwargs in (
         ("", {"reward_type": "dense"}),
         ("Sparse", {"reward_type": "sparse"}),
@@ -37,17 +105,102 @@ _RL_TABLE: list[tuple[str, str, dict, int]] = [
     )
 ]
 
-ENV_IDS: list[str] = [row[0] for row in _TABLE]
-RL_ENV_IDS: list[str] = [row[0] for row in _RL_TABLE]
+ENV_IDS: list[str] = [row[0] for row in _ENV_TABLE] + [row.env_id for row in _TASK_TABLE]
+RL_ENV_IDS: list[str] = [row.env_id for row in _RL_TABLE]
+# the task and robot callables make_task_env may import: those of registered rows
+_TASKS: set[str] = set()
+_ROBOTS: set[str] = set()
 
 
 def register_envs() -> None:
     """Register every row of the tables (idempotent)."""
-    for env_id, entry_point, kwargs, max_steps in _TABLE + _RL_TABLE:
+    for env_id, entry_point, kwargs, max_steps in _ENV_TABLE:
         if env_id not in gymnasium.registry:
             gymnasium.register(
-                id=env_id,
-                entry_point=entry_point,
-                kwargs=dict(kwargs),
-                max_episode_steps=max_steps,
+                id=env_id, entry_point=entry_point, kwargs=dict(kwargs), max_episode_steps=max_steps
             )
+    for row in _TASK_TABLE + _RL_TABLE:
+        register_task(row)
+
+
+def register_task(row: TaskRow) -> None:
+    """Register a task row with Gymnasium (idempotent by id): ``gym.make(row.env_id)`` then
+    builds the env through :func:`make_task_env`. A family outside this table (a project of
+    its own) registers its rows with this too."""
+    _TASKS.add(row.task)
+    _ROBOTS.add(row.robot)
+    if row.env_id in gymnasium.registry:
+        return
+    kwargs: dict[str, Any] = {"task": row.task, "robot": row.robot}
+    if row.shift is not None:
+        kwargs["shift"] = tuple(row.shift)
+    gymnasium.register(
+        id=row.env_id,
+        entry_point=f"{__name__}:make_task_env",
+        kwargs={**kwargs, **row.kwargs},
+        max_episode_steps=row.max_episode_steps,
+    )
+
+
+def make_task_env(
+    task: str,
+    robot: str = KUKA_IIWA,
+    *,
+    shift: tuple[float, float, float] | None = None,
+    render_mode: str | None = None,
+    **options: Any,
+) -> RobotTaskEnv:
+    """The env of a task row (the entry point ``gym.make`` calls for it).
+
+    Parameters
+    ----------
+    task, robot : str
+        The row's task and robot (``"module:callable"``, one of the table's).
+    shift : (3,) tuple of float, optional
+        The surface's offset box of a varied id (:class:`spil.envs.core.goal.GoalTask`).
+    render_mode : {None, "rgb_array", "human"}
+    **options
+        The task callable's parameters (for the writing task ``letter``,
+        ``demonstrations``, ``scale``), the env options of
+        :meth:`spil.envs.core.config.EnvConfig.option_names` (``action_type``,
+        ``duration``, ``control_hz``, ..., ``render_width``, ...; a task parameter of the
+        same name is not reachable), and with a ``shift`` ``reward_type`` and
+        ``goal_conditioned``. Any other name is a ``TypeError``.
+    """
+    from spil.envs.core.config import EnvConfig
+    from spil.envs.core.env import RobotTaskEnv
+    from spil.envs.core.goal import GoalTask
+
+    make_task, make_robot = _load(task, "task", _TASKS), _load(robot, "robot", _ROBOTS)
+    env_names = set(EnvConfig.option_names())
+    goal_names = set(GOAL_OPTIONS) if shift is not None else set()
+    task_names = set(inspect.signature(make_task).parameters) - env_names - goal_names
+    unknown = set(options) - env_names - goal_names - task_names
+    if unknown:
+        raise TypeError(
+            f"unexpected keyword arguments {sorted(unknown)} for the task {task}: it takes "
+            f"{sorted(task_names | goal_names)} and the env options {sorted(env_names)}"
+        )
+    surface = make_task(**{k: v for k, v in options.items() if k in task_names})
+    if shift is not None:
+        surface = GoalTask(surface, shift, **{k: v for k, v in options.items() if k in goal_names})
+    config = EnvConfig.from_options(**{k: v for k, v in options.items() if k in env_names})
+    return RobotTaskEnv(make_robot, surface, config, render_mode=render_mode)
+
+
+# What Gymnasium reads of an entry point before it calls it: the render modes, so that
+# "human" is taken as native (no HumanRendering wrapper) and others are warned about. The
+# env's own metadata, tested to be equal.
+make_task_env.metadata = {  # type: ignore[attr-defined]
+    "render_modes": ["rgb_array", "human"],
+    "render_fps": 120.0,
+}
+
+
+def _load(path: str, name: str, allowed: set[str]) -> Callable[..., Any]:
+    """The callable at ``"module:attribute"`` ``path``, one of ``allowed`` (the table's:
+    nothing else is imported)."""
+    if path not in allowed:
+        raise ValueError(f"{name} must be one of the registered {sorted(allowed)}, got {path!r}")
+    module, attribute = path.split(":")
+    return getattr(importlib.import_module(module), attribute)

@@ -7,9 +7,10 @@ the action and the prior's segment of this step, it reads the robot at every phy
 :mod:`spil.envs.core.limits`), sends it and lets the env advance the world by one tick.
 The loop is the same on both backends; only the tick function differs.
 
-Adding an action type: a subclass of :class:`ActionType` (its ``name``, ``space`` and
-:meth:`~ActionType.run`), a row of :data:`ACTION_CLASSES`, and its tick function in both
-backends (:class:`spil.envs.core.backend.TickBackend`).
+Adding an action type: a subclass of :class:`ActionType` (its ``name``, ``space``,
+:meth:`~ActionType.from_config` and :meth:`~ActionType.run`), a row of
+:data:`ACTION_CLASSES` (which makes its name a valid ``EnvConfig.action_type``), and its
+tick function in both backends (:class:`spil.envs.core.backend.TickBackend`).
 
 ``"cartesian_residual"`` (:class:`CartesianResidualAction`, default)
     ``a (3,)`` is a residual tool velocity ``max_speed * a`` added to the desired
@@ -49,10 +50,10 @@ from spil.envs.core.control import (
 from spil.envs.core.readings import work_size
 
 if TYPE_CHECKING:
+    from spil.envs.core.config import EnvConfig
     from spil.envs.core.robot import ArmRobot
     from spil.envs.core.task import SurfaceTask
 
-ACTION_TYPES = ("cartesian_residual", "joint_tanh")
 _GEOMETRY = 5  # offset of the geometry block in the compiled ticks' constants
 
 
@@ -115,6 +116,13 @@ class ActionType(ABC):
 
     name: str
     space: spaces.Box
+
+    @classmethod
+    @abstractmethod
+    def from_config(
+        cls, robot: ArmRobot, task: SurfaceTask, config: EnvConfig, backend: TickBackend
+    ) -> ActionType:
+        """The action type of an env with options ``config``."""
 
     def __init__(
         self, robot: ArmRobot, task: SurfaceTask, push_speed: float, backend: TickBackend
@@ -208,6 +216,20 @@ class CartesianResidualAction(ActionType):
         self.controller = PassiveDSController(gains, robot.home, dt)
         self.reset_geometry()
 
+    @classmethod
+    def from_config(
+        cls, robot: ArmRobot, task: SurfaceTask, config: EnvConfig, backend: TickBackend
+    ) -> CartesianResidualAction:
+        return cls(
+            robot,
+            task,
+            config.push_speed,
+            backend,
+            gains=config.gains,
+            dt=1.0 / config.physics_hz,
+            max_speed=config.max_residual_speed,
+        )
+
     def _scalars(self) -> tuple[float, float]:
         return self.max_speed, self.push_speed
 
@@ -285,6 +307,12 @@ class JointTanhAction(ActionType):
         self.q_target, self.dq_ff = np.zeros(n), np.zeros(n)
         self.reset_geometry()
 
+    @classmethod
+    def from_config(
+        cls, robot: ArmRobot, task: SurfaceTask, config: EnvConfig, backend: TickBackend
+    ) -> JointTanhAction:
+        return cls(robot, task, config.push_speed, backend)
+
     def _scalars(self) -> tuple[float, float]:
         return self.push_speed, self.scale
 
@@ -330,7 +358,9 @@ class JointTanhAction(ActionType):
         return ticks
 
 
+#: The action types by name (``EnvConfig.action_type``).
 ACTION_CLASSES: dict[str, type[ActionType]] = {
     CartesianResidualAction.name: CartesianResidualAction,
     JointTanhAction.name: JointTanhAction,
 }
+ACTION_TYPES = tuple(ACTION_CLASSES)

@@ -2,11 +2,18 @@
 
 :class:`RobotTaskEnv` composes a :class:`~spil.envs.core.sim.BulletSim`, an
 :class:`~spil.envs.core.robot.ArmRobot`, a :class:`~spil.envs.core.task.SurfaceTask` and the
-task's :class:`~spil.envs.core.priors.TrajectoryPrior`. Everything is loaded once in
-``__init__`` and snapshotted; ``reset`` restores the snapshot, adapts the prior to
-the episode's via-points, evaluates it on the episode's whole phase grid (one
-batched estimator call), and places the tool on the prior's start point by
-inverse kinematics.
+task's :class:`~spil.envs.core.priors.TrajectoryPrior`, with the options of an
+:class:`~spil.envs.core.config.EnvConfig`. Everything is loaded once in ``__init__`` and
+snapshotted; ``reset`` restores the snapshot, adapts the prior to the episode's
+via-points, evaluates it on the episode's whole phase grid (one batched estimator call),
+lets the task set up its scene and places the tool on the prior's start point by inverse
+kinematics.
+
+The shape is panda-gym's: the env steps the robot (the action type's control loop on the
+env's tick backend, :mod:`spil.envs.core.backend`) and measures the step's end (one
+:class:`~spil.envs.core.backend.StepFigures`); the task turns that into the reward,
+success and its part of the observation (:meth:`~spil.envs.core.task.SurfaceTask.score`,
+:meth:`~spil.envs.core.task.SurfaceTask.observe`).
 
 Timing
 ------
@@ -40,7 +47,8 @@ Observation (float32, finite bounds; values are clipped into them)
     ``[q (n), q_dot (n), x (3), phase (1), mu_t (3), chol(Sigma_t) lower triangle (6),
     next via-point position (3), its time to go / duration (1), via-point flag (1)]``.
 
-Reward: :func:`spil.envs.core.task.reward_terms`; every term is in ``info``.
+Reward: the task's (:meth:`spil.envs.core.task.SurfaceTask.score`; by default
+:func:`spil.envs.core.task.reward_terms`, every term in ``info``).
 
 Numerical failure: if the physics produces a non-finite joint state (e.g. under an
 absurdly large external force), ``step`` raises ``FloatingPointError`` instead of
@@ -62,7 +70,7 @@ Summary
 =============  ==============================================================
 observation    ``Box`` float32, ``2n + 23`` entries (above), clipped into bounds
 action         ``Box(-1, 1, (3,))`` (``cartesian_residual``) or ``(n,)`` (``joint_tanh``)
-reward         :func:`spil.envs.core.task.reward_terms`
+reward         the task's, by default :func:`spil.envs.core.task.reward_terms`
 success        ``info["is_success"]`` at every step (above)
 termination    never; truncated after ``n_steps`` (the registered ``max_episode_steps``)
 joint limits   guaranteed by :mod:`spil.envs.core.limits` for both action types
@@ -75,42 +83,30 @@ start point); the same seed, options and actions give bit-identical rollouts.
 
 from __future__ import annotations
 
-import math
 from collections import OrderedDict
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Callable, Hashable
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
-from spil._util.checks import as_float_array, check_positive
-from spil.envs.core.actions import (
-    ACTION_TYPES,
-    CartesianResidualAction,
-    JointTanhAction,
-    validate_action,
-)
+from spil._util.checks import as_float_array
+from spil.envs.core.actions import ACTION_CLASSES, ActionType, validate_action
 from spil.envs.core.backend import PYTHON, StepFigures, select_backend
-from spil.envs.core.control import PassiveDSGains
-from spil.envs.core.lifecycle import LifecycleEnv, render_camera
+from spil.envs.core.config import DEFAULT_CONTROL_HZ, MAX_DURATION, EnvConfig, bounded, substeps
+from spil.envs.core.lifecycle import LifecycleEnv
 from spil.envs.core.markers import TaskMarkers
 from spil.envs.core.priors import PriorTrack, TrajectoryPrior, ViaPointSpec, parse_via_points
 from spil.envs.core.robot import ArmRobot
 from spil.envs.core.sim import BulletSim
-from spil.envs.core.task import RewardWeights, SurfaceTask, reward_terms
+from spil.envs.core.task import POSITION_BOUND, Episode, Score, SurfaceTask
 
 RESET_OPTIONS = ("via_points", "duration", "control_hz", "demonstrations")
-MAX_DURATION = 300.0  # s: an episode's track is ~0.3 kB/step and its estimator call ~2 kB/step
 INK_DISTANCE = 2e-3  # m: the tool inks the surface within this distance of it
-MIN_CONTROL_HZ = 1.0  # Hz: at most physics_hz physics ticks per step
-MIN_PHYSICS_HZ, MAX_PHYSICS_HZ = 60.0, 2000.0  # Hz: stable contact ... cost of a second
-_NO_VIA_POINT = np.zeros(5)  # the observation's via-point block when none is ahead
-_NO_VIA_POINT.setflags(write=False)
-_POSITION_BOUND = 3.0  # m, every world position in the observation
-_CHOLESKY_BOUND = 1.0  # m, entries of the prior's Cholesky factor
-_DEFAULT_CONTROL_HZ = 120.0  # Hz, agent rate (and frame rate of rendered episodes)
 _CACHE_SIZE = 8  # un-adapted priors and tracks kept per env (the most recently used)
+
+RobotFactory = Callable[[BulletSim, str], ArmRobot]
 
 
 class RobotTaskEnv(LifecycleEnv):
@@ -119,153 +115,112 @@ class RobotTaskEnv(LifecycleEnv):
     Parameters
     ----------
     robot_factory : callable(sim, tool) -> ArmRobot
-        Builds the robot into the sim.
+        Builds the robot into the sim, carrying the task's tool.
     task : SurfaceTask
-        The task (scene, surface, prior).
+        The task (scene, surface, prior, objective); one env's own.
+    config : EnvConfig, optional
+        The options (action type, timing, via-points, gains, backend, camera); default
+        ``EnvConfig()``.
     render_mode : {None, "rgb_array", "human"}
-    action_type : {"cartesian_residual", "joint_tanh"}
-    duration : float, optional
-        Episode duration (s); default the task's.
-    control_hz : float
-        Agent rate (Hz); ``physics_hz`` must be a multiple of it.
-    physics_hz : float
-        Physics and torque rate (Hz).
-    via_points : optional
-        Default via-points of every episode (``reset(options={"via_points": ...})``
-        overrides them), see :func:`spil.envs.core.priors.parse_via_points`.
-    gains : PassiveDSGains, optional
-    push_speed : float
-        Constant desired speed into the surface (m/s).
-    max_residual_speed : float
-        Residual velocity of a full ``"cartesian_residual"`` action (m/s).
-    reward_weights : RewardWeights, optional
-    render_width, render_height, render_target_position, render_distance, render_yaw, render_pitch
-        Camera of ``rgb_array`` frames (panda-gym's names); absent ones take the task's
-        camera, see :func:`spil.envs.core.lifecycle.render_camera`.
+
+    Attributes
+    ----------
+    backend : TickBackend
+        The tick backend, chosen here from ``config.backend``.
+    episode : Episode or None
+        The current episode's prior track, via-points and running success (``None``
+        before the first ``reset``).
+    k, n_steps : int
+        The steps done in the episode, and its length.
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": _DEFAULT_CONTROL_HZ}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": DEFAULT_CONTROL_HZ}
 
     def __init__(
         self,
-        robot_factory: Callable[[BulletSim, str], ArmRobot],
+        robot_factory: RobotFactory,
         task: SurfaceTask,
+        config: EnvConfig | None = None,
         *,
         render_mode: str | None = None,
-        action_type: str = "cartesian_residual",
-        duration: float | None = None,
-        control_hz: float = _DEFAULT_CONTROL_HZ,
-        physics_hz: float = 240.0,
-        via_points: ViaPointSpec
-        | tuple
-        | dict
-        | Sequence[ViaPointSpec | tuple | dict]
-        | None = None,
-        gains: PassiveDSGains | None = None,
-        push_speed: float = 0.01,
-        max_residual_speed: float = 0.05,
-        reward_weights: RewardWeights | None = None,
-        render_width: int | None = None,
-        render_height: int | None = None,
-        render_target_position: Sequence[float] | None = None,
-        render_distance: float | None = None,
-        render_yaw: float | None = None,
-        render_pitch: float | None = None,
-        backend: str = "auto",
     ) -> None:
         super().__init__()
         self._check_render_mode(render_mode)
-        camera = render_camera(
-            task.camera,
-            render_width=render_width,
-            render_height=render_height,
-            render_target_position=render_target_position,
-            render_distance=render_distance,
-            render_yaw=render_yaw,
-            render_pitch=render_pitch,
-        )
-        if action_type not in ACTION_TYPES:
-            raise ValueError(
-                f"action_type must be one of {list(ACTION_TYPES)}, got {action_type!r}"
-            )
-        self.render_mode = render_mode
-        self.action_type = action_type
-        self.task = task
-        self.physics_hz = _bounded(physics_hz, "physics_hz", MIN_PHYSICS_HZ, MAX_PHYSICS_HZ)
-        self.gains = gains if gains is not None else PassiveDSGains()
-        self.push_speed = float(push_speed)
-        self.reward_weights = reward_weights if reward_weights is not None else RewardWeights()
-        self.backend = select_backend(backend)
-        self.sim = BulletSim(render_mode, timestep=1.0 / self.physics_hz, camera=camera)
-        self._closed = False
-        try:
-            self.robot = robot_factory(self.sim, task.tool)
-            self._guard_state = self.robot.guard.state
-            self._step_physics = self.sim.step_once
-            task.build(self.sim)
-            # Visual-only task markers, only in envs that render (see markers.py).
-            self.markers = TaskMarkers(self.sim) if render_mode is not None else None
-            self.sim.save_state("initial")
-        except Exception:
-            self.sim.close()
-            raise
-        self._default_duration = duration
-        self._set_control_hz(control_hz)
+        if config is None:
+            config = EnvConfig()
+        elif not isinstance(config, EnvConfig):
+            raise TypeError(f"config must be an EnvConfig, got {type(config).__name__}")
+        if not isinstance(task, SurfaceTask):
+            raise TypeError(f"task must be a SurfaceTask, got {type(task).__name__}")
+        self.render_mode, self.config, self.task = render_mode, config, task
+        self.action_type = config.action_type
+        self.physics_hz = config.physics_hz
+        self.backend = select_backend(config.backend)
+        self._build_world(robot_factory)
+        self._set_control_hz(config.control_hz)
         self._default_control_hz = self.control_hz
-        # The default episode's length (reset sets each episode's own).
-        self.n_steps = max(1, int(round(self._duration(None) * self.control_hz)))
-        self._last_custom: tuple | None = None
-        self._base_priors: OrderedDict[float, TrajectoryPrior] = OrderedDict()
-        self._base_tracks: OrderedDict[tuple[float, int], PriorTrack] = OrderedDict()
-        self._default_via_points = via_points
-        self.prior = self._base_prior(self._duration(None))
-        if via_points is not None:  # validate early
-            parse_via_points(via_points, self.prior.duration)
-
-        if action_type == "cartesian_residual":
-            self.action_map = CartesianResidualAction(
-                self.robot,
-                task,
-                self.push_speed,
-                self.backend,
-                gains=self.gains,
-                dt=1.0 / self.physics_hz,
-                max_speed=max_residual_speed,
-            )
-        else:
-            self.action_map = JointTanhAction(self.robot, task, self.push_speed, self.backend)
+        self._init_priors()
+        self.action_map: ActionType = ACTION_CLASSES[config.action_type].from_config(
+            self.robot, task, config, self.backend
+        )
         self.action_space = self.action_map.space
-        n = self.robot.n_joints
-        lim = self.robot.limits
-        vel = np.maximum(lim.velocity, 1.0)
-        pos = np.full(3, _POSITION_BOUND)
-        low = np.concatenate(
-            [lim.lower, -vel, -pos, [0.0], -pos, np.full(6, -_CHOLESKY_BOUND), -pos, [0.0, 0.0]]
-        )
-        high = np.concatenate(
-            [lim.upper, vel, pos, [1.0], pos, np.full(6, _CHOLESKY_BOUND), pos, [1.0, 1.0]]
-        )
-        self.observation_low = low.astype(np.float32)
-        self.observation_high = high.astype(np.float32)
-        self.observation_space = spaces.Box(
-            self.observation_low, self.observation_high, dtype=np.float32
-        )
-        self._n = n
-        self.track: PriorTrack | None = None
+        self._init_observation()
+        if task.goal_conditioned:  # the Gymnasium-Robotics contract (only goal envs have it)
+            self.compute_reward = task.compute_reward
+        self.episode: Episode | None = None
+        self.k = 0
         self._outcome: Callable[[int], StepFigures] | None = None  # bound per episode
         # pending pushes: (link, force (3,), ticks left, world point (3,) or None)
         self._external: list[tuple[int, np.ndarray, int, list[float] | None]] = []
 
     # ----------------------------------------------------------------- setup
+    def _build_world(self, robot_factory: RobotFactory) -> None:
+        """The sim, the robot, the task's scene and the markers, snapshotted."""
+        camera = self.config.camera.apply(self.task.camera)
+        self.sim = BulletSim(self.render_mode, timestep=1.0 / self.physics_hz, camera=camera)
+        self._closed = False
+        try:
+            self.robot = robot_factory(self.sim, self.task.tool)
+            self._guard_state = self.robot.guard.state
+            self._step_physics = self.sim.step_once
+            self.task.build(self.sim)
+            # Visual-only task markers, only in envs that render (see markers.py).
+            self.markers = TaskMarkers(self.sim) if self.render_mode is not None else None
+            self.sim.save_state("initial")
+        except Exception:
+            self.sim.close()
+            raise
+
+    def _init_priors(self) -> None:
+        """The prior caches, the default episode's prior and length (reset sets each
+        episode's own), and the default via-points checked against its duration."""
+        self._last_custom: tuple | None = None
+        self._base_priors: OrderedDict[float, TrajectoryPrior] = OrderedDict()
+        self._base_tracks: OrderedDict[tuple[float, int], PriorTrack] = OrderedDict()
+        self._default_duration = self.config.duration
+        self._default_via_points = self.config.via_points
+        duration = self._duration(None)
+        self.n_steps = max(1, int(round(duration * self.control_hz)))
+        self.prior = self._base_prior(duration)
+        if self._default_via_points is not None:
+            parse_via_points(self._default_via_points, self.prior.duration)
+
+    def _init_observation(self) -> None:
+        """The base observation's bounds (robot, clock, then the task's entries) and the
+        observation space the task makes of them."""
+        lim = self.robot.limits
+        vel = np.maximum(lim.velocity, 1.0)
+        pos = np.full(3, POSITION_BOUND)
+        task_low, task_high = self.task.observation_bounds()
+        low = np.concatenate([lim.lower, -vel, -pos, [0.0], task_low])
+        high = np.concatenate([lim.upper, vel, pos, [1.0], task_high])
+        self.observation_low = low.astype(np.float32)
+        self.observation_high = high.astype(np.float32)
+        base = spaces.Box(self.observation_low, self.observation_high, dtype=np.float32)
+        self.observation_space = self.task.observation_space(base)
+
     def _set_control_hz(self, control_hz: float) -> None:
-        control_hz = _bounded(control_hz, "control_hz", MIN_CONTROL_HZ, self.physics_hz)
-        ratio = self.physics_hz / control_hz
-        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ValueError(
-                f"physics_hz ({self.physics_hz}) must be a multiple of control_hz ({control_hz})"
-            )
-        self.control_hz = control_hz
-        self.n_substeps = int(round(ratio))
+        self.control_hz, self.n_substeps = substeps(self.physics_hz, control_hz)
         self._sync_render_fps()
 
     def _sync_render_fps(self) -> None:
@@ -281,7 +236,7 @@ class RobotTaskEnv(LifecycleEnv):
             duration = self._default_duration
         if duration is None:
             duration = self.task.default_duration
-        return _bounded(duration, "duration", 0.0, MAX_DURATION, open_low=True)
+        return bounded(duration, "duration", 0.0, MAX_DURATION, open_low=True)
 
     def _custom_prior(self, demonstrations, duration: float) -> TrajectoryPrior:
         last = self._last_custom
@@ -294,10 +249,31 @@ class RobotTaskEnv(LifecycleEnv):
     def _base_prior(self, duration: float) -> TrajectoryPrior:
         return _lru_get(self._base_priors, duration, lambda: self.task.prior(duration))
 
+    # ------------------------------------------------------- episode state
+    @property
+    def track(self) -> PriorTrack | None:
+        """The episode's prior on its steps (``None`` before the first reset)."""
+        return None if self.episode is None else self.episode.track
+
+    @property
+    def via_points(self) -> tuple:
+        """The episode's via-points, on the surface."""
+        return () if self.episode is None else self.episode.via_points
+
+    @property
+    def via_errors(self) -> list[float]:
+        """Distance (m) to each via-point at its step, NaN before it."""
+        return [] if self.episode is None else self.episode.via_errors
+
+    @property
+    def goal_conditioned(self) -> bool:
+        """Whether observations are goal dicts (the task's)."""
+        return self.task.goal_conditioned
+
     # ----------------------------------------------------------------- reset
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict]:
+    ) -> tuple[Any, dict]:
         """Restore the initial state and start an episode.
 
         Options (each for this episode only; absent ones take the constructor's values)
@@ -309,16 +285,36 @@ class RobotTaskEnv(LifecycleEnv):
         demonstrations : a demonstration set for the prior of this episode, in the form
             the task accepts (:meth:`spil.envs.core.task.SurfaceTask.prior`); the prior is
             refitted (GMR + estimator) unless the same object was used last time.
+        and the task's own (:attr:`~spil.envs.core.task.SurfaceTask.reset_options`, e.g.
+        the varied tasks' ``scene_offset``).
         """
         super().reset(seed=seed)
         self._check_open()
         self._record_reset(seed, options)
+        options, task_options = self._split_options(options)
+        self._start_episode(options)
+        self.sim.restore_state("initial")
+        replay = self.task.reset_scene(self.sim, self.np_random, task_options)
+        if replay:  # copies replay the reset with what was drawn (np_random is restored)
+            self._events[0] = ("reset", seed, {**options, **replay})
+        self._place_arm()
+        return self._first_observation()
+
+    def _split_options(self, options: dict[str, Any] | None) -> tuple[dict, dict]:
+        """The env's reset options and the task's (checked by the task), by name."""
         options = dict(options or {})
-        unknown = set(options) - set(RESET_OPTIONS)
+        known = RESET_OPTIONS + self.task.reset_options
+        unknown = set(options) - set(known)
         if unknown:
             raise ValueError(
-                f"unknown reset options {sorted(unknown)}; expected some of {list(RESET_OPTIONS)}"
+                f"unknown reset options {sorted(unknown)}; expected some of {list(known)}"
             )
+        own = {k: options.pop(k) for k in self.task.reset_options if k in options}
+        return options, self.task.episode_options(own)
+
+    def _start_episode(self, options: dict[str, Any]) -> None:
+        """Rate, duration, prior (adapted to the via-points, projected on the surface),
+        its track and the :class:`~spil.envs.core.task.Episode`."""
         self._set_control_hz(options.get("control_hz", self._default_control_hz))
         duration = self._duration(options.get("duration"))
         demos = options.get("demonstrations")
@@ -326,84 +322,109 @@ class RobotTaskEnv(LifecycleEnv):
             prior = self._base_prior(duration)
         else:
             prior = self._custom_prior(demos, duration)
-        via = options.get("via_points", self._default_via_points)
-        vps = parse_via_points(via, duration)
+        vps = parse_via_points(options.get("via_points", self._default_via_points), duration)
         # Via-points are projected onto the surface: the tool can only pass there.
         vps = tuple(ViaPointSpec(v.time, self.task.project(v.position), v.velocity) for v in vps)
         if vps:
             prior = prior.with_via_points(vps)
         self.prior = prior
-        self.via_points = vps
-        self.n_steps = max(1, int(round(duration * self.control_hz)))
+        self.n_steps = n = max(1, int(round(duration * self.control_hz)))
         if vps:
-            self.track = prior.track(self.n_steps)
+            track = prior.track(n)
         else:  # the un-adapted prior's track depends on (duration, steps) only
-            key = (duration, self.n_steps)
-            self.track = _lru_get(self._base_tracks, key, lambda: prior.track(self.n_steps))
-        self._via_steps = [int(round(v.time * self.control_hz)) for v in vps]
-        self.via_errors = [math.nan] * len(vps)
-        self.prior_observations = self._prior_observations()
-
-        self.sim.restore_state("initial")
-        self._start_scene()
+            track = _lru_get(self._base_tracks, (duration, n), lambda: prior.track(n))
+        steps = [int(round(v.time * self.control_hz)) for v in vps]
+        self.episode = Episode(track, vps, steps, self.config.reward_weights)
+        self.prior_observations = self.task.observation_entries(self.episode)
         self._outcome = None
+
+    def _place_arm(self) -> None:
+        """The tool on the task's start point (IK), the controllers and pushes reset."""
+        ep = self.episode
+        assert ep is not None
         if self.markers is not None:
-            self.markers.show_plan(self.track.means, [v.position for v in vps])
-        start = self.track.means[0]
-        self._place_tool(start)
+            plan = self.task.plan_points(ep.track.means)
+            self.markers.show_plan(plan, [v.position for v in ep.via_points])
+        start = self.task.start_point(ep.track.means[0])
+        self.robot.inverse_kinematics(start, self.task.target_orientation(start))
         q, _ = self.robot.joint_state()
         x, quat, _ = self.robot.tool_kinematics()
         self.action_map.reset(q, quat)
         self.robot.guard.reset()
         self._external = []
         self._guard_saturated = False
-        self._on_course = True
         self.k = 0
         self._x = x
-        for i, step_i in enumerate(self._via_steps):
+        for i, step_i in enumerate(ep.via_steps):
             if step_i == 0:  # a via-point at t = 0 is met (or not) by the initial placement
-                self.via_errors[i] = float(np.linalg.norm(x - vps[i].position))
-        # the start is measured in numpy, whatever the backend (once an episode)
+                ep.via_errors[i] = float(np.linalg.norm(x - ep.via_points[i].position))
+
+    def _first_observation(self) -> tuple[Any, dict]:
+        """The start, measured in numpy whatever the backend (once an episode)."""
+        ep = self.episode
+        assert ep is not None
         f = PYTHON.outcome(self)(0)
-        d, tracking = f.surface_distance, f.tracking_error
-        info = self._assemble_info(x, None, d, tracking, f.margins, f.margin)
-        return self._extend_observation(f.observation, x), info
-
-    def _start_scene(self) -> None:
-        """Set up the episode's scene after the snapshot is restored (here: nothing; the
-        varied envs of :mod:`spil.envs.core.goal` draw and place their variation)."""
-
-    def _place_tool(self, target: np.ndarray) -> None:
-        """Joint configuration putting the tool point on ``target`` with the desired axis."""
-        self.robot.inverse_kinematics(target, self.task.target_orientation(target))
+        score = self.task.score(ep, 0, f, (), rewarded=False)
+        return self.task.observe(ep, 0, f), self._info(0, f, score)
 
     # ------------------------------------------------------------------ step
-    def step(self, action: ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict]:
-        if self._closed or self.track is None or self.k >= self.n_steps:
+    def step(self, action: ArrayLike) -> tuple[Any, float, bool, bool, dict]:
+        a = self._accept(action)
+        ep, k = self.episode, self.k
+        self.action_map.run(a, ep.track.segments[k], self.n_substeps, self._tick)
+        self.k = k = k + 1
+        f = self._measure(k)
+        via = ep.record_via_points(k, f.x) if ep.via_steps else ()
+        score = self.task.score(ep, k, f, via)
+        obs = self.task.observe(ep, k, f)
+        return obs, score.reward, False, k >= self.n_steps, self._info(k, f, score)
+
+    def _accept(self, action: ArrayLike) -> np.ndarray:
+        """The validated action of a step the episode can take (recorded for copies)."""
+        if self._closed or self.episode is None or self.k >= self.n_steps:
             self._check_steppable()  # raises the error of the case
         a = validate_action(action, self.action_space)
         self._record("step", a)
-        k, tr = self.k, self.track
-        self.action_map.run(a, tr.segments[k], self.n_substeps, self._tick)
-        self.k = k = k + 1
+        return a
+
+    def _measure(self, k: int) -> StepFigures:
+        """The step's end measured by the backend's outcome (bound at the episode's first
+        step); the tool point kept, the ink laid."""
         f = (self._outcome or self._bind_outcome())(k)
-        x = self._x = f.x
-        d = f.surface_distance
-        if self.markers is not None and k % 2 == 0 and abs(d) <= INK_DISTANCE:
+        self._x = x = f.x
+        if self.markers is not None and k % 2 == 0 and abs(f.surface_distance) <= INK_DISTANCE:
             self.markers.ink(x)
-        via = self._record_via_points(k, x) if self._via_steps else ()
-        terms = reward_terms(self.reward_weights, tr, k, x, d, via, f.log_likelihood)
-        info = self._assemble_info(x, terms, d, f.tracking_error, f.margins, f.margin)
-        obs = self._extend_observation(f.observation, x)
-        return obs, terms["reward"], False, k >= self.n_steps, info
+        return f
 
     def _bind_outcome(self) -> Callable[[int], StepFigures]:
         self._outcome = outcome = self.backend.outcome(self)
         return outcome
 
+    def _info(self, k: int, f: StepFigures, score: Score) -> dict:
+        """The step's info (module docstring): the env's figures, then the task's."""
+        ep = self.episode
+        assert ep is not None
+        info = {
+            "phase": k / self.n_steps,
+            "time": ep.track.time_floats[k],
+            "tool_position": f.x.copy(),
+            "prior_mean": ep.track.means[k].copy(),
+            "tracking_error": f.tracking_error,
+            "surface_distance": float(f.surface_distance),
+            "joint_limit_margins": f.margins,
+            "joint_limit_margin": f.margin,
+            "joint_limit_guard_saturated": self._guard_saturated,
+        }
+        self._guard_saturated = False
+        info.update(score.info)
+        if ep.via_points:
+            info["via_point_errors"] = np.array(ep.via_errors)
+        info["is_success"] = score.success
+        return info
+
     def _check_steppable(self) -> None:
         self._check_open()
-        if self.track is None:
+        if self.episode is None:
             raise RuntimeError("call reset() before step()")
         if self.k >= self.n_steps:
             raise RuntimeError("the episode is over (truncated); call reset()")
@@ -415,16 +436,6 @@ class RobotTaskEnv(LifecycleEnv):
         self._step_physics()
         if self._guard_state[2]:  # JointLimitGuard.saturated
             self._guard_saturated = True
-
-    def _record_via_points(self, k: int, x: np.ndarray) -> list[float]:
-        """Distances (m) to the via-points whose step is ``k`` (recorded for ``info``)."""
-        now = []
-        for i, step_i in enumerate(self._via_steps):
-            if step_i == k:
-                err = float(np.linalg.norm(x - self.via_points[i].position))
-                self.via_errors[i] = err
-                now.append(err)
-        return now
 
     # ---------------------------------------------------------- perturbation
     def apply_external_force(
@@ -463,7 +474,7 @@ class RobotTaskEnv(LifecycleEnv):
         pos = None
         if position is not None:
             pos = as_float_array(position, "position", shape=(3,)).tolist()
-        duration = _bounded(duration, "duration", 0.0, MAX_DURATION, open_low=True)
+        duration = bounded(duration, "duration", 0.0, MAX_DURATION, open_low=True)
         ticks = max(1, int(round(duration * self.physics_hz)))
         links = self.robot.link_indices
         if link is None:
@@ -491,70 +502,6 @@ class RobotTaskEnv(LifecycleEnv):
                 kept.append((link, f, ticks - 1, pos))
         self._external = kept
 
-    # --------------------------------------------------------- observation
-    def _prior_observations(self) -> np.ndarray:
-        """The observation's prior entries of every step of the episode, ``(K + 1, 14)``:
-        ``[mu_k (3), chol lower triangle (6), next via-point position (3), its time to go /
-        duration (1), via-point flag (1)]`` (they depend on the step alone)."""
-        tr = self.track
-        via = np.broadcast_to(_NO_VIA_POINT, (tr.means.shape[0], 5)).copy()
-        if self._via_steps:
-            ahead = np.asarray(self._via_steps)[None, :] >= np.arange(via.shape[0])[:, None]
-            rows = np.flatnonzero(ahead.any(axis=1))
-            nxt = ahead[rows].argmax(axis=1)  # the first via-point at or after step k
-            times = np.array([v.time for v in self.via_points])[nxt]
-            togo = (times - tr.times[rows]) / tr.times[-1]
-            via[rows, :3] = np.array([v.position for v in self.via_points])[nxt]
-            via[rows, 3] = np.where(0.0 > togo, 0.0, togo)  # max(togo, 0.0)
-            via[rows, 4] = 1.0
-        return np.concatenate((tr.means, tr.tril, via), axis=1)
-
-    def _extend_observation(self, base: np.ndarray, x: np.ndarray) -> Any:
-        """The observation returned for the base one ``base`` (float32, clipped) at tool
-        point ``x`` (here ``base`` itself; the varied envs of :mod:`spil.envs.core.goal`
-        append their entries)."""
-        return base
-
-    def _assemble_info(
-        self,
-        x: np.ndarray,
-        terms: dict | None,
-        d: float,
-        tracking: float,
-        margins: np.ndarray,
-        margin: float,
-    ) -> dict:
-        """The step's info (module docstring) from its measured figures; updates success."""
-        k = self.k
-        info = {
-            "phase": k / self.n_steps,
-            "time": self.track.time_floats[k],
-            "tool_position": x.copy(),
-            "prior_mean": self.track.means[k].copy(),
-            "tracking_error": tracking,
-            "surface_distance": float(d),
-            "joint_limit_margins": margins,
-            "joint_limit_margin": margin,
-            "joint_limit_guard_saturated": self._guard_saturated,
-        }
-        self._guard_saturated = False
-        if terms is not None:
-            info.update(terms)
-        if self.via_points:
-            info["via_point_errors"] = np.array(self.via_errors)
-        crit = self.task.success
-        self._on_course &= tracking <= crit.tracking and abs(d) <= crit.surface
-        info["is_success"] = bool(
-            self._on_course
-            and (not self.via_errors or all(not e > crit.via_point for e in self.via_errors))
-        )
-        return self._extend_info(info, x)
-
-    def _extend_info(self, info: dict, x: np.ndarray) -> dict:
-        """The info returned for the base one ``info`` at tool point ``x`` (here ``info``
-        itself; the varied envs of :mod:`spil.envs.core.goal` change and add entries)."""
-        return info
-
     # --------------------------------------------------------------- render
     def render(self) -> np.ndarray | None:
         if self.render_mode == "rgb_array":
@@ -579,12 +526,3 @@ def _lru_get(cache: OrderedDict, key: Hashable, build: Callable[[], Any]) -> Any
     while len(cache) > _CACHE_SIZE:
         cache.popitem(last=False)
     return value
-
-
-def _bounded(value, name: str, low: float, high: float, *, open_low: bool = False) -> float:
-    """``value`` as a float in ``[low, high]`` (``(low, high]`` if ``open_low``)."""
-    v = check_positive(value, name, allow_zero=True)
-    if v > high or v < low or (open_low and v == low):
-        left = "(" if open_low else "["
-        raise ValueError(f"{name} must lie in {left}{low:g}, {high:g}], got {value!r}")
-    return v

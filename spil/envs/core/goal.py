@@ -1,9 +1,11 @@
 """Varied surface tasks for RL: a moved surface, dense or sparse rewards, goal observations.
 
-:class:`VariedTaskEnv` is a :class:`~spil.envs.core.env.RobotTaskEnv` whose surface (the
-board, the ball) is translated at every ``reset`` by an offset ``g`` drawn from
-``self.np_random`` (:class:`~spil.envs.core.variation.SceneShift`), while the prior stays the
-one fitted for the nominal scene: the residual policy has to move the tool onto the
+:class:`GoalTask` wraps a :class:`~spil.envs.core.task.SurfaceTask` (through
+:class:`~spil.envs.core.variation.TranslatedTask`) so that, in a
+:class:`~spil.envs.core.env.RobotTaskEnv`, its surface (the board, the ball) is translated
+at every ``reset`` by an offset ``g`` drawn from the env's ``np_random``
+(:class:`~spil.envs.core.variation.SceneShift`), while the prior stays the one fitted for
+the nominal scene: the residual policy has to move the tool onto the
 displaced path ``mu_k + g`` that the prior does not know. The episode starts with the tool
 on the displaced path's start; the prior alone then pulls it back onto the nominal path
 within about ``1 / h = 0.04 s``.
@@ -25,7 +27,7 @@ Error and success
     included); at the last step it is the episode's success: the letter (the stroke) was
     drawn where the surface is.
 
-Rewards (:meth:`VariedTaskEnv.goal_reward`, the goal-conditioned envs' ``compute_reward``;
+Rewards (:meth:`GoalTask.compute_reward`, the goal-conditioned envs' ``compute_reward``;
 per step, a function of the goals only, so hindsight relabelling needs no stored info)
     ``"dense"``: ``r = -min(m, 10) / 10`` in ``[-1, 0]``; ``"sparse"`` (panda-gym's
     convention): ``r = 0`` if ``m <= 1`` else ``-1``. Either way an episode's return lies in
@@ -46,17 +48,15 @@ one episode (within the distribution's box) instead of drawing it.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
-from spil.envs.core.env import RobotTaskEnv
-from spil.envs.core.robot import ArmRobot
+from spil.envs.core.backend import StepFigures
 from spil.envs.core.sim import BulletSim
-from spil.envs.core.task import SurfaceTask
+from spil.envs.core.task import Episode, Score, SurfaceTask
 from spil.envs.core.variation import SceneShift, TranslatedTask
 
 REWARD_TYPES = ("dense", "sparse")
@@ -64,13 +64,6 @@ GOAL_UNIT = 100.0  # goals in centimetres
 OFFSET_SCALE = 0.02  # m: scale of the offset and error entries of the Box observation
 ERROR_CLIP = 10.0  # bound of the scaled error entries (and of the dense reward's m)
 _GOAL_BOUND = 300.0  # cm, every goal entry (the base observation's position bound)
-_THESIS_REWARD_KEYS = (
-    "reward_log_likelihood",
-    "reward_off_surface",
-    "reward_penetration",
-    "reward_via_point",
-    "reward",
-)
 
 
 def surface_frame(normal: ArrayLike) -> np.ndarray:
@@ -115,38 +108,34 @@ def normalised_error(
     )
 
 
-class VariedTaskEnv(RobotTaskEnv):
-    """A surface task whose surface moves at every reset (see the module docstring).
+class GoalTask(TranslatedTask):
+    """A surface task whose surface moves at every reset, scored on goals (module docstring).
 
     Parameters
     ----------
-    robot_factory, task
-        As :class:`~spil.envs.core.env.RobotTaskEnv`; ``task`` names its ``surface_bodies``.
-    shift : SceneShift
-        Distribution of the surface's offset.
+    task : SurfaceTask
+        The nominal task; it names its ``surface_bodies``.
+    shift : SceneShift or (3,) sequence of float
+        Distribution of the surface's offset (a sequence: the half widths of the box, m).
     reward_type : {"dense", "sparse"}
     goal_conditioned : bool
         ``Dict`` observations with goals (for HER) instead of a ``Box``.
-    control_hz : float
-        Agent rate (Hz), default 20 (12 physics ticks per step).
-    max_residual_speed : float
-        Residual velocity of a full action (m/s), default 1: against the prior's stiffness
-        ``h = 25 1/s`` a constant action ``a`` holds the tool ``a * 4 cm`` off its mean.
-    **kwargs
-        Of :class:`~spil.envs.core.env.RobotTaskEnv`.
+
+    Attributes
+    ----------
+    offset : ndarray (3,)
+        The surface's offset this episode (m).
     """
+
+    reset_options = ("scene_offset",)
 
     def __init__(
         self,
-        robot_factory: Callable[[BulletSim, str], ArmRobot],
         task: SurfaceTask,
+        shift: SceneShift | ArrayLike,
         *,
-        shift: SceneShift,
         reward_type: str = "dense",
         goal_conditioned: bool = False,
-        control_hz: float = 20.0,
-        max_residual_speed: float = 1.0,
-        **kwargs: Any,
     ) -> None:
         if reward_type not in REWARD_TYPES:
             raise ValueError(
@@ -155,88 +144,36 @@ class VariedTaskEnv(RobotTaskEnv):
         if not isinstance(goal_conditioned, (bool, np.bool_)):
             raise TypeError(f"goal_conditioned must be a bool, got {goal_conditioned!r}")
         if not isinstance(shift, SceneShift):
-            raise TypeError(f"shift must be a SceneShift, got {type(shift).__name__}")
+            shift = SceneShift(tuple(np.asarray(shift, dtype=float).tolist()))  # type: ignore[arg-type]
+        super().__init__(task)
         self.shift = shift
         self.reward_type = reward_type
         self.goal_conditioned = bool(goal_conditioned)
-        self.offset = np.zeros(3)
-        self._forced_offset: np.ndarray | None = None
-        self._on_target = True
-        if self.goal_conditioned:
-            self.compute_reward = self.goal_reward
-        super().__init__(
-            robot_factory,
-            TranslatedTask(task),
-            control_hz=control_hz,
-            max_residual_speed=max_residual_speed,
-            **kwargs,
-        )
-        base = self.observation_space
-        unit = np.ones(3, dtype=np.float32)
-        if self.goal_conditioned:
-            obs = spaces.Box(
-                np.concatenate([base.low, -unit]),
-                np.concatenate([base.high, unit]),
-                dtype=np.float32,
-            )
-            goal = spaces.Box(-_GOAL_BOUND, _GOAL_BOUND, shape=(3,), dtype=np.float32)
-            self.observation_space = spaces.Dict(
-                {"observation": obs, "achieved_goal": goal, "desired_goal": goal}
-            )
-        else:
-            hw = np.asarray(shift.half_widths, dtype=np.float32) / OFFSET_SCALE
-            clip = np.full(3, ERROR_CLIP, dtype=np.float32)
-            self.observation_space = spaces.Box(
-                np.concatenate([base.low, -hw, -clip, -unit]),
-                np.concatenate([base.high, hw, clip, unit]),
-                dtype=np.float32,
-            )
 
-    # ----------------------------------------------------------------- reset
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[Any, dict]:
-        """Start an episode on a surface moved by an offset drawn from ``self.np_random``.
+    # ------------------------------------------------------------- the episode's scene
+    def episode_options(self, options: dict[str, Any]) -> dict[str, Any]:
+        """``scene_offset`` (3,) (m, within the distribution's box) fixes this episode's
+        offset instead of drawing it."""
+        forced = options.get("scene_offset")
+        return {} if forced is None else {"scene_offset": self.shift.check(forced)}
 
-        Options: those of :meth:`spil.envs.core.env.RobotTaskEnv.reset`, and
-        ``scene_offset`` (3,) (m, within the distribution's box) to fix this episode's
-        offset instead of drawing it.
-        """
-        options = dict(options or {})
-        forced = options.pop("scene_offset", None)
-        self._forced_offset = None if forced is None else self.shift.check(forced)
-        try:
-            obs, info = super().reset(seed=seed, options=options or None)
-        finally:
-            self._forced_offset = None
-        # Copies replay the reset with the drawn offset (np_random is restored after it).
-        self._events[0] = ("reset", seed, {**options, "scene_offset": self.offset.copy()})
-        if self.markers is not None:
-            self.markers.show_plan(
-                self.track.means + self.offset, [v.position for v in self.via_points]
-            )
-        return obs, info
+    def reset_scene(
+        self, sim: BulletSim, rng: np.random.Generator, options: dict[str, Any]
+    ) -> dict[str, Any]:
+        offset = options.get("scene_offset")
+        self.place(sim, self.shift.sample(rng) if offset is None else offset)
+        return {"scene_offset": self.offset.copy()}
 
-    def _start_scene(self) -> None:
-        if self._forced_offset is not None:
-            offset = self._forced_offset
-        else:
-            offset = self.shift.sample(self.np_random)
-        self.offset = offset
-        self.task.place(self.sim, offset)
-        self._on_target = True
+    def start_point(self, point: np.ndarray) -> np.ndarray:
+        """On the displaced path's start (the prior alone then pulls the tool back onto the
+        nominal path within about ``1 / h``)."""
+        return point + self.offset
 
-    def _place_tool(self, target: np.ndarray) -> None:
-        super()._place_tool(target + self.offset)
+    def plan_points(self, means: np.ndarray) -> np.ndarray:
+        return means + self.offset
 
-    # ------------------------------------------------------------------ step
-    def step(self, action: ArrayLike) -> tuple[Any, float, bool, bool, dict]:
-        obs, _, terminated, truncated, info = super().step(action)
-        achieved, desired = self._goals(self._x)
-        reward = float(self.goal_reward(achieved, desired, info))
-        return obs, reward, terminated, truncated, info
-
-    def goal_reward(
+    # -------------------------------------------------------------- the objective
+    def compute_reward(
         self, achieved_goal: ArrayLike, desired_goal: ArrayLike, info: Any = None
     ) -> np.ndarray | float:
         """The step reward for goals (cm, surface frame), vectorised over leading axes.
@@ -273,46 +210,74 @@ class VariedTaskEnv(RobotTaskEnv):
             reward = -np.minimum(m, ERROR_CLIP) / ERROR_CLIP
         return float(reward) if reward.ndim == 0 else reward
 
-    # --------------------------------------------------------- observation
-    def _tolerances(self) -> tuple[float, float]:
-        crit = self.task.success
-        return GOAL_UNIT * crit.tracking, GOAL_UNIT * crit.surface
-
-    def _goals(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(achieved, desired) goals (cm, surface frame, float32, within the goal bounds)."""
-        frame = surface_frame(self._normal())
-        achieved = GOAL_UNIT * (frame.T @ (x - self.track.means[self.k]))
-        desired = GOAL_UNIT * (frame.T @ self.offset)
-        achieved = np.clip(achieved, -_GOAL_BOUND, _GOAL_BOUND)
-        return achieved.astype(np.float32), desired.astype(np.float32)
-
-    def _normal(self) -> np.ndarray:
-        return np.array(self.task.inner.normal(self.track.means[self.k]), dtype=np.float64)
-
-    def _extend_observation(self, base: np.ndarray, x: np.ndarray) -> Any:
-        n = self._normal().astype(np.float32)
+    def observation_space(self, base: spaces.Box) -> spaces.Space:
+        unit = np.ones(3, dtype=np.float32)
         if self.goal_conditioned:
-            achieved, desired = self._goals(x)
+            obs = spaces.Box(
+                np.concatenate([base.low, -unit]),
+                np.concatenate([base.high, unit]),
+                dtype=np.float32,
+            )
+            goal = spaces.Box(-_GOAL_BOUND, _GOAL_BOUND, shape=(3,), dtype=np.float32)
+            return spaces.Dict({"observation": obs, "achieved_goal": goal, "desired_goal": goal})
+        hw = np.asarray(self.shift.half_widths, dtype=np.float32) / OFFSET_SCALE
+        clip = np.full(3, ERROR_CLIP, dtype=np.float32)
+        return spaces.Box(
+            np.concatenate([base.low, -hw, -clip, -unit]),
+            np.concatenate([base.high, hw, clip, unit]),
+            dtype=np.float32,
+        )
+
+    def observe(self, episode: Episode, k: int, figures: StepFigures) -> Any:
+        base, x = figures.observation, figures.x
+        n = self._normal(episode, k).astype(np.float32)
+        if self.goal_conditioned:
+            achieved, desired = self._goals(episode, k, x)
             return {
                 "observation": np.concatenate([base, n]),
                 "achieved_goal": achieved,
                 "desired_goal": desired,
             }
-        error = (x - self.track.means[self.k] - self.offset) / OFFSET_SCALE
+        error = (x - episode.track.means[k] - self.offset) / OFFSET_SCALE
         extra = np.concatenate(
             [self.offset / OFFSET_SCALE, np.clip(error, -ERROR_CLIP, ERROR_CLIP)]
         ).astype(np.float32)
         return np.concatenate([base, extra, n])
 
-    def _extend_info(self, info: dict, x: np.ndarray) -> dict:
-        for key in _THESIS_REWARD_KEYS:
-            info.pop(key, None)
-        achieved, desired = self._goals(x)
-        normal = self._normal()
+    def score(
+        self,
+        episode: Episode,
+        k: int,
+        figures: StepFigures,
+        via_now: Any,
+        *,
+        rewarded: bool = True,
+    ) -> Score:
+        """The goal reward (:meth:`compute_reward`) and success: the normalised goal error
+        at most 1 at every step so far; ``info`` gets ``scene_offset``, ``surface_normal``
+        and ``goal_error`` (and none of the thesis's reward terms)."""
+        achieved, desired = self._goals(episode, k, figures.x)
         m = float(normalised_error(achieved, desired, *self._tolerances()))
-        self._on_target &= m <= 1.0
-        info["scene_offset"] = self.offset.copy()
-        info["surface_normal"] = normal
-        info["goal_error"] = m
-        info["is_success"] = bool(self._on_target)
-        return info
+        episode.held &= m <= 1.0
+        info = {
+            "scene_offset": self.offset.copy(),
+            "surface_normal": self._normal(episode, k),
+            "goal_error": m,
+        }
+        reward = float(self.compute_reward(achieved, desired)) if rewarded else 0.0
+        return Score(reward, info, bool(episode.held))
+
+    def _tolerances(self) -> tuple[float, float]:
+        crit = self.success
+        return GOAL_UNIT * crit.tracking, GOAL_UNIT * crit.surface
+
+    def _goals(self, episode: Episode, k: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(achieved, desired) goals (cm, surface frame, float32, within the goal bounds)."""
+        frame = surface_frame(self._normal(episode, k))
+        achieved = GOAL_UNIT * (frame.T @ (x - episode.track.means[k]))
+        desired = GOAL_UNIT * (frame.T @ self.offset)
+        achieved = np.clip(achieved, -_GOAL_BOUND, _GOAL_BOUND)
+        return achieved.astype(np.float32), desired.astype(np.float32)
+
+    def _normal(self, episode: Episode, k: int) -> np.ndarray:
+        return np.array(self.inner.normal(episode.track.means[k]), dtype=np.float64)

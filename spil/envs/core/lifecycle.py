@@ -3,9 +3,8 @@
 :class:`LifecycleEnv` is the base of the KUKA envs (:class:`spil.envs.core.env.RobotTaskEnv`)
 and the iCub env (:class:`spil.envs.icub.env.ICubSequencingEnv`). It owns
 
-* the render-mode check and the camera arguments, named as panda-gym names them
-  (``render_width``, ``render_height``, ``render_target_position``, ``render_distance``,
-  ``render_yaw``, ``render_pitch``), see :func:`render_camera`;
+* the render-mode check (the camera arguments, named as panda-gym names them, are
+  :class:`spil.envs.core.config.CameraOptions`);
 * ``close`` (idempotent) and the ``RuntimeError`` of any use after it;
 * independent copies. A pybullet client cannot be shared or serialised, so
   ``copy.deepcopy(env)`` and ``pickle`` rebuild the world from the constructor's
@@ -24,80 +23,10 @@ Subclasses call :meth:`_record` for every event that changes the episode and imp
 from __future__ import annotations
 
 import copy
-import math
-from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-
-from spil.envs.core.sim import Camera
-
-CAMERA_ARGUMENTS = (
-    "render_width",
-    "render_height",
-    "render_target_position",
-    "render_distance",
-    "render_yaw",
-    "render_pitch",
-)
-MAX_RENDER_PIXELS = 4096  # per side
-
-
-def render_camera(
-    default: Camera,
-    *,
-    render_width: int | None = None,
-    render_height: int | None = None,
-    render_target_position: Sequence[float] | None = None,
-    render_distance: float | None = None,
-    render_yaw: float | None = None,
-    render_pitch: float | None = None,
-) -> Camera:
-    """The task's default camera with the given panda-gym style arguments replaced.
-
-    Parameters
-    ----------
-    default : Camera
-    render_width, render_height : int, optional
-        Frame size in pixels, ``1..4096``.
-    render_target_position : (3,) sequence of float, optional
-        Point looked at (m, world frame).
-    render_distance : float, optional
-        Camera distance to the target (m, positive).
-    render_yaw, render_pitch : float, optional
-        Degrees, pybullet's convention; the pitch lies in ``(-90, 90)``.
-    """
-    fields: dict[str, Any] = {}
-    for name, value in (("width", render_width), ("height", render_height)):
-        if value is not None:
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise TypeError(f"render_{name} must be an int, got {value!r}")
-            if not 1 <= value <= MAX_RENDER_PIXELS:
-                raise ValueError(f"render_{name} must lie in [1, {MAX_RENDER_PIXELS}], got {value}")
-            fields[name] = int(value)
-    if render_target_position is not None:
-        target = np.asarray(render_target_position, dtype=float)
-        if target.shape != (3,) or not np.all(np.isfinite(target)):
-            raise ValueError(
-                f"render_target_position must be 3 finite numbers, got {render_target_position!r}"
-            )
-        fields["target"] = tuple(float(v) for v in target)
-    if render_distance is not None:
-        if not (math.isfinite(render_distance) and render_distance > 0):
-            raise ValueError(
-                f"render_distance must be positive and finite, got {render_distance!r}"
-            )
-        fields["distance"] = float(render_distance)
-    if render_yaw is not None:
-        if not math.isfinite(render_yaw):
-            raise ValueError(f"render_yaw must be finite, got {render_yaw!r}")
-        fields["yaw"] = float(render_yaw)
-    if render_pitch is not None:
-        if not (math.isfinite(render_pitch) and -90.0 < render_pitch < 90.0):
-            raise ValueError(f"render_pitch must lie in (-90, 90) degrees, got {render_pitch!r}")
-        fields["pitch"] = float(render_pitch)
-    return Camera(**{**default.__dict__, **fields})
 
 
 class LifecycleEnv(gym.Env):

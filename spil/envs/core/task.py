@@ -1,32 +1,62 @@
-"""What an environment asks of a task: scene, surface geometry, prior, reward terms.
+"""What an environment asks of a task: scene, surface geometry, prior, and the objective
+(reward, success and the task's part of the observation).
 
 A :class:`SurfaceTask` builds its static scene once into a
 :class:`~spil.envs.core.sim.BulletSim`, describes the surface the tool works on
 (signed distance, outward normal, desired tool axis) and supplies the base
-trajectory prior for a given episode duration. The reward of
-:class:`RewardWeights` is computed by :func:`reward_terms` from the tool
-position, the prior at the current phase and the via-points, so that every
-task shares one definition:
+trajectory prior for a given episode duration. It also owns what an episode is scored on
+(panda-gym's split: the env steps the robot, the task says what the step was worth):
 
-``r = log N(x | mu_t, Sigma_t) - w_off max(d, 0) - w_pen max(-d, 0) - w_via sum_j e_j``
+* the observation's task part, :meth:`SurfaceTask.observation_entries` (a table of the
+  episode's steps: the prior's mean and Cholesky factor, the next via-point) with its
+  bounds, and :meth:`SurfaceTask.observe` / :meth:`SurfaceTask.observation_space` for
+  entries that depend on the tool point (the varied tasks' goals);
+* reward and success, :meth:`SurfaceTask.score`: by default the thesis's reward of
+  :class:`RewardWeights`, computed by :func:`reward_terms` from the tool position, the
+  prior at the current phase and the via-points,
 
-with ``d`` the signed surface distance of the tool point (positive outside,
-metres, weights per metre) and ``e_j`` the distance to via-point ``j``, charged
-once, at the control step nearest to its time.
+  ``r = log N(x | mu_t, Sigma_t) - w_off max(d, 0) - w_pen max(-d, 0) - w_via sum_j e_j``
+
+  with ``d`` the signed surface distance of the tool point (positive outside, metres,
+  weights per metre) and ``e_j`` the distance to via-point ``j``, charged once, at the
+  control step nearest to its time; and success by :class:`SuccessThresholds`.
+
+Adding a task family
+--------------------
+Subclass :class:`SurfaceTask`: set ``tool``, ``camera``, ``x_hint``, ``default_duration``
+(and ``surface_bodies`` if a varied id moves the surface), implement :meth:`~SurfaceTask.build`,
+:meth:`~SurfaceTask.prior`, :meth:`~SurfaceTask.signed_distance` and
+:meth:`~SurfaceTask.normal`; give :meth:`~SurfaceTask.compiled_geometry` if the surface is a
+plane or a sphere (the compiled ticks then compute the contact geometry themselves; any
+other surface is evaluated through :meth:`~SurfaceTask.contact_geometry` at every tick) and
+override the objective methods only if it is not the thesis's. Then add a row to
+:mod:`spil.envs.registration`: the task's constructor arguments become the id's
+``gym.make`` keyword arguments, beside the env options of
+:class:`spil.envs.core.config.EnvConfig`.
 """
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
+from gymnasium import spaces
 
 from spil.envs.core.control import frame_quaternion
-from spil.envs.core.priors import PriorTrack, TrajectoryPrior
+from spil.envs.core.priors import PriorTrack, TrajectoryPrior, ViaPoint
 from spil.envs.core.sim import BulletSim, Camera
+
+if TYPE_CHECKING:
+    from spil.envs.core.backend import StepFigures
+
+POSITION_BOUND = 3.0  # m, every world position in the observation
+CHOLESKY_BOUND = 1.0  # m, entries of the prior's Cholesky factor
+_NO_VIA_POINT = np.zeros(5)  # the observation's via-point block when none is ahead
+_NO_VIA_POINT.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -79,6 +109,64 @@ class SuccessThresholds:
     via_point: float = 0.005
 
 
+@dataclass
+class Episode:
+    """What an episode's objective reads: its prior, via-points and the running success.
+
+    Attributes
+    ----------
+    track : PriorTrack
+        The (adapted) prior on the episode's steps.
+    via_points : tuple of ViaPoint
+        Its via-points, on the surface, in time order.
+    via_steps : list of int
+        The control step of each via-point.
+    weights : RewardWeights
+        Of the reward.
+    via_errors : list of float
+        Distance (m) to each via-point at its step, NaN before it.
+    held : bool
+        Whether the task's success condition held at every step so far.
+    """
+
+    track: PriorTrack
+    via_points: tuple[ViaPoint, ...]
+    via_steps: list[int]
+    weights: RewardWeights
+    via_errors: list[float] = field(init=False)
+    held: bool = True
+
+    def __post_init__(self) -> None:
+        self.via_errors = [math.nan] * len(self.via_points)
+
+    def record_via_points(self, k: int, x: np.ndarray) -> list[float]:
+        """Distances (m) of ``x`` to the via-points whose step is ``k`` (also recorded)."""
+        now = []
+        for i, step_i in enumerate(self.via_steps):
+            if step_i == k:
+                err = float(np.linalg.norm(x - self.via_points[i].position))
+                self.via_errors[i] = err
+                now.append(err)
+        return now
+
+
+class Score(NamedTuple):
+    """What a step was worth (:meth:`SurfaceTask.score`).
+
+    Attributes
+    ----------
+    reward : float
+    info : dict
+        The task's entries of the step's ``info`` (its reward terms, goal figures).
+    success : bool
+        ``info["is_success"]``.
+    """
+
+    reward: float
+    info: dict[str, Any]
+    success: bool
+
+
 class SurfaceTask(ABC):
     """A contact task on a surface, tracked with a trajectory prior.
 
@@ -102,6 +190,11 @@ class SurfaceTask(ABC):
     camera: Camera
     x_hint: np.ndarray
     default_duration: float
+    #: Observations are ``Dict(observation, achieved_goal, desired_goal)`` and the env has
+    #: ``compute_reward`` (the goal tasks of :mod:`spil.envs.core.goal`).
+    goal_conditioned: bool = False
+    #: The task's own ``reset`` options (see :meth:`episode_options`).
+    reset_options: tuple[str, ...] = ()
 
     @abstractmethod
     def build(self, sim: BulletSim) -> None:
@@ -165,6 +258,106 @@ class SurfaceTask(ABC):
         surface) they call those methods. Environments read it at every reset.
         """
         return None
+
+    # ------------------------------------------------------------- the episode's scene
+    def episode_options(self, options: dict[str, Any]) -> dict[str, Any]:
+        """The task's ``reset`` options (names in :attr:`reset_options`), checked and
+        normalised before anything of the episode is set up (here: none)."""
+        return {}
+
+    def reset_scene(
+        self, sim: BulletSim, rng: np.random.Generator, options: dict[str, Any]
+    ) -> dict[str, Any]:
+        """Set up the episode's scene after the initial snapshot is restored, drawing any
+        variation from ``rng`` (the env's ``np_random``); returns the reset options that
+        replay this episode exactly (copies and pickles replay them). Here: nothing."""
+        return {}
+
+    def start_point(self, point: np.ndarray) -> np.ndarray:
+        """Where the tool starts for the prior's start ``point`` (here: on it)."""
+        return point
+
+    def plan_points(self, means: np.ndarray) -> np.ndarray:
+        """The points the rendered plan shows for the prior's means (here: themselves)."""
+        return means
+
+    # -------------------------------------------------------------- the objective
+    def observation_entries(self, episode: Episode) -> np.ndarray:
+        """The observation's task part at every step of the episode, ``(K + 1, 14)``:
+        ``[mu_k (3), chol lower triangle (6), next via-point position (3), its time to go /
+        duration (1), via-point flag (1)]`` (they depend on the step alone)."""
+        tr, vps, steps = episode.track, episode.via_points, episode.via_steps
+        via = np.broadcast_to(_NO_VIA_POINT, (tr.means.shape[0], 5)).copy()
+        if steps:
+            ahead = np.asarray(steps)[None, :] >= np.arange(via.shape[0])[:, None]
+            rows = np.flatnonzero(ahead.any(axis=1))
+            nxt = ahead[rows].argmax(axis=1)  # the first via-point at or after step k
+            times = np.array([v.time for v in vps])[nxt]
+            togo = (times - tr.times[rows]) / tr.times[-1]
+            via[rows, :3] = np.array([v.position for v in vps])[nxt]
+            via[rows, 3] = np.where(0.0 > togo, 0.0, togo)  # max(togo, 0.0)
+            via[rows, 4] = 1.0
+        return np.concatenate((tr.means, tr.tril, via), axis=1)
+
+    def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds ``(low, high)`` of :meth:`observation_entries`' columns."""
+        pos = np.full(3, POSITION_BOUND)
+        chol = np.full(6, CHOLESKY_BOUND)
+        return (
+            np.concatenate([-pos, -chol, -pos, [0.0, 0.0]]),
+            np.concatenate([pos, chol, pos, [1.0, 1.0]]),
+        )
+
+    def observation_space(self, base: spaces.Box) -> spaces.Space:
+        """The env's observation space for the base one (here: ``base``)."""
+        return base
+
+    def observe(self, episode: Episode, k: int, figures: StepFigures) -> Any:
+        """The observation at step ``k`` from the step's figures (here: the base one)."""
+        return figures.observation
+
+    def compute_reward(
+        self, achieved_goal: Any, desired_goal: Any, info: Any = None
+    ) -> np.ndarray | float:
+        """The reward of goals, for goal-conditioned tasks (:attr:`goal_conditioned`), whose
+        envs expose it as ``compute_reward``; others have none."""
+        raise NotImplementedError(f"{type(self).__name__} is not goal-conditioned")
+
+    def score(
+        self,
+        episode: Episode,
+        k: int,
+        figures: StepFigures,
+        via_now: Sequence[float],
+        *,
+        rewarded: bool = True,
+    ) -> Score:
+        """Reward, info entries and success of step ``k`` (``rewarded=False`` at reset:
+        success only).
+
+        Here the thesis's: :func:`reward_terms` (every term in ``info``) and success by
+        :attr:`success`: so far within ``tracking`` of the prior's mean and ``surface`` of
+        the surface, and every via-point due met within ``via_point``.
+        """
+        crit = self.success
+        episode.held &= (
+            figures.tracking_error <= crit.tracking
+            and abs(figures.surface_distance) <= crit.surface
+        )
+        errors = episode.via_errors
+        success = bool(episode.held and (not errors or all(not e > crit.via_point for e in errors)))
+        if not rewarded:
+            return Score(0.0, {}, success)
+        terms = reward_terms(
+            episode.weights,
+            episode.track,
+            k,
+            figures.x,
+            figures.surface_distance,
+            via_now,
+            figures.log_likelihood,
+        )
+        return Score(terms["reward"], terms, success)
 
 
 def reward_terms(

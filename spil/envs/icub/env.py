@@ -56,7 +56,8 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike
 
 from spil._util.checks import check_real
-from spil.envs.core.lifecycle import LifecycleEnv, render_camera
+from spil.envs.core.config import CameraOptions
+from spil.envs.core.lifecycle import LifecycleEnv
 from spil.envs.core.markers import TaskMarkers
 from spil.envs.core.sim import BulletSim, Camera
 from spil.envs.icub.demonstrations import _KEYPOINTS, TASKS
@@ -109,7 +110,7 @@ class ICubSequencingEnv(LifecycleEnv):
     camera : spil.envs.core.sim.Camera, optional
         Base camera (default :data:`DEFAULT_CAMERA`).
     render_width, render_height, render_target_position, render_distance, render_yaw, render_pitch
-        Camera arguments as in panda-gym (:func:`spil.envs.core.lifecycle.render_camera`).
+        Camera arguments as in panda-gym (:class:`spil.envs.core.config.CameraOptions`).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": _DEFAULT_CONTROL_RATE}
@@ -134,15 +135,10 @@ class ICubSequencingEnv(LifecycleEnv):
         render_pitch: float | None = None,
     ) -> None:
         self._check_render_mode(render_mode)
-        camera = render_camera(
-            camera or DEFAULT_CAMERA,
-            render_width=render_width,
-            render_height=render_height,
-            render_target_position=render_target_position,
-            render_distance=render_distance,
-            render_yaw=render_yaw,
-            render_pitch=render_pitch,
-        )
+        camera = CameraOptions(
+            render_width, render_height, render_target_position,  # type: ignore[arg-type]
+            render_distance, render_yaw, render_pitch,
+        ).apply(camera or DEFAULT_CAMERA)  # fmt: skip
         max_null_speed = check_real(
             max_null_speed, "max_null_speed", minimum=0.0, strict=True, maximum=MAX_NULL_SPEED
         )
@@ -150,7 +146,7 @@ class ICubSequencingEnv(LifecycleEnv):
             control_rate, "control_rate", minimum=0.0, strict=True, maximum=MAX_CONTROL_RATE
         )
         self.render_mode = render_mode
-        self.task = SequencingTask(
+        self.task = task = SequencingTask(
             active_joints=tuple(active_joints),
             joint_space=joint_space,
             control_rate=control_rate,
@@ -159,12 +155,34 @@ class ICubSequencingEnv(LifecycleEnv):
             max_null_speed=max_null_speed,
             n_basis=n_basis,
         )
-        task = self.task
         if task.control_rate != type(self).metadata["render_fps"]:
             self.metadata = {**type(self).metadata, "render_fps": task.control_rate}
-        d, k = task.n_joints, len(TASKS)
         self.n_steps = task.n_steps
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(d,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(task.n_joints,), dtype=np.float32)
+        self._init_observation()
+        self._sim = BulletSim(render_mode, camera=camera)
+        self._closed = False
+        try:
+            self.robot = ICubBody(self._sim, task.active_joints)
+            self._build_scene()
+            self._sim.save_state()
+        except Exception:
+            self.close()
+            raise
+        self._step = 0
+        self._plan_shown = False
+        self._j_kl = 0.0
+        self._tracking_held = True
+        self._z = task.z0
+        self._q = task.ik.to_joint(task.z0)
+        self._x, self._jac = task.x0, task.jac0
+        self._sim_stale = True
+
+    def _init_observation(self) -> None:
+        """The observation's bounds and its rows that depend on the step alone (phase and
+        reference, float32, inside the bounds; ``q`` and the hand are filled in per step)."""
+        task = self.task
+        d, k = task.n_joints, len(TASKS)
         lo_x, hi_x = np.array([-1.0, -1.0, -0.4]), np.array([1.0, 1.0, 1.6])
         low = np.concatenate(
             [[0.0], task.lower, lo_x, lo_x, np.zeros(k), np.tile(task.lower - np.pi, k)]
@@ -194,23 +212,6 @@ class ICubSequencingEnv(LifecycleEnv):
             axis=1,
         )
         self._obs_rows = np.clip(rows, low, high).astype(np.float32)
-        self._sim = BulletSim(render_mode, camera=camera)
-        self._closed = False
-        try:
-            self.robot = ICubBody(self._sim, task.active_joints)
-            self._build_scene()
-            self._sim.save_state()
-        except Exception:
-            self.close()
-            raise
-        self._step = 0
-        self._plan_shown = False
-        self._j_kl = 0.0
-        self._tracking_held = True
-        self._z = task.z0
-        self._q = task.ik.to_joint(task.z0)
-        self._x, self._jac = task.x0, task.jac0
-        self._sim_stale = True
 
     # -------------------------------------------------------------- scene
     def _build_scene(self) -> None:
