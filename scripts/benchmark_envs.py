@@ -54,6 +54,7 @@ import contextlib
 import statistics
 import time
 from collections.abc import Callable, Iterator
+from typing import Any, cast
 
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import gymnasium as gym
@@ -126,10 +127,10 @@ class _Runner:
 
 def step_seconds(env: gym.Env) -> float | None:
     """Simulated time of one ``step`` (s), or ``None`` if the env does not say."""
-    u = env.unwrapped
+    u: Any = env.unwrapped  # any env: its attributes are probed
     if hasattr(u, "control_hz"):  # spil.envs.core.env.RobotTaskEnv
         return 1.0 / u.control_hz
-    task = getattr(u, "task", None)
+    task: Any = getattr(u, "task", None)
     if hasattr(task, "dt"):  # the iCub sequencing env
         return float(task.dt)
     return None
@@ -192,7 +193,7 @@ class _Ceiling:
             try:
                 env.reset(seed=seed)
                 env.action_space.seed(seed)
-                u = env.unwrapped
+                u: Any = env.unwrapped  # a RobotTaskEnv
                 n_steps = min(n_steps, u.n_steps)
                 client = u.sim.client._client
                 self.state = pybullet.saveState(physicsClientId=client)
@@ -286,7 +287,7 @@ def benchmark_generic(env_id: str, runner: _Runner) -> dict:
 def benchmark_kuka(env_id: str, runner: _Runner, repeats: int = 7) -> dict:
     """Reset time with two via-points (prior adaptation at reset)."""
     env = runner.env
-    track = env.unwrapped.track
+    track = cast(Any, env.unwrapped).track  # a RobotTaskEnv's
     n = len(track.times) - 1
     via = [
         (track.times[int(0.3 * n)], track.means[int(0.3 * n)] + np.array([0.0, 0.01, 0.0])),
@@ -326,7 +327,7 @@ def _make_panda() -> gym.Env:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     parser.add_argument("--json", default=None, help="write the results here (else print only)")
     parser.add_argument("--steps", type=int, default=2000, help="steps per round")
     parser.add_argument("--repeats", type=int, default=5, help="rounds")
@@ -356,7 +357,7 @@ def main(argv: list[str] | None = None) -> dict:
             for env_id in (i for i in ids if i in KUKA_IDS):
                 for action_type in ACTION_TYPES:
                     runner = next(x for x in runners if x.env_id == env_id)
-                    if runner.env.unwrapped.action_type != action_type:
+                    if cast(Any, runner.env.unwrapped).action_type != action_type:
                         runner = _Runner(
                             f"{env_id}[{action_type}]",
                             lambda i=env_id, a=action_type: gym.make(i, action_type=a),

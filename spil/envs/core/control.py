@@ -29,12 +29,18 @@ posture torque in the null space of the damped pseudo-inverse of ``J``
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
-from scipy.linalg.lapack import dgesv as _gesv
-from scipy.linalg.lapack import dposv as _posv
+from scipy.linalg import get_lapack_funcs
+
+# LAPACK directly (numpy's solve wrapper costs ~5x the 6x6/7x7 solves themselves): the
+# float64 routines dgesv and dposv
+_gesv, _posv = get_lapack_funcs(("gesv", "posv"), (np.zeros(1),))
+
+#: A quaternion ``(x, y, z, w)`` or a 3-vector: any sequence of floats, or an array.
+Vector = Sequence[float] | np.ndarray
 
 _EYE3 = np.eye(3)
 
@@ -83,7 +89,7 @@ def damping_matrix(desired_velocity: np.ndarray, gains: PassiveDSGains) -> np.nd
     return gains.d2 * _EYE3 + ((gains.d1 - gains.d2) * s / (speed * speed)) * (v @ v.T)
 
 
-def quat_multiply(a: ArrayLike, b: ArrayLike) -> np.ndarray:
+def quat_multiply(a: Vector, b: Vector) -> np.ndarray:
     """Hamilton product of quaternions ``(x, y, z, w)``."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
@@ -97,11 +103,11 @@ def quat_multiply(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     )
 
 
-def quat_conjugate(q: ArrayLike) -> np.ndarray:
+def quat_conjugate(q: Vector) -> np.ndarray:
     return np.array([-q[0], -q[1], -q[2], q[3]])
 
 
-def quat_log(q: ArrayLike) -> np.ndarray:
+def quat_log(q: Vector) -> np.ndarray:
     """Rotation vector ``(3,)`` of a unit quaternion (shortest way)."""
     x, y, z, w = (float(c) for c in q)
     if w < 0.0:
@@ -111,7 +117,7 @@ def quat_log(q: ArrayLike) -> np.ndarray:
     return np.array([scale * x, scale * y, scale * z])
 
 
-def rotation_error(q_ref: ArrayLike, q: ArrayLike) -> np.ndarray:
+def rotation_error(q_ref: Vector, q: Vector) -> np.ndarray:
     """``log(q_ref q^-1)`` (3,), the world-frame rotation vector from ``q`` to ``q_ref``."""
     ax, ay, az, aw = (float(c) for c in q_ref)
     bx, by, bz, bw = -float(q[0]), -float(q[1]), -float(q[2]), float(q[3])
@@ -125,7 +131,7 @@ def rotation_error(q_ref: ArrayLike, q: ArrayLike) -> np.ndarray:
     )
 
 
-def slerp(q0: ArrayLike, q1: ArrayLike, w: float) -> np.ndarray:
+def slerp(q0: Vector, q1: Vector, w: float) -> np.ndarray:
     """Spherical linear interpolation ``q0 -> q1`` at ``w in [0, 1]`` (shortest arc)."""
     a = [float(c) for c in q0]
     b = [float(c) for c in q1]
@@ -144,7 +150,7 @@ def slerp(q0: ArrayLike, q1: ArrayLike, w: float) -> np.ndarray:
     return np.array([c / n for c in q])
 
 
-def frame_quaternion(z_axis: ArrayLike, x_hint: ArrayLike) -> np.ndarray:
+def frame_quaternion(z_axis: Vector, x_hint: Vector) -> np.ndarray:
     """Quaternion ``(x, y, z, w)`` of the frame with z along ``z_axis``, x closest to ``x_hint``."""
     return frame_quaternion_floats(*_floats3(z_axis), *_floats3(x_hint))
 
@@ -156,6 +162,7 @@ def frame_quaternion_floats(
     given as Python floats (the per-tick call of a task's contact geometry)."""
     n = math.sqrt(zx * zx + zy * zy + zz * zz)
     zx, zy, zz = zx / n, zy / n, zz / n
+    xx = xy = xz = nx = 0.0
     for _ in range(2):
         d = hx * zx + hy * zy + hz * zz
         xx, xy, xz = hx - d * zx, hy - d * zy, hz - d * zz
@@ -168,7 +175,7 @@ def frame_quaternion_floats(
     return _shepperd(xx, yx, zx, xy, yy, zy, xz, yz, zz)
 
 
-def matrix_quaternion(r: ArrayLike) -> np.ndarray:
+def matrix_quaternion(r: Sequence[Vector] | np.ndarray) -> np.ndarray:
     """Unit quaternion ``(x, y, z, w)`` of a rotation matrix (Shepperd's method)."""
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = (_floats3(row) for row in r)
     return _shepperd(r00, r01, r02, r10, r11, r12, r20, r21, r22)
@@ -194,7 +201,7 @@ def _shepperd(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> np.ndarray:
     return np.array((q0 / n, q1 / n, q2 / n, q3 / n))
 
 
-def _floats3(v: ArrayLike) -> tuple[float, float, float]:
+def _floats3(v: Vector) -> tuple[float, float, float]:
     """The three entries of ``v`` as Python floats."""
     if isinstance(v, np.ndarray):
         x, y, z = v.tolist()
@@ -319,7 +326,6 @@ class PassiveDSController:
         # Null-space projector N^T = I - J^T J^+T with J^+ = J^T (J J^T + l^2 I)^-1.
         jjt = jacobian @ jt
         jjt.flat[::7] += 1e-4
-        # LAPACK directly: numpy's solve wrapper costs ~5x the 6x6/7x7 solves themselves.
         jpinv_t, info = _posv(jjt, jacobian)[1:]
         if info != 0:
             raise FloatingPointError("J J^T + 1e-4 I is not positive definite (NaN state?)")

@@ -97,7 +97,13 @@ from spil.envs.core.backend import PYTHON, StepFigures, select_backend
 from spil.envs.core.config import DEFAULT_CONTROL_HZ, MAX_DURATION, EnvConfig, bounded, substeps
 from spil.envs.core.lifecycle import LifecycleEnv
 from spil.envs.core.markers import TaskMarkers
-from spil.envs.core.priors import PriorTrack, TrajectoryPrior, ViaPointSpec, parse_via_points
+from spil.envs.core.priors import (
+    PriorTrack,
+    TrajectoryPrior,
+    ViaPoint,
+    parse_via_points,
+    via_position,
+)
 from spil.envs.core.robot import ArmRobot
 from spil.envs.core.sim import BulletSim
 from spil.envs.core.task import POSITION_BOUND, Episode, Score, SurfaceTask
@@ -324,7 +330,8 @@ class RobotTaskEnv(LifecycleEnv):
             prior = self._custom_prior(demos, duration)
         vps = parse_via_points(options.get("via_points", self._default_via_points), duration)
         # Via-points are projected onto the surface: the tool can only pass there.
-        vps = tuple(ViaPointSpec(v.time, self.task.project(v.position), v.velocity) for v in vps)
+        project = self.task.project
+        vps = tuple(ViaPoint(v.input, project(via_position(v)), v.velocity) for v in vps)
         if vps:
             prior = prior.with_via_points(vps)
         self.prior = prior
@@ -344,7 +351,7 @@ class RobotTaskEnv(LifecycleEnv):
         assert ep is not None
         if self.markers is not None:
             plan = self.task.plan_points(ep.track.means)
-            self.markers.show_plan(plan, [v.position for v in ep.via_points])
+            self.markers.show_plan(plan, [via_position(v) for v in ep.via_points])
         start = self.task.start_point(ep.track.means[0])
         self.robot.inverse_kinematics(start, self.task.target_orientation(start))
         q, _ = self.robot.joint_state()
@@ -357,7 +364,7 @@ class RobotTaskEnv(LifecycleEnv):
         self._x = x
         for i, step_i in enumerate(ep.via_steps):
             if step_i == 0:  # a via-point at t = 0 is met (or not) by the initial placement
-                ep.via_errors[i] = float(np.linalg.norm(x - ep.via_points[i].position))
+                ep.via_errors[i] = float(np.linalg.norm(x - via_position(ep.via_points[i])))
 
     def _first_observation(self) -> tuple[Any, dict]:
         """The start, measured in numpy whatever the backend (once an episode)."""
@@ -369,8 +376,8 @@ class RobotTaskEnv(LifecycleEnv):
 
     # ------------------------------------------------------------------ step
     def step(self, action: ArrayLike) -> tuple[Any, float, bool, bool, dict]:
-        a = self._accept(action)
-        ep, k = self.episode, self.k
+        ep, a = self._accept(action)
+        k = self.k
         self.action_map.run(a, ep.track.segments[k], self.n_substeps, self._tick)
         self.k = k = k + 1
         f = self._measure(k)
@@ -379,13 +386,15 @@ class RobotTaskEnv(LifecycleEnv):
         obs = self.task.observe(ep, k, f)
         return obs, score.reward, False, k >= self.n_steps, self._info(k, f, score)
 
-    def _accept(self, action: ArrayLike) -> np.ndarray:
-        """The validated action of a step the episode can take (recorded for copies)."""
-        if self._closed or self.episode is None or self.k >= self.n_steps:
-            self._check_steppable()  # raises the error of the case
-        a = validate_action(action, self.action_space)
+    def _accept(self, action: ArrayLike) -> tuple[Episode, np.ndarray]:
+        """The episode, if it can take a step, and the validated action (recorded for
+        copies)."""
+        ep = self.episode
+        if self._closed or ep is None or self.k >= self.n_steps:
+            raise self._not_steppable()
+        a = validate_action(action, self.action_map.space)
         self._record("step", a)
-        return a
+        return ep, a
 
     def _measure(self, k: int) -> StepFigures:
         """The step's end measured by the backend's outcome (bound at the episode's first
@@ -422,12 +431,13 @@ class RobotTaskEnv(LifecycleEnv):
         info["is_success"] = score.success
         return info
 
-    def _check_steppable(self) -> None:
-        self._check_open()
+    def _not_steppable(self) -> Exception:
+        """The error of a step the env cannot take (closed, not reset, or truncated)."""
+        if self._closed:
+            return RuntimeError("the environment is closed")
         if self.episode is None:
-            raise RuntimeError("call reset() before step()")
-        if self.k >= self.n_steps:
-            raise RuntimeError("the episode is over (truncated); call reset()")
+            return RuntimeError("call reset() before step()")
+        return RuntimeError("the episode is over (truncated); call reset()")
 
     def _tick(self) -> None:
         """One physics tick: pending external pushes, then the step; guard saturation noted."""

@@ -39,7 +39,7 @@ class LifecycleEnv(gym.Env):
         # Recorded before __init__ runs: the outermost constructor's own arguments.
         env._constructor = (copy.deepcopy(args), copy.deepcopy(kwargs))
         env._closed = True
-        env._events: list[tuple] = []
+        env._events = []  # the episode's events since its reset (list of tuples)
         return env
 
     # ---------------------------------------------------------------- checks

@@ -68,7 +68,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg.lapack import dgesv as _gesv
+from scipy.linalg import get_lapack_funcs
+
+(_gesv,) = get_lapack_funcs(("gesv",), (np.zeros(1),))  # dgesv
 
 
 class JointLimitGuard:

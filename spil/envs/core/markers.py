@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from spil.envs.core.sim import BulletSim
+from spil.envs.core.sim import BulletSim, Vector
 
 PARKED = (0.0, 0.0, -50.0)  # m: out of every camera's view
 PRIOR_RGBA = (0.1, 0.65, 0.2, 1.0)  # green
@@ -61,7 +61,7 @@ class TaskMarkers:
         self._next_ink = 0
 
     def _pool(self, n: int, radius: float, rgba: Sequence[float]) -> list[int]:
-        c = self.sim.client
+        c = self.sim.bullet
         visual = c.createVisualShape(c.GEOM_SPHERE, radius=float(radius), rgbaColor=list(rgba))
         ids = c.createMultiBody(
             baseMass=0.0,
@@ -72,8 +72,8 @@ class TaskMarkers:
         )
         return list(ids) if isinstance(ids, (list, tuple)) else [ids]
 
-    def _place(self, body: int, position: Sequence[float]) -> None:
-        self.sim.client.resetBasePositionAndOrientation(
+    def _place(self, body: int, position: Vector) -> None:
+        self.sim.bullet.resetBasePositionAndOrientation(
             body, list(map(float, position)), [0, 0, 0, 1]
         )
 

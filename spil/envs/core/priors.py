@@ -38,8 +38,8 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -52,6 +52,7 @@ if TYPE_CHECKING:
     from spil.imitation.estimator import StructuredPredictionEstimator
     from spil.imitation.manifolds.estimator import ManifoldStructuredPredictionEstimator
     from spil.imitation.manifolds.reference import ManifoldReference
+    from spil.imitation.manifolds.sphere import Sphere
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
 
@@ -110,8 +111,15 @@ def parse_via_points(
         p = as_float_array(p, f"via_points[{i}].position", shape=(3,))
         if v is not None:
             v = as_float_array(v, f"via_points[{i}].velocity", shape=(3,))
-        out.append(ViaPoint(t, p, v))
+        out.append(ViaPoint(np.atleast_1d(t), p, v))
     return tuple(sorted(out, key=lambda vp: vp.time))
+
+
+def via_position(vp: ViaPoint) -> np.ndarray:
+    """The position of a parsed via-point (:func:`parse_via_points` gives every one)."""
+    if vp.position is None:
+        raise ValueError(f"via-point at {vp.time} s has no position")
+    return vp.position
 
 
 @dataclass(frozen=True)
@@ -146,6 +154,14 @@ class PriorTrack:
     velocities: np.ndarray
     covariances: np.ndarray
     cholesky: np.ndarray
+    # derived in __post_init__
+    tril: np.ndarray = field(init=False, repr=False, compare=False)
+    log_norm: np.ndarray = field(init=False, repr=False, compare=False)
+    time_floats: list[float] = field(init=False, repr=False, compare=False)
+    segments: np.ndarray = field(init=False, repr=False, compare=False)
+    _log_norm: list[float] = field(init=False, repr=False, compare=False)
+    _means: list[list[float]] = field(init=False, repr=False, compare=False)
+    _chol: list[list[list[float]]] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         log_norm = -0.5 * (3 * _LOG_2PI) - np.log(np.diagonal(self.cholesky, axis1=1, axis2=2)).sum(
@@ -255,14 +271,15 @@ def _expand_velocity_constraints(
     half = 0.5 * delta_fraction
     for vp in vps:
         s = vp.time / duration
+        p = via_position(vp)
         if vp.velocity is None:
             phases.append(s)
-            points.append(vp.position)
+            points.append(p)
             continue
         step = vp.velocity * (half * duration)
         lo, hi = max(s - half, 0.0), min(s + half, 1.0)
         phases += [lo, hi]
-        points += [vp.position - step * (s - lo) / half, vp.position + step * (hi - s) / half]
+        points += [p - step * (s - lo) / half, p + step * (hi - s) / half]
     return np.asarray(phases, dtype=float), np.asarray(points, dtype=float).reshape(-1, 3)
 
 
@@ -284,6 +301,8 @@ class AffineEmbedding:
     origin: np.ndarray
     basis: np.ndarray
     normal_std: float = 1e-3
+    _normal_cov: np.ndarray = field(init=False, repr=False, compare=False)
+    _pinv: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         origin = as_float_array(self.origin, "origin", shape=(3,))
@@ -372,7 +391,7 @@ class EuclideanEstimatorPrior(TrajectoryPrior):
         self.embedding = embedding
         self.duration = check_positive(duration, "duration")
         ref_duration = reference.duration if reference.duration is not None else 1.0
-        params = {"kappa": 6.0 * ref_duration**2, "reg": 1e-6, "mode": "kl"}
+        params: dict[str, Any] = {"kappa": 6.0 * ref_duration**2, "reg": 1e-6, "mode": "kl"}
         params.update(estimator_params or {})
         self.estimator_params = params
         if not (via_weight > 0):
@@ -477,10 +496,10 @@ class ManifoldEstimatorPrior(TrajectoryPrior):
                 f"reference must be a ManifoldReference, got {type(reference).__name__}"
             )
         self.reference = reference
-        self.manifold = reference.manifold
+        self.manifold = cast("Sphere", reference.manifold)  # the ball (centre and radius)
         self.duration = check_positive(duration, "duration")
         ref_duration = reference.duration if reference.duration is not None else 1.0
-        params = {"kappa": 6.0 * ref_duration**2, "reg": 1e-6}
+        params: dict[str, Any] = {"kappa": 6.0 * ref_duration**2, "reg": 1e-6}
         params.update(estimator_params or {})
         self.estimator_params = params
         self.normal_std = check_positive(normal_std, "normal_std")
@@ -505,7 +524,7 @@ class ManifoldEstimatorPrior(TrajectoryPrior):
         )
 
     def predict(self, phases: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        means, covs = self.estimator_.predict(np.asarray(phases, dtype=float))
+        means, covs = self.estimator_.predict(np.asarray(phases, dtype=float))[:2]
         n = (means - self.manifold.center) / self.manifold.radius
         covs = covs + self.normal_std**2 * n[:, :, None] * n[:, None, :]
         return means, covs

@@ -13,15 +13,15 @@ access; the per-step calls are therefore bound once in ``__init__``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from operator import itemgetter
 
 import numpy as np
+import pybullet
 
 from spil.envs.core.limits import JointLimitGuard
 from spil.envs.core.readings import Reading
-from spil.envs.core.sim import BulletSim
+from spil.envs.core.sim import BulletSim, Vector
 
 
 @dataclass(frozen=True)
@@ -82,14 +82,14 @@ class ArmRobot:
         urdf: str,
         *,
         tool_link: int,
-        tool_offset: Sequence[float],
-        home: Sequence[float],
-        base_position: Sequence[float] = (0.0, 0.0, 0.0),
+        tool_offset: Vector,
+        home: Vector,
+        base_position: Vector = (0.0, 0.0, 0.0),
         name: str = "robot",
     ) -> None:
         self.sim = sim
         self.name = name
-        c = sim.client
+        c = sim.bullet
         # Inertias as written in the URDF (pybullet would otherwise re-derive them from
         # the collision meshes).
         self.body = sim.load_urdf(
@@ -97,7 +97,7 @@ class ArmRobot:
             urdf,
             base_position=base_position,
             fixed_base=True,
-            flags=c.URDF_USE_INERTIA_FROM_FILE,
+            flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
         )
         infos = [c.getJointInfo(self.body, j) for j in range(c.getNumJoints(self.body))]
         movable = [info for info in infos if info[2] in (c.JOINT_REVOLUTE, c.JOINT_PRISMATIC)]
@@ -258,7 +258,7 @@ class ArmRobot:
 
     def set_joint_positions(self, q: np.ndarray) -> None:
         """Teleport the joints to ``q`` (n,) with zero velocity (resets only, not a control)."""
-        reset = self.sim.client.resetJointState
+        reset = self.sim.bullet.resetJointState
         for j, value in zip(self.joint_indices, q):
             reset(self.body, j, float(value), 0.0)
 
@@ -281,7 +281,7 @@ class ArmRobot:
         """
         from spil.envs.core.control import rotation_error
 
-        c = self.sim.client
+        c = self.sim.bullet
         lim = self.limits
         position = np.asarray(position, dtype=float)
         quaternion = np.asarray(quaternion, dtype=float)

@@ -125,6 +125,10 @@ with silenced_c_output():  # the import itself prints a build banner from C
     from pybullet_utils.bullet_client import BulletClient
 
 
+#: A point, a direction, extents or a colour: a sequence of floats or an array.
+Vector = Sequence[float] | np.ndarray
+
+
 @dataclass(frozen=True)
 class Camera:
     """An explicit camera for :meth:`BulletSim.render`.
@@ -197,7 +201,7 @@ class BulletSim:
         render_mode: str | None = None,
         *,
         timestep: float = 1.0 / 240.0,
-        gravity: Sequence[float] = (0.0, 0.0, -9.81),
+        gravity: Vector = (0.0, 0.0, -9.81),
         camera: Camera | None = None,
     ) -> None:
         if render_mode not in (None, "rgb_array", "human"):
@@ -236,8 +240,8 @@ class BulletSim:
         name: str,
         file_name: str,
         *,
-        base_position: Sequence[float] = (0.0, 0.0, 0.0),
-        base_orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
+        base_position: Vector = (0.0, 0.0, 0.0),
+        base_orientation: Vector = (0.0, 0.0, 0.0, 1.0),
         fixed_base: bool = True,
         flags: int = 0,
         scaling: float = 1.0,
@@ -254,7 +258,7 @@ class BulletSim:
         if not os.path.isfile(file_name):
             raise FileNotFoundError(f"URDF file not found: {file_name}")
         with silenced_c_output():
-            body = self._c.loadURDF(
+            body = self.bullet.loadURDF(
                 file_name,
                 basePosition=list(map(float, base_position)),
                 baseOrientation=list(map(float, base_orientation)),
@@ -270,16 +274,16 @@ class BulletSim:
     def create_box(
         self,
         name: str,
-        half_extents: Sequence[float],
+        half_extents: Vector,
         *,
-        position: Sequence[float],
-        orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
+        position: Vector,
+        orientation: Vector = (0.0, 0.0, 0.0, 1.0),
         mass: float = 0.0,
-        rgba: Sequence[float] = (0.9, 0.9, 0.9, 1.0),
+        rgba: Vector = (0.9, 0.9, 0.9, 1.0),
         collision: bool = True,
     ) -> int:
         """Create a box body (static when ``mass == 0``); returns its body id."""
-        c = self._c
+        c = self.bullet
         he = list(map(float, half_extents))
         visual = c.createVisualShape(c.GEOM_BOX, halfExtents=he, rgbaColor=list(rgba))
         shape = c.createCollisionShape(c.GEOM_BOX, halfExtents=he) if collision else -1
@@ -290,13 +294,13 @@ class BulletSim:
         name: str,
         radius: float,
         *,
-        position: Sequence[float],
+        position: Vector,
         mass: float = 0.0,
-        rgba: Sequence[float] = (0.2, 0.4, 0.9, 1.0),
+        rgba: Vector = (0.2, 0.4, 0.9, 1.0),
         collision: bool = True,
     ) -> int:
         """Create a sphere body (static when ``mass == 0``); returns its body id."""
-        c = self._c
+        c = self.bullet
         r = float(radius)
         if r >= 0.05:
             # pybullet's own sphere visual is a coarse polyhedron (a few cm off the true
@@ -317,33 +321,34 @@ class BulletSim:
         except KeyError:
             raise KeyError(f"no body named {name!r}; known: {sorted(self.bodies)}") from None
 
-    def set_base_position(self, name: str, position: Sequence[float]) -> None:
+    def set_base_position(self, name: str, position: Vector) -> None:
         """Move body ``name``'s base to ``position`` (m, world), keeping its orientation."""
-        c = self._c
+        c = self.bullet
         body = self.body(name)
         orientation = c.getBasePositionAndOrientation(body)[1]
         c.resetBasePositionAndOrientation(body, list(map(float, position)), orientation)
 
     def base_position(self, name: str) -> np.ndarray:
         """World position (3,) of body ``name``'s base (m)."""
-        return np.array(self._c.getBasePositionAndOrientation(self.body(name))[0])
+        return np.array(self.bullet.getBasePositionAndOrientation(self.body(name))[0])
 
     def apply_force(
-        self, name: str, link: int, force: np.ndarray, position: Sequence[float] | None = None
+        self, name: str, link: int, force: np.ndarray, position: Vector | None = None
     ) -> None:
         """Apply ``force`` (3,) (N, world frame) to ``link`` of body ``name`` for the next step.
 
         ``position`` is the world point (m); default the link's centre of mass (``link = -1``:
         the base). pybullet clears external forces after every step.
         """
-        c = self._c
+        c = self.bullet
         body = self.body(name)
-        if position is None:
-            if link == -1:
-                position = c.getBasePositionAndOrientation(body)[0]
-            else:
-                position = c.getLinkState(body, link)[0]
-        c.applyExternalForce(body, link, list(map(float, force)), list(position), c.WORLD_FRAME)
+        if position is not None:
+            point = list(position)
+        elif link == -1:
+            point = list(c.getBasePositionAndOrientation(body)[0])
+        else:
+            point = list(c.getLinkState(body, link)[0])
+        c.applyExternalForce(body, link, list(map(float, force)), point, c.WORLD_FRAME)
 
     # ------------------------------------------------------------ state, time
     def save_state(self, key: str = "initial") -> int:
@@ -352,7 +357,7 @@ class BulletSim:
         Collision detection is run first, so that the snapshot is taken with the contact
         manifolds of its own poses, as every :meth:`restore_state` leaves them.
         """
-        c = self._c
+        c = self.bullet
         c.performCollisionDetection()
         if key in self._states:
             c.removeState(self._states[key])
@@ -371,8 +376,8 @@ class BulletSim:
         """
         if key not in self._states:
             raise KeyError(f"no saved state {key!r}; call save_state({key!r}) first")
-        self._c.restoreState(stateId=self._states[key])
-        self._c.performCollisionDetection()
+        self.bullet.restoreState(stateId=self._states[key])
+        self.bullet.performCollisionDetection()
 
     def step(self, n: int = 1) -> None:
         """Advance the physics by ``n`` time steps."""
@@ -389,7 +394,7 @@ class BulletSim:
     def render(self, camera: Camera | None = None) -> np.ndarray:
         """An RGB frame ``(height, width, 3)`` uint8 from the TinyRenderer (works headless)."""
         cam = camera if camera is not None else self.camera
-        c = self._c
+        c = self.bullet
         view = c.computeViewMatrixFromYawPitchRoll(
             cameraTargetPosition=list(cam.target),
             distance=cam.distance,
@@ -432,7 +437,8 @@ class BulletSim:
 
     # -------------------------------------------------------------- helpers
     @property
-    def _c(self) -> BulletClient:
+    def bullet(self) -> BulletClient:
+        """The open client (:attr:`client`; ``RuntimeError`` once closed)."""
         if self.client is None:
             raise RuntimeError("the simulation is closed")
         return self.client
@@ -445,7 +451,7 @@ class BulletSim:
 
     def _multibody(self, name, mass, shape, visual, position, orientation) -> int:
         self._check_name(name)
-        body = self._c.createMultiBody(
+        body = self.bullet.createMultiBody(
             baseMass=float(mass),
             baseCollisionShapeIndex=shape,
             baseVisualShapeIndex=visual,

@@ -336,7 +336,7 @@ class ICubSequencingEnv(LifecycleEnv):
             gymnasium.logger.warn("render() called with render_mode=None")
             return None
         sponge = self._sponge_target()
-        c = self.sim.client
+        c = self.sim.bullet
         c.resetBasePositionAndOrientation(self._sim.body("sponge"), sponge.tolist(), [0, 0, 0, 1])
         if self._markers is not None and not self._plan_shown:
             self._markers.show_plan(self.task.reference.cartesian_mean)

@@ -72,7 +72,10 @@ def read_urdf_chain(urdf_path: str | Path, base_link: str, tip_link: str) -> lis
     root = ET.parse(str(urdf_path)).getroot()
     by_child = {}
     for joint in root.findall("joint"):
-        by_child[joint.find("child").get("link")] = joint
+        child = joint.find("child")
+        if child is None:
+            raise ValueError(f"joint {joint.get('name')!r} of {urdf_path} has no child link")
+        by_child[child.get("link")] = joint
     chain = []
     link = tip_link
     while link != base_link:

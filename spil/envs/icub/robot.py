@@ -147,7 +147,7 @@ class ICubBody:
             fixed_base=True,
             flags=pybullet.URDF_MERGE_FIXED_LINKS,
         )
-        c = sim.client
+        c = sim.bullet
         info = {}
         for j in range(c.getNumJoints(self.body_id)):
             ji = c.getJointInfo(self.body_id, j)
@@ -177,7 +177,7 @@ class ICubBody:
 
     def link_frame_position(self, link_name: str) -> np.ndarray:
         """World position of a link's URDF frame from pybullet's own forward kinematics."""
-        state = self.sim.client.getLinkState(
+        state = self.sim.bullet.getLinkState(
             self.body_id, self.link_index[link_name], computeForwardKinematics=True
         )
         return np.array(state[4])
@@ -194,7 +194,7 @@ class PybulletHandKinematics:
 
     def __init__(self, body: ICubBody, tip_link: str = HAND_LINK) -> None:
         self.body = body
-        c = body.sim.client
+        c = body.sim.bullet
         chain = _chain(tip_link)
         # The tip is a fixed frame merged into the last moving link ("r_hand"). For this
         # fixed-base body pybullet's calculateJacobian takes the point in that link's URDF

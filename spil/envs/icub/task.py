@@ -240,7 +240,7 @@ class SequencingTask:
         No regularisation is added (it would change the cost everywhere); a step whose
         Gram matrix is not positive definite raises ``FloatingPointError`` instead.
         """
-        steps = np.asarray(steps)
+        steps, q, jac = np.asarray(steps), np.asarray(q, dtype=float), np.asarray(jac, dtype=float)
         jt = np.swapaxes(jac, -1, -2)
         u = q - self._mix_mean[steps]
         ju = (jac @ u[:, :, None])[:, :, 0]
@@ -355,7 +355,7 @@ class SequencingTask:
         """Null-space velocity of a normalised action (clipped to [-1, 1])."""
         return np.minimum(np.maximum(action, -1.0), 1.0) * self.max_null_speed
 
-    def rollout(self, actions: ArrayLike) -> dict[str, np.ndarray]:
+    def rollout(self, actions: ArrayLike) -> dict[str, Any]:
         """Run the IK over the whole grid with ``actions`` (T, d).
 
         Returns ``q`` (T+1, d), ``x`` (T+1, 3), ``kl`` (T,), ``cartesian_error`` (T+1,) and
@@ -387,7 +387,7 @@ class SequencingTask:
 
         ``seed`` is accepted for the policy-search interface; the rollout has no noise.
         """
-        return self.rollout(self.actions_from_parameters(theta))["J_KL"]
+        return float(self.rollout(self.actions_from_parameters(theta))["J_KL"])
 
     # ------------------------------------------------------- batched rollouts
     def _as_theta_stack(self, thetas: ArrayLike) -> np.ndarray:
@@ -433,7 +433,9 @@ class SequencingTask:
         weights = thetas.reshape(b, self.n_basis, d)
         vel = self.null_velocity(self.basis @ weights) * self.dt  # (B, T, d)
         if _use_compiled(compiled):
-            return self._rollouts_compiled(vel, store=True)[1:]
+            _, qs, jacs = self._rollouts_compiled(vel, store=True)
+            assert qs is not None and jacs is not None  # stored
+            return qs, jacs
         return self._rollouts_numpy(vel)
 
     def _rollouts_compiled(

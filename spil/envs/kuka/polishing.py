@@ -29,7 +29,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -125,9 +125,10 @@ def _default_reference():
 
     demos = default_demonstrations()
     inputs = {"demos": demos, "n_components": 8, "n_points": 200, "duration": DEMO_DURATION}
-    return cached_reference(
+    reference = cached_reference(
         "kuka-polishing-reference", inputs, lambda: sphere_reference(demos), _sphere()
     )
+    return cast("ManifoldReference", reference)
 
 
 class PolishingTask(SurfaceTask):

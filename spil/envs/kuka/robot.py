@@ -24,13 +24,12 @@ import hashlib
 import os
 import re
 import tempfile
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from spil.envs.core.robot import ArmRobot
-from spil.envs.core.sim import BulletSim
+from spil.envs.core.sim import BulletSim, Vector
 
 FLANGE_OFFSET = 0.045  # link-7 frame to flange face (m), from the link_7 mesh
 
@@ -121,7 +120,7 @@ class KukaIiwa(ArmRobot):
         self,
         sim: BulletSim,
         tool: str = "marker",
-        home: Sequence[float] = KUKA_HOME,
+        home: Vector = KUKA_HOME,
         name: str = "robot",
     ) -> None:
         path = tool_urdf_path(tool)
@@ -134,6 +133,6 @@ class KukaIiwa(ArmRobot):
             home=home,
             name=name,
         )
-        c = sim.client
+        c = sim.bullet
         # Low tip friction: a marker or a polishing pad slides on the surface.
         c.changeDynamics(self.body, 7, lateralFriction=0.1, spinningFriction=0.0)
