@@ -109,7 +109,7 @@ def test_the_guard_acts_and_holds_when_the_arm_is_driven_at_a_limit():
             m, b = robot.mass_matrix(q), robot.bias_torques(q, dq)
             tau = b.copy()
             tau[j] += 100.0  # 100 N m towards the upper limit
-            robot.command(tau, q, dq, m, b)
+            robot.send(robot.guard.torques(tau, q, dq, m, b).tolist())
             env.sim.step()
             active += robot.guard.active
             worst_guarded = min(worst_guarded, robot.limits.upper[j] - _pybullet_positions(env)[j])

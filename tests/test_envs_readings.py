@@ -59,7 +59,8 @@ def test_packing_writes_rows_in_order_and_checks_lengths():
     np.testing.assert_array_equal(r.jacobian, np.arange(12.0, 24.0).reshape(6, 2))
     np.testing.assert_array_equal(r.mass, [[24.0, 25.0], [26.0, 27.0]])
     r.array[:] = 0.0
-    r.pack_kinematics(q, dq, p, o, lin, ang)
+    r.pack_pose(q, dq, p, o)
+    r.pack_jacobian(lin, ang)
     r.pack_mass_bias(m, b)
     np.testing.assert_array_equal(r.array, np.arange(1.0, 30.0))
     r.pack_joints((-1.0, -2.0), (-3.0, -4.0))
@@ -72,7 +73,7 @@ def test_packing_writes_rows_in_order_and_checks_lengths():
     with pytest.raises(struct.error):
         r.pack_mass_bias(((1.0, 2.0), (3.0,)), b)
     with pytest.raises(ValueError):  # a Jacobian has three linear rows
-        r.pack_kinematics(q, dq, p, o, lin[:2], ang)
+        r.pack_jacobian(lin[:2], ang)
 
 
 @pytest.mark.parametrize("env_id", IDS)

@@ -197,6 +197,17 @@ def _brake(out, q, v_free, m, params, state, n):  # pragma: no cover - compiled
     return True
 
 
+@_step
+def _acceleration(tau, bias, m, n, a, acc):  # pragma: no cover - compiled
+    """``acc = M^-1 (tau - b)`` (``a`` is scratch, overwritten by the factorisation); False
+    if ``M`` is singular."""
+    for i in range(n):
+        acc[i] = tau[i] - bias[i]
+        for j in range(n):
+            a[i, j] = m[i, j]
+    return _lu_solve(a, acc, n)
+
+
 @_jit
 def _guard(tau, q, dq, m, bias, params, state, n, work):  # pragma: no cover - compiled
     """The guard on the controller's torque ``tau``: 0 done (the torque to send is in
@@ -210,11 +221,7 @@ def _guard(tau, q, dq, m, bias, params, state, n, work):  # pragma: no cover - c
     out = state[g + 3 * n : g + 4 * n]
     a = work[0 : n * n].reshape((n, n))
     acc = work[n * n : n * n + n]
-    for i in range(n):
-        acc[i] = tau[i] - bias[i]
-        for j in range(n):
-            a[i, j] = m[i, j]
-    if not _lu_solve(a, acc, n):
+    if not _acceleration(tau, bias, m, n, a, acc):
         return -1
     observer = params[2] != 0.0
     if observer and state[0] != 0.0:
@@ -245,13 +252,8 @@ def _guard(tau, q, dq, m, bias, params, state, n, work):  # pragma: no cover - c
         for i in range(n):
             out[i] = min(max(out[i], -effort[i]), effort[i])
     if observer:
-        if saturated or braked:
-            for i in range(n):
-                acc[i] = out[i] - bias[i]
-                for j in range(n):
-                    a[i, j] = m[i, j]
-            if not _lu_solve(a, acc, n):
-                return -1
+        if (saturated or braked) and not _acceleration(out, bias, m, n, a, acc):
+            return -1
         for i in range(n):
             pred[i] = dq[i] + dt * acc[i]
         state[0] = 1.0

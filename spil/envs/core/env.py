@@ -183,7 +183,9 @@ class RobotTaskEnv(LifecycleEnv):
     def _build_world(self, robot_factory: RobotFactory) -> None:
         """The sim, the robot, the task's scene and the markers, snapshotted."""
         camera = self.config.camera.apply(self.task.camera)
-        self.sim = BulletSim(self.render_mode, timestep=1.0 / self.physics_hz, camera=camera)
+        self.sim = self._world = BulletSim(
+            self.render_mode, timestep=1.0 / self.physics_hz, camera=camera
+        )
         self._closed = False
         try:
             self.robot = robot_factory(self.sim, self.task.tool)
@@ -518,12 +520,6 @@ class RobotTaskEnv(LifecycleEnv):
             self._check_open()
             return self.sim.render()
         return None
-
-    def close(self) -> None:
-        if getattr(self, "_closed", True):
-            return
-        self._closed = True
-        self.sim.close()
 
 
 def _lru_get(cache: OrderedDict, key: Hashable, build: Callable[[], Any]) -> Any:

@@ -28,11 +28,15 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from spil.envs.core.sim import BulletSim
+
 
 class LifecycleEnv(gym.Env):
     """Shared lifecycle of the spil envs (see the module docstring)."""
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array", "human"], "render_fps": 30.0}
+
+    _world: BulletSim  # the env's pybullet world
 
     def __new__(cls, *args: Any, **kwargs: Any):
         env = super().__new__(cls)
@@ -53,6 +57,14 @@ class LifecycleEnv(gym.Env):
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError("the environment is closed")
+
+    def close(self) -> None:
+        """Disconnect the pybullet world (``self._world``, set by the subclass when it
+        builds it); calling it again does nothing."""
+        if getattr(self, "_closed", True):
+            return
+        self._closed = True
+        self._world.close()
 
     # ---------------------------------------------------------------- events
     def _record_reset(self, seed: int | None, options: dict | None) -> None:

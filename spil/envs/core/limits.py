@@ -78,10 +78,10 @@ class JointLimitGuard:
 
     Parameters
     ----------
-    lower, upper : ndarray (n,)
-        URDF position limits (rad).
-    effort : ndarray (n,)
-        Torque limits (N m); the guarded torque is clipped to them.
+    lower, upper, effort : ndarray (n,)
+        The URDF's position limits (rad) and torque limits (N m) (those of
+        :class:`~spil.envs.core.robot.JointLimits`); the guarded torque is clipped to the
+        torque limits.
     dt : float
         Physics time step (s).
     margin : float
@@ -220,19 +220,8 @@ class JointLimitGuard:
         if s > 0.0 and min(0.5 * s / dt, math.sqrt(2.0 * self.deceleration * s)) >= speed:
             self.state[1] = 0.0
             return self._finish(tau, dq, mass_matrix, bias, acc)
-        return self.finish_braking(tau, q, dq, mass_matrix, bias, v_free)
-
-    def finish_braking(
-        self,
-        tau: np.ndarray,
-        q: np.ndarray,
-        dq: np.ndarray,
-        mass_matrix: np.ndarray,
-        bias: np.ndarray,
-        v_free: np.ndarray,
-    ) -> np.ndarray:
-        """The rest of :meth:`torques` once the fast path failed: brake, effort clip,
-        observer update (the compiled tick has its twin, ``_tick_kernels._brake``)."""
+        # the brake, then effort clip and observer update (the compiled twin:
+        # _tick_kernels._brake)
         tau = self._brake(tau, q, v_free, mass_matrix)
         return self._finish(tau, dq, mass_matrix, bias, None)
 

@@ -84,10 +84,10 @@ class Reading:
         self.array = a = np.frombuffer(self._bytes)
         self._joints = struct.Struct(f"{2 * n}d").pack_into
         self._pose = struct.Struct(f"{2 * n + 7}d").pack_into
-        self._kinematics = struct.Struct(f"{lay.mass}d").pack_into
+        self._jacobian = struct.Struct(f"{6 * n}d").pack_into
         self._mass_bias = struct.Struct(f"{n * n + n}d").pack_into
         self._dynamics = struct.Struct(f"{lay.size}d").pack_into
-        self._mass_offset = 8 * lay.mass
+        self._mass_offset, self._jacobian_offset = 8 * lay.mass, 8 * lay.jacobian
         self.q, self.dq = a[lay.q : lay.q + n], a[lay.dq : lay.dq + n]
         self.position = a[lay.position : lay.position + 3]
         self.quaternion = a[lay.quaternion : lay.quaternion + 4]
@@ -105,21 +105,13 @@ class Reading:
         """Write the joint state and the tool link's pose."""
         self._pose(self._bytes, 0, *q, *dq, *position, *quaternion)
 
-    def pack_kinematics(
-        self,
-        q: Sequence[float],
-        dq: Sequence[float],
-        position: Sequence,
-        quaternion: Sequence,
-        linear: Sequence[Sequence[float]],
-        angular: Sequence[Sequence[float]],
+    def pack_jacobian(
+        self, linear: Sequence[Sequence[float]], angular: Sequence[Sequence[float]]
     ) -> None:
-        """Write the joint state, the tool link's pose and the Jacobian (3 + 3 rows)."""
+        """Write the Jacobian (its 3 linear rows, then its 3 angular rows)."""
         l0, l1, l2 = linear
         a0, a1, a2 = angular
-        self._kinematics(
-            self._bytes, 0, *q, *dq, *position, *quaternion, *l0, *l1, *l2, *a0, *a1, *a2
-        )
+        self._jacobian(self._bytes, self._jacobian_offset, *l0, *l1, *l2, *a0, *a1, *a2)
 
     def pack_mass_bias(self, mass: Sequence[Sequence[float]], bias: Sequence[float]) -> None:
         """Write the mass matrix (``n`` rows) and the bias torques."""
@@ -136,7 +128,8 @@ class Reading:
         mass: Sequence[Sequence[float]],
         bias: Sequence[float],
     ) -> None:
-        """Write every block (:meth:`pack_kinematics`, then :meth:`pack_mass_bias`)."""
+        """Write every block in one call (the pose, :meth:`pack_jacobian`, then
+        :meth:`pack_mass_bias`)."""
         l0, l1, l2 = linear
         a0, a1, a2 = angular
         self._dynamics(

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from operator import itemgetter
+from typing import Any
 
 import numpy as np
 import pybullet
@@ -99,6 +100,22 @@ class ArmRobot:
             fixed_base=True,
             flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
         )
+        self._read_joints_info(c)
+        self.tool_link = int(tool_link)
+        self.tool_offset = np.asarray(tool_offset, dtype=float).reshape(3)
+        self.home = np.asarray(home, dtype=float)
+        if self.home.shape != (self.n_joints,):
+            raise ValueError(f"home must have shape ({self.n_joints},), got {self.home.shape}")
+        if np.any(self.home <= self.limits.lower) or np.any(self.home >= self.limits.upper):
+            raise ValueError("home must lie strictly inside the joint limits")
+        self._bind_readers(c)
+        self.guard = JointLimitGuard(
+            self.limits.lower, self.limits.upper, self.limits.effort, sim.timestep
+        )
+        self._release_joints(c)
+
+    def _read_joints_info(self, c: Any) -> None:
+        """The movable joints, their names and limits (``getJointInfo``)."""
         infos = [c.getJointInfo(self.body, j) for j in range(c.getNumJoints(self.body))]
         movable = [info for info in infos if info[2] in (c.JOINT_REVOLUTE, c.JOINT_PRISMATIC)]
         self.joint_indices = [int(info[0]) for info in movable]
@@ -113,15 +130,10 @@ class ArmRobot:
         )
         if np.any(self.limits.upper <= self.limits.lower):
             raise ValueError("every movable joint needs finite position limits lower < upper")
-        self.tool_link = int(tool_link)
-        self.tool_offset = np.asarray(tool_offset, dtype=float).reshape(3)
-        self.home = np.asarray(home, dtype=float)
-        if self.home.shape != (self.n_joints,):
-            raise ValueError(f"home must have shape ({self.n_joints},), got {self.home.shape}")
-        if np.any(self.home <= self.limits.lower) or np.any(self.home >= self.limits.upper):
-            raise ValueError("home must lie strictly inside the joint limits")
 
-        # Bound once: BulletClient.__getattr__ would rebuild a partial on every call.
+    def _bind_readers(self, c: Any) -> None:
+        """The per-tick pybullet calls, bound once (``BulletClient.__getattr__`` would
+        rebuild a partial on every call), and the reading they fill."""
         self._get_joint_states = c.getJointStates
         self._get_link_state = c.getLinkState
         self._jacobian = c.calculateJacobian
@@ -134,14 +146,12 @@ class ArmRobot:
         #: What pybullet reported at the last read (spil.envs.core.readings)
         self.reading = reading = Reading(self.n_joints)
         self._pack_joints, self._pack_pose = reading.pack_joints, reading.pack_pose
-        self._pack_kinematics = reading.pack_kinematics
         self._pack_mass_bias, self._pack_dynamics = reading.pack_mass_bias, reading.pack_dynamics
         lay = reading.layout
         self._pose_view = reading.array[lay.position : lay.position + 7]
-        self.guard = JointLimitGuard(
-            self.limits.lower, self.limits.upper, self.limits.effort, sim.timestep
-        )
 
+    def _release_joints(self, c: Any) -> None:
+        """No URDF damping, the joints at ``home``, pybullet's default motors released."""
         # pybullet applies URDF joint damping as an explicit torque; on the light wrist
         # links (inertia ~1e-3 kg m^2) 0.5 N m s/rad at 240 Hz is beyond the explicit
         # stability limit (d dt / I > 2) and the wrist diverges. The controllers provide
@@ -182,8 +192,10 @@ class ArmRobot:
         states = self._get_joint_states(body, self.joint_indices)
         q, dq = [*map(_position, states)], [*map(_velocity, states)]
         st = self._get_link_state(body, link, 0, 1)
-        lin, ang = self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
-        self._pack_kinematics(q, dq, st[4], st[5], lin, ang)
+        self._pack_pose(q, dq, st[4], st[5])
+        self.reading.pack_jacobian(
+            *self._jacobian(body, link, self._tool_offset_list, q, zero, zero)
+        )
         return q, dq
 
     def read_mass_bias(self, q: list[float], dq: list[float]) -> None:
@@ -244,7 +256,13 @@ class ArmRobot:
         return self.tool_point()
 
     def send(self, tau: list[float]) -> None:
-        """Send torques that already passed the guard (the end of every tick)."""
+        """Send torques ``(n,)`` that passed the joint-limit guard (the end of every tick).
+
+        Every torque an environment sends has gone through the guard
+        (:class:`spil.envs.core.limits.JointLimitGuard`, inside the tick function of the
+        env's backend, :mod:`spil.envs.core.backend`): it changes the torque on the joints
+        that would otherwise move towards a limit faster than its braking barrier allows.
+        """
         self._motor_array(self.body, self.joint_indices, self._torque_mode, forces=tau)
 
     # ---------------------------------------------------- the model at a configuration
@@ -312,27 +330,7 @@ class ArmRobot:
             q = np.clip(q + jac.T @ np.linalg.solve(jjt, e), lim.lower, lim.upper)
         return q, err
 
-    # ------------------------------------------------------------ command
-    def command(
-        self,
-        tau: np.ndarray,
-        q: np.ndarray,
-        dq: np.ndarray,
-        mass_matrix: np.ndarray,
-        bias: np.ndarray,
-    ) -> None:
-        """Send a controller's torque ``(n,)`` through the joint-limit guard.
-
-        Every torque an environment sends goes through the guard
-        (:class:`spil.envs.core.limits.JointLimitGuard`), here or inside the tick function
-        of the env's backend (:mod:`spil.envs.core.backend`) before :meth:`send`: it
-        changes the torque on the joints that would otherwise move towards a limit faster
-        than its braking barrier allows.
-        ``q, dq, mass_matrix, bias`` are the state the torque was computed at.
-        """
-        tau = self.guard.torques(tau, q, dq, mass_matrix, bias)
-        self._motor_array(self.body, self.joint_indices, self._torque_mode, forces=tau.tolist())
-
+    # -------------------------------------------------------------- limits
     def limit_margins(self, q: np.ndarray) -> np.ndarray:
         """Distance ``(n,)`` of each joint to its nearer URDF limit (rad, negative beyond)."""
         return np.minimum(q - self.limits.lower, self.limits.upper - q)

@@ -16,6 +16,8 @@ import numba
 import numpy as np
 
 _jit = numba.njit(cache=True, error_model="numpy")
+# the named steps of a kernel, inlined into it (as in spil.envs.core._tick_kernels)
+_step = numba.njit(cache=True, error_model="numpy", inline="always")
 
 
 @_jit
@@ -62,6 +64,23 @@ def _forward(q, rod, trans, axes_pre, tail, x, jac, pts, axs, m):  # pragma: no 
         jac[2, i] = axs[i, 0] * e1 - axs[i, 1] * e0
 
 
+@_step
+def _gram(j, d):  # pragma: no cover - compiled
+    """The upper triangle ``(G00, G01, G02, G11, G12, G22)`` of ``G = J J^T`` for ``J``
+    (3, d), each entry summed over the columns in order (the cost's ``J J^T`` is the same
+    sum, fused there with the loop over ``H``'s entries)."""
+    a = b = c = e = f = ii = 0.0
+    for i in range(d):
+        u0, u1, u2 = j[0, i], j[1, i], j[2, i]
+        a += u0 * u0
+        b += u0 * u1
+        c += u0 * u2
+        e += u1 * u1
+        f += u1 * u2
+        ii += u2 * u2
+    return a, b, c, e, f, ii
+
+
 @_jit
 def _damped_step(jac, q, rhs, tanh, q_e, q_o, damping, out, jz):  # pragma: no cover - compiled
     """``out = J_z^+ rhs`` with the damped inverse of the IK; ``False`` if not SPD.
@@ -74,15 +93,7 @@ def _damped_step(jac, q, rhs, tanh, q_e, q_o, damping, out, jz):  # pragma: no c
         scale = q_e[i] - (q[i] - q_o[i]) ** 2 / q_e[i] if tanh else 1.0
         for r in range(3):
             jz[r, i] = jac[r, i] * scale
-    a = b = c = e = f = ii = 0.0
-    for i in range(d):
-        u0, u1, u2 = jz[0, i], jz[1, i], jz[2, i]
-        a += u0 * u0
-        b += u0 * u1
-        c += u0 * u2
-        e += u1 * u1
-        f += u1 * u2
-        ii += u2 * u2
+    a, b, c, e, f, ii = _gram(jz, d)
     a += damping
     e += damping
     ii += damping
@@ -169,6 +180,18 @@ def _kl_step(q, jac, mean, cov, trace, precision, offset, null_var, u, jv):  # p
 
 
 @_jit
+def _scratch(d):  # pragma: no cover - compiled
+    """The state and scratch arrays of a rollout for ``d`` joints (allocated once a call):
+    ``z, q (d), x (3), jac (3, d), dz, nv (d), rhs (3), pts, axs (d, 3), m (9), jz (3, d),
+    u (d), jv (3, d)``."""
+    return (
+        np.empty(d), np.empty(d), np.empty(3), np.empty((3, d)), np.empty(d), np.empty(d),
+        np.empty(3), np.empty((d, 3)), np.empty((d, 3)), np.empty(9), np.empty((3, d)),
+        np.empty(d), np.empty((3, d)),
+    )  # fmt: skip
+
+
+@_jit
 def ik_rollouts(
     vel, z0, x0, jac0, target, rod, trans, axes_pre, tail, tanh, q_e, q_o, lo, hi, soft_lo,
     soft_hi, tol2,
@@ -191,19 +214,7 @@ def ik_rollouts(
     costs = np.zeros(n_b)
     status = np.zeros(n_b, dtype=np.int64)
     fail_step = np.zeros(n_b, dtype=np.int64)
-    z = np.empty(d)
-    q = np.empty(d)
-    x = np.empty(3)
-    jac = np.empty((3, d))
-    dz = np.empty(d)
-    nv = np.empty(d)
-    rhs = np.empty(3)
-    pts = np.empty((d, 3))
-    axs = np.empty((d, 3))
-    m = np.empty(9)
-    jz = np.empty((3, d))
-    u = np.empty(d)
-    jv = np.empty((3, d))
+    z, q, x, jac, dz, nv, rhs, pts, axs, m, jz, u, jv = _scratch(d)
     for b in range(n_b):
         z[:] = z0
         x[:] = x0

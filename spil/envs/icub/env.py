@@ -160,7 +160,7 @@ class ICubSequencingEnv(LifecycleEnv):
         self.n_steps = task.n_steps
         self.action_space = spaces.Box(-1.0, 1.0, shape=(task.n_joints,), dtype=np.float32)
         self._init_observation()
-        self._sim = BulletSim(render_mode, camera=camera)
+        self._sim = self._world = BulletSim(render_mode, camera=camera)
         self._closed = False
         try:
             self.robot = ICubBody(self._sim, task.active_joints)
@@ -344,13 +344,6 @@ class ICubSequencingEnv(LifecycleEnv):
         if self.render_mode == "rgb_array":
             return self._sim.render()
         return None
-
-    def close(self) -> None:
-        """Disconnect the pybullet world; calling it again does nothing."""
-        if getattr(self, "_closed", True):
-            return
-        self._closed = True
-        self._sim.close()
 
     # -------------------------------------------------------------- policy-search interface
     @property
