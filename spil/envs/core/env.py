@@ -378,8 +378,11 @@ class RobotTaskEnv(LifecycleEnv):
 
     # ------------------------------------------------------------------ step
     def step(self, action: ArrayLike) -> tuple[Any, float, bool, bool, dict]:
-        ep, a = self._accept(action)
-        k = self.k
+        ep, k = self.episode, self.k
+        if self._closed or ep is None or k >= self.n_steps:
+            raise self._not_steppable()
+        a = validate_action(action, self.action_map.space)
+        self._record("step", a)  # for copies
         self.action_map.run(a, ep.track.segments[k], self.n_substeps, self._tick)
         self.k = k = k + 1
         f = self._measure(k)
@@ -387,16 +390,6 @@ class RobotTaskEnv(LifecycleEnv):
         score = self.task.score(ep, k, f, via)
         obs = self.task.observe(ep, k, f)
         return obs, score.reward, False, k >= self.n_steps, self._info(k, f, score)
-
-    def _accept(self, action: ArrayLike) -> tuple[Episode, np.ndarray]:
-        """The episode, if it can take a step, and the validated action (recorded for
-        copies)."""
-        ep = self.episode
-        if self._closed or ep is None or self.k >= self.n_steps:
-            raise self._not_steppable()
-        a = validate_action(action, self.action_map.space)
-        self._record("step", a)
-        return ep, a
 
     def _measure(self, k: int) -> StepFigures:
         """The step's end measured by the backend's outcome (bound at the episode's first

@@ -57,6 +57,8 @@ POSITION_BOUND = 3.0  # m, every world position in the observation
 CHOLESKY_BOUND = 1.0  # m, entries of the prior's Cholesky factor
 _NO_VIA_POINT = np.zeros(5)  # the observation's via-point block when none is ahead
 _NO_VIA_POINT.setflags(write=False)
+# a Score from a tuple in C (the generated __new__ is a Python call, ~5x the cost)
+_score = tuple.__new__
 
 
 @dataclass(frozen=True)
@@ -347,7 +349,7 @@ class SurfaceTask(ABC):
         errors = episode.via_errors
         success = bool(episode.held and (not errors or all(not e > crit.via_point for e in errors)))
         if not rewarded:
-            return Score(0.0, {}, success)
+            return _score(Score, (0.0, {}, success))
         terms = reward_terms(
             episode.weights,
             episode.track,
@@ -357,7 +359,7 @@ class SurfaceTask(ABC):
             via_now,
             figures.log_likelihood,
         )
-        return Score(terms["reward"], terms, success)
+        return _score(Score, (terms["reward"], terms, success))
 
 
 def reward_terms(
