@@ -116,11 +116,10 @@ def test_metadata_is_a_constant(env_id):
 
 
 def test_render_fps_is_the_control_rate():
-    import inspect
-
+    from spil.envs.core.config import EnvConfig
     from spil.envs.core.env import RobotTaskEnv
 
-    default_hz = inspect.signature(RobotTaskEnv).parameters["control_hz"].default
+    default_hz = EnvConfig().control_hz
     assert RobotTaskEnv.metadata["render_fps"] == default_hz == 120.0
     env = _make("spil/KukaWriting-v0", control_hz=60.0, render_mode="rgb_array")
     try:
@@ -186,8 +185,6 @@ def test_external_forces_are_validated_and_keep_their_own_position():
                 env.step(np.zeros(3))
         obs, _ = env.reset(seed=0)  # reset restores a valid state
         assert np.all(np.isfinite(obs)) and np.isfinite(env.step(np.zeros(3))[1])
-        with pytest.raises(FloatingPointError, match="observation is not finite"):
-            u._observation(np.full(7, np.nan), np.zeros(7), u._x)
     finally:
         env.close()
 

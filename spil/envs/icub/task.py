@@ -21,7 +21,8 @@ steps of one rollout. :func:`rollout_costs` (and the method of the same name) ev
 stack of ``Theta`` at once, equal to :func:`rollout_cost` row by row to rounding (tested to
 1e-12 relative): with numba installed (the ``fast`` extra) by the compiled loops of
 :mod:`spil.envs.icub._rollout_kernels` (IK and cost per step in one pass, about 0.3 ms per
-rollout here against 30-40 ms for the reference loop), otherwise by numpy vectorised over the
+rollout here against 30-40 ms for the reference loop; the envs' one switch decides,
+:func:`spil.envs.core.backend.resolve`), otherwise by numpy vectorised over the
 rollouts (the Newton corrections of a step applied to the rollouts that still need them),
 which pays from batches of tens of rollouts. ``scripts/benchmark_icub_rollouts.py``
 measures both.
@@ -38,8 +39,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spil._util.checks import as_float_array, check_int, check_positive
-from spil._util.compiled import NUMBA_ALLOWED, load_compiled
+from spil._util.compiled import load_compiled
 from spil._util.linalg import logdet_spd, spd_inverse
+from spil.envs.core.backend import resolve
 from spil.envs.icub.demonstrations import TASK_DURATIONS, TASKS, load_demonstrations
 from spil.envs.icub.ik import _DAMPING, NullSpaceIK, inverse3
 from spil.envs.icub.robot import DEFAULT_ACTIVE_JOINTS, check_active_joints, hand_kinematics
@@ -52,11 +54,6 @@ from spil.imitation.sequencing import (
     normalized_gaussian_basis,
     sequence_references,
 )
-
-#: Run batched rollouts with the compiled loops of :mod:`spil.envs.icub._rollout_kernels`
-#: when numba is installed (the ``fast`` extra); ``SPIL_DISABLE_NUMBA=1`` or ``False`` here
-#: selects the numpy path.
-USE_NUMBA = NUMBA_ALLOWED
 
 CARTESIAN_NOISE = 0.005  # m, noise floor of the (t, x) task models
 JOINT_NOISE = 0.01  # rad, noise floor of the (t, q) task models
@@ -243,7 +240,7 @@ class SequencingTask:
         No regularisation is added (it would change the cost everywhere); a step whose
         Gram matrix is not positive definite raises ``FloatingPointError`` instead.
         """
-        steps = np.asarray(steps)
+        steps, q, jac = np.asarray(steps), np.asarray(q, dtype=float), np.asarray(jac, dtype=float)
         jt = np.swapaxes(jac, -1, -2)
         u = q - self._mix_mean[steps]
         ju = (jac @ u[:, :, None])[:, :, 0]
@@ -358,7 +355,7 @@ class SequencingTask:
         """Null-space velocity of a normalised action (clipped to [-1, 1])."""
         return np.minimum(np.maximum(action, -1.0), 1.0) * self.max_null_speed
 
-    def rollout(self, actions: ArrayLike) -> dict[str, np.ndarray]:
+    def rollout(self, actions: ArrayLike) -> dict[str, Any]:
         """Run the IK over the whole grid with ``actions`` (T, d).
 
         Returns ``q`` (T+1, d), ``x`` (T+1, 3), ``kl`` (T,), ``cartesian_error`` (T+1,) and
@@ -390,7 +387,7 @@ class SequencingTask:
 
         ``seed`` is accepted for the policy-search interface; the rollout has no noise.
         """
-        return self.rollout(self.actions_from_parameters(theta))["J_KL"]
+        return float(self.rollout(self.actions_from_parameters(theta))["J_KL"])
 
     # ------------------------------------------------------- batched rollouts
     def _as_theta_stack(self, thetas: ArrayLike) -> np.ndarray:
@@ -420,9 +417,11 @@ class SequencingTask:
         thetas : array_like, shape (B, O * d) or (B, O, d)
         compiled : bool, optional
             ``True``: the compiled loops (numba, the ``fast`` extra; ``ImportError``
-            without it); ``False``: numpy, vectorised over the rollouts; default: compiled
-            when :data:`USE_NUMBA` and numba imports. Both agree with :meth:`rollout` to
-            rounding (tested); the compiled path is 10-40x faster (``scripts/benchmark_envs.py``).
+            without it); ``False``: numpy, vectorised over the rollouts; default: the
+            envs' one switch, :func:`spil.envs.core.backend.resolve` (compiled when numba
+            is installed and ``SPIL_DISABLE_NUMBA`` unset), if numba imports. Both agree
+            with :meth:`rollout` to rounding (tested); the compiled path is 10-40x faster
+            (``scripts/benchmark_icub_rollouts.py``).
 
         Raises
         ------
@@ -434,7 +433,9 @@ class SequencingTask:
         weights = thetas.reshape(b, self.n_basis, d)
         vel = self.null_velocity(self.basis @ weights) * self.dt  # (B, T, d)
         if _use_compiled(compiled):
-            return self._rollouts_compiled(vel, store=True)[1:]
+            _, qs, jacs = self._rollouts_compiled(vel, store=True)
+            assert qs is not None and jacs is not None  # stored
+            return qs, jacs
         return self._rollouts_numpy(vel)
 
     def _rollouts_compiled(
@@ -589,8 +590,10 @@ def _kernels():
 
 
 def _use_compiled(compiled: bool | None) -> bool:
+    """Whether the rollouts run compiled: ``compiled``, or by default the envs' one switch
+    (:func:`spil.envs.core.backend.resolve`) when the kernels import."""
     if compiled is None:
-        return USE_NUMBA and _kernels() is not None
+        return resolve("auto") == "compiled" and _kernels() is not None
     return bool(compiled)
 
 
