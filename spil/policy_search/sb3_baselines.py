@@ -35,9 +35,11 @@ from __future__ import annotations
 import importlib.util
 import time
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, cast
+
+import numpy as np
 
 from spil._util.checks import check_choice, check_int
 from spil.io import load_json, save_json
@@ -152,6 +154,7 @@ def train_sb3(
     env_kwargs: dict | None = None,
     eval_every_episodes: int = 10,
     n_eval_episodes: int = 1,
+    eval_seeds: Sequence[int] | None = None,
     hyperparams: dict | None = None,
     tensorboard: bool = True,
     progress: bool = True,
@@ -179,6 +182,11 @@ def train_sb3(
         on episode boundaries (e.g. T = 599 on the KUKA writing env with 4 PPO envs).
     n_eval_episodes : int
         Deterministic evaluation episodes per point (1 suffices for a deterministic env).
+    eval_seeds : sequence of int, optional
+        Evaluate instead on one episode per reset seed of this list, the same episodes at
+        every point (held-out tasks, common to every run given them); the curve then also
+        holds ``success_rate`` (the fraction of episodes with ``info["is_success"]``) and
+        ``return`` (the mean return). Replaces ``n_eval_episodes``.
     hyperparams : dict, optional
         Overrides of :data:`HYPERPARAMS` (SB3 constructor arguments or spil's own keys), as
         JSON values.
@@ -192,6 +200,7 @@ def train_sb3(
     -------
     dict
         ``{"episodes": [...], "cost": [...], "wall_s": [...], "final_cost",
+        ("success_rate": [...], "return": [...], "final_success_rate" with ``eval_seeds``)
         "trained_episodes", "gradient_updates", "notes", "T", "algo", "seed",
         "model_path", ...}``; ``cost`` is ``-return`` of the deterministic policy at each
         evaluation within the budget, and ``final_cost`` that of ``model.zip`` as saved,
@@ -201,6 +210,7 @@ def train_sb3(
     n_episodes = check_int(n_episodes, "n_episodes", 1)
     eval_every_episodes = check_int(eval_every_episodes, "eval_every_episodes", 1)
     n_eval_episodes = check_int(n_eval_episodes, "n_eval_episodes", 1)
+    seeds = _check_seeds(eval_seeds)
     spec = sb3_run_spec(algo, env_id, env_kwargs, hyperparams, seed)
     device = str((hyperparams or {}).get("device", "cpu"))
     out = Path(out_dir)
@@ -209,6 +219,7 @@ def train_sb3(
         if existing == "restart":
             delete_run(out)
         run = _Run(spec, out, n_episodes, eval_every_episodes, n_eval_episodes, device)
+        run.eval_seeds = seeds
         return run.train(resume=existing == "resume", tensorboard=tensorboard, progress=progress)
 
 
@@ -228,6 +239,7 @@ class _Run:
         self.curve_path = out / "curve.json"
         self.curve: dict = {}
         self.model: Any = None
+        self.eval_seeds: list[int] | None = None
         self.t0 = time.perf_counter()
         self.wall_offset = 0.0
 
@@ -283,15 +295,16 @@ class _Run:
             )
         curve = load_json(self.curve_path)
         spec = self.spec
-        same = (curve.get("algo"), curve.get("seed"), curve.get("T"), curve.get("env_id")) == (
-            self.algo,
-            spec["seed"],
-            self.T,
-            spec["env_id"],
-        )
+        same = (
+            curve.get("algo"),
+            curve.get("seed"),
+            curve.get("T"),
+            curve.get("env_id"),
+            curve.get("eval_seeds"),
+        ) == (self.algo, spec["seed"], self.T, spec["env_id"], self.eval_seeds)
         if not same:
             raise ValueError(
-                f"{self.out} holds a run of another algo/seed/env; use another out_dir"
+                f"{self.out} holds a run of another algo/seed/env/evaluation; use another out_dir"
             )
         if curve.get("checkpoint_sha256") is None and len(curve.get("episodes", [])) == 1:
             return None  # killed before its first checkpoint: nothing to resume
@@ -323,21 +336,41 @@ class _Run:
             "seed": spec["seed"],
             "T": self.T,
             "env_id": spec["env_id"],
-            "episodes": [0],
-            "cost": [self.evaluate()],
-            "wall_s": [0.0],
+            "episodes": [],
+            "cost": [],
+            "wall_s": [],
             "hyperparams": spec["kwargs"],
+            "eval_seeds": self.eval_seeds,
             "checkpoint_sha256": None,
         }
+        if self.eval_seeds is not None:
+            self.curve.update({"success_rate": [], "return": []})
+        self.record(0, 0.0)
         save_json(self.curve_path, self.curve)
 
-    def evaluate(self) -> float:
-        """``-return`` of the deterministic policy in the evaluation env (statistics synced)."""
+    def evaluate(self) -> dict:
+        """``{"cost": -return}`` of the deterministic policy in the evaluation env (statistics
+        synced), with ``success_rate`` and ``return`` on the ``eval_seeds`` if given."""
         from stable_baselines3.common.vec_env import sync_envs_normalization
 
         if self.normalize:
             sync_envs_normalization(self.venv, self.eval_env)
-        return _cost_of(self.model, self.eval_env, self.n_eval)
+        return self.evaluate_model(self.model, self.eval_env)
+
+    def evaluate_model(self, model: Any, venv: Any) -> dict:
+        if self.eval_seeds is None:
+            return {"cost": _cost_of(model, venv, self.n_eval)}
+        scores = evaluate_on_seeds(model, venv, self.eval_seeds)
+        return {"cost": -scores["return"], **scores}
+
+    def record(self, episodes: int, wall_s: float) -> None:
+        """Evaluate and append the point to the curve (every list the curve keeps)."""
+        scores = self.evaluate()
+        self.curve["episodes"].append(episodes)
+        self.curve["wall_s"].append(wall_s)
+        for key in ("cost", "success_rate", "return"):
+            if key in self.curve:
+                self.curve[key].append(scores[key])
 
     def checkpoint(self) -> None:
         """Log the point just evaluated, then write the checkpoint; ``curve.json`` last."""
@@ -376,14 +409,14 @@ class _Run:
         elif final_norm.exists():
             final_norm.unlink()
 
-    def evaluate_saved(self) -> float:
-        """``-return`` of ``model.zip`` as saved, loaded (tensors only) in a fresh env."""
+    def evaluate_saved(self) -> dict:
+        """The scores of ``model.zip`` as saved, loaded (tensors only) in a fresh env."""
         venv = self.make_envs(1, int(self.spec["seed"]) + 10_000, training=False)
         try:
             if self.normalize:
                 venv = load_vecnormalize(self.out / _FINAL["vecnormalize"], venv.venv)
             model, _ = load_model(self.out / _FINAL["model"], venv, device="cpu")
-            return _cost_of(model, venv, self.n_eval)
+            return self.evaluate_model(model, venv)
         finally:
             venv.close()
 
@@ -397,6 +430,19 @@ class _Run:
         keep = [i for i, e in enumerate(self.curve["episodes"]) if e <= self.n_episodes]
         final_path = self.out / _FINAL["model"]
         files = [final_path, self.out / _FINAL["vecnormalize"]]
+        lists = [
+            k for k in ("episodes", "cost", "wall_s", "success_rate", "return") if k in self.curve
+        ]
+        final = self.evaluate_saved()
+        extra = (
+            {}
+            if self.eval_seeds is None
+            else {
+                "eval_seeds": self.eval_seeds,
+                "final_success_rate": final["success_rate"],
+                "final_return": final["return"],
+            }
+        )
         return {
             "algo": self.algo,
             "seed": self.spec["seed"],
@@ -404,9 +450,10 @@ class _Run:
             "env_id": self.spec["env_id"],
             "policy": self.spec["policy"],
             "her": self.spec["her"] is not None,
-            **{k: [self.curve[k][i] for i in keep] for k in ("episodes", "cost", "wall_s")},
+            **{k: [self.curve[k][i] for i in keep] for k in lists},
             "model_path": str(final_path),
-            "final_cost": self.evaluate_saved(),
+            "final_cost": final["cost"],
+            **extra,
             "final_cost_of": "model.zip" + (" with vecnormalize.npz" if self.normalize else ""),
             "model_sha256": {p.name: sha256_file(p) for p in files if p.is_file()},
             "requested_episodes": self.n_episodes,
@@ -414,6 +461,53 @@ class _Run:
             "gradient_updates": updates,
             "notes": _notes(self, trained_steps, updates),
         }
+
+
+def _check_seeds(seeds: Sequence[int] | None) -> list[int] | None:
+    if seeds is None:
+        return None
+    if isinstance(seeds, (str, bytes)) or not isinstance(seeds, Sequence) or not len(seeds):
+        raise TypeError(f"eval_seeds must be a non-empty sequence of ints, got {seeds!r}")
+    out = [check_int(s, f"eval_seeds[{i}]", 0) for i, s in enumerate(seeds)]
+    if len(set(out)) != len(out):
+        raise ValueError("eval_seeds must be distinct (one episode per seed)")
+    return out
+
+
+def evaluate_on_seeds(model: Any, venv: Any, seeds: Sequence[int]) -> dict:
+    """Success rate and mean return of ``model``'s deterministic policy, one episode per
+    reset seed of ``seeds`` in the one-env VecEnv ``venv``.
+
+    The episode's task is the one ``reset(seed=s)`` draws, so every model evaluated on the
+    same seeds meets the same tasks (paired comparisons). Success is ``info["is_success"]``
+    at the episode's last step (``False`` where the env does not report it); returns are
+    the env's own rewards (a ``VecNormalize`` evaluation env does not normalise them).
+
+    Returns
+    -------
+    dict
+        ``{"success_rate", "return", "successes": [bool], "returns": [float]}``.
+    """
+    if getattr(venv, "num_envs", 1) != 1:
+        raise ValueError(f"evaluate_on_seeds needs a VecEnv of one env, got {venv.num_envs}")
+    successes, returns = [], []
+    for seed in seeds:
+        venv.seed(int(seed))
+        obs = venv.reset()
+        total, done, infos = 0.0, False, [{}]
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, reward, dones, infos = venv.step(action)
+            total += float(reward[0])
+            done = bool(dones[0])
+        successes.append(bool(infos[0].get("is_success", False)))
+        returns.append(total)
+    return {
+        "success_rate": float(np.mean(successes)),
+        "return": float(np.mean(returns)),
+        "successes": successes,
+        "returns": returns,
+    }
 
 
 def _cost_of(model: Any, venv: Any, n_episodes: int) -> float:
@@ -471,9 +565,8 @@ def _callbacks(run: _Run, done_steps: int, progress: bool) -> tuple[Any, Any]:
 
         def _on_step(self) -> bool:
             if self.num_timesteps >= self.next_eval:
-                run.curve["episodes"].append(int(round(self.num_timesteps / run.T)))
-                run.curve["cost"].append(run.evaluate())
-                run.curve["wall_s"].append(run.wall_offset + time.perf_counter() - run.t0)
+                wall = run.wall_offset + time.perf_counter() - run.t0
+                run.record(int(round(self.num_timesteps / run.T)), wall)
                 run.checkpoint()
                 while self.next_eval <= self.num_timesteps:
                     self.next_eval += period
