@@ -1,33 +1,40 @@
-"""RL benchmark on the varied KUKA ids: PPO, SAC and SAC + HER against the prior and random.
+"""RL benchmark: residual vs from-scratch RL, five learners, one result file per cell, on Ray.
 
-For every varied id (``spil.envs.RL_ENV_IDS``: the surface moves at every reset by an offset
-the prior does not know), each learner trains a residual policy on top of the prior for a
-fixed budget of env steps, with several seeds; its deterministic policy is evaluated every
-``--eval-every`` steps on the same evaluation tasks (reset seeds ``10_000 + i``) as the two
-references measured in the same run: the prior alone (zero residual) and a uniformly random
-residual. Box ids get PPO and SAC, goal-conditioned ids SAC with SB3's ``HerReplayBuffer``
-("future" relabelling, 4 goals per transition).
+What the structured-prediction prior buys an RL agent: every cell (task, mode, learner,
+seed) trains one SB3 learner (``spil.policy_search.sb3_baselines.train_sb3``: SAC, TQC,
+TD3, PPO, ARS; SAC, TQC and TD3 with HER on goal-conditioned ids) with the hyperparameters
+of the shipped rl-zoo3 files (``spil/envs/hyperparams/<algo>.yml``, the same for every
+task and both modes), for the grid's step budget, and evaluates its deterministic policy
+every 10% of the budget on 20 held-out tasks (reset seeds disjoint from the training and
+tuning seeds, ``spil.policy_search.rl_seeds``). Modes are env kwargs: ``residual`` (the
+action is added to the prior's command) and ``scratch`` (``prior=None``).
 
-Budget (the full run, sized for this 2-core machine shared with other jobs, one torch and
-BLAS thread): 3,000 env steps per learner and seed (30 writing / 25 polishing episodes), 3
-seeds; evaluations on 5 tasks every 1,000 steps and on 10 at the end (30 per learner over
-its seeds), the references on 20. PPO runs on both Box ids;
-``spil/KukaPolishingVariedGoal-v0`` gets 6,000 steps (evaluated every 1,500), where
-SAC + HER had reached 70% at 3,000. ``--steps`` and ``--eval-every`` set every id's. The
-committed run took about 45 minutes of wall time as concurrent processes, one per id group
-(``--ids``), at nice 19 on the loaded machine.
-``--quick`` (the main job, a smoke run of a few CPU minutes that learns little): the two
-writing ids, 1,000 steps, 2 seeds, 5 tasks.
+Grids (``scripts/experiments/rl_grid.py``): ``families`` (the task families, when they are
+registered), ``varied`` (today's varied ids, residual only), ``quick`` (``--quick``: the
+main job's smoke run, one small cell per family, written outside ``results/``).
 
-Learners (SB3 defaults except): MLP 64x64; SAC learning rate 1e-3, ``learning_starts``
-500, batch 128; PPO ``n_steps`` 500, batch 100, 10 epochs.
+Cells: each is a Ray task (``--backend ray``, the default: a local Ray runtime, or the
+cluster at ``--address``), a process of a pool (``--backend process``) or a call in this
+process (``--backend serial``). A finished cell writes ``<cells-dir>/<cell key>.json`` at
+once (atomic): a rerun runs only the cells without a file (or whose budget or
+hyperparameters changed), so a grid can be finished over several sessions. A cell killed
+mid-way resumes from its checkpoint in ``--work-dir``.
 
-Output: ``--json PATH`` (schema: ``{"envs": {id: {"prior": {"success_rate", "return"},
-"random": {...}, "ppo" | "sac" | "sac_her": {"success_rate", "return", "steps", "wall_s",
-"per_seed": [...]}}}}``; a learner's ``success_rate`` and ``return`` are the means over its
-seeds of the final evaluation) and, with ``--out DIR``, one learning-curve PNG per id
-(``benchmark_rl_<id>.png``: success rate against env steps, median over seeds with the
-interquartile band).
+Aggregate (``--json``; ``--aggregate-only`` builds it from the cell files without
+training): format 2 of ``spil.policy_search.rl_aggregate`` -- per cell the seeds' curves
+and the IQM of final success with its 95% stratified-bootstrap CI (rliable), per level the
+IQM over tasks and the performance profiles, per task the steps to 80% success of both
+modes and their ratio with a CI (censored where a mode does not get there), the budget
+and the core-hours, and the no-learning references of ``--references`` (when that file
+exists). Figures (``--out``): ``benchmark_rl_curves.png`` (IQM learning curves with CI
+bands, per task, both modes) and ``benchmark_rl_profiles.png`` (performance profiles).
+
+Examples::
+
+    python scripts/benchmark_rl.py --grid varied --plan
+    python scripts/benchmark_rl.py --grid families --json results/benchmark_rl.json --out results
+    python scripts/benchmark_rl.py --grid families --address auto        # on a Ray cluster
+    python scripts/benchmark_rl.py --grid families --aggregate-only --json results/benchmark_rl.json
 """
 
 from __future__ import annotations
@@ -38,277 +45,295 @@ from pathlib import Path
 
 import _bench  # noqa: F401  (one BLAS thread, before numpy)
 import numpy as np  # noqa: E402
+from _runs import int_at_least  # noqa: E402
+from experiments import rl_grid  # noqa: E402
 
-FULL = {
-    "ids": [
-        "spil/KukaWritingVaried-v0",
-        "spil/KukaWritingVariedGoal-v0",
-        "spil/KukaPolishingVaried-v0",
-        "spil/KukaPolishingVariedGoal-v0",
-    ],
-    "steps": 3_000,
-    "seeds": 3,
-    "eval_every": 1_000,
-    "eval_episodes": 5,
-    "final_episodes": 10,
-    "reference_episodes": 20,
-    "ppo_ids": ["spil/KukaWritingVaried-v0", "spil/KukaPolishingVaried-v0"],
-    # SAC + HER had reached 70% on every seed at 3,000 steps here: twice the budget
-    "steps_by_id": {"spil/KukaPolishingVariedGoal-v0": 6_000},
-    "eval_every_by_id": {"spil/KukaPolishingVariedGoal-v0": 1_500},
-}
-QUICK = {
-    "ids": ["spil/KukaWritingVaried-v0", "spil/KukaWritingVariedGoal-v0"],
-    "steps": 1_000,
-    "seeds": 2,
-    "eval_every": 1_000,
-    "eval_episodes": 3,
-    "final_episodes": 5,
-    "reference_episodes": 5,
-    "ppo_ids": ["spil/KukaWritingVaried-v0"],
-}
-EVAL_SEED = 10_000
+ROOT = Path(__file__).resolve().parents[1]
+CELLS_DIR = ROOT / "results" / "rl_cells"
+WORK_DIR = ROOT / "runs" / "benchmark_rl_work"
+REFERENCES = ROOT / "results" / "benchmark_rl_references.json"
 
 
-def learners_for(env, ppo: bool = True) -> list[str]:
-    """``["sac_her"]`` for goal-conditioned envs, ``["ppo", "sac"]`` (``["sac"]`` without
-    ``ppo``) otherwise."""
-    if getattr(env.unwrapped, "goal_conditioned", False):
-        return ["sac_her"]
-    return ["ppo", "sac"] if ppo else ["sac"]
-
-
-def evaluate(env, policy, episodes: int) -> dict:
-    """Success rate and mean return of ``policy(obs) -> action`` on the evaluation tasks."""
-    successes, returns = [], []
-    for i in range(episodes):
-        obs, info = env.reset(seed=EVAL_SEED + i)
-        total, done = 0.0, False
-        while not done:
-            obs, reward, terminated, truncated, info = env.step(policy(obs))
-            total += reward
-            done = terminated or truncated
-        successes.append(bool(info["is_success"]))
-        returns.append(total)
-    return {"success_rate": float(np.mean(successes)), "return": float(np.mean(returns))}
-
-
-def make_model(name: str, env, seed: int):
-    """An SB3 learner for ``env`` (see the module docstring for the settings)."""
-    from stable_baselines3 import PPO, SAC, HerReplayBuffer
-
-    net = {"net_arch": [64, 64]}
-    if name == "ppo":
-        policy = "MultiInputPolicy" if env.unwrapped.goal_conditioned else "MlpPolicy"
-        return PPO(
-            policy, env, n_steps=500, batch_size=100, n_epochs=10, policy_kwargs=net, seed=seed
-        )
-    kwargs = {
-        "learning_rate": 1e-3,
-        "learning_starts": 500,
-        "batch_size": 128,
-        "policy_kwargs": net,
-        "seed": seed,
-    }
-    if name == "sac_her":
-        kwargs["replay_buffer_class"] = HerReplayBuffer
-        kwargs["replay_buffer_kwargs"] = {"n_sampled_goal": 4, "goal_selection_strategy": "future"}
-        return SAC("MultiInputPolicy", env, **kwargs)
-    return SAC("MlpPolicy", env, **kwargs)
-
-
-def id_budget(cfg: dict, env_id: str) -> tuple[int, int]:
-    """(env steps, steps between evaluations) of ``env_id`` (its own, else the default)."""
-    steps = cfg.get("steps_by_id", {}).get(env_id, cfg["steps"])
-    return steps, cfg.get("eval_every_by_id", {}).get(env_id, cfg["eval_every"])
-
-
-def train(env_id: str, name: str, seed: int, cfg: dict) -> dict:
-    """Train one learner with one seed; its curve and final evaluation."""
-    import gymnasium as gym
-
-    budget, eval_every = id_budget(cfg, env_id)
-
-    env = gym.make(env_id)
-    eval_env = gym.make(env_id)
-    try:
-        model = make_model(name, env, seed)
-
-        def policy(obs):
-            return model.predict(obs, deterministic=True)[0]
-
-        steps, curve = [0], [evaluate(eval_env, policy, cfg["eval_episodes"])["success_rate"]]
-        start, done = time.perf_counter(), 0
-        train_s = 0.0
-        while done < budget:
-            chunk = min(eval_every, budget - done)
-            t0 = time.perf_counter()
-            model.learn(chunk, reset_num_timesteps=False)
-            train_s += time.perf_counter() - t0
-            done = int(model.num_timesteps)
-            last = done >= budget
-            n = cfg["final_episodes"] if last else cfg["eval_episodes"]
-            result = evaluate(eval_env, policy, n)
-            steps.append(done)
-            curve.append(result["success_rate"])
-        return {
-            "seed": seed,
-            "success_rate": result["success_rate"],
-            "return": result["return"],
-            "steps": done,
-            "train_wall_s": train_s,
-            "wall_s": time.perf_counter() - start,
-            "curve": {"steps": steps, "success_rate": curve},
-        }
-    finally:
-        env.close()
-        eval_env.close()
-
-
-def references(env_id: str, episodes: int) -> dict:
-    """The prior alone (zero residual) and a uniformly random residual (seeded)."""
-    import gymnasium as gym
-
-    env = gym.make(env_id)
-    try:
-        zero = np.zeros(env.action_space.shape, dtype=np.float32)
-        prior = evaluate(env, lambda obs: zero, episodes)
-        env.action_space.seed(0)
-        rand = evaluate(env, lambda obs: env.action_space.sample(), episodes)
-    finally:
-        env.close()
-    return {"prior": prior, "random": rand}
-
-
-def plot(env_id: str, entry: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from spil.io import save_figure
-
-    fig, ax = plt.subplots(figsize=(6.0, 4.0))
-    colours = {"ppo": "tab:blue", "sac": "tab:orange", "sac_her": "tab:green"}
-    labels = {"ppo": "PPO", "sac": "SAC", "sac_her": "SAC + HER"}
-    top = 0
-    for name in ("ppo", "sac", "sac_her"):
-        if name not in entry:
-            continue
-        runs = entry[name]["per_seed"]
-        steps = np.array(runs[0]["curve"]["steps"])
-        rates = np.array([r["curve"]["success_rate"] for r in runs])
-        q25, q50, q75 = np.percentile(rates, [25, 50, 75], axis=0)
-        n = len(runs)
-        ax.plot(
-            steps, q50, color=colours[name], marker="o", label=f"{labels[name]} (median, {n} seeds)"
-        )
-        ax.fill_between(steps, q25, q75, color=colours[name], alpha=0.25)
-        top = max(top, steps[-1])
-    for key, style, colour in (("prior", "--", "black"), ("random", ":", "tab:red")):
-        rate = entry[key]["success_rate"]
-        ax.axhline(
-            rate,
-            ls=style,
-            color=colour,
-            label=f"{key} alone ({rate:.0%})"
-            if key == "prior"
-            else f"random residual ({rate:.0%})",
-        )
-    ax.axhline(0.9, color="grey", lw=0.8, alpha=0.6, label="target (90%)")
-    ax.set_xlim(0, top)
-    ax.set_ylim(-0.03, 1.03)
-    ax.set_xlabel("env steps")
-    ax.set_ylabel("success rate (deterministic policy)")
-    ax.set_title(f"{env_id}\nshaded: interquartile range over seeds")
-    ax.legend(loc="center right", fontsize=8)
-    fig.tight_layout()
-    save_figure(fig, path, dpi=110)
-    plt.close(fig)
-
-
-def main(argv: list[str] | None = None) -> dict:
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0],
         epilog=__doc__.split("\n\n", 1)[1],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--quick", action="store_true", help="the reduced budget of the main job")
-    p.add_argument("--json", type=Path, default=None, help="write the results JSON here")
-    p.add_argument("--out", type=Path, default=None, help="write the learning-curve PNGs here")
-    p.add_argument("--ids", default="", help="comma-separated ids (default: the budget's)")
-    p.add_argument("--steps", type=int, default=None, help="env steps per learner and seed")
-    p.add_argument("--seeds", type=int, default=None, help="seeds per learner")
-    p.add_argument("--eval-every", type=int, default=None, help="env steps between evaluations")
-    p.add_argument("--eval-episodes", type=int, default=None, help="tasks per evaluation")
-    p.add_argument("--final-episodes", type=int, default=None, help="tasks of the last one")
-    p.add_argument("--reference-episodes", type=int, default=None, help="tasks of the references")
-    args = p.parse_args(argv)
+    p.add_argument("--grid", choices=("families", "varied", "quick"), default="families")
+    p.add_argument("--quick", action="store_true", help="the main job's smoke run (--grid quick)")
+    p.add_argument("--steps", type=int_at_least(1), default=None, help="env steps per cell")
+    p.add_argument("--seeds", type=int_at_least(1), default=None, help="seeds of every block")
+    p.add_argument("--evaluations", type=int_at_least(1), default=None, help="points per cell")
+    p.add_argument("--eval-episodes", type=int_at_least(1), default=None, help="tasks per point")
+    p.add_argument("--ids", default="", help="comma-separated ids: only their cells")
+    p.add_argument("--algos", default="", help="comma-separated learners: only their cells")
+    p.add_argument("--modes", default="", help="comma-separated modes: only their cells")
+    p.add_argument("--backend", choices=("ray", "process", "serial"), default="ray")
+    p.add_argument("--workers", type=int_at_least(1), default=None, help="cells at once")
+    p.add_argument("--address", default=None, help="Ray cluster address (e.g. auto)")
+    p.add_argument("--minutes", type=float, default=None, help="start no cell after this")
+    p.add_argument("--cells-dir", type=Path, default=None, help="cell files (results/rl_cells)")
+    p.add_argument("--work-dir", type=Path, default=None, help="training runs (runs/...)")
+    p.add_argument("--references", type=Path, default=REFERENCES, help="references JSON")
+    p.add_argument("--plan", action="store_true", help="list the cells and what is missing")
+    p.add_argument("--aggregate-only", action="store_true", help="aggregate the cell files only")
+    p.add_argument("--reps", type=int_at_least(100), default=None, help="bootstrap replicates")
+    p.add_argument("--json", type=Path, default=None, help="write the aggregate JSON here")
+    p.add_argument("--out", type=Path, default=None, help="write the figures here")
+    return p
 
-    import torch
 
+def select(cells: list, args: argparse.Namespace, parser: argparse.ArgumentParser) -> list:
+    """The cells ``--ids``, ``--algos`` and ``--modes`` keep (each checked against the grid)."""
+    for flag, attr in (("--ids", "env_id"), ("--algos", "algo"), ("--modes", "mode")):
+        wanted = [s for s in getattr(args, flag[2:]).split(",") if s]
+        if not wanted:
+            continue
+        have = {c.task.env_id if attr == "env_id" else getattr(c, attr) for c in cells}
+        unknown = sorted(set(wanted) - have)
+        if unknown:
+            parser.error(f"{flag}: {unknown} are not in the grid; it has {sorted(have)}")
+        cells = [
+            c for c in cells if (c.task.env_id if attr == "env_id" else getattr(c, attr)) in wanted
+        ]
+    return cells
+
+
+def plan(cells: list, cells_dir: Path) -> dict:
+    """Cells done and missing, and the env steps still to run."""
+    from spil.policy_search.rl_cells import is_done
+    from spil.policy_search.sb3_baselines import episode_length
+
+    lengths: dict = {}
+    missing = [c for c in cells if not is_done(cells_dir, c)]
+    steps = 0
+    for c in missing:
+        T = lengths.setdefault(c.task.env_id, episode_length(c.task.env_id))
+        steps += c.budget.episodes(T) * T
+    return {"cells": len(cells), "missing": [c.key for c in missing], "missing_steps": steps}
+
+
+def aggregate_cells(cells: list, cells_dir: Path, references: Path, reps: int | None) -> dict:
+    from spil.io import load_json
+    from spil.policy_search import rl_aggregate
+
+    refs = load_json(references) if references.is_file() else None
+    records = rl_aggregate.load_cells(cells_dir, [c.key for c in cells])
+    budget = cells[0].budget if cells else None
+    nominal = {}
+    if budget is not None:
+        nominal = {
+            "steps": budget.steps,
+            "evaluations": budget.evaluations,
+            "eval_every": budget.steps / budget.evaluations,
+            "eval_episodes": budget.eval_episodes,
+        }
+    kwargs = {} if reps is None else {"reps": reps}
+    out = rl_aggregate.aggregate(
+        records, expected=[c.key for c in cells], references=refs, budget=nominal, **kwargs
+    )
+    out["references_file"] = references.name if refs is not None else None
+    return out
+
+
+# --- figures ------------------------------------------------------------------------------
+
+_STYLE = {"residual": "-", "scratch": "--"}
+_COLOURS = {
+    "sac": "tab:orange",
+    "tqc": "tab:green",
+    "td3": "tab:purple",
+    "ppo": "tab:blue",
+    "ars": "tab:brown",
+}
+
+
+def _reference_lines(ax, agg: dict, label: str, env_id: str) -> None:
+    refs = (agg.get("references") or {}).get("envs", {})
+    entry = refs.get(label) or refs.get(env_id)
+    if not entry:
+        return
+    for name, style in (("prior", ":"), ("constant", "-."), ("oracle", (0, (1, 3)))):
+        if name in entry:
+            rate = entry[name]["success_rate"]
+            ax.axhline(rate, color="black", ls=style, lw=1, label=f"{name} ({rate:.0%})")
+
+
+def plot_curves(agg: dict, path: Path) -> None:
+    """IQM success curves with their 95% bands, one panel per task (family x level order)."""
+    from spil.io import save_figure
+
+    plt = _bench.pyplot()
+    labels = sorted(
+        agg["cells"], key=lambda t: (agg["tasks"][t]["family"], agg["tasks"][t]["level"], t)
+    )
+    n = len(labels)
+    cols = min(n, 2)
+    rows = int(np.ceil(n / cols)) if n else 1
+    fig, axes = plt.subplots(rows, cols, figsize=(6.2 * cols, 3.9 * rows), squeeze=False)
+    for ax, label in zip(axes.flat, labels):
+        task = agg["tasks"][label]
+        for mode, algos in agg["cells"][label].items():
+            for algo, cell in algos.items():
+                c = cell["curve"]
+                colour = _COLOURS.get(algo, "grey")
+                n_seeds = len(cell["per_seed"])
+                ax.plot(
+                    c["steps"],
+                    c["iqm"],
+                    ls=_STYLE.get(mode, ":"),
+                    color=colour,
+                    marker="o",
+                    ms=3,
+                    label=f"{algo} {mode} ({n_seeds} seeds)",
+                )
+                ax.fill_between(c["steps"], c["lo"], c["hi"], color=colour, alpha=0.18, lw=0)
+        _reference_lines(ax, agg, label, task["env_id"])
+        ax.axhline(0.8, color="grey", lw=0.7, alpha=0.6)
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("success rate (IQM over seeds)")
+        ax.set_title(f"{task['family']} / {task['level']}: {label}", fontsize=9)
+        ax.legend(fontsize=7, loc="best")
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    fig.suptitle(
+        "Deterministic policy on 20 held-out tasks; bands: 95% stratified-bootstrap CI; grey: 80%",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+    plt.close(fig)
+
+
+def plot_profiles(agg: dict, path: Path) -> None:
+    """Performance profiles of the final success rate, one panel per level."""
+    from spil.io import save_figure
+
+    plt = _bench.pyplot()
+    levels = sorted(agg["performance_profile"])
+    fig, axes = plt.subplots(
+        1, max(1, len(levels)), figsize=(5.6 * max(1, len(levels)), 4.0), squeeze=False
+    )
+    for ax, level in zip(axes.flat, levels):
+        prof = agg["performance_profile"][level]
+        tau = prof["tau"]
+        for key, entry in prof.items():
+            if key == "tau":
+                continue
+            mode, algo = key.split("/")
+            colour = _COLOURS.get(algo, "grey")
+            ax.plot(tau, entry["profile"], ls=_STYLE.get(mode, ":"), color=colour, label=key)
+            ax.fill_between(tau, entry["lo"], entry["hi"], color=colour, alpha=0.18, lw=0)
+        tasks = max(len(e["tasks"]) for m in agg["aggregate"][level].values() for e in m.values())
+        ax.set_title(f"level {level} ({tasks} tasks)", fontsize=9)
+        ax.set_xlabel(r"final success rate $\tau$")
+        ax.set_ylabel(r"fraction of runs with success > $\tau$")
+        ax.set_ylim(-0.03, 1.03)
+        ax.legend(fontsize=7)
+    fig.suptitle("Performance profiles (rliable), bands: 95% stratified-bootstrap CI", fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+    plt.close(fig)
+
+
+# --- main -------------------------------------------------------------------------------
+
+
+def _dirs(args: argparse.Namespace) -> tuple[Path, Path]:
+    if args.grid != "quick":
+        return args.cells_dir or CELLS_DIR, args.work_dir or WORK_DIR
+    base = args.out or (args.json.parent if args.json is not None else ROOT / "runs")
+    return args.cells_dir or base / "rl_cells_quick", args.work_dir or base / "rl_work_quick"
+
+
+def report(agg: dict) -> str:
+    lines = [f"{agg['budget']['cells']} cells, {agg['budget']['core_hours']:.3g} core-hours"]
+    if agg["missing"]:
+        lines.append(f"{len(agg['missing'])} cells missing (rerun to finish the grid)")
+    for label, modes in agg["cells"].items():
+        for mode, algos in modes.items():
+            for algo, cell in algos.items():
+                lo, hi = cell["ci95"]
+                lines.append(
+                    f"{label} {mode} {algo}: IQM success {cell['iqm_success']:.2f} "
+                    f"[{lo:.2f}, {hi:.2f}] ({len(cell['per_seed'])} seeds)"
+                )
+    for label, entry in agg["steps_to_80"].items():
+        lines.append(
+            f"{label} steps to 80%: ratio {entry['ratio']} {entry['ci95']} {entry['note']}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.grid = "quick"
+    if args.minutes is not None and not args.minutes > 0:
+        parser.error(f"--minutes must be > 0, got {args.minutes}")
     import spil.envs  # noqa: F401  (registers the ids)
 
-    torch.set_num_threads(1)
-    cfg = dict(QUICK if args.quick else FULL)
-    if args.ids:
-        cfg["ids"] = [s for s in args.ids.split(",") if s]
-    unknown = [i for i in cfg["ids"] if i not in spil.envs.RL_ENV_IDS]
-    if unknown:
-        p.error(f"--ids: {unknown} are not varied ids; choose from {spil.envs.RL_ENV_IDS}")
-    for key in (
-        "steps",
-        "seeds",
-        "eval_every",
-        "eval_episodes",
-        "final_episodes",
-        "reference_episodes",
-    ):
-        value = getattr(args, key)
-        if value is not None:
-            if value < 1:
-                p.error(f"--{key.replace('_', '-')} must be >= 1, got {value}")
-            cfg[key] = value
-            if key in ("steps", "eval_every"):
-                cfg.pop(f"{key}_by_id", None)
+    try:
+        grid = rl_grid.grid(
+            args.grid,
+            steps=args.steps,
+            seeds=args.seeds,
+            evaluations=args.evaluations,
+            eval_episodes=args.eval_episodes,
+        )
+    except ValueError as exc:
+        parser.error(f"--grid {args.grid}: {exc}")
+    cells = select(grid.cells(), args, parser)
+    cells_dir, work_dir = _dirs(args)
+    if args.plan:
+        info = plan(cells, cells_dir)
+        print(
+            f"{info['cells']} cells, {len(info['missing'])} missing "
+            f"({info['missing_steps']:,} env steps)"
+        )
+        for key in info["missing"]:
+            print(f"  {key}")
+        return info
+    if not args.aggregate_only:
+        from spil.policy_search.rl_cells import run_cells
 
-    import gymnasium as gym
+        deadline = None if args.minutes is None else time.time() + 60 * args.minutes
+        status = run_cells(
+            cells,
+            cells_dir,
+            work_dir,
+            backend=args.backend,
+            n_workers=args.workers,
+            ray_address=args.address,
+            deadline=deadline,
+            on_record=lambda r: print(
+                f"cell {r['key']}: final success {r['curve']['success_rate'][-1]:.2f} "
+                f"({r['wall_s']:.0f} s)",
+                flush=True,
+            ),
+        )
+        print(
+            f"{len(status['done_before'])} cells were done, {len(status['ran'])} ran, "
+            f"{len(status['failed'])} failed, {len(status['skipped'])} not started"
+        )
+        for key, error in status["failed"].items():
+            print(f"  failed: {key}: {error}")
+    agg = aggregate_cells(cells, cells_dir, args.references, args.reps)
+    agg["grid"] = args.grid
+    agg["quick"] = args.grid == "quick"
+    if args.json is not None:
+        from spil.io import save_json
 
-    out: dict = {"budget": {**cfg, "quick": bool(args.quick)}, "envs": {}}
-    for env_id in cfg["ids"]:
-        probe = gym.make(env_id)
-        names = learners_for(probe, ppo=env_id in cfg["ppo_ids"])
-        probe.close()
-        entry = references(env_id, cfg["reference_episodes"])
-        print(f"{env_id}: prior {entry['prior']}, random {entry['random']}", flush=True)
-        for name in names:
-            runs = []
-            for seed in range(cfg["seeds"]):
-                run = train(env_id, name, seed, cfg)
-                print(
-                    f"  {name} seed {seed}: success {run['success_rate']:.2f}, "
-                    f"return {run['return']:.1f}, {run['wall_s']:.0f} s, "
-                    f"curve {run['curve']['success_rate']}",
-                    flush=True,
-                )
-                runs.append(run)
-            entry[name] = {
-                "success_rate": float(np.mean([r["success_rate"] for r in runs])),
-                "return": float(np.mean([r["return"] for r in runs])),
-                "steps": id_budget(cfg, env_id)[0],
-                "wall_s": float(np.mean([r["wall_s"] for r in runs])),
-                "per_seed": runs,
-            }
-        out["envs"][env_id] = entry
-        if args.out is not None:
-            args.out.mkdir(parents=True, exist_ok=True)
-            stem = env_id.split("/")[-1]
-            plot(env_id, entry, args.out / f"benchmark_rl_{stem}.png")
-        if args.json is not None:  # after every id: a long run keeps what it has
-            from spil.io import save_json
-
-            save_json(args.json, out)
-    return out
+        save_json(args.json, agg)
+    if args.out is not None and agg["cells"]:
+        plot_curves(agg, args.out / "benchmark_rl_curves.png")
+        if agg["performance_profile"]:
+            plot_profiles(agg, args.out / "benchmark_rl_profiles.png")
+    print(report(agg))
+    return agg
 
 
 if __name__ == "__main__":

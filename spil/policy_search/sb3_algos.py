@@ -261,7 +261,10 @@ def _merged(algo: str, overrides: Mapping | None) -> dict:
         raise ValueError(f"algo must be one of {sorted(ALGORITHMS)}, got {algo!r}")
     if overrides is not None and not isinstance(overrides, Mapping):
         raise TypeError(f"hyperparams must be a dict, got {type(overrides).__name__}")
-    merged = {**HYPERPARAMS[algo], **dict(overrides or {})}
+    defaults = dict(HYPERPARAMS[algo])
+    if overrides and "learning_starts" in overrides:  # an explicit count of steps wins
+        defaults.pop("learning_starts_episodes", None)
+    merged = {**defaults, **dict(overrides or {})}
     return {k: _json_value(v, f"hyperparams[{k!r}]") for k, v in merged.items()}
 
 

@@ -584,8 +584,9 @@ def _skipped(job: Job) -> dict:
     return {"skipped": True, "method": job.method, "seed": job.seed}
 
 
-def _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one) -> None:
-    """Keep ``n_workers`` jobs in flight, in priority order, none started after the deadline."""
+def _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one, on_done=None) -> None:
+    """Keep ``n_workers`` jobs in flight, in priority order, none started after the deadline;
+    ``on_done(i, result)`` as each finishes."""
     queue = list(enumerate(jobs))
     running: dict = {}
     while queue or running:
@@ -600,17 +601,23 @@ def _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one) -> None:
         for handle, result in wait_one(list(running)):
             i = running.pop(handle)
             results[i] = result
+            if on_done is not None:
+                on_done(i, result)
             bar.update(1)
 
 
-def _run_process(jobs, n_workers, too_late, bar, results) -> None:
+def _run_process(
+    jobs, n_workers, too_late, bar, results, fn=None, on_error=None, on_done=None
+) -> None:
     from concurrent.futures import FIRST_COMPLETED, wait
 
+    fn = run_job if fn is None else fn
+    on_error = _error if on_error is None else on_error
     by_future: dict = {}
     with worker_pool(n_workers) as pool:
 
         def submit(job):
-            fut = pool.submit(run_job, job)
+            fut = pool.submit(fn, job)
             by_future[fut] = job
             return fut
 
@@ -621,16 +628,35 @@ def _run_process(jobs, n_workers, too_late, bar, results) -> None:
                 try:
                     out.append((fut, fut.result()))
                 except Exception as exc:  # a worker process died (BrokenProcessPool, ...)
-                    out.append((fut, _error(by_future[fut], exc, 0.0)))
+                    out.append((fut, on_error(by_future[fut], exc, 0.0)))
             return out
 
-        _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one)
+        _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one, on_done)
 
 
 def _run_ray(
-    jobs, n_workers, too_late, bar, results, ray_address, runtime_env, resources, max_retries
+    jobs,
+    n_workers,
+    too_late,
+    bar,
+    results,
+    ray_address,
+    runtime_env,
+    resources,
+    max_retries,
+    fn=None,
+    on_error=None,
+    on_done=None,
+    resources_of=None,
 ) -> None:
     import ray
+
+    fn = _run_job_one_blas_thread if fn is None else fn
+    on_error = _error if on_error is None else on_error
+    if resources_of is None:
+
+        def resources_of(job):
+            return _resources(resources, job.method)
 
     started = False
     if not ray.is_initialized():
@@ -642,11 +668,11 @@ def _run_ray(
     try:
         if n_workers is None:
             n_workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
-        remote = ray.remote(_run_job_one_blas_thread)
+        remote = ray.remote(fn)
         by_ref: dict = {}
 
         def submit(job):
-            options = {**_resources(resources, job.method), "max_retries": max_retries}
+            options = {**resources_of(job), "max_retries": max_retries}
             if runtime_env is not None:
                 options["runtime_env"] = runtime_env
             ref = remote.options(**options).remote(job)
@@ -660,10 +686,10 @@ def _run_ray(
                 try:
                     out.append((ref, ray.get(ref)))
                 except Exception as exc:  # worker or node died on every retry, ...
-                    out.append((ref, _error(by_ref[ref], exc, 0.0)))
+                    out.append((ref, on_error(by_ref[ref], exc, 0.0)))
             return out
 
-        _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one)
+        _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one, on_done)
     finally:
         if started:
             ray.shutdown()
