@@ -201,7 +201,9 @@ def aggregate(
             "steps_per_task": {r["task"]["label"]: r["steps"] for r in records},
         },
         "hyperparameters": {
-            a: f"spil/envs/hyperparams/{a}.yml" for a in sorted({r["algo"] for r in records})
+            r["algo"]: "spil/envs/hyperparams/"
+            + r.get("protocol", {}).get("hyperparameters", {}).get("file", f"{r['algo']}.yml")
+            for r in sorted(records, key=lambda r: r["algo"])
         },
         "tasks": dict(sorted(tasks.items())),
         "cells": cells,

@@ -12,7 +12,9 @@ Decisions
   their mean).
 * **CIs** are 95% percentile intervals of rliable's stratified bootstrap (runs resampled
   with replacement within each task, tasks kept), :data:`BOOTSTRAP_REPS` replicates, a
-  fixed random state (the aggregate is repeatable).
+  fixed seed (the aggregate is repeatable), computed vectorised
+  (:func:`stratified_replicates`; the tests check them against rliable's
+  ``get_interval_estimates``).
 * **Steps to a threshold** (e.g. 80% success) of a set of runs: the first training step at
   which the IQM over runs of the success curve reaches the threshold, interpolated linearly
   between the evaluation before and the one that reaches it. A curve that never reaches
@@ -27,7 +29,6 @@ Decisions
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -40,9 +41,6 @@ THRESHOLD = 0.8
 
 
 def _rliable():
-    warnings.filterwarnings(  # arch's notice about the RandomState rliable passes it
-        "ignore", message="random_state is deprecated", category=FutureWarning
-    )
     try:
         from rliable import library, metrics
     except ImportError as exc:  # pragma: no cover - the bench extra installs it
@@ -70,38 +68,48 @@ def iqm(scores: ArrayLike) -> float:
     return float(metrics.aggregate_iqm(arr))
 
 
+def stratified_replicates(x: np.ndarray, reps: int, seed: int) -> np.ndarray:
+    """``(reps, runs, tasks, ...)`` bootstrap replicates of ``(runs, tasks, ...)`` scores:
+    in each replicate, each task's runs are drawn with replacement from that task's runs
+    (the same draw for all later axes, e.g. every point of a run's curve). This is
+    rliable's ``StratifiedBootstrap``, vectorised (its loop over replicates calls Python
+    once per replicate; the aggregate needs some thousand bootstraps of 10^4 replicates)."""
+    rng = np.random.default_rng(seed)
+    runs, tasks = x.shape[:2]
+    idx = rng.integers(0, runs, size=(reps, runs, tasks))
+    return x[idx, np.arange(tasks)[None, None, :]]
+
+
+def _trimmed(replicates: np.ndarray) -> np.ndarray:
+    """rliable's IQM of each replicate, over its runs and tasks (axes 1 and 2)."""
+    from scipy.stats import trim_mean
+
+    flat = replicates.reshape(replicates.shape[0], -1, *replicates.shape[3:])
+    return trim_mean(flat, 0.25, axis=1)
+
+
+def _percentiles(stats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = np.percentile(stats, [2.5, 97.5], axis=0)
+    return lo, hi
+
+
 def iqm_interval(
     scores: ArrayLike, reps: int = BOOTSTRAP_REPS, seed: int = 0
 ) -> tuple[float, list[float]]:
-    """``(IQM, [lo, hi])`` of ``(runs, tasks)`` scores, the 95% stratified-bootstrap CI."""
-    library, metrics = _rliable()
+    """``(IQM, [lo, hi])`` of ``(runs, tasks)`` scores: rliable's IQM and the 95%
+    percentile CI of the stratified bootstrap (:func:`stratified_replicates`)."""
     arr = _scores(scores, "scores", 2)
-    points, intervals = library.get_interval_estimates(
-        {"x": arr},
-        lambda x: np.array([metrics.aggregate_iqm(x)]),
-        reps=reps,
-        random_state=np.random.RandomState(seed),
-    )
-    return float(points["x"][0]), [float(intervals["x"][0, 0]), float(intervals["x"][1, 0])]
+    lo, hi = _percentiles(_trimmed(stratified_replicates(arr, reps, seed)))
+    return iqm(arr), [float(lo), float(hi)]
 
 
 def iqm_curve(curves: ArrayLike, reps: int = BOOTSTRAP_REPS, seed: int = 0) -> dict:
     """IQM over runs (and tasks) at each point of ``(runs, tasks, points)`` curves, with its
     95% stratified-bootstrap band: ``{"iqm": [...], "lo": [...], "hi": [...]}``."""
-    library, metrics = _rliable()
     arr = _scores(curves, "curves", 3)
-
-    def per_point(x: np.ndarray) -> np.ndarray:
-        return np.array([metrics.aggregate_iqm(x[..., i]) for i in range(x.shape[-1])])
-
-    points, intervals = library.get_interval_estimates(
-        {"x": arr}, per_point, reps=reps, random_state=np.random.RandomState(seed)
-    )
-    return {
-        "iqm": points["x"].tolist(),
-        "lo": intervals["x"][0].tolist(),
-        "hi": intervals["x"][1].tolist(),
-    }
+    lo, hi = _percentiles(_trimmed(stratified_replicates(arr, reps, seed)))
+    point = [iqm(arr[..., i]) for i in range(arr.shape[-1])]
+    return {"iqm": point, "lo": lo.tolist(), "hi": hi.tolist()}
 
 
 def performance_profile(
@@ -111,27 +119,20 @@ def performance_profile(
     seed: int = 0,
 ) -> dict:
     """rliable's run-score performance profiles: for each key, the fraction of its runs (over
-    all tasks) whose score exceeds each ``tau``, with a 95% stratified-bootstrap band.
+    all tasks) whose score exceeds each ``tau`` (``library.score_distributions``), with a
+    95% stratified-bootstrap band.
 
     Returns ``{"tau": [...], key: {"profile": [...], "lo": [...], "hi": [...]}}``.
     """
     library, _ = _rliable()
     tau = np.linspace(0.0, 1.0, 21) if taus is None else np.asarray(taus, dtype=float)
-    data = {k: _scores(v, f"score_dict[{k!r}]", 2) for k, v in score_dict.items()}
-    # create_performance_profile's own computation, with a fixed random state
-    profiles, cis = library.get_interval_estimates(
-        data,
-        lambda x: library.score_distributions(x, tau),
-        reps=reps,
-        random_state=np.random.RandomState(seed),
-    )
     out: dict = {"tau": tau.tolist()}
-    for key in data:
-        out[key] = {
-            "profile": np.asarray(profiles[key]).tolist(),
-            "lo": np.asarray(cis[key][0]).tolist(),
-            "hi": np.asarray(cis[key][1]).tolist(),
-        }
+    for key, value in score_dict.items():
+        arr = _scores(value, f"score_dict[{key!r}]", 2)
+        flat = stratified_replicates(arr, reps, seed).reshape(reps, -1)
+        lo, hi = _percentiles((flat[:, :, None] > tau[None, None, :]).mean(axis=1))
+        profile = np.asarray(library.score_distributions(arr, tau))
+        out[key] = {"profile": profile.tolist(), "lo": lo.tolist(), "hi": hi.tolist()}
     return out
 
 
