@@ -428,8 +428,119 @@ def env_ceiling(results: Results) -> str:
 RL_LEARNERS = (("ppo", "PPO"), ("sac", "SAC"), ("sac_her", "SAC + HER"))
 
 
+def _ci(value: float, ci: list, fmt: str = ".0%") -> str:
+    lo, hi = ci
+    return f"{value:{fmt}} [{lo:{fmt}}, {hi:{fmt}}]"
+
+
 def rl_table(results: Results) -> str:
-    """Success rate and return of the references and learners on every varied id."""
+    """The RL benchmark's table: per task, mode and learner the IQM of final success with
+    its 95% CI (format 2); for the earlier format-1 run, its table (:func:`rl_table_v1`)."""
+    d = results.load("benchmark_rl")
+    if d.get("format") != 2:
+        return rl_table_v1(results)
+    columns = sorted(
+        {(m, a) for modes in d["cells"].values() for m, al in modes.items() for a in al}
+    )
+    rows = []
+    for label, modes in d["cells"].items():
+        task = d["tasks"][label]
+        cells = [task["family"], task["level"], f"`{label}`"]
+        for mode, algo in columns:
+            c = modes.get(mode, {}).get(algo)
+            n = len(c["per_seed"]) if c else 0
+            cells.append(f"{_ci(c['iqm_success'], c['ci95'])} ({n})" if c else "-")
+        rows.append(cells)
+    head = ["family", "level", "task"] + [f"{a.upper()} {m}" for m, a in columns]
+    return _table(head, rows)
+
+
+def rl_levels(results: Results) -> str:
+    """IQM of final success over the tasks of each level (format 2), or a note."""
+    d = results.load("benchmark_rl")
+    if d.get("format") != 2:
+        return "*Not measured yet: the committed `benchmark_rl.json` is the format-1 run.*\n"
+    rows = [
+        [
+            level,
+            mode,
+            algo.upper(),
+            _ci(e["iqm_success"], e["ci95"]),
+            str(len(e["tasks"])),
+            str(len(e["seeds"])),
+        ]
+        for level, modes in d["aggregate"].items()
+        for mode, algos in modes.items()
+        for algo, e in algos.items()
+    ]
+    return _table(["level", "mode", "learner", "IQM success [95% CI]", "tasks", "seeds"], rows)
+
+
+def rl_steps80(results: Results) -> str:
+    """Steps to 80% success, residual vs scratch, per task (format 2), or a note."""
+    d = results.load("benchmark_rl")
+    if d.get("format") != 2 or not d["steps_to_80"]:
+        return "*Not measured yet: no task has run in both modes.*\n"
+
+    def steps(m: dict) -> str:
+        return (
+            f"> {_fmt(float(d['budget']['steps']))} (censored)"
+            if m["censored"]
+            else f"{m['steps']:,.0f}"
+        )
+
+    rows = []
+    for label, e in d["steps_to_80"].items():
+        if e["ratio"] is not None:
+            lo, hi = e["ci95"]
+            ratio = (
+                f"{e['ratio']:.2g} [{_fmt(lo, 2)}, {'unbounded' if hi is None else _fmt(hi, 2)}]"
+            )
+        elif e["ratio_lower_bound"] is not None:
+            ratio = f">= {e['ratio_lower_bound']:.2g} (scratch censored)"
+        else:
+            ratio = "undefined"
+        rows.append(
+            [f"`{label}`", e["algo"].upper(), steps(e["residual"]), steps(e["scratch"]), ratio]
+        )
+    return _table(
+        ["task", "learner", "residual", "scratch", "ratio scratch / residual [95% CI]"], rows
+    )
+
+
+def rl_sbx(results: Results) -> str:
+    """sbx (JAX) against SB3 on one cell (``benchmark_sbx.json``)."""
+    d = results.load("benchmark_sbx")
+    rows = []
+    for algo, e in d["summary"].items():
+        lo, hi = e["success_difference_ci95"]
+        rows.append(
+            [
+                algo.upper(),
+                f"{e['sb3']['update_steps_per_s']:.1f}",
+                f"{e['sbx']['update_steps_per_s']:.1f}",
+                f"{e['speedup']:.2f}x ({', '.join(f'{r:.2f}' for r in e['speedup_per_seed'])})",
+                f"{e['sb3']['mean_success']:.0%} / {e['sbx']['mean_success']:.0%}",
+                f"{e['success_difference']:+.0%} [{lo:+.0%}, {hi:+.0%}]; "
+                f"p = {e['mannwhitney_p']:.2f}",
+                str(len(e["seeds"])),
+            ]
+        )
+    head = [
+        "learner",
+        "SB3 steps/s",
+        "sbx steps/s",
+        "sbx / SB3 (per seed)",
+        "final success SB3 / sbx",
+        "sbx - SB3 [95% CI]",
+        "seeds",
+    ]
+    return _table(head, rows)
+
+
+def rl_table_v1(results: Results) -> str:
+    """Success rate and return of the references and learners on every varied id (the
+    format-1 run: PPO, SAC and SAC + HER in the residual mode)."""
     d = results.load("benchmark_rl")
     rows = []
     for env_id, entry in d["envs"].items():
@@ -676,6 +787,9 @@ FRAGMENTS: dict[str, Callable[[Results], str]] = {
     "env_rates": env_rates,
     "env_ceiling": env_ceiling,
     "rl": rl_table,
+    "rl_levels": rl_levels,
+    "rl_steps80": rl_steps80,
+    "rl_sbx": rl_sbx,
     "policy_search": policy_search_table,
     "lbfgs": lbfgs_line,
     "tuning_variants": tuning_variants,

@@ -174,6 +174,8 @@ def test_wheel_holds_only_the_spil_namespace(tmp_path):
     assert {t for t in top if not t.endswith(".dist-info")} == {"spil"}
     assert "spil/imitation/estimator.py" in names
     assert "spil/envs/icub/data/icub_demonstrations.npz" in names
+    for algo in ("sac", "tqc", "td3", "ppo", "ars"):  # the RL benchmark's rl-zoo3 files
+        assert f"spil/envs/hyperparams/{algo}.yml" in names
     assert "spil/policy_search/pi2.py" in names
 
     # A regular (non-editable) install of that wheel imports and registers the ids.
