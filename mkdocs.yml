@@ -32,7 +32,7 @@ nav:
       - Manifolds (Figure 9.4): benchmarks/manifolds.md
       - DMP vs CDMP (Figure 11.3): benchmarks/cdmp.md
       - Environments: benchmarks/envs.md
-      - RL on the varied ids: benchmarks/rl.md
+      - "RL: what the prior buys": benchmarks/rl.md
       - Policy search (Figure 10.6): benchmarks/policy-search.md
       - Bad input: benchmarks/bad-input.md
   - Decisions: decisions.md

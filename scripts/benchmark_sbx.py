@@ -143,6 +143,28 @@ def summarise(runs: list[dict], n_boot: int = 10_000) -> dict:
     return out
 
 
+def conclusion(summary: dict) -> str:
+    """The decision the measurement supports, in words (from the numbers, never typed)."""
+    parts, adopt = [], bool(summary)
+    for algo, e in summary.items():
+        lo, hi = e["success_difference_ci95"]
+        equal = lo <= 0.0 <= hi
+        fast = e["speedup"] >= 2.0
+        adopt = adopt and fast and equal
+        parts.append(
+            f"{algo.upper()}: sbx {e['speedup']:.2f}x SB3's update rate (median of "
+            f"{len(e['seeds'])} paired seeds), final success difference "
+            f"{e['success_difference']:+.0%} ({'CI includes 0' if equal else 'CI excludes 0'})"
+        )
+    verdict = (
+        "sbx is at least 2x faster with statistically equal results: the grid may run it."
+        if adopt
+        else "sbx is not at least 2x faster with statistically equal results on this machine: "
+        "SB3 stays the grid's learner and sbx is not adopted (no dependency, no extra)."
+    )
+    return "; ".join(parts) + ". " + verdict
+
+
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0],
@@ -208,8 +230,10 @@ def main(argv: list[str] | None = None) -> dict:
                 if args.json is not None:
                     save_json(args.json, out)
     out["summary"] = summarise(out["runs"])
+    out["conclusion"] = conclusion(out["summary"])
     if args.json is not None:
         save_json(args.json, out)
+    print(out["conclusion"])
     return out
 
 

@@ -428,6 +428,9 @@ def env_ceiling(results: Results) -> str:
 RL_LEARNERS = (("ppo", "PPO"), ("sac", "SAC"), ("sac_her", "SAC + HER"))
 
 
+_NOT_YET = "*Not measured yet: `results/benchmark_rl.json` (the grid's aggregate) is not there.*\n"
+
+
 def _ci(value: float, ci: list, fmt: str = ".0%") -> str:
     lo, hi = ci
     return f"{value:{fmt}} [{lo:{fmt}}, {hi:{fmt}}]"
@@ -436,9 +439,9 @@ def _ci(value: float, ci: list, fmt: str = ".0%") -> str:
 def rl_table(results: Results) -> str:
     """The RL benchmark's table: per task, mode and learner the IQM of final success with
     its 95% CI (format 2); for the earlier format-1 run, its table (:func:`rl_table_v1`)."""
+    if not results.has("benchmark_rl"):
+        return _NOT_YET
     d = results.load("benchmark_rl")
-    if d.get("format") != 2:
-        return rl_table_v1(results)
     columns = sorted(
         {(m, a) for modes in d["cells"].values() for m, al in modes.items() for a in al}
     )
@@ -457,9 +460,9 @@ def rl_table(results: Results) -> str:
 
 def rl_levels(results: Results) -> str:
     """IQM of final success over the tasks of each level (format 2), or a note."""
+    if not results.has("benchmark_rl"):
+        return _NOT_YET
     d = results.load("benchmark_rl")
-    if d.get("format") != 2:
-        return "*Not measured yet: the committed `benchmark_rl.json` is the format-1 run.*\n"
     rows = [
         [
             level,
@@ -478,9 +481,11 @@ def rl_levels(results: Results) -> str:
 
 def rl_steps80(results: Results) -> str:
     """Steps to 80% success, residual vs scratch, per task (format 2), or a note."""
+    if not results.has("benchmark_rl"):
+        return _NOT_YET
     d = results.load("benchmark_rl")
-    if d.get("format") != 2 or not d["steps_to_80"]:
-        return "*Not measured yet: no task has run in both modes.*\n"
+    if not d["steps_to_80"]:
+        return "*No task has run in both modes.*\n"
 
     def steps(m: dict) -> str:
         return (
@@ -540,8 +545,8 @@ def rl_sbx(results: Results) -> str:
 
 def rl_table_v1(results: Results) -> str:
     """Success rate and return of the references and learners on every varied id (the
-    format-1 run: PPO, SAC and SAC + HER in the residual mode)."""
-    d = results.load("benchmark_rl")
+    earlier run, ``benchmark_rl_v1.json``: PPO, SAC and SAC + HER in the residual mode)."""
+    d = results.load("benchmark_rl_v1")
     rows = []
     for env_id, entry in d["envs"].items():
         cells = [f"`{env_id}`"]
@@ -708,9 +713,8 @@ HEADLINES: tuple[Headline, ...] = (
     ),
     Headline(
         "SAC success on KukaWritingVaried-v0",
-        "benchmark_rl > envs > spil/KukaWritingVaried-v0 > sac > success_rate",
+        "benchmark_rl_v1 > envs > spil/KukaWritingVaried-v0 > sac > success_rate",
         ".0%",
-        run_file="benchmark_rl_quick",
     ),
 )
 
@@ -787,6 +791,7 @@ FRAGMENTS: dict[str, Callable[[Results], str]] = {
     "env_rates": env_rates,
     "env_ceiling": env_ceiling,
     "rl": rl_table,
+    "rl_v1": rl_table_v1,
     "rl_levels": rl_levels,
     "rl_steps80": rl_steps80,
     "rl_sbx": rl_sbx,

@@ -1,5 +1,5 @@
-"""The committed RL benchmark (results/benchmark_rl.json, scripts/benchmark_rl.py) meets
-the issue's targets on every varied id it ran: the prior alone succeeds in at most 60% of
+"""The earlier committed RL run on the varied ids (results/benchmark_rl_v1.json, written by
+the format-1 version of scripts/benchmark_rl.py) meets its targets on every id it ran: the prior alone succeeds in at most 60% of
 the tasks, a learner reaches at least 90% within the stated budget (``budget["steps"]``, or
 the id's own in ``budget["steps_by_id"]``), with at least 3 seeds, and each id has its
 learning-curve figure.
@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
-DATA = json.loads((RESULTS / "benchmark_rl.json").read_text())
+DATA = json.loads((RESULTS / "benchmark_rl_v1.json").read_text())
 IDS = list(DATA["envs"])
 
 

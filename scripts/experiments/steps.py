@@ -90,13 +90,17 @@ STEPS: tuple[Step, ...] = (
             "{out}/policy_search_runs_quick",
         ),
     ),
-    # a smoke run in the main job (a few CPU minutes); the committed full run
-    # (results/benchmark_rl.json): python scripts/benchmark_rl.py --json ... --out results
+    # a smoke run in the main job (one small cell per family, a few CPU minutes, its cell
+    # files under {out}); the grid (results/benchmark_rl.json, results/rl_cells/):
+    # python scripts/benchmark_rl.py --grid families --json results/benchmark_rl.json \
+    #     --out results
     Step(
         "rl",
         "benchmark_rl",
         (
             "--quick",
+            "--backend",
+            "serial",
             "--json",
             "{out}/benchmark_rl_quick.json",
             "--out",
