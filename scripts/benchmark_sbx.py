@@ -13,8 +13,9 @@ included) and over the update phase (from ``learning_starts + --warmup`` steps t
 timed by a callback), CPU seconds, and the final deterministic policy's success rate and
 return on the benchmark's 20 held-out evaluation tasks (``spil.policy_search.rl_seeds``).
 The summary gives, per algorithm, the median ratio sbx / SB3 of the update-phase rate over
-paired seeds, and the difference of mean final success (sbx - SB3) with a 95% bootstrap CI
-and a two-sided Mann-Whitney p-value.
+paired seeds, the median ratio SB3 / sbx of the CPU seconds per run (steadier under load
+than wall time; JAX compilation included), and the difference of mean final success
+(sbx - SB3) with a 95% bootstrap CI and a two-sided Mann-Whitney p-value.
 
 Usage::
 
@@ -129,6 +130,9 @@ def summarise(runs: list[dict], n_boot: int = 10_000) -> dict:
         ]
         entry["speedup"] = float(np.median(ratios))
         entry["speedup_per_seed"] = ratios
+        entry["cpu_speedup"] = float(
+            np.median([by["sb3"][s]["cpu_s"] / by["sbx"][s]["cpu_s"] for s in seeds])
+        )
         entry["speedup_whole_run"] = float(
             np.median([by["sbx"][s]["steps_per_s"] / by["sb3"][s]["steps_per_s"] for s in seeds])
         )
@@ -152,7 +156,8 @@ def conclusion(summary: dict) -> str:
         fast = e["speedup"] >= 2.0
         adopt = adopt and fast and equal
         parts.append(
-            f"{algo.upper()}: sbx {e['speedup']:.2f}x SB3's update rate (median of "
+            f"{algo.upper()}: sbx's update rate {e['speedup']:.2f}x SB3's, SB3's CPU time per "
+            f"run {e['cpu_speedup']:.2f}x sbx's (medians of "
             f"{len(e['seeds'])} paired seeds), final success difference "
             f"{e['success_difference']:+.0%} ({'CI includes 0' if equal else 'CI excludes 0'})"
         )

@@ -525,6 +525,7 @@ def rl_sbx(results: Results) -> str:
                 f"{e['sb3']['update_steps_per_s']:.1f}",
                 f"{e['sbx']['update_steps_per_s']:.1f}",
                 f"{e['speedup']:.2f}x ({', '.join(f'{r:.2f}' for r in e['speedup_per_seed'])})",
+                f"{e['cpu_speedup']:.2f}x",
                 f"{e['sb3']['mean_success']:.0%} / {e['sbx']['mean_success']:.0%}",
                 f"{e['success_difference']:+.0%} [{lo:+.0%}, {hi:+.0%}]; "
                 f"p = {e['mannwhitney_p']:.2f}",
@@ -536,6 +537,7 @@ def rl_sbx(results: Results) -> str:
         "SB3 steps/s",
         "sbx steps/s",
         "sbx / SB3 (per seed)",
+        "CPU time SB3 / sbx",
         "final success SB3 / sbx",
         "sbx - SB3 [95% CI]",
         "seeds",
