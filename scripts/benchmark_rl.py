@@ -154,10 +154,14 @@ def _reference_lines(ax, agg: dict, label: str, env_id: str) -> None:
     entry = refs.get(label) or refs.get(env_id)
     if not entry:
         return
-    for name, style in (("prior", ":"), ("constant", "-."), ("oracle", (0, (1, 3)))):
+    for name, style, colour in (
+        ("prior", ":", "black"),
+        ("constant", "-.", "dimgrey"),
+        ("oracle", "--", "tab:red"),
+    ):
         if name in entry:
             rate = entry[name]["success_rate"]
-            ax.axhline(rate, color="black", ls=style, lw=1, label=f"{name} ({rate:.0%})")
+            ax.axhline(rate, color=colour, ls=style, lw=1, label=f"{name} ({rate:.0%})")
 
 
 def plot_curves(agg: dict, path: Path) -> None:
@@ -198,8 +202,10 @@ def plot_curves(agg: dict, path: Path) -> None:
         ax.legend(fontsize=7, loc="best")
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
+    episodes = agg["budget"].get("eval_episodes", "the")
     fig.suptitle(
-        "Deterministic policy on 20 held-out tasks; bands: 95% stratified-bootstrap CI; grey: 80%",
+        f"Deterministic policy on {episodes} held-out tasks per point; bands: 95% "
+        "stratified-bootstrap CI over seeds; grey line: 80%",
         fontsize=9,
     )
     fig.tight_layout()
@@ -219,12 +225,15 @@ def plot_profiles(agg: dict, path: Path) -> None:
     for ax, level in zip(axes.flat, levels):
         prof = agg["performance_profile"][level]
         tau = prof["tau"]
-        for key, entry in prof.items():
-            if key == "tau":
-                continue
+        keys = [k for k in prof if k != "tau"]
+        for i, key in enumerate(keys):
+            entry = prof[key]
             mode, algo = key.split("/")
             colour = _COLOURS.get(algo, "grey")
-            ax.plot(tau, entry["profile"], ls=_STYLE.get(mode, ":"), color=colour, label=key)
+            width = 1.2 + 1.5 * (len(keys) - 1 - i) / max(1, len(keys) - 1)  # overlaps stay visible
+            ax.plot(
+                tau, entry["profile"], ls=_STYLE.get(mode, ":"), color=colour, lw=width, label=key
+            )
             ax.fill_between(tau, entry["lo"], entry["hi"], color=colour, alpha=0.18, lw=0)
         tasks = max(len(e["tasks"]) for m in agg["aggregate"][level].values() for e in m.values())
         ax.set_title(f"level {level} ({tasks} tasks)", fontsize=9)

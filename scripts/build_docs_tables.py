@@ -487,12 +487,8 @@ def rl_steps80(results: Results) -> str:
     if not d["steps_to_80"]:
         return "*No task has run in both modes.*\n"
 
-    def steps(m: dict) -> str:
-        return (
-            f"> {_fmt(float(d['budget']['steps']))} (censored)"
-            if m["censored"]
-            else f"{m['steps']:,.0f}"
-        )
+    def steps(m: dict, budget: float) -> str:
+        return f"> {budget:,.0f} (censored)" if m["censored"] else f"{m['steps']:,.0f}"
 
     rows = []
     for label, e in d["steps_to_80"].items():
@@ -506,7 +502,13 @@ def rl_steps80(results: Results) -> str:
         else:
             ratio = "undefined"
         rows.append(
-            [f"`{label}`", e["algo"].upper(), steps(e["residual"]), steps(e["scratch"]), ratio]
+            [
+                f"`{label}`",
+                e["algo"].upper(),
+                steps(e["residual"], e["budget"]),
+                steps(e["scratch"], e["budget"]),
+                ratio,
+            ]
         )
     return _table(
         ["task", "learner", "residual", "scratch", "ratio scratch / residual [95% CI]"], rows

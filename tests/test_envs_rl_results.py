@@ -1,8 +1,8 @@
 """The earlier committed RL run on the varied ids (results/benchmark_rl_v1.json, written by
-the format-1 version of scripts/benchmark_rl.py) meets its targets on every id it ran: the prior alone succeeds in at most 60% of
-the tasks, a learner reaches at least 90% within the stated budget (``budget["steps"]``, or
-the id's own in ``budget["steps_by_id"]``), with at least 3 seeds, and each id has its
-learning-curve figure.
+the format-1 version of scripts/benchmark_rl.py) meets its targets on every id it ran: the
+prior alone succeeds in at most 60% of the tasks, a learner reaches at least 90% within the
+stated budget (``budget["steps"]``, or the id's own in ``budget["steps_by_id"]``), with at
+least 3 seeds, and each id has its learning-curve figure.
 
 Budget: well under a second (reads the files).
 """
