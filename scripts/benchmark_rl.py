@@ -56,8 +56,8 @@ REFERENCES = ROOT / "results" / "benchmark_rl_references.json"
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0],
-        epilog=__doc__.split("\n\n", 1)[1],
+        description=(__doc__ or "\n\n").split("\n\n")[0],
+        epilog=(__doc__ or "\n\n").split("\n\n", 1)[1],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--grid", choices=("families", "varied", "quick"), default="families")

@@ -172,8 +172,8 @@ def conclusion(summary: dict) -> str:
 
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0],
-        epilog=__doc__.split("\n\n", 1)[1],
+        description=(__doc__ or "\n\n").split("\n\n")[0],
+        epilog=(__doc__ or "\n\n").split("\n\n", 1)[1],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--env", default="spil/KukaWritingVaried-v0", help="the cell's id")

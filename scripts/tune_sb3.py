@@ -192,8 +192,8 @@ def write_yaml(algo: str, hp: dict | None, ids: list[str], n_timesteps: int, ori
 
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0],
-        epilog=__doc__.split("\n\n", 1)[1],
+        description=(__doc__ or "\n\n").split("\n\n")[0],
+        epilog=(__doc__ or "\n\n").split("\n\n", 1)[1],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--algo", choices=ALGOS, default="sac")

@@ -655,8 +655,10 @@ def _run_ray(
     on_error = _error if on_error is None else on_error
     if resources_of is None:
 
-        def resources_of(job):
+        def _by_method(job):
             return _resources(resources, job.method)
+
+        resources_of = _by_method
 
     started = False
     if not ray.is_initialized():
