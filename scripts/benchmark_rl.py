@@ -117,9 +117,12 @@ def plan(cells: list, cells_dir: Path) -> dict:
 def aggregate_cells(cells: list, cells_dir: Path, references: Path, reps: int | None) -> dict:
     from spil.io import load_json
     from spil.policy_search import rl_aggregate
+    from spil.policy_search.rl_cells import is_done
 
     refs = load_json(references) if references.is_file() else None
-    records = rl_aggregate.load_cells(cells_dir, [c.key for c in cells])
+    # only the cells run with the protocol asked for (another budget's file is missing)
+    current = [c.key for c in cells if is_done(cells_dir, c)]
+    records = rl_aggregate.load_cells(cells_dir, current)
     budget = cells[0].budget if cells else None
     nominal = {}
     if budget is not None:

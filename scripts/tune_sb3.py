@@ -176,7 +176,9 @@ def tune(algo: str, envs: list[str], trials: int, steps: int, episodes: int, wor
     }
 
 
-def write_yaml(algo: str, hp: dict | None, ids: list[str], n_timesteps: int, origin: str) -> Path:
+def write_yaml(
+    algo: str, hp: dict | None, ids: list[str], n_timesteps: int, origin: str, folder: Path | None
+) -> Path:
     from spil.policy_search.zoo_hyperparams import write_hyperparams
 
     header = [
@@ -187,7 +189,8 @@ def write_yaml(algo: str, hp: dict | None, ids: list[str], n_timesteps: int, ori
         f"python -m rl_zoo3.train --algo {algo} --env <id> --gym-packages spil.envs",
         "    --conf-file <this file>",
     ]
-    return write_hyperparams(algo, hp, ids, n_timesteps=n_timesteps, header=header)
+    path = None if folder is None else folder / f"{algo}.yml"
+    return write_hyperparams(algo, hp, ids, n_timesteps=n_timesteps, header=header, path=path)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -212,6 +215,9 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument(
         "--write-defaults", action="store_true", help="write every YAML from HYPERPARAMS"
     )
+    p.add_argument(
+        "--yaml-dir", type=Path, default=None, help="write the YAML here (default: the package's)"
+    )
     p.add_argument("--yaml-ids", default="", help="ids of the YAML entries (default RL_ENV_IDS)")
     args = p.parse_args(argv)
     import spil.envs
@@ -227,6 +233,7 @@ def main(argv: list[str] | None = None) -> dict:
                     args.steps,
                     "Not tuned yet: rl-baselines3-zoo's pybullet values "
                     "(spil.policy_search.sb3_algos.HYPERPARAMS).",
+                    args.yaml_dir,
                 )
             )
             for a in ALGOS
@@ -252,7 +259,8 @@ def main(argv: list[str] | None = None) -> dict:
             f"steps on {', '.join(envs)}; best score {study['best']['score']:.3f} "
             f"(trial {study['best']['number']})."
         )
-        print(write_yaml(args.algo, study["best"]["hyperparams"], ids, args.steps, origin))
+        best = study["best"]["hyperparams"]
+        print(write_yaml(args.algo, best, ids, args.steps, origin, args.yaml_dir))
     return study
 
 

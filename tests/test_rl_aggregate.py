@@ -6,17 +6,12 @@ references, and both figures of scripts/benchmark_rl.py.
 Budget: a few seconds (no training; small bootstraps).
 """
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from spil.policy_search.rl_aggregate import aggregate, load_cells
 from spil.policy_search.rl_cells import CELL_FORMAT, cell_key, write_cell
 
-ROOT = Path(__file__).resolve().parents[1]
 STEPS = list(range(0, 11_000, 1000))
 
 
@@ -120,17 +115,9 @@ def test_missing_cells_are_reported(tmp_path):
     assert agg["references"] is None
 
 
-def _script():
-    sys.path.insert(0, str(ROOT / "scripts"))
-    spec = importlib.util.spec_from_file_location(
-        "benchmark_rl", ROOT / "scripts" / "benchmark_rl.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_the_figures_are_drawn(tmp_path):
+    from test_rl_cells import _script
+
     bench = _script()
     agg = aggregate(_grid(tmp_path / "cells"), reps=200)
     bench.plot_curves(agg, tmp_path / "curves.png")

@@ -36,6 +36,18 @@ BUDGET = Budget(100, evaluations=1, eval_episodes=1)
 TASK = Task.of(ENV, family="writing", level="varied")
 
 
+def _script():
+    import importlib.util
+
+    sys.path.insert(0, str(ROOT / "scripts"))
+    spec = importlib.util.spec_from_file_location(
+        "benchmark_rl", ROOT / "scripts" / "benchmark_rl.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def _cells(seeds):
     return [Cell.of(TASK, "residual", "sac", s, BUDGET) for s in seeds]
 
@@ -145,6 +157,15 @@ def test_a_killed_grid_redoes_only_the_missing_cells(tmp_path):
     # another budget is another protocol: the file no longer counts as done
     other = Cell.of(TASK, "residual", "sac", 1, Budget(300, 1, 1))
     assert other.key == cells[1].key and not is_done(cells_dir, other)
+
+    # the aggregate, from the cell files only (the CLI's --aggregate-only), and its figures
+    bench = _script()
+    flags = argv[2:16] + ["--cells-dir", str(cells_dir), "--references", str(tmp_path / "none")]
+    agg = bench.main([*flags, "--aggregate-only", "--json", str(tmp_path / "agg.json")])
+    assert agg["format"] == 2 and agg["complete"] and agg["references"] is None
+    assert [p["seed"] for p in agg["cells"][ENV]["residual"]["sac"]["per_seed"]] == [0, 1]
+    assert agg["budget"]["steps"] == 100 and agg["budget"]["seeds"] == {"sac": 2}
+    assert (tmp_path / "agg.json").is_file()
 
 
 def test_cells_run_as_ray_tasks(tmp_path):
