@@ -6,6 +6,8 @@ zoo's ``dict(...)`` strings are read without ``eval``.
 Budget: a few seconds (a few env probes, no training).
 """
 
+import keyword
+
 import pytest
 import yaml
 from hypothesis import given
@@ -113,6 +115,10 @@ def test_zoo_strings_are_read_without_eval():
             parse_call(evil)
 
 
+# names a zoo file can hold as dict(...) keywords: identifiers that are not keywords
+_NAMES = st.from_regex(r"[a-z_][a-z_0-9]{0,5}", fullmatch=True).filter(
+    lambda name: not keyword.iskeyword(name)
+)
 values = st.recursive(
     st.one_of(
         st.none(),
@@ -121,17 +127,20 @@ values = st.recursive(
         st.floats(-1e6, 1e6, allow_nan=False),
         st.text(max_size=5),
     ),
-    lambda children: (
-        st.lists(children, max_size=3)
-        | st.dictionaries(st.from_regex(r"[a-z_]{1,6}", fullmatch=True), children, max_size=3)
-    ),
+    lambda children: st.lists(children, max_size=3) | st.dictionaries(_NAMES, children, max_size=3),
     max_leaves=8,
 )
 
 
-@given(st.dictionaries(st.from_regex(r"[a-z]{1,6}", fullmatch=True), values, max_size=4))
+@given(st.dictionaries(_NAMES, values, max_size=4))
 def test_render_and_parse_are_inverse(d):
     assert parse_call(render_call(d)) == d
+
+
+@pytest.mark.parametrize("name", ["or", "lambda", "None", "two words", "1st", ""])
+def test_render_refuses_names_that_cannot_be_keywords(name):
+    with pytest.raises(ValueError, match="cannot be a keyword"):
+        render_call({name: 1})
 
 
 def test_rl_zoo3_reads_the_files_if_installed(tmp_path):

@@ -29,6 +29,7 @@ lists, tuples and the ``nn.<Activation>`` names of :data:`ACTIVATION_NAMES`.
 from __future__ import annotations
 
 import ast
+import keyword
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -114,8 +115,21 @@ def _literal(node: ast.AST, text: str) -> Any:
 
 def render_call(value: Any, key: str = "") -> str:
     """The zoo's string for ``value`` (dicts as ``dict(...)``; the inverse of
-    :func:`parse_call`; ``activation_fn`` values as ``nn.<Activation>``)."""
+    :func:`parse_call`; ``activation_fn`` values as ``nn.<Activation>``).
+
+    Raises
+    ------
+    ValueError
+        For a mapping key that cannot be a keyword argument of ``dict(...)`` (not an
+        identifier, or a Python keyword such as ``or``).
+    """
     if isinstance(value, Mapping):
+        for name in value:
+            if not (isinstance(name, str) and name.isidentifier()) or keyword.iskeyword(name):
+                raise ValueError(
+                    f"hyperparameter name {name!r} cannot be a keyword of dict(...) in the "
+                    "zoo's file (use a Python identifier that is not a keyword)"
+                )
         return "dict(" + ", ".join(f"{k}={render_call(v, k)}" for k, v in value.items()) + ")"
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(render_call(v) for v in value) + "]"
