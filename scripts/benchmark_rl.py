@@ -80,6 +80,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--aggregate-only", action="store_true", help="aggregate the cell files only")
     p.add_argument("--reps", type=int_at_least(100), default=None, help="bootstrap replicates")
     p.add_argument("--json", type=Path, default=None, help="write the aggregate JSON here")
+    p.add_argument(
+        "--references-only",
+        action="store_true",
+        help="only the no-learning references of the families (experiments/rl_references.py)",
+    )
+    p.add_argument("--episodes", type=int_at_least(1), default=50, help="episodes per reference")
     p.add_argument("--out", type=Path, default=None, help="write the figures here")
     return p
 
@@ -279,6 +285,28 @@ def report(agg: dict) -> str:
     return "\n".join(lines)
 
 
+def references_only(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict:
+    """``--references-only``: the part files of ``--ids`` (every family id if none), the
+    assembled ``--references`` JSON and its figure beside it."""
+    from experiments import rl_references
+
+    try:
+        selected = rl_references.entries(args.ids.split(","))
+    except ValueError as exc:
+        parser.error(f"--ids: {exc}")
+    parts = args.references.parent / "rl_references"
+    rl_references.write_parts(selected, parts, args.episodes)
+    refs = rl_references.assemble(parts)
+    from spil.io import save_json
+
+    save_json(args.references, refs)
+    if refs["envs"]:
+        rl_references.plot(refs, args.references.with_suffix(".png"))
+    for line in rl_references.misses(refs):
+        print(f"target missed: {line}")
+    return refs
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -288,6 +316,8 @@ def main(argv: list[str] | None = None) -> dict:
         parser.error(f"--minutes must be > 0, got {args.minutes}")
     import spil.envs  # noqa: F401  (registers the ids)
 
+    if args.references_only:
+        return references_only(args, parser)
     try:
         grid = rl_grid.grid(
             args.grid,

@@ -105,6 +105,10 @@ _RL_TABLE: list[TaskRow] = [
     )
 ]
 
+# The RL task families: each module's ROWS (TaskRow list; it registers its FamilyEntry rows)
+FAMILY_MODULES: list[str] = []
+FAMILY_MODULES.append("spil.envs.kuka.families.rows")  # surface pose, hidden surface
+
 ENV_IDS: list[str] = [row[0] for row in _ENV_TABLE] + [row.env_id for row in _TASK_TABLE]
 RL_ENV_IDS: list[str] = [row.env_id for row in _RL_TABLE]
 # the task and robot callables make_task_env may import: those of registered rows
@@ -121,6 +125,9 @@ def register_envs() -> None:
             )
     for row in _TASK_TABLE + _RL_TABLE:
         register_task(row)
+    for module in FAMILY_MODULES:
+        for row in importlib.import_module(module).ROWS:
+            register_task(row)
 
 
 def register_task(row: TaskRow) -> None:

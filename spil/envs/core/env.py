@@ -507,6 +507,16 @@ class RobotTaskEnv(LifecycleEnv):
                 kept.append((link, f, ticks - 1, pos))
         self._external = kept
 
+    # ----------------------------------------------------------- references
+    def reference_action(self, name: str, observation: Any) -> np.ndarray:
+        """The task's ``"constant"`` or ``"oracle"`` reference action at this step
+        (:class:`spil.envs.families.ReferencePolicies`); ``TypeError`` for a task that
+        computes none."""
+        reference = getattr(self.task, "reference_action", None)
+        if reference is None:
+            raise TypeError(f"{type(self.task).__name__} computes no {name!r} reference")
+        return reference(self, name, observation)
+
     # --------------------------------------------------------------- render
     def render(self) -> np.ndarray | None:
         if self.render_mode == "rgb_array":

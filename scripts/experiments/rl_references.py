@@ -1,0 +1,192 @@
+"""The no-learning references of every task family and level (``benchmark_rl.py
+--references-only``).
+
+For each registered :class:`spil.envs.families.FamilyEntry` (an id and a level) the four
+references of :mod:`spil.envs.families` (``prior``: zero residual; ``random``: uniform in
+the action box; ``constant``: the best time-invariant residual from the episode's observed
+task parameters; ``oracle``: privileged, the true scene) each run one episode per reset
+seed of :data:`spil.policy_search.rl_seeds.REFERENCE_SEEDS` (the first ``episodes``, the
+same tasks for the four: paired), and report the success rate (``info["is_success"]`` at
+the episode's end) and the mean return.
+
+Files
+    ``results/rl_references/<id>__<level>.json``: one part per (id, level), so that each
+    family's owner writes only its own files; ``results/benchmark_rl_references.json``
+    (format 1) assembled from every part present::
+
+        {"format": 1, "envs": {"<id>:<level>": {"env_id", "family", "level", "episodes",
+         "prior": {"success_rate", "return"}, "random": {...}, "constant": {...},
+         "oracle": {...}}}}
+
+    and the figure ``results/benchmark_rl_references.png`` (success of the four per family
+    and level, with the issue's targets drawn in).
+
+Targets (each medium and hard level: prior <= 20%, constant <= 30%, random <= 5%; oracle
+>= 90% on every level) are checked by :func:`misses`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FORMAT = 1
+#: the issue's targets: (reference, levels, bound, "max"/"min")
+TARGETS = (
+    ("prior", ("medium", "hard"), 0.20, "max"),
+    ("constant", ("medium", "hard"), 0.30, "max"),
+    ("random", ("medium", "hard"), 0.05, "max"),
+    ("oracle", ("easy", "medium", "hard"), 0.90, "min"),
+)
+
+
+def part_name(env_id: str, level: str) -> str:
+    """The part file's name of an (id, level): ``KukaWritingPoseDense-v0__medium.json``."""
+    return f"{env_id.split('/')[-1]}__{level}.json"
+
+
+def run_episode(env: Any, reference: str, seed: int) -> tuple[bool, float]:
+    """One episode of ``reference`` from ``reset(seed=seed)``: (success, return)."""
+    from spil.envs.families import reference_action
+
+    rng = np.random.default_rng(seed)
+    obs, info = env.reset(seed=seed)
+    total, done = 0.0, False
+    while not done:
+        action = reference_action(env, reference, obs, rng)
+        obs, reward, terminated, truncated, info = env.step(action)
+        total += float(reward)
+        done = terminated or truncated
+    return bool(info["is_success"]), total
+
+
+def evaluate_entry(entry: Any, episodes: int, references: Sequence[str] | None = None) -> dict:
+    """The part record of one :class:`~spil.envs.families.FamilyEntry`."""
+    from spil.envs.families import REFERENCES
+    from spil.policy_search.rl_seeds import REFERENCE_SEEDS
+
+    if not 1 <= episodes <= len(REFERENCE_SEEDS):
+        raise ValueError(f"episodes must lie in [1, {len(REFERENCE_SEEDS)}], got {episodes}")
+    seeds = REFERENCE_SEEDS[:episodes]
+    record: dict[str, Any] = {
+        "env_id": entry.env_id,
+        "family": entry.family,
+        "level": entry.level,
+        "episodes": episodes,
+        "seeds": [seeds[0], seeds[-1]],
+    }
+    env = entry.make()
+    try:
+        for name in references or REFERENCES:
+            runs = [run_episode(env, name, s) for s in seeds]
+            success = [s for s, _ in runs]
+            record[name] = {
+                "success_rate": float(np.mean(success)),
+                "return": float(np.mean([r for _, r in runs])),
+                "successes": int(np.sum(success)),
+            }
+    finally:
+        env.close()
+    return record
+
+
+def entries(ids: Iterable[str] = ()) -> list:
+    """The registered entries (of ``ids`` if given; ``ValueError`` naming unknown ids)."""
+    from spil.envs.families import family_entries
+
+    table = family_entries()
+    wanted = [i for i in ids if i]
+    if not wanted:
+        return table
+    known = {e.env_id for e in table}
+    unknown = sorted(set(wanted) - known)
+    if unknown:
+        raise ValueError(f"{unknown} are not family ids; the families have {sorted(known)}")
+    return [e for e in table if e.env_id in wanted]
+
+
+def write_parts(selected: list, parts_dir: Path, episodes: int, log=print) -> list[Path]:
+    """Evaluate every entry and write its part file (atomic); returns the paths."""
+    from spil.io import save_json
+
+    paths = []
+    for entry in selected:
+        record = evaluate_entry(entry, episodes)
+        path = save_json(parts_dir / part_name(entry.env_id, entry.level), record)
+        paths.append(path)
+        rates = ", ".join(
+            f"{name} {record[name]['success_rate']:.0%}"
+            for name in ("prior", "random", "constant", "oracle")
+        )
+        log(f"{entry.env_id} {entry.level}: {rates} ({episodes} episodes)")
+    return paths
+
+
+def assemble(parts_dir: Path) -> dict:
+    """The format-1 references from every part file in ``parts_dir`` (sorted by name)."""
+    from spil.io import load_json
+
+    envs: dict[str, Any] = {}
+    for path in sorted(parts_dir.glob("*.json")):
+        record = load_json(path)
+        if not isinstance(record, dict) or "env_id" not in record or "level" not in record:
+            raise ValueError(f"{path} is not a references part file")
+        envs[f"{record['env_id']}:{record['level']}"] = record
+    return {"format": FORMAT, "envs": envs}
+
+
+def misses(references: dict) -> list[str]:
+    """Every target a level misses, as text (empty: all met)."""
+    out = []
+    for key, record in references["envs"].items():
+        for name, levels, bound, kind in TARGETS:
+            if record["level"] not in levels or name not in record:
+                continue
+            rate = record[name]["success_rate"]
+            if (kind == "max" and rate > bound) or (kind == "min" and rate < bound):
+                sign = "<=" if kind == "max" else ">="
+                out.append(f"{key}: {name} {rate:.0%}, target {sign} {bound:.0%}")
+    return out
+
+
+def plot(references: dict, path: Path) -> None:
+    """Success of the four references per family (panel) and level (group of bars)."""
+    import _bench
+
+    from spil.io import save_figure
+
+    plt = _bench.pyplot()
+    records = list(references["envs"].values())
+    families = sorted({r["family"] for r in records})
+    names = ("prior", "random", "constant", "oracle")
+    colours = ("black", "tab:grey", "tab:blue", "tab:red")
+    cols = min(3, max(1, len(families)))
+    rows = int(np.ceil(len(families) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False)
+    order = {"easy": 0, "medium": 1, "hard": 2}
+    for ax, family in zip(axes.flat, families):
+        rs = sorted((r for r in records if r["family"] == family), key=lambda r: order[r["level"]])
+        x = np.arange(len(rs))
+        for i, (name, colour) in enumerate(zip(names, colours)):
+            rates = [r[name]["success_rate"] for r in rs]
+            ax.bar(x + (i - 1.5) * 0.2, rates, 0.2, color=colour, label=name)
+        ax.axhline(0.9, color="tab:red", lw=0.8, ls="--")
+        ax.axhline(0.3, color="tab:blue", lw=0.8, ls=":")
+        ax.set_xticks(x, [f"{r['level']}\n(n={r['episodes']})" for r in rs])
+        ax.set_ylim(0, 1.05)
+        ax.set_title(family, fontsize=10)
+        ax.set_ylabel("success rate")
+    for ax in list(axes.flat)[len(families) :]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=7, loc="center left")
+    fig.suptitle(
+        "No-learning references per family and level (dashed: oracle target 90%, "
+        "dotted: constant target 30% on medium/hard)",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+    plt.close(fig)
