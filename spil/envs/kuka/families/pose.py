@@ -247,8 +247,9 @@ class PoseTask(GoalTask):
                 bodies.append(name)
         c = sim.bullet
         self._poses = {}
-        for name in bodies:
+        for name in bodies:  # the nominal poses (every ball's: at the pivot)
             pos, quat = c.getBasePositionAndOrientation(sim.body(name))
+            pos = self.spec.pivot if name in self._parked else pos
             self._poses[name] = (np.array(pos), np.array(quat))
 
     def place_pose(self, sim: BulletSim, params: np.ndarray) -> None:
@@ -268,6 +269,7 @@ class PoseTask(GoalTask):
             else:  # a ball of another radius waits far away
                 new_pos, new_quat = self._parked[name], quat
             c.resetBasePositionAndOrientation(sim.body(name), new_pos.tolist(), new_quat.tolist())
+        c.performCollisionDetection()  # the moved bodies' bounding boxes, for ray tests
         self._set_geometry()
 
     def _set_geometry(self) -> None:
