@@ -17,6 +17,7 @@ nav:
       - KUKA polishing: envs/kuka-polishing.md
       - iCub sequencing: envs/icub-sequencing.md
       - Varied and goal ids (RL benchmark): envs/rl-benchmark.md
+      - Surface pose and hidden surface: envs/kuka-surface-families.md
   - Guides:
       - Imitation: guides/imitation.md
       - Adaptation: guides/adaptation.md
@@ -33,6 +34,7 @@ nav:
       - DMP vs CDMP (Figure 11.3): benchmarks/cdmp.md
       - Environments: benchmarks/envs.md
       - "RL: what the prior buys": benchmarks/rl.md
+      - RL references per family: benchmarks/rl-references.md
       - Policy search (Figure 10.6): benchmarks/policy-search.md
       - Bad input: benchmarks/bad-input.md
   - Decisions: decisions.md

@@ -479,6 +479,47 @@ def rl_levels(results: Results) -> str:
     return _table(["level", "mode", "learner", "IQM success [95% CI]", "tasks", "seeds"], rows)
 
 
+#: What each task family's policy observes beyond the thesis observation (the table's text)
+FAMILY_OBSERVES = {
+    "pose/writing": "board pose (offset, rotation vector), true normal",
+    "pose/polishing": "ball pose (offset, rotation vector, radius change), true normal",
+    "hidden/writing": "contact force and normal, proximity along the tool axis (noisy)",
+    "hidden/polishing": "contact force and normal, proximity along the tool axis (noisy)",
+    "via/writing": "the via-point and its time",
+    "via/polishing": "the via-point and its time",
+    "disturbed/writing": "the state only (pushes, moving board)",
+    "disturbed/polishing": "the state only (pushes, moving ball)",
+    "icub/sequencing": "handover and destination positions",
+}
+_LEVEL_ORDER = {"easy": 0, "medium": 1, "hard": 2}
+
+
+def rl_references(results: Results) -> str:
+    """The no-learning references per family and level (``benchmark_rl_references.json``)."""
+    if not results.has("benchmark_rl_references"):
+        return "*Not measured yet: `results/benchmark_rl_references.json` is not there.*\n"
+    records = sorted(
+        results.load("benchmark_rl_references")["envs"].values(),
+        key=lambda r: (r["family"], _LEVEL_ORDER.get(r["level"], 9), r["env_id"]),
+    )
+    rows = [
+        [
+            r["family"],
+            FAMILY_OBSERVES.get(r["family"], "see its page"),
+            r["level"],
+            f"`{r['env_id']}`",
+            str(r["episodes"]),
+            *(
+                f"{r[name]['success_rate']:.0%}"
+                for name in ("prior", "random", "constant", "oracle")
+            ),
+        ]
+        for r in records
+    ]
+    head = ["family", "observes", "level", "id", "episodes", "prior", "random", "constant"]
+    return _table([*head, "oracle"], rows)
+
+
 def rl_steps80(results: Results) -> str:
     """Steps to 80% success, residual vs scratch, per task (format 2), or a note."""
     if not results.has("benchmark_rl"):
@@ -797,6 +838,7 @@ FRAGMENTS: dict[str, Callable[[Results], str]] = {
     "rl": rl_table,
     "rl_v1": rl_table_v1,
     "rl_levels": rl_levels,
+    "rl_references": rl_references,
     "rl_steps80": rl_steps80,
     "rl_sbx": rl_sbx,
     "policy_search": policy_search_table,

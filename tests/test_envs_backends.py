@@ -45,6 +45,12 @@ EPISODES = (
     ("spil/KukaWritingVaried-v0", "joint_tanh", "random"),
     ("spil/KukaPolishingVaried-v0", "cartesian_residual", "random"),
     ("spil/KukaPolishingVaried-v0", "joint_tanh", "held"),
+    # the surface families: a tilted and yawed board (the compiled plane with a rotated
+    # normal), a moved ball of another radius, at their default (medium) level
+    ("spil/KukaWritingPoseDense-v0", "cartesian_residual", "held"),
+    ("spil/KukaWritingHiddenDense-v0", "joint_tanh", "random"),
+    ("spil/KukaPolishingPoseDense-v0", "cartesian_residual", "random"),
+    ("spil/KukaPolishingHiddenDense-v0", "joint_tanh", "held"),
 )
 RTOL = 1e-12  # relative to the largest entry of the compared vector (or 1)
 

@@ -190,3 +190,36 @@ def plot(references: dict, path: Path) -> None:
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
     plt.close(fig)
+
+
+def constant_grid(
+    entry: Any, values: Sequence[float] = (-0.08, 0.0, 0.08), episodes: int = 4
+) -> dict:
+    """The best constant residual on ``entry`` (the easy level of a hidden family) over the
+    grid ``values^3``: the highest success rate, ties broken by the mean return, on the
+    first ``episodes`` seeds of :data:`~spil.policy_search.rl_seeds.TUNING_EVAL_SEEDS`
+    (disjoint from the reference seeds the stored constant is then scored on)."""
+    import itertools
+
+    from spil.policy_search.rl_seeds import TUNING_EVAL_SEEDS
+
+    env = entry.make()
+    results = []
+    try:
+        for a in itertools.product(values, repeat=3):
+            action = np.array(a, dtype=np.float32)
+            runs = []
+            for seed in TUNING_EVAL_SEEDS[:episodes]:
+                env.reset(seed=seed)
+                total, done, info = 0.0, False, {}
+                while not done:
+                    _, reward, terminated, truncated, info = env.step(action)
+                    total += float(reward)
+                    done = terminated or truncated
+                runs.append((bool(info["is_success"]), total))
+            rate = float(np.mean([s for s, _ in runs]))
+            results.append((rate, float(np.mean([r for _, r in runs])), list(a)))
+    finally:
+        env.close()
+    best = max(results)
+    return {"best": best[2], "success_rate": best[0], "return": best[1], "grid": results}
