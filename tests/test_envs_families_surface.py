@@ -32,6 +32,8 @@ from spil.envs.kuka.families.rows import IDS
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 FAMILIES = ("pose/writing", "pose/polishing", "hidden/writing", "hidden/polishing")
+POSE = ["spil/KukaWritingPoseDense-v0", "spil/KukaPolishingPoseDense-v0"]
+COPIED = ["spil/KukaWritingHiddenDense-v0", "spil/KukaPolishingPoseGoalDense-v0"]
 DENSE = [f"spil/Kuka{t}{f}Dense-v0" for f in ("Pose", "Hidden") for t in ("Writing", "Polishing")]
 
 
@@ -90,7 +92,7 @@ def test_reset_draws_the_pose_from_np_random(env_id, level, envs):
     np.testing.assert_array_equal(env.task.pose.params, first)
 
 
-@pytest.mark.parametrize("env_id", ["spil/KukaWritingPoseDense-v0", "spil/KukaPolishingPoseDense-v0"])
+@pytest.mark.parametrize("env_id", POSE)
 def test_the_draws_lie_in_the_level(env_id):
     """Angles and offsets of 500 draws inside each level's ranges; the yaw and the tilt
     are the documented magnitudes (the rotation's angle between |tilt - yaw| and their sum)."""
@@ -106,7 +108,7 @@ def test_the_draws_lie_in_the_level(env_id):
             assert p[6] in level.radius
 
 
-@pytest.mark.parametrize("env_id", ["spil/KukaWritingPoseDense-v0", "spil/KukaPolishingPoseDense-v0"])
+@pytest.mark.parametrize("env_id", POSE)
 def test_the_target_path_lies_on_the_moved_surface(env_id, envs):
     """T maps the prior's mean (on the nominal surface) onto the moved one, and the moved
     bodies in pybullet are where the geometry says (the ray to the surface along -n)."""
@@ -166,7 +168,7 @@ def test_the_hidden_sensors_are_noisy_at_medium_and_hard(envs):
     assert spreads["hard"] == pytest.approx(SENSOR_NOISE["hard"][2] / 0.1, rel=0.3)
 
 
-@pytest.mark.parametrize("env_id", ["spil/KukaWritingHiddenDense-v0", "spil/KukaPolishingPoseGoalDense-v0"])
+@pytest.mark.parametrize("env_id", COPIED)
 def test_copies_replay_the_drawn_task(env_id, envs):
     env = envs(env_id, difficulty="hard")
     env.reset()  # unseeded: the copy cannot redraw it from a seed
