@@ -264,3 +264,28 @@ def test_the_committed_references_meet_the_targets(env_id, level):
         assert record["random"]["success_rate"] <= 0.05
     part = RESULTS / "rl_references" / f"{env_id.split('/')[-1]}__{level}.json"
     assert json.loads(part.read_text())["oracle"] == record["oracle"]
+
+
+# ------------------------------------------------------------------------ joint limits
+@pytest.mark.parametrize("env_id", DENSE)
+def test_held_box_edge_actions_keep_the_urdf_limits_on_the_hard_level(env_id):
+    """Eight episodes, each holding one sign pattern of {-1, 1}^3 (the residual's box
+    corners, 1 m/s per axis), on the hard level: every URDF limit holds at every step, read
+    from pybullet. The 10^5-step runs are ``scripts/family_joint_limits.py``'s JSON."""
+    env = gym.make(env_id, difficulty="hard").unwrapped
+    c, robot = env.sim.client, env.robot
+    lower, upper = robot.limits.lower, robot.limits.upper
+    worst = np.inf
+    try:
+        for i, signs in enumerate(np.array(np.meshgrid(*[[-1.0, 1.0]] * 3)).reshape(3, -1).T):
+            env.reset(seed=100 + i)
+            truncated = False
+            while not truncated:
+                *_, truncated, info = env.step(signs)
+                q = np.array([s[0] for s in c.getJointStates(robot.body, robot.joint_indices)])
+                margin = float(np.min(np.minimum(q - lower, upper - q)))
+                assert info["joint_limit_margin"] == pytest.approx(margin)
+                worst = min(worst, margin)
+    finally:
+        env.close()
+    assert worst >= 0.0

@@ -50,7 +50,7 @@ RAY_RANGE = 0.10  # m
 #: (force N, normal, proximity m) standard deviations per level
 SENSOR_NOISE = {"easy": (0.0, 0.0, 0.0), "medium": (0.5, 0.05, 0.002), "hard": (1.0, 0.1, 0.004)}
 #: the best constant residual per task on the easy level (grid search, module docstring)
-HIDDEN_CONSTANT = {"writing": (0.0, 0.0, 0.0), "polishing": (0.0, 0.0, 0.0)}
+HIDDEN_CONSTANT = {"writing": (-0.08, -0.08, -0.08), "polishing": (0.0, 0.0, 0.0)}
 ROBOT = "robot"  # the arm's body name (spil.envs.kuka.robot.KukaIiwa)
 
 

@@ -475,7 +475,8 @@ def polishing_spec() -> SurfaceSpec:
     (polar angle 36 degrees, azimuth 0: :func:`spil.envs.kuka.polishing.default_demonstrations`)."""
     from spil.envs.kuka.polishing import BALL_CENTRE, BALL_RADIUS, sphere_point
 
-    n0 = (sphere_point(math.radians(36.0), 0.0) - BALL_CENTRE) / BALL_RADIUS
+    theta = np.array(math.radians(36.0))
+    n0 = (sphere_point(theta, np.zeros(())) - BALL_CENTRE) / BALL_RADIUS
     return SurfaceSpec(BALL_CENTRE.copy(), n0, BALL_RADIUS, ("ball",))
 
 
