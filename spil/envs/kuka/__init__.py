@@ -1,7 +1,9 @@
 """The KUKA iiwa tasks of thesis 9.2: ``spil/KukaWriting-v0`` (:mod:`spil.envs.kuka.writing`)
 and ``spil/KukaPolishing-v0`` (:mod:`spil.envs.kuka.polishing`); ``spil/KukaWritingVaried*-v0``
 and ``spil/KukaPolishingVaried*-v0``: the same tasks on a surface moved at every reset, for
-RL (:class:`spil.envs.core.goal.GoalTask`).
+RL (:class:`spil.envs.core.goal.GoalTask`); ``spil/Kuka{Writing,Polishing}{Pose,Hidden}*-v0``:
+the RL task families of :mod:`spil.envs.kuka.families` (the surface's pose varied, observed
+or sensed).
 
 Each id is a :class:`spil.envs.core.env.RobotTaskEnv` with the iiwa of
 :mod:`spil.envs.kuka.robot` and the task of its row in :mod:`spil.envs.registration`; see
