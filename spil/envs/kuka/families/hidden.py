@@ -21,9 +21,12 @@ renormalised), ``2 mm`` on the proximity; hard twice that.
 
 References
     ``"constant"``: sees no task parameters, so the best constant residual found by a small
-    grid on the easy level (:data:`HIDDEN_CONSTANT`, stored; ``scripts/experiments/
-    rl_references.py`` ``constant_grid`` reruns the search); ``"oracle"``: the pose
-    family's (privileged: the true pose).
+    grid on the easy level (:data:`HIDDEN_CONSTANT`, stored): ``{-0.08, 0, 0.08}^3``, 4
+    episodes each on the tuning seeds, the highest success rate, ties by the mean return
+    (``constant_grid`` of ``scripts/experiments/rl_references.py`` reruns it). Writing:
+    ``(-0.08, -0.08, -0.08)`` (1 of 4 episodes); polishing: ``(0.08, -0.08, -0.08)`` (none
+    succeeds, the best return). Both lie on the grid's edge: a wider grid could find a
+    stronger constant. ``"oracle"``: the pose family's (privileged: the true pose).
 """
 
 from __future__ import annotations
@@ -50,7 +53,7 @@ RAY_RANGE = 0.10  # m
 #: (force N, normal, proximity m) standard deviations per level
 SENSOR_NOISE = {"easy": (0.0, 0.0, 0.0), "medium": (0.5, 0.05, 0.002), "hard": (1.0, 0.1, 0.004)}
 #: the best constant residual per task on the easy level (grid search, module docstring)
-HIDDEN_CONSTANT = {"writing": (-0.08, -0.08, -0.08), "polishing": (0.0, 0.0, 0.0)}
+HIDDEN_CONSTANT = {"writing": (-0.08, -0.08, -0.08), "polishing": (0.08, -0.08, -0.08)}
 ROBOT = "robot"  # the arm's body name (spil.envs.kuka.robot.KukaIiwa)
 
 
