@@ -1,8 +1,8 @@
 """Frames of the surface pose family on its hard level: the tilted, yawed board and the
 moved ball of another radius, the privileged oracle writing (polishing) the moved path.
 
-The blue dots are the plan (the moved and rotated prior path ``T(mu_k)``), the ink what
-the tool laid within 2 mm of the surface.
+The dark line is the ink the tool laid within 2 mm of the surface along the moved and
+rotated prior path ``T(mu_k)``, at the episode's end.
 
 Example::
 
