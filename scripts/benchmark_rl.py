@@ -287,7 +287,8 @@ def report(agg: dict) -> str:
 
 def references_only(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict:
     """``--references-only``: the part files of ``--ids`` (every family id if none), the
-    assembled ``--references`` JSON and its figure beside it."""
+    assembled ``--references`` JSON and its figure beside it (``--aggregate-only``: only
+    the assembly and the figure, from the part files present)."""
     from experiments import rl_references
 
     try:
@@ -295,7 +296,8 @@ def references_only(args: argparse.Namespace, parser: argparse.ArgumentParser) -
     except ValueError as exc:
         parser.error(f"--ids: {exc}")
     parts = args.references.parent / "rl_references"
-    rl_references.write_parts(selected, parts, args.episodes)
+    if not args.aggregate_only:  # with it: assemble and plot the part files present
+        rl_references.write_parts(selected, parts, args.episodes)
     refs = rl_references.assemble(parts)
     from spil.io import save_json
 

@@ -169,25 +169,30 @@ def plot(references: dict, path: Path) -> None:
     order = {"easy": 0, "medium": 1, "hard": 2}
     for ax, family in zip(axes.flat, families):
         rs = sorted((r for r in records if r["family"] == family), key=lambda r: order[r["level"]])
-        x = np.arange(len(rs))
+        x = np.array([order[r["level"]] for r in rs], dtype=float)  # a level keeps its place
         for i, (name, colour) in enumerate(zip(names, colours)):
             rates = [r[name]["success_rate"] for r in rs]
-            ax.bar(x + (i - 1.5) * 0.2, rates, 0.2, color=colour, label=name)
+            xs = x + (i - 1.5) * 0.2
+            ax.bar(xs, rates, 0.2, color=colour, label=name)
+            for xi, rate in zip(xs, rates):  # a 0% bar is visible as its label
+                ax.text(xi, rate + 0.01, f"{rate:.0%}", ha="center", va="bottom", fontsize=6)
         ax.axhline(0.9, color="tab:red", lw=0.8, ls="--")
         ax.axhline(0.3, color="tab:blue", lw=0.8, ls=":")
         ax.set_xticks(x, [f"{r['level']}\n(n={r['episodes']})" for r in rs])
-        ax.set_ylim(0, 1.05)
+        ax.set_ylim(0, 1.12)
+        ax.set_xlim(-0.6, 2.6)
         ax.set_title(family, fontsize=10)
         ax.set_ylabel("success rate")
     for ax in list(axes.flat)[len(families) :]:
         ax.set_visible(False)
-    axes.flat[0].legend(fontsize=7, loc="center left")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8)
     fig.suptitle(
         "No-learning references per family and level (dashed: oracle target 90%, "
         "dotted: constant target 30% on medium/hard)",
         fontsize=9,
     )
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.06, 1.0, 1.0))
     save_figure(fig, path, dpi=110)
     plt.close(fig)
 
