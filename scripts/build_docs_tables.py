@@ -479,12 +479,13 @@ def rl_levels(results: Results) -> str:
     return _table(["level", "mode", "learner", "IQM success [95% CI]", "tasks", "seeds"], rows)
 
 
+_SENSED = "contact force and normal, proximity on the tool axis (noisy on medium, hard)"
 #: What each task family's policy observes beyond the thesis observation (the table's text)
 FAMILY_OBSERVES = {
     "pose/writing": "board pose (offset, rotation vector), true normal",
     "pose/polishing": "ball pose (offset, rotation vector, radius change), true normal",
-    "hidden/writing": "contact force and normal, proximity along the tool axis (noisy)",
-    "hidden/polishing": "contact force and normal, proximity along the tool axis (noisy)",
+    "hidden/writing": _SENSED,
+    "hidden/polishing": _SENSED,
     "via/writing": "the via-point and its time",
     "via/polishing": "the via-point and its time",
     "disturbed/writing": "the state only (pushes, moving board)",
