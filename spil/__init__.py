@@ -17,6 +17,10 @@ from __future__ import annotations
 
 from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # what static tools see; at run time __getattr__ imports on first use
+    from spil import envs, imitation, io, policy_search
 
 try:
     __version__: str = version("spil-robotics")
@@ -25,7 +29,7 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 
 _SUBPACKAGES = ("imitation", "envs", "policy_search", "io")
 
-__all__ = ["__version__", *_SUBPACKAGES]
+__all__ = ["__version__", "imitation", "envs", "policy_search", "io"]  # __version__ + _SUBPACKAGES
 
 
 def __getattr__(name: str):

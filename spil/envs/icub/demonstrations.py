@@ -238,7 +238,13 @@ def load_demonstrations(path: str | os.PathLike = DATA_FILE) -> dict[str, TaskDe
         raise FileFormatError(path, f"joint_names must be {ALL_CHAIN_JOINTS}, got {names}")
     try:
         return {
-            task: TaskDemonstrations(task, *(data[f"{task}_{a}"] for a in _ARRAYS), names)
+            task: TaskDemonstrations(
+                task,
+                data[f"{task}_times"],
+                data[f"{task}_positions"],
+                data[f"{task}_joints"],
+                names,
+            )
             for task in TASKS
         }
     except (TypeError, ValueError) as exc:
