@@ -3,11 +3,14 @@ pyproject.toml) over the package and the scripts, in one run.
 
 It fails on
 
-* any pyright error in ``spil/`` (the public API and everything behind it), and
-* any import pyright cannot resolve, anywhere it looked (``spil/`` and ``scripts/``).
+* any pyright error in ``spil/`` (the public API and everything behind it, its optional
+  imports included: the test extra installs them), and
+* any first-party import pyright cannot resolve, anywhere it looked (``spil.*``, the
+  scripts' ``_bench`` and ``experiments.*``).
 
-The scripts' other diagnostics (loose types in experiment code) are counted and printed but
-do not fail the check. Usage::
+The scripts' other diagnostics (loose types in experiment code, and imports of peers that
+only the ``bench`` extra installs, such as ``panda_gym`` or ``optuna``) are counted and
+printed but do not fail the check. Usage::
 
     python scripts/check_types.py            # what CI runs
     python scripts/check_types.py --verbose  # also list the scripts' diagnostics
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -26,6 +30,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "spil"
 UNRESOLVED = {"reportMissingImports", "reportMissingModuleSource"}
+FIRST_PARTY = ("spil", "_bench", "_runs", "experiments")
+_IMPORT = re.compile(r'Import "([\w.]+)"')
+
+
+def _first_party(d: dict) -> bool:
+    found = _IMPORT.search(d["message"])
+    return found is not None and found.group(1).split(".")[0] in FIRST_PARTY
 
 
 def failures(diagnostics: list[dict]) -> list[dict]:
@@ -33,7 +44,8 @@ def failures(diagnostics: list[dict]) -> list[dict]:
     out = []
     for d in diagnostics:
         in_package = Path(d["file"]).resolve().is_relative_to(PACKAGE)
-        if d.get("rule") in UNRESOLVED or (in_package and d["severity"] == "error"):
+        unresolved = d.get("rule") in UNRESOLVED and _first_party(d)
+        if unresolved or (in_package and d["severity"] == "error"):
             out.append(d)
     return out
 
@@ -66,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         print(_line(d))
     rules = Counter(d.get("rule", "") for d in others)
     print(
-        f"pyright: {len(failed)} failing (errors in spil/, unresolved imports); "
+        f"pyright: {len(failed)} failing (errors in spil/, unresolved first-party imports); "
         f"{len(others)} other script errors {dict(rules.most_common(4))}; "
         f"{report['summary']['filesAnalyzed']} files"
     )

@@ -20,13 +20,19 @@ def _diag(path: str, severity: str = "error", rule: str = "reportArgumentType") 
     }
 
 
-def test_errors_in_the_package_and_unresolved_imports_anywhere_fail():
+def test_package_errors_and_unresolved_first_party_imports_fail():
     package_error = _diag("spil/envs/core/env.py")
     script_error = _diag("scripts/experiments/imitation.py")
-    script_import = _diag("scripts/benchmark_rl.py", rule="reportMissingImports")
+    first_party = _diag("scripts/benchmark_rl.py", rule="reportMissingImports")
+    first_party["message"] = 'Import "spil.envs.core.env" could not be resolved'
+    bootstrap = _diag("scripts/benchmark_rl.py", rule="reportMissingImports")
+    bootstrap["message"] = 'Import "_bench" could not be resolved'
+    optional_peer = _diag("scripts/tune_sb3.py", rule="reportMissingImports")
+    optional_peer["message"] = 'Import "optuna" could not be resolved'
     package_warning = _diag("spil/io.py", severity="warning", rule="reportUnsupportedDunderAll")
-    got = check_types.failures([package_error, script_error, script_import, package_warning])
-    assert got == [package_error, script_import]
+    diagnostics = [package_error, script_error, first_party, bootstrap, optional_peer]
+    got = check_types.failures([*diagnostics, package_warning])
+    assert got == [package_error, first_party, bootstrap]
 
 
 def test_the_package_lists_exactly_its_lazy_subpackages():
