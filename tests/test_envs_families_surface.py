@@ -289,3 +289,13 @@ def test_held_box_edge_actions_keep_the_urdf_limits_on_the_hard_level(env_id):
     finally:
         env.close()
     assert worst >= 0.0
+
+
+def test_the_committed_1e5_step_runs_keep_the_limits():
+    """``scripts/family_joint_limits.py``'s committed JSON: 10^5 held box-edge steps on the
+    hard level of each pose id, every URDF limit held (read from pybullet)."""
+    data = json.loads((RESULTS / "family_joint_limits.json").read_text())
+    for env_id in POSE:
+        record = data["levels"][f"{env_id}:hard"]
+        assert record["steps"] >= 100_000
+        assert record["worst_margin"] >= 0.0
