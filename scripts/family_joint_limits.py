@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
 import _bench  # noqa: F401  (one BLAS thread, before numpy)
 import gymnasium as gym  # noqa: E402
@@ -36,7 +37,7 @@ IDS = (
 
 def held_rollout(env_id: str, n_steps: int, seed: int) -> dict:
     """``n_steps`` held box-edge steps on the hard level of ``env_id``: the worst margin."""
-    env = gym.make(env_id, difficulty="hard").unwrapped
+    env: Any = gym.make(env_id, difficulty="hard").unwrapped
     rng = np.random.default_rng(seed)
     worst, steps, episodes, saturated = np.inf, 0, 0, 0
     c, robot = env.sim.client, env.robot

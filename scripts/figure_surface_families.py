@@ -34,7 +34,7 @@ def frame(env_id: str, seed: int) -> np.ndarray:
             obs, _, _, truncated, info = env.step(reference_action(env, "oracle", obs, rng))
             done = truncated
         image = env.render()
-        assert image is not None
+        assert isinstance(image, np.ndarray)
         return image
     finally:
         env.close()
