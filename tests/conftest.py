@@ -26,6 +26,22 @@ def pytest_sessionfinish(session, exitstatus):
         shutil.rmtree(_SESSION_CACHE, ignore_errors=True)
 
 
+@pytest.fixture(scope="module")
+def envs():
+    """``envs(env_id, **kwargs)``: the unwrapped env of ``gym.make(env_id, **kwargs)``, made
+    once per test module (and closed after it)."""
+    import gymnasium as gym
+
+    import spil.envs  # noqa: F401  (registers the ids)
+
+    made = {}
+    yield lambda env_id, **kw: made.setdefault(
+        (env_id, tuple(sorted(kw.items()))), gym.make(env_id, **kw).unwrapped
+    )
+    for env in made.values():
+        env.close()
+
+
 _HOLD_LOCK = (
     "import sys, time; from spil.policy_search._files import DirectoryLock; "
     "DirectoryLock(sys.argv[1]).__enter__(); print('held', flush=True); time.sleep(120)"

@@ -37,16 +37,6 @@ COPIED = ["spil/KukaWritingHiddenDense-v0", "spil/KukaPolishingPoseGoalDense-v0"
 DENSE = [f"spil/Kuka{t}{f}Dense-v0" for f in ("Pose", "Hidden") for t in ("Writing", "Polishing")]
 
 
-@pytest.fixture(scope="module")
-def envs():
-    made = {}
-    yield lambda env_id, **kw: made.setdefault(
-        (env_id, tuple(sorted(kw.items()))), gym.make(env_id, **kw).unwrapped
-    )
-    for env in made.values():
-        env.close()
-
-
 def _levels(env_id):
     return WRITING_LEVELS if "Writing" in env_id else POLISHING_LEVELS
 

@@ -25,16 +25,6 @@ POLISHING = "spil/KukaPolishingVaried-v0"
 SHIFTS = {WRITING: WRITING_SHIFT, POLISHING: POLISHING_SHIFT}
 
 
-@pytest.fixture(scope="module")
-def envs():
-    made = {}
-    yield lambda env_id, **kw: made.setdefault(
-        (env_id, tuple(sorted(kw.items()))), gym.make(env_id, **kw).unwrapped
-    )
-    for env in made.values():
-        env.close()
-
-
 def _rollout(env, policy, seed, options=None):
     obs, info = env.reset(seed=seed, options=options)
     obs_list, rewards, infos = [obs], [], [info]
