@@ -1,13 +1,13 @@
-"""Every LASA shape under one protocol: ProMP, KMP, LPV-DS, SP-KL and SP-RKL.
+"""Every LASA shape, every method, scored on the demonstration it was not fitted on.
 
 The command line of :mod:`experiments.lasa` (the protocol is documented there)::
 
-    python scripts/benchmark_lasa.py [--shapes NShape,Sshape] [--folds 7] [--json PATH]
-        [--out DIR] [--repeats 3]
+    python scripts/benchmark_lasa.py [--shapes NShape,Sshape] [--folds 7] [--jobs 2]
+        [--methods sp_kl,promp,...] [--json PATH] [--out DIR]
 
-The report is printed; ``--json PATH`` writes only the JSON (none without it),
-``DIR/benchmark_lasa.png`` (and ``DIR/figure_9_1_protocol.png`` when the run holds the four
-letters of Table 9.1) only with ``--out``.
+The report is printed; ``--json PATH`` writes only the JSON (none without it), the figures
+(``DIR/benchmark_lasa_*.png``, and ``figure_9_1_protocol.png`` with ``table_9_1_protocol.md``
+when the run holds the four letters of Table 9.1) only with ``--out``.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from experiments import lasa
 
 
 def __getattr__(name: str):
-    """The experiment's names (grids, ``select``, ``N_REF``, ...) read through this module."""
+    """The experiment's names (``select_params``, ``SCORES``, ...) read through this module."""
     return getattr(lasa, name)
 
 
@@ -28,19 +28,23 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--shapes", default="", help="comma-separated LASA shapes (default all)")
     parser.add_argument("--folds", type=int, default=7, help="held-out demonstrations (1-7)")
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes (over shapes)")
+    parser.add_argument(
+        "--methods", default="", help=f"comma-separated subset of {','.join(lasa.METHODS)}"
+    )
     parser.add_argument(
         "--json", default=None, help="write the results JSON here (none if omitted)"
     )
-    parser.add_argument(
-        "--out",
-        default=None,
-        help="directory of benchmark_lasa.png (and figure_9_1_protocol.png when the run has "
-        "the letters of Table 9.1); no figure if omitted",
-    )
-    parser.add_argument("--repeats", type=int, default=3, help="timing repeats (median)")
+    parser.add_argument("--out", default=None, help="directory of the figures (none if omitted)")
     args = parser.parse_args(argv)
-    shapes = tuple(s for s in args.shapes.split(",") if s)
-    config = {"shapes": shapes, "folds": args.folds, "repeats": args.repeats}
+    config = {
+        "shapes": tuple(s for s in args.shapes.split(",") if s),
+        "folds": args.folds,
+        "jobs": args.jobs,
+    }
+    methods = tuple(m for m in args.methods.split(",") if m)
+    if methods:
+        config["methods"] = methods
     return _bench.run_experiment(parser, lasa, config, args.json, args.out)
 
 

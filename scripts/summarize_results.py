@@ -79,6 +79,26 @@ def imitation_lines(d) -> list[str]:
     return lines
 
 
+def lasa_lines(d) -> list[str]:
+    """The held-out LASA benchmark: its tables (``experiments.lasa_figures.markdown``), the
+    edge hits and the run time."""
+    from experiments.lasa_figures import markdown
+
+    if d.get("format") != 2:
+        return ["(benchmark_lasa.json is not of format 2: re-run scripts/benchmark_lasa.py)"]
+    rt = d["protocol"]["runtime"]
+    lines = [
+        "### All LASA shapes, scored on the held-out demonstration (`benchmark_lasa.py`)",
+        "",
+        *markdown(d).splitlines(),
+        "",
+        f"{len(d['shapes'])} shapes x {d['protocol']['folds']} held-out demonstrations: "
+        f"wall clock {rt['wall_s']:.0f} s with {rt['jobs']} processes, CPU {rt['cpu_s']:.0f} s "
+        "(summed over the processes).",
+    ]
+    return lines
+
+
 def adaptation_lines(d) -> list[str]:
     lines = [
         "### Adaptation, Figures 9.2 / 9.3 analogues (`benchmark_adaptation.py`)",
@@ -104,7 +124,8 @@ def adaptation_lines(d) -> list[str]:
             f"selection: ProMP {p['promp']['n_basis']} basis functions, cov_reg "
             f"{p['promp']['cov_reg']:g}; KMP kernel_h {p['kmp']['kernel_h']:g}, lambda1 "
             f"{p['kmp']['lambda1']:g}, lambda2 {p['kmp']['lambda2']:g}; SP-KL kappa "
-            f"{p['sp_kl']['kappa']:g}, lambda {p['sp_kl']['reg']:g}; every method on the "
+            f"{p['sp_kl']['kappa']:g}, lambda {p['sp_kl']['reg']:g}, covariance "
+            f"{p['sp_kl'].get('covariance', 'full')}; every method on the "
             f"reference's {protocol['duration_s']:.1f}-s clock):",
             "",
             "| case (protocol) | ProMP fidelity | KMP fidelity | SP-KL fidelity "
@@ -295,6 +316,7 @@ def main(argv: list[str] | None = None) -> dict:
     sections = []
     for name, fn in (
         ("benchmark_imitation", imitation_lines),
+        ("benchmark_lasa", lasa_lines),
         ("benchmark_adaptation", adaptation_lines),
         ("benchmark_manifolds", manifold_lines),
         ("figure_cdmp", cdmp_lines),

@@ -78,10 +78,9 @@ def test_protocol_cases_use_the_lasa_selection(tmp_path, monkeypatch, benchmark_
     protocol = result["protocol"]["cshape"]
     assert set(protocol["cases"]) == {"cshape_start", "cshape_mid", "cshape_end"}
     demos = benchmark_lasa.load_lasa("CShape", n_points=100)
-    folds = benchmark_lasa.make_folds(demos, protocol["folds"])
+    assert protocol["folds"] == demos.n_demos
     for name in ("promp", "kmp", "sp_kl"):
-        chosen = benchmark_lasa.select(name, folds)["params"]
-        assert protocol["params"][name] == {**benchmark_lasa.FIXED[name], **chosen}
+        assert protocol["params"][name] == benchmark_lasa.select_params(name, demos)
     for case in protocol["cases"].values():
         assert case["sp_kl"]["via_pos_err_rel"] < 1e-3
         assert all(np.isfinite(m["fidelity_outside"]) for m in case.values())

@@ -199,3 +199,45 @@ def test_constraints_hold_even_on_unstable_data(log_scale, n_components, seed):
     assert np.all(_decay_eigs(ds) <= 1e-10)
     v = ds.lyapunov_value(ds.rollout(x[:4], [0.0, 1.0, 2.0]).reshape(-1, 2)).reshape(4, 3)
     assert np.all(v[:, 1:] < v[:, :-1])
+
+
+def test_lyapunov_decreases_on_a_grid_around_the_data(lasa_fit):
+    """Global asymptotic stability, checked pointwise: on a grid spanning four times the
+    data's box, dV/dt = 2 e^T P f(x) <= -2 margin V(x) < 0 at every point but x*, and
+    lyapunov_derivative agrees with a finite difference of V along the flow."""
+    demos, ds = lasa_fit
+    pts = np.concatenate(demos.positions)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    span = hi - lo
+    axes = [np.linspace(a - 1.5 * s, b + 1.5 * s, 61) for a, b, s in zip(lo, hi, span)]
+    grid = np.stack(np.meshgrid(*axes), axis=-1).reshape(-1, 2)
+    v, dv = ds.lyapunov_value(grid), ds.lyapunov_derivative(grid)
+    assert np.all(dv <= -2 * ds.margin * v * (1 - 1e-9) + 1e-12 * v.max())
+    assert np.all(dv[v > 1e-9 * v.max()] < 0)
+    x, h = grid[::97], 1e-6
+    fd = (ds.lyapunov_value(x + h * ds.velocity(x)) - ds.lyapunov_value(x)) / h
+    np.testing.assert_allclose(ds.lyapunov_derivative(x), fd, rtol=1e-4, atol=1e-6 * v.max())
+
+
+def test_mixture_nll_is_the_held_out_score_of_the_fitted_mixture():
+    """mixture_nll scores held-out positions under the mixture LPVDS.fit builds (same
+    normalisation, same EM): equal to its activations' mixture scored by hand."""
+    from spil.imitation.baselines.lpvds import mixture_nll
+    from spil.imitation.gmm import GaussianMixture
+
+    demos = load_lasa("CShape", n_points=60)
+    train, held = demos.select(range(1, 7)), demos[0].positions
+    ds = LPVDS(n_components=3).fit(train)
+    target = ds.attractor_
+    gmm = GaussianMixture.from_parameters(ds.weights_, ds._means_z, ds._covs_z)
+    expected = -gmm.score((held - target) / ds.scale_)
+    assert mixture_nll(train, held, 3) == pytest.approx(expected, rel=1e-10)
+    # more components always fit the training positions better, the held-out ones not:
+    # the overfitting BIC cannot see on densely sampled curves
+    seen = np.concatenate(train.positions)
+    in_sample = [mixture_nll(train, seen, k) for k in (1, 4, 30)]
+    held_out = [mixture_nll(train, held, k) for k in (1, 4, 30)]
+    assert in_sample[0] > in_sample[1] > in_sample[2]
+    assert held_out[2] > held_out[1] + 5.0
+    with pytest.raises(ValueError, match="n_components"):
+        mixture_nll(train, held, 0)

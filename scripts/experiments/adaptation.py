@@ -63,10 +63,11 @@ Usage::
 Figures only with ``--out``; ``--json PATH`` writes only that file.
 
 Protocol (``protocol.cshape``): Figure 9.2's three cases again with the hyperparameters the
-LASA protocol of :mod:`experiments.lasa` selects on the CShape by leave-one-demonstration-out
-(ProMP basis count and covariance regulariser, KMP kernel width, lambda1 and lambda2, SP
-kappa and lambda), every method on the reference's clock in seconds, the via-points at the
-same normalised times; figure ``figure_9_2_adaptation_protocol.png``.
+LASA benchmark's selection (:func:`experiments.lasa.select_params`) picks on the CShape by
+leave-one-demonstration-out over its 7 demonstrations, by the held-out Gaussian NLL (ProMP
+basis count and covariance regulariser, KMP kernel width, lambda1 and lambda2, SP kappa,
+lambda and covariance form), every method on the reference's clock in seconds, the
+via-points at the same normalised times; figure ``figure_9_2_adaptation_protocol.png``.
 """
 
 from __future__ import annotations
@@ -162,13 +163,14 @@ def c_shape(n_ref: int, n_demo_points: int) -> tuple[dict, dict]:
 PROTOCOL_METHODS = ("promp", "kmp", "sp_kl")
 
 
-def c_shape_protocol(n_ref: int, n_demo_points: int, n_folds: int = 7) -> tuple[dict, dict]:
+def c_shape_protocol(n_ref: int, n_demo_points: int) -> tuple[dict, dict]:
     """Figure 9.2's cases under the LASA protocol (:mod:`experiments.lasa`): every method on the
     reference's own clock in seconds (``T`` = the demonstrations' mean duration), with the
-    hyperparameters that the protocol's leave-one-demonstration-out selection picks on the
-    CShape (same grids, same two stages, same budget). The via-points sit at the same
-    normalised times (``t_v = z_v T``) and targets as in :func:`c_shape`; ProMP's covariance
-    regulariser is the protocol's too (no hand-set ``PROMP_COV_REG``)."""
+    hyperparameters that the protocol's selection picks on the CShape (leave-one-out over
+    its 7 demonstrations by the held-out Gaussian NLL, the grids widened until the choice is
+    interior). The via-points sit at the same normalised times (``t_v = z_v T``) and
+    targets as in :func:`c_shape`; ProMP's covariance regulariser is the protocol's too (no
+    hand-set ``PROMP_COV_REG``)."""
     from experiments import lasa
 
     demos = load_lasa("CShape", n_points=n_demo_points)
@@ -176,14 +178,12 @@ def c_shape_protocol(n_ref: int, n_demo_points: int, n_folds: int = 7) -> tuple[
     duration = ref.duration
     z = ref.inputs[:, 0] / duration
     center, scale, extent = thesis_frame(ref.means)
-    folds = lasa.make_folds(demos, n_folds)
     cases, unadapted, params = {}, {}, {}
     plot = {"reference": ref.means, "cases": {}}
     models = {}
     for name in PROTOCOL_METHODS:
-        chosen = lasa.select(name, folds)["params"]
-        params[name] = {**lasa.FIXED[name], **chosen}
-        models[name] = lasa.fit_method(name, chosen, demos, ref)
+        params[name] = lasa.select_params(name, demos)
+        models[name] = lasa.fit_method(name, params[name], demos, ref)
     for case, (z_v, p_cm) in C_CASES.items():
         target = center + scale * np.asarray(p_cm)
         t_v = z_v * duration
@@ -214,9 +214,10 @@ def c_shape_protocol(n_ref: int, n_demo_points: int, n_folds: int = 7) -> tuple[
         "unadapted_fidelity_outside": unadapted,
         "params": params,
         "duration_s": duration,
-        "folds": n_folds,
-        "setting": "benchmark_lasa.py's protocol on the CShape: leave-one-demonstration-out "
-        "over its grids, every method on the reference's clock in seconds",
+        "folds": demos.n_demos,
+        "setting": "benchmark_lasa.py's selection on the CShape: leave-one-demonstration-out "
+        "by the held-out Gaussian NLL over widening grids, every method on the reference's "
+        "clock in seconds",
     }
     return result, plot
 
@@ -603,7 +604,7 @@ def run(config: Config) -> dict:
     memory."""
     n_ref, n_demo, repeats = config.sizes
     c_result, c_plot = c_shape(n_ref, n_demo)
-    c_protocol, c_protocol_plot = c_shape_protocol(n_ref, n_demo, n_folds=2 if config.quick else 7)
+    c_protocol, c_protocol_plot = c_shape_protocol(n_ref, n_demo)
     j_result, j_plot = j_shape(n_ref, n_demo)
     online_result = online(n_ref, n_demo, repeats)
     transfer_result, transfer_plot = transfer(n_ref if config.quick else 400)

@@ -231,6 +231,20 @@ def scale_section(n_ref: int = 100_000, repeats: int = 3) -> dict:
     return {"n_ref": n_ref, "sp_kl_s": seconds, "peak_mb": peak / 2**20}
 
 
+def frame_panel(ax, lo, hi, pad: float, shape: str, *, bottom: bool, left: bool, size=8.0):
+    """One panel of a shapes x methods grid: equal axes over the data's box ``lo``-``hi``
+    (mm) with ``pad``, the x label on the ``bottom`` row, the shape and y label on the
+    ``left`` column."""
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal", adjustable="box")
+    ax.tick_params(labelsize=size - 1)
+    if bottom:
+        ax.set_xlabel("x (mm)", fontsize=size)
+    if left:
+        ax.set_ylabel(f"{shape}\ny (mm)", fontsize=size)
+
+
 def draw_figure(
     per_shape: dict,
     shapes: dict,
@@ -288,14 +302,7 @@ def draw_figure(
             metrics = f"C_m {row['C_m']:.1f}, C_cov {cov}"
             header = f"{LABELS[name]}\n" if i == 0 else ""
             ax.set_title(header + metrics, fontsize=8.5, color=COLORS[name])
-            ax.set_xlim(lo[0] - pad, hi[0] + pad)
-            ax.set_ylim(lo[1] - pad, hi[1] + pad)
-            ax.set_aspect("equal", adjustable="box")
-            ax.tick_params(labelsize=7)
-            if i == len(names) - 1:
-                ax.set_xlabel("x (mm)", fontsize=8)
-            if j == 0:
-                ax.set_ylabel(f"{shape}\ny (mm)", fontsize=8)
+            frame_panel(ax, lo, hi, pad, shape, bottom=i == len(names) - 1, left=j == 0)
     handles = [
         plt.Line2D([], [], color="0.82", lw=0.7, label="demonstrations"),
         plt.Line2D([], [], color="k", lw=1.6, ls="--", label="GMR reference mean"),

@@ -22,9 +22,12 @@ Decisions (the thesis only cites the authors' code):
   finite differences in real time (mm/s on LASA), so ``f`` acts on seconds.
 * **Mixture**: this package's EM :class:`~spil.imitation.gmm.GaussianMixture` (k-means
   initialisation, seeded) on the positions, with a fixed number of components chosen by
-  the caller (the benchmark selects it by leave-one-demonstration-out). Figueroa and
-  Billard's physically-consistent Bayesian non-parametric mixture (which also picks the
-  number of components) is not reproduced.
+  the caller. :func:`mixture_nll` is the held-out likelihood of that mixture, the
+  criterion to choose ``K`` by leave-one-demonstration-out (BIC, which the authors' code
+  offers beside their prior, assumes independent samples: on densely sampled
+  demonstrations it keeps falling past 20 components). Figueroa and Billard's
+  physically-consistent Bayesian non-parametric mixture (which also picks the number of
+  components) is not reproduced.
 * **Lyapunov matrix** ``P`` (``lyapunov="learned"``, default): the convex problem
   ``min_P mean_n relu(cos_n + cos_margin) + 1e-3 ||P - I||_F^2`` with
   ``cos_n = e_n^T P xdot_n / (||e_n|| ||xdot_n||)``, ``P >= p_min I`` and ``trace P = D``,
@@ -63,7 +66,7 @@ from spil.imitation.base import BaseEstimator, check_is_fitted
 from spil.imitation.data import Demonstrations
 from spil.imitation.gmm import GaussianMixture
 
-__all__ = ["LPVDS"]
+__all__ = ["LPVDS", "mixture_nll"]
 
 _P_PULL = 1e-3  # weight of ||P - I||_F^2 in the Lyapunov-matrix problem
 
@@ -222,13 +225,9 @@ class LPVDS(BaseEstimator):
             x, xdot = x[idx], xdot[idx]
 
         err = x - target
-        scale = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
-        if not scale > 0:
-            raise ValueError("positions all coincide with the attractor; nothing to learn")
+        scale = _scale(err)
         z, zdot = err / scale, xdot / scale
-        gmm = GaussianMixture(
-            k, reg_covar=1e-6, init_params="kmeans", random_state=self.random_state, n_init=1
-        ).fit(z)
+        gmm = _fit_mixture(z, k, self.random_state)
         self._set_mixture(gmm.weights_, gmm.means_, gmm.covariances_)
         gamma = self._activations(z)
         p = self._lyapunov_matrix(z, zdot, dim)
@@ -354,6 +353,17 @@ class LPVDS(BaseEstimator):
         per_component = (err @ self._a_stack).reshape(len(err), k, dim)  # A_k e, (M, K, D)
         return np.einsum("mk,mkd->md", gamma, per_component)
 
+    def lyapunov_derivative(self, x: ArrayLike) -> np.ndarray:
+        """``dV/dt = 2 (x - x*)^T P f(x)`` along the flow, shape ``(M,)`` for ``x (M, D)``.
+
+        The constraint of the module docstring makes it at most ``-2 margin V(x)`` at every
+        ``x``; checking that on a grid is the test of global asymptotic stability.
+        """
+        check_is_fitted(self)
+        arr = as_float_array(x, "x", ndim=2)
+        err = arr - self.attractor_
+        return 2.0 * np.einsum("mi,ij,mj->m", err, self.P_, self.velocity(arr))
+
     def lyapunov_value(self, x: ArrayLike) -> np.ndarray:
         """``V(x) = (x - x*)^T P (x - x*)``, shape ``(M,)``."""
         check_is_fitted(self)
@@ -412,6 +422,45 @@ class LPVDS(BaseEstimator):
         if cos_margin >= 1:
             raise ValueError(f"cos_margin must be in [0, 1), got {self.cos_margin!r}")
         return k
+
+
+def _scale(err: np.ndarray) -> float:
+    """The RMS distance to the attractor, the one scalar positions are divided by."""
+    scale = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+    if not scale > 0:
+        raise ValueError("positions all coincide with the attractor; nothing to learn")
+    return scale
+
+
+def _fit_mixture(z: np.ndarray, k: int, random_state: int) -> GaussianMixture:
+    """The activation mixture of :meth:`LPVDS.fit_samples` on normalised positions ``z``."""
+    return GaussianMixture(
+        k, reg_covar=1e-6, init_params="kmeans", random_state=random_state, n_init=1
+    ).fit(z)
+
+
+def mixture_nll(
+    train: Demonstrations, held_out: ArrayLike, n_components: int, *, random_state: int = 0
+) -> float:
+    """Mean negative log-likelihood of held-out positions under the activation mixture.
+
+    The mixture is the one :meth:`LPVDS.fit` would fit to ``train`` with ``n_components``
+    components (positions relative to the mean end point, divided by their RMS distance to
+    it); ``held_out (T, D)`` is scored in the same normalised units (nats per sample; in
+    millimetres it is this plus ``D log(scale)``, the same for every ``n_components``).
+    All training positions are used (:meth:`LPVDS.fit_samples` subsamples beyond
+    ``max_points``). Averaged over held-out demonstrations it chooses ``K`` by
+    cross-validated likelihood (module docstring).
+    """
+    if not isinstance(train, Demonstrations):
+        raise TypeError(f"train must be an spil.imitation.data.Demonstrations, got {type(train)}")
+    k = check_int(n_components, "n_components", 1)
+    x = np.concatenate(train.positions)
+    held = as_float_array(held_out, "held_out", shape=(None, x.shape[1]))
+    target = np.mean([p[-1] for p in train.positions], axis=0)
+    scale = _scale(x - target)
+    gmm = _fit_mixture((x - target) / scale, k, random_state)
+    return -gmm.score((held - target) / scale)
 
 
 def _enforce_decay(mats: np.ndarray, p: np.ndarray, margin: float) -> np.ndarray:
