@@ -82,6 +82,18 @@ def test_ties_follow_the_paired_standard_error():
     assert search(table(consistent), [axis], tol=0.05).params == {"x": 1}
 
 
+def test_a_tie_at_a_ladder_end_gives_way_to_an_interior_one():
+    """Two smoothness knobs reach the same limit (a basis count of 1, a huge ridge): the
+    ladder's end is taken only if no interior candidate ties it."""
+    axes = [Axis("n", tuple(range(10)), (4, 6)), Axis("r", tuple(range(30)), (0, 2))]
+
+    def f(c):  # flat once either knob is at its smooth limit
+        return 0.0 if c["n"] == 0 or c["r"] >= 12 else 1.0 + 0.01 * c["n"]
+
+    sel = search(_per_fold(f), axes, tol=1e-9)
+    assert sel.params == {"n": 5, "r": 12} and not sel.edge_hit
+
+
 def test_two_axes_and_a_categorical_one():
     axes = [
         Axis("a", tuple(range(20)), (0, 2)),
