@@ -164,7 +164,9 @@ def run_shape(shape: str, n_folds: int, names: tuple[str, ...]) -> dict:
     cpu0, wall0 = time.process_time(), time.perf_counter()
     methods = [METHODS[n] for n in names]
     demos = load_lasa(shape, n_points=N_DEMO_POINTS)
-    folds = {m.name: {"scores": [], "selected": [], "edge": [], "extra": []} for m in methods}
+    folds = {
+        m.name: {"scores": [], "selected": [], "edge": [], "tie": [], "extra": []} for m in methods
+    }
     figure: dict = {"demos": demos, "curves": {}}
     for h, train, held in outer_folds(demos, n_folds):
         chosen = select_all(methods, train)
@@ -177,6 +179,7 @@ def run_shape(shape: str, n_folds: int, names: tuple[str, ...]) -> dict:
             rec["scores"].append(scores)
             rec["selected"].append(sel.params)
             rec["edge"].append(sel.edge)
+            rec["tie"].append(sel.tie_decided)
             rec["extra"].append(_extra(m, model, train))
             if h == 0:
                 figure["curves"][m.name] = curves
@@ -215,6 +218,7 @@ def _row(method: Method, rec: dict) -> dict:
     row["selected"] = {
         "folds": rec["selected"],
         "edge_axes": rec["edge"],
+        "tie_decided": rec["tie"],
         "inner_score": method.inner_score_name,
     }
     if any(rec["extra"]):
@@ -299,6 +303,9 @@ def compare(shapes: dict) -> dict:
             "losses": nll.get("losses"),
             "ties": nll.get("ties"),
             "edge_hits": sum(rows[name]["edge_hit"] for rows in shapes.values()),
+            "tie_decided": sum(
+                sum(rows[name]["selected"]["tie_decided"]) for rows in shapes.values()
+            ),
             "scores": per_score,
         }
     return aggregate

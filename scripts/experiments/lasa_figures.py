@@ -49,14 +49,15 @@ def markdown(result: dict) -> str:
     """The README tables of a run (see the module docstring)."""
     shapes, agg = result["shapes"], result["aggregate"]
     names = _methods(result)
-    head = (
-        "| method | " + " | ".join(f"{s} ({u})" for s, (_, u) in SCORES.items()) + " | edge hits |"
-    )
+    head = "| method | " + " | ".join(f"{s} ({u})" for s, (_, u) in SCORES.items())
+    n_sel = sum(len(rows[names[0]]["selected"]["folds"]) for rows in shapes.values())
     lines = [
-        f"Median over {len(shapes)} shapes of the per-shape mean over folds:",
+        f"Median over {len(shapes)} shapes of the per-shape mean over folds; edge hits: "
+        f"shapes with a choice at a ladder's end; tie-decided: choices (of {n_sel}) the "
+        "inner folds could not tell from the best mean:",
         "",
-        head,
-        "|---|" + "---|" * (len(SCORES) + 1),
+        head + " | edge hits | tie-decided |",
+        "|---|" + "---|" * (len(SCORES) + 2),
     ]
     for m in names:
         cells = []
@@ -64,7 +65,8 @@ def markdown(result: dict) -> str:
             vals = [rows[m][s] for rows in shapes.values()]
             cells.append("n/a" if vals[0] is None else f"{np.median(vals):.3g}")
         hits = sum(rows[m]["edge_hit"] for rows in shapes.values())
-        lines.append(f"| {_label(m)} | " + " | ".join(cells) + f" | {hits} |")
+        ties = sum(sum(rows[m]["selected"]["tie_decided"]) for rows in shapes.values())
+        lines.append(f"| {_label(m)} | " + " | ".join(cells) + f" | {hits} | {ties} |")
     lines += [
         "",
         "Against SP-KL: median ratio [95% CI], Wilcoxon p, wins / losses / ties (a win "
@@ -156,11 +158,13 @@ def draw_paired(result: dict, score: str, path: Path) -> bool:
                            label=f"{o} ({int(sel.sum())})")  # fmt: skip
         lo, hi = min(x.min(), y.min()), max(x.max(), y.max())
         if kind == "ratio":  # errors in mm: log axes, a factor 1.15 of margin
-            from matplotlib.ticker import NullFormatter
+            from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter
 
             ax.set_xscale("log")
             ax.set_yscale("log")
             for axis in (ax.xaxis, ax.yaxis):
+                axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+                axis.set_major_formatter(FormatStrFormatter("%g"))
                 axis.set_minor_formatter(NullFormatter())
             lo, hi = lo / 1.15, hi * 1.15
         else:

@@ -8,10 +8,12 @@ the held-out demonstration its prediction is scored on. Every method
 * predicts the held-out demonstration at its normalised times ``z`` on the training clock
   (``t = z T``, ``T`` the training demonstrations' mean duration): :meth:`Method.predict`
   gives means ``(T, D)`` and covariances ``(T, D, D)`` (``None`` without a covariance);
-* is conditioned on observed points ``(z_j, y_j)`` by :meth:`Method.condition` (via-points
-  of SP, ProMP and KMP with the covariance ``1e-6 trace(Sigma(z_j)) / D * I`` of every
-  method's own prediction there, i.e. observed almost exactly; LPV-DS restarts from the
-  last observed point, the DMP from the first);
+* is conditioned on observed points ``(z_j, y_j)`` by :meth:`Method.condition`: hard
+  via-points with each method's default covariance (SP: its own prediction at ``z_j``, so
+  the mean passes through the point and the spread is kept; ProMP and KMP: ``1e-6`` of
+  their own variance there, Gaussian conditioning / point insertion); LPV-DS restarts from
+  the last observed point (an autonomous system conditions on its state), the DMP from the
+  first (its start);
 * has the hyperparameter :attr:`Method.axes` searched by :mod:`grid_search` on the inner
   folds, with :meth:`Method.inner_scores` (the mean held-out score of each candidate over
   the inner folds: the Gaussian NLL where there is a covariance).
@@ -31,10 +33,7 @@ import numpy as np
 
 from experiments.grid_search import Axis
 from spil.imitation.baselines import KMP, LPVDS, ProMP
-from spil.imitation.baselines._common import (
-    DEFAULT_VIA_POINT_RELATIVE_VARIANCE,
-    floor_covariances,
-)
+from spil.imitation.baselines._common import floor_covariances
 from spil.imitation.baselines.lpvds import mixture_nll
 from spil.imitation.data import Demonstration, Demonstrations
 from spil.imitation.dmp import DMP
@@ -64,7 +63,7 @@ def _decades(lo: int, hi: int, per_decade: int = 1) -> tuple[float, ...]:
 
 # ladders (1/s^2 for the kernel widths: SP's kappa and KMP's h act on seconds)
 KAPPA = _geometric(1.5, -8, 12)  # 0.0059 ... 6144; index 8 is 1.5
-BASIS = (2, 3, 4, 5, 7, 10, 14, 20, 28, 40, 56, 80, 112, 160)
+BASIS = (1, 2, 3, 4, 5, 7, 10, 14, 20, 28, 40, 56, 80, 112, 160)
 COMPONENTS = (1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 14, 16, 20, 24, 28, 32, 40)
 
 
@@ -97,13 +96,6 @@ def leave_one_out(demos: Demonstrations) -> list[Fold]:
     """One fold per demonstration of ``demos``, fitted on the others."""
     n = demos.n_demos
     return [make_fold(demos.select([i for i in range(n) if i != h]), demos[h]) for h in range(n)]
-
-
-def via_covariances(covs: np.ndarray) -> np.ndarray:
-    """``1e-6 trace(C) / D * I`` for each ``C (J, D, D)``: a point observed almost exactly."""
-    d = covs.shape[-1]
-    scale = DEFAULT_VIA_POINT_RELATIVE_VARIANCE * np.trace(covs, axis1=1, axis2=2) / d
-    return scale[:, None, None] * np.eye(d)
 
 
 class Method:
@@ -181,8 +173,7 @@ class SP(InSeconds):
 
     def condition(self, model, fold, z_via, y_via, z_rest):
         t_via = np.asarray(z_via) * fold.duration
-        covs = via_covariances(model.predict(t_via[:, None])[1])
-        vps = [ViaPoint(t, position=y, covariance=c) for t, y, c in zip(t_via, y_via, covs)]
+        vps = [ViaPoint(t, position=y) for t, y in zip(t_via, y_via)]
         return InSeconds.predict(self, model.with_via_points(vps), fold, z_rest)
 
     def held_out_terms(self, params: dict, fold: Fold):
@@ -284,7 +275,7 @@ class ProMPMethod(Method):
 
     name, label, color = "promp", "ProMP", "#e6ab02"
     axes = (
-        Axis("n_basis", BASIS, (5, 9)),
+        Axis("n_basis", BASIS, (6, 10)),
         Axis("cov_reg", _decades(-8, 3, 2), (8, 14)),
     )
 
@@ -295,10 +286,7 @@ class ProMPMethod(Method):
         return model.predict(np.asarray(z))
 
     def condition(self, model, fold, z_via, y_via, z_rest):
-        covs = via_covariances(model.predict(np.asarray(z_via))[1])
-        return model.with_via_points(
-            list(z_via), positions=y_via, position_covariances=covs
-        ).predict(np.asarray(z_rest))
+        return model.with_via_points(list(z_via), positions=y_via).predict(np.asarray(z_rest))
 
     def inner_scores(self, candidates, folds):
         """One weight fit per (basis count, fold); the covariance regulariser enters the
@@ -351,8 +339,7 @@ class KMPMethod(InSeconds):
 
     def condition(self, model, fold, z_via, y_via, z_rest):
         t_via = np.asarray(z_via) * fold.duration
-        covs = via_covariances(model.predict(t_via[:, None])[1])
-        adapted = model.with_via_points(t_via[:, None], positions=y_via, position_covariances=covs)
+        adapted = model.with_via_points(t_via[:, None], positions=y_via)
         return self.predict(adapted, fold, z_rest)
 
     def inner_scores(self, candidates, folds):
@@ -466,7 +453,9 @@ class DMPMethod(Method):
 
     name, label, color = "dmp", "DMP", "#a6761d"
     has_cov = False
-    axes = (Axis("n_basis", BASIS, (5, 9)),)
+    # the basis count and the ridge of the forcing weights: a large ridge is the limit of
+    # no forcing at all (a spring-damper to the goal), which n_basis = 1 cannot reach
+    axes = (Axis("n_basis", BASIS, (6, 10)), Axis("reg", _decades(-12, 6), (2, 4)))
     tol = RMSE_TOL
     inner_score_name = "rmse"
     grid_steps = 200
