@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spil._util.checks import as_float_array, check_positive
+from spil._util.checks import as_float_array, check_int, check_positive
 
 __all__ = ["rbf_derivative_kernel", "finite_difference_kernel", "hermite_derivatives"]
 
@@ -34,6 +34,7 @@ def hermite_derivatives(
 
     Returns shape ``(max_order + 1, *r.shape)``.
     """
+    max_order = check_int(max_order, "max_order", 0)
     sk = np.sqrt(kappa)
     u = sk * r
     base = np.exp(log_shift - kappa * r * r)
@@ -130,8 +131,8 @@ def finite_difference_kernel(
     s = _times(s, "s")
     if not (np.isscalar(order_t) and np.isscalar(order_s)):
         raise ValueError("finite_difference_kernel takes scalar orders")
-    st, wt = _central_stencil(int(order_t), delta)
-    ss, ws = _central_stencil(int(order_s), delta)
+    st, wt = _central_stencil(check_int(order_t, "order_t", 0), delta)
+    ss, ws = _central_stencil(check_int(order_s, "order_s", 0), delta)
     out = np.zeros((t.shape[0], s.shape[0]))
     for dt, cw in zip(st, wt):
         for ds, cv in zip(ss, ws):

@@ -7,6 +7,7 @@ are fitted on it.
 
 from __future__ import annotations
 
+import math
 import numbers
 import os
 from dataclasses import dataclass
@@ -19,8 +20,30 @@ from spil._util.linalg import is_spd, symmetrize
 from spil.io import FileFormatError, load_npz, save_npz
 
 
+def set_read_only(obj: object, **arrays: np.ndarray) -> None:
+    """Store ``arrays`` on the frozen dataclass ``obj``, each made read-only (validated once,
+    in ``__post_init__``, so nothing may change them afterwards)."""
+    for name, value in arrays.items():
+        value.setflags(write=False)
+        object.__setattr__(obj, name, value)
+
+
+class InputPoints:
+    """The counts shared by the references: ``inputs (N, D_in)`` is set by the dataclass."""
+
+    inputs: np.ndarray
+
+    @property
+    def n_points(self) -> int:
+        return self.inputs.shape[0]
+
+    @property
+    def input_dim(self) -> int:
+        return self.inputs.shape[1]
+
+
 @dataclass(frozen=True)
-class ReferenceTrajectory:
+class ReferenceTrajectory(InputPoints):
     """A Gaussian per input point: ``N(mu_n, Sigma_n)`` at input ``x_n`` (eq. 2.10).
 
     Parameters
@@ -71,18 +94,8 @@ class ReferenceTrajectory:
         if not is_spd(cov):
             raise ValueError("covariances must all be symmetric positive definite")
         if self.duration is not None:
-            object.__setattr__(self, "duration", _check_duration(self.duration))
-        for attr, value in (("inputs", x), ("means", mu), ("covariances", symmetrize(cov))):
-            value.setflags(write=False)
-            object.__setattr__(self, attr, value)
-
-    @property
-    def n_points(self) -> int:
-        return self.inputs.shape[0]
-
-    @property
-    def input_dim(self) -> int:
-        return self.inputs.shape[1]
+            object.__setattr__(self, "duration", check_duration(self.duration))
+        set_read_only(self, inputs=x, means=mu, covariances=symmetrize(cov))
 
     @property
     def output_dim(self) -> int:
@@ -122,17 +135,20 @@ class ReferenceTrajectory:
         covariances : array_like, shape (J, D, D)
             SPD.
 
-        Only the new rows are validated (as a reference of their own): this reference's rows
-        were checked when it was built, and re-running the SPD check on all ``N + J`` rows
-        would be most of the cost of an online via-point update.
-
         Raises
         ------
         TypeError, ValueError
             As the constructor, for the new rows; ``ValueError`` if their input or output
             dimension differs from this reference's.
+
+        Notes
+        -----
+        Only the new rows are validated (as a reference of their own): this reference's rows
+        were checked when it was built, and re-running the SPD check on all ``N + J`` rows
+        would be most of the cost of an online via-point update.
         """
-        new = ReferenceTrajectory(inputs, means, covariances)
+        # (np.asarray keeps strings and objects as they are: the constructor refuses them)
+        new = ReferenceTrajectory(np.asarray(inputs), np.asarray(means), np.asarray(covariances))
         if (new.input_dim, new.output_dim) != (self.input_dim, self.output_dim):
             raise ValueError(
                 f"the new rows must have input and output dimensions ({self.input_dim}, "
@@ -153,9 +169,7 @@ class ReferenceTrajectory:
         so only this class's own methods can vouch for the arrays.
         """
         out = object.__new__(cls)
-        for name, value in (("inputs", inputs), ("means", means), ("covariances", covariances)):
-            value.setflags(write=False)
-            object.__setattr__(out, name, value)
+        set_read_only(out, inputs=inputs, means=means, covariances=covariances)
         object.__setattr__(out, "duration", duration)
         return out
 
@@ -176,13 +190,14 @@ class ReferenceTrajectory:
             raise FileFormatError(path, f"is not a valid reference trajectory ({exc})") from None
 
 
-def _check_duration(duration) -> float:
+def check_duration(duration) -> float:
     """``duration`` as a float after checking it is a positive finite real number."""
     if isinstance(duration, (bool, np.bool_)) or not isinstance(duration, numbers.Real):
         raise TypeError(
             f"duration must be a positive finite number (seconds) or None, "
             f"got {type(duration).__name__}"
         )
-    if not (np.isfinite(duration) and duration > 0):
+    value = float(duration)
+    if not (math.isfinite(value) and value > 0):
         raise ValueError(f"duration must be a positive finite number, got {duration!r}")
-    return float(duration)
+    return value

@@ -28,9 +28,14 @@ adapting would also over-smooth the rest of the trajectory, and it would force a
 how strongly the weights ``alpha(x_j)`` concentrate on the via-point, i.e. how exactly the
 adapted mean passes through it. The *covariance* ``Sigma_j`` is the Gaussian the via-point
 contributes to the decoding (6.10)-(6.11): in the KL mode it is averaged into the predicted
-covariance (7.6) and does not move the mean; in the reverse-KL mode its precision also weights
-the mean (7.10), so a small covariance pulls harder. When no covariance is given, the
-estimator's current prediction at ``x_j`` is used, so the uncertainty profile is kept.
+covariance (7.6) and does not move the mean; in the reverse-KL mode (and the numerical
+decodings) its precision also weights the mean (7.10), so a small covariance pulls harder --
+within a decade: there the covariance is bounded by the prediction it corrects,
+``Sigma^0(x_j) / 10 <= Sigma_j <= Sigma^0(x_j)``, and the via-point takes a share of the
+weight that vanishes three kernel widths from ``x_j`` (deviations from the thesis derived in
+:mod:`spil.imitation.via_reach`: without them a tiny covariance moved the mean far from the
+via-point and a loose one made it jump). When no covariance is given, the estimator's
+current prediction at ``x_j`` is used, so the uncertainty profile is kept.
 For ProMP and KMP a missing covariance means each model's default (a tiny fraction of its
 own variance there, see their ``with_via_points``).
 """
@@ -39,7 +44,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, TypeGuard, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -68,7 +73,10 @@ def _spd(value, name: str, d: int) -> np.ndarray:
     return symmetrize(cov)
 
 
-@dataclass(frozen=True)
+_FIELDS = ("input", "position", "velocity", "covariance", "velocity_covariance", "weight")
+
+
+@dataclass(frozen=True, init=False)
 class ViaPoint:
     """A desired position and/or velocity at one input (time or phase).
 
@@ -107,8 +115,23 @@ class ViaPoint:
     velocity_covariance: np.ndarray | None = None
     weight: float = DEFAULT_VIA_WEIGHT
 
+    def __init__(
+        self,
+        input: float | ArrayLike,
+        position: ArrayLike | None = None,
+        velocity: ArrayLike | None = None,
+        covariance: ArrayLike | None = None,
+        velocity_covariance: ArrayLike | None = None,
+        weight: float = DEFAULT_VIA_WEIGHT,
+    ) -> None:
+        # The constructor takes array_like values; the attributes are the validated arrays.
+        given = (input, position, velocity, covariance, velocity_covariance, weight)
+        for name, value in zip(_FIELDS, given):
+            object.__setattr__(self, name, value)
+        self.__post_init__()
+
     def __post_init__(self) -> None:
-        # The frozen-dataclass idiom: __post_init__ stores the validated arrays once.
+        # The frozen-dataclass idiom: the validated arrays are stored once.
         x = np.atleast_1d(as_float_array(self.input, "input", ndim=(0, 1)))
         if x.size == 0:
             raise ValueError("input must hold at least one value (a time or a phase)")
@@ -140,7 +163,10 @@ class ViaPoint:
     @property
     def output_dim(self) -> int:
         """``D``, the dimension of the position (or velocity)."""
-        return (self.position if self.position is not None else self.velocity).shape[0]
+        given = self.position if self.position is not None else self.velocity
+        if given is None:  # the constructor refuses a via-point without both
+            raise ValueError("a via-point needs a position, a velocity or both")
+        return given.shape[0]
 
     @property
     def time(self) -> float:
@@ -203,7 +229,7 @@ def as_via_points(
     return items
 
 
-def is_via_point_input(value: object) -> bool:
+def is_via_point_input(value: object) -> TypeGuard[ViaPoint | Sequence[ViaPoint]]:
     """Whether ``value`` is a :class:`ViaPoint` or a non-empty sequence of them (not arrays)."""
     if isinstance(value, ViaPoint):
         return True
@@ -239,8 +265,9 @@ def parse_via_points(
                 "ViaPoint objects, positions/velocities/covariances belong in each ViaPoint"
             )
         return as_via_points(via_points, input_dim=input_dim, output_dim=output_dim)
+    times = cast(ArrayLike, via_points)  # not ViaPoint objects (tested above): the array form
     return via_points_from_arrays(
-        via_points,
+        times,
         positions,
         velocities,
         position_covariances,
@@ -325,7 +352,7 @@ def via_points_from_arrays(
     return out
 
 
-def _parse_values(value, name: str, n_via: int, dim: int):
+def _parse_values(value, name: str, n_via: int, dim: int) -> tuple[np.ndarray, np.ndarray]:
     if value is None:
         return np.full((n_via, dim), np.nan), np.zeros(n_via, dtype=bool)
     arr = as_float_array(value, name, ndim=(1, 2), finite=False)
@@ -345,7 +372,7 @@ def _parse_values(value, name: str, n_via: int, dim: int):
             f"{name}[{int(np.argmax(partial))}] is partly NaN; a row must be all finite "
             "(constrained) or all NaN (free)"
         )
-    return arr, ~nan.all(axis=1)
+    return arr, np.logical_not(np.all(nan, axis=1))
 
 
 def _parse_covariances(value, name: str, n_via: int, dim: int):

@@ -184,7 +184,7 @@ class Job:
     method: str
     seed: int
     n_rollouts: int
-    problem: object
+    problem: Problem
     root: str
     options: tuple = ()  # optional overrides, as sorted (key, value) pairs
     label: str = ""  # directory name instead of the method's (for variants of a method)
@@ -285,8 +285,9 @@ def _run_blackbox(job: Job, on_update=None, on_checkpoint=None) -> dict:
         "complete": True,
     }
     save_json(job.directory / "curve.json", curve)
-    if hasattr(rollout, "close"):
-        rollout.close()
+    close = getattr(rollout, "close", None)
+    if close is not None:
+        close()
     return curve
 
 
@@ -530,19 +531,10 @@ def run_sweep(
     """
     from tqdm.auto import tqdm
 
-    if backend not in ("serial", "process", "ray"):
-        raise ValueError(f"backend must be 'serial', 'process' or 'ray', got {backend!r}")
-    if n_workers is not None:
-        n_workers = check_int(n_workers, "n_workers", 1)
-    max_retries = check_int(max_retries, "max_retries", 0)
-    if runtime_env is not None and not isinstance(runtime_env, dict):
-        raise TypeError(f"runtime_env must be a dict, got {type(runtime_env).__name__}")
     jobs = list(jobs)
-    for job in jobs:
-        _resources(resources, job.method)  # validate before anything runs
-    dirs = [job.location for job in jobs]
-    if len(set(dirs)) != len(dirs):
-        raise ValueError("two jobs share a directory; give each (method, seed) once per sweep")
+    n_workers, max_retries = _check_sweep(
+        jobs, backend, n_workers, runtime_env, resources, max_retries
+    )
 
     def too_late() -> bool:
         return deadline is not None and time.time() > deadline
@@ -557,28 +549,44 @@ def run_sweep(
         elif backend == "process":
             _run_process(jobs, n_workers or 2, too_late, bar, results)
         else:
-            _run_ray(
-                jobs,
-                n_workers,
-                too_late,
-                bar,
-                results,
-                ray_address,
-                runtime_env,
-                resources,
-                max_retries,
-            )
+            ray_options = (ray_address, runtime_env, resources, max_retries)
+            _run_ray(jobs, n_workers, too_late, bar, results, *ray_options)
     finally:
         bar.close()
-    return results
+    return [r if r is not None else _skipped(job) for r, job in zip(results, jobs)]
+
+
+def _check_sweep(
+    jobs: list[Job],
+    backend: str,
+    n_workers: int | None,
+    runtime_env: dict | None,
+    resources: dict | None,
+    max_retries: int,
+) -> tuple[int | None, int]:
+    """Validate :func:`run_sweep`'s arguments before anything runs; ``(n_workers, retries)``."""
+    if backend not in ("serial", "process", "ray"):
+        raise ValueError(f"backend must be 'serial', 'process' or 'ray', got {backend!r}")
+    if n_workers is not None:
+        n_workers = check_int(n_workers, "n_workers", 1)
+    max_retries = check_int(max_retries, "max_retries", 0)
+    if runtime_env is not None and not isinstance(runtime_env, dict):
+        raise TypeError(f"runtime_env must be a dict, got {type(runtime_env).__name__}")
+    for job in jobs:
+        _resources(resources, job.method)
+    dirs = [job.location for job in jobs]
+    if len(set(dirs)) != len(dirs):
+        raise ValueError("two jobs share a directory; give each (method, seed) once per sweep")
+    return n_workers, max_retries
 
 
 def _skipped(job: Job) -> dict:
     return {"skipped": True, "method": job.method, "seed": job.seed}
 
 
-def _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one) -> None:
-    """Keep ``n_workers`` jobs in flight, in priority order, none started after the deadline."""
+def _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one, on_done=None) -> None:
+    """Keep ``n_workers`` jobs in flight, in priority order, none started after the deadline;
+    ``on_done(i, result)`` as each finishes."""
     queue = list(enumerate(jobs))
     running: dict = {}
     while queue or running:
@@ -593,17 +601,23 @@ def _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one) -> None:
         for handle, result in wait_one(list(running)):
             i = running.pop(handle)
             results[i] = result
+            if on_done is not None:
+                on_done(i, result)
             bar.update(1)
 
 
-def _run_process(jobs, n_workers, too_late, bar, results) -> None:
+def _run_process(
+    jobs, n_workers, too_late, bar, results, fn=None, on_error=None, on_done=None
+) -> None:
     from concurrent.futures import FIRST_COMPLETED, wait
 
+    fn = run_job if fn is None else fn
+    on_error = _error if on_error is None else on_error
     by_future: dict = {}
     with worker_pool(n_workers) as pool:
 
         def submit(job):
-            fut = pool.submit(run_job, job)
+            fut = pool.submit(fn, job)
             by_future[fut] = job
             return fut
 
@@ -614,16 +628,37 @@ def _run_process(jobs, n_workers, too_late, bar, results) -> None:
                 try:
                     out.append((fut, fut.result()))
                 except Exception as exc:  # a worker process died (BrokenProcessPool, ...)
-                    out.append((fut, _error(by_future[fut], exc, 0.0)))
+                    out.append((fut, on_error(by_future[fut], exc, 0.0)))
             return out
 
-        _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one)
+        _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one, on_done)
 
 
 def _run_ray(
-    jobs, n_workers, too_late, bar, results, ray_address, runtime_env, resources, max_retries
+    jobs,
+    n_workers,
+    too_late,
+    bar,
+    results,
+    ray_address,
+    runtime_env,
+    resources,
+    max_retries,
+    fn=None,
+    on_error=None,
+    on_done=None,
+    resources_of=None,
 ) -> None:
     import ray
+
+    fn = _run_job_one_blas_thread if fn is None else fn
+    on_error = _error if on_error is None else on_error
+    if resources_of is None:
+
+        def _by_method(job):
+            return _resources(resources, job.method)
+
+        resources_of = _by_method
 
     started = False
     if not ray.is_initialized():
@@ -635,11 +670,11 @@ def _run_ray(
     try:
         if n_workers is None:
             n_workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
-        remote = ray.remote(_run_job_one_blas_thread)
+        remote = ray.remote(fn)
         by_ref: dict = {}
 
         def submit(job):
-            options = {**_resources(resources, job.method), "max_retries": max_retries}
+            options = {**resources_of(job), "max_retries": max_retries}
             if runtime_env is not None:
                 options["runtime_env"] = runtime_env
             ref = remote.options(**options).remote(job)
@@ -653,10 +688,10 @@ def _run_ray(
                 try:
                     out.append((ref, ray.get(ref)))
                 except Exception as exc:  # worker or node died on every retry, ...
-                    out.append((ref, _error(by_ref[ref], exc, 0.0)))
+                    out.append((ref, on_error(by_ref[ref], exc, 0.0)))
             return out
 
-        _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one)
+        _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one, on_done)
     finally:
         if started:
             ray.shutdown()
