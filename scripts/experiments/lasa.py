@@ -40,6 +40,7 @@ line is ``scripts/benchmark_lasa.py``.
 
 from __future__ import annotations
 
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
@@ -351,7 +352,7 @@ def _run_one(args: tuple) -> dict:
 def run(config: Config) -> dict:
     """The JSON (``format``, ``protocol``, ``shapes``, ``aggregate``, ``in_sample``) plus
     ``_figure`` (curves for :func:`plot`)."""
-    start = time.perf_counter()
+    start, load0 = time.perf_counter(), os.getloadavg()
     jobs = [(s, config.folds, config.methods) for s in config.shape_list]
     if config.jobs == 1 or len(jobs) == 1:
         results = [_run_one(j) for j in jobs]
@@ -364,6 +365,9 @@ def run(config: Config) -> dict:
         "wall_s": time.perf_counter() - start,
         "cpu_s": float(sum(r["cpu_s"] for r in results)),
         "jobs": config.jobs,
+        # 1-minute load averages at the start and the end: above the core count, the run
+        # shared the machine and its wall clock is longer than the CPU time per process
+        "load_average_1min": [load0[0], os.getloadavg()[0]],
         "per_shape_cpu_s": {s: r["cpu_s"] for s, r in zip(config.shape_list, results)},
     }
     return {
@@ -403,8 +407,10 @@ def protocol(config: Config) -> dict:
         "outer": f"leave-one-demonstration-out, the first {config.folds} of 7 held out",
         "folds": config.folds,
         "inner": "leave-one-out over the 6 training demonstrations; grids widen until the "
-        "choice is interior (edge hit: a choice at a ladder's end); ties within the "
-        "tolerance go to the simplest candidate",
+        "choice is interior (edge hit: a choice at a ladder's end); candidates within "
+        "max(tolerance, paired standard error) of the best mean are ties, and among ties "
+        "the choice is the one at no ladder's end, then nearest the starting window's "
+        "centre, then the lower mean",
         "reference_method": REFERENCE,
         "gmr": f"{N_STATES} GMM states, {N_REF} points, inputs in seconds (SP, KMP)",
         "clock": "the held-out demonstration's normalised times times the training mean duration",
@@ -432,5 +438,7 @@ def report(result: dict) -> str:
     rt = result["protocol"]["runtime"]
     return lasa_figures.markdown(result) + (
         f"\nwall clock {rt['wall_s']:.0f} s, CPU {rt['cpu_s']:.0f} s over "
-        f"{len(result['shapes'])} shape(s), {rt['jobs']} process(es)"
+        f"{len(result['shapes'])} shape(s), {rt['jobs']} process(es); 1-minute load "
+        f"average {rt['load_average_1min'][0]:.1f} at the start, "
+        f"{rt['load_average_1min'][1]:.1f} at the end"
     )
