@@ -98,6 +98,9 @@ def leave_one_out(demos: Demonstrations) -> list[Fold]:
     return [make_fold(demos.select([i for i in range(n) if i != h]), demos[h]) for h in range(n)]
 
 
+MahalanobisTerms = tuple[np.ndarray, np.ndarray, int]  # (log det, squared distance, D)
+
+
 class Method:
     """A benchmarked method (module docstring). Subclasses set the class attributes."""
 
@@ -176,7 +179,7 @@ class SP(InSeconds):
         vps = [ViaPoint(t, position=y) for t, y in zip(t_via, y_via)]
         return InSeconds.predict(self, model.with_via_points(vps), fold, z_rest)
 
-    def held_out_terms(self, params: dict, fold: Fold):
+    def held_out_terms(self, params: dict, fold: Fold) -> MahalanobisTerms | None:
         """``(log det Sigma_t, r_t^T Sigma_t^{-1} r_t)`` on the fold's held-out demonstration,
         cached in the fold (SP-KL and its calibrated variant share the fits); ``None`` if
         the fit fails."""
@@ -198,7 +201,7 @@ class SP(InSeconds):
         return float(np.mean(nll_from_terms(*terms, 1.0)))
 
 
-def mahalanobis_terms(y: np.ndarray, means: np.ndarray, covs: np.ndarray):
+def mahalanobis_terms(y: np.ndarray, means: np.ndarray, covs: np.ndarray) -> MahalanobisTerms:
     """``(log det Sigma_t, r_t^T Sigma_t^{-1} r_t, D)`` per step, ``r_t = y_t - mu_t``."""
     chol = np.linalg.cholesky(covs)
     white = np.linalg.solve(chol, (y - means)[..., None])[..., 0]
@@ -232,8 +235,8 @@ class SPKLCalibrated(SPKL):
     name, label, color = "sp_kl_cal", "SP-KL calibrated", "#66a61e"
 
     def _scale(self, params, folds) -> float:
-        terms = [self.held_out_terms(params, f) for f in folds]
-        if any(t is None for t in terms):
+        terms = [t for t in (self.held_out_terms(params, f) for f in folds) if t is not None]
+        if len(terms) < len(folds):
             return np.nan
         return float(np.mean(np.concatenate([t[1] for t in terms]))) / terms[0][2]
 
@@ -241,9 +244,12 @@ class SPKLCalibrated(SPKL):
         out = np.full((len(candidates), len(folds)), np.inf)
         for i, c in enumerate(candidates):
             s = self._scale(c, folds)
-            if np.isfinite(s) and s > 0:
-                for f, fold in enumerate(folds):
-                    out[i, f] = np.mean(nll_from_terms(*self.held_out_terms(c, fold), s))
+            if not (np.isfinite(s) and s > 0):
+                continue
+            for f, fold in enumerate(folds):
+                terms = self.held_out_terms(c, fold)
+                assert terms is not None  # a finite scale needs every fold's terms
+                out[i, f] = np.mean(nll_from_terms(*terms, s))
         return out
 
     def finalize(self, params, folds):
