@@ -31,6 +31,8 @@ TITLES = {
     "cond_rmse": "conditional RMSE (last 60 %)",
 }
 OUTCOME_COLORS = {"win": "#1f78b4", "loss": "#e31a1c", "tie": "0.6"}
+NLL_LINEAR = 12.0  # nats/step: the paired NLL axes are linear up to here, logarithmic above
+NLL_TICKS = (-10, -5, 0, 2, 4, 6, 8, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000)
 
 
 def _label(name: str) -> str:
@@ -46,17 +48,33 @@ def _fmt(x, digits: int = 3) -> str:
 
 
 def markdown(result: dict) -> str:
-    """The README tables of a run (see the module docstring)."""
-    shapes, agg = result["shapes"], result["aggregate"]
-    names = _methods(result)
-    head = "| method | " + " | ".join(f"{s} ({u})" for s, (_, u) in SCORES.items())
-    n_sel = sum(len(rows[names[0]]["selected"]["folds"]) for rows in shapes.values())
+    """The report of a run: :func:`scores_table`, :func:`comparison_table` and, when the run
+    holds the Table 9.1 letters, :func:`table_9_1_markdown` of the in-sample fits."""
     lines = [
-        f"Median over {len(shapes)} shapes of the per-shape mean over folds; edge hits: "
-        f"shapes with a choice at a ladder's end; tie-decided: choices (of {n_sel}) the "
-        "inner folds could not tell from the best mean:",
+        f"Median over {len(result['shapes'])} shapes of the per-shape mean over folds:",
         "",
-        head + " | edge hits | tie-decided |",
+        scores_table(result),
+        "Against SP-KL (ratio > 1: worse than SP-KL):",
+        "",
+        comparison_table(result),
+    ]
+    letters = [s for s in TABLE_9_1_SHAPES if s in result["in_sample"]["shapes"]]
+    if letters:
+        lines += [f"In-sample ({result['in_sample']['note']}): C_m / C_cov", ""]
+        lines.append(table_9_1_markdown(result["in_sample"]["shapes"]))
+    return "\n".join(lines)
+
+
+def scores_table(result: dict) -> str:
+    """Per method the median over shapes of every score (``n/a``: the method has no
+    covariance or no clock), its edge hits (shapes with a choice at a ladder's end) and how
+    many of its choices the tie rule decided (of shapes x folds)."""
+    shapes = result["shapes"]
+    names = _methods(result)
+    n_sel = sum(len(rows[names[0]]["selected"]["folds"]) for rows in shapes.values())
+    head = "| method | " + " | ".join(f"{s} ({u})" for s, (_, u) in SCORES.items())
+    lines = [
+        head + f" | edge hits | tie-decided (of {n_sel}) |",
         "|---|" + "---|" * (len(SCORES) + 2),
     ]
     for m in names:
@@ -67,34 +85,27 @@ def markdown(result: dict) -> str:
         hits = sum(rows[m]["edge_hit"] for rows in shapes.values())
         ties = sum(sum(rows[m]["selected"]["tie_decided"]) for rows in shapes.values())
         lines.append(f"| {_label(m)} | " + " | ".join(cells) + f" | {hits} | {ties} |")
-    lines += [
-        "",
-        "Against SP-KL: median ratio [95% CI], Wilcoxon p, wins / losses / ties (a win "
-        "needs the shape's interval below 1); ratio > 1: worse than SP-KL (NLL: per-step "
-        "likelihood ratio exp(NLL - NLL_SP-KL)):",
-        "",
-        "| method | " + " | ".join(SCORES) + " |",
-        "|---|" + "---|" * len(SCORES),
-    ]
-    for m in names:
-        if m == REFERENCE:
-            continue
-        cells = []
-        for s in SCORES:
-            a = agg[m]["scores"].get(s)
+    return "\n".join(lines) + "\n"
+
+
+def comparison_table(result: dict, scores: tuple[str, ...] = tuple(SCORES)) -> str:
+    """Per score of ``scores`` and method, against SP-KL: the median ratio over shapes
+    [95% CI], the Wilcoxon p and wins / losses / ties (a win needs the shape's interval
+    below 1; NLL: the per-step likelihood ratio ``exp(NLL - NLL_SP-KL)``); scores a method
+    has not (no covariance, no clock) are left out."""
+    agg = result["aggregate"]
+    head = "| score | method | median ratio to SP-KL [95% CI] | Wilcoxon p | wins / losses / ties |"
+    lines = [head, "|---|---|---|---|---|"]
+    for s in scores:
+        for m in _methods(result):
+            a = None if m == REFERENCE else agg[m]["scores"].get(s)
             if a is None:
-                cells.append("n/a")
                 continue
             lo, hi = a["ci95"]
-            cells.append(
-                f"{a['median_ratio']:.3g} [{lo:.3g}, {hi:.3g}]; p {_fmt(a['wilcoxon_p'], 2)}; "
-                f"{a['wins']}/{a['losses']}/{a['ties']}"
+            lines.append(
+                f"| {s} | {_label(m)} | {a['median_ratio']:.3f} [{lo:.3f}, {hi:.3f}] | "
+                f"{_fmt(a['wilcoxon_p'], 2)} | {a['wins']} / {a['losses']} / {a['ties']} |"
             )
-        lines.append(f"| {_label(m)} | " + " | ".join(cells) + " |")
-    letters = [s for s in TABLE_9_1_SHAPES if s in result["in_sample"]["shapes"]]
-    if letters:
-        lines += ["", f"In-sample ({result['in_sample']['note']}): C_m / C_cov", ""]
-        lines += table_9_1_markdown(result["in_sample"]["shapes"]).splitlines()
     return "\n".join(lines) + "\n"
 
 
@@ -167,16 +178,26 @@ def draw_paired(result: dict, score: str, path: Path) -> bool:
                 axis.set_major_formatter(FormatStrFormatter("%g"))
                 axis.set_minor_formatter(NullFormatter())
             lo, hi = lo / 1.15, hi * 1.15
-        else:
-            pad = 0.06 * (hi - lo) + 1e-3 * max(abs(lo), abs(hi), 1.0)
-            lo, hi = lo - pad, hi + pad
+        else:  # nats: linear up to NLL_LINEAR, logarithmic beyond (a catastrophic fold)
+            pad = 0.06 * (min(hi, NLL_LINEAR) - lo) + 1e-3 * max(abs(lo), 1.0)
+            lo, hi = lo - pad, hi + pad if hi <= NLL_LINEAR else hi * 1.15
+            if hi > NLL_LINEAR:
+                from matplotlib.ticker import FixedLocator, FormatStrFormatter, NullLocator
+
+                ticks = [t for t in NLL_TICKS if lo <= t <= hi]
+                ax.set_xscale("symlog", linthresh=NLL_LINEAR)
+                ax.set_yscale("symlog", linthresh=NLL_LINEAR)
+                for axis in (ax.xaxis, ax.yaxis):
+                    axis.set_major_locator(FixedLocator(ticks))
+                    axis.set_major_formatter(FormatStrFormatter("%g"))
+                    axis.set_minor_locator(NullLocator())
         ax.plot([lo, hi], [lo, hi], color="k", lw=0.8, ls="--", zorder=2, label="equal")
         ax.set_xlim(lo, hi)
         ax.set_ylim(lo, hi)
         a = agg[m]["scores"][score]
         ax.set_title(
-            f"{_label(m)}: median ratio {a['median_ratio']:.3g} "
-            f"[{a['ci95'][0]:.3g}, {a['ci95'][1]:.3g}]\nWilcoxon p = {_fmt(a['wilcoxon_p'], 2)}",
+            f"{_label(m)}: median ratio {a['median_ratio']:.3f} "
+            f"[{a['ci95'][0]:.3f}, {a['ci95'][1]:.3f}]\nWilcoxon p = {_fmt(a['wilcoxon_p'], 2)}",
             fontsize=9,
         )
         ax.set_xlabel(f"SP-KL {score} ({unit})", fontsize=8)
