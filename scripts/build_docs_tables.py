@@ -28,13 +28,14 @@ import argparse
 import json
 import re
 import sys
+import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import _bench  # noqa: F401  (the scripts' bootstrap: BLAS threads, sys.path)
-from experiments import lasa
+from experiments import lasa, lasa_figures, lasa_methods
 
 from spil.io import save_text
 
@@ -195,55 +196,160 @@ def imitation_speed(results: Results) -> str:
 
 
 def imitation_protocol(results: Results) -> str:
-    """Table 9.1's four letters under the LASA protocol (``benchmark_lasa.json``)."""
-    return lasa.table_9_1_markdown(results.load("benchmark_lasa")["shapes"])
+    """Table 9.1's four letters in-sample, each method at the LASA benchmark's fold-median
+    selection (``benchmark_lasa.json > in_sample``)."""
+    return lasa_figures.table_9_1_markdown(results.load("benchmark_lasa")["in_sample"]["shapes"])
 
 
-def _lasa_tables(results: Results) -> list[str]:
-    return lasa.markdown(results.load("benchmark_lasa")).split("\n\n")
+def lasa_scores(results: Results) -> str:
+    """Median over the LASA shapes of every held-out score, edge hits, tie-decided choices."""
+    return lasa_figures.scores_table(results.load("benchmark_lasa"))
 
 
-def lasa_summary(results: Results) -> str:
-    """Medians and win counts over the shapes of ``benchmark_lasa.json``."""
-    return _lasa_tables(results)[0] + "\n"
+def lasa_heldout(results: Results) -> str:
+    """The held-out scores against SP-KL (median ratio, interval, Wilcoxon, outcomes)."""
+    return lasa_figures.comparison_table(
+        results.load("benchmark_lasa"), ("nll", "rmse", "dtw", "frechet")
+    )
 
 
-def lasa_shapes(results: Results) -> str:
-    """C_m shape by shape (the lowest in bold)."""
-    return _lasa_tables(results)[1]
+def lasa_conditional(results: Results) -> str:
+    """The conditional scores (the rest after two observed points) against SP-KL."""
+    return lasa_figures.comparison_table(results.load("benchmark_lasa"), ("cond_nll", "cond_rmse"))
+
+
+def _fold_nll_differences(d: dict, method: str, score: str = "nll") -> list[float]:
+    """``score(method) - score(SP-KL)`` on every (shape, fold) of ``benchmark_lasa.json``."""
+    out = []
+    for rows in d["shapes"].values():
+        mine, ref = (
+            rows[method]["ci95"]["folds"][score],
+            rows[lasa.REFERENCE]["ci95"]["folds"][score],
+        )
+        out += [a - b for a, b in zip(mine, ref)]
+    return out
+
+
+def lasa_folds(results: Results) -> str:
+    """The NLL fold by fold against SP-KL: how often the method is lower, the median
+    difference, and the largest excess of SP-KL (the folds that decide the mean)."""
+    d = results.load("benchmark_lasa")
+    rows = []
+    for m in next(iter(d["shapes"].values())):
+        if m == lasa.REFERENCE or d["shapes"][next(iter(d["shapes"]))][m]["nll"] is None:
+            continue
+        diff = _fold_nll_differences(d, m)
+        rows.append(
+            [
+                lasa_methods.METHODS[m].label,
+                f"{sum(x < 0 for x in diff)} of {len(diff)}",
+                f"{_median(diff):+.3f}",
+                f"{-min(diff):.2f}",
+                f"{max(diff):.2f}",
+            ]
+        )
+    head = ["method", "folds with a lower NLL than SP-KL", "median NLL - NLL(SP-KL)"]
+    return _table(head + ["largest SP-KL excess", "largest method excess"], rows)
 
 
 def lasa_selection(results: Results) -> str:
-    """How flat each method's held-out score is over its candidates, and what it chose.
-
-    Per method: the median over shapes of the held-out RMSE of the chosen candidate, the
-    median relative spread ``max / min - 1`` of the held-out RMSE over the candidates, and
-    how often each candidate was chosen.
-    """
-    shapes = results.load("benchmark_lasa")["shapes"]
-    methods = list(next(iter(shapes.values())))
+    """Per method: its inner score, the edge hits, the choices the tie rule decided and
+    the most frequent value of every searched axis over shapes x folds."""
+    d = results.load("benchmark_lasa")
+    shapes = d["shapes"]
     rows = []
-    for m in methods:
-        best, spread, chosen = [], [], {}
-        for row in shapes.values():
-            stage1 = row[m]["selection"]["stage1"]
-            scores = [c["cv_rmse"] for c in stage1]
-            best.append(min(scores))
-            spread.append(max(scores) / min(scores) - 1)
-            pick = stage1[scores.index(min(scores))]["params"]
-            key = ", ".join(f"{k} {v:g}" for k, v in pick.items())
-            chosen[key] = chosen.get(key, 0) + 1
-        picks = "; ".join(f"{k}: {n}" for k, n in sorted(chosen.items(), key=lambda kv: -kv[1]))
+    for m in next(iter(shapes.values())):
+        method = d["protocol"]["methods"][m]
+        folds = [f for rows_ in shapes.values() for f in rows_[m]["selected"]["folds"]]
+        picks = []
+        for axis in method["axes"]:
+            values = [f[axis["name"]] for f in folds]
+            top = max(set(values), key=values.count)
+            ladder = axis["ladder"]
+            span = f"{_fmt(min(values, key=ladder.index))}-{_fmt(max(values, key=ladder.index))}"
+            picks.append(f"{axis['name']} {_fmt(top)} ({values.count(top)}; {span})")
         rows.append(
             [
-                lasa.LABELS[m],
-                f"{_median(best):.2f}",
-                f"{100 * _median(spread):.1f}%",
-                picks,
+                method["label"],
+                method["inner_score"],
+                str(sum(r[m]["edge_hit"] for r in shapes.values())),
+                f"{sum(sum(r[m]['selected']['tie_decided']) for r in shapes.values())} of "
+                f"{len(folds)}",
+                "; ".join(picks) or "-",
             ]
         )
-    head = ["method", "median held-out RMSE (mm)", "median spread over the candidates"]
-    return _table(head + ["chosen (shapes)"], rows)
+    head = ["method", "inner score", "edge hits", "tie-decided"]
+    return _table(head + ["most frequent choice (count; range chosen)"], rows)
+
+
+def lasa_lpvds(results: Results) -> str:
+    """LPV-DS's Lyapunov check over every fit of ``benchmark_lasa.json``, one sentence."""
+    d = results.load("benchmark_lasa")
+    checks = [
+        c for rows in d["shapes"].values() for c in rows["lpvds"]["selected"]["lpvds_stability"]
+    ]
+    ks = [
+        f["n_components"]
+        for rows in d["shapes"].values()
+        for f in rows["lpvds"]["selected"]["folds"]
+    ]
+    ladder = next(a for a in d["protocol"]["methods"]["lpvds"]["axes"])["ladder"]
+    return (
+        f"V decreases on the whole grid in {sum(c['stable_on_grid'] for c in checks)} of "
+        f"{len(checks)} LPV-DS fits (largest dV/dt / V "
+        f"{max(c['lyapunov_rate_max'] for c in checks):.3g} per s); K chosen between "
+        f"{min(ks)} and {max(ks)} on a ladder of {ladder[0]}-{ladder[-1]}."
+    )
+
+
+def lasa_runtime(results: Results) -> str:
+    """The run's wall clock, CPU time and machine load, one sentence."""
+    d = results.load("benchmark_lasa")
+    rt = d["protocol"]["runtime"]
+    load = rt.get("load_average_1min")
+    text = (
+        f"{len(d['shapes'])} shapes x {d['protocol']['folds']} folds in {rt['wall_s'] / 60:.1f} "
+        f"min wall clock with {rt['jobs']} worker processes, {rt['cpu_s'] / 60:.1f} CPU minutes "
+        f"(summed over the workers) on a {d['protocol']['cpu_count']}-core machine"
+    )
+    if load:
+        text += (
+            f" shared with other work (1-minute load average {load[0]:.1f} at the start, "
+            f"{load[1]:.1f} at the end)"
+        )
+    return text + "."
+
+
+def lasa_headline(results: Results) -> str:
+    """The README's paragraph on the held-out LASA benchmark: where SP-KL stands and why."""
+    d = results.load("benchmark_lasa")
+    agg = d["aggregate"]
+
+    def ratio(m: str, s: str) -> str:
+        a = agg[m]["scores"][s]
+        return f"{a['median_ratio']:.2f} [{a['ci95'][0]:.2f}, {a['ci95'][1]:.2f}]"
+
+    n = len(d["shapes"])
+    return (
+        textwrap.fill(
+            f"Held out ({n} LASA shapes, leave-one-demonstration-out, nested selection, "
+            "[protocol](docs/benchmarks/lasa.md)), median over shapes of each method's score "
+            "relative to SP-KL's (below 1: better than SP-KL; NLL: the per-step likelihood ratio "
+            f"exp(NLL - NLL_SP-KL)): held-out NLL ProMP {ratio('promp', 'nll')}, KMP "
+            f"{ratio('kmp', 'nll')}, SP-KL with a covariance scale chosen on the inner folds "
+            f"{ratio('sp_kl_cal', 'nll')}; RMSE ProMP {ratio('promp', 'rmse')}; after two "
+            f"observed points, the rest's RMSE ProMP {ratio('promp', 'cond_rmse')}, KMP "
+            f"{ratio('kmp', 'cond_rmse')}. SP-KL's mean is as good as the others' (RMSE within "
+            "a few %); it loses the NLL because its covariance, the GMR's spread of the training "
+            "demonstrations, is too narrow for a new one (a few folds with a very large NLL "
+            "decide it), and it loses the conditional prediction because its via-points correct "
+            "the mean only within a kernel width, where ProMP's weight covariance carries the "
+            "observed offset along the whole movement.",
+            width=92,
+            break_on_hyphens=False,
+        )
+        + "\n"
+    )
 
 
 def _median(values: list[float]) -> float:
@@ -672,8 +778,15 @@ HEADLINES: tuple[Headline, ...] = (
         "benchmark_imitation > shapes > NShape > promp > C_m",
     ),
     Headline(
-        "SP-RKL C_m on NShape, LASA protocol (mm)",
-        "benchmark_lasa > shapes > NShape > sp_rkl > C_m",
+        "LASA held-out NLL, ProMP vs SP-KL (exp(dNLL), median of shapes)",
+        "benchmark_lasa > aggregate > promp > median_ratio_nll",
+        ".3f",
+        run_file="benchmark_lasa_letters",
+    ),
+    Headline(
+        "LASA conditional RMSE, ProMP / SP-KL (median of shapes)",
+        "benchmark_lasa > aggregate > promp > scores > cond_rmse > median_ratio",
+        ".3f",
         run_file="benchmark_lasa_letters",
     ),
     Headline(
@@ -783,9 +896,14 @@ FRAGMENTS: dict[str, Callable[[Results], str]] = {
     "imitation_thesis": imitation_thesis,
     "imitation_speed": imitation_speed,
     "imitation_protocol": imitation_protocol,
-    "lasa_summary": lasa_summary,
-    "lasa_shapes": lasa_shapes,
+    "lasa_scores": lasa_scores,
+    "lasa_heldout": lasa_heldout,
+    "lasa_conditional": lasa_conditional,
+    "lasa_folds": lasa_folds,
     "lasa_selection": lasa_selection,
+    "lasa_lpvds": lasa_lpvds,
+    "lasa_runtime": lasa_runtime,
+    "lasa_headline": lasa_headline,
     "adaptation_thesis": adaptation_thesis,
     "adaptation_protocol": adaptation_protocol,
     "adaptation_protocol_params": adaptation_protocol_params,
@@ -824,6 +942,9 @@ def run_summary(results: Results) -> str:
             parts.append(f"## {title}\n\n({name}.json missing)\n")
             continue
         parts.append(f"## {title}\n\n" + "\n".join(FRAGMENTS[f](results) for f in fragments))
+    if results.has("benchmark_lasa_letters"):  # the main job's four letters
+        parts.append("## LASA, four letters\n\n" + lasa_figures.markdown(
+            results.load("benchmark_lasa_letters")))  # fmt: skip
     return "\n".join(parts)
 
 

@@ -325,6 +325,37 @@ def test_scores_are_reproduced_from_the_selected_parameters(run):
     assert nll == pytest.approx(row["nll"], rel=1e-10)
 
 
+def test_the_docs_tables_read_a_run(run, tmp_path):
+    """Every LASA table and sentence of the docs is built from a run's JSON alone."""
+    import build_docs_tables as tables
+
+    _, out = run
+    (tmp_path / "benchmark_lasa.json").write_text((out / "b.json").read_text())
+    results = tables.Results(tmp_path)
+    for name in [n for n in tables.FRAGMENTS if n.startswith("lasa_")]:
+        text = tables.FRAGMENTS[name](results)
+        assert text.strip() and "nan" not in text, name
+    rows = [r.split(" | ") for r in tables.lasa_selection(results).splitlines()[2:]]
+    line = json.loads((out / "b.json").read_text())["shapes"]["Line"]
+    assert [r[2] for r in rows] == [str(int(row["edge_hit"])) for row in line.values()]
+
+
+RESULTS = SCRIPTS.parent / "results" / "benchmark_lasa.json"
+
+
+def test_the_committed_run_has_every_shape_method_and_key_and_no_edge_hit():
+    d = json.loads(RESULTS.read_text())
+    assert d["format"] == 2 and len(d["shapes"]) == 30 and d["protocol"]["folds"] == 7
+    for rows in d["shapes"].values():
+        assert list(rows) == list(lasa.METHODS)
+        for row in rows.values():
+            assert set(row) == METHOD_KEYS and row["edge_hit"] is False
+            assert len(row["selected"]["folds"]) == 7
+    rt = d["protocol"]["runtime"]
+    assert rt["wall_s"] > 0 and rt["cpu_s"] > 0 and len(rt["load_average_1min"]) == 2
+    assert set(d["in_sample"]["shapes"]) == set(d["shapes"])
+
+
 def test_bad_arguments_are_named(capsys):
     for argv in (
         ["--shapes", "NoSuchShape"],

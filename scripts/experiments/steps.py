@@ -43,9 +43,9 @@ STEPS: tuple[Step, ...] = (
         "benchmark_imitation",
         ("--json", "{out}/benchmark_imitation.json", "--out", "{out}"),
     ),
-    # reduced to the four letters of Table 9.1 (about 2 minutes); all 30 shapes (about 10
-    # minutes, the committed results/benchmark_lasa.json):
-    # python scripts/benchmark_lasa.py --json results/benchmark_lasa.json --out results
+    # reduced to the four letters of Table 9.1 (about 1.5 CPU minutes); all 30 shapes (about
+    # 11 CPU minutes, the committed results/benchmark_lasa.json):
+    # python scripts/benchmark_lasa.py --jobs 2 --json results/benchmark_lasa.json --out results
     Step(
         "lasa",
         "benchmark_lasa",
