@@ -27,6 +27,8 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+import _bench  # noqa: F401  (the scripts' one bootstrap)
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "spil"
 UNRESOLVED = {"reportMissingImports", "reportMissingModuleSource"}
