@@ -129,7 +129,9 @@ def test_the_guard_acts_and_holds_when_the_arm_is_driven_at_a_limit():
         env.close()
 
 
-def test_a_push_beyond_the_effort_limits_is_reported():
+def test_a_push_beyond_the_effort_limits_is_refused_and_saturation_reported():
+    """Within the entry's maximum the guard is not saturated; beyond it the entry refuses
+    the force, and a raw pybullet force of that size (past the entry) is reported."""
     env = gym.make("spil/KukaWriting-v0", action_type="joint_tanh").unwrapped
     try:
         env.reset()
@@ -138,7 +140,15 @@ def test_a_push_beyond_the_effort_limits_is_reported():
         assert not any(i["joint_limit_guard_saturated"] for i in infos)
         assert min(i["joint_limit_margin"] for i in infos) > 0.0
         env.reset()
-        env.apply_external_force([0.0, 3000.0, 0.0], 1.0, link=6)
+        with pytest.raises(ValueError, match="force must have a norm of at most MAX_FORCE"):
+            env.apply_external_force([0.0, 3000.0, 0.0], 1.0, link=6)
+        step_physics = env._step_physics
+
+        def raw_push():  # the force at every tick, bypassing the entry
+            env.sim.apply_force(env.robot.name, 6, np.array([0.0, 3000.0, 0.0]))
+            step_physics()
+
+        env._step_physics = raw_push
         infos = [env.step(np.zeros(7))[-1] for _ in range(120)]
         assert any(i["joint_limit_guard_saturated"] for i in infos)
     finally:

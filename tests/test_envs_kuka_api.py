@@ -178,11 +178,12 @@ def test_external_forces_are_validated_and_keep_their_own_position():
             obs, reward, *_ = env.step(np.zeros(3))
             assert np.all(np.isfinite(obs)) and np.isfinite(reward)
         assert u._external == []
-        # a finite push that the physics cannot integrate: an error, not NaN observations
-        u.apply_external_force([1e300, 0.0, 0.0], 0.1, position=[0.0, 1e300, 0.0])
-        with pytest.raises(FloatingPointError, match="non-finite joint state"):
-            for _ in range(5):
-                env.step(np.zeros(3))
+        # beyond the maxima of the joint-limit guarantee: refused where it enters
+        with pytest.raises(ValueError, match="force must have a norm of at most MAX_FORCE"):
+            u.apply_external_force([1e300, 0.0, 0.0], 0.1)
+        with pytest.raises(ValueError, match="position must lie within MAX_POINT_DISTANCE"):
+            u.apply_external_force([10.0, 0.0, 0.0], 0.1, position=[0.0, 1e300, 0.0])
+        assert u._external == []
         obs, _ = env.reset(seed=0)  # reset restores a valid state
         assert np.all(np.isfinite(obs)) and np.isfinite(env.step(np.zeros(3))[1])
     finally:

@@ -91,10 +91,17 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
-from spil._util.checks import as_float_array
 from spil.envs.core.actions import ACTION_CLASSES, ActionType, validate_action
 from spil.envs.core.backend import PYTHON, StepFigures, select_backend
 from spil.envs.core.config import DEFAULT_CONTROL_HZ, MAX_DURATION, EnvConfig, bounded, substeps
+from spil.envs.core.disturbances import (
+    Disturbance,
+    check_force,
+    check_point,
+    check_velocity_change,
+    impulse_force,
+    push_disturbance,
+)
 from spil.envs.core.lifecycle import LifecycleEnv
 from spil.envs.core.markers import TaskMarkers
 from spil.envs.core.priors import (
@@ -176,8 +183,13 @@ class RobotTaskEnv(LifecycleEnv):
         self.episode: Episode | None = None
         self.k = 0
         self._outcome: Callable[[int], StepFigures] | None = None  # bound per episode
-        # pending pushes: (link, force (3,), ticks left, world point (3,) or None)
-        self._external: list[tuple[int, np.ndarray, int, list[float] | None]] = []
+        #: the task's ``before_step(env, k)`` if it has one (called before each step's
+        #: physics: a task that moves its surface or schedules pushes)
+        self._before_step: Callable[[RobotTaskEnv, int], None] | None = getattr(
+            task, "before_step", None
+        )
+        # pending disturbances (spil.envs.core.disturbances)
+        self._external: list[Disturbance] = []
 
     # ----------------------------------------------------------------- setup
     def _build_world(self, robot_factory: RobotFactory) -> None:
@@ -383,6 +395,8 @@ class RobotTaskEnv(LifecycleEnv):
             raise self._not_steppable()
         a = validate_action(action, self.action_map.space)
         self._record("step", a)  # for copies
+        if self._before_step is not None:  # a task acting on the scene (moving its surface)
+            self._before_step(self, k)
         self.action_map.run(a, ep.track.segments[k], self.n_substeps, self._tick)
         self.k = k = k + 1
         f = self._measure(k)
@@ -443,6 +457,67 @@ class RobotTaskEnv(LifecycleEnv):
             self._guard_saturated = True
 
     # ---------------------------------------------------------- perturbation
+    def apply_disturbance(
+        self,
+        *,
+        force: ArrayLike | None = None,
+        duration: float | None = None,
+        velocity_change: ArrayLike | None = None,
+        link: int | None = None,
+        position: ArrayLike | None = None,
+    ) -> None:
+        """The one entry of external disturbances (:mod:`spil.envs.core.disturbances`):
+        a force held for ``duration`` s, or a push (a velocity change of the tool point),
+        from the next physics tick.
+
+        Parameters
+        ----------
+        force : array_like, shape (3,), optional
+            Finite force (N, world frame), norm at most
+            :data:`~spil.envs.core.disturbances.MAX_FORCE` (150 N).
+        duration : float
+            How long the force lasts (s), in ``(0, MAX_DURATION]`` (a force only).
+        velocity_change : array_like, shape (3,), optional
+            A push: the tool point's velocity change (m/s, world frame), norm at most
+            :data:`~spil.envs.core.disturbances.MAX_VELOCITY_CHANGE` (0.3 m/s), applied as
+            the one-tick impulse ``Lambda dv / dt`` at the tool point.
+        link : int, optional
+            Link the force acts on, ``-1`` (base) to the last link; default the fourth
+            movable link (the elbow). A force only.
+        position : array_like, shape (3,), optional
+            Finite world point the force is applied at (m), within
+            :data:`~spil.envs.core.disturbances.MAX_POINT_DISTANCE` (0.3 m) of the link's
+            origin now; default the link's centre of mass at each tick. Each force keeps
+            its own point, so forces with and without one can overlap. A force only.
+
+        Raises
+        ------
+        ValueError
+            Not exactly one of ``force`` and ``velocity_change``, a value beyond its
+            maximum, a non-finite value, a bad ``duration`` or ``link``.
+
+        Notes
+        -----
+        Within the maxima the joint limits hold (the guard of :mod:`spil.envs.core.limits`;
+        measured by ``scripts/benchmark_disturbances.py``); ``info["joint_limit_margin"]``
+        reports the margin. Disturbances are part of the episode's record: copies and
+        pickles replay them.
+        """
+        self._check_open()
+        if (force is None) == (velocity_change is None):
+            raise ValueError("give exactly one of force (N) and velocity_change (m/s)")
+        if velocity_change is not None:
+            if duration is not None or link is not None or position is not None:
+                raise ValueError(
+                    "velocity_change is a push on the tool point: duration, link and "
+                    "position are not taken"
+                )
+            self._disturb(push_disturbance(check_velocity_change(velocity_change), self.robot))
+            return
+        if duration is None:
+            raise ValueError("a force needs a duration (s)")
+        self._disturb(self._force_disturbance(force, duration, link, position))
+
     def apply_external_force(
         self,
         force: ArrayLike,
@@ -450,35 +525,14 @@ class RobotTaskEnv(LifecycleEnv):
         link: int | None = None,
         position: ArrayLike | None = None,
     ) -> None:
-        """Push the arm with ``force`` for ``duration`` s from the next physics tick.
+        """Push the arm with ``force`` (N, world, norm at most 150 N) for ``duration`` s:
+        :meth:`apply_disturbance` with a force (its parameters)."""
+        self.apply_disturbance(force=force, duration=duration, link=link, position=position)
 
-        Parameters
-        ----------
-        force : array_like, shape (3,)
-            Finite force (N, world frame).
-        duration : float
-            How long the push lasts (s), in ``(0, MAX_DURATION]``.
-        link : int, optional
-            Link pushed, ``-1`` (base) to the last link; default the fourth movable link
-            (the elbow).
-        position : array_like, shape (3,), optional
-            Finite world point the force is applied at (m); default the link's centre of
-            mass at each tick. Each push keeps its own point, so pushes with and without
-            one can overlap.
-
-        Notes
-        -----
-        The force is re-applied at every physics tick (pybullet clears external forces
-        after each ``stepSimulation``). A push whose joint torques ``J^T F`` leave the
-        joint-limit guard less than it needs within the effort limits can move a joint past
-        its limit (:mod:`spil.envs.core.limits`); ``info["joint_limit_guard_saturated"]``
-        then says so and ``info["joint_limit_margin"]`` gives the margin.
-        """
-        self._check_open()
-        f = as_float_array(force, "force", shape=(3,))
-        pos = None
-        if position is not None:
-            pos = as_float_array(position, "position", shape=(3,)).tolist()
+    def _force_disturbance(
+        self, force: ArrayLike, duration: float, link: int | None, position: ArrayLike | None
+    ) -> Disturbance:
+        f = check_force(force)
         duration = bounded(duration, "duration", 0.0, MAX_DURATION, open_low=True)
         ticks = max(1, int(round(duration * self.physics_hz)))
         links = self.robot.link_indices
@@ -488,12 +542,27 @@ class RobotTaskEnv(LifecycleEnv):
             raise TypeError(f"link must be an int in [{links[0]}, {links[-1]}], got {link!r}")
         elif link not in links:
             raise ValueError(f"link must be an int in [{links[0]}, {links[-1]}], got {link}")
-        self._record("push", f.copy(), duration, int(link), None if pos is None else list(pos))
-        self._external.append((int(link), f, ticks, pos))
+        pos = None
+        if position is not None:
+            c, body = self.sim.bullet, self.robot.body
+            origin = (
+                c.getBasePositionAndOrientation(body)[0]
+                if link == -1
+                else c.getLinkState(body, int(link))[4]
+            )
+            pos = check_point(position, np.array(origin))
+        return Disturbance(int(link), f, ticks, pos)
+
+    def _disturb(self, disturbance: Disturbance, *, record: bool = True) -> None:
+        """Queue a checked disturbance; ``record=False`` for one a task schedules (it is
+        scheduled again when the episode is replayed)."""
+        if record:
+            self._record("disturbance", disturbance)
+        self._external.append(disturbance)
 
     def _replay(self, event: tuple) -> None:
-        if event[0] == "push":
-            self.apply_external_force(event[1], event[2], event[3], event[4])
+        if event[0] == "disturbance":
+            self._disturb(event[1])
         else:
             super()._replay(event)
 
@@ -501,11 +570,34 @@ class RobotTaskEnv(LifecycleEnv):
         if not self._external:
             return
         kept = []
-        for link, f, ticks, pos in self._external:
-            self.sim.apply_force(self.robot.name, link, f, pos)
-            if ticks > 1:
-                kept.append((link, f, ticks - 1, pos))
+        for d in self._external:
+            if d.velocity_change is not None:  # a push: its impulse at this tick's state
+                x, _, jac = self.robot.tool_kinematics()
+                q, _ = self.robot.joint_state()
+                m = self.robot.mass_matrix(q)
+                f = impulse_force(jac[:3], m, d.velocity_change, self.sim.timestep)
+                self.sim.apply_force(self.robot.name, d.link, f, x.tolist())
+                continue
+            self.sim.apply_force(self.robot.name, d.link, d.force, d.position)
+            if d.ticks > 1:
+                kept.append(d._replace(ticks=d.ticks - 1))
         self._external = kept
+
+    # ------------------------------------------------------- task hooks, references
+    def surface_moved(self) -> None:
+        """Read the task's surface geometry again (a task that moves its surface during an
+        episode calls it after each move): the ticks and the step's measurement are bound
+        again at the next step."""
+        self.action_map.reset_geometry()
+        self._outcome = None
+
+    def reference_action(self, name: str, observation: Any) -> np.ndarray:
+        """The task's no-learning reference ``name`` (``"constant"`` or ``"oracle"``) at
+        this step (:mod:`spil.envs.families`), for a task that defines them."""
+        ref = getattr(self.task, "reference_action", None)
+        if ref is None:
+            raise TypeError(f"the task {type(self.task).__name__} computes no {name!r} reference")
+        return np.asarray(ref(self, name, observation))
 
     # --------------------------------------------------------------- render
     def render(self) -> np.ndarray | None:

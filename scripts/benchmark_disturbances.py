@@ -1,0 +1,146 @@
+"""Joint limits under disturbances at the entry's maximum: 10^5 steps per KUKA id.
+
+Each id is driven through :meth:`RobotTaskEnv.apply_disturbance
+<spil.envs.core.env.RobotTaskEnv.apply_disturbance>` with disturbances at exactly its maxima
+(:mod:`spil.envs.core.disturbances`): at every step, with probability ``--rate``, either a
+push (a tool velocity change of norm ``MAX_VELOCITY_CHANGE`` in a uniformly random
+direction) or a force of norm ``MAX_FORCE`` in a random direction on a random link (the
+elbow to the tool) for a random duration of 0.05-0.5 s. The actions cycle by episode
+through a held box-edge sign pattern, uniform random actions, and huge (+-1e6, clipped)
+ones, as the joint-limit tests do. After every step the joint positions are read straight
+from pybullet and the smallest distance to a URDF limit is kept; a step with a joint past
+a limit is a violation.
+
+Output (``--json``): per id the steps, episodes, pushes and forces applied, violations,
+the worst URDF margin (rad) and the steps the guard reported saturated.
+
+Usage::
+
+    python scripts/benchmark_disturbances.py [--steps 100000] [--cases ID:ACTION,...] [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
+import gymnasium as gym
+import numpy as np
+
+import spil.envs  # noqa: F401  (registers the ids)
+from spil.envs.core.disturbances import MAX_FORCE, MAX_VELOCITY_CHANGE
+
+# (id, action type): the thesis ids with joint actions (box-edge actions park joints on the
+# guard's edge), the RL ids with the residual actions their families use
+CASES = (
+    ("spil/KukaWriting-v0", "joint_tanh"),
+    ("spil/KukaPolishing-v0", "joint_tanh"),
+    ("spil/KukaWritingVaried-v0", "cartesian_residual"),
+    ("spil/KukaPolishingVaried-v0", "cartesian_residual"),
+)
+
+
+def _unit(rng: np.random.Generator) -> np.ndarray:
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)
+
+
+def disturb_at_maximum(env, rng: np.random.Generator) -> str:
+    """One disturbance at the entry's maximum on the unwrapped ``env``: ``"push"`` or
+    ``"force"`` (half and half)."""
+    if rng.random() < 0.5:
+        env.apply_disturbance(velocity_change=MAX_VELOCITY_CHANGE * _unit(rng))
+        return "push"
+    link = int(rng.integers(env.robot.joint_indices[3], env.robot.link_indices[-1] + 1))
+    env.apply_disturbance(
+        force=MAX_FORCE * _unit(rng), duration=float(rng.uniform(0.05, 0.5)), link=link
+    )
+    return "force"
+
+
+def rollout(env_id: str, n_steps: int, rate: float, seed: int, **make_kwargs) -> dict:
+    """``n_steps`` steps of ``env_id`` under disturbances at the maximum (module docstring)."""
+    env = gym.make(env_id, **make_kwargs).unwrapped
+    rng = np.random.default_rng(seed)
+    c, robot = env.sim.client, env.robot
+    lower, upper = robot.limits.lower, robot.limits.upper
+    shape = env.action_space.shape
+    counts = {"push": 0, "force": 0}
+    worst, steps, episode, saturated, violations = np.inf, 0, 0, 0, 0
+    try:
+        while steps < n_steps:
+            env.reset(seed=int(rng.integers(2**31)))
+            kind, held = episode % 3, rng.choice([-1.0, 1.0], size=shape)
+            done = False
+            while not done and steps < n_steps:
+                if rng.random() < rate:
+                    counts[disturb_at_maximum(env, rng)] += 1
+                if kind == 0:
+                    a = held
+                elif kind == 1:
+                    a = rng.uniform(-1.0, 1.0, shape)
+                else:
+                    a = rng.choice([-1e6, 1e6], size=shape)
+                *_, done, info = env.step(a)
+                q = np.array([s[0] for s in c.getJointStates(robot.body, robot.joint_indices)])
+                margin = float(np.min(np.minimum(q - lower, upper - q)))
+                worst = min(worst, margin)
+                violations += margin < 0.0
+                saturated += bool(info["joint_limit_guard_saturated"])
+                steps += 1
+            episode += 1
+    finally:
+        env.close()
+    return {
+        "steps": steps,
+        "episodes": episode,
+        "pushes": counts["push"],
+        "forces": counts["force"],
+        "violations": int(violations),
+        "worst_margin_rad": worst,
+        "saturated_steps": saturated,
+    }
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
+    parser.add_argument("--steps", type=int, default=100_000, help="steps per id")
+    parser.add_argument("--rate", type=float, default=0.1, help="disturbances per step")
+    parser.add_argument(
+        "--cases",
+        default=",".join(f"{i}:{a}" for i, a in CASES),
+        help="comma-separated ID:ACTION_TYPE pairs",
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", default=None, help="write the results here")
+    args = parser.parse_args(argv)
+    if args.steps < 1:
+        parser.error(f"--steps must be >= 1, got {args.steps}")
+    if not 0.0 <= args.rate <= 1.0:
+        parser.error(f"--rate must lie in [0, 1], got {args.rate}")
+    cases = [tuple(c.rsplit(":", 1)) for c in args.cases.split(",") if c]
+    bad = [c for c in cases if len(c) != 2 or c[0] not in gym.registry]
+    if bad:
+        parser.error(f"--cases must be registered ID:ACTION_TYPE pairs, got {bad}")
+    result: dict = {
+        "max_force_n": MAX_FORCE,
+        "max_velocity_change_m_s": MAX_VELOCITY_CHANGE,
+        "rate": args.rate,
+        "seed": args.seed,
+        "envs": {},
+        "machine": _bench.machine_notes(),
+    }
+    for i, (env_id, action_type) in enumerate(cases):
+        start = time.perf_counter()
+        out = rollout(env_id, args.steps, args.rate, args.seed + i, action_type=action_type)
+        out["wall_s"] = time.perf_counter() - start
+        result["envs"][f"{env_id}:{action_type}"] = out
+        print(env_id, action_type, out, flush=True)
+    result["violations"] = sum(e["violations"] for e in result["envs"].values())
+    _bench.write_json(args.json, result)
+    return result
+
+
+if __name__ == "__main__":
+    main()

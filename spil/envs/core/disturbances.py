@@ -1,0 +1,154 @@
+"""External disturbances of the arm: the one entry, its limits, and how each is applied.
+
+Every external disturbance of a :class:`~spil.envs.core.env.RobotTaskEnv` goes through
+:meth:`RobotTaskEnv.apply_disturbance <spil.envs.core.env.RobotTaskEnv.apply_disturbance>`
+(``apply_external_force`` is that entry for a force): a task family that pushes the tool
+(:mod:`spil.envs.kuka.families.disturbed`) and a user probing a policy use the same checks
+and the same code. Two kinds, checked by :func:`check_force` and :func:`check_velocity_change`
+where they enter:
+
+force
+    ``F`` (N, world frame) on a link (default the elbow) or at a world point, re-applied at
+    every physics tick for ``duration`` s (pybullet clears external forces after each step).
+    ``|F| <= MAX_FORCE`` (150 N); a given point lies within ``MAX_POINT_DISTANCE``
+    (0.3 m) of the link's origin (a farther point would add a moment beyond the maxima).
+push
+    A velocity change ``dv`` (m/s, world frame) of the tool point: an impulse applied as the
+    one-tick force at the tool point ``F = Lambda(q) dv / dt`` with
+    ``Lambda = (J M^-1 J^T)^-1`` the arm's operational-space inertia at the tool (``J`` the
+    tool point's linear Jacobian, ``M`` the joint-space inertia, both at the tick the push
+    acts). Over that tick the joint velocities change by ``dt M^-1 J^T F = M^-1 J^T Lambda dv``,
+    which moves the (free) tool point by exactly ``J M^-1 J^T Lambda dv = dv``; contacts and
+    the controller's torques act on top of it, as on a real push. ``|dv| <= MAX_VELOCITY_CHANGE``
+    (0.3 m/s).
+
+Why these maxima (the joint-limit guarantee)
+--------------------------------------------
+The joint-limit guard (:mod:`spil.envs.core.limits`) sees a disturbance only through the
+state it leaves (its one-tick observer). It keeps the joints inside the URDF limits as long
+as the torque it needs stays within the effort limits (300 N m per joint on the iiwa): a
+force of ``F`` at the tool asks for ``|J^T F|`` of up to about 0.8 m ``|F|`` (the reach of
+the tool from the shoulder), and an impulse ``dv`` has to be braked within the guard's
+margin (0.03 rad) at the deceleration those limits allow. The maxima keep both inside with
+room (300 N with pushes of 1 m/s already put joints past their limits under
+``joint_tanh`` box-edge actions). ``scripts/benchmark_disturbances.py`` drives the KUKA ids
+for 10^5 steps each with held box-edge, random and huge actions under random disturbances
+at exactly the maxima (random directions, links, durations and times) and finds no joint
+past its URDF limit (``results/benchmark_disturbances.json``); the test suite runs a
+shorter version of it. Beyond the maxima the guarantee is not claimed, so the entry refuses
+them (``ValueError`` naming the argument); non-finite values are refused too.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from spil._util.checks import as_float_array
+
+if TYPE_CHECKING:
+    from spil.envs.core.robot import ArmRobot
+
+MAX_FORCE = 150.0  # N, the largest external force (any link or point)
+MAX_VELOCITY_CHANGE = 0.3  # m/s, the largest velocity change of the tool point by one push
+MAX_POINT_DISTANCE = 0.3  # m, from the pushed link's origin to a force's point
+_SLACK = 1e-9  # relative rounding allowance at the maxima
+
+
+class Disturbance(NamedTuple):
+    """A pending disturbance (:class:`~spil.envs.core.env.RobotTaskEnv` keeps a list).
+
+    Attributes
+    ----------
+    link : int
+        Link the force acts on (the tool link for a push).
+    force : ndarray (3,)
+        The force (N); for a push ``None`` until the tick it acts (computed there).
+    ticks : int
+        Physics ticks left.
+    position : list of 3 floats or None
+        World point of the force (``None``: the link's centre of mass; a push: the tool point).
+    velocity_change : ndarray (3,) or None
+        A push's velocity change (m/s); ``None`` for a force.
+    """
+
+    link: int
+    force: np.ndarray | None
+    ticks: int
+    position: list[float] | None
+    velocity_change: np.ndarray | None = None
+
+
+def check_force(force: ArrayLike, name: str = "force") -> np.ndarray:
+    """``force`` as a finite (3,) float array of norm at most :data:`MAX_FORCE` (N)."""
+    f = as_float_array(force, name, shape=(3,))
+    norm = _norm(f)
+    if norm > MAX_FORCE * (1.0 + _SLACK):
+        raise ValueError(
+            f"{name} must have a norm of at most MAX_FORCE = {MAX_FORCE:g} N (the joint-limit "
+            f"guarantee's range, spil.envs.core.disturbances), got {norm:.6g} N"
+        )
+    return f
+
+
+def check_velocity_change(velocity_change: ArrayLike, name: str = "velocity_change") -> np.ndarray:
+    """``velocity_change`` as a finite (3,) float array of norm at most
+    :data:`MAX_VELOCITY_CHANGE` (m/s)."""
+    dv = as_float_array(velocity_change, name, shape=(3,))
+    norm = _norm(dv)
+    if norm > MAX_VELOCITY_CHANGE * (1.0 + _SLACK):
+        raise ValueError(
+            f"{name} must have a norm of at most MAX_VELOCITY_CHANGE = {MAX_VELOCITY_CHANGE:g} "
+            f"m/s (the joint-limit guarantee's range, spil.envs.core.disturbances), got "
+            f"{norm:.6g} m/s"
+        )
+    return dv
+
+
+def check_point(
+    position: ArrayLike, link_origin: np.ndarray, name: str = "position"
+) -> list[float]:
+    """``position`` as 3 floats within :data:`MAX_POINT_DISTANCE` (m) of ``link_origin``
+    (the pushed link's position when the force is given): a force further out would add a
+    moment the maxima do not cover."""
+    p = as_float_array(position, name, shape=(3,))
+    distance = _norm(p - link_origin)
+    if distance > MAX_POINT_DISTANCE:
+        raise ValueError(
+            f"{name} must lie within MAX_POINT_DISTANCE = {MAX_POINT_DISTANCE:g} m of the "
+            f"pushed link's origin {np.round(link_origin, 4).tolist()}, got {distance:.6g} m away"
+        )
+    return p.tolist()
+
+
+def _norm(v: np.ndarray) -> float:
+    """The Euclidean norm of a finite vector without overflow (scaled by its largest entry)."""
+    scale = float(np.abs(v).max())
+    return 0.0 if scale == 0.0 else scale * float(np.sqrt(np.sum((v / scale) ** 2)))
+
+
+def impulse_force(
+    jacobian: np.ndarray, mass_matrix: np.ndarray, velocity_change: np.ndarray, dt: float
+) -> np.ndarray:
+    """The one-tick force (3,) at the tool point that changes its velocity by
+    ``velocity_change``: ``Lambda dv / dt``, ``Lambda = (J M^-1 J^T)^-1`` (module docstring).
+
+    Parameters
+    ----------
+    jacobian : ndarray (3, n)
+        Linear Jacobian of the tool point.
+    mass_matrix : ndarray (n, n)
+    velocity_change : ndarray (3,)
+    dt : float
+        Physics time step (s).
+    """
+    m_inv_jt = np.linalg.solve(mass_matrix, jacobian.T)
+    inverse_inertia = jacobian @ m_inv_jt  # J M^-1 J^T, SPD away from singularities
+    return np.linalg.solve(inverse_inertia, velocity_change) / dt
+
+
+def push_disturbance(velocity_change: np.ndarray, robot: ArmRobot) -> Disturbance:
+    """The pending push of a checked ``velocity_change`` on ``robot``'s tool point."""
+    return Disturbance(robot.tool_link, None, 1, None, velocity_change)
