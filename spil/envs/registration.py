@@ -121,6 +121,7 @@ def register_envs() -> None:
             )
     for row in _TASK_TABLE + _RL_TABLE:
         register_task(row)
+    import spil.envs.kuka.families  # noqa: F401, E402  (the families' rows: via, disturbed)
 
 
 def register_task(row: TaskRow) -> None:
