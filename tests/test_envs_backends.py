@@ -45,6 +45,12 @@ EPISODES = (
     ("spil/KukaWritingVaried-v0", "joint_tanh", "random"),
     ("spil/KukaPolishingVaried-v0", "cartesian_residual", "random"),
     ("spil/KukaPolishingVaried-v0", "joint_tanh", "held"),
+    # the families: a via-point the prior does not know; a surface that moves during the
+    # episode (the ticks and the measurement are bound again after every move) and pushes
+    ("spil/KukaWritingViaPointDense-v0", "cartesian_residual", "random"),
+    ("spil/KukaPolishingViaPointDense-v0", "cartesian_residual", "held"),
+    ("spil/KukaWritingDisturbedDense-v0", "cartesian_residual", "held"),
+    ("spil/KukaPolishingDisturbedDense-v0", "joint_tanh", "random"),
 )
 RTOL = 1e-12  # relative to the largest entry of the compared vector (or 1)
 
@@ -110,20 +116,30 @@ def test_the_backends_agree_at_every_tick_of_an_episode(env_id, action_type, sce
     rng = np.random.default_rng(11)
     shape = env.action_space.shape
     held = np.where(np.arange(shape[0]) % 2 == 0, 1.0, -1.0)
+    compiled = CompiledBackend()
+    moved = []
+    surface_moved = u.surface_moved
+
+    def rebind() -> None:  # a task moved its surface: the ticks are bound again
+        surface_moved()
+        lock.bind()
+        moved.append(u.k)
+
+    u.surface_moved = rebind
     try:
         env.reset(seed=3)
         lock.bind()
-        outcomes = (PYTHON.outcome(u), CompiledBackend().outcome(u))
         truncated = False
         while not truncated:
             a = rng.uniform(-1, 1, shape) if scenario == "random" else held
             _, _, _, truncated, _ = env.step(a)
-            py, c = (outcome(u.k) for outcome in outcomes)
+            py, c = PYTHON.outcome(u)(u.k), compiled.outcome(u)(u.k)
             for i, name in enumerate(py._fields[:-1]):
                 _close(np.asarray(c[i], float), np.asarray(py[i], float), name)
             # float32: one float32 rounding step at most
             np.testing.assert_allclose(c.observation, py.observation, rtol=2e-7, atol=1e-9)
         assert lock.ticks == u.n_steps * u.n_substeps
+        assert bool(moved) == ("Disturbed" in env_id)
     finally:
         env.close()
     if scenario == "held" and env_id == "spil/KukaWriting-v0":
