@@ -46,10 +46,13 @@ def _unit(rng: np.random.Generator) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def disturb_at_maximum(env, rng: np.random.Generator) -> str:
+KINDS = ("push", "force")
+
+
+def disturb_at_maximum(env, rng: np.random.Generator, kinds: tuple[str, ...] = KINDS) -> str:
     """One disturbance at the entry's maximum on the unwrapped ``env``: ``"push"`` or
-    ``"force"`` (half and half)."""
-    if rng.random() < 0.5:
+    ``"force"`` (half and half if both are in ``kinds``)."""
+    if rng.random() < 0.5 if len(kinds) == 2 else kinds[0] == "push":
         env.apply_disturbance(velocity_change=MAX_VELOCITY_CHANGE * _unit(rng))
         return "push"
     link = int(rng.integers(env.robot.joint_indices[3], env.robot.link_indices[-1] + 1))
@@ -59,8 +62,17 @@ def disturb_at_maximum(env, rng: np.random.Generator) -> str:
     return "force"
 
 
-def rollout(env_id: str, n_steps: int, rate: float, seed: int, **make_kwargs) -> dict:
-    """``n_steps`` steps of ``env_id`` under disturbances at the maximum (module docstring)."""
+def rollout(
+    env_id: str,
+    n_steps: int,
+    rate: float,
+    seed: int,
+    kinds: tuple[str, ...] = KINDS,
+    **make_kwargs,
+) -> dict:
+    """``n_steps`` steps of ``env_id`` under disturbances at the maximum (module docstring);
+    ``violations_at`` lists ``(step, margin, last disturbance, steps since it)`` for the
+    first violations."""
     env = gym.make(env_id, **make_kwargs).unwrapped
     rng = np.random.default_rng(seed)
     c, robot = env.sim.client, env.robot
@@ -68,14 +80,17 @@ def rollout(env_id: str, n_steps: int, rate: float, seed: int, **make_kwargs) ->
     shape = env.action_space.shape
     counts = {"push": 0, "force": 0}
     worst, steps, episode, saturated, violations = np.inf, 0, 0, 0, 0
+    last, since, where = "none", 0, []
     try:
         while steps < n_steps:
             env.reset(seed=int(rng.integers(2**31)))
             kind, held = episode % 3, rng.choice([-1.0, 1.0], size=shape)
             done = False
             while not done and steps < n_steps:
+                since += 1
                 if rng.random() < rate:
-                    counts[disturb_at_maximum(env, rng)] += 1
+                    last, since = disturb_at_maximum(env, rng, kinds), 0
+                    counts[last] += 1
                 if kind == 0:
                     a = held
                 elif kind == 1:
@@ -86,7 +101,10 @@ def rollout(env_id: str, n_steps: int, rate: float, seed: int, **make_kwargs) ->
                 q = np.array([s[0] for s in c.getJointStates(robot.body, robot.joint_indices)])
                 margin = float(np.min(np.minimum(q - lower, upper - q)))
                 worst = min(worst, margin)
-                violations += margin < 0.0
+                if margin < 0.0:
+                    violations += 1
+                    if len(where) < 20:
+                        where.append((steps, margin, last, since))
                 saturated += bool(info["joint_limit_guard_saturated"])
                 steps += 1
             episode += 1
@@ -100,6 +118,7 @@ def rollout(env_id: str, n_steps: int, rate: float, seed: int, **make_kwargs) ->
         "violations": int(violations),
         "worst_margin_rad": worst,
         "saturated_steps": saturated,
+        "violations_at": where,
     }
 
 
@@ -113,12 +132,16 @@ def main(argv: list[str] | None = None) -> dict:
         help="comma-separated ID:ACTION_TYPE pairs",
     )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--kinds", default="push,force", help="push, force or both")
     parser.add_argument("--json", default=None, help="write the results here")
     args = parser.parse_args(argv)
     if args.steps < 1:
         parser.error(f"--steps must be >= 1, got {args.steps}")
     if not 0.0 <= args.rate <= 1.0:
         parser.error(f"--rate must lie in [0, 1], got {args.rate}")
+    kinds = tuple(k for k in args.kinds.split(",") if k)
+    if not kinds or any(k not in KINDS for k in kinds) or len(set(kinds)) != len(kinds):
+        parser.error(f"--kinds must be push, force or push,force, got {args.kinds!r}")
     cases = [tuple(c.rsplit(":", 1)) for c in args.cases.split(",") if c]
     bad = [c for c in cases if len(c) != 2 or c[0] not in gym.registry]
     if bad:
@@ -127,13 +150,14 @@ def main(argv: list[str] | None = None) -> dict:
         "max_force_n": MAX_FORCE,
         "max_velocity_change_m_s": MAX_VELOCITY_CHANGE,
         "rate": args.rate,
+        "kinds": list(kinds),
         "seed": args.seed,
         "envs": {},
         "machine": _bench.machine_notes(),
     }
     for i, (env_id, action_type) in enumerate(cases):
         start = time.perf_counter()
-        out = rollout(env_id, args.steps, args.rate, args.seed + i, action_type=action_type)
+        out = rollout(env_id, args.steps, args.rate, args.seed + i, kinds, action_type=action_type)
         out["wall_s"] = time.perf_counter() - start
         result["envs"][f"{env_id}:{action_type}"] = out
         print(env_id, action_type, out, flush=True)

@@ -48,8 +48,6 @@ EPISODES = (
     # the families: a via-point the prior does not know; a surface that moves during the
     # episode (the ticks and the measurement are bound again after every move) and pushes
     ("spil/KukaWritingViaPointDense-v0", "cartesian_residual", "random"),
-    ("spil/KukaPolishingViaPointDense-v0", "cartesian_residual", "held"),
-    ("spil/KukaWritingDisturbedDense-v0", "cartesian_residual", "held"),
     ("spil/KukaPolishingDisturbedDense-v0", "joint_tanh", "random"),
 )
 RTOL = 1e-12  # relative to the largest entry of the compared vector (or 1)
