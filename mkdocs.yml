@@ -17,6 +17,8 @@ nav:
       - KUKA polishing: envs/kuka-polishing.md
       - iCub sequencing: envs/icub-sequencing.md
       - Varied and goal ids (RL benchmark): envs/rl-benchmark.md
+      - Via-point goals: envs/kuka-via-point.md
+      - Disturbances: envs/kuka-disturbed.md
   - Guides:
       - Imitation: guides/imitation.md
       - Adaptation: guides/adaptation.md

@@ -5,18 +5,24 @@ Each id is driven through :meth:`RobotTaskEnv.apply_disturbance
 (:mod:`spil.envs.core.disturbances`): at every step, with probability ``--rate``, either a
 push (a tool velocity change of norm ``MAX_VELOCITY_CHANGE`` in a uniformly random
 direction) or a force of norm ``MAX_FORCE`` in a random direction on a random link (the
-elbow to the tool) for a random duration of 0.05-0.5 s. The actions cycle by episode
-through a held box-edge sign pattern, uniform random actions, and huge (+-1e6, clipped)
-ones, as the joint-limit tests do. After every step the joint positions are read straight
-from pybullet and the smallest distance to a URDF limit is kept; a step with a joint past
-a limit is a violation.
+elbow to the tool) for a random duration of 0.05-0.5 s, unless one of that kind is still
+pending (the maxima bound the sum of what acts at once, so the entry would refuse it). The
+actions cycle by episode through a held box-edge sign pattern, uniform random actions, and
+huge (+-1e6, clipped) ones, as the joint-limit tests do. After every step the joint
+positions are read straight from pybullet and the smallest distance to a URDF limit is
+kept; a step with a joint past a limit is a violation.
+
+The cases: the thesis ids with ``joint_tanh`` actions (held box-edge actions park joints on
+the guard's edge), and the disturbance family's hard levels with their residual actions
+(their own pushes of 0.3 m/s come on top of the script's).
 
 Output (``--json``): per id the steps, episodes, pushes and forces applied, violations,
 the worst URDF margin (rad) and the steps the guard reported saturated.
 
 Usage::
 
-    python scripts/benchmark_disturbances.py [--steps 100000] [--cases ID:ACTION,...] [--json PATH]
+    python scripts/benchmark_disturbances.py [--steps 100000] [--cases ID:ACTION[:LEVEL],...]
+        [--kinds push,force] [--json PATH]
 """
 
 from __future__ import annotations
@@ -30,14 +36,15 @@ import numpy as np
 
 import spil.envs  # noqa: F401  (registers the ids)
 from spil.envs.core.disturbances import MAX_FORCE, MAX_VELOCITY_CHANGE
+from spil.envs.families import LEVELS
 
-# (id, action type): the thesis ids with joint actions (box-edge actions park joints on the
-# guard's edge), the RL ids with the residual actions their families use
+# (id, action type, level): the thesis ids with joint actions (box-edge actions park joints on
+# the guard's edge), the disturbance family's hard levels (their own pushes of 0.3 m/s on top)
 CASES = (
-    ("spil/KukaWriting-v0", "joint_tanh"),
-    ("spil/KukaPolishing-v0", "joint_tanh"),
-    ("spil/KukaWritingVaried-v0", "cartesian_residual"),
-    ("spil/KukaPolishingVaried-v0", "cartesian_residual"),
+    ("spil/KukaWriting-v0", "joint_tanh", ""),
+    ("spil/KukaPolishing-v0", "joint_tanh", ""),
+    ("spil/KukaWritingDisturbedDense-v0", "cartesian_residual", "hard"),
+    ("spil/KukaPolishingDisturbedDense-v0", "cartesian_residual", "hard"),
 )
 
 
@@ -51,8 +58,13 @@ KINDS = ("push", "force")
 
 def disturb_at_maximum(env, rng: np.random.Generator, kinds: tuple[str, ...] = KINDS) -> str:
     """One disturbance at the entry's maximum on the unwrapped ``env``: ``"push"`` or
-    ``"force"`` (half and half if both are in ``kinds``)."""
-    if rng.random() < 0.5 if len(kinds) == 2 else kinds[0] == "push":
+    ``"force"`` (half and half if both are in ``kinds``), or ``"none"`` when the one of
+    that kind the entry allows at a time is still pending."""
+    push = rng.random() < 0.5 if len(kinds) == 2 else kinds[0] == "push"
+    pending = env.pending_disturbances
+    if any((d.velocity_change is not None) == push for d in pending):
+        return "none"
+    if push:
         env.apply_disturbance(velocity_change=MAX_VELOCITY_CHANGE * _unit(rng))
         return "push"
     link = int(rng.integers(env.robot.joint_indices[3], env.robot.link_indices[-1] + 1))
@@ -78,7 +90,7 @@ def rollout(
     c, robot = env.sim.client, env.robot
     lower, upper = robot.limits.lower, robot.limits.upper
     shape = env.action_space.shape
-    counts = {"push": 0, "force": 0}
+    counts = {"push": 0, "force": 0, "none": 0}
     worst, steps, episode, saturated, violations = np.inf, 0, 0, 0, 0
     last, since, where = "none", 0, []
     try:
@@ -115,6 +127,7 @@ def rollout(
         "episodes": episode,
         "pushes": counts["push"],
         "forces": counts["force"],
+        "skipped_while_pending": counts["none"],
         "violations": int(violations),
         "worst_margin_rad": worst,
         "saturated_steps": saturated,
@@ -128,8 +141,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--rate", type=float, default=0.1, help="disturbances per step")
     parser.add_argument(
         "--cases",
-        default=",".join(f"{i}:{a}" for i, a in CASES),
-        help="comma-separated ID:ACTION_TYPE pairs",
+        default=",".join(":".join(c).rstrip(":") for c in CASES),
+        help="comma-separated ID:ACTION_TYPE[:LEVEL] (a family id's difficulty)",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--kinds", default="push,force", help="push, force or both")
@@ -142,10 +155,10 @@ def main(argv: list[str] | None = None) -> dict:
     kinds = tuple(k for k in args.kinds.split(",") if k)
     if not kinds or any(k not in KINDS for k in kinds) or len(set(kinds)) != len(kinds):
         parser.error(f"--kinds must be push, force or push,force, got {args.kinds!r}")
-    cases = [tuple(c.rsplit(":", 1)) for c in args.cases.split(",") if c]
-    bad = [c for c in cases if len(c) != 2 or c[0] not in gym.registry]
+    cases = [(*c.split(":"), "")[:3] for c in args.cases.split(",") if c]
+    bad = [c for c in cases if c[0] not in gym.registry or c[2] not in ("", *LEVELS)]
     if bad:
-        parser.error(f"--cases must be registered ID:ACTION_TYPE pairs, got {bad}")
+        parser.error(f"--cases must be registered ID:ACTION_TYPE[:LEVEL], got {bad}")
     result: dict = {
         "max_force_n": MAX_FORCE,
         "max_velocity_change_m_s": MAX_VELOCITY_CHANGE,
@@ -155,12 +168,14 @@ def main(argv: list[str] | None = None) -> dict:
         "envs": {},
         "machine": _bench.machine_notes(),
     }
-    for i, (env_id, action_type) in enumerate(cases):
+    for i, (env_id, action_type, level) in enumerate(cases):
         start = time.perf_counter()
-        out = rollout(env_id, args.steps, args.rate, args.seed + i, kinds, action_type=action_type)
+        kwargs = {"action_type": action_type, **({"difficulty": level} if level else {})}
+        out = rollout(env_id, args.steps, args.rate, args.seed + i, kinds, **kwargs)
         out["wall_s"] = time.perf_counter() - start
-        result["envs"][f"{env_id}:{action_type}"] = out
-        print(env_id, action_type, out, flush=True)
+        name = ":".join((env_id, action_type, level)).rstrip(":")
+        result["envs"][name] = out
+        print(name, out, flush=True)
     result["violations"] = sum(e["violations"] for e in result["envs"].values())
     _bench.write_json(args.json, result)
     return result

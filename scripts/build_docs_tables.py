@@ -779,6 +779,30 @@ def compare_text(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+def disturbance_limits(results: Results) -> str:
+    """Joint limits under disturbances at the entry's maxima, per id and action type
+    (``results/benchmark_disturbances.json``)."""
+    report = results.load("benchmark_disturbances")
+    rows = [
+        [
+            f"`{case}`",
+            f"{r['steps']:,}",
+            f"{r['pushes']:,}",
+            f"{r['forces']:,}",
+            f"{r['saturated_steps']:,}",
+            str(r["violations"]),
+            f"{r['worst_margin_rad']:.4f}",
+        ]
+        for case, r in report["envs"].items()
+    ]
+    head = ["id:action type", "steps", "pushes", "forces", "guard saturated (steps)"]
+    note = (
+        f"\nMaxima {report['max_force_n']:g} N and {report['max_velocity_change_m_s']:g} m/s; "
+        f"a disturbance drawn with probability {report['rate']:g} per step.\n"
+    )
+    return _table([*head, "violations", "worst URDF margin (rad)"], rows) + note
+
+
 FRAGMENTS: dict[str, Callable[[Results], str]] = {
     "imitation_thesis": imitation_thesis,
     "imitation_speed": imitation_speed,
@@ -804,6 +828,7 @@ FRAGMENTS: dict[str, Callable[[Results], str]] = {
     "tuning_variants": tuning_variants,
     "bad_input": bad_input_table,
     "headline": headline_table,
+    "disturbance_limits": disturbance_limits,
 }
 
 # The tables a main-job run can fill (its reduced steps write other files than these).

@@ -10,8 +10,9 @@ where they enter:
 force
     ``F`` (N, world frame) on a link (default the elbow) or at a world point, re-applied at
     every physics tick for ``duration`` s (pybullet clears external forces after each step).
-    ``|F| <= MAX_FORCE`` (150 N); a given point lies within ``MAX_POINT_DISTANCE``
-    (0.3 m) of the link's origin (a farther point would add a moment beyond the maxima).
+    ``|F| <= MAX_FORCE`` (150 N) for the sum of the forces pending at once; a given point
+    lies within ``MAX_POINT_DISTANCE`` (0.3 m) of the link's origin (a farther point would
+    add a moment beyond the maxima).
 push
     A velocity change ``dv`` (m/s, world frame) of the tool point: an impulse applied as the
     one-tick force at the tool point ``F = Lambda(q) dv / dt`` with
@@ -20,7 +21,7 @@ push
     acts). Over that tick the joint velocities change by ``dt M^-1 J^T F = M^-1 J^T Lambda dv``,
     which moves the (free) tool point by exactly ``J M^-1 J^T Lambda dv = dv``; contacts and
     the controller's torques act on top of it, as on a real push. ``|dv| <= MAX_VELOCITY_CHANGE``
-    (0.3 m/s).
+    (0.3 m/s) for the sum of the pushes pending at once (they act at the next tick).
 
 Why these maxima (the joint-limit guarantee)
 --------------------------------------------
@@ -105,6 +106,21 @@ def check_velocity_change(velocity_change: ArrayLike, name: str = "velocity_chan
             f"{norm:.6g} m/s"
         )
     return dv
+
+
+def check_budget(pending: list[Disturbance], value: np.ndarray, name: str, *, push: bool) -> None:
+    """Refuse ``value`` (a force or a push's velocity change) if the norms of the pending
+    ones of its kind and its own sum beyond the maximum: the maxima bound what acts on the
+    arm at one tick, not each call (ten 150-N forces at once are 1500 N)."""
+    limit, unit = (MAX_VELOCITY_CHANGE, "m/s") if push else (MAX_FORCE, "N")
+    same = [d.velocity_change if push else d.force for d in pending]
+    total = sum(_norm(v) for v in same if v is not None)
+    if total + _norm(value) > limit * (1.0 + _SLACK):
+        raise ValueError(
+            f"{name}: the pending ones already sum to {total:.6g} {unit}; with this one "
+            f"({_norm(value):.6g} {unit}) they exceed the maximum of {limit:g} {unit} at one "
+            "tick (spil.envs.core.disturbances)"
+        )
 
 
 def check_point(

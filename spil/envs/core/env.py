@@ -96,6 +96,7 @@ from spil.envs.core.backend import PYTHON, StepFigures, select_backend
 from spil.envs.core.config import DEFAULT_CONTROL_HZ, MAX_DURATION, EnvConfig, bounded, substeps
 from spil.envs.core.disturbances import (
     Disturbance,
+    check_budget,
     check_force,
     check_point,
     check_velocity_change,
@@ -494,7 +495,8 @@ class RobotTaskEnv(LifecycleEnv):
         ------
         ValueError
             Not exactly one of ``force`` and ``velocity_change``, a value beyond its
-            maximum, a non-finite value, a bad ``duration`` or ``link``.
+            maximum (alone or summed with the pending ones of its kind), a non-finite
+            value, a bad ``duration`` or ``link``.
 
         Notes
         -----
@@ -512,7 +514,9 @@ class RobotTaskEnv(LifecycleEnv):
                     "velocity_change is a push on the tool point: duration, link and "
                     "position are not taken"
                 )
-            self._disturb(push_disturbance(check_velocity_change(velocity_change), self.robot))
+            dv = check_velocity_change(velocity_change)
+            check_budget(self._external, dv, "velocity_change", push=True)
+            self._disturb(push_disturbance(dv, self.robot))
             return
         if duration is None:
             raise ValueError("a force needs a duration (s)")
@@ -533,6 +537,7 @@ class RobotTaskEnv(LifecycleEnv):
         self, force: ArrayLike, duration: float, link: int | None, position: ArrayLike | None
     ) -> Disturbance:
         f = check_force(force)
+        check_budget(self._external, f, "force", push=False)
         duration = bounded(duration, "duration", 0.0, MAX_DURATION, open_low=True)
         ticks = max(1, int(round(duration * self.physics_hz)))
         links = self.robot.link_indices
@@ -552,6 +557,11 @@ class RobotTaskEnv(LifecycleEnv):
             )
             pos = check_point(position, np.array(origin))
         return Disturbance(int(link), f, ticks, pos)
+
+    @property
+    def pending_disturbances(self) -> tuple[Disturbance, ...]:
+        """The disturbances still to act (forces with their ticks left, pushes)."""
+        return tuple(self._external)
 
     def _disturb(self, disturbance: Disturbance, *, record: bool = True) -> None:
         """Queue a checked disturbance; ``record=False`` for one a task schedules (it is

@@ -15,7 +15,8 @@ pushes
     ``n_push`` velocity changes of the tool point, norm ``push`` (m/s) in uniformly random
     directions, at distinct steps uniform in ``[0.1 K, 0.9 K]``, through the env's one
     disturbance entry (:meth:`~spil.envs.core.env.RobotTaskEnv.apply_disturbance`, within
-    its maximum of 0.3 m/s, so the joint limits hold).
+    its maximum of 0.3 m/s, so the joint limits hold; a push the user has pending at the
+    same tick leaves the family's push only what remains of that maximum).
 sensor noise
     Gaussian noise on the observed ``q`` (rad), ``q_dot`` (rad/s), tool point and surface
     offset (m), drawn from ``np_random`` at every observation (the physics, the reward and
@@ -69,7 +70,11 @@ from gymnasium import spaces
 
 from spil._util.checks import as_float_array
 from spil.envs.core.backend import StepFigures
-from spil.envs.core.disturbances import check_velocity_change, push_disturbance
+from spil.envs.core.disturbances import (
+    MAX_VELOCITY_CHANGE,
+    check_velocity_change,
+    push_disturbance,
+)
 from spil.envs.core.goal import OFFSET_SCALE
 from spil.envs.core.sim import BulletSim
 from spil.envs.core.task import Episode, SurfaceTask
@@ -197,6 +202,16 @@ class DisturbedTask(FamilyTask):
             env.surface_moved()
         dv = self._push_steps.get(k)
         if dv is not None:
+            # within what the entry's maximum leaves beside pushes the user has pending
+            pending = sum(
+                float(np.linalg.norm(d.velocity_change))
+                for d in env.pending_disturbances
+                if d.velocity_change is not None
+            )
+            room = max(MAX_VELOCITY_CHANGE - pending, 0.0)
+            norm = float(np.linalg.norm(dv))
+            if norm > room:
+                dv = dv * (room / norm)
             env._disturb(push_disturbance(check_velocity_change(dv), env.robot), record=False)
 
     # ------------------------------------------------------------------ observation
