@@ -5,7 +5,8 @@ Each id is driven through :meth:`RobotTaskEnv.apply_disturbance
 (:mod:`spil.envs.core.disturbances`): at every step, with probability ``--rate``, either a
 push (a tool velocity change of norm ``MAX_VELOCITY_CHANGE`` in a uniformly random
 direction) or a force of norm ``MAX_FORCE`` in a random direction on a random link (the
-elbow to the tool) for a random duration of 0.05-0.5 s, unless one of that kind is still
+elbow to the tool), half of them at a point ``MAX_POINT_DISTANCE`` from the link's origin
+in a random direction, for a random duration of 0.05-0.5 s, unless one of that kind is still
 pending (the maxima bound the sum of what acts at once, so the entry would refuse it). The
 actions cycle by episode through a held box-edge sign pattern, uniform random actions, and
 huge (+-1e6, clipped) ones, as the joint-limit tests do. After every step the joint
@@ -29,13 +30,14 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import gymnasium as gym
 import numpy as np
 
 import spil.envs  # noqa: F401  (registers the ids)
-from spil.envs.core.disturbances import MAX_FORCE, MAX_VELOCITY_CHANGE
+from spil.envs.core.disturbances import MAX_FORCE, MAX_POINT_DISTANCE, MAX_VELOCITY_CHANGE
 from spil.envs.families import LEVELS
 
 # (id, action type, level): the thesis ids with joint actions (box-edge actions park joints on
@@ -68,8 +70,15 @@ def disturb_at_maximum(env, rng: np.random.Generator, kinds: tuple[str, ...] = K
         env.apply_disturbance(velocity_change=MAX_VELOCITY_CHANGE * _unit(rng))
         return "push"
     link = int(rng.integers(env.robot.joint_indices[3], env.robot.link_indices[-1] + 1))
+    position = None
+    if rng.random() < 0.5:  # at a point up to the entry's largest distance from the link
+        origin = np.array(env.sim.client.getLinkState(env.robot.body, link)[4])
+        position = origin + MAX_POINT_DISTANCE * _unit(rng)
     env.apply_disturbance(
-        force=MAX_FORCE * _unit(rng), duration=float(rng.uniform(0.05, 0.5)), link=link
+        force=MAX_FORCE * _unit(rng),
+        duration=float(rng.uniform(0.05, 0.5)),
+        link=link,
+        position=position,
     )
     return "force"
 
@@ -85,7 +94,7 @@ def rollout(
     """``n_steps`` steps of ``env_id`` under disturbances at the maximum (module docstring);
     ``violations_at`` lists ``(step, margin, last disturbance, steps since it)`` for the
     first violations."""
-    env = gym.make(env_id, **make_kwargs).unwrapped
+    env: Any = gym.make(env_id, **make_kwargs).unwrapped
     rng = np.random.default_rng(seed)
     c, robot = env.sim.client, env.robot
     lower, upper = robot.limits.lower, robot.limits.upper

@@ -781,8 +781,9 @@ def compare_text(rows: list[dict]) -> str:
 
 def disturbance_limits(results: Results) -> str:
     """Joint limits under disturbances at the entry's maxima, per id and action type
-    (``results/benchmark_disturbances.json``)."""
-    report = results.load("benchmark_disturbances")
+    (``results/benchmark_disturbances.json``: the thesis ids;
+    ``results/benchmark_disturbances_families.json``: the disturbance family's hard levels)."""
+    reports = [results.load(n) for n in ("benchmark_disturbances", "benchmark_disturbances_families")]
     rows = [
         [
             f"`{case}`",
@@ -793,12 +794,14 @@ def disturbance_limits(results: Results) -> str:
             str(r["violations"]),
             f"{r['worst_margin_rad']:.4f}",
         ]
+        for report in reports
         for case, r in report["envs"].items()
     ]
-    head = ["id:action type", "steps", "pushes", "forces", "guard saturated (steps)"]
+    head = ["id:action type[:level]", "steps", "pushes", "forces", "guard saturated (steps)"]
+    first = reports[0]
     note = (
-        f"\nMaxima {report['max_force_n']:g} N and {report['max_velocity_change_m_s']:g} m/s; "
-        f"a disturbance drawn with probability {report['rate']:g} per step.\n"
+        f"\nMaxima {first['max_force_n']:g} N and {first['max_velocity_change_m_s']:g} m/s; "
+        f"a disturbance drawn with probability {first['rate']:g} per step.\n"
     )
     return _table([*head, "violations", "worst URDF margin (rad)"], rows) + note
 

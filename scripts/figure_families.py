@@ -17,10 +17,12 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
-import _bench
+import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import gymnasium as gym
 import numpy as np
+from experiments.kuka import plot_frames
 
 import spil.envs  # noqa: F401  (registers the ids)
 from spil.envs.core.sim import Camera
@@ -44,10 +46,9 @@ FIGURES = (
 
 def render_oracle(env_id: str, camera: Camera, path: Path, phases=(0.0, 0.33, 0.66, 1.0)):
     """Frames of the oracle's episode at ``phases`` with the markers of the module docstring."""
-    plt = _bench.pyplot()
     env = gym.make(env_id, difficulty="hard", render_mode="rgb_array")
     try:
-        u = env.unwrapped
+        u: Any = env.unwrapped
         obs, _ = env.reset(seed=0)
         task, sim = u.task, u.sim
         for i, p in enumerate(task.target[::3]):
@@ -68,13 +69,7 @@ def render_oracle(env_id: str, camera: Camera, path: Path, phases=(0.0, 0.33, 0.
                 frames.append(sim.render(camera))
     finally:
         env.close()
-    fig, axes = plt.subplots(1, len(frames), figsize=(3.2 * len(frames), 2.6))
-    for ax, frame, s in zip(axes, frames, phases):
-        ax.imshow(frame)
-        ax.set_title(f"phase {s:.2f}", fontsize=9)
-        ax.axis("off")
-    fig.tight_layout()
-    _bench.save_plot(fig, path, dpi=120)
+    plot_frames(frames, phases, path)
 
 
 def main(argv: list[str] | None = None) -> list[Path]:

@@ -200,13 +200,15 @@ def test_success_needs_the_via_points():
             *_, done, info = env.step(np.zeros(3))
         assert info["via_point_errors"][0] <= env.task.success.via_point
         assert info["is_success"]
-        # a 25 N sideways push before the via-point: tracking (< 1 cm) and contact (< 5 mm)
-        # hold, the via-point (5 mm) is missed
+        # a 12 N sideways push on the tool before the via-point: tracking (< 1 cm) and
+        # contact (< 5 mm) hold, the via-point (5 mm) is missed
         env.reset(options={"via_points": [(2.0, (0.55, 0.0, 0.2))]})
         done, k, worst_tracking, worst_surface = False, 0, 0.0, 0.0
         while not done:
             if k == 204:
-                env.apply_external_force([0.0, 25.0, 0.0], 0.4, position=env.robot.tool_position())
+                env.apply_external_force(
+                    [0.0, 12.0, 0.0], 0.4, link=7, position=env.robot.tool_position()
+                )
             *_, done, info = env.step(np.zeros(3))
             worst_tracking = max(worst_tracking, info["tracking_error"])
             worst_surface = max(worst_surface, abs(info["surface_distance"]))

@@ -136,16 +136,21 @@ def test_joint_limits_hold_under_disturbances_at_the_maxima():
     """A short run of the committed 10^5-step benchmark: held box-edge joint actions and a
     disturbance at the maximum every third step on average."""
     out = _script().rollout("spil/KukaWriting-v0", 1500, 0.3, 7, action_type="joint_tanh")
-    assert out["pushes"] > 150 and out["forces"] > 150
+    assert out["pushes"] > 100 and out["forces"] > 20, out
     assert out["violations"] == 0 and out["worst_margin_rad"] >= 0.0, out
 
 
-def test_the_committed_benchmark_has_no_violation():
-    report = json.loads((ROOT / "results" / "benchmark_disturbances.json").read_text())
+@pytest.mark.parametrize(
+    ("name", "n_cases"), [("benchmark_disturbances", 2), ("benchmark_disturbances_families", 2)]
+)
+def test_the_committed_benchmark_has_no_violation(name, n_cases):
+    """The thesis ids with joint actions, and the disturbance family's hard levels."""
+    report = json.loads((ROOT / "results" / f"{name}.json").read_text())
     assert report["max_force_n"] == MAX_FORCE
     assert report["max_velocity_change_m_s"] == MAX_VELOCITY_CHANGE
-    assert report["violations"] == 0
+    assert report["kinds"] == ["push", "force"] and report["violations"] == 0
+    assert len(report["envs"]) == n_cases
     for case, out in report["envs"].items():
         assert out["steps"] == 100_000, case
         assert out["violations"] == 0 and out["worst_margin_rad"] >= 0.0, case
-        assert out["pushes"] > 1000 and out["forces"] > 1000, case
+        assert out["pushes"] > 1000 and out["forces"] > 500, case

@@ -172,7 +172,7 @@ def test_external_forces_are_validated_and_keep_their_own_position():
             u.apply_external_force([np.nan, 0.0, 0.0], 0.1)
         assert u._external == []  # nothing was queued by the refused calls
         # a push at a point, then one at the link's centre of mass, both pending at once
-        u.apply_external_force([0.0, 0.0, 40.0], 0.05, position=u._x + [0.0, 0.0, 0.1])
+        u.apply_external_force([0.0, 0.0, 40.0], 0.05, link=7, position=u._x + [0.0, 0.0, 0.1])
         u.apply_external_force([0.0, 0.0, 40.0], 0.1)
         for _ in range(15):
             obs, reward, *_ = env.step(np.zeros(3))

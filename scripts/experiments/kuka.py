@@ -253,7 +253,6 @@ def plot_tracking(all_runs: dict, pushes: dict, path: Path) -> None:
 
 def render_frames(env_id: str, camera: Camera, path: Path, phases=(0.0, 0.33, 0.66, 1.0)):
     """Frames of the reproduction with the tool's trace drawn as visual-only markers."""
-    import matplotlib.pyplot as plt
 
     env = gym.make(env_id, render_mode="rgb_array")
     try:
@@ -274,6 +273,13 @@ def render_frames(env_id: str, camera: Camera, path: Path, phases=(0.0, 0.33, 0.
                 frames.append(u.sim.render(camera))
     finally:
         env.close()
+    plot_frames(frames, phases, path)
+
+
+def plot_frames(frames: list, phases, path: Path) -> None:
+    """Rendered ``frames`` side by side, titled by their ``phases``, saved to ``path``."""
+    import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(1, len(frames), figsize=(3.2 * len(frames), 2.6))
     for ax, frame, s in zip(axes, frames, phases):
         ax.imshow(frame)

@@ -84,28 +84,24 @@ class Disturbance(NamedTuple):
 
 def check_force(force: ArrayLike, name: str = "force") -> np.ndarray:
     """``force`` as a finite (3,) float array of norm at most :data:`MAX_FORCE` (N)."""
-    f = as_float_array(force, name, shape=(3,))
-    norm = _norm(f)
-    if norm > MAX_FORCE * (1.0 + _SLACK):
-        raise ValueError(
-            f"{name} must have a norm of at most MAX_FORCE = {MAX_FORCE:g} N (the joint-limit "
-            f"guarantee's range, spil.envs.core.disturbances), got {norm:.6g} N"
-        )
-    return f
+    return _bounded_vector(force, name, MAX_FORCE, "MAX_FORCE", "N")
 
 
 def check_velocity_change(velocity_change: ArrayLike, name: str = "velocity_change") -> np.ndarray:
     """``velocity_change`` as a finite (3,) float array of norm at most
     :data:`MAX_VELOCITY_CHANGE` (m/s)."""
-    dv = as_float_array(velocity_change, name, shape=(3,))
-    norm = _norm(dv)
-    if norm > MAX_VELOCITY_CHANGE * (1.0 + _SLACK):
+    return _bounded_vector(velocity_change, name, MAX_VELOCITY_CHANGE, "MAX_VELOCITY_CHANGE", "m/s")
+
+
+def _bounded_vector(value: ArrayLike, name: str, limit: float, what: str, unit: str) -> np.ndarray:
+    v = as_float_array(value, name, shape=(3,))
+    norm = _norm(v)
+    if norm > limit * (1.0 + _SLACK):
         raise ValueError(
-            f"{name} must have a norm of at most MAX_VELOCITY_CHANGE = {MAX_VELOCITY_CHANGE:g} "
-            f"m/s (the joint-limit guarantee's range, spil.envs.core.disturbances), got "
-            f"{norm:.6g} m/s"
+            f"{name} must have a norm of at most {what} = {limit:g} {unit} (the joint-limit "
+            f"guarantee's range, spil.envs.core.disturbances), got {norm:.6g} {unit}"
         )
-    return dv
+    return v
 
 
 def check_budget(pending: list[Disturbance], value: np.ndarray, name: str, *, push: bool) -> None:
@@ -131,7 +127,7 @@ def check_point(
     moment the maxima do not cover."""
     p = as_float_array(position, name, shape=(3,))
     distance = _norm(p - link_origin)
-    if distance > MAX_POINT_DISTANCE:
+    if distance > MAX_POINT_DISTANCE * (1.0 + _SLACK):
         raise ValueError(
             f"{name} must lie within MAX_POINT_DISTANCE = {MAX_POINT_DISTANCE:g} m of the "
             f"pushed link's origin {np.round(link_origin, 4).tolist()}, got {distance:.6g} m away"

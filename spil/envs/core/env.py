@@ -520,6 +520,7 @@ class RobotTaskEnv(LifecycleEnv):
             return
         if duration is None:
             raise ValueError("a force needs a duration (s)")
+        assert force is not None  # exactly one of the two was given
         self._disturb(self._force_disturbance(force, duration, link, position))
 
     def apply_external_force(
@@ -588,6 +589,7 @@ class RobotTaskEnv(LifecycleEnv):
                 f = impulse_force(jac[:3], m, d.velocity_change, self.sim.timestep)
                 self.sim.apply_force(self.robot.name, d.link, f, x.tolist())
                 continue
+            assert d.force is not None  # a force (a push has its velocity change)
             self.sim.apply_force(self.robot.name, d.link, d.force, d.position)
             if d.ticks > 1:
                 kept.append(d._replace(ticks=d.ticks - 1))

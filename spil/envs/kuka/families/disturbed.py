@@ -48,11 +48,10 @@ Observation (``Box``, float32)
 
 References (:mod:`spil.envs.families`)
     ``constant``: no task parameter is observed at the reset (the offset starts at zero),
-    so it is one residual for every episode: :data:`CONSTANT_ACTION`, the best of a small
-    grid on the easy level (the zero residual; the grid and its scores are in the docs
-    page). ``oracle``: privileged knowledge of the true surface motion ``o(t)`` (read from
-    the task, never from the observation), followed with the prior's DS (``u = o_dot + h o``
-    and feedback on the true tool error,
+    so it is one residual for every episode: :data:`CONSTANT_ACTIONS`, the best of a small
+    grid on the easy level. ``oracle``: privileged knowledge of the true surface motion
+    ``o(t)`` (read from the task, never from the observation), followed with the prior's
+    DS (``u = o_dot + h o`` and feedback on the true tool error,
     :meth:`~spil.envs.kuka.families._common.FamilyTask.tracking_action`); it does not use
     the push schedule.
 
@@ -105,8 +104,10 @@ LEVELS = {
     "medium": DisturbanceLevel((0.020, 0.030), 2, 0.2, 1e-3, 1e-2, 1e-3),
     "hard": DisturbanceLevel((0.030, 0.040), 3, 0.3, 2e-3, 2e-2, 2e-3),
 }
-#: the constant reference (module docstring)
-CONSTANT_ACTION = np.zeros(3)
+#: the constant reference per task (module docstring): the best of a grid of 13 residuals
+#: (zero, and +-0.1, +-0.2 along each world axis) by success, then return, over 5 easy
+#: episodes (seeds 50000-50004); each succeeded in 1 of the 5
+CONSTANT_ACTIONS = {"writing": (0.0, 0.1, 0.0), "polishing": (0.0, -0.1, 0.0)}
 
 
 class DisturbedTask(FamilyTask):
@@ -118,6 +119,8 @@ class DisturbedTask(FamilyTask):
     task : SurfaceTask
     difficulty : {"easy", "medium", "hard"}
     reward_type : {"dense", "sparse"}
+    constant_action : (3,) tuple of float
+        The constant reference's residual.
 
     Attributes
     ----------
@@ -129,9 +132,16 @@ class DisturbedTask(FamilyTask):
 
     reset_options = ("surface_motion", "pushes")
 
-    def __init__(self, task: SurfaceTask, difficulty: str = "medium", reward_type: str = "dense"):
+    def __init__(
+        self,
+        task: SurfaceTask,
+        difficulty: str = "medium",
+        reward_type: str = "dense",
+        constant_action: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ):
         super().__init__(task, difficulty, reward_type)
         self.level = LEVELS[self.difficulty]
+        self.constant_action = np.array(constant_action, dtype=float)
         self.motion = np.zeros(5)
         self.pushes = np.zeros((0, 4))
         self._push_steps: dict[int, np.ndarray] = {}
@@ -238,13 +248,13 @@ class DisturbedTask(FamilyTask):
 
     # ------------------------------------------------------------------ references
     def reference_action(self, env: Any, name: str, observation: Any) -> np.ndarray:
-        """``"constant"`` (:data:`CONSTANT_ACTION`) or ``"oracle"`` (the true surface
+        """``"constant"`` (:attr:`constant_action`) or ``"oracle"`` (the true surface
         motion, module docstring)."""
         if name == "oracle":
             return self.tracking_action(env, env.k, self.target)
         if name != "constant":
             raise ValueError(f"name must be 'constant' or 'oracle', got {name!r}")
-        return CONSTANT_ACTION.copy()
+        return self.constant_action.copy()
 
 
 def _unit(rng: np.random.Generator) -> np.ndarray:
@@ -257,13 +267,13 @@ def disturbed_writing(
 ) -> DisturbedTask:
     """The writing task (:class:`~spil.envs.kuka.writing.WritingTask` of ``letter``) with
     surface motion, pushes and sensor noise."""
-    return DisturbedTask(WritingTask(letter), difficulty, reward_type)
+    return DisturbedTask(WritingTask(letter), difficulty, reward_type, CONSTANT_ACTIONS["writing"])
 
 
 def disturbed_polishing(difficulty: str = "medium", reward_type: str = "dense") -> DisturbedTask:
     """The polishing task (:class:`~spil.envs.kuka.polishing.PolishingTask`) with surface
     motion, pushes and sensor noise."""
-    return DisturbedTask(PolishingTask(), difficulty, reward_type)
+    return DisturbedTask(PolishingTask(), difficulty, reward_type, CONSTANT_ACTIONS["polishing"])
 
 
 #: the ids (module docstring; max_episode_steps: the thesis durations at 20 Hz)
