@@ -783,7 +783,8 @@ def disturbance_limits(results: Results) -> str:
     """Joint limits under disturbances at the entry's maxima, per id and action type
     (``results/benchmark_disturbances.json``: the thesis ids;
     ``results/benchmark_disturbances_families.json``: the disturbance family's hard levels)."""
-    reports = [results.load(n) for n in ("benchmark_disturbances", "benchmark_disturbances_families")]
+    names = ("benchmark_disturbances", "benchmark_disturbances_families")
+    reports = [results.load(name) for name in names]
     rows = [
         [
             f"`{case}`",
