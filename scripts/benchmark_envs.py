@@ -342,9 +342,10 @@ def main(argv: list[str] | None = None) -> dict:
     if args.quick:
         args.steps, args.repeats = 300, 3
     ids = [i for i in args.ids.split(",") if i] or list(spil.envs.ENV_IDS)
-    unknown = set(ids) - set(spil.envs.ENV_IDS)
+    registered = [i for i in gym.registry if i.startswith("spil/")]
+    unknown = set(ids) - set(registered)
     if unknown:
-        parser.error(f"unknown ids {sorted(unknown)}; registered: {spil.envs.ENV_IDS}")
+        parser.error(f"unknown ids {sorted(unknown)}; registered: {registered}")
 
     runners = [_Runner(i, lambda i=i: gym.make(i), args.seed) for i in ids]
     if not args.no_panda:

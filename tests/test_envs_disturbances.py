@@ -141,16 +141,18 @@ def test_joint_limits_hold_under_disturbances_at_the_maxima():
 
 
 @pytest.mark.parametrize(
-    ("name", "n_cases"), [("benchmark_disturbances", 2), ("benchmark_disturbances_families", 2)]
+    ("name", "n_cases", "steps"),
+    [("benchmark_disturbances", 2, 100_000), ("benchmark_disturbances_families", 2, 10_000)],
 )
-def test_the_committed_benchmark_has_no_violation(name, n_cases):
-    """The thesis ids with joint actions, and the disturbance family's hard levels."""
+def test_the_committed_benchmark_has_no_violation(name, n_cases, steps):
+    """The thesis ids with joint actions (10^5 steps each), and the disturbance family's
+    hard levels (10^4 steps each: 1.2e5 physics ticks at their 20 Hz)."""
     report = json.loads((ROOT / "results" / f"{name}.json").read_text())
     assert report["max_force_n"] == MAX_FORCE
     assert report["max_velocity_change_m_s"] == MAX_VELOCITY_CHANGE
     assert report["kinds"] == ["push", "force"] and report["violations"] == 0
     assert len(report["envs"]) == n_cases
     for case, out in report["envs"].items():
-        assert out["steps"] == 100_000, case
+        assert out["steps"] == steps, case
         assert out["violations"] == 0 and out["worst_margin_rad"] >= 0.0, case
-        assert out["pushes"] > 1000 and out["forces"] > 500, case
+        assert out["pushes"] > steps / 100 and out["forces"] > steps / 200, case
