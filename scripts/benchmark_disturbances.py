@@ -1,4 +1,4 @@
-"""Joint limits under disturbances at the entry's maximum: 10^5 steps per KUKA id.
+"""Joint limits under disturbances at the entry's maximum (default 10^5 steps per KUKA id).
 
 Each id is driven through :meth:`RobotTaskEnv.apply_disturbance
 <spil.envs.core.env.RobotTaskEnv.apply_disturbance>` with disturbances at exactly its maxima

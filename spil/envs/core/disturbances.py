@@ -33,11 +33,12 @@ the tool from the shoulder), and an impulse ``dv`` has to be braked within the g
 margin (0.03 rad) at the deceleration those limits allow. The maxima keep both inside with
 room (300 N with pushes of 1 m/s already put joints past their limits under
 ``joint_tanh`` box-edge actions). ``scripts/benchmark_disturbances.py`` drives the KUKA ids
-for 10^5 steps each with held box-edge, random and huge actions under random disturbances
-at exactly the maxima (random directions, links, durations and times) and finds no joint
-past its URDF limit (``results/benchmark_disturbances.json``); the test suite runs a
-shorter version of it. Beyond the maxima the guarantee is not claimed, so the entry refuses
-them (``ValueError`` naming the argument); non-finite values are refused too.
+(10^5 steps each by default; the committed run's steps are in its JSON) with held
+box-edge, random and huge actions under random disturbances at exactly the maxima (random
+directions, links, points, durations and times) and finds no joint past its URDF limit
+(``results/benchmark_disturbances.json``); the test suite runs a shorter version of it.
+Beyond the maxima the guarantee is not claimed, so the entry refuses them (``ValueError``
+naming the argument); non-finite values are refused too.
 """
 
 from __future__ import annotations
