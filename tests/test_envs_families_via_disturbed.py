@@ -164,8 +164,13 @@ def test_the_disturbed_surface_moves_and_its_target_follows():
         np.testing.assert_allclose(u.sim.base_position("board") - board, motion[2:], atol=1e-12)
         np.testing.assert_allclose(info["target_position"] - u.track.means[40], motion[2:])
         assert info["target_error"] > 1.0 and not info["is_success"]  # the prior alone
-        # the observed offset, noisy at medium (1 mm per axis)
+        # the observed offset, tool point and joints, noisy at medium (1 mm, 1e-3 rad)
         assert np.all(np.abs(obs[-3:] * 0.02 - motion[2:]) < 0.006)
+        x_error = obs[14:17] - info["tool_position"]
+        assert 0.0 < np.abs(x_error).max() < 0.006
+        q_error = obs[:7] - _positions(u)
+        assert 0.0 < np.abs(q_error).max() < 0.006
+        assert not np.array_equal(obs[:7], env.step(np.zeros(3))[0][:7])  # drawn per step
     finally:
         env.close()
 

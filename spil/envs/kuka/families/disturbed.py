@@ -147,6 +147,7 @@ class DisturbedTask(FamilyTask):
         self._push_steps: dict[int, np.ndarray] = {}
         self._rng = np.random.default_rng(0)
         self._low = self._high = np.zeros(0, dtype=np.float32)
+        self._noise = np.zeros(0)
         self._n = 0
 
     # ------------------------------------------------------------- the episode's scene
@@ -229,21 +230,21 @@ class DisturbedTask(FamilyTask):
         bound = np.full(3, _OFFSET_BOUND, dtype=np.float32)
         self._low = low = np.concatenate([base.low, -bound])
         self._high = high = np.concatenate([base.high, bound])
+        # the noise's standard deviation per entry: base = [q (n), q_dot (n), x (3), phase,
+        # the task's entries], then the offset
+        lv, n_task = self.level, len(self.observation_bounds()[0])
+        n = (base.shape[0] - 4 - n_task) // 2
+        self._noise = noise = np.zeros(low.shape[0])
+        noise[:n], noise[n : 2 * n] = lv.noise_q, lv.noise_dq
+        noise[2 * n : 2 * n + 3] = lv.noise_x
+        noise[-3:] = lv.noise_x / OFFSET_SCALE
         return spaces.Box(low, high, dtype=np.float32)
 
     def observe(self, episode: Episode, k: int, figures: StepFigures) -> Any:
         obs = np.concatenate([figures.observation, self.offset / OFFSET_SCALE])
         lv = self.level
         if lv.noise_x > 0.0:
-            n = (obs.shape[0] - 3 - 23) // 2  # the robot's joints (base: 2n + 23 entries)
-            scale = np.zeros(obs.shape[0])
-            scale[:n], scale[n : 2 * n], scale[2 * n : 2 * n + 3] = (
-                lv.noise_q,
-                lv.noise_dq,
-                lv.noise_x,
-            )
-            scale[-3:] = lv.noise_x / OFFSET_SCALE
-            obs = obs + scale * self._rng.standard_normal(obs.shape[0])
+            obs = obs + self._noise * self._rng.standard_normal(obs.shape[0])
         return np.clip(obs, self._low, self._high).astype(np.float32)
 
     # ------------------------------------------------------------------ references
