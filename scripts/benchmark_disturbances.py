@@ -5,17 +5,17 @@ Each id is driven through :meth:`RobotTaskEnv.apply_disturbance
 (:mod:`spil.envs.core.disturbances`): at every step, with probability ``--rate``, either a
 push (a tool velocity change of norm ``MAX_VELOCITY_CHANGE`` in a uniformly random
 direction) or a force of norm ``MAX_FORCE`` in a random direction on a random link (the
-elbow to the tool), half of them at a point ``MAX_POINT_DISTANCE`` from the link's origin
-in a random direction, for a random duration of 0.05-0.5 s, unless one of that kind is still
-pending (the maxima bound the sum of what acts at once, so the entry would refuse it). The
-actions cycle by episode through a held box-edge sign pattern, uniform random actions, and
-huge (+-1e6, clipped) ones, as the joint-limit tests do. After every step the joint
-positions are read straight from pybullet and the smallest distance to a URDF limit is
-kept; a step with a joint past a limit is a violation.
+elbow to the tool; half of them on the tool at the tool point, scaled down to the moment
+``MAX_MOMENT`` about the tool's centre of mass), for a random duration of 0.05-0.5 s, unless one of
+that kind is still pending (the maxima bound the sum of what acts at once, so the entry
+would refuse it). The actions cycle by episode through a held box-edge sign pattern,
+uniform random actions, and huge (+-1e6, clipped) ones, as the joint-limit tests do. After
+every step the joint positions are read straight from pybullet and the smallest distance to
+a URDF limit is kept; a step with a joint past a limit is a violation.
 
 The cases: the thesis ids with ``joint_tanh`` actions (held box-edge actions park joints on
 the guard's edge), and the disturbance family's hard levels with their residual actions
-(their own pushes of 0.3 m/s come on top of the script's).
+(their own pushes of 0.2 m/s come on top of the script's).
 
 Output (``--json``): per id the steps, episodes, pushes and forces applied, violations,
 the worst URDF margin (rad) and the steps the guard reported saturated.
@@ -37,11 +37,11 @@ import gymnasium as gym
 import numpy as np
 
 import spil.envs  # noqa: F401  (registers the ids)
-from spil.envs.core.disturbances import MAX_FORCE, MAX_POINT_DISTANCE, MAX_VELOCITY_CHANGE
+from spil.envs.core.disturbances import MAX_FORCE, MAX_MOMENT, MAX_VELOCITY_CHANGE
 from spil.envs.families import LEVELS
 
 # (id, action type, level): the thesis ids with joint actions (box-edge actions park joints on
-# the guard's edge), the disturbance family's hard levels (their own pushes of 0.3 m/s on top)
+# the guard's edge), the disturbance family's hard levels (their own pushes of 0.2 m/s on top)
 CASES = (
     ("spil/KukaWriting-v0", "joint_tanh", ""),
     ("spil/KukaPolishing-v0", "joint_tanh", ""),
@@ -70,12 +70,15 @@ def disturb_at_maximum(env, rng: np.random.Generator, kinds: tuple[str, ...] = K
         env.apply_disturbance(velocity_change=MAX_VELOCITY_CHANGE * _unit(rng))
         return "push"
     link = int(rng.integers(env.robot.joint_indices[3], env.robot.link_indices[-1] + 1))
-    position = None
-    if rng.random() < 0.5:  # at a point up to the entry's largest distance from the link
-        origin = np.array(env.sim.client.getLinkState(env.robot.body, link)[4])
-        position = origin + MAX_POINT_DISTANCE * _unit(rng)
+    position, force = None, MAX_FORCE * _unit(rng)
+    if rng.random() < 0.5:  # on the tool at the tool point, at the largest moment allowed
+        link = env.robot.tool_link
+        position = env.robot.tool_position()
+        com = np.array(env.sim.client.getLinkState(env.robot.body, link)[0])
+        lever = float(np.linalg.norm(np.cross(position - com, force / MAX_FORCE)))
+        force = force * min(1.0, MAX_MOMENT / (MAX_FORCE * lever))
     env.apply_disturbance(
-        force=MAX_FORCE * _unit(rng),
+        force=force,
         duration=float(rng.uniform(0.05, 0.5)),
         link=link,
         position=position,

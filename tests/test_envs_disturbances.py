@@ -42,8 +42,8 @@ def test_the_maxima_and_what_is_refused():
     )
     with pytest.raises(ValueError, match="force must have a norm of at most MAX_FORCE = 150 N"):
         check_force([0.0, 0.0, MAX_FORCE * 1.001])
-    with pytest.raises(ValueError, match=r"at most MAX_VELOCITY_CHANGE = 0.3 m/s"):
-        check_velocity_change([0.31, 0.0, 0.0])
+    with pytest.raises(ValueError, match=r"at most MAX_VELOCITY_CHANGE = 0.2 m/s"):
+        check_velocity_change([0.21, 0.0, 0.0])
     with pytest.raises(ValueError, match="NaN or inf"):
         check_force([np.inf, 0.0, 0.0])
     with pytest.raises(ValueError, match="velocity_change contains NaN"):

@@ -217,7 +217,7 @@ def test_the_references_on_one_hard_episode(family):
 
 @pytest.mark.parametrize("env_id", [VIA_IDS[0], DISTURBED_IDS[0], DISTURBED_IDS[2]])
 def test_hard_levels_keep_the_joint_limits_under_held_box_edge_actions(env_id):
-    """Held box-edge residuals (and the hard level's pushes at their 0.3 m/s); the longer
+    """Held box-edge residuals (and the hard level's pushes at their 0.2 m/s); the longer
     version is scripts/benchmark_disturbances.py (results/benchmark_disturbances*.json)."""
     env = gym.make(env_id, difficulty="hard").unwrapped
     lim = env.robot.limits

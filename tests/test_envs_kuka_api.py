@@ -172,7 +172,7 @@ def test_external_forces_are_validated_and_keep_their_own_position():
             u.apply_external_force([np.nan, 0.0, 0.0], 0.1)
         assert u._external == []  # nothing was queued by the refused calls
         # a push at a point, then one at the link's centre of mass, both pending at once
-        u.apply_external_force([0.0, 0.0, 40.0], 0.05, link=7, position=u._x + [0.0, 0.0, 0.1])
+        u.apply_external_force([0.0, 15.0, 0.0], 0.05, link=7, position=u._x)
         u.apply_external_force([0.0, 0.0, 40.0], 0.1)
         for _ in range(15):
             obs, reward, *_ = env.step(np.zeros(3))
@@ -181,8 +181,10 @@ def test_external_forces_are_validated_and_keep_their_own_position():
         # beyond the maxima of the joint-limit guarantee: refused where it enters
         with pytest.raises(ValueError, match="force must have a norm of at most MAX_FORCE"):
             u.apply_external_force([1e300, 0.0, 0.0], 0.1)
-        with pytest.raises(ValueError, match="position must lie within MAX_POINT_DISTANCE"):
+        with pytest.raises(ValueError, match="moment .* must be at most MAX_MOMENT = 2 N m"):
             u.apply_external_force([10.0, 0.0, 0.0], 0.1, position=[0.0, 1e300, 0.0])
+        with pytest.raises(ValueError, match="MAX_MOMENT"):
+            u.apply_external_force([10.0, 0.0, 0.0], 0.1, position=u._x)  # far from the elbow
         assert u._external == []
         obs, _ = env.reset(seed=0)  # reset restores a valid state
         assert np.all(np.isfinite(obs)) and np.isfinite(env.step(np.zeros(3))[1])

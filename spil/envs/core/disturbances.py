@@ -11,8 +11,9 @@ force
     ``F`` (N, world frame) on a link (default the elbow) or at a world point, re-applied at
     every physics tick for ``duration`` s (pybullet clears external forces after each step).
     ``|F| <= MAX_FORCE`` (150 N) for the sum of the forces pending at once; a given point
-    lies within ``MAX_POINT_DISTANCE`` (0.3 m) of the link's origin (a farther point would
-    add a moment beyond the maxima).
+    is such that the force's moment about the link's centre of mass is at most
+    ``MAX_MOMENT`` (2 N m; larger moments spin the light wrist links faster than the guard
+    can brake).
 push
     A velocity change ``dv`` (m/s, world frame) of the tool point: an impulse applied as the
     one-tick force at the tool point ``F = Lambda(q) dv / dt`` with
@@ -21,7 +22,7 @@ push
     acts). Over that tick the joint velocities change by ``dt M^-1 J^T F = M^-1 J^T Lambda dv``,
     which moves the (free) tool point by exactly ``J M^-1 J^T Lambda dv = dv``; contacts and
     the controller's torques act on top of it, as on a real push. ``|dv| <= MAX_VELOCITY_CHANGE``
-    (0.3 m/s) for the sum of the pushes pending at once (they act at the next tick).
+    (0.2 m/s) for the sum of the pushes pending at once (they act at the next tick).
 
 Why these maxima (the joint-limit guarantee)
 --------------------------------------------
@@ -31,8 +32,10 @@ as the torque it needs stays within the effort limits (300 N m per joint on the 
 force of ``F`` at the tool asks for ``|J^T F|`` of up to about 0.8 m ``|F|`` (the reach of
 the tool from the shoulder), and an impulse ``dv`` has to be braked within the guard's
 margin (0.03 rad) at the deceleration those limits allow. The maxima keep both inside with
-room (300 N with pushes of 1 m/s already put joints past their limits under
-``joint_tanh`` box-edge actions). ``scripts/benchmark_disturbances.py`` drives the KUKA ids
+room: under ``joint_tanh`` box-edge actions, 300 N with pushes of 1 m/s, overlapping
+forces of 150 N each, forces at points 0.15-0.3 m from their link's origin, 150 N at the
+tool point of the tool link (15 N m about its centre of mass) and pushes of 0.3 m/s all put
+joints past their limits. ``scripts/benchmark_disturbances.py`` drives the KUKA ids
 (10^5 steps each by default; the committed run's steps are in its JSON) with held
 box-edge, random and huge actions under random disturbances at exactly the maxima (random
 directions, links, points, durations and times) and finds no joint past its URDF limit
@@ -54,8 +57,8 @@ if TYPE_CHECKING:
     from spil.envs.core.robot import ArmRobot
 
 MAX_FORCE = 150.0  # N, the largest external force (any link or point)
-MAX_VELOCITY_CHANGE = 0.3  # m/s, the largest velocity change of the tool point by one push
-MAX_POINT_DISTANCE = 0.3  # m, from the pushed link's origin to a force's point
+MAX_VELOCITY_CHANGE = 0.2  # m/s, the largest velocity change of the tool point by one push
+MAX_MOMENT = 2.0  # N m, a force's moment about its link's centre of mass
 _SLACK = 1e-9  # relative rounding allowance at the maxima
 
 
@@ -121,17 +124,18 @@ def check_budget(pending: list[Disturbance], value: np.ndarray, name: str, *, pu
 
 
 def check_point(
-    position: ArrayLike, link_origin: np.ndarray, name: str = "position"
+    position: ArrayLike, force: np.ndarray, centre_of_mass: np.ndarray, name: str = "position"
 ) -> list[float]:
-    """``position`` as 3 floats within :data:`MAX_POINT_DISTANCE` (m) of ``link_origin``
-    (the pushed link's position when the force is given): a force further out would add a
-    moment the maxima do not cover."""
+    """``position`` as 3 floats where ``force`` has a moment of at most :data:`MAX_MOMENT`
+    (N m) about the pushed link's centre of mass: a larger moment spins the light wrist
+    links faster than the guard can brake within the limits."""
     p = as_float_array(position, name, shape=(3,))
-    distance = _norm(p - link_origin)
-    if distance > MAX_POINT_DISTANCE * (1.0 + _SLACK):
+    r = p - centre_of_mass
+    moment = _norm(np.cross(r / max(_norm(r), 1.0), force)) * max(_norm(r), 1.0)
+    if moment > MAX_MOMENT * (1.0 + _SLACK):
         raise ValueError(
-            f"{name} must lie within MAX_POINT_DISTANCE = {MAX_POINT_DISTANCE:g} m of the "
-            f"pushed link's origin {np.round(link_origin, 4).tolist()}, got {distance:.6g} m away"
+            f"{name}: the force's moment about the pushed link's centre of mass must be at "
+            f"most MAX_MOMENT = {MAX_MOMENT:g} N m, got {moment:.6g} N m"
         )
     return p.tolist()
 

@@ -480,15 +480,16 @@ class RobotTaskEnv(LifecycleEnv):
             How long the force lasts (s), in ``(0, MAX_DURATION]`` (a force only).
         velocity_change : array_like, shape (3,), optional
             A push: the tool point's velocity change (m/s, world frame), norm at most
-            :data:`~spil.envs.core.disturbances.MAX_VELOCITY_CHANGE` (0.3 m/s), applied as
+            :data:`~spil.envs.core.disturbances.MAX_VELOCITY_CHANGE` (0.2 m/s), applied as
             the one-tick impulse ``Lambda dv / dt`` at the tool point.
         link : int, optional
             Link the force acts on, ``-1`` (base) to the last link; default the fourth
             movable link (the elbow). A force only.
         position : array_like, shape (3,), optional
-            Finite world point the force is applied at (m), within
-            :data:`~spil.envs.core.disturbances.MAX_POINT_DISTANCE` (0.3 m) of the link's
-            origin now; default the link's centre of mass at each tick. Each force keeps
+            Finite world point the force is applied at (m), where its moment about the
+            link's centre of mass now is at most
+            :data:`~spil.envs.core.disturbances.MAX_MOMENT` (2 N m); default the link's
+            centre of mass at each tick. Each force keeps
             its own point, so forces with and without one can overlap. A force only.
 
         Raises
@@ -551,12 +552,12 @@ class RobotTaskEnv(LifecycleEnv):
         pos = None
         if position is not None:
             c, body = self.sim.bullet, self.robot.body
-            origin = (
+            com = (
                 c.getBasePositionAndOrientation(body)[0]
                 if link == -1
-                else c.getLinkState(body, int(link))[4]
+                else c.getLinkState(body, int(link))[0]
             )
-            pos = check_point(position, np.array(origin))
+            pos = check_point(position, f, np.array(com))
         return Disturbance(int(link), f, ticks, pos)
 
     @property

@@ -15,7 +15,7 @@ pushes
     ``n_push`` velocity changes of the tool point, norm ``push`` (m/s) in uniformly random
     directions, at distinct steps uniform in ``[0.1 K, 0.9 K]``, through the env's one
     disturbance entry (:meth:`~spil.envs.core.env.RobotTaskEnv.apply_disturbance`, within
-    its maximum of 0.3 m/s, so the joint limits hold; a push the user has pending at the
+    its maximum of 0.2 m/s, so the joint limits hold; a push the user has pending at the
     same tick leaves the family's push only what remains of that maximum).
 sensor noise
     Gaussian noise on the observed ``q`` (rad), ``q_dot`` (rad/s), tool point and surface
@@ -26,8 +26,8 @@ sensor noise
 level    ``|o_s|`` (cm)    pushes                    noise (q, q_dot, positions)
 =======  ================  ========================  =====================================
 easy     1.0 - 2.0         1 of 0.1 m/s              none
-medium   2.0 - 3.0         2 of 0.2 m/s              1e-3 rad, 1e-2 rad/s, 1 mm
-hard     3.0 - 4.0         3 of 0.3 m/s              2e-3 rad, 2e-2 rad/s, 2 mm
+medium   2.0 - 3.0         2 of 0.15 m/s             1e-3 rad, 1e-2 rad/s, 1 mm
+hard     3.0 - 4.0         3 of 0.2 m/s              2e-3 rad, 2e-2 rad/s, 2 mm
 =======  ================  ========================  =====================================
 
 Hard is near the edge of what the oracle does: holding the tool ``o`` away from the prior's
@@ -101,8 +101,8 @@ class DisturbanceLevel:
 
 LEVELS = {
     "easy": DisturbanceLevel((0.010, 0.020), 1, 0.1, 0.0, 0.0, 0.0),
-    "medium": DisturbanceLevel((0.020, 0.030), 2, 0.2, 1e-3, 1e-2, 1e-3),
-    "hard": DisturbanceLevel((0.030, 0.040), 3, 0.3, 2e-3, 2e-2, 2e-3),
+    "medium": DisturbanceLevel((0.020, 0.030), 2, 0.15, 1e-3, 1e-2, 1e-3),
+    "hard": DisturbanceLevel((0.030, 0.040), 3, 0.2, 2e-3, 2e-2, 2e-3),
 }
 #: the constant reference per task (module docstring): the best of a grid of 13 residuals
 #: (zero, and +-0.1, +-0.2 along each world axis) by success, then return, over 5 easy
