@@ -99,7 +99,7 @@ def test_a_push_on_the_free_arm_changes_the_tool_velocity_by_dv():
         q = robot.home.copy()
         robot.set_joint_positions(q)
         assert robot.tool_position()[2] > 0.25  # clear of the board
-        dv = np.array([0.1, -0.2, 0.15])
+        dv = np.array([0.08, -0.12, 0.1])
         _, _, jac = robot.tool_kinematics()
         v0 = jac[:3] @ robot.joint_state()[1]
         env.apply_disturbance(velocity_change=dv)
@@ -119,7 +119,7 @@ def test_copies_replay_the_disturbances():
     try:
         env.reset(seed=0)
         env.step(np.zeros(3))
-        env.apply_disturbance(velocity_change=[0.0, 0.2, 0.1])
+        env.apply_disturbance(velocity_change=[0.0, 0.15, 0.1])
         env.apply_disturbance(force=[0.0, 0.0, 100.0], duration=0.1)
         env.step(np.zeros(3))
         clone = copy.deepcopy(env)
