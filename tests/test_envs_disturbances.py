@@ -142,10 +142,10 @@ def test_joint_limits_hold_under_disturbances_at_the_maxima():
 
 @pytest.mark.parametrize(
     ("name", "n_cases", "steps"),
-    [("benchmark_disturbances", 2, 20_000), ("benchmark_disturbances_families", 2, 10_000)],
+    [("benchmark_disturbances", 2, 100_000), ("benchmark_disturbances_families", 2, 10_000)],
 )
 def test_the_committed_benchmark_has_no_violation(name, n_cases, steps):
-    """The thesis ids with joint actions (2 x 10^4 steps each in the committed run), and the
+    """The thesis ids with joint actions (10^5 steps each), and the
     disturbance family's hard levels (10^4 steps each, 1.2e5 physics ticks at 20 Hz)."""
     report = json.loads((ROOT / "results" / f"{name}.json").read_text())
     assert report["max_force_n"] == MAX_FORCE
