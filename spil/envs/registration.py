@@ -32,6 +32,8 @@ from typing import TYPE_CHECKING, Any
 
 import gymnasium
 
+from spil.envs.icub import family as icub_family
+
 if TYPE_CHECKING:
     from spil.envs.core.env import RobotTaskEnv
 
@@ -114,11 +116,12 @@ _ROBOTS: set[str] = set()
 
 def register_envs() -> None:
     """Register every row of the tables (idempotent)."""
-    for env_id, entry_point, kwargs, max_steps in _ENV_TABLE:
+    for env_id, entry_point, kwargs, max_steps in _ENV_TABLE + icub_family.ENV_ROWS:
         if env_id not in gymnasium.registry:
             gymnasium.register(
                 id=env_id, entry_point=entry_point, kwargs=dict(kwargs), max_episode_steps=max_steps
             )
+    icub_family.register_family_entries()
     for row in _TASK_TABLE + _RL_TABLE:
         register_task(row)
 

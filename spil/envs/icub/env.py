@@ -176,6 +176,7 @@ class ICubSequencingEnv(LifecycleEnv):
         self._z = task.z0
         self._q = task.ik.to_joint(task.z0)
         self._x, self._jac = task.x0, task.jac0
+        self._target = task.reference.cartesian_mean[0]
         self._sim_stale = True
 
     def _init_observation(self) -> None:
@@ -257,7 +258,7 @@ class ICubSequencingEnv(LifecycleEnv):
 
     def _info(self) -> dict:
         margins = np.minimum(self._q - self.task.lower, self.task.upper - self._q)
-        err = self._x - self.task.reference.cartesian_mean[self._step]
+        err = self._x - self._target
         cartesian_error = float(np.sqrt(err @ err))
         self._tracking_held &= cartesian_error <= SUCCESS_CARTESIAN_ERROR
         return {
@@ -290,7 +291,20 @@ class ICubSequencingEnv(LifecycleEnv):
         self._sim_stale = True
         self._j_kl = 0.0
         self._tracking_held = True
+        self._target = task.reference.cartesian_mean[0]
+        self._start_episode()
         return self._observation(), self._info()
+
+    def _start_episode(self) -> None:
+        """Draw what varies per episode (after the reset, ``np_random`` seeded); none here."""
+
+    def _command(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The hand target of the next step and the normalised null-space action."""
+        return self.task.reference.cartesian_mean[self._step + 1], action
+
+    def _reward(self, kl: float, info: dict) -> float:
+        """The step's reward from its ``KL_t`` and ``info``: ``-KL_t`` (10.6)."""
+        return -kl
 
     def step(self, action: ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict]:
         self._check_open()
@@ -304,13 +318,9 @@ class ICubSequencingEnv(LifecycleEnv):
         self._record("step", a.copy())
         task = self.task
         i = self._step
+        self._target, null_action = self._command(a)
         self._z, self._q, self._x, self._jac, n_corr = task.ik.step(
-            self._z,
-            self._x,
-            self._jac,
-            task.reference.cartesian_mean[i + 1],
-            task.null_velocity(a),
-            task.dt,
+            self._z, self._x, self._jac, self._target, task.null_velocity(null_action), task.dt
         )
         self._step = i + 1
         kl = task.kl_step(i + 1, self._q, self._jac)
@@ -320,7 +330,7 @@ class ICubSequencingEnv(LifecycleEnv):
         info["kl"] = kl
         info["ik_corrections"] = n_corr
         truncated = self._step >= self.n_steps
-        return self._observation(), -kl, False, truncated, info
+        return self._observation(), self._reward(kl, info), False, truncated, info
 
     @property
     def sim(self) -> BulletSim:
