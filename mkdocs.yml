@@ -16,6 +16,7 @@ nav:
       - KUKA writing: envs/kuka-writing.md
       - KUKA polishing: envs/kuka-polishing.md
       - iCub sequencing: envs/icub-sequencing.md
+      - iCub sequencing, varied: envs/icub-sequencing-varied.md
       - Varied and goal ids (RL benchmark): envs/rl-benchmark.md
   - Guides:
       - Imitation: guides/imitation.md

@@ -331,7 +331,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--json", default=None, help="write the results here (else print only)")
     parser.add_argument("--steps", type=int, default=2000, help="steps per round")
     parser.add_argument("--repeats", type=int, default=5, help="rounds")
-    parser.add_argument("--ids", default="", help="comma-separated subset of the spil ids")
+    parser.add_argument(
+        "--ids", default="", help="comma-separated registered spil/ ids (default ENV_IDS)"
+    )
     parser.add_argument("--no-panda", action="store_true", help="skip PandaReach-v3")
     parser.add_argument("--quick", action="store_true", help="300 steps x 3 rounds")
     parser.add_argument(
@@ -342,9 +344,10 @@ def main(argv: list[str] | None = None) -> dict:
     if args.quick:
         args.steps, args.repeats = 300, 3
     ids = [i for i in args.ids.split(",") if i] or list(spil.envs.ENV_IDS)
-    unknown = set(ids) - set(spil.envs.ENV_IDS)
+    registered = [i for i in gym.registry if i.startswith("spil/")]
+    unknown = set(ids) - set(registered)
     if unknown:
-        parser.error(f"unknown ids {sorted(unknown)}; registered: {spil.envs.ENV_IDS}")
+        parser.error(f"unknown ids {sorted(unknown)}; registered: {sorted(registered)}")
 
     runners = [_Runner(i, lambda i=i: gym.make(i), args.seed) for i in ids]
     if not args.no_panda:

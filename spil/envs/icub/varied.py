@@ -17,14 +17,24 @@ Distribution (per level, the ``difficulty`` keyword; half widths ``w`` in m)
     :data:`RELEASE_TIME`: at ``h = h_0, d = d_0`` this is the thesis task.
 
 Action ``Box(-1, 1, (3 + d,), float32)``
-    ``a[:3]``: a velocity of the hand target's offset ``o`` from the blended prior path,
-    ``o <- clip(o + a[:3] v dt, -w, w)`` (``v = max_residual_speed``, 0.1 m/s; the box
-    keeps the target where the arm reaches it); the hand follows ``mu_t + o`` by the
-    closed-loop IK (10.3). ``a[3:]``: the null-space velocity of the thesis id.
+    ``a[:3]``: a velocity of ``delta``, the offset of the pick-and-place task's reference,
+    ``delta <- clip(delta + a[:3] v dt, -w, w)`` (``v = max_residual_speed``, 0.1 m/s);
+    the hand target is the blend (10.2) of the moved pick-and-place mean and the cleaning
+    mean, ``mu_t + Sigma_t pi_1 Sigma_1^{-1} delta`` (the blend is linear in the task
+    means), no lower than the hand on the table (2.5 cm above its top) or the prior path
+    where that is lower. While cleaning dominates the hand therefore stays on the cleaning
+    path, and the box keeps the target where the arm can reach it. The hand follows the
+    target by the closed-loop IK (10.3). ``a[3:]``: the null-space velocity of the thesis id.
 
 Observation (float32, finite bounds)
     The thesis id's (phase, ``q``, hand, blended hand mean, activations, the tasks' joint
-    means; the hand minus the blended mean is the offset ``o``), then ``h`` (3) and ``d`` (3).
+    means), then ``delta`` (3), ``h`` (3) and ``d`` (3).
+
+Limits
+    The tanh joint space keeps every joint inside its limits for every action. Held
+    box-edge actions on the hard level (``scripts/check_icub_varied.py``) can carry the
+    target to the edge of the workspace, where for about 1 % of the sign patterns the IK
+    loses the hand's path (the tracking test then fails the episode).
 
 Success (``info["is_success"]``, every step: no test failed so far)
     the hand within :data:`REACH_TOLERANCE` (2 cm) of ``h`` at the grasp step and of ``d``
@@ -41,10 +51,11 @@ Rewards (``reward_type``)
 
 References (:meth:`ICubSequencingVariedEnv.reference_action`)
     ``"constant"``: from the observed ``h, d`` only, the constant target velocity whose
-    ramp ``o_i = i c`` is closest (least squares) to the two offsets at the grasp and
+    ramp ``delta_i = i c`` is closest (least squares) to the two offsets at the grasp and
     release steps, and no null-space motion; ``"oracle"``: the true positions
-    (:meth:`ICubSequencingVariedEnv.scene`), the pick-and-place reference moved by a
-    via-point bump (:func:`via_point_offsets`) and blended again by (10.2), plus the
+    (:meth:`ICubSequencingVariedEnv.scene`), ``delta`` driven along the via-point bumps of
+    :func:`via_point_offsets` (the pick-and-place reference adapted to the two positions,
+    blended again by (10.2)), plus the
     prior's posture feedback in the null space
     (:meth:`spil.envs.icub.task.SequencingTask.posture_feedback_actions`).
 """
@@ -58,7 +69,7 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike
 
 from spil._util.checks import check_choice, check_real
-from spil.envs.icub.env import SUCCESS_MEAN_KL, ICubSequencingEnv
+from spil.envs.icub.env import SUCCESS_MEAN_KL, TABLE_TOP, ICubSequencingEnv
 
 __all__ = [
     "DIFFICULTIES",
@@ -74,6 +85,7 @@ DIFFICULTIES = tuple(HALF_WIDTHS)
 REWARD_TYPES = ("dense", "sparse")
 REACH_TOLERANCE = 0.02  # m, hand to handover at the grasp, to destination at the release
 MAX_RESIDUAL_SPEED = 0.1  # m/s of a unit Cartesian action
+HAND_ABOVE_TABLE = 0.025  # m, the hand holding the sponge on the table (the demonstrations')
 ERROR_CLIP = 10.0  # bound of the dense reward's reach term (in tolerances)
 # the pick-and-place clock (s; the demonstrations' keypoints): the hand reaches the handover,
 # grasps, is placed at the destination, releases
@@ -162,12 +174,13 @@ class ICubSequencingVariedEnv(ICubSequencingEnv):
         last = task.n_steps
         ahead = np.minimum(np.arange(1, last + 1) + _POSTURE_LOOKAHEAD, last)
         self._posture_goals = task.ik.to_internal(task._mix_mean[ahead])
+        self._floor = np.minimum(ref.cartesian_mean[:, 2], TABLE_TOP + HAND_ABOVE_TABLE)
         d = task.n_joints
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3 + d,), dtype=np.float32)
         w = np.array([self.half_width] * 3)
         box = np.concatenate([self.nominal_handover - w, self.nominal_destination - w])
-        low = np.concatenate([self._obs_low, box])
-        high = np.concatenate([self._obs_high, box + 2 * np.concatenate([w, w])])
+        low = np.concatenate([self._obs_low, -w, box])
+        high = np.concatenate([self._obs_high, w, box + 2 * np.concatenate([w, w])])
         self._obs_low, self._obs_high = low, high
         self.observation_space = spaces.Box(
             low.astype(np.float32), high.astype(np.float32), dtype=np.float32
@@ -183,14 +196,15 @@ class ICubSequencingVariedEnv(ICubSequencingEnv):
         self._destination[:2] += rng.uniform(-w, w, size=2)
         self._sponge_position = self._handover.copy()
         self._offset = np.zeros(3)
+        self._released_at = self._handover
         self._reach_errors = [np.inf, np.inf]  # until their steps
         self._oracle_plan: np.ndarray | None = None
         self._scene_obs = np.concatenate([self._handover, self._destination]).astype(np.float32)
 
     def scene(self) -> dict[str, np.ndarray]:
         """The episode's true task parameters (what the oracle reads): ``handover``,
-        ``destination`` (m, world frame) and the target's current ``offset`` from the
-        blended prior path."""
+        ``destination`` (m, world frame) and the current ``offset`` ``delta`` of the
+        pick-and-place reference."""
         return {
             "handover": self._handover.copy(),
             "destination": self._destination.copy(),
@@ -203,10 +217,14 @@ class ICubSequencingVariedEnv(ICubSequencingEnv):
         )
         w = self.half_width
         self._offset = np.minimum(np.maximum(self._offset + step, -w), w)
-        return self.task.reference.cartesian_mean[self._step + 1] + self._offset, action[3:]
+        i = self._step + 1
+        target = self.task.reference.cartesian_mean[i] + self._pp_gain[i] @ self._offset
+        target[2] = max(target[2], self._floor[i])  # the hand does not go into the table
+        return target, action[3:]
 
     def _observation(self) -> np.ndarray:
-        return np.concatenate([super()._observation(), self._scene_obs])
+        offset = self._offset.astype(np.float32)
+        return np.concatenate([super()._observation(), offset, self._scene_obs])
 
     def _goal_error(self, which: int) -> float:
         goal = self._handover if which == 0 else self._destination
@@ -219,6 +237,8 @@ class ICubSequencingVariedEnv(ICubSequencingEnv):
         for which, at in enumerate((self.grasp_step, self.release_step)):
             if step == at:
                 self._reach_errors[which] = self._goal_error(which)
+        if step == self.release_step:  # the sponge stays where the hand released it
+            self._released_at = self._x - np.array([0.0, 0.0, 0.02])
         reached = all(
             step < at or err <= REACH_TOLERANCE
             for at, err in zip((self.grasp_step, self.release_step), self._reach_errors)
@@ -244,10 +264,9 @@ class ICubSequencingVariedEnv(ICubSequencingEnv):
         ``"constant"`` reads only the observed handover and destination (the last six
         entries of ``observation``): the target velocity ``c`` minimising
         ``|i_g c - Delta_h|^2 + |i_r c - Delta_d|^2`` (grasp and release steps ``i_g``,
-        ``i_r``), no null-space motion. ``"oracle"`` reads :meth:`scene`: the target
-        velocity that moves the offset onto ``Sigma_bar pi_1 Sigma_1^{-1} delta`` (the
-        pick-and-place mean moved by :func:`via_point_offsets` and blended again), and
-        the posture feedback of
+        ``i_r``), no null-space motion. ``"oracle"`` reads :meth:`scene`: the velocity
+        that moves ``delta`` onto :func:`via_point_offsets` of the true positions at the
+        next step, and the posture feedback of
         :meth:`~spil.envs.icub.task.SequencingTask.posture_feedback_actions` in the null
         space. Both clip to the action box.
 
@@ -274,7 +293,7 @@ class ICubSequencingVariedEnv(ICubSequencingEnv):
         return np.clip(out, -1.0, 1.0).astype(np.float32)
 
     def _oracle_offsets(self) -> np.ndarray:
-        """The oracle's target offsets on the grid (T + 1, 3), built once per episode."""
+        """The oracle's ``delta`` on the grid (T + 1, 3), built once per episode."""
         if self._oracle_plan is None:
             ref = self.task.reference
             delta = via_point_offsets(
@@ -283,7 +302,7 @@ class ICubSequencingVariedEnv(ICubSequencingEnv):
                 self._destination - self.nominal_destination,
                 float(ref.task_times[-1, 0]),
             )
-            self._oracle_plan = (self._pp_gain @ delta[:, :, None])[:, :, 0]
+            self._oracle_plan = delta
         return self._oracle_plan
 
     # -------------------------------------------------------------- rendering
@@ -296,6 +315,15 @@ class ICubSequencingVariedEnv(ICubSequencingEnv):
             rgba=(0.2, 0.7, 0.3, 1.0),
             collision=False,
         )
+
+    def _sponge_target(self) -> np.ndarray:
+        # from the episode's state, so that a frame shows the sponge right however few
+        # frames were rendered before it
+        if self._step < self.grasp_step:
+            return self._handover
+        if self._step < self.release_step:
+            return self._x - np.array([0.0, 0.0, 0.02])
+        return self._released_at
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is not None:
