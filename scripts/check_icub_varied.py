@@ -6,8 +6,8 @@ held box-edge actions, and the four no-learning references per level.
   ``--seed`` for its 200 steps. Recorded: the smallest joint-limit margin (rad, > 0 means
   every joint stayed strictly inside its URDF limits), the largest hand error to its
   target (m) and the episodes whose hand left its target by more than 1 cm (the IK lost
-  the path: the target near the edge of the workspace), the largest target offset as a fraction of the level's half width, and the
-  episodes that raised.
+  the path: the target near the edge of the workspace), the largest target offset as a
+  fraction of the level's half width, and the episodes that raised.
 * ``references``: ``--episodes`` episodes per level and reference (``prior``, ``random``,
   ``constant``, ``oracle``, :func:`spil.envs.families.reference_action`), reset seeds
   ``3_000_000 + k`` (disjoint from every training, tuning and evaluation seed of
@@ -20,12 +20,11 @@ results/icub`` (``--out``: two frames of the oracle on the hard level).
 
 from __future__ import annotations
 
-import _bench  # noqa: F401  (BLAS pins, import path)
-
 import argparse
 import time
 from pathlib import Path
 
+import _bench  # noqa: F401  (BLAS pins, import path)
 import gymnasium as gym
 import numpy as np
 
