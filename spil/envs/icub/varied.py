@@ -10,8 +10,8 @@ Distribution (per level, the ``difficulty`` keyword; half widths ``w`` in m)
     handover ``h = h_0 + U(-w, w)^3``; destination ``d = d_0 + (U(-w, w)^2, 0)`` (on the
     table: its height does not vary), with ``w`` = 3 cm (``"easy"``, about the spread of
     the demonstrations' keypoints, 1.2 cm standard deviation), 6 cm (``"medium"``, the
-    default) and 10 cm (``"hard"``: beyond it the hand can no longer hold every corner of
-    the box during the whole sequence, and the oracle's ``J_KL`` nears the threshold).
+    default) and 9 cm (``"hard"``: near the oracle's edge, where its ``J_KL`` on the
+    widest draws nears the success threshold).
     ``h_0`` and ``d_0`` are the prior's blended hand mean at the grasp (4.5 s of the
     pick-and-place clock) and the release (13.8 s), :data:`GRASP_TIME`,
     :data:`RELEASE_TIME`: at ``h = h_0, d = d_0`` this is the thesis task.
