@@ -210,7 +210,7 @@ def test_deepcopy_and_pickle_replay_the_episode(envs):
 
 def test_joint_limits_hold_under_held_box_edge_actions_on_hard(envs):
     # every Cartesian corner, with the null space held at either edge (16 episodes); the
-    # 10^5-step run over random corners is scripts/check_icub_varied_limits.py
+    # 10^5-step run over random corners is scripts/check_icub_varied.py
     env = envs["hard"].unwrapped
     d = env.task.n_joints
     for signs in itertools.product((-1.0, 1.0), repeat=3):

@@ -71,6 +71,14 @@ STEPS: tuple[Step, ...] = (
     Step("cdmp", "figure_cdmp", ("--json", "{out}/figure_cdmp.json", "--out", "{out}")),
     Step("kuka", "figure_kuka", ("--json", "{out}/figure_kuka.json", "--out", "{out}")),
     Step("icub", "figure_icub", ("--json", "{out}/figure_icub.json", "--out", "{out}/icub")),
+    # reduced (10^4 held steps, 10 episodes per reference); the committed full run (about
+    # 5 minutes): python scripts/check_icub_varied.py --json results/icub_varied.json
+    # --out results/icub
+    Step(
+        "icub-varied",
+        "check_icub_varied",
+        ("--limits-steps", "10000", "--episodes", "10", "--json", "{out}/icub_varied_quick.json"),
+    ),
     # the committed run: python scripts/benchmark_envs.py --json results/benchmark_envs.json
     #     --repeats 7
     Step("envs", "benchmark_envs", ("--json", "{out}/benchmark_envs.json")),
