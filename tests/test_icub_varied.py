@@ -221,3 +221,22 @@ def test_joint_limits_hold_under_held_box_edge_actions_on_hard(envs):
                 _, _, _, _, info = env.step(action)
                 assert info["joint_limit_margin"] > 0
             assert np.all(np.abs(info["target_offset"]) <= HALF_WIDTHS["hard"])
+
+
+def test_policy_search_steps_the_env_with_the_null_space_basis_policy():
+    from spil.policy_search.problems import EnvProblem
+
+    problem = EnvProblem(DENSE_ID, (("difficulty", "easy"),))
+    assert problem.theta_shape == (5, 7) and problem.T == 200
+    rollout = problem.make_rollout()
+    try:
+        cost = rollout(np.zeros(35), 0)
+    finally:
+        rollout.close()
+    # zero parameters: the prior's path with no null-space motion, -return of the dense id
+    env = gymnasium.make(DENSE_ID, difficulty="easy")
+    try:
+        ret, _ = _run(env, "prior", seed=0)
+    finally:
+        env.close()
+    np.testing.assert_allclose(cost, -ret, rtol=1e-9)

@@ -338,9 +338,6 @@ class ICubSequencingVariedEnv(ICubSequencingEnv):
         null = super().parameter_actions(theta)
         return np.concatenate([np.zeros((len(null), 3)), null], axis=1)
 
-    def rollout_cost(self, theta: ArrayLike, seed: int | None = None) -> float:
-        """Not defined here: the hand must reach the episode's positions, which an
-        open-loop null-space policy cannot; step the env instead."""
-        raise NotImplementedError(
-            "ICubSequencingVariedEnv has no open-loop rollout cost; step the env"
-        )
+    # No open-loop cost: an episode's cost depends on its draws, so policy search steps
+    # the env with :meth:`parameter_actions` (spil.policy_search.problems.EnvProblem).
+    rollout_cost = None  # type: ignore[assignment]
