@@ -32,6 +32,8 @@ from typing import TYPE_CHECKING, Any
 
 import gymnasium
 
+from spil.envs.icub import family as icub_family
+
 if TYPE_CHECKING:
     from spil.envs.core.env import RobotTaskEnv
 
@@ -105,10 +107,6 @@ _RL_TABLE: list[TaskRow] = [
     )
 ]
 
-# The RL task families: each module's ROWS (TaskRow list; it registers its FamilyEntry rows)
-FAMILY_MODULES: list[str] = []
-FAMILY_MODULES.append("spil.envs.kuka.families.rows")  # surface pose, hidden surface
-
 ENV_IDS: list[str] = [row[0] for row in _ENV_TABLE] + [row.env_id for row in _TASK_TABLE]
 RL_ENV_IDS: list[str] = [row.env_id for row in _RL_TABLE]
 # the task and robot callables make_task_env may import: those of registered rows
@@ -118,16 +116,15 @@ _ROBOTS: set[str] = set()
 
 def register_envs() -> None:
     """Register every row of the tables (idempotent)."""
-    for env_id, entry_point, kwargs, max_steps in _ENV_TABLE:
+    for env_id, entry_point, kwargs, max_steps in _ENV_TABLE + icub_family.ENV_ROWS:
         if env_id not in gymnasium.registry:
             gymnasium.register(
                 id=env_id, entry_point=entry_point, kwargs=dict(kwargs), max_episode_steps=max_steps
             )
+    icub_family.register_family_entries()
     for row in _TASK_TABLE + _RL_TABLE:
         register_task(row)
-    for module in FAMILY_MODULES:
-        for row in importlib.import_module(module).ROWS:
-            register_task(row)
+    import spil.envs.kuka.families  # noqa: F401, E402  (the families' rows)
 
 
 def register_task(row: TaskRow) -> None:

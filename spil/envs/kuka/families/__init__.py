@@ -1,4 +1,5 @@
-"""RL task families of the KUKA tasks: the surface's pose varied per episode.
+"""The KUKA task families of the RL benchmark registered here. Importing the package
+registers their ids and their :class:`~spil.envs.families.FamilyEntry` rows.
 
 :mod:`~spil.envs.kuka.families.pose`
     ``spil/Kuka{Writing,Polishing}Pose*-v0``: the board translated and rotated (tilt about
@@ -7,7 +8,11 @@
 :mod:`~spil.envs.kuka.families.hidden`
     ``spil/Kuka{Writing,Polishing}Hidden*-v0``: the same poses, not observed; the
     observation carries the tool's contact force and normal and a noisy proximity reading
-    along the tool axis.
-
-Their registration rows are :data:`spil.envs.kuka.families.rows.SURFACE_ROWS`.
+    along the tool axis. (Their rows: :mod:`~spil.envs.kuka.families.rows`.)
+:mod:`~spil.envs.kuka.families.via`, :mod:`~spil.envs.kuka.families.disturbed`
+    Via-point goals and disturbances.
 """
+
+from spil.envs.kuka.families import disturbed, rows, via
+
+__all__ = ["disturbed", "rows", "via"]

@@ -14,7 +14,7 @@ family hides.
 from __future__ import annotations
 
 from spil.envs.families import LEVELS, FamilyEntry, register_family
-from spil.envs.registration import TaskRow
+from spil.envs.registration import TaskRow, register_task
 
 _MODULE = "spil.envs.kuka.families"
 _TASKS = {
@@ -40,6 +40,9 @@ ROWS: list[TaskRow] = [
     for kw in (_VARIANTS[variant],)
 ]
 IDS: list[str] = [row.env_id for row in ROWS]
+
+for _row in ROWS:
+    register_task(_row)
 
 for (_task, _family), _ in _TASKS.items():
     for _level in LEVELS:
