@@ -18,6 +18,7 @@ nav:
       - iCub sequencing: envs/icub-sequencing.md
       - iCub sequencing, varied: envs/icub-sequencing-varied.md
       - Varied and goal ids (RL benchmark): envs/rl-benchmark.md
+      - Surface pose and hidden surface: envs/kuka-surface-families.md
       - Via-point goals: envs/kuka-via-point.md
       - Disturbances: envs/kuka-disturbed.md
   - Guides:
@@ -36,6 +37,7 @@ nav:
       - DMP vs CDMP (Figure 11.3): benchmarks/cdmp.md
       - Environments: benchmarks/envs.md
       - "RL: what the prior buys": benchmarks/rl.md
+      - RL references per family: benchmarks/rl-references.md
       - Policy search (Figure 10.6): benchmarks/policy-search.md
       - Bad input: benchmarks/bad-input.md
   - Decisions: decisions.md

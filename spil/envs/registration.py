@@ -124,7 +124,7 @@ def register_envs() -> None:
     icub_family.register_family_entries()
     for row in _TASK_TABLE + _RL_TABLE:
         register_task(row)
-    import spil.envs.kuka.families  # noqa: F401, E402  (the families' rows: via, disturbed)
+    import spil.envs.kuka.families  # noqa: F401, E402  (the families' rows)
 
 
 def register_task(row: TaskRow) -> None:
