@@ -176,7 +176,7 @@ def main(argv: list[str] | None = None) -> dict:
         epilog=(__doc__ or "\n\n").split("\n\n", 1)[1],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--env", default="spil/KukaWritingVaried-v0", help="the cell's id")
+    p.add_argument("--env", default="spil/KukaWritingVariedDense-v0", help="the cell's id")
     p.add_argument("--algos", default="sac,tqc", help="comma-separated: sac, tqc")
     p.add_argument("--steps", type=int, default=5_000, help="env steps per run")
     p.add_argument("--warmup", type=int, default=500, help="update steps before timing")

@@ -2,8 +2,8 @@
 
 Examples::
 
-    python scripts/enjoy.py --env spil/KukaWritingVaried-v0 --model run/model.zip
-    python scripts/enjoy.py --env spil/KukaWritingVariedGoal-v0 --model her_run/model.zip \\
+    python scripts/enjoy.py --env spil/KukaWritingVariedDense-v0 --model run/model.zip
+    python scripts/enjoy.py --env spil/KukaWritingVariedGoalSparse-v0 --model her_run/model.zip \\
         --episodes 3 --video writing.mp4
     python scripts/enjoy.py --env spil/ICubSequencing-v0 --model results/train_pi2/x/theta.npz
 

@@ -4,7 +4,7 @@ Examples::
 
     python scripts/train_sb3.py --env spil/ICubSequencing-v0 --algo ppo --episodes 1000
     python scripts/train_sb3.py --env spil/KukaWriting-v0 --algo sac --episodes 200 --seed 1
-    python scripts/train_sb3.py --env spil/KukaWritingVariedGoal-v0 --algo tqc --episodes 200
+    python scripts/train_sb3.py --env spil/KukaWritingVariedGoalSparse-v0 --algo tqc --episodes 200
     python scripts/train_sb3.py --env CartPole-v1 --algo ars --episodes 300
     python scripts/train_sb3.py --algo ppo --hp learning_rate=1e-4,n_epochs=10
     tensorboard --logdir results/train_sb3        # needs the 'bench' extra (tensorboard)
@@ -12,7 +12,7 @@ Examples::
 Hyperparameters are rl-baselines3-zoo's tuned pybullet settings (see
 ``spil.policy_search.sb3_algos.HYPERPARAMS`` for the values and the documented changes); TQC
 and ARS come from sb3-contrib. On a goal-conditioned id (a Dict observation with goals,
-e.g. ``spil/KukaWritingVariedGoal-v0``) SAC, TQC and TD3 run ``MultiInputPolicy`` with a
+e.g. ``spil/KukaWritingVariedGoalSparse-v0``) SAC, TQC and TD3 run ``MultiInputPolicy`` with a
 ``HerReplayBuffer``, PPO ``MultiInputPolicy``. The env, its ``--env-kwargs`` and every
 value are checked against the env's own constraints before anything trains. Training runs
 on the CPU with one torch thread. The deterministic policy is evaluated in a separate env

@@ -20,7 +20,7 @@ values; how the files shipped before the task families were tuned on).
 rl-zoo3 (``pip install rl_zoo3``; its ``pytablewriter`` dependency conflicts with spil's
 pinned ``python-dateutil``, so it is not a dependency) trains from the same files::
 
-    python -m rl_zoo3.train --algo tqc --env spil/KukaWritingVaried-v0 \\
+    python -m rl_zoo3.train --algo tqc --env spil/KukaWritingVariedDense-v0 \\
         --gym-packages spil.envs --conf-file spil/envs/hyperparams/tqc.yml
 
 Examples::
@@ -200,7 +200,7 @@ def main(argv: list[str] | None = None) -> dict:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--algo", choices=ALGOS, default="sac")
-    p.add_argument("--envs", default="spil/KukaWritingVaried-v0", help="comma-separated tuning ids")
+    p.add_argument("--envs", default="spil/KukaWritingVariedDense-v0", help="comma-separated tuning ids")
     p.add_argument("--trials", type=int_at_least(1), default=20, help="Optuna trials")
     p.add_argument(
         "--steps",

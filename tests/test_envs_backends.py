@@ -41,10 +41,10 @@ EPISODES = (
     ("spil/KukaWriting-v0", "joint_tanh", "held"),
     ("spil/KukaPolishing-v0", "cartesian_residual", "held"),
     ("spil/KukaPolishing-v0", "joint_tanh", "random"),
-    ("spil/KukaWritingVaried-v0", "cartesian_residual", "held"),
-    ("spil/KukaWritingVaried-v0", "joint_tanh", "random"),
-    ("spil/KukaPolishingVaried-v0", "cartesian_residual", "random"),
-    ("spil/KukaPolishingVaried-v0", "joint_tanh", "held"),
+    ("spil/KukaWritingVariedDense-v0", "cartesian_residual", "held"),
+    ("spil/KukaWritingVariedDense-v0", "joint_tanh", "random"),
+    ("spil/KukaPolishingVariedDense-v0", "cartesian_residual", "random"),
+    ("spil/KukaPolishingVariedDense-v0", "joint_tanh", "held"),
 )
 RTOL = 1e-12  # relative to the largest entry of the compared vector (or 1)
 

@@ -27,8 +27,8 @@ RENDER_MODES = [None, "rgb_array", "human"]
 # the varied RL ids (Box and Dict observations): every id headless, two rendering
 RL_CONFIGS = [(i, None) for i in RL_ENV_IDS]
 RL_CONFIGS += [
-    ("spil/KukaWritingVaried-v0", "rgb_array"),
-    ("spil/KukaPolishingVariedGoal-v0", "rgb_array"),
+    ("spil/KukaWritingVariedDense-v0", "rgb_array"),
+    ("spil/KukaPolishingVariedGoalSparse-v0", "rgb_array"),
 ]
 
 

@@ -10,11 +10,11 @@ from spil.envs.families import FamilyEntry, reference_action
 
 def test_an_unknown_level_is_refused():
     with pytest.raises(ValueError, match="level must be one of"):
-        FamilyEntry("spil/KukaWritingVaried-v0", "pose/writing", "extreme")
+        FamilyEntry("spil/KukaWritingVariedDense-v0", "pose/writing", "extreme")
 
 
 def test_prior_is_zero_and_random_stays_in_the_box():
-    env = gym.make("spil/KukaWritingVaried-v0")
+    env = gym.make("spil/KukaWritingVariedDense-v0")
     try:
         obs, _ = env.reset(seed=0)
         rng = np.random.default_rng(0)

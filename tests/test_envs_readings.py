@@ -145,7 +145,7 @@ points = st.tuples(*[st.floats(-2.0, 2.0, allow_nan=False)] * 3)
 
 
 @pytest.mark.parametrize(
-    "env_id", IDS + ("spil/KukaPolishingVaried-v0", "spil/KukaWritingVaried-v0")
+    "env_id", IDS + ("spil/KukaPolishingVariedDense-v0", "spil/KukaWritingVariedDense-v0")
 )
 @settings(max_examples=60, deadline=None)
 @given(point=points, seed=st.integers(0, 2**16))

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-ENV = "spil/KukaWritingVaried-v0"
+ENV = "spil/KukaWritingVariedDense-v0"
 
 
 def _load(name):
@@ -94,7 +94,7 @@ def test_enjoy_loads_her_models_saved_by_spil_and_by_sb3(tmp_path):
     from stable_baselines3 import SAC, HerReplayBuffer
 
     enjoy = _load("enjoy")
-    goal = "spil/KukaWritingVariedGoal-v0"
+    goal = "spil/KukaWritingVariedGoalSparse-v0"
     ours = _spil_zip(tmp_path / "model.zip", goal)
     from spil.policy_search.sb3_files import read_spec
 
@@ -125,7 +125,7 @@ def test_enjoy_loads_her_models_saved_by_spil_and_by_sb3(tmp_path):
 def test_enjoy_refuses_a_model_of_other_spaces_and_bad_values(sac_zip, capsys):
     enjoy = _load("enjoy")
     cases = [
-        (["--env", "spil/KukaWritingVariedGoal-v0", "--model", str(sac_zip)], "not the one"),
+        (["--env", "spil/KukaWritingVariedGoalSparse-v0", "--model", str(sac_zip)], "not the one"),
         (["--env", "spil/NoSuchEnv-v0", "--model", str(sac_zip)], "--env: env_id"),
         (["--env", ENV, "--model", str(sac_zip), "--episodes", "-5"], "--episodes"),
         (["--env", ENV, "--model", str(sac_zip), "--frame-skip", "0"], "--frame-skip"),

@@ -20,8 +20,8 @@ import spil.envs  # noqa: F401  (registers the ids)
 from spil.envs.core.goal import normalised_error, surface_frame
 from spil.envs.registration import POLISHING_SHIFT, RL_ENV_IDS, WRITING_SHIFT
 
-WRITING = "spil/KukaWritingVaried-v0"
-POLISHING = "spil/KukaPolishingVaried-v0"
+WRITING = "spil/KukaWritingVariedDense-v0"
+POLISHING = "spil/KukaPolishingVariedDense-v0"
 SHIFTS = {WRITING: WRITING_SHIFT, POLISHING: POLISHING_SHIFT}
 
 
@@ -78,7 +78,7 @@ def test_reset_draws_the_offset_from_np_random(env_id, envs):
 
 def test_only_goal_ids_expose_compute_reward(envs):
     assert not hasattr(envs(WRITING), "compute_reward")  # the checkers' GoalEnv test
-    assert hasattr(envs("spil/KukaWritingVariedGoal-v0"), "compute_reward")
+    assert hasattr(envs("spil/KukaWritingVariedGoalSparse-v0"), "compute_reward")
 
 
 def test_the_offset_is_in_the_observation(envs):
@@ -87,7 +87,7 @@ def test_the_offset_is_in_the_observation(envs):
     n_base = env.observation_space.shape[0] - 9
     np.testing.assert_allclose(obs[n_base : n_base + 3], info["scene_offset"] / 0.02, rtol=1e-6)
     np.testing.assert_array_equal(obs[-3:], [0.0, 0.0, 1.0])  # the board's normal
-    goal = envs("spil/KukaWritingVariedGoal-v0")
+    goal = envs("spil/KukaWritingVariedGoalSparse-v0")
     gobs, ginfo = goal.reset(seed=3)
     np.testing.assert_array_equal(ginfo["scene_offset"], info["scene_offset"])
     np.testing.assert_allclose(gobs["desired_goal"], 100 * info["scene_offset"], rtol=1e-6)
@@ -151,7 +151,7 @@ def test_dense_and_sparse_returns_are_bounded_for_every_action_type(env_id, acti
 
 @pytest.mark.parametrize("reward_type", ["dense", "sparse"])
 def test_compute_reward_is_the_step_reward_on_batches(reward_type, envs):
-    env = envs("spil/KukaPolishingVariedGoal-v0", reward_type=reward_type)
+    env = envs("spil/KukaPolishingVariedGoalSparse-v0", reward_type=reward_type)
     env.action_space.seed(2)
     obs, rewards, infos = _rollout(env, lambda o, e: 0.3 * e.action_space.sample(), 4)
     ag = np.stack([o["achieved_goal"] for o in obs[1:]])
@@ -224,7 +224,7 @@ def test_bad_arguments_name_themselves(envs):
         gym.make(WRITING, reward_type="shaped")
     with pytest.raises(TypeError, match="goal_conditioned"):
         gym.make(WRITING, goal_conditioned="yes")
-    goal = envs("spil/KukaWritingVariedGoal-v0")
+    goal = envs("spil/KukaWritingVariedGoalSparse-v0")
     goal.reset(seed=0)
     with pytest.raises(ValueError, match="achieved_goal"):
         goal.compute_reward(np.zeros((4, 3)), np.zeros((3, 3)), {})
@@ -234,7 +234,7 @@ def test_bad_arguments_name_themselves(envs):
 def test_sac_with_her_trains_on_a_goal_id():
     from stable_baselines3 import SAC, HerReplayBuffer
 
-    env = gym.make("spil/KukaWritingVariedGoal-v0")
+    env = gym.make("spil/KukaWritingVariedGoalSparse-v0")
     try:
         model = SAC(
             "MultiInputPolicy",

@@ -17,7 +17,7 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("sb3_contrib")
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
-GOAL = "spil/KukaWritingVariedGoal-v0"
+GOAL = "spil/KukaWritingVariedGoalSparse-v0"
 TINY = {
     "sac": "buffer_size=1000,batch_size=16,learning_starts_episodes=1,gradient_steps=1",
     "tqc": "buffer_size=1000,batch_size=16,learning_starts_episodes=1,gradient_steps=1",

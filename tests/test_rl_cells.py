@@ -31,7 +31,7 @@ from spil.policy_search.rl_cells import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-ENV = "spil/KukaWritingVaried-v0"
+ENV = "spil/KukaWritingVariedDense-v0"
 BUDGET = Budget(100, evaluations=1, eval_episodes=1)
 TASK = Task.of(ENV, family="writing", level="varied")
 
@@ -70,7 +70,7 @@ def test_a_mode_is_env_kwargs_in_the_key():
     # the key is a function of the id and the kwargs only: the mode's name does not enter
     same = Cell.of(task, "anything", "sac", 3, BUDGET, mode_kwargs={"prior": None})
     assert same.key == scratch.key
-    assert cell_key(ENV, {}, "ppo", 0) == "spil.KukaWritingVaried-v0__ppo__seed0"
+    assert cell_key(ENV, {}, "ppo", 0) == "spil.KukaWritingVariedDense-v0__ppo__seed0"
     assert task.label == 'spil/KukaWritingPose-v0[difficulty="medium"]'
 
 

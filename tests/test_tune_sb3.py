@@ -14,7 +14,7 @@ from spil.policy_search.rl_seeds import TUNING_TRAIN_SEEDS
 from spil.policy_search.zoo_hyperparams import load_hyperparams, read_zoo_file
 
 ROOT = Path(__file__).resolve().parents[1]
-ENV = "spil/KukaWritingVaried-v0"
+ENV = "spil/KukaWritingVariedDense-v0"
 
 
 def _script():

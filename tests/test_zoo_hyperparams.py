@@ -68,7 +68,7 @@ def test_every_file_parses_with_one_set_of_values_for_every_id(algo):
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_sb3_accepts_the_shipped_values_on_a_box_and_a_goal_id(algo):
-    for env_id in ("spil/KukaWritingVaried-v0", "spil/KukaPolishingVariedGoal-v0"):
+    for env_id in ("spil/KukaWritingVariedDense-v0", "spil/KukaPolishingVariedGoalSparse-v0"):
         if algo == "ars" and _goal(env_id):
             continue
         hp = load_hyperparams(algo, env_id)

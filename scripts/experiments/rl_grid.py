@@ -33,7 +33,7 @@ FAMILY_TASKS: list[Task] = []
 VARIED_TASKS = [
     Task.of(f"spil/Kuka{task}Varied{variant}-v0", family=task.lower(), level="varied")
     for task in ("Writing", "Polishing")
-    for variant in ("", "Goal")
+    for variant in ("Dense", "GoalSparse")
 ]
 
 

@@ -26,7 +26,8 @@ from __future__ import annotations
 
 import importlib
 import inspect
-from collections.abc import Callable, Mapping
+import warnings
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -98,12 +99,20 @@ _RL_TABLE: list[TaskRow] = [
         ("Polishing", POLISHING, POLISHING_SHIFT, 120),
     )
     for variant, kwargs in (
-        ("", {"reward_type": "dense"}),
+        ("Dense", {"reward_type": "dense"}),
         ("Sparse", {"reward_type": "sparse"}),
-        ("Goal", {"reward_type": "sparse", "goal_conditioned": True}),
+        ("GoalSparse", {"reward_type": "sparse", "goal_conditioned": True}),
         ("GoalDense", {"reward_type": "dense", "goal_conditioned": True}),
     )
 ]
+# The ids of the previous release whose reward type was implicit, and their names now (the
+# reward type always in the name, ``docs/decisions.md``): deprecated aliases, kept for one
+# release; ``gym.make`` of one warns (``DeprecationWarning``) and builds the new id's env.
+RENAMED_IDS: dict[str, str] = {
+    f"spil/Kuka{name}{old}-v0": f"spil/Kuka{name}{new}-v0"
+    for name in ("Writing", "Polishing")
+    for old, new in (("Varied", "VariedDense"), ("VariedGoal", "VariedGoalSparse"))
+}
 
 ENV_IDS: list[str] = [row[0] for row in _ENV_TABLE] + [row.env_id for row in _TASK_TABLE]
 RL_ENV_IDS: list[str] = [row.env_id for row in _RL_TABLE]
@@ -121,6 +130,40 @@ def register_envs() -> None:
             )
     for row in _TASK_TABLE + _RL_TABLE:
         register_task(row)
+    for old_id, new_id in RENAMED_IDS.items():
+        register_alias(old_id, new_id)
+
+
+def canonical_id(env_id: str) -> str:
+    """The current name of ``env_id``: the new id of a deprecated alias, else ``env_id``."""
+    return RENAMED_IDS.get(env_id, env_id)
+
+
+def register_alias(old_id: str, new_id: str) -> None:
+    """Register ``old_id`` as a deprecated alias of the registered ``new_id`` (idempotent):
+    the same entry point, defaults and episode length, through :func:`make_renamed_env`."""
+    if old_id in gymnasium.registry:
+        return
+    spec = gymnasium.spec(new_id)
+    gymnasium.register(
+        id=old_id,
+        entry_point=f"{__name__}:make_renamed_env",
+        kwargs={"renamed": [old_id, new_id], **spec.kwargs},
+        max_episode_steps=spec.max_episode_steps,
+    )
+
+
+def make_renamed_env(renamed: Sequence[str], **kwargs: Any) -> gymnasium.Env:
+    """The env of a deprecated alias: warns that ``renamed = (old_id, new_id)`` is
+    deprecated, then builds ``new_id``'s env (:func:`make_task_env`) from ``kwargs``."""
+    old_id, new_id = renamed
+    warnings.warn(
+        f"{old_id} is deprecated and will be removed in the next release; use {new_id} "
+        "(the same env)",
+        DeprecationWarning,
+        stacklevel=3,  # gym.make's caller
+    )
+    return make_task_env(**kwargs)
 
 
 def register_task(row: TaskRow) -> None:
@@ -195,6 +238,7 @@ make_task_env.metadata = {  # type: ignore[attr-defined]
     "render_modes": ["rgb_array", "human"],
     "render_fps": 120.0,
 }
+make_renamed_env.metadata = make_task_env.metadata  # type: ignore[attr-defined]
 
 
 def _load(path: str, name: str, allowed: set[str]) -> Callable[..., Any]:

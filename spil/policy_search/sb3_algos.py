@@ -15,7 +15,7 @@ this problem forces, each stated at its entry:
   observation, which already holds the episode's phase on the spil ids).
 
 On a goal-conditioned id (a ``Dict`` observation with ``observation``, ``achieved_goal`` and
-``desired_goal`` and a ``compute_reward``, e.g. ``spil/KukaWritingVariedGoal-v0``) SAC, TQC
+``desired_goal`` and a ``compute_reward``, e.g. ``spil/KukaWritingVariedGoalSparse-v0``) SAC, TQC
 and TD3 use ``MultiInputPolicy`` with SB3's ``HerReplayBuffer`` (the zoo's HER setting:
 4 relabelled goals per transition, strategy ``"future"``), PPO ``MultiInputPolicy``
 alone; ARS's policies take a flat ``Box`` only, so it refuses a ``Dict`` id. gSDE

@@ -246,9 +246,13 @@ def read_zoo_file(path: str | Path) -> dict[str, dict]:
 
 def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None) -> dict:
     """spil's hyperparameters of ``algo`` on ``env_id`` from a zoo file (default: the
-    shipped :func:`hyperparams_file`)."""
+    shipped :func:`hyperparams_file`; a deprecated alias reads its new id's entry)."""
+    from spil.envs.registration import canonical_id
+
     path = hyperparams_file(algo) if path is None else Path(path)
     entries = read_zoo_file(path)
+    if env_id not in entries:
+        env_id = canonical_id(env_id)
     if env_id not in entries:
         raise KeyError(f"{path} has no entry for {env_id!r}; it has {sorted(entries)}")
     return spil_hyperparams(algo, entries[env_id])

@@ -173,6 +173,8 @@ class RobotTaskEnv(LifecycleEnv):
         self._init_observation()
         if task.goal_conditioned:  # the Gymnasium-Robotics contract (only goal envs have it)
             self.compute_reward = task.compute_reward
+            self.compute_terminated = task.compute_terminated
+            self.compute_truncated = task.compute_truncated
         self.episode: Episode | None = None
         self.k = 0
         self._outcome: Callable[[int], StepFigures] | None = None  # bound per episode

@@ -33,6 +33,14 @@ per step, a function of the goals only, so hindsight relabelling needs no stored
     convention): ``r = 0`` if ``m <= 1`` else ``-1``. Either way an episode's return lies in
     ``[-n_steps, 0]`` for any action type (100-120 steps at the registered 20 Hz).
 
+The goal-env contract (Gymnasium-Robotics' ``GoalEnv``)
+    Goal-conditioned envs have ``compute_reward``, ``compute_terminated`` and
+    ``compute_truncated(achieved_goal, desired_goal, info)``, vectorised over leading axes;
+    the last two are ``False`` everywhere (the episode always runs the whole stroke, and is
+    truncated by time at ``max_episode_steps``). All three, and :meth:`GoalTask.is_success`,
+    refuse goals holding NaN or inf with a ``ValueError`` naming the argument
+    (:func:`check_goals`): a non-finite goal is never scored, so never a success.
+
 Observation
     ``goal_conditioned=False``: a ``Box``, the base observation of
     :class:`~spil.envs.core.env.RobotTaskEnv` followed by ``g / 2 cm`` (3),
@@ -106,6 +114,36 @@ def normalised_error(
     return np.sqrt(
         (e[..., 0] ** 2 + e[..., 1] ** 2) / tangential_tol**2 + e[..., 2] ** 2 / normal_tol**2
     )
+
+
+def check_goals(achieved_goal: ArrayLike, desired_goal: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """``(achieved_goal, desired_goal)`` as float64 arrays of one shape ``(..., 3)``, finite.
+
+    Raises
+    ------
+    ValueError
+        Naming the argument: not numeric, shapes that differ or are not ``(..., 3)``, or a
+        NaN or inf entry.
+    """
+    goals = []
+    for name, value in (("achieved_goal", achieved_goal), ("desired_goal", desired_goal)):
+        try:
+            goal = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"{name} must be an array of numbers (..., 3), got {value!r}"
+            ) from None
+        goals.append(goal)
+    ag, dg = goals
+    if ag.shape != dg.shape or ag.shape[-1:] != (3,):
+        raise ValueError(
+            f"achieved_goal and desired_goal must have one shape (..., 3), "
+            f"got {ag.shape} and {dg.shape}"
+        )
+    for name, goal in (("achieved_goal", ag), ("desired_goal", dg)):
+        if not np.isfinite(goal).all():
+            raise ValueError(f"{name} must be finite, got NaN or inf entries")
+    return ag, dg
 
 
 class GoalTask(TranslatedTask):
@@ -188,27 +226,62 @@ class GoalTask(TranslatedTask):
         Parameters
         ----------
         achieved_goal, desired_goal : array_like (..., 3)
-            Goals (cm, surface frame).
+            Finite goals (cm, surface frame).
         info : dict, array_like of dicts or None
             Not used.
 
         Returns
         -------
         ndarray (...) (a float for single goals)
+
+        Raises
+        ------
+        ValueError
+            For goals of different shapes, not ``(..., 3)``, or holding NaN or inf (the
+            message names the argument): a non-finite goal is never scored, so it can never
+            count as a success.
         """
-        ag = np.asarray(achieved_goal, dtype=np.float64)
-        dg = np.asarray(desired_goal, dtype=np.float64)
-        if ag.shape != dg.shape or ag.shape[-1:] != (3,):
-            raise ValueError(
-                f"achieved_goal and desired_goal must have one shape (..., 3), "
-                f"got {ag.shape} and {dg.shape}"
-            )
-        m = normalised_error(ag, dg, *self._tolerances())
+        m = self._goal_error(achieved_goal, desired_goal)
         if self.reward_type == "sparse":
             reward = -(m > 1.0).astype(np.float64)
         else:
             reward = -np.minimum(m, ERROR_CLIP) / ERROR_CLIP
         return float(reward) if reward.ndim == 0 else reward
+
+    def is_success(self, achieved_goal: ArrayLike, desired_goal: ArrayLike) -> np.ndarray | bool:
+        """Whether goals are within the thresholds (``m <= 1``), vectorised like
+        :meth:`compute_reward` and checked the same way (non-finite goals raise).
+
+        ``info["is_success"]`` is this test held at every step so far.
+        """
+        m = self._goal_error(achieved_goal, desired_goal)
+        ok = m <= 1.0
+        return bool(ok) if ok.ndim == 0 else ok
+
+    def compute_terminated(
+        self, achieved_goal: ArrayLike, desired_goal: ArrayLike, info: Any = None
+    ) -> np.ndarray | bool:
+        """Whether goals end the episode (the Gymnasium-Robotics ``GoalEnv`` contract):
+        never, the episode runs the whole stroke whatever the goals (``False`` of the
+        goals' leading shape). Goals are checked as in :meth:`compute_reward`."""
+        return self._never(achieved_goal, desired_goal)
+
+    def compute_truncated(
+        self, achieved_goal: ArrayLike, desired_goal: ArrayLike, info: Any = None
+    ) -> np.ndarray | bool:
+        """Whether goals truncate the episode: never (truncation is by time alone, at the
+        registered ``max_episode_steps``); ``False`` of the goals' leading shape, goals
+        checked as in :meth:`compute_reward`."""
+        return self._never(achieved_goal, desired_goal)
+
+    def _never(self, achieved_goal: ArrayLike, desired_goal: ArrayLike) -> np.ndarray | bool:
+        out = np.zeros(self._goal_error(achieved_goal, desired_goal).shape, dtype=bool)
+        return bool(out) if out.ndim == 0 else out
+
+    def _goal_error(self, achieved_goal: ArrayLike, desired_goal: ArrayLike) -> np.ndarray:
+        """The normalised error ``m`` of checked goals (:func:`check_goals`)."""
+        ag, dg = check_goals(achieved_goal, desired_goal)
+        return normalised_error(ag, dg, *self._tolerances())
 
     def observation_space(self, base: spaces.Box) -> spaces.Space:
         unit = np.ones(3, dtype=np.float32)

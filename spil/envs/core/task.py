@@ -193,7 +193,8 @@ class SurfaceTask(ABC):
     x_hint: np.ndarray
     default_duration: float
     #: Observations are ``Dict(observation, achieved_goal, desired_goal)`` and the env has
-    #: ``compute_reward`` (the goal tasks of :mod:`spil.envs.core.goal`).
+    #: ``compute_reward``, ``compute_terminated`` and ``compute_truncated`` (the goal tasks
+    #: of :mod:`spil.envs.core.goal`).
     goal_conditioned: bool = False
     #: The task's own ``reset`` options (see :meth:`episode_options`).
     reset_options: tuple[str, ...] = ()
@@ -323,6 +324,20 @@ class SurfaceTask(ABC):
     ) -> np.ndarray | float:
         """The reward of goals, for goal-conditioned tasks (:attr:`goal_conditioned`), whose
         envs expose it as ``compute_reward``; others have none."""
+        raise NotImplementedError(f"{type(self).__name__} is not goal-conditioned")
+
+    def compute_terminated(
+        self, achieved_goal: Any, desired_goal: Any, info: Any = None
+    ) -> np.ndarray | bool:
+        """Whether goals end the episode, for goal-conditioned tasks (as
+        :meth:`compute_reward`)."""
+        raise NotImplementedError(f"{type(self).__name__} is not goal-conditioned")
+
+    def compute_truncated(
+        self, achieved_goal: Any, desired_goal: Any, info: Any = None
+    ) -> np.ndarray | bool:
+        """Whether goals truncate the episode, for goal-conditioned tasks (as
+        :meth:`compute_reward`)."""
         raise NotImplementedError(f"{type(self).__name__} is not goal-conditioned")
 
     def score(

@@ -4,7 +4,7 @@
 # Not tuned yet: rl-baselines3-zoo's pybullet values (spil.policy_search.sb3_algos.HYPERPARAMS).
 # python -m rl_zoo3.train --algo ars --env <id> --gym-packages spil.envs
 #     --conf-file <this file>
-spil/KukaWritingVaried-v0:
+spil/KukaWritingVariedDense-v0:
   n_timesteps: 10000
   policy: 'LinearPolicy'
   normalize: 'dict(norm_obs=True, norm_reward=False)'
@@ -26,7 +26,7 @@ spil/KukaWritingVariedSparse-v0:
   n_top: 4
   alive_bonus_offset: 0
 
-spil/KukaPolishingVaried-v0:
+spil/KukaPolishingVariedDense-v0:
   n_timesteps: 10000
   policy: 'LinearPolicy'
   normalize: 'dict(norm_obs=True, norm_reward=False)'

@@ -4,7 +4,7 @@
 # Not tuned yet: rl-baselines3-zoo's pybullet values (spil.policy_search.sb3_algos.HYPERPARAMS).
 # python -m rl_zoo3.train --algo ppo --env <id> --gym-packages spil.envs
 #     --conf-file <this file>
-spil/KukaWritingVaried-v0:
+spil/KukaWritingVariedDense-v0:
   n_timesteps: 10000
   policy: 'MlpPolicy'
   normalize: true
@@ -42,7 +42,7 @@ spil/KukaWritingVariedSparse-v0:
   clip_range: 0.4
   policy_kwargs: 'dict(log_std_init=-2.0, ortho_init=False, activation_fn=nn.ReLU, net_arch=dict(pi=[256, 256], vf=[256, 256]))'
 
-spil/KukaWritingVariedGoal-v0:
+spil/KukaWritingVariedGoalSparse-v0:
   n_timesteps: 10000
   policy: 'MultiInputPolicy'
   normalize: true
@@ -80,7 +80,7 @@ spil/KukaWritingVariedGoalDense-v0:
   clip_range: 0.4
   policy_kwargs: 'dict(log_std_init=-2.0, ortho_init=False, activation_fn=nn.ReLU, net_arch=dict(pi=[256, 256], vf=[256, 256]))'
 
-spil/KukaPolishingVaried-v0:
+spil/KukaPolishingVariedDense-v0:
   n_timesteps: 10000
   policy: 'MlpPolicy'
   normalize: true
@@ -118,7 +118,7 @@ spil/KukaPolishingVariedSparse-v0:
   clip_range: 0.4
   policy_kwargs: 'dict(log_std_init=-2.0, ortho_init=False, activation_fn=nn.ReLU, net_arch=dict(pi=[256, 256], vf=[256, 256]))'
 
-spil/KukaPolishingVariedGoal-v0:
+spil/KukaPolishingVariedGoalSparse-v0:
   n_timesteps: 10000
   policy: 'MultiInputPolicy'
   normalize: true

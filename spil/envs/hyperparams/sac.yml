@@ -4,7 +4,7 @@
 # Not tuned yet: rl-baselines3-zoo's pybullet values (spil.policy_search.sb3_algos.HYPERPARAMS).
 # python -m rl_zoo3.train --algo sac --env <id> --gym-packages spil.envs
 #     --conf-file <this file>
-spil/KukaWritingVaried-v0:
+spil/KukaWritingVariedDense-v0:
   n_timesteps: 10000
   policy: 'MlpPolicy'
   n_envs: 1
@@ -36,7 +36,7 @@ spil/KukaWritingVariedSparse-v0:
   gradient_steps: 8
   policy_kwargs: 'dict(log_std_init=-3.0, net_arch=[400, 300])'
 
-spil/KukaWritingVariedGoal-v0:
+spil/KukaWritingVariedGoalSparse-v0:
   n_timesteps: 10000
   policy: 'MultiInputPolicy'
   n_envs: 1
@@ -72,7 +72,7 @@ spil/KukaWritingVariedGoalDense-v0:
   gradient_steps: 8
   policy_kwargs: 'dict(log_std_init=-3.0, net_arch=[400, 300])'
 
-spil/KukaPolishingVaried-v0:
+spil/KukaPolishingVariedDense-v0:
   n_timesteps: 10000
   policy: 'MlpPolicy'
   n_envs: 1
@@ -104,7 +104,7 @@ spil/KukaPolishingVariedSparse-v0:
   gradient_steps: 8
   policy_kwargs: 'dict(log_std_init=-3.0, net_arch=[400, 300])'
 
-spil/KukaPolishingVariedGoal-v0:
+spil/KukaPolishingVariedGoalSparse-v0:
   n_timesteps: 10000
   policy: 'MultiInputPolicy'
   n_envs: 1

@@ -4,7 +4,7 @@
 # Not tuned yet: rl-baselines3-zoo's pybullet values (spil.policy_search.sb3_algos.HYPERPARAMS).
 # python -m rl_zoo3.train --algo td3 --env <id> --gym-packages spil.envs
 #     --conf-file <this file>
-spil/KukaWritingVaried-v0:
+spil/KukaWritingVariedDense-v0:
   n_timesteps: 10000
   policy: 'MlpPolicy'
   n_envs: 1
@@ -34,7 +34,7 @@ spil/KukaWritingVariedSparse-v0:
   gradient_steps: 1000
   policy_kwargs: 'dict(net_arch=[400, 300])'
 
-spil/KukaWritingVariedGoal-v0:
+spil/KukaWritingVariedGoalSparse-v0:
   n_timesteps: 10000
   policy: 'MultiInputPolicy'
   n_envs: 1
@@ -68,7 +68,7 @@ spil/KukaWritingVariedGoalDense-v0:
   gradient_steps: 1000
   policy_kwargs: 'dict(net_arch=[400, 300])'
 
-spil/KukaPolishingVaried-v0:
+spil/KukaPolishingVariedDense-v0:
   n_timesteps: 10000
   policy: 'MlpPolicy'
   n_envs: 1
@@ -98,7 +98,7 @@ spil/KukaPolishingVariedSparse-v0:
   gradient_steps: 1000
   policy_kwargs: 'dict(net_arch=[400, 300])'
 
-spil/KukaPolishingVariedGoal-v0:
+spil/KukaPolishingVariedGoalSparse-v0:
   n_timesteps: 10000
   policy: 'MultiInputPolicy'
   n_envs: 1
