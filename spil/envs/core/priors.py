@@ -62,6 +62,10 @@ _LOG_2PI = float(np.log(2.0 * np.pi))
 ViaPointSpec = ViaPoint
 
 
+# s: via-points closer in time than this are at one time (a control step is >= 0.5 ms).
+MIN_VIA_POINT_GAP = 1e-4
+
+
 def parse_via_points(
     via_points: ViaPoint | tuple | dict | Sequence[ViaPoint | tuple | dict] | None,
     duration: float,
@@ -73,6 +77,10 @@ def parse_via_points(
     and optionally ``"velocity"``; ``time`` in seconds within ``[0, duration]``, positions
     (3,) in metres (world). The prior's ``via_weight`` sets how hard they are, so a
     ViaPoint given here must leave ``covariance`` and ``weight`` at their defaults.
+    Two via-points less than :data:`MIN_VIA_POINT_GAP` (0.1 ms) apart in time are refused
+    (a ``ValueError`` naming both), whatever the task: the writing prior's hard via-points
+    have no solution there, and the polishing prior's soft ones would silently average
+    them.
     """
     if via_points is None:
         return ()
@@ -112,7 +120,15 @@ def parse_via_points(
         if v is not None:
             v = as_float_array(v, f"via_points[{i}].velocity", shape=(3,))
         out.append(ViaPoint(np.atleast_1d(t), p, v))
-    return tuple(sorted(out, key=lambda vp: vp.time))
+    order = sorted(range(len(out)), key=lambda i: out[i].time)
+    for i, j in zip(order, order[1:]):
+        if out[j].time - out[i].time < MIN_VIA_POINT_GAP:
+            raise ValueError(
+                f"via_points[{i}] and via_points[{j}] are at the same time "
+                f"({out[i].time:g} s and {out[j].time:g} s, less than {MIN_VIA_POINT_GAP:g} s "
+                "apart): the tool cannot be at two points at once; merge them"
+            )
+    return tuple(out[i] for i in order)
 
 
 def via_position(vp: ViaPoint) -> np.ndarray:
@@ -433,7 +449,7 @@ class EuclideanEstimatorPrior(TrajectoryPrior):
         vps = parse_via_points(via_points, self.duration)
         if not vps:
             return self
-        all_vps = tuple(sorted(self.via_points + vps, key=lambda v: v.time))
+        all_vps = parse_via_points(self.via_points + vps, self.duration)  # sorted, gaps checked
         phases, world = _expand_velocity_constraints(all_vps, self.duration, self.velocity_delta)
         outputs = self.embedding.from_world(world)
         est = self.base_estimator_.with_via_points(
@@ -554,7 +570,7 @@ class ManifoldEstimatorPrior(TrajectoryPrior):
         vps = parse_via_points(via_points, self.duration)
         if not vps:
             return self
-        all_vps = tuple(sorted(self.via_points + vps, key=lambda v: v.time))
+        all_vps = parse_via_points(self.via_points + vps, self.duration)  # sorted, gaps checked
         phases, world = _expand_velocity_constraints(all_vps, self.duration, self.velocity_delta)
         est = self.base_estimator_.with_via_points(
             phases, self.manifold.project(world), weight=self.via_weight
