@@ -379,6 +379,8 @@ def test_an_update_too_large_for_memory_is_refused_with_the_estimate():
         ("covariance", -np.eye(35), "symmetric positive definite"),
         ("covariance", np.full((35, 35), np.inf), "state covariance contains NaN"),
         ("weights", np.array([0.5, 0.5, 0.5, -0.5, 0.0]), "state weights"),
+        ("weights", np.full(5, np.nan), "state weights must be finite"),  # after an update
+        ("weights", np.array([np.nan, 0.25, 0.25, 0.25, 0.25]), "state weights"),
         ("iteration", 1.5, "state iteration"),
         ("iteration", -1, "state iteration"),
         ("ess", float("nan"), "state ess"),
@@ -406,3 +408,15 @@ def test_run_policy_search_refuses_a_seed_that_is_not_an_int(seed):
 
     with pytest.raises((TypeError, ValueError), match="seed"):
         run_policy_search(PI2(np.zeros(3), seed=0), lambda t, s: 0.0, 1, seed=seed, progress=False)
+
+
+def test_set_state_weights_follow_the_iteration():
+    """NaN weights are the state before the first update, and only that."""
+    opt = PI2(np.zeros(4), n_samples=5, seed=0)
+    arrays, meta = opt.get_state()
+    assert np.isnan(arrays["weights"]).all() and meta["iteration"] == 0
+    PI2(np.zeros(4), n_samples=5).set_state(arrays, meta)  # the fresh state round-trips
+    arrays["weights"] = np.full(5, 0.2)
+    with pytest.raises(ValueError, match="state weights must be all NaN at state iteration 0"):
+        PI2(np.zeros(4), n_samples=5).set_state(arrays, meta)
+

@@ -373,9 +373,9 @@ class PI2:
         cov = as_float_array(arrays["covariance"], "state covariance", shape=(n, n))
         if not is_spd(cov):
             raise ValueError("state covariance must be symmetric positive definite")
-        weights = _state_weights(arrays["weights"])
         iteration = meta.get("iteration")
         iteration = check_int(iteration, "state iteration", 0)
+        weights = _state_weights(arrays["weights"], iteration)
         ess = meta.get("ess")
         if ess is not None and not (_is_number(ess) and math.isfinite(ess) and ess > 0):
             raise ValueError(f"state ess must be null or a positive number, got {ess!r}")
@@ -409,12 +409,15 @@ def _is_number(value: object) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
-def _state_weights(weights: object) -> np.ndarray:
-    """The stored weights: all NaN (before the first update) or non-negative, summing to 1."""
+def _state_weights(weights: object, iteration: int) -> np.ndarray:
+    """The stored weights: all NaN before the first update (``iteration`` 0, nothing else
+    then), after it finite, non-negative and summing to 1."""
     w = np.asarray(weights, dtype=np.float64)
     if w.ndim != 1 or w.size == 0:
         raise ValueError(f"state weights must have shape (L,), got {w.shape}")
-    if np.all(np.isnan(w)):
+    if iteration == 0:
+        if not np.all(np.isnan(w)):
+            raise ValueError("state weights must be all NaN at state iteration 0 (no update yet)")
         return w
     if not np.all(np.isfinite(w)) or np.any(w < 0) or not np.isclose(w.sum(), 1.0):
         raise ValueError("state weights must be finite, non-negative and sum to 1")
