@@ -200,7 +200,9 @@ def main(argv: list[str] | None = None) -> dict:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--algo", choices=ALGOS, default="sac")
-    p.add_argument("--envs", default="spil/KukaWritingVariedDense-v0", help="comma-separated tuning ids")
+    p.add_argument(
+        "--envs", default="spil/KukaWritingVariedDense-v0", help="comma-separated tuning ids"
+    )
     p.add_argument("--trials", type=int_at_least(1), default=20, help="Optuna trials")
     p.add_argument(
         "--steps",

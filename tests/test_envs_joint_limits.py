@@ -78,7 +78,9 @@ def test_cartesian_residual_keeps_urdf_limits(env_id):
     assert out["worst_margin"] >= 0.0, out
 
 
-@pytest.mark.parametrize("env_id", ["spil/KukaWritingVariedDense-v0", "spil/KukaPolishingVariedDense-v0"])
+@pytest.mark.parametrize(
+    "env_id", ["spil/KukaWritingVariedDense-v0", "spil/KukaPolishingVariedDense-v0"]
+)
 def test_varied_rl_ids_keep_urdf_limits_at_their_registered_defaults(env_id):
     """The RL ids act at 20 Hz with 1 m/s of residual velocity per unit action: 20,000
     adversarial steps are 2.4e5 physics ticks, more simulated time than the 10^5 steps at

@@ -228,7 +228,9 @@ def test_policy_search_state_and_theta_payloads_run_nothing(tmp_path, capsys):
     _payload_npz(theta, marker)
     enjoy = _load("enjoy")
     with pytest.raises(SystemExit):
-        enjoy.main(["--env", "spil/KukaWritingVariedDense-v0", "--model", str(theta), "--no-render"])
+        enjoy.main(
+            ["--env", "spil/KukaWritingVariedDense-v0", "--model", str(theta), "--no-render"]
+        )
     assert "pickled objects" in capsys.readouterr().err
     assert not marker.exists()
 

@@ -419,4 +419,3 @@ def test_set_state_weights_follow_the_iteration():
     arrays["weights"] = np.full(5, 0.2)
     with pytest.raises(ValueError, match="state weights must be all NaN at state iteration 0"):
         PI2(np.zeros(4), n_samples=5).set_state(arrays, meta)
-
