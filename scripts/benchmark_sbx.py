@@ -47,7 +47,7 @@ def make_model(lib: str, algo: str, env_id: str, seed: int):
     """``(model, spec)``: the SB3 model train_sb3 would build, or sbx's with its kwargs."""
     from stable_baselines3.common.env_util import make_vec_env
 
-    from spil.policy_search.sb3_algos import build_model
+    from spil.policy_search.sb3_algos import build_model, silent_logger
     from spil.policy_search.sb3_baselines import sb3_run_spec
 
     spec = sb3_run_spec(algo, env_id, seed=seed)
@@ -58,7 +58,9 @@ def make_model(lib: str, algo: str, env_id: str, seed: int):
 
     cls = getattr(sbx, algo.upper())
     kwargs = dict(spec["kwargs"])
-    return cls("MlpPolicy", venv, seed=seed, verbose=0, **kwargs), spec
+    model = cls("MlpPolicy", venv, seed=seed, verbose=0, **kwargs)
+    model.set_logger(silent_logger())  # nothing in the system temp dir
+    return model, spec
 
 
 def run(lib: str, algo: str, env_id: str, seed: int, steps: int, warmup: int) -> dict:

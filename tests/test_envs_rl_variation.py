@@ -7,6 +7,7 @@ Budget: about 35 s (episodes are 100-120 steps at 20 Hz).
 """
 
 import copy
+import tempfile
 import warnings
 
 import gymnasium as gym
@@ -231,10 +232,15 @@ def test_bad_arguments_name_themselves(envs):
     assert goal.compute_reward(np.zeros(3), np.zeros(3), None) == 0.0
 
 
-def test_sac_with_her_trains_on_a_goal_id():
+def test_sac_with_her_trains_on_a_goal_id(tmp_path, monkeypatch):
     from stable_baselines3 import SAC, HerReplayBuffer
+    from stable_baselines3.common.logger import configure
 
     env = gym.make("spil/KukaWritingVariedGoalSparse-v0")
+    temp = tmp_path / "system_tmp"  # SB3's default logger used to leave SB3-<date> here
+    temp.mkdir()
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
     try:
         model = SAC(
             "MultiInputPolicy",
@@ -246,9 +252,11 @@ def test_sac_with_her_trains_on_a_goal_id():
             policy_kwargs={"net_arch": [16, 16]},
             seed=0,
         )
+        model.set_logger(configure(str(tmp_path / "run"), []))  # the run's own folder
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             model.learn(150)
+        assert [p for p in temp.iterdir() if p.name.startswith("SB3-")] == []
         assert model.num_timesteps == 150
         buffer = model.replay_buffer
         sample = buffer.sample(64)  # relabelled goals, rewards from env.compute_reward

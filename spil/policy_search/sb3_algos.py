@@ -55,6 +55,7 @@ __all__ = [
     "model_spec",
     "check_spec",
     "build_model",
+    "silent_logger",
 ]
 
 SPEC_FORMAT = "spil.sb3_model/1"
@@ -487,4 +488,18 @@ def build_model(spec: dict, venv: Any, *, device: str = "cpu", for_training: boo
         )
     cls = algorithm.load_class()
     seed = spec["seed"] if for_training else None
-    return cls(spec["policy"], venv, seed=seed, device=device, verbose=0, **kwargs)
+    model = cls(spec["policy"], venv, seed=seed, device=device, verbose=0, **kwargs)
+    model.set_logger(silent_logger())  # a run routes it into its folder (train_sb3)
+    return model
+
+
+def silent_logger() -> Any:
+    """An SB3 logger with no output and no folder.
+
+    SB3 makes a logger of its own at the first ``learn`` of a model without one, and that
+    logger creates an ``SB3-<date>`` folder in the system temp dir even when it writes
+    nothing; every model spil builds gets this one instead (or a run's own, in its folder).
+    """
+    from stable_baselines3.common.logger import Logger
+
+    return Logger(folder=None, output_formats=[])
