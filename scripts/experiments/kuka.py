@@ -19,8 +19,9 @@ Written to ``--out`` (only with it):
   plot (Figure 9.10: yellow start, red mid-way, black end, blue multiple);
 * ``figure_kuka_tracking.png``: surface distance and tracking error over time, and the
   push recovery;
-* ``kuka_writing_frames.png``, ``kuka_polishing_frames.png``: TinyRenderer frames at four
-  phases of the reproduction with the tool's trace drawn as small markers;
+* ``kuka_writing_frames.png``, ``kuka_polishing_frames.png``: the env's own frames
+  (TinyRenderer, the task's camera) at four phases of the reproduction: the trace so far,
+  the target path;
 * ``--json PATH``: per task and case ``max_surface_distance_mm``
   (absolute), ``max_tracking_error_mm``, ``via_point_errors_mm``; for ``push``
   ``max_deviation_mm`` and ``recovery_s`` (from the end of the push until the tool is
@@ -42,7 +43,6 @@ import gymnasium as gym
 import numpy as np
 
 import spil.envs  # noqa: F401  (registers the ids)
-from spil.envs.core.sim import Camera
 
 # (id, via-point offset from the prior, alternate the offset's sign between via-points).
 # On the ball the offsets point up the cap: pulled towards the base instead, the path runs
@@ -251,27 +251,21 @@ def plot_tracking(all_runs: dict, pushes: dict, path: Path) -> None:
     _bench.save_plot(fig, path, dpi=130)
 
 
-def render_frames(env_id: str, camera: Camera, path: Path, phases=(0.0, 0.33, 0.66, 1.0)):
-    """Frames of the reproduction with the tool's trace drawn as visual-only markers."""
+def render_frames(env_id: str, path: Path, phases=(0.0, 0.33, 0.66, 1.0)):
+    """Frames of the reproduction as the env renders them (its camera; the trace so far,
+    the target path: :class:`spil.envs.core.markers.TaskMarkers`)."""
     import matplotlib.pyplot as plt
 
-    env = gym.make(env_id, render_mode="rgb_array")
+    env = gym.make(env_id, render_mode="rgb_array", render_width=400, render_height=300)
     try:
         u = env.unwrapped
         env.reset(seed=0)
         want = {int(round(s * u.n_steps)) for s in phases}
-        frames = []
-        if 0 in want:
-            frames.append(u.sim.render(camera))
+        frames = [env.render()] if 0 in want else []
         for k in range(1, u.n_steps + 1):
-            _, _, _, _, info = env.step(np.zeros(env.action_space.shape))
-            if k % 4 == 0:
-                p = info["tool_position"] + 1.5e-3 * u.task.normal(info["tool_position"])
-                u.sim.create_sphere(
-                    f"trace_{k}", 0.004, position=p, rgba=(0.9, 0.1, 0.1, 1), collision=False
-                )
+            env.step(np.zeros(env.action_space.shape))
             if k in want:
-                frames.append(u.sim.render(camera))
+                frames.append(env.render())
     finally:
         env.close()
     fig, axes = plt.subplots(1, len(frames), figsize=(3.2 * len(frames), 2.6))
@@ -345,10 +339,6 @@ def plot(result: dict, out: str | Path) -> list[Path]:
     plot_writing(runs["writing"], tracks["writing"], paths[0])
     plot_polishing(runs["polishing"], tracks["polishing"], paths[1])
     plot_tracking(runs, data["pushes"], paths[2])
-    cam_w = Camera(target=(0.55, 0.0, 0.2), distance=0.7, yaw=120.0, pitch=-60.0,
-                   width=400, height=300)  # fmt: skip
-    cam_p = Camera(target=(0.55, 0.0, 0.3), distance=0.9, yaw=40.0, pitch=-35.0,
-                   width=400, height=300)  # fmt: skip
-    render_frames(TASKS["writing"][0], cam_w, paths[3])
-    render_frames(TASKS["polishing"][0], cam_p, paths[4])
+    render_frames(TASKS["writing"][0], paths[3])
+    render_frames(TASKS["polishing"][0], paths[4])
     return paths

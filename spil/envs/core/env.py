@@ -356,6 +356,7 @@ class RobotTaskEnv(LifecycleEnv):
         if self.markers is not None:
             plan = self.task.plan_points(ep.track.means)
             self.markers.show_plan(plan, [via_position(v) for v in ep.via_points])
+            self.markers.reset_trace()
         start = self.task.start_point(ep.track.means[0])
         self.robot.inverse_kinematics(start, self.task.target_orientation(start))
         q, _ = self.robot.joint_state()
@@ -398,8 +399,8 @@ class RobotTaskEnv(LifecycleEnv):
         step); the tool point kept, the ink laid."""
         f = (self._outcome or self._bind_outcome())(k)
         self._x = x = f.x
-        if self.markers is not None and k % 2 == 0 and abs(f.surface_distance) <= INK_DISTANCE:
-            self.markers.ink(x)
+        if self.markers is not None:
+            self.markers.trace(x, abs(f.surface_distance) <= INK_DISTANCE)
         return f
 
     def _bind_outcome(self) -> Callable[[int], StepFigures]:

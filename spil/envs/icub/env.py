@@ -31,7 +31,9 @@ A step-wise MDP over the sequenced trajectory of thesis chapter 10 (Algorithm 4)
 * native memory: creating and closing this env leaks about 0.33 MB per cycle inside
   pybullet's URDF loader (``URDF_MERGE_FIXED_LINKS``, 0.06 MB without the flag, which the
   model needs; measured over 30 cycles); resets do not grow. Create it once per process;
-* rendering: one frame per step, so ``metadata["render_fps"]`` is the control rate (the class
+* rendering: the hand's target path (green dots) and its trace so far (dark blue,
+  :class:`spil.envs.core.markers.TaskMarkers`), from :data:`DEFAULT_CAMERA` on the hand's
+  workspace; one frame per step, so ``metadata["render_fps"]`` is the control rate (the class
   value is the default 10 Hz; an instance at another ``control_rate`` carries its own
   ``metadata``);
 * after :meth:`ICubSequencingEnv.close` (idempotent), ``reset``, ``step`` and ``render``
@@ -68,7 +70,7 @@ from spil.imitation.sequencing import ActivationSchedule
 __all__ = ["ICubSequencingEnv", "DEFAULT_CAMERA"]
 
 DEFAULT_CAMERA = Camera(
-    target=(0.18, -0.12, 0.7), distance=0.95, yaw=55.0, pitch=-22.0, width=320, height=240
+    target=(0.25, -0.17, 0.63), distance=0.6, yaw=55.0, pitch=-22.0, width=320, height=240
 )
 TABLE_TOP = 0.51
 _DEFAULT_CONTROL_RATE = 10.0  # Hz, steps per second (and frames per second of a video)
@@ -235,7 +237,10 @@ class ICubSequencingEnv(LifecycleEnv):
         # The hand's blended target path (visual-only dots), in envs that render.
         self._markers = None
         if self.render_mode is not None:
-            self._markers = TaskMarkers(sim, n_prior=80, n_via=0, n_ink=1, prior_radius=0.005)
+            self._markers = TaskMarkers(
+                sim, n_prior=120, n_via=0, n_ink=400, prior_radius=0.004, ink_radius=0.005,
+                ink_spacing=0.005,
+            )  # fmt: skip
 
     def _sponge_target(self) -> np.ndarray:
         clock = self.task.reference.task_times[self._step, 0]
@@ -290,6 +295,9 @@ class ICubSequencingEnv(LifecycleEnv):
         self._sim_stale = True
         self._j_kl = 0.0
         self._tracking_held = True
+        if self._markers is not None:  # the hand's trace starts at its start
+            self._markers.reset_trace()
+            self._markers.trace(self._x, True)
         return self._observation(), self._info()
 
     def step(self, action: ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict]:
@@ -316,6 +324,8 @@ class ICubSequencingEnv(LifecycleEnv):
         kl = task.kl_step(i + 1, self._q, self._jac)
         self._j_kl += kl
         self._sim_stale = True
+        if self._markers is not None:
+            self._markers.trace(self._x, True)
         info = self._info()
         info["kl"] = kl
         info["ik_corrections"] = n_corr

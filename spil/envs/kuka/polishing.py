@@ -155,12 +155,14 @@ class PolishingTask(SurfaceTask):
             self.reference = sphere_reference(np.asarray(demonstrations, dtype=float))
         self.default_duration = float(duration)
         self.x_hint = np.array([-1.0, 0.0, 0.0])
+        # From above the stroke (it runs along y on the ball's side facing the arm, normal
+        # about (-0.6, 0, 0.8)), so that the arm reaching it from -x hides none of it.
         self.camera = Camera(
-            target=(0.5, 0.0, 0.2), distance=1.3, yaw=20.0, pitch=-55.0, width=320, height=240
+            target=(0.6, 0.03, 0.27), distance=0.55, yaw=-15.0, pitch=-70.0, width=320, height=240
         )
 
     def build(self, sim: BulletSim) -> None:
-        sim.create_sphere("ball", BALL_RADIUS, position=BALL_CENTRE, rgba=(0.25, 0.45, 0.85, 1.0))
+        sim.create_sphere("ball", BALL_RADIUS, position=BALL_CENTRE, rgba=(0.72, 0.8, 0.92, 1.0))
         sim.create_box(
             "floor",
             (1.5, 1.5, 0.005),

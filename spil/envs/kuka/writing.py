@@ -112,8 +112,10 @@ class WritingTask(SurfaceTask):
         self.default_duration = float(duration)
         self.x_hint = np.array([-1.0, 0.0, 0.0])
         self._down = frame_quaternion(-_UP, self.x_hint)
+        # From beyond the board, looking back at the arm: the wrist and the forearm rise
+        # behind the tool, so the whole letter in front of them stays in view.
         self.camera = Camera(
-            target=(0.45, 0.0, 0.3), distance=1.2, yaw=50.0, pitch=-45.0, width=320, height=240
+            target=(0.55, 0.0, 0.22), distance=0.5, yaw=90.0, pitch=-30.0, width=320, height=240
         )
 
     def build(self, sim: BulletSim) -> None:
