@@ -24,11 +24,11 @@ with the LASA "N" reference's duration ``T = 4.99 s`` at ``f = 120 Hz``, polishi
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import inspect
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import gymnasium
@@ -46,7 +46,7 @@ POLISHING_SHIFT = (0.02, 0.02, 0.02)
 GOAL_OPTIONS = ("reward_type", "goal_conditioned")  # what a shift adds (GoalTask's)
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class TaskRow:
     """A task id: a :class:`~spil.envs.core.env.RobotTaskEnv` of ``robot`` and ``task``.
 
@@ -68,7 +68,7 @@ class TaskRow:
     env_id: str
     task: str
     max_episode_steps: int
-    kwargs: Mapping[str, Any] = field(default_factory=dict)
+    kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     shift: tuple[float, float, float] | None = None
     robot: str = KUKA_IIWA
 
@@ -153,6 +153,66 @@ def register_alias(old_id: str, new_id: str) -> None:
     )
 
 
+def env_signature(env_id: str) -> inspect.Signature:
+    """The keyword arguments ``gym.make(env_id, ...)`` takes, with their defaults (the id's
+    registered ones where it sets them), as an explicit signature (``help`` and tools show
+    it; ``gym.make`` itself takes ``**kwargs``).
+
+    For a task row: the task's constructor parameters, the env options of
+    :class:`~spil.envs.core.config.EnvConfig` (flat, :meth:`EnvConfig.option_names
+    <spil.envs.core.config.EnvConfig.option_names>`), ``reward_type`` and
+    ``goal_conditioned`` on a varied id, and ``render_mode``; for an env with its own class
+    (the iCub), that class's constructor. Every name is keyword-only.
+    """
+    spec = gymnasium.spec(env_id)
+    kwargs = dict(spec.kwargs)
+    kwargs.pop("renamed", None)
+    if spec.entry_point not in (f"{__name__}:make_task_env", f"{__name__}:make_renamed_env"):
+        cls = gymnasium.envs.registration.load_env_creator(spec.entry_point)  # type: ignore[arg-type]
+        params = list(inspect.signature(cls).parameters.values())
+    else:
+        params = _task_parameters(
+            kwargs.pop("task"), kwargs.pop("robot"), kwargs.pop("shift", None)
+        )
+    out = [
+        p.replace(kind=inspect.Parameter.KEYWORD_ONLY, default=kwargs.get(p.name, p.default))
+        for p in params
+        if p.kind not in (inspect.Parameter.VAR_KEYWORD, inspect.Parameter.VAR_POSITIONAL)
+    ]
+    return inspect.Signature(out)
+
+
+def _task_parameters(task: str, robot: str, shift: Any) -> list[inspect.Parameter]:
+    """The parameters of :func:`make_task_env` for one row, in the order of its docstring."""
+    from spil.envs.core.config import CameraOptions, EnvConfig
+    from spil.envs.core.goal import GoalTask
+
+    kw = inspect.Parameter.KEYWORD_ONLY
+    env_names = set(EnvConfig.option_names())
+    goal_names = set(GOAL_OPTIONS) if shift is not None else set()
+    task_params = [
+        p
+        for p in inspect.signature(_load(task, "task", _TASKS)).parameters.values()
+        if p.name not in env_names | goal_names
+    ]
+    config = [f for f in dataclasses.fields(EnvConfig) if f.name != "camera"]
+    config += list(dataclasses.fields(CameraOptions))
+    env_params = [
+        inspect.Parameter(
+            f.name,
+            kw,
+            default=None if f.default is dataclasses.MISSING else f.default,
+            annotation=f.type,
+        )
+        for f in config
+    ]
+    goal_params = [
+        p for p in inspect.signature(GoalTask).parameters.values() if p.name in goal_names
+    ]
+    render = inspect.Parameter("render_mode", kw, default=None, annotation="str | None")
+    return [*task_params, *env_params, *goal_params, render]
+
+
 def make_renamed_env(renamed: Sequence[str], **kwargs: Any) -> gymnasium.Env:
     """The env of a deprecated alias: warns that ``renamed = (old_id, new_id)`` is
     deprecated, then builds ``new_id``'s env (:func:`make_task_env`) from ``kwargs``."""
@@ -208,7 +268,8 @@ def make_task_env(
         :meth:`spil.envs.core.config.EnvConfig.option_names` (``action_type``,
         ``duration``, ``control_hz``, ..., ``render_width``, ...; a task parameter of the
         same name is not reachable), and with a ``shift`` ``reward_type`` and
-        ``goal_conditioned``. Any other name is a ``TypeError``.
+        ``goal_conditioned``. Any other name is a ``TypeError``. :func:`env_signature`
+        gives them for one id as an explicit signature.
     """
     from spil.envs.core.config import EnvConfig
     from spil.envs.core.env import RobotTaskEnv
