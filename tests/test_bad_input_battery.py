@@ -28,6 +28,7 @@ def test_the_whole_battery_fails_clearly_or_answers_right():
     assert totals["unclear"] == totals["wrong"] == totals["hang"] == 0, report["problems"]
     assert totals["clear"] > 0 and totals["valid"] > 0
     groups = ("via_reach", "gmm_load", "icub_load", "json", "policy_search", "cli")
+    groups += ("goal_env", "reset_options", "env_ids")
     for group in (*groups, "policy_search_faults"):
         assert sum(report["by_group"][group].values()) > 0, group
     # the committed report is regenerated whenever the battery or its outcomes change

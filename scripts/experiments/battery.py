@@ -21,7 +21,9 @@ The groups: ``scalar``, ``count``, ``array``, ``guarantee``, ``size`` and ``file
 manifold, sequencing and kernel helpers, the optimisers and weightings); ``via_reach``,
 ``gmm_load``, ``icub_load``, ``json``, ``policy_search_faults`` and ``cli`` in
 :mod:`experiments.battery_faults` (reverse-KL via-points that stay local and continuous,
-the loaders' refusals, locks that hold, the command lines' argparse errors). The report's
+the loaders' refusals, locks that hold, the command lines' argparse errors); ``goal_env``,
+``reset_options`` and ``env_ids`` in :mod:`experiments.battery_envs` (non-finite goals,
+reset options, the deprecated id aliases). The report's
 ``totals`` and ``by_group`` count the five outcomes.
 
 The experiment is :func:`run` (a :class:`Config` -> the report); the command line is
@@ -652,7 +654,7 @@ def file_cases(w: World) -> list[Case]:
 
 
 def all_cases(w: World) -> list[Case]:
-    from experiments import battery_api, battery_faults
+    from experiments import battery_api, battery_envs, battery_faults
 
     return (
         scalar_cases(w)
@@ -663,6 +665,7 @@ def all_cases(w: World) -> list[Case]:
         + file_cases(w)
         + battery_api.all_cases(w)
         + battery_faults.all_cases(w)
+        + battery_envs.all_cases(w)
     )
 
 

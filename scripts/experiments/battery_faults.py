@@ -16,7 +16,8 @@ one feature rather than one bad argument:
 * ``policy_search_faults``: a planted ``.lock`` (symlink, dangling symlink, hard link, other
   file, directory) is refused without writing outside its folder, a second thread is
   refused like a second process, range-normalised weights of costs near the float limits
-  stay finite, ``PI2.set_state`` refuses non-finite or unreachable states and
+  stay finite, ``PI2.set_state`` refuses non-finite or unreachable states (NaN weights
+  after an update, finite ones before any) and
   ``run_policy_search`` a seed that is not a non-negative int;
 * ``cli``: the training, replay, benchmark and battery command lines refuse every bad flag
   value with argparse's one-line error (exit 2, no traceback), before any run starts.
@@ -372,6 +373,23 @@ def policy_search_cases(w: World) -> list[Case]:
             Case("policy_search_faults", f"PI2.set_state({name})",
                  lambda a=state: PI2(np.zeros(3), 0.1).set_state(a, meta))
         )  # fmt: skip
+    updated = PI2(np.zeros(3), 0.1, seed=0)
+    updated.tell(updated.ask(), np.arange(5.0))
+    after, after_meta = updated.get_state()
+    for name, weights in {
+        "weights=nan after an update": np.full(5, np.nan),
+        "weights=one nan after an update": np.array([np.nan, 0.25, 0.25, 0.25, 0.25]),
+    }.items():
+        cases.append(
+            Case("policy_search_faults", f"PI2.set_state({name})",
+                 lambda a={**after, "weights": weights}: PI2(np.zeros(3), 0.1).set_state(
+                     a, after_meta))
+        )  # fmt: skip
+    cases.append(
+        Case("policy_search_faults", "PI2.set_state(weights=finite before any update)",
+             lambda: PI2(np.zeros(3), 0.1).set_state({**arrays, "weights": np.full(5, 0.2)},
+                                                     meta))
+    )  # fmt: skip
     cases.append(
         Case("policy_search_faults", "PI2.set_state(iteration=-1)",
              lambda: PI2(np.zeros(3), 0.1).set_state(arrays, {**meta, "iteration": -1}))

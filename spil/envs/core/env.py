@@ -84,7 +84,7 @@ start point); the same seed, options and actions give bit-identical rollouts.
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Mapping
 from typing import Any
 
 import numpy as np
@@ -312,6 +312,8 @@ class RobotTaskEnv(LifecycleEnv):
 
     def _split_options(self, options: dict[str, Any] | None) -> tuple[dict, dict]:
         """The env's reset options and the task's (checked by the task), by name."""
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
         options = dict(options or {})
         known = RESET_OPTIONS + self.task.reset_options
         unknown = set(options) - set(known)
