@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import gymnasium as gym
@@ -37,24 +38,26 @@ def frame(env_id: str, phase: float = 0.6, *, width: int = 640, height: int = 48
     """The env's frame at ``phase`` of a seeded episode of zero actions (module docstring)."""
     env = gym.make(env_id, render_mode="rgb_array", render_width=width, render_height=height)
     try:
-        u = env.unwrapped
+        u: Any = env.unwrapped
         options = None
         if env_id.startswith("spil/Kuka"):
             env.reset(seed=0)
             options = {"via_points": [_via_point(u)]}
         env.reset(seed=0, options=options)
-        zero = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
+        shape = env.action_space.shape
+        assert shape is not None
+        zero = np.zeros(shape, dtype=env.action_space.dtype)
         for _ in range(int(round(phase * u.n_steps))):
             env.step(zero)
         image = env.render()
         assert image is not None
-        return image
+        return np.asarray(image)
     finally:
         env.close()
 
 
 def main(argv: list[str] | None = None) -> list[Path]:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--out", default="results/frames", help="folder of the PNGs")
     p.add_argument("--phase", type=float, default=0.6, help="episode phase of the frame")
     args = p.parse_args(argv)

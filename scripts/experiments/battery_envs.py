@@ -17,6 +17,7 @@ kwargs), since ``gym.make`` re-raises a creator's error from its own frame.
 from __future__ import annotations
 
 import functools
+from typing import Any
 
 import numpy as np
 
@@ -27,7 +28,7 @@ NOT_GOALS = {"str": "abc", "none": None, "mixed": [1.0, "x", 2.0], "object": obj
 
 
 @functools.cache
-def _env(env_id: str):
+def _env(env_id: str) -> Any:
     """One unwrapped env per id, reset once (shared by the cases)."""
     import gymnasium as gym
 

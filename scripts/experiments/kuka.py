@@ -37,6 +37,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
 import gymnasium as gym
@@ -258,12 +259,12 @@ def render_frames(env_id: str, path: Path, phases=(0.0, 0.33, 0.66, 1.0)):
 
     env = gym.make(env_id, render_mode="rgb_array", render_width=400, render_height=300)
     try:
-        u = env.unwrapped
+        u: Any = env.unwrapped
         env.reset(seed=0)
         want = {int(round(s * u.n_steps)) for s in phases}
         frames = [env.render()] if 0 in want else []
         for k in range(1, u.n_steps + 1):
-            env.step(np.zeros(env.action_space.shape))
+            env.step(np.zeros(u.action_space.shape))
             if k in want:
                 frames.append(env.render())
     finally:
