@@ -255,7 +255,6 @@ def plot_tracking(all_runs: dict, pushes: dict, path: Path) -> None:
 def render_frames(env_id: str, path: Path, phases=(0.0, 0.33, 0.66, 1.0)):
     """Frames of the reproduction as the env renders them (its camera; the trace so far,
     the target path: :class:`spil.envs.core.markers.TaskMarkers`)."""
-    import matplotlib.pyplot as plt
 
     env = gym.make(env_id, render_mode="rgb_array", render_width=400, render_height=300)
     try:
@@ -269,6 +268,13 @@ def render_frames(env_id: str, path: Path, phases=(0.0, 0.33, 0.66, 1.0)):
                 frames.append(env.render())
     finally:
         env.close()
+    plot_frames(frames, phases, path)
+
+
+def plot_frames(frames: list, phases, path: Path) -> None:
+    """Rendered ``frames`` side by side, titled by their ``phases``, saved to ``path``."""
+    import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(1, len(frames), figsize=(3.2 * len(frames), 2.6))
     for ax, frame, s in zip(axes, frames, phases):
         ax.imshow(frame)
