@@ -41,10 +41,10 @@ EPISODES = (
     ("spil/KukaWriting-v0", "joint_tanh", "held"),
     ("spil/KukaPolishing-v0", "cartesian_residual", "held"),
     ("spil/KukaPolishing-v0", "joint_tanh", "random"),
-    ("spil/KukaWritingVaried-v0", "cartesian_residual", "held"),
-    ("spil/KukaWritingVaried-v0", "joint_tanh", "random"),
-    ("spil/KukaPolishingVaried-v0", "cartesian_residual", "random"),
-    ("spil/KukaPolishingVaried-v0", "joint_tanh", "held"),
+    ("spil/KukaWritingVariedDense-v0", "cartesian_residual", "held"),
+    ("spil/KukaWritingVariedDense-v0", "joint_tanh", "random"),
+    ("spil/KukaPolishingVariedDense-v0", "cartesian_residual", "random"),
+    ("spil/KukaPolishingVariedDense-v0", "joint_tanh", "held"),
     # the surface families: a tilted and yawed board (the compiled plane with a rotated
     # normal), a moved ball of another radius, at their default (medium) level
     ("spil/KukaWritingPoseDense-v0", "cartesian_residual", "held"),

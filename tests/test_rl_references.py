@@ -48,7 +48,7 @@ def test_parts_assemble_into_format_1_and_misses_name_the_broken_targets(tmp_pat
 
 def test_unknown_ids_and_episode_counts_are_refused():
     with pytest.raises(ValueError, match="are not family ids"):
-        refs.entries(["spil/KukaWritingVaried-v0"])
+        refs.entries(["spil/KukaWritingVariedDense-v0"])
     entry = refs.entries(["spil/KukaWritingPoseDense-v0"])[0]
     with pytest.raises(ValueError, match="episodes must lie in"):
         refs.evaluate_entry(entry, 0)
@@ -67,5 +67,5 @@ def test_the_cli_refuses_a_non_family_id(capsys):
     import benchmark_rl
 
     with pytest.raises(SystemExit):
-        benchmark_rl.main(["--references-only", "--ids", "spil/KukaWritingVaried-v0"])
+        benchmark_rl.main(["--references-only", "--ids", "spil/KukaWritingVariedDense-v0"])
     assert "are not family ids" in capsys.readouterr().err

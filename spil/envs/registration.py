@@ -24,10 +24,11 @@ with the LASA "N" reference's duration ``T = 4.99 s`` at ``f = 120 Hz``, polishi
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import inspect
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+import warnings
+from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import gymnasium
@@ -47,7 +48,7 @@ POLISHING_SHIFT = (0.02, 0.02, 0.02)
 GOAL_OPTIONS = ("reward_type", "goal_conditioned")  # what a shift adds (GoalTask's)
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class TaskRow:
     """A task id: a :class:`~spil.envs.core.env.RobotTaskEnv` of ``robot`` and ``task``.
 
@@ -69,7 +70,7 @@ class TaskRow:
     env_id: str
     task: str
     max_episode_steps: int
-    kwargs: Mapping[str, Any] = field(default_factory=dict)
+    kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     shift: tuple[float, float, float] | None = None
     robot: str = KUKA_IIWA
 
@@ -100,12 +101,20 @@ _RL_TABLE: list[TaskRow] = [
         ("Polishing", POLISHING, POLISHING_SHIFT, 120),
     )
     for variant, kwargs in (
-        ("", {"reward_type": "dense"}),
+        ("Dense", {"reward_type": "dense"}),
         ("Sparse", {"reward_type": "sparse"}),
-        ("Goal", {"reward_type": "sparse", "goal_conditioned": True}),
+        ("GoalSparse", {"reward_type": "sparse", "goal_conditioned": True}),
         ("GoalDense", {"reward_type": "dense", "goal_conditioned": True}),
     )
 ]
+# The ids of the previous release whose reward type was implicit, and their names now (the
+# reward type always in the name, ``docs/decisions.md``): deprecated aliases, kept for one
+# release; ``gym.make`` of one warns (``DeprecationWarning``) and builds the new id's env.
+RENAMED_IDS: dict[str, str] = {
+    f"spil/Kuka{name}{old}-v0": f"spil/Kuka{name}{new}-v0"
+    for name in ("Writing", "Polishing")
+    for old, new in (("Varied", "VariedDense"), ("VariedGoal", "VariedGoalSparse"))
+}
 
 ENV_IDS: list[str] = [row[0] for row in _ENV_TABLE] + [row.env_id for row in _TASK_TABLE]
 RL_ENV_IDS: list[str] = [row.env_id for row in _RL_TABLE]
@@ -125,6 +134,101 @@ def register_envs() -> None:
     for row in _TASK_TABLE + _RL_TABLE:
         register_task(row)
     import spil.envs.kuka.families  # noqa: F401, E402  (the families' rows)
+
+    for old_id, new_id in RENAMED_IDS.items():
+        register_alias(old_id, new_id)
+
+
+def canonical_id(env_id: str) -> str:
+    """The current name of ``env_id``: the new id of a deprecated alias, else ``env_id``."""
+    return RENAMED_IDS.get(env_id, env_id)
+
+
+def register_alias(old_id: str, new_id: str) -> None:
+    """Register ``old_id`` as a deprecated alias of the registered ``new_id`` (idempotent):
+    the same entry point, defaults and episode length, through :func:`make_renamed_env`."""
+    if old_id in gymnasium.registry:
+        return
+    spec = gymnasium.spec(new_id)
+    gymnasium.register(
+        id=old_id,
+        entry_point=f"{__name__}:make_renamed_env",
+        kwargs={"renamed": [old_id, new_id], **spec.kwargs},
+        max_episode_steps=spec.max_episode_steps,
+    )
+
+
+def env_signature(env_id: str) -> inspect.Signature:
+    """The keyword arguments ``gym.make(env_id, ...)`` takes, with their defaults (the id's
+    registered ones where it sets them), as an explicit signature (``help`` and tools show
+    it; ``gym.make`` itself takes ``**kwargs``).
+
+    For a task row: the task's constructor parameters, the env options of
+    :class:`~spil.envs.core.config.EnvConfig` (flat, :meth:`EnvConfig.option_names
+    <spil.envs.core.config.EnvConfig.option_names>`), ``reward_type`` and
+    ``goal_conditioned`` on a varied id, and ``render_mode``; for an env with its own class
+    (the iCub), that class's constructor. Every name is keyword-only.
+    """
+    spec = gymnasium.spec(env_id)
+    kwargs = dict(spec.kwargs)
+    kwargs.pop("renamed", None)
+    if spec.entry_point not in (f"{__name__}:make_task_env", f"{__name__}:make_renamed_env"):
+        cls = gymnasium.envs.registration.load_env_creator(spec.entry_point)  # type: ignore[arg-type]
+        params = list(inspect.signature(cls).parameters.values())
+    else:
+        params = _task_parameters(
+            kwargs.pop("task"), kwargs.pop("robot"), kwargs.pop("shift", None)
+        )
+    out = [
+        p.replace(kind=inspect.Parameter.KEYWORD_ONLY, default=kwargs.get(p.name, p.default))
+        for p in params
+        if p.kind not in (inspect.Parameter.VAR_KEYWORD, inspect.Parameter.VAR_POSITIONAL)
+    ]
+    return inspect.Signature(out)
+
+
+def _task_parameters(task: str, robot: str, shift: Any) -> list[inspect.Parameter]:
+    """The parameters of :func:`make_task_env` for one row, in the order of its docstring."""
+    from spil.envs.core.config import CameraOptions, EnvConfig
+    from spil.envs.core.goal import GoalTask
+
+    kw = inspect.Parameter.KEYWORD_ONLY
+    env_names = set(EnvConfig.option_names())
+    goal_names = set(GOAL_OPTIONS) if shift is not None else set()
+    task_params = [
+        p
+        for p in inspect.signature(_load(task, "task", _TASKS)).parameters.values()
+        if p.name not in env_names | goal_names
+    ]
+    config = [f for f in dataclasses.fields(EnvConfig) if f.name != "camera"]
+    config += list(dataclasses.fields(CameraOptions))
+    env_params = [
+        inspect.Parameter(
+            f.name,
+            kw,
+            default=None if f.default is dataclasses.MISSING else f.default,
+            annotation=f.type,
+        )
+        for f in config
+    ]
+    goal_params = [
+        p for p in inspect.signature(GoalTask).parameters.values() if p.name in goal_names
+    ]
+    render = inspect.Parameter("render_mode", kw, default=None, annotation="str | None")
+    return [*task_params, *env_params, *goal_params, render]
+
+
+def make_renamed_env(renamed: Sequence[str], **kwargs: Any) -> gymnasium.Env:
+    """The env of a deprecated alias: warns that ``renamed = (old_id, new_id)`` is
+    deprecated, then builds ``new_id``'s env (:func:`make_task_env`) from ``kwargs``."""
+    old_id, new_id = renamed
+    warnings.warn(
+        f"{old_id} is deprecated and will be removed in the next release; use {new_id} "
+        "(the same env)",
+        DeprecationWarning,
+        stacklevel=3,  # gym.make's caller
+    )
+    return make_task_env(**kwargs)
 
 
 def register_task(row: TaskRow) -> None:
@@ -169,7 +273,8 @@ def make_task_env(
         :meth:`spil.envs.core.config.EnvConfig.option_names` (``action_type``,
         ``duration``, ``control_hz``, ..., ``render_width``, ...; a task parameter of the
         same name is not reachable), and with a ``shift`` ``reward_type`` and
-        ``goal_conditioned``. Any other name is a ``TypeError``.
+        ``goal_conditioned``. Any other name is a ``TypeError``. :func:`env_signature`
+        gives them for one id as an explicit signature.
     """
     from spil.envs.core.config import EnvConfig
     from spil.envs.core.env import RobotTaskEnv
@@ -199,6 +304,7 @@ make_task_env.metadata = {  # type: ignore[attr-defined]
     "render_modes": ["rgb_array", "human"],
     "render_fps": 120.0,
 }
+make_renamed_env.metadata = make_task_env.metadata  # type: ignore[attr-defined]
 
 
 def _load(path: str, name: str, allowed: set[str]) -> Callable[..., Any]:

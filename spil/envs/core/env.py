@@ -84,7 +84,7 @@ start point); the same seed, options and actions give bit-identical rollouts.
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Mapping
 from typing import Any
 
 import numpy as np
@@ -181,6 +181,8 @@ class RobotTaskEnv(LifecycleEnv):
         self._init_observation()
         if task.goal_conditioned:  # the Gymnasium-Robotics contract (only goal envs have it)
             self.compute_reward = task.compute_reward
+            self.compute_terminated = task.compute_terminated
+            self.compute_truncated = task.compute_truncated
         self.episode: Episode | None = None
         self.k = 0
         self._outcome: Callable[[int], StepFigures] | None = None  # bound per episode
@@ -323,6 +325,8 @@ class RobotTaskEnv(LifecycleEnv):
 
     def _split_options(self, options: dict[str, Any] | None) -> tuple[dict, dict]:
         """The env's reset options and the task's (checked by the task), by name."""
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
         options = dict(options or {})
         known = RESET_OPTIONS + self.task.reset_options
         unknown = set(options) - set(known)
@@ -367,6 +371,7 @@ class RobotTaskEnv(LifecycleEnv):
         if self.markers is not None:
             plan = self.task.plan_points(ep.track.means)
             self.markers.show_plan(plan, [via_position(v) for v in ep.via_points])
+            self.markers.reset_trace()
         start = self.task.start_point(ep.track.means[0])
         self.robot.inverse_kinematics(start, self.task.target_orientation(start))
         q, _ = self.robot.joint_state()
@@ -411,8 +416,8 @@ class RobotTaskEnv(LifecycleEnv):
         step); the tool point kept, the ink laid."""
         f = (self._outcome or self._bind_outcome())(k)
         self._x = x = f.x
-        if self.markers is not None and k % 2 == 0 and abs(f.surface_distance) <= INK_DISTANCE:
-            self.markers.ink(x)
+        if self.markers is not None:
+            self.markers.trace(x, abs(f.surface_distance) <= INK_DISTANCE)
         return f
 
     def _bind_outcome(self) -> Callable[[int], StepFigures]:
