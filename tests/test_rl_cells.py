@@ -168,9 +168,16 @@ def test_a_killed_grid_redoes_only_the_missing_cells(tmp_path):
     assert (tmp_path / "agg.json").is_file()
 
 
-def test_cells_run_as_ray_tasks(tmp_path):
-    pytest.importorskip("ray")
-    cells = _cells([5])
-    status = run_cells(cells, tmp_path / "cells", tmp_path / "work", backend="ray", n_workers=1)
+def test_cells_run_as_ray_tasks(tmp_path, monkeypatch):
+    ray = pytest.importorskip("ray")
+    # a Ray of this test's own: never a cluster another process left on the machine (which
+    # ray.init() without an address would join, with that cluster's token)
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        cells = _cells([5])
+        status = run_cells(cells, tmp_path / "cells", tmp_path / "work", backend="ray", n_workers=1)
+    finally:
+        ray.shutdown()
     assert status["ran"] == [cells[0].key], status
     assert is_done(tmp_path / "cells", cells[0])
