@@ -81,6 +81,8 @@ class _Runner:
         self.env.reset(seed=seed)
         self.rates, self.rates_incl, self.resets = [], [], []
         self.cpu_rates: list[float] = []
+        self.episodes: list[float] = []
+        self.episode_steps = 0
 
     def round(self, n_steps: int) -> None:
         """``n_steps`` steps of actions drawn before the round; the clocks are read around
@@ -112,6 +114,25 @@ class _Runner:
         env.reset()
         self.resets.append(time.perf_counter() - t0)
 
+    def episode(self) -> None:
+        """One whole Gymnasium episode, ``reset()`` and random actions (drawn before) up to
+        its end (truncation or termination), timed as one."""
+        env = self.env
+        spec = env.spec
+        n = spec.max_episode_steps if spec is not None and spec.max_episode_steps else 10_000
+        actions = [env.action_space.sample() for _ in range(n)]
+        t0 = time.perf_counter()
+        env.reset()
+        steps = 0
+        for a in actions:
+            _, _, terminated, truncated, _ = env.step(a)
+            steps += 1
+            if terminated or truncated:
+                break
+        self.episodes.append(time.perf_counter() - t0)
+        self.episode_steps = steps
+        env.reset()  # the next round starts a fresh episode
+
     def summary(self) -> dict:
         return {
             "steps_per_s": statistics.median(self.rates),
@@ -119,6 +140,8 @@ class _Runner:
             "steps_per_s_incl_resets": statistics.median(self.rates_incl),
             "reset_s": statistics.median(self.resets),
             "make_s": self.make_s,
+            "episode_s": statistics.median(self.episodes),
+            "episode_steps": self.episode_steps,
         }
 
     def close(self) -> None:
@@ -134,6 +157,48 @@ def step_seconds(env: gym.Env) -> float | None:
     if hasattr(task, "dt"):  # the iCub sequencing env
         return float(task.dt)
     return None
+
+
+def ticks_per_step(env: gym.Env) -> int | None:
+    """Physics ticks (``stepSimulation`` calls) of one ``step``, or ``None`` for an env
+    without physics (the iCub's kinematic episode)."""
+    u: Any = env.unwrapped  # any env: its attributes are probed
+    if hasattr(u, "n_substeps"):  # spil.envs.core.env.RobotTaskEnv
+        return int(u.n_substeps)
+    sim: Any = getattr(u, "sim", None)
+    if hasattr(sim, "n_substeps"):  # panda-gym's PyBullet
+        return int(sim.n_substeps)
+    return None
+
+
+def add_rates(entry: dict, env: gym.Env, step_s: float | None) -> None:
+    """``ticks_per_step``, ``physics_ticks_per_s`` and ``sim_s_per_wall_s`` of ``entry``
+    (which has ``steps_per_s`` and ``cpu_steps_per_s``)."""
+    ticks = ticks_per_step(env)
+    if ticks is not None:
+        entry["ticks_per_step"] = ticks
+        entry["physics_ticks_per_s"] = entry["steps_per_s"] * ticks
+        entry["cpu_physics_ticks_per_s"] = entry["cpu_steps_per_s"] * ticks
+    if step_s is not None:
+        entry["step_sim_s"] = step_s
+        entry["sim_s_per_wall_s"] = entry["steps_per_s"] * step_s
+
+
+# (entry key, ratio key): every rate compared with PandaReach-v3's of the same run
+RATES = (
+    ("steps_per_s", "ratio_vs_panda_reach"),
+    ("cpu_steps_per_s", "cpu_ratio_vs_panda_reach"),
+    ("physics_ticks_per_s", "tick_ratio_vs_panda_reach"),
+    ("cpu_physics_ticks_per_s", "cpu_tick_ratio_vs_panda_reach"),
+    ("sim_s_per_wall_s", "sim_s_ratio_vs_panda_reach"),
+)
+
+
+def add_ratios(entry: dict, panda: dict) -> None:
+    """Each rate of :data:`RATES` that ``entry`` has, as a ratio to ``panda``'s."""
+    for key, ratio in RATES:
+        if key in entry and key in panda:
+            entry[ratio] = entry[key] / panda[key]
 
 
 @contextlib.contextmanager
@@ -366,15 +431,7 @@ def main(argv: list[str] | None = None) -> dict:
                     ceiling = _Ceiling(env_id, action_type, args.steps, args.seed)
                     pairs.append((ceiling, runner))
         for r in range(args.repeats):
-            for runner in runners:
-                runner.round(args.steps)
-                for ceiling, paired in pairs:
-                    if paired is runner:
-                        ceiling.round(args.steps)
-            for ceiling, runner in pairs:
-                if runner not in runners:
-                    runner.round(args.steps)
-                    ceiling.round(args.steps)
+            run_round(runners, pairs, args.steps)
             print(
                 f"round {r + 1}/{args.repeats}: "
                 + ", ".join(f"{x.env_id} {x.rates[-1]:.0f}/s" for x in runners)
@@ -391,13 +448,12 @@ def main(argv: list[str] | None = None) -> dict:
             if runner.env_id != PANDA_ID:
                 entry.update(extra(runner.env_id, runner))
             seconds = PANDA_STEP_S if runner.env_id == PANDA_ID else step_seconds(runner.env)
-            if seconds is not None:
-                entry["sim_s_per_wall_s"] = entry["steps_per_s"] * seconds
+            add_rates(entry, runner.env, seconds)
             results[runner.env_id] = entry
         ceilings: dict[str, dict] = {}
         for ceiling, runner in pairs:
             entry = ceiling_summary(ceiling, runner)
-            entry["sim_s_per_wall_s"] = entry["steps_per_s"] * step_seconds(runner.env)
+            add_rates(entry, runner.env, step_seconds(runner.env))
             ceilings.setdefault(ceiling.env_id, {})[ceiling.action_type] = entry
     finally:
         for runner in {id(x): x for x in runners + [x for _, x in pairs]}.values():
@@ -405,55 +461,96 @@ def main(argv: list[str] | None = None) -> dict:
         for ceiling, _ in pairs:
             ceiling.close()
 
-    out = {
+    out = summarise(results, ceilings, args.steps, args.repeats)
+    print_summary(out)
+    if args.json:
+        save_json(args.json, out)  # makes the parent folders
+    return out
+
+
+def run_round(runners: list[_Runner], pairs: list[tuple[_Ceiling, _Runner]], steps: int) -> None:
+    """One round: every env's steps (each followed by its replay ceilings) and episode."""
+    for runner in runners:
+        runner.round(steps)
+        for ceiling, paired in pairs:
+            if paired is runner:
+                ceiling.round(steps)
+        runner.episode()
+    for ceiling, runner in pairs:
+        if runner not in runners:
+            runner.round(steps)
+            ceiling.round(steps)
+
+
+def summarise(results: dict, ceilings: dict, steps: int, rounds: int) -> dict:
+    """The JSON: every entry with its ratios to PandaReach-v3 (:data:`RATES`), the
+    summary ratios per id and the iCub's episode against PandaReach-v3's episode."""
+    out: dict[str, Any] = {
         "envs": {k: v for k, v in results.items() if k != PANDA_ID},
-        "steps_per_round": args.steps,
-        "rounds": args.repeats,
+        "steps_per_round": steps,
+        "rounds": rounds,
         "machine": _bench.machine_notes(),
         "note": (
             "steps_per_s times step() calls only, random actions, gymnasium.make wrappers; "
-            "median over alternating rounds"
+            "median over alternating rounds; ratios against PandaReach-v3 in the same run"
         ),
     }
     if PANDA_ID in results:
         panda = results[PANDA_ID]
         out[PANDA_ID] = panda
-        out["ratio_vs_panda_reach"] = {
-            k: v["steps_per_s"] / panda["steps_per_s"] for k, v in out["envs"].items()
-        }
-        out["cpu_ratio_vs_panda_reach"] = {
-            k: v["cpu_steps_per_s"] / panda["cpu_steps_per_s"] for k, v in out["envs"].items()
-        }
-        for per_type in ceilings.values():
-            for entry in per_type.values():
-                entry["ratio_vs_panda_reach"] = entry["steps_per_s"] / panda["steps_per_s"]
-                entry["cpu_ratio_vs_panda_reach"] = (
-                    entry["cpu_steps_per_s"] / panda["cpu_steps_per_s"]
-                )
+        entries = list(out["envs"].values()) + [e for t in ceilings.values() for e in t.values()]
+        for entry in entries:
+            add_ratios(entry, panda)
+        for _, ratio in RATES:
+            out[ratio] = {k: v[ratio] for k, v in out["envs"].items() if ratio in v}
+        for entry in out["envs"].values():
+            # a whole Gymnasium episode against a whole PandaReach-v3 episode
+            entry["episode_speed_vs_panda_reach"] = panda["episode_s"] / entry["episode_s"]
         kuka = [v for k, v in out["ratio_vs_panda_reach"].items() if "Kuka" in k]
         kuka += [e["ratio_vs_panda_reach"] for t in ceilings.values() for e in t.values()]
         if kuka:
             out["min_kuka_ratio_vs_panda_reach"] = min(kuka)
+        ticks = [e["tick_ratio_vs_panda_reach"] for t in ceilings.values() for e in t.values()]
+        if ticks:
+            out["min_kuka_tick_ratio_vs_panda_reach"] = min(ticks)
     if ceilings:
         out["ceiling"] = ceilings
         out["min_ceiling_fraction"] = min(
             e["ceiling_fraction"] for t in ceilings.values() for e in t.values()
         )
-    for k, v in results.items():
-        ratio = out.get("ratio_vs_panda_reach", {}).get(k)
-        tail = f"  ({ratio:.2f}x PandaReach-v3)" if ratio is not None else ""
-        print(f"{k:28s} {v['steps_per_s']:8.0f} steps/s   reset {1e3 * v['reset_s']:6.2f} ms{tail}")
-    for env_id, per_type in ceilings.items():
+    return out
+
+
+def print_summary(out: dict) -> None:
+    """One line per id (steps/s, and per step / tick / simulated second against
+    PandaReach-v3) and one per ceiling."""
+    for k, v in {**out["envs"], PANDA_ID: out.get(PANDA_ID)}.items():
+        if v is None:
+            continue
+        tail = "".join(
+            f" {name} {v[key]:.2f}x"
+            for name, key in (
+                ("step", "ratio_vs_panda_reach"),
+                ("tick", "tick_ratio_vs_panda_reach"),
+                ("sim-s", "sim_s_ratio_vs_panda_reach"),
+                ("episode", "episode_speed_vs_panda_reach"),
+            )
+            if key in v
+        )
+        print(f"{k:28s} {v['steps_per_s']:8.0f} steps/s reset {1e3 * v['reset_s']:6.2f} ms{tail}")
+    for env_id, per_type in out.get("ceiling", {}).items():
         for action_type, e in per_type.items():
             print(
                 f"{env_id} [{action_type}]: {e['steps_per_s']:.0f} steps/s, replay of its "
                 f"{e['pybullet_calls_per_step']:.0f} pybullet calls per step "
                 f"{e['replay_steps_per_s']:.0f} steps/s: ceiling fraction "
                 f"{e['ceiling_fraction']:.2f} (CPU time {e['ceiling_fraction_cpu']:.2f})"
+                + (
+                    f", per tick {e['tick_ratio_vs_panda_reach']:.2f}x PandaReach-v3"
+                    if "tick_ratio_vs_panda_reach" in e
+                    else ""
+                )
             )
-    if args.json:
-        save_json(args.json, out)  # makes the parent folders
-    return out
 
 
 if __name__ == "__main__":

@@ -379,29 +379,30 @@ def cdmp_table(results: Results) -> str:
 
 
 def env_rates(results: Results) -> str:
-    """Steps per second of every id against PandaReach-v3 in the same run."""
+    """Every id against PandaReach-v3 in the same run: per physics tick, per simulated
+    second and per step (steps of different lengths: the per-step ratio alone misleads)."""
     envs = results.load("benchmark_envs")
-    panda = envs["PandaReach-v3"]
-    rows = [
-        [
-            "`PandaReach-v3`",
-            f"{panda['steps_per_s']:.0f}",
-            "1",
-            _fmt(panda.get("sim_s_per_wall_s")),
-            f"{1e3 * panda['reset_s']:.2f}",
-        ]
-    ]
-    for env_id, r in envs["envs"].items():
+    panda = {
+        **envs["PandaReach-v3"],
+        **dict.fromkeys(("tick", "sim_s", "step"), 1.0),
+    }
+    rows = []
+    for env_id, r in [*envs["envs"].items(), ("PandaReach-v3", panda)]:
+        ticks = r.get("physics_ticks_per_s")
         rows.append(
             [
                 f"`{env_id}`",
+                _fmt(r.get("ticks_per_step")),
+                _fmt(r.get("tick_ratio_vs_panda_reach", r.get("tick"))),
+                _fmt(r.get("sim_s_ratio_vs_panda_reach", r.get("sim_s"))),
+                _fmt(r.get("ratio_vs_panda_reach", r.get("step"))),
                 f"{r['steps_per_s']:.0f}",
-                _fmt(envs["ratio_vs_panda_reach"][env_id]),
-                _fmt(r.get("sim_s_per_wall_s")),
+                "n/a" if ticks is None else f"{ticks:.0f}",
                 f"{1e3 * r['reset_s']:.2f}",
             ]
         )
-    head = ["id", "steps/s", "x PandaReach-v3", "simulated s per wall s", "reset (ms)"]
+    head = ["id", "ticks per step", "x PandaReach-v3 per tick", "per simulated s"]
+    head += ["per step", "steps/s", "ticks/s", "reset (ms)"]
     return _table(head, rows)
 
 
@@ -414,15 +415,45 @@ def env_ceiling(results: Results) -> str:
                 [
                     f"`{env_id}`",
                     f"`{action_type}`",
-                    f"{c['steps_per_s']:.0f}",
-                    f"{c['replay_steps_per_s']:.0f} ({c['pybullet_calls_per_step']:.0f} calls)",
                     f"{100 * c['ceiling_fraction']:.0f}%",
                     f"{100 * c['ceiling_fraction_cpu']:.0f}%",
-                    _fmt(c.get("ratio_vs_panda_reach")),
+                    _fmt(c.get("tick_ratio_vs_panda_reach")),
+                    _fmt(c.get("sim_s_ratio_vs_panda_reach")),
+                    f"{c['steps_per_s']:.0f}",
+                    f"{c['replay_steps_per_s']:.0f} ({c['pybullet_calls_per_step']:.0f} calls)",
                 ]
             )
-    head = ["id", "action type", "steps/s", "replay steps/s", "of the ceiling", "in CPU time"]
-    return _table(head + ["x PandaReach-v3"], rows)
+    head = ["id", "action type", "of the ceiling", "in CPU time", "x PandaReach-v3 per tick"]
+    return _table(head + ["per simulated s", "steps/s", "replay steps/s"], rows)
+
+
+def icub_rates(results: Results) -> str:
+    """The iCub's Gymnasium episode against PandaReach-v3's, and its compiled rollouts as
+    their own row (a kinematic rollout has no physics peer)."""
+    envs = results.load("benchmark_envs")
+    icub, panda = envs["envs"]["spil/ICubSequencing-v0"], envs["PandaReach-v3"]
+    rows = [
+        [
+            "Gymnasium episode (`reset` + random actions to the end)",
+            f"{icub['episode_steps']} steps: {1e3 * icub['episode_s']:.1f} ms",
+            f"{panda['episode_steps']} steps: {1e3 * panda['episode_s']:.1f} ms",
+            _fmt(icub.get("episode_speed_vs_panda_reach")),
+        ],
+        [
+            "Gymnasium step",
+            f"{icub['steps_per_s']:.0f} steps/s",
+            f"{panda['steps_per_s']:.0f} steps/s",
+            _fmt(icub.get("ratio_vs_panda_reach")),
+        ],
+        [
+            "compiled rollout `J_KL(Theta)` (no Gymnasium, no physics)",
+            f"{1e3 * icub['icub_rollout_cost_s']:.2f} ms",
+            "n/a",
+            "n/a",
+        ],
+    ]
+    head = ["iCub", "spil/ICubSequencing-v0", "PandaReach-v3", "speed x PandaReach-v3"]
+    return _table(head, rows)
 
 
 RL_LEARNERS = (("ppo", "PPO"), ("sac", "SAC"), ("sac_her", "SAC + HER"))
@@ -700,8 +731,8 @@ HEADLINES: tuple[Headline, ...] = (
         "d",
     ),
     Headline(
-        "KukaWriting-v0 steps/s, x PandaReach-v3",
-        "benchmark_envs > ratio_vs_panda_reach > spil/KukaWriting-v0",
+        "KukaWriting-v0 per physics tick, x PandaReach-v3",
+        "benchmark_envs > tick_ratio_vs_panda_reach > spil/KukaWriting-v0",
         ".2f",
     ),
     Headline(
@@ -794,6 +825,7 @@ FRAGMENTS: dict[str, Callable[[Results], str]] = {
     "cdmp": cdmp_table,
     "env_rates": env_rates,
     "env_ceiling": env_ceiling,
+    "icub_rates": icub_rates,
     "rl": rl_table,
     "rl_v1": rl_table_v1,
     "rl_levels": rl_levels,
@@ -812,7 +844,7 @@ RUN_SUMMARY = (
     ("Adaptation", "benchmark_adaptation", ("adaptation_thesis", "adaptation_protocol")),
     ("Manifolds", "benchmark_manifolds", ("manifolds",)),
     ("DMP vs CDMP", "figure_cdmp", ("cdmp",)),
-    ("Environments", "benchmark_envs", ("env_rates", "env_ceiling")),
+    ("Environments", "benchmark_envs", ("env_rates", "env_ceiling", "icub_rates")),
 )
 
 
