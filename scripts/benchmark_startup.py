@@ -2,7 +2,7 @@
 
 The command line of :mod:`experiments.startup` (the cases are documented there)::
 
-    python scripts/benchmark_startup.py [--repeats 5] [--json PATH]
+    python scripts/benchmark_startup.py [--repeats 5] [--cold-repeats 2] [--json PATH]
 """
 
 from __future__ import annotations
@@ -22,10 +22,13 @@ def __getattr__(name: str):
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=5, help="interleaved rounds (median)")
+    parser.add_argument(
+        "--cold-repeats", type=int, default=2, help="rounds with the cold numba cache case"
+    )
     parser.add_argument("--json", default=None, help="write the results to this JSON file")
     args = parser.parse_args(argv)
     try:
-        config = startup.Config(repeats=args.repeats)
+        config = startup.Config(repeats=args.repeats, cold_repeats=args.cold_repeats)
     except ValueError as exc:
         parser.error(str(exc))
     result = startup.run(config)
