@@ -81,8 +81,7 @@ class _Runner:
         self.env.reset(seed=seed)
         self.rates, self.rates_incl, self.resets = [], [], []
         self.cpu_rates: list[float] = []
-        self.episodes: list[float] = []
-        self.episode_steps = 0
+        self.episodes: list[tuple[float, int]] = []  # (seconds, steps) of each
 
     def round(self, n_steps: int) -> None:
         """``n_steps`` steps of actions drawn before the round; the clocks are read around
@@ -129,8 +128,7 @@ class _Runner:
             steps += 1
             if terminated or truncated:
                 break
-        self.episodes.append(time.perf_counter() - t0)
-        self.episode_steps = steps
+        self.episodes.append((time.perf_counter() - t0, steps))
         env.reset()  # the next round starts a fresh episode
 
     def summary(self) -> dict:
@@ -140,8 +138,11 @@ class _Runner:
             "steps_per_s_incl_resets": statistics.median(self.rates_incl),
             "reset_s": statistics.median(self.resets),
             "make_s": self.make_s,
-            "episode_s": statistics.median(self.episodes),
-            "episode_steps": self.episode_steps,
+            "episode_s": statistics.median(t for t, _ in self.episodes),
+            "episode_steps": statistics.median(n for _, n in self.episodes),
+            # an episode may end early (PandaReach-v3 terminates on success): its steps
+            # per second, reset included, is the figure that compares
+            "episode_steps_per_s": statistics.median(n / t for t, n in self.episodes),
         }
 
     def close(self) -> None:
@@ -504,8 +505,10 @@ def summarise(results: dict, ceilings: dict, steps: int, rounds: int) -> dict:
         for _, ratio in RATES:
             out[ratio] = {k: v[ratio] for k, v in out["envs"].items() if ratio in v}
         for entry in out["envs"].values():
-            # a whole Gymnasium episode against a whole PandaReach-v3 episode
-            entry["episode_speed_vs_panda_reach"] = panda["episode_s"] / entry["episode_s"]
+            # whole Gymnasium episodes (reset included) against PandaReach-v3's
+            entry["episode_ratio_vs_panda_reach"] = (
+                entry["episode_steps_per_s"] / panda["episode_steps_per_s"]
+            )
         kuka = [v for k, v in out["ratio_vs_panda_reach"].items() if "Kuka" in k]
         kuka += [e["ratio_vs_panda_reach"] for t in ceilings.values() for e in t.values()]
         if kuka:
@@ -533,7 +536,7 @@ def print_summary(out: dict) -> None:
                 ("step", "ratio_vs_panda_reach"),
                 ("tick", "tick_ratio_vs_panda_reach"),
                 ("sim-s", "sim_s_ratio_vs_panda_reach"),
-                ("episode", "episode_speed_vs_panda_reach"),
+                ("episode", "episode_ratio_vs_panda_reach"),
             )
             if key in v
         )

@@ -434,15 +434,17 @@ def icub_rates(results: Results) -> str:
     icub, panda = envs["envs"]["spil/ICubSequencing-v0"], envs["PandaReach-v3"]
     rows = [
         [
-            "Gymnasium episode (`reset` + random actions to the end)",
-            f"{icub['episode_steps']} steps: {1e3 * icub['episode_s']:.1f} ms",
-            f"{panda['episode_steps']} steps: {1e3 * panda['episode_s']:.1f} ms",
-            _fmt(icub.get("episode_speed_vs_panda_reach")),
+            "Gymnasium episodes (`reset` + random actions to the end), steps/s",
+            f"{icub['episode_steps_per_s']:.0f} ({icub['episode_steps']:.0f} steps:"
+            f" {1e3 * icub['episode_s']:.1f} ms)",
+            f"{panda['episode_steps_per_s']:.0f} ({panda['episode_steps']:.0f} steps:"
+            f" {1e3 * panda['episode_s']:.1f} ms)",
+            _fmt(icub.get("episode_ratio_vs_panda_reach")),
         ],
         [
-            "Gymnasium step",
-            f"{icub['steps_per_s']:.0f} steps/s",
-            f"{panda['steps_per_s']:.0f} steps/s",
+            "Gymnasium steps (no resets), steps/s",
+            f"{icub['steps_per_s']:.0f}",
+            f"{panda['steps_per_s']:.0f}",
             _fmt(icub.get("ratio_vs_panda_reach")),
         ],
         [
@@ -452,7 +454,7 @@ def icub_rates(results: Results) -> str:
             "n/a",
         ],
     ]
-    head = ["iCub", "spil/ICubSequencing-v0", "PandaReach-v3", "speed x PandaReach-v3"]
+    head = ["iCub", "spil/ICubSequencing-v0", "PandaReach-v3", "x PandaReach-v3"]
     return _table(head, rows)
 
 

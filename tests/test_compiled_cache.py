@@ -58,20 +58,21 @@ def test_unwritable_checks_say_so(tmp_path):
 
 
 @pytest.mark.skipif(not compiled.numba_installed(), reason="needs numba installed")
-def test_a_module_numba_cannot_cache_warns_and_falls_back(monkeypatch):
+@pytest.mark.parametrize(
+    ("error", "match"),
+    [
+        (
+            RuntimeError("cannot cache function 'f': no locator available for file 'x'"),
+            "cannot cache the kernels of spil.envs.core.backend",
+        ),
+        (ImportError("numba too old"), "failed to import"),
+    ],
+    ids=["no-cache-place", "import-error"],
+)
+def test_a_module_that_cannot_load_warns_and_falls_back(monkeypatch, error, match):
     def failing(name):
-        raise RuntimeError("cannot cache function 'f': no locator available for file 'x'")
+        raise error
 
     monkeypatch.setattr(compiled.importlib, "import_module", failing)
-    with pytest.warns(RuntimeWarning, match="cannot cache the kernels of pkg.kernels"):
-        assert compiled.load_compiled("pkg.kernels", "the numpy twin") is None
-
-
-@pytest.mark.skipif(not compiled.numba_installed(), reason="needs numba installed")
-def test_a_failed_import_still_warns_and_falls_back(monkeypatch):
-    def failing(name):
-        raise ImportError("numba too old")
-
-    monkeypatch.setattr(compiled.importlib, "import_module", failing)
-    with pytest.warns(RuntimeWarning, match="failed to import"):
-        assert compiled.load_compiled("pkg.kernels", "the numpy twin") is None
+    with pytest.warns(RuntimeWarning, match=match):
+        assert compiled.load_compiled("spil.envs.core.backend", "the numpy twin") is None

@@ -6,9 +6,12 @@ Importing this package registers every id of :data:`ENV_IDS` (the thesis setting
 vector of envs stepped in batches by worker processes.
 """
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from spil.envs.registration import ENV_IDS, RL_ENV_IDS, register_envs
+
+if TYPE_CHECKING:
+    from spil.envs.vec import make_vec
 
 register_envs()
 

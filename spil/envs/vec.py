@@ -111,7 +111,7 @@ class BatchVecEnv(VecEnv):
         self._processes: list = []
         for rows in self.rows:
             parent, child = context.Pipe()
-            process = context.Process(
+            process = context.Process(  # type: ignore[attr-defined]
                 target=worker, args=(child, env_id, kwargs, rows), daemon=True
             )
             process.start()
@@ -183,7 +183,7 @@ class BatchVecEnv(VecEnv):
         keys = self._block.keys
         if keys == [None]:
             return self._views["obs"].copy()
-        return {key: self._views[f"obs:{key}"].copy() for key in keys}
+        return {str(key): self._views[f"obs:{key}"].copy() for key in keys}
 
     # --- VecEnv ---------------------------------------------------------------------
     def reset(self) -> VecEnvObs:

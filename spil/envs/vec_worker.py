@@ -11,7 +11,7 @@ import math
 import traceback
 from multiprocessing.connection import Connection
 from multiprocessing.shared_memory import SharedMemory
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -33,7 +33,7 @@ class Block:
         self.layout: dict[str, tuple[int, tuple[int, ...], np.dtype]] = {}
         self.size = 0
         for key in self.keys:
-            box = observation_space if key is None else observation_space[key]
+            box: Any = observation_space if key is None else cast(Any, observation_space)[key]
             self._add("obs" if key is None else f"obs:{key}", (n, *box.shape), box.dtype)
         self.action_shape = tuple(action_space.shape or ())
         self._add("actions", (n * max(1, math.prod(self.action_shape)),), np.dtype(np.float64))
