@@ -34,6 +34,7 @@ import os
 import statistics
 import time
 from pathlib import Path
+from typing import Any
 
 import _bench
 import gymnasium as gym
@@ -88,7 +89,7 @@ def benchmark(env_id: str, workers: int, per_worker: int, steps: int, repeats: i
     rng = np.random.default_rng(0)
     plain = gym.make(env_id)
     plain.reset(seed=0)
-    space = plain.action_space
+    space: Any = plain.action_space  # a Box (the KUKA ids')
     start = time.perf_counter()
     vec = spil.envs.make_vec(env_id, n, workers=workers, seed=0)
     vec.reset()
