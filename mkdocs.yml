@@ -16,7 +16,10 @@ nav:
       - KUKA writing: envs/kuka-writing.md
       - KUKA polishing: envs/kuka-polishing.md
       - iCub sequencing: envs/icub-sequencing.md
+      - iCub sequencing, varied: envs/icub-sequencing-varied.md
       - Varied and goal ids (RL benchmark): envs/rl-benchmark.md
+      - Via-point goals: envs/kuka-via-point.md
+      - Disturbances: envs/kuka-disturbed.md
   - Guides:
       - Imitation: guides/imitation.md
       - Adaptation: guides/adaptation.md
