@@ -37,6 +37,7 @@ ENV_OPTIONS = {
     "render_distance": None,
     "render_yaw": None,
     "render_pitch": None,
+    "prior": "task",
 }
 OLD_KWARGS = {
     "spil/KukaWriting-v0": {
@@ -118,6 +119,8 @@ def test_the_options_reach_the_env():
         ({"max_residual_speed": 0.0}, ValueError, "max_residual_speed must be finite and > 0"),
         ({"max_residual_speed": np.nan}, ValueError, "max_residual_speed"),
         ({"backend": "numba"}, ValueError, "backend must be one of"),
+        ({"prior": "none"}, ValueError, "prior must be 'task' or None"),
+        ({"prior": False}, ValueError, "prior must be 'task' or None"),
         ({"camera": {"render_width": 10}}, TypeError, "camera must be a CameraOptions"),
     ],
 )

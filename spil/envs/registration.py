@@ -163,7 +163,8 @@ def make_task_env(
         The task callable's parameters (for the writing task ``letter``,
         ``demonstrations``, ``scale``), the env options of
         :meth:`spil.envs.core.config.EnvConfig.option_names` (``action_type``,
-        ``duration``, ``control_hz``, ..., ``render_width``, ...; a task parameter of the
+        ``duration``, ``control_hz``, ..., ``render_width``, ..., ``prior`` (``None``: the
+        from-scratch mode); a task parameter of the
         same name is not reachable), and with a ``shift`` ``reward_type`` and
         ``goal_conditioned``. Any other name is a ``TypeError``.
     """

@@ -26,6 +26,23 @@ tick function in both backends (:class:`spil.envs.core.backend.TickBackend`).
     :class:`spil.imitation.dmp.tanh_space.TanhJointMap`. Zero action: the prior alone.
     The joint positions themselves are kept inside the URDF limits by the guard
     (:mod:`spil.envs.core.limits`), for both action types.
+
+The prior switched off (``prior=None``, :meth:`ActionType.prior_off`)
+    The same action type, the same loop and the same guard, with the prior's segment of the
+    step replaced by one the action alone makes from the tool point ``x_k`` at the step's
+    start: the prior's velocity and its position feedback leave the command, so the
+    residual becomes the full command. ``"cartesian_residual"``: the segment is the
+    straight line ``x_k + u tau`` at the velocity ``u = max_speed * a`` (``tau`` the time
+    since the step's start), tracked by the same passive DS law with no residual on top,
+    ``xi_dot_d = u + h (x_k + u tau - xi) + v_push (-n)``: the tool moves at the commanded
+    velocity and a zero action holds it where it is. (Holding the start pose instead would
+    leave the action a bounded offset of at most ``max_speed / h`` (4 cm on the RL ids)
+    around it, and re-anchoring at ``x_k`` keeps the command a function of the observed
+    state.) ``"joint_tanh"``: the reference configuration is the one holding ``x_k`` (the
+    same resolved-rate step, towards the tool point instead of the prior's next point, no
+    velocity fed forward), offset in tanh space by the action exactly as before. In both
+    the contact push and the tool-axis orientation stay: they are the task's contact, not
+    the prior's path.
 """
 
 from __future__ import annotations
@@ -142,6 +159,7 @@ class ActionType(ABC):
         self.work = np.empty(work_size(robot.n_joints))  # the compiled ticks' scratch
         self._torque = robot.guard.torque  # where a tick leaves the torque to send
         self._ticks: Any = None  # the backend's tick functions, bound per episode
+        self._own_segment = np.zeros(12)  # the step's segment with the prior off
 
     def reset(self, q: np.ndarray, orientation: np.ndarray) -> None:
         """Start an episode at configuration ``q`` with tool orientation ``orientation``."""
@@ -157,6 +175,33 @@ class ActionType(ABC):
         computes the torque, sends it (the joint-limit guard acted on it) and calls
         ``tick()`` (external pushes, then one physics step).
         """
+
+    def prior_off(
+        self, a: np.ndarray, x: np.ndarray, step_time: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The step's segment and action with the prior switched off (``prior=None``).
+
+        Parameters
+        ----------
+        a : ndarray
+            The validated action.
+        x : ndarray (3,)
+            The tool point at the step's start.
+        step_time : float
+            The step's duration (s).
+
+        Returns
+        -------
+        segment : ndarray (12,)
+            ``[x, x, 0, 0]``: the tool point held (overridden by an action type whose
+            action is a velocity); a buffer of this action type, rewritten every step.
+        action : ndarray
+            What :meth:`run` gets: ``a``.
+        """
+        seg = self._own_segment
+        seg[0:3] = x
+        seg[3:6] = x
+        return seg, a
 
     def reset_geometry(self) -> None:
         """Read the task's :meth:`~spil.envs.core.task.SurfaceTask.compiled_geometry` (at
@@ -214,6 +259,7 @@ class CartesianResidualAction(ActionType):
         super().__init__(robot, task, push_speed, backend)
         self.space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self.controller = PassiveDSController(gains, robot.home, dt)
+        self._no_residual = np.zeros(3)
         self.reset_geometry()
 
     @classmethod
@@ -235,6 +281,19 @@ class CartesianResidualAction(ActionType):
 
     def residual_velocity(self, a: np.ndarray) -> np.ndarray:
         return self.max_speed * a
+
+    def prior_off(
+        self, a: np.ndarray, x: np.ndarray, step_time: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The line ``[x, x + u T, u, u]`` at ``u = max_speed * a`` over the step's ``T``,
+        and a zero residual: the action's velocity is the whole command (module
+        docstring)."""
+        seg, u = self._own_segment, self.max_speed * a
+        seg[0:3] = x
+        seg[3:6] = x + u * step_time
+        seg[6:9] = u
+        seg[9:12] = u
+        return seg, self._no_residual
 
     def reset(self, q: np.ndarray, orientation: np.ndarray) -> None:
         super().reset(q, orientation)

@@ -30,6 +30,9 @@ MIN_CONTROL_HZ = 1.0  # Hz: at most physics_hz physics ticks per step
 MIN_PHYSICS_HZ, MAX_PHYSICS_HZ = 60.0, 2000.0  # Hz: stable contact ... cost of a second
 MAX_RENDER_PIXELS = 4096  # per side
 DEFAULT_CONTROL_HZ = 120.0  # Hz, agent rate (and frame rate of rendered episodes)
+#: ``EnvConfig.prior``'s default: the task's prior drives the tool (the residual mode);
+#: ``prior=None`` switches it off (the from-scratch mode, :mod:`spil.envs.core.actions`).
+TASK_PRIOR = "task"
 
 ViaPointsLike = ViaPointSpec | tuple | dict | Sequence[ViaPointSpec | tuple | dict] | None
 
@@ -50,6 +53,16 @@ def substeps(physics_hz: float, control_hz: object) -> tuple[float, int]:
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         raise ValueError(f"physics_hz ({physics_hz}) must be a multiple of control_hz ({hz})")
     return hz, int(round(ratio))
+
+
+def check_prior(prior: object) -> bool:
+    """Whether ``prior`` (an env's ``prior`` argument) switches the prior on: ``"task"``
+    (the residual mode) or ``None`` (the from-scratch mode); anything else is refused."""
+    if prior is None:
+        return False
+    if isinstance(prior, str) and prior == TASK_PRIOR:
+        return True
+    raise ValueError(f"prior must be {TASK_PRIOR!r} or None (switched off), got {prior!r}")
 
 
 @dataclass(frozen=True)
@@ -149,6 +162,12 @@ class EnvConfig:
         The tick backend (:mod:`spil.envs.core.backend`).
     camera : CameraOptions
         Camera of ``rgb_array`` frames.
+    prior : {"task", None}
+        ``"task"`` (default): the action modifies what the task's prior asks of the arm
+        (the residual mode); ``None``: the prior is switched off and the action alone
+        drives the tool through the same action type (the from-scratch mode,
+        :meth:`spil.envs.core.actions.ActionType.prior_off`). The task (its observation,
+        reward and success test, which read the prior) is the same in both.
     """
 
     action_type: str = "cartesian_residual"
@@ -162,6 +181,7 @@ class EnvConfig:
     reward_weights: RewardWeights = field(default_factory=RewardWeights)
     backend: str = "auto"
     camera: CameraOptions = field(default_factory=CameraOptions)
+    prior: str | None = TASK_PRIOR
 
     def __post_init__(self) -> None:
         if self.action_type not in ACTION_TYPES:
@@ -193,6 +213,7 @@ class EnvConfig:
             raise ValueError(f"backend must be one of {list(BACKENDS)}, got {self.backend!r}")
         if not isinstance(self.camera, CameraOptions):
             raise TypeError(f"camera must be a CameraOptions, got {type(self.camera).__name__}")
+        check_prior(self.prior)
 
     def _set(self, name: str, value: Any) -> None:
         object.__setattr__(self, name, value)

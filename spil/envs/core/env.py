@@ -47,6 +47,15 @@ Observation (float32, finite bounds; values are clipped into them)
     ``[q (n), q_dot (n), x (3), phase (1), mu_t (3), chol(Sigma_t) lower triangle (6),
     next via-point position (3), its time to go / duration (1), via-point flag (1)]``.
 
+Prior switch (``EnvConfig.prior``, ``gym.make(id, prior=None)``)
+    With ``prior=None`` the prior no longer drives the tool: each step's segment comes
+    from the action alone (:meth:`spil.envs.core.actions.ActionType.prior_off`: the
+    Cartesian action is the tool's whole velocity command, the joint action offsets the
+    configuration that holds the tool point). The task is unchanged: the same start (the
+    prior's start point), observation (the prior's mean and covariance still show the
+    target), reward and success test, and the same joint-limit guard. It is the
+    from-scratch mode the RL benchmark compares the residual mode with.
+
 Reward: the task's (:meth:`spil.envs.core.task.SurfaceTask.score`; by default
 :func:`spil.envs.core.task.reward_terms`, every term in ``info``).
 
@@ -94,7 +103,14 @@ from numpy.typing import ArrayLike
 from spil._util.checks import as_float_array
 from spil.envs.core.actions import ACTION_CLASSES, ActionType, validate_action
 from spil.envs.core.backend import PYTHON, StepFigures, select_backend
-from spil.envs.core.config import DEFAULT_CONTROL_HZ, MAX_DURATION, EnvConfig, bounded, substeps
+from spil.envs.core.config import (
+    DEFAULT_CONTROL_HZ,
+    MAX_DURATION,
+    EnvConfig,
+    bounded,
+    check_prior,
+    substeps,
+)
 from spil.envs.core.lifecycle import LifecycleEnv
 from spil.envs.core.markers import TaskMarkers
 from spil.envs.core.priors import (
@@ -138,6 +154,8 @@ class RobotTaskEnv(LifecycleEnv):
         before the first ``reset``).
     k, n_steps : int
         The steps done in the episode, and its length.
+    prior_on : bool
+        Whether the prior drives the tool (``config.prior``; ``False``: from scratch).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": DEFAULT_CONTROL_HZ}
@@ -170,6 +188,7 @@ class RobotTaskEnv(LifecycleEnv):
             self.robot, task, config, self.backend
         )
         self.action_space = self.action_map.space
+        self.prior_on = check_prior(config.prior)
         self._init_observation()
         if task.goal_conditioned:  # the Gymnasium-Robotics contract (only goal envs have it)
             self.compute_reward = task.compute_reward
@@ -383,7 +402,10 @@ class RobotTaskEnv(LifecycleEnv):
             raise self._not_steppable()
         a = validate_action(action, self.action_map.space)
         self._record("step", a)  # for copies
-        self.action_map.run(a, ep.track.segments[k], self.n_substeps, self._tick)
+        seg = ep.track.segments[k]
+        if not self.prior_on:
+            seg, a = self.action_map.prior_off(a, self._x, self.n_substeps / self.physics_hz)
+        self.action_map.run(a, seg, self.n_substeps, self._tick)
         self.k = k = k + 1
         f = self._measure(k)
         via = ep.record_via_points(k, f.x) if ep.via_steps else ()

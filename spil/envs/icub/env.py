@@ -16,6 +16,15 @@ A step-wise MDP over the sequenced trajectory of thesis chapter 10 (Algorithm 4)
 * **observation** (float32, finite bounds): phase ``t / T``, joint positions ``q`` (d), hand
   position (3), and the reference at this phase: blended hand mean (3), activations
   ``pi_k`` (K) and the joint means of every task (K x d);
+* **prior switch** ``prior=None`` (default ``"task"``): the task's sequenced path no longer
+  drives the hand. Eq. (10.3)'s step is ``J^+ (x*_t - x) + N a``: the range-space term is
+  the prior's, and the null-space projector only keeps the action from disturbing it. With
+  the prior off both go, and the action becomes the whole joint velocity,
+  ``xi_{t+1} = xi_t + max_null_speed a dt`` (:meth:`spil.envs.icub.ik.NullSpaceIK.free_step`,
+  the same bounds: in tanh space no action reaches a joint limit); the observation
+  (which shows the path), the reward and the success test are the task's, unchanged. It is
+  the RL benchmark's from-scratch mode; :meth:`ICubSequencingEnv.rollout_cost` (the prior's
+  policy search) is refused in it;
 * start: the hand on the blended path at ``t = 0``, in the posture closest to the
   pick-and-place joint reference there (static IK from that reference); the rest of the body
   (left arm, legs, head, and the wrist unless active) holds
@@ -56,7 +65,7 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike
 
 from spil._util.checks import check_real
-from spil.envs.core.config import CameraOptions
+from spil.envs.core.config import TASK_PRIOR, CameraOptions, check_prior
 from spil.envs.core.lifecycle import LifecycleEnv
 from spil.envs.core.markers import TaskMarkers
 from spil.envs.core.sim import BulletSim, Camera
@@ -111,6 +120,10 @@ class ICubSequencingEnv(LifecycleEnv):
         Base camera (default :data:`DEFAULT_CAMERA`).
     render_width, render_height, render_target_position, render_distance, render_yaw, render_pitch
         Camera arguments as in panda-gym (:class:`spil.envs.core.config.CameraOptions`).
+    prior : {"task", None}
+        ``"task"`` (default): the hand follows the sequenced path and the action is the
+        null-space velocity; ``None``: the prior is switched off and the action is the
+        whole joint velocity (module docstring).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": _DEFAULT_CONTROL_RATE}
@@ -133,8 +146,10 @@ class ICubSequencingEnv(LifecycleEnv):
         render_distance: float | None = None,
         render_yaw: float | None = None,
         render_pitch: float | None = None,
+        prior: str | None = TASK_PRIOR,
     ) -> None:
         self._check_render_mode(render_mode)
+        self.prior_on = check_prior(prior)
         camera = CameraOptions(
             render_width, render_height, render_target_position,  # type: ignore[arg-type]
             render_distance, render_yaw, render_pitch,
@@ -304,14 +319,20 @@ class ICubSequencingEnv(LifecycleEnv):
         self._record("step", a.copy())
         task = self.task
         i = self._step
-        self._z, self._q, self._x, self._jac, n_corr = task.ik.step(
-            self._z,
-            self._x,
-            self._jac,
-            task.reference.cartesian_mean[i + 1],
-            task.null_velocity(a),
-            task.dt,
-        )
+        if self.prior_on:
+            self._z, self._q, self._x, self._jac, n_corr = task.ik.step(
+                self._z,
+                self._x,
+                self._jac,
+                task.reference.cartesian_mean[i + 1],
+                task.null_velocity(a),
+                task.dt,
+            )
+        else:
+            self._z, self._q, self._x, self._jac = task.ik.free_step(
+                self._z, task.null_velocity(a), task.dt
+            )
+            n_corr = 0
         self._step = i + 1
         kl = task.kl_step(i + 1, self._q, self._jac)
         self._j_kl += kl
@@ -374,5 +395,13 @@ class ICubSequencingEnv(LifecycleEnv):
         return self.task.actions_from_parameters(theta)
 
     def rollout_cost(self, theta: ArrayLike, seed: int | None = None) -> float:
-        """``J_KL(Theta)`` of the open-loop policy, computed without stepping this env."""
+        """``J_KL(Theta)`` of the open-loop policy, computed without stepping this env.
+
+        Raises
+        ------
+        RuntimeError
+            With the prior switched off (``prior=None``): the cost runs the prior's IK.
+        """
+        if not self.prior_on:
+            raise RuntimeError("rollout_cost runs the prior's IK; this env has prior=None")
         return self.task.rollout_cost(theta, seed)

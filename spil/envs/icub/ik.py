@@ -311,6 +311,22 @@ class NullSpaceIK:
             n += 1
         return z, q, x, jac, n
 
+    def free_step(
+        self, z: np.ndarray, velocity: np.ndarray, dt: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One step with the Cartesian target switched off: ``z + velocity dt``, bounded as
+        every step is (``|xi| <= xi_clip`` in tanh space, the limits in plain space), so
+        the joints stay inside their limits whatever the velocity.
+
+        Returns
+        -------
+        z, q, x, jac
+        """
+        z = self._update(z, velocity * dt)
+        q = self.to_joint(z)
+        x, jac = self.kinematics.forward(q)
+        return z, q, x, jac
+
     def solve(
         self,
         q0: ArrayLike,
