@@ -9,9 +9,12 @@ every 10% of the budget on 20 held-out tasks (reset seeds disjoint from the trai
 tuning seeds, ``spil.policy_search.rl_seeds``). Modes are env kwargs: ``residual`` (the
 action is added to the prior's command) and ``scratch`` (``prior=None``).
 
-Grids (``scripts/experiments/rl_grid.py``): ``families`` (the task families, when they are
-registered), ``varied`` (today's varied ids, residual only), ``quick`` (``--quick``: the
-main job's smoke run, one small cell per family, written outside ``results/``).
+Grids (``scripts/experiments/rl_grid.py``): ``families`` (the registered task families,
+``spil.envs.families.family_entries()``, with the goal variants for SAC with HER),
+``varied`` (the varied ids, both modes), ``quick`` (``--quick``: the main job's smoke run,
+one small SAC cell per family in both modes, written outside ``results/``). ``--plan``
+lists the cells still missing and their core-hours at the learners' env steps per
+core-second (``--rates``, or measured from the cell files already there).
 
 Cells: each is a Ray task (``--backend ray``, the default: a local Ray runtime, or the
 cluster at ``--address``), a process of a pool (``--backend process``) or a call in this
@@ -32,6 +35,7 @@ bands, per task, both modes) and ``benchmark_rl_profiles.png`` (performance prof
 Examples::
 
     python scripts/benchmark_rl.py --grid varied --plan
+    python scripts/benchmark_rl.py --grid families --plan --rates sac=48,ppo=500
     python scripts/benchmark_rl.py --grid families --json results/benchmark_rl.json --out results
     python scripts/benchmark_rl.py --grid families --address auto        # on a Ray cluster
     python scripts/benchmark_rl.py --grid families --aggregate-only --json results/benchmark_rl.json
@@ -77,6 +81,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--work-dir", type=Path, default=None, help="training runs (runs/...)")
     p.add_argument("--references", type=Path, default=REFERENCES, help="references JSON")
     p.add_argument("--plan", action="store_true", help="list the cells and what is missing")
+    p.add_argument(
+        "--rates",
+        type=parse_rates,
+        default=None,
+        help="with --plan: env steps per core-second per learner, e.g. sac=48,ppo=400 "
+        "(default: measured from the cell files already there)",
+    )
     p.add_argument("--aggregate-only", action="store_true", help="aggregate the cell files only")
     p.add_argument("--reps", type=int_at_least(100), default=None, help="bootstrap replicates")
     p.add_argument("--json", type=Path, default=None, help="write the aggregate JSON here")
@@ -100,18 +111,87 @@ def select(cells: list, args: argparse.Namespace, parser: argparse.ArgumentParse
     return cells
 
 
-def plan(cells: list, cells_dir: Path) -> dict:
-    """Cells done and missing, and the env steps still to run."""
+def parse_rates(text: str) -> dict[str, float]:
+    """``"sac=48,ppo=400"`` -> ``{"sac": 48.0, "ppo": 400.0}`` (env steps per core-second)."""
+    rates = {}
+    for item in (s for s in text.split(",") if s):
+        algo, sep, value = item.partition("=")
+        try:
+            rate = float(value) if sep and algo else float("nan")
+        except ValueError:
+            rate = float("nan")
+        if not rate > 0 or rate == float("inf"):
+            raise argparse.ArgumentTypeError(f"expected ALGO=STEPS_PER_S (> 0), got {item!r}")
+        rates[algo] = rate
+    return rates
+
+
+def measured_rates(cells_dir: Path) -> dict[str, float]:
+    """Env steps per CPU second of each learner, over the cell files in ``cells_dir``."""
+    from spil.policy_search.rl_cells import read_cell
+
+    steps: dict[str, float] = {}
+    cpu: dict[str, float] = {}
+    for path in sorted(cells_dir.glob("*.json")) if cells_dir.is_dir() else []:
+        record = read_cell(path)
+        if record.get("cpu_s", 0) > 0:
+            algo = record["algo"]
+            steps[algo] = steps.get(algo, 0.0) + record["steps"]
+            cpu[algo] = cpu.get(algo, 0.0) + record["cpu_s"]
+    return {algo: steps[algo] / cpu[algo] for algo in steps}
+
+
+def plan(cells: list, cells_dir: Path, rates: dict[str, float] | None = None) -> dict:
+    """Cells done and missing, the env steps still to run, and per learner the core-hours
+    they take at ``rates`` (env steps per core-second; default those of the cell files
+    already in ``cells_dir``; a learner without a rate has no estimate)."""
     from spil.policy_search.rl_cells import is_done
     from spil.policy_search.sb3_baselines import episode_length
 
     lengths: dict = {}
     missing = [c for c in cells if not is_done(cells_dir, c)]
+    rates = {**measured_rates(cells_dir), **(rates or {})}
+    per_algo: dict[str, dict] = {}
     steps = 0
     for c in missing:
         T = lengths.setdefault(c.task.env_id, episode_length(c.task.env_id))
-        steps += c.budget.episodes(T) * T
-    return {"cells": len(cells), "missing": [c.key for c in missing], "missing_steps": steps}
+        n = c.budget.episodes(T) * T
+        steps += n
+        entry = per_algo.setdefault(c.algo, {"cells": 0, "steps": 0})
+        entry["cells"] += 1
+        entry["steps"] += n
+    for algo, entry in per_algo.items():
+        rate = rates.get(algo)
+        entry["steps_per_s"] = rate
+        entry["core_hours"] = None if rate is None else entry["steps"] / rate / 3600
+        entry["core_hours_per_cell"] = (
+            None if rate is None else entry["core_hours"] / entry["cells"]
+        )
+    known = [e["core_hours"] for e in per_algo.values() if e["core_hours"] is not None]
+    return {
+        "cells": len(cells),
+        "missing": [c.key for c in missing],
+        "missing_steps": steps,
+        "per_algo": per_algo,
+        "core_hours": sum(known) if len(known) == len(per_algo) else None,
+    }
+
+
+def _print_plan(info: dict) -> None:
+    print(
+        f"{info['cells']} cells, {len(info['missing'])} missing "
+        f"({info['missing_steps']:,} env steps)"
+    )
+    for algo, e in info["per_algo"].items():
+        rate = "no rate" if e["steps_per_s"] is None else f"{e['steps_per_s']:.3g} steps/s"
+        hours = "" if e["core_hours"] is None else (
+            f", {e['core_hours']:.3g} core-hours ({e['core_hours_per_cell']:.3g} per cell)"
+        )  # fmt: skip
+        print(f"  {algo}: {e['cells']} cells, {e['steps']:,} steps, {rate}{hours}")
+    if info["core_hours"] is not None:
+        print(f"  total: {info['core_hours']:.3g} core-hours")
+    for key in info["missing"]:
+        print(f"  {key}")
 
 
 def aggregate_cells(cells: list, cells_dir: Path, references: Path, reps: int | None) -> dict:
@@ -301,13 +381,8 @@ def main(argv: list[str] | None = None) -> dict:
     cells = select(grid.cells(), args, parser)
     cells_dir, work_dir = _dirs(args)
     if args.plan:
-        info = plan(cells, cells_dir)
-        print(
-            f"{info['cells']} cells, {len(info['missing'])} missing "
-            f"({info['missing_steps']:,} env steps)"
-        )
-        for key in info["missing"]:
-            print(f"  {key}")
+        info = plan(cells, cells_dir, args.rates)
+        _print_plan(info)
         return info
     if not args.aggregate_only:
         from spil.policy_search.rl_cells import run_cells

@@ -31,7 +31,10 @@ from spil.policy_search.rl_cells import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-ENV = "spil/KukaWritingVaried-v0"
+sys.path.insert(0, str(ROOT / "scripts"))
+from experiments.rl_grid import varied_tasks  # noqa: E402
+
+ENV = varied_tasks()[0].env_id  # the varied writing id, dense, Box
 BUDGET = Budget(100, evaluations=1, eval_episodes=1)
 TASK = Task.of(ENV, family="writing", level="varied")
 
@@ -121,7 +124,8 @@ def test_a_killed_grid_redoes_only_the_missing_cells(tmp_path):
     cells_dir, work = tmp_path / "cells", tmp_path / "work"
     cells = _cells(range(2))
     argv = [sys.executable, str(ROOT / "scripts" / "benchmark_rl.py"), "--grid", "varied"]
-    argv += ["--ids", ENV, "--algos", "sac", "--seeds", "2", "--steps", "100"]
+    argv += ["--ids", ENV, "--algos", "sac", "--modes", "residual", "--seeds", "2"]
+    argv += ["--steps", "100"]
     argv += ["--evaluations", "1", "--eval-episodes", "1", "--backend", "serial"]
     argv += ["--cells-dir", str(cells_dir), "--work-dir", str(work)]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -160,7 +164,7 @@ def test_a_killed_grid_redoes_only_the_missing_cells(tmp_path):
 
     # the aggregate, from the cell files only (the CLI's --aggregate-only), and its figures
     bench = _script()
-    flags = argv[2:16] + ["--cells-dir", str(cells_dir), "--references", str(tmp_path / "none")]
+    flags = argv[2:18] + ["--cells-dir", str(cells_dir), "--references", str(tmp_path / "none")]
     agg = bench.main([*flags, "--aggregate-only", "--json", str(tmp_path / "agg.json")])
     assert agg["format"] == 2 and agg["complete"] and agg["references"] is None
     assert [p["seed"] for p in agg["cells"][ENV]["residual"]["sac"]["per_seed"]] == [0, 1]

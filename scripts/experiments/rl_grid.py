@@ -5,13 +5,21 @@ level it stands for), the modes to run them in (``spil.policy_search.rl_cells.MO
 mode is env kwargs, ``scratch`` adds ``prior=None``), the learners and the number of
 training seeds, with one :class:`~spil.policy_search.rl_cells.Budget` for every cell.
 
-* ``families`` — the benchmark's grid, sized for a 2-core machine: SAC (with HER on goal
-  ids) on the medium and hard level of every family in both modes with 5 seeds; TQC, TD3,
-  PPO and ARS on the medium levels in the residual mode with 3 seeds. Its tasks are the
-  rows of :data:`FAMILY_TASKS`, one per (task family, level) id and kwargs.
-* ``varied`` — the same learners on today's varied ids (``spil.envs.RL_ENV_IDS``, residual
-  mode only: they have no ``prior`` switch), as a demonstration of the machinery.
-* ``quick`` — the main job's smoke run: one small cell per family of ``varied``.
+* ``families`` — the benchmark's grid. Its tasks are :func:`family_tasks`, one per
+  registered :class:`~spil.envs.families.FamilyEntry` (the ``...Dense-v0`` Box id of each
+  task family and level). SAC on the medium and hard level of every family in both modes
+  with 5 seeds (the residual-vs-scratch measurement); TQC, TD3, PPO and ARS on the medium
+  levels in the residual mode with 3 seeds, and there too SAC with HER on the
+  goal-conditioned variant of each medium level (:func:`goal_variant`: the
+  ``...GoalSparse-v0`` id of the same family, where one is registered; same distribution
+  and success test, sparse reward, ``Dict`` observation), as one more learner of the same
+  task. The goal variants are not run at the hard level nor in the scratch mode: the
+  two-mode measurement is SAC's on the Box ids, and doubling it with HER would double the
+  grid's core-hours.
+* ``varied`` — the same blocks on the varied ids (``spil.envs.RL_ENV_IDS``: the surface
+  moved at every reset, one level), both modes, as a demonstration of the machinery.
+* ``quick`` — the main job's smoke run: one small SAC cell per family (its medium level;
+  the varied ids while no family is registered) in both modes, one seed.
 
 ARS's linear policy takes a flat ``Box``: it is left out on goal-conditioned ids.
 """
@@ -22,19 +30,66 @@ from dataclasses import dataclass
 
 from spil.policy_search.rl_cells import Budget, Cell, Task
 
+MODES = ("residual", "scratch")
+
 #: The grid's step budget per cell (rounded up to whole episodes between evaluations).
 STEPS = 10_000
+#: The Box id's suffix a family entry names, and its goal-conditioned variant's.
+BOX_SUFFIX, GOAL_SUFFIX = "Dense-v0", "GoalSparse-v0"
 
-#: The task families' rows: ``Task.of(id, kwargs, family=..., level=...)``, e.g.
-#: ``Task.of("spil/KukaWritingPose-v0", {"difficulty": "medium"}, "pose/writing",
-#: "medium")``. Empty until the families are registered.
-FAMILY_TASKS: list[Task] = []
 
-VARIED_TASKS = [
-    Task.of(f"spil/Kuka{task}Varied{variant}-v0", family=task.lower(), level="varied")
-    for task in ("Writing", "Polishing")
-    for variant in ("", "Goal")
-]
+def family_tasks() -> list[Task]:
+    """The task families' rows, one :class:`Task` per registered
+    :class:`~spil.envs.families.FamilyEntry` (``Task.of(id, kwargs, family, level)``), in
+    registration order; empty while no family is registered."""
+    from spil.envs.families import family_entries
+
+    return [
+        Task.of(e.env_id, dict(e.kwargs), family=e.family, level=e.level) for e in family_entries()
+    ]
+
+
+def goal_variant(env_id: str) -> str | None:
+    """The registered goal-conditioned variant of a Box id (``...Dense-v0`` ->
+    ``...GoalSparse-v0``, the id scheme of the task families), or ``None``."""
+    import gymnasium
+
+    if not env_id.endswith(BOX_SUFFIX):
+        return None
+    goal = env_id[: -len(BOX_SUFFIX)] + GOAL_SUFFIX
+    return goal if goal in gymnasium.registry else None
+
+
+def goal_tasks(tasks: list[Task]) -> list[Task]:
+    """The goal-conditioned variant of each task that has one (same kwargs, family, level)."""
+    out = []
+    for t in tasks:
+        goal = goal_variant(t.env_id)
+        if goal is not None:
+            out.append(Task(goal, t.kwargs, t.family, t.level))
+    return out
+
+
+def _registered(*names: str) -> str:
+    """The first registered of ``names`` (an id under its current name, then its former)."""
+    import gymnasium
+
+    import spil.envs  # noqa: F401  (registers the ids)
+
+    for name in names:
+        if name in gymnasium.registry:
+            return name
+    raise LookupError(f"none of {list(names)} is registered")
+
+
+def varied_tasks() -> list[Task]:
+    """The varied ids' rows: the dense Box id and the sparse goal id of each task."""
+    return [
+        Task.of(_registered(*(f"spil/Kuka{task}Varied{v}-v0" for v in names)), family=task.lower(),
+                level="varied")
+        for task in ("Writing", "Polishing")
+        for names in (("Dense", ""), ("GoalSparse", "Goal"))
+    ]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -73,13 +128,30 @@ class Grid:
         return out
 
 
-def _standard(tasks: list[Task], modes_sac: tuple[str, ...], levels_sac, levels_others) -> tuple:
-    sac = tuple(t for t in tasks if t.level in levels_sac)
-    others = tuple(t for t in tasks if t.level in levels_others)
+def _standard(box: list[Task], her: list[Task], sac_levels: tuple, other_levels: tuple):
+    """The benchmark's blocks (module docstring): ``box`` the Box tasks, ``her`` their
+    goal-conditioned variants."""
     return (
-        Block(sac, modes_sac, ("sac",), 5),
-        Block(others, ("residual",), ("tqc", "td3", "ppo", "ars"), 3),
+        Block(tuple(t for t in box if t.level in sac_levels), MODES, ("sac",), 5),
+        Block(
+            tuple(t for t in box if t.level in other_levels),
+            ("residual",),
+            ("tqc", "td3", "ppo", "ars"),
+            3,
+        ),
+        Block(tuple(t for t in her if t.level in other_levels), ("residual",), ("sac",), 3),
     )
+
+
+def _quick_tasks() -> list[Task]:
+    """One task per family (its medium level, else its first), else the varied Box ids."""
+    chosen: dict[str, Task] = {}
+    for t in family_tasks():
+        if t.family not in chosen or (t.level == "medium" and chosen[t.family].level != "medium"):
+            chosen[t.family] = t
+    if chosen:
+        return list(chosen.values())
+    return [t for t in varied_tasks() if "Goal" not in t.env_id]
 
 
 def grid(
@@ -95,25 +167,29 @@ def grid(
     Raises
     ------
     ValueError
-        For an unknown name, or ``families`` while :data:`FAMILY_TASKS` is empty.
+        For an unknown name, or ``families`` while no task family is registered.
     """
     if name == "families":
-        if not FAMILY_TASKS:
+        tasks = family_tasks()
+        if not tasks:
             raise ValueError(
-                "the task families are not registered yet (scripts/experiments/rl_grid.py "
-                "FAMILY_TASKS is empty); run --grid varied on today's ids"
+                "no task family is registered (spil.envs.families.family_entries() is "
+                "empty); run --grid varied on the varied ids"
             )
-        blocks = _standard(FAMILY_TASKS, ("residual", "scratch"), ("medium", "hard"), ("medium",))
+        blocks = _standard(tasks, goal_tasks(tasks), ("medium", "hard"), ("medium",))
         budget = Budget(STEPS)
     elif name == "varied":
-        blocks = _standard(VARIED_TASKS, ("residual",), ("varied",), ("varied",))
+        tasks = varied_tasks()
+        box = [t for t in tasks if "Goal" not in t.env_id]
+        her = [t for t in tasks if "Goal" in t.env_id]
+        blocks = _standard(box, her, ("varied",), ("varied",))
         budget = Budget(STEPS)
     elif name == "quick":
-        box = tuple(t for t in VARIED_TASKS if not t.env_id.endswith("Goal-v0"))
-        blocks = (Block(box[:1] + box[1:2], ("residual",), ("sac",), 1),)
+        blocks = (Block(tuple(_quick_tasks()), MODES, ("sac",), 1),)
         budget = Budget(1_000, evaluations=2, eval_episodes=5)
     else:
         raise ValueError(f"grid must be 'families', 'varied' or 'quick', got {name!r}")
+    blocks = tuple(b for b in blocks if b.tasks)
     if seeds is not None:
         blocks = tuple(Block(b.tasks, b.modes, b.algos, seeds) for b in blocks)
     budget = Budget(
