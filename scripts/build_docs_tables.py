@@ -428,7 +428,11 @@ def env_ceiling(results: Results) -> str:
 RL_LEARNERS = (("ppo", "PPO"), ("sac", "SAC"), ("sac_her", "SAC + HER"))
 
 
-_NOT_YET = "*Not measured yet: `results/benchmark_rl.json` (the grid's aggregate) is not there.*\n"
+def _not_yet(name: str) -> str:
+    return f"*Not measured yet: `results/{name}.json` (the grid's aggregate) is not there.*\n"
+
+
+_NOT_YET = _not_yet("benchmark_rl")
 
 
 def _ci(value: float, ci: list, fmt: str = ".0%") -> str:
@@ -436,12 +440,12 @@ def _ci(value: float, ci: list, fmt: str = ".0%") -> str:
     return f"{value:{fmt}} [{lo:{fmt}}, {hi:{fmt}}]"
 
 
-def rl_table(results: Results) -> str:
+def rl_table(results: Results, name: str = "benchmark_rl") -> str:
     """The RL benchmark's table: per task, mode and learner the IQM of final success with
-    its 95% CI (format 2); for the earlier format-1 run, its table (:func:`rl_table_v1`)."""
-    if not results.has("benchmark_rl"):
-        return _NOT_YET
-    d = results.load("benchmark_rl")
+    its 95% CI (format 2) of the aggregate ``name`` (the grid's by default)."""
+    if not results.has(name):
+        return _not_yet(name)
+    d = results.load(name)
     columns = sorted(
         {(m, a) for modes in d["cells"].values() for m, al in modes.items() for a in al}
     )
@@ -479,11 +483,12 @@ def rl_levels(results: Results) -> str:
     return _table(["level", "mode", "learner", "IQM success [95% CI]", "tasks", "seeds"], rows)
 
 
-def rl_steps80(results: Results) -> str:
-    """Steps to 80% success, residual vs scratch, per task (format 2), or a note."""
-    if not results.has("benchmark_rl"):
-        return _NOT_YET
-    d = results.load("benchmark_rl")
+def rl_steps80(results: Results, name: str = "benchmark_rl") -> str:
+    """Steps to 80% success, residual vs scratch, per task (format 2) of the aggregate
+    ``name``, or a note."""
+    if not results.has(name):
+        return _not_yet(name)
+    d = results.load(name)
     if not d["steps_to_80"]:
         return "*No task has run in both modes.*\n"
 
@@ -798,6 +803,9 @@ FRAGMENTS: dict[str, Callable[[Results], str]] = {
     "rl_v1": rl_table_v1,
     "rl_levels": rl_levels,
     "rl_steps80": rl_steps80,
+    # the residual-vs-scratch demonstration on the varied ids (not the families grid)
+    "rl_varied_demo": lambda r: rl_table(r, "benchmark_rl_varied_demo"),
+    "rl_varied_demo_steps80": lambda r: rl_steps80(r, "benchmark_rl_varied_demo"),
     "rl_sbx": rl_sbx,
     "policy_search": policy_search_table,
     "lbfgs": lbfgs_line,
