@@ -1,9 +1,13 @@
 import contextlib
+import importlib
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 
 # One BLAS thread in tests: the machine has 2 cores and pytest may run beside other work.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -49,3 +53,14 @@ def held_elsewhere():
             proc.wait()
 
     return hold
+
+
+@pytest.fixture(scope="module")
+def import_script():
+    """``import_script(name)``: the module ``scripts/NAME.py``, imported with ``scripts/`` on
+    ``sys.path`` (as the scripts run) for the test module's duration."""
+    sys.path.insert(0, str(SCRIPTS))
+    try:
+        yield importlib.import_module
+    finally:
+        sys.path.remove(str(SCRIPTS))

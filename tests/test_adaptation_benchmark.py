@@ -1,7 +1,5 @@
 """scripts/benchmark_adaptation.py end to end in --quick mode. Budget: < 10 s."""
 
-import importlib
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,12 +12,8 @@ CASES = {"cshape_start", "cshape_mid", "cshape_end", "jshape_pos_vel"}
 
 
 @pytest.fixture(scope="module")
-def benchmark_adaptation():
-    sys.path.insert(0, str(SCRIPTS))
-    try:
-        yield importlib.import_module("benchmark_adaptation")
-    finally:
-        sys.path.remove(str(SCRIPTS))
+def benchmark_adaptation(import_script):
+    return import_script("benchmark_adaptation")
 
 
 def test_benchmark_adaptation_quick(tmp_path, benchmark_adaptation):

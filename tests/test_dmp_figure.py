@@ -1,23 +1,13 @@
 """scripts/figure_cdmp.py end to end (small timing repeats). Budget: < 12 s."""
 
-import importlib
-import sys
-from pathlib import Path
-
 import pytest
 
 from spil.io import load_json
 
-SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
-
 
 @pytest.fixture(scope="module")
-def figure_cdmp():
-    sys.path.insert(0, str(SCRIPTS))
-    try:
-        yield importlib.import_module("figure_cdmp")
-    finally:
-        sys.path.remove(str(SCRIPTS))
+def figure_cdmp(import_script):
+    return import_script("figure_cdmp")
 
 
 def test_figure_cdmp_main(tmp_path, figure_cdmp):

@@ -1,22 +1,13 @@
 """scripts/benchmark_gmm.py end to end with few iterations (budget: < 20 s)."""
 
-import importlib
 import json
-import sys
-from pathlib import Path
 
 import pytest
 
-SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 
-
-@pytest.fixture
-def benchmark_gmm():
-    sys.path.insert(0, str(SCRIPTS))
-    try:
-        yield importlib.import_module("benchmark_gmm")
-    finally:
-        sys.path.remove(str(SCRIPTS))
+@pytest.fixture(scope="module")
+def benchmark_gmm(import_script):
+    return import_script("benchmark_gmm")
 
 
 def test_benchmark_gmm_interleaves_and_counts_faults(tmp_path, benchmark_gmm):

@@ -1,24 +1,15 @@
 """scripts/benchmark_manifolds.py end to end in --quick mode. Budget: < 15 s."""
 
-import importlib
-import sys
-from pathlib import Path
-
 import pytest
 
 from spil.io import load_json
 
-SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 KEYS = {"max_on_manifold_err", "via_geodesic_err_rel", "C_m", "predict_1000_s", "predict_loop_s"}
 
 
 @pytest.fixture(scope="module")
-def benchmark_manifolds():
-    sys.path.insert(0, str(SCRIPTS))
-    try:
-        yield importlib.import_module("benchmark_manifolds")
-    finally:
-        sys.path.remove(str(SCRIPTS))
+def benchmark_manifolds(import_script):
+    return import_script("benchmark_manifolds")
 
 
 def test_benchmark_manifolds_quick(tmp_path, benchmark_manifolds):
