@@ -64,3 +64,23 @@ def import_script():
         yield importlib.import_module
     finally:
         sys.path.remove(str(SCRIPTS))
+
+
+@pytest.fixture
+def crash_on_call():
+    """``crash_on_call(fn, n, exc)``: ``fn`` wrapped to raise ``exc`` on its ``n``-th call (a
+    process killed in the middle of a run), and to pass every other call through."""
+
+    def wrap(fn, n, exc):
+        calls = 0
+
+        def crashing(*args, **kwargs):
+            nonlocal calls
+            calls += 1
+            if calls == n:
+                raise exc
+            return fn(*args, **kwargs)
+
+        return crashing
+
+    return wrap

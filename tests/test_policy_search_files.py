@@ -192,7 +192,7 @@ def test_leftovers_of_a_run_killed_before_its_first_checkpoint_are_removed(tmp_p
     ],
 )
 def test_checkpoint_schedule_and_bit_identical_resume(
-    tmp_path, monkeypatch, every, seconds, crash_at, expected_saves
+    tmp_path, monkeypatch, every, seconds, crash_at, expected_saves, crash_on_call
 ):
     """Saves every ``every`` updates (or each time ``seconds`` passed) and after the last;
     a crash anywhere resumes to the uninterrupted result."""
@@ -217,14 +217,7 @@ def test_checkpoint_schedule_and_bit_identical_resume(
     assert saves == [0]
     monkeypatch.undo()
 
-    calls = {"n": 0}
-
-    def crashing(theta, seed):
-        calls["n"] += 1
-        if calls["n"] == crash_at:
-            raise KeyboardInterrupt
-        return COST(theta, seed)
-
+    crashing = crash_on_call(COST, crash_at, KeyboardInterrupt)
     with pytest.raises(KeyboardInterrupt):
         run_policy_search(
             _pi2(),

@@ -303,7 +303,7 @@ def test_checkpoint_json_is_strict_at_every_iteration_and_resumes(tmp_path, opti
 
 @pytest.mark.parametrize("crash_at_write", [1, 2, 5])
 def test_crash_between_the_npz_and_the_json_write_resumes_bit_identically(
-    tmp_path, monkeypatch, crash_at_write
+    tmp_path, monkeypatch, crash_at_write, crash_on_call
 ):
     """A kill after an update's ``.npz`` is written but before ``checkpoint.json`` points to it
     leaves the previous pointer in place; resuming redoes that update exactly."""
@@ -314,14 +314,7 @@ def test_crash_between_the_npz_and_the_json_write_resumes_bit_identically(
 
     reference = run_policy_search(make(), cost, 6, seed=5, progress=False)
     real_save_json = runner.save_json
-    writes = {"n": 0}
-
-    def crash_once(path, obj):
-        writes["n"] += 1
-        if writes["n"] == crash_at_write:
-            raise _Crash
-        return real_save_json(path, obj)
-
+    crash_once = crash_on_call(real_save_json, crash_at_write, _Crash)
     monkeypatch.setattr(runner, "save_json", crash_once)
     with pytest.raises(_Crash):
         run_policy_search(

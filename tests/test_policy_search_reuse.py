@@ -134,7 +134,7 @@ def test_reuse_remembers_at_most_k_updates_and_validates():
 
 
 @pytest.mark.parametrize("crash_at", [3, 20])
-def test_reuse_run_resumes_bit_identically(tmp_path, crash_at):
+def test_reuse_run_resumes_bit_identically(tmp_path, crash_at, crash_on_call):
     cost = ToySequencingCost(T=50)
 
     def make():
@@ -150,14 +150,7 @@ def test_reuse_run_resumes_bit_identically(tmp_path, crash_at):
     class Crash(RuntimeError):
         pass
 
-    calls = {"n": 0}
-
-    def crashing(theta, seed):
-        calls["n"] += 1
-        if calls["n"] == crash_at:
-            raise Crash
-        return cost(theta, seed)
-
+    crashing = crash_on_call(cost, crash_at, Crash)
     reference = run_policy_search(make(), cost, 8, seed=5, progress=False)
     with pytest.raises(Crash):
         run_policy_search(make(), crashing, 8, seed=5, checkpoint_dir=tmp_path, progress=False)
