@@ -30,8 +30,9 @@ import os
 import stat
 import tempfile
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -68,7 +69,14 @@ def _check_target(path: Path) -> None:
         raise ValueError(f"{path}: exists and is not a regular file; refusing to replace it")
 
 
-def _atomic_write(path: str | os.PathLike, write) -> Path:
+def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], object]) -> Path:
+    """Write ``path`` through ``write(fh)`` (a binary file object) atomically.
+
+    The bytes go to a temporary file in the same folder, are flushed to disk and replace
+    ``path`` in one ``os.replace``: a reader sees the old file or the whole new one, never
+    part of it; on any error (or interrupt) the temporary file is removed and ``path`` is
+    untouched. A ``path`` that exists and is not a regular file is refused (ValueError).
+    """
     path = Path(path)
     _check_target(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -104,7 +112,7 @@ def save_npz(path: str | os.PathLike, **arrays: ArrayLike) -> Path:
             raise TypeError(f"array {key!r} has dtype object; only plain arrays can be saved")
         clean[key] = arr
     clean[_NPZ_VERSION_KEY] = np.int64(FORMAT_VERSION)
-    return _atomic_write(path, lambda fh: np.savez(fh, **clean))
+    return atomic_write(path, lambda fh: np.savez(fh, **clean))
 
 
 def _check_source(path: Path, max_bytes: float) -> int:
@@ -205,7 +213,7 @@ def save_json(path: str | os.PathLike, obj: Any) -> Path:
             raise ValueError(f"the key {_JSON_VERSION_KEY!r} is reserved for the format version")
         obj = {_JSON_VERSION_KEY: FORMAT_VERSION, **obj}
     text = json.dumps(_json_clean(obj), indent=2, sort_keys=False, allow_nan=False) + "\n"
-    return _atomic_write(path, lambda fh: fh.write(text.encode()))
+    return atomic_write(path, lambda fh: fh.write(text.encode()))
 
 
 def save_text(path: str | os.PathLike, text: str) -> Path:
@@ -213,7 +221,7 @@ def save_text(path: str | os.PathLike, text: str) -> Path:
     if not isinstance(text, str):
         raise TypeError(f"text must be a str, got {type(text).__name__}")
     data = text.encode("utf-8")
-    return _atomic_write(path, lambda fh: fh.write(data))
+    return atomic_write(path, lambda fh: fh.write(data))
 
 
 def save_figure(fig: Figure, path: str | os.PathLike, **savefig_kwargs: Any) -> Path:
@@ -236,7 +244,7 @@ def save_figure(fig: Figure, path: str | os.PathLike, **savefig_kwargs: Any) -> 
     fmt = savefig_kwargs.pop("format", None) or path.suffix.lstrip(".").lower()
     if not fmt:
         raise ValueError(f"cannot tell the figure format of {path}: give a suffix or format=")
-    return _atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, **savefig_kwargs))
+    return atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, **savefig_kwargs))
 
 
 def load_json(path: str | os.PathLike, max_bytes: float = MAX_LOAD_BYTES) -> Any:

@@ -27,8 +27,9 @@ import os
 import tarfile
 import tempfile
 from pathlib import Path, PurePosixPath
+from typing import BinaryIO
 
-from spil.io import load_json, save_text
+from spil.io import atomic_write, load_json, save_text
 from spil.policy_search._files import CorruptStateError, sha256_file
 from spil.policy_search.runner import CHECKPOINT_FORMAT, checkpoint_format
 
@@ -103,12 +104,9 @@ def write_archive(runs_dir: str | os.PathLike, path: str | os.PathLike) -> dict:
             for m in members
         ],
     }
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    try:
-        with tarfile.open(tmp, "w:gz") as tar:
+
+    def write(out: BinaryIO) -> None:
+        with tarfile.open(fileobj=out, mode="w:gz") as tar:
             data = (json.dumps(manifest, indent=1) + "\n").encode()
             info = tarfile.TarInfo(_MANIFEST)
             info.size = len(data)
@@ -118,16 +116,8 @@ def write_archive(runs_dir: str | os.PathLike, path: str | os.PathLike) -> dict:
                 info.size = entry["bytes"]
                 with open(root / entry["path"], "rb") as fh:
                     tar.addfile(info, fh)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 -> ordinary permissions
-        os.replace(tmp, target)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+
+    atomic_write(path, write)
     return manifest
 
 
