@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spil._util.checks import as_float_array, check_int, check_positive
+from spil.policy_search.weighting import validated_costs
 
 __all__ = ["CMAES"]
 
@@ -177,14 +178,7 @@ class CMAES:
         self
         """
         samples = as_float_array(samples, "samples", shape=(self.popsize, self.n_params))
-        costs = np.asarray(costs, dtype=np.float64)
-        if costs.shape != (self.popsize,):
-            raise ValueError(f"costs must have shape ({self.popsize},), got {costs.shape}")
-        if np.any(costs == -np.inf):
-            raise ValueError("costs contains -inf")
-        finite = np.isfinite(costs)
-        if not finite.any():
-            raise ValueError("every cost is NaN or +inf: no rollout succeeded, nothing to update")
+        costs, finite = validated_costs(costs, self.popsize)
         told = np.where(finite, costs, costs[finite].max() + 1.0)
         self._es.tell(list(samples), told.tolist())
         self._history_samples.append(samples.copy())

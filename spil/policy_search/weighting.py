@@ -39,16 +39,20 @@ __all__ = [
 ]
 
 
-def _validated_costs(costs: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """Return ``(costs (L,), finite mask (L,))`` after the checks shared by every weighting."""
+def validated_costs(costs: ArrayLike, size: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``(costs (L,), finite mask (L,))`` after the checks shared by every weighting
+    and by CMA-ES's ``tell``: a 1-d numeric array (of length ``size`` when given, else
+    ``L >= 1``), no ``-inf``, at least one finite cost (NaN and ``+inf`` mark a failed
+    rollout)."""
     if isinstance(costs, (str, bytes)) or costs is None:
         raise TypeError(f"costs must be a numeric array of shape (L,), got {type(costs).__name__}")
     try:
         arr = np.asarray(costs, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise TypeError(f"costs must be a numeric array of shape (L,): {exc}") from None
-    if arr.ndim != 1 or arr.size == 0:
-        raise ValueError(f"costs must have shape (L,) with L >= 1, got {arr.shape}")
+    if arr.ndim != 1 or arr.size == 0 or (size is not None and arr.shape != (size,)):
+        expected = "(L,) with L >= 1" if size is None else f"({size},)"
+        raise ValueError(f"costs must have shape {expected}, got {arr.shape}")
     if np.any(arr == -np.inf):
         raise ValueError("costs contains -inf; a cost must be finite, +inf or NaN (failed)")
     finite = np.isfinite(arr)
@@ -113,7 +117,7 @@ class ExponentialWeighting(CostWeighting):
         self.temperature = check_positive(temperature, "temperature")
 
     def weights(self, costs: ArrayLike) -> np.ndarray:
-        arr, finite = _validated_costs(costs)
+        arr, finite = validated_costs(costs)
         shift = arr[finite].min()
         with np.errstate(over="ignore"):  # an overflow is a -inf exponent: weight 0, exact
             exponents = np.where(finite, -(arr - shift) / self.temperature, 0.0)
@@ -142,7 +146,7 @@ class RangeNormalizedWeighting(CostWeighting):
         self.eliteness = check_positive(eliteness, "eliteness")
 
     def weights(self, costs: ArrayLike) -> np.ndarray:
-        arr, finite = _validated_costs(costs)
+        arr, finite = validated_costs(costs)
         lo, hi = arr[finite].min(), arr[finite].max()
         with np.errstate(over="ignore"):
             scaled_span = self.eliteness * (hi - lo)
@@ -189,7 +193,7 @@ class TargetESSWeighting(CostWeighting):
 
     def eliteness(self, costs: ArrayLike) -> float:
         """The ``h`` the weights of ``costs`` use (0 when all finite costs are equal)."""
-        arr, finite = _validated_costs(costs)
+        arr, finite = validated_costs(costs)
         c = arr[finite]
         lo, hi = c.min(), c.max()
         if hi == lo or self.target == 1:
@@ -213,7 +217,7 @@ class TargetESSWeighting(CostWeighting):
         return 0.5 * (a + b)
 
     def weights(self, costs: ArrayLike) -> np.ndarray:
-        arr, finite = _validated_costs(costs)
+        arr, finite = validated_costs(costs)
         h = self.eliteness(arr)
         lo, hi = arr[finite].min(), arr[finite].max()
         if hi == lo:
@@ -250,7 +254,7 @@ class RankWeighting(CostWeighting):
             raise ValueError(f"fraction must be in (0, 1], got {fraction!r}")
 
     def weights(self, costs: ArrayLike) -> np.ndarray:
-        arr, finite = _validated_costs(costs)
+        arr, finite = validated_costs(costs)
         idx = np.flatnonzero(finite)
         order = idx[np.argsort(arr[idx], kind="stable")]
         mu = max(1, int(np.floor(self.fraction * idx.size)))
