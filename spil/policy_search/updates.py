@@ -25,6 +25,8 @@ from spil._util.checks import as_float_array, check_positive
 from spil._util.linalg import floor_eigenvalues, symmetrize
 from spil.policy_search._registry import KindRegistry
 
+Array = np.ndarray
+
 __all__ = [
     "weighted_mean_update",
     "ExplorationUpdate",
@@ -68,9 +70,10 @@ def _weighted_scatter(mean: np.ndarray, samples: np.ndarray, weights: np.ndarray
 class ExplorationUpdate:
     """Base class: ``update(covariance (n,n), mean (n,), samples (L,n), weights (L,), iteration)``.
 
-    Implementations are stateless (everything they need is in the arguments), so the
-    optimiser's checkpoint does not have to store them beyond their parameters
-    (:meth:`get_params`, from which :func:`make_exploration` rebuilds them).
+    A subclass implements ``_next(cov, mean, samples, weights)`` on float arrays
+    (:meth:`update` converts them). Implementations are stateless (everything they need is
+    in the arguments), so the optimiser's checkpoint does not have to store them beyond
+    their parameters (:meth:`get_params`, from which :func:`make_exploration` rebuilds them).
     """
 
     kind = ""
@@ -102,6 +105,15 @@ class ExplorationUpdate:
         -------
         ndarray, shape (n, n)
         """
+        return self._next(
+            np.asarray(covariance, dtype=float),
+            np.asarray(mean, dtype=float),
+            np.asarray(samples, dtype=float),
+            np.asarray(weights, dtype=float),
+        )
+
+    def _next(self, cov: Array, mean: Array, samples: Array, weights: Array) -> Array:
+        """:meth:`update` on float arrays: what a subclass implements."""
         raise NotImplementedError  # pragma: no cover - interface
 
     def get_params(self) -> dict:
@@ -118,15 +130,8 @@ class FixedExploration(ExplorationUpdate):
 
     kind = "fixed"
 
-    def update(
-        self,
-        covariance: ArrayLike,
-        mean: ArrayLike,
-        samples: ArrayLike,
-        weights: ArrayLike,
-        iteration: int,
-    ) -> np.ndarray:
-        return np.array(covariance, dtype=np.float64, copy=True)
+    def _next(self, cov: Array, mean: Array, samples: Array, weights: Array) -> Array:
+        return cov.copy()
 
 
 @_EXPLORATIONS.register
@@ -149,15 +154,8 @@ class DecayingExploration(ExplorationUpdate):
             raise ValueError(f"decay must be in (0, 1], got {decay!r}")
         self.floor = check_positive(floor, "floor")
 
-    def update(
-        self,
-        covariance: ArrayLike,
-        mean: ArrayLike,
-        samples: ArrayLike,
-        weights: ArrayLike,
-        iteration: int,
-    ) -> np.ndarray:
-        return floor_eigenvalues(self.decay * np.asarray(covariance, dtype=float), self.floor)
+    def _next(self, cov: Array, mean: Array, samples: Array, weights: Array) -> Array:
+        return floor_eigenvalues(self.decay * cov, self.floor)
 
     def get_params(self) -> dict:
         return {"kind": self.kind, "decay": self.decay, "floor": self.floor}
@@ -200,19 +198,9 @@ class _Adaptation(ExplorationUpdate):
             raise ValueError(f"labels has {self.labels.size} entries but theta has {n}")
         return self.labels[:, None] == self.labels[None, :]
 
-    def update(
-        self,
-        covariance: ArrayLike,
-        mean: ArrayLike,
-        samples: ArrayLike,
-        weights: ArrayLike,
-        iteration: int,
-    ) -> np.ndarray:
-        cov = np.asarray(covariance, dtype=float)
+    def _next(self, cov: Array, mean: Array, samples: Array, weights: Array) -> Array:
         mask = self._mask(cov.shape[0])
-        estimate = self._estimate(
-            np.asarray(mean, float), np.asarray(samples, float), np.asarray(weights, float)
-        )
+        estimate = self._estimate(mean, samples, weights)
         kept = (1.0 - self.learning_rate) * cov
         if mask is not None:
             kept = np.where(mask, kept, 0.0)
