@@ -15,6 +15,11 @@ import sys
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+# JAX (read only by the scripts that import it): CPU, one XLA thread
+os.environ.setdefault(
+    "XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+)
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import platform  # noqa: E402
 import statistics  # noqa: E402
@@ -28,15 +33,21 @@ if str(SCRIPTS) not in sys.path:
     sys.path.insert(0, str(SCRIPTS))
 
 
-def repeat_times(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) -> list[float]:
-    """Wall-clock seconds of each of ``repeats`` runs of ``fn()`` (after ``warmup`` runs)."""
+def repeat_times(
+    fn: Callable[[], object],
+    repeats: int = 5,
+    warmup: int = 1,
+    clock: Callable[[], float] = time.perf_counter,
+) -> list[float]:
+    """Seconds of ``clock`` (default wall clock) each of ``repeats`` runs of ``fn()`` took
+    (after ``warmup`` runs)."""
     for _ in range(warmup):
         fn()
     times = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         fn()
-        times.append(time.perf_counter() - start)
+        times.append(clock() - start)
     return times
 
 
@@ -49,14 +60,7 @@ def median_cpu_time(fn: Callable[[], object], repeats: int = 5, warmup: int = 1)
     """Median CPU seconds of this process (``time.process_time``) over ``repeats`` runs of
     ``fn()``: unlike wall time it does not count the time other processes hold the cores,
     so it is the steadier figure on a loaded machine."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.process_time()
-        fn()
-        times.append(time.process_time() - start)
-    return statistics.median(times)
+    return statistics.median(repeat_times(fn, repeats, warmup, clock=time.process_time))
 
 
 def machine_notes() -> dict:

@@ -26,19 +26,13 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from pathlib import Path
 
-os.environ.setdefault(
-    "XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-)
-os.environ.setdefault("JAX_PLATFORMS", "cpu")
+import _bench  # noqa: F401  (one BLAS thread and one XLA thread, before numpy and jax)
+import numpy as np
 
-import _bench  # noqa: E402,F401  (one BLAS thread, before numpy)
-import numpy as np  # noqa: E402
-
-from spil.io import load_json, save_json  # noqa: E402
+from spil.io import load_json, save_json
 
 LIBS = ("sb3", "sbx")
 

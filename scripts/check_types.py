@@ -23,6 +23,8 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+import _bench  # noqa: F401  (the scripts' bootstrap: BLAS threads, sys.path)
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "spil"
 UNRESOLVED = {"reportMissingImports", "reportMissingModuleSource"}
