@@ -5,7 +5,10 @@ Conventions (scikit-learn's, see ``sklearn/base.py``):
 - ``__init__`` only stores its arguments, under the same names: :meth:`BaseEstimator.get_params`
   reads them back from the signature, :meth:`BaseEstimator.set_params` replaces them and
   ``repr`` shows the ones that differ from their defaults. ``type(est)(**est.get_params())``
-  is an unfitted copy.
+  is an unfitted copy. An estimator declares its hyperparameters once, as the fields of
+  ``@dataclass(eq=False, repr=False)``, whose generated ``__init__`` is that store (``eq`` and
+  ``repr`` off: estimators compare by identity, stay hashable and keep this ``repr``); a
+  subclass with its own ``__init__`` (one that builds something) writes it out.
 - Validation happens in one place, ``fit`` (a decision: as in scikit-learn, so that
   ``set_params`` and a constructor can never leave an estimator half-validated; the error
   still names the argument).

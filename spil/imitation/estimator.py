@@ -69,6 +69,7 @@ no minimiser. We therefore make four guarantees:
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -142,6 +143,7 @@ def _share_coefficients(solver, coef: np.ndarray, n_base: int) -> np.ndarray:
 _KL_GATE = 1e-2
 
 
+@dataclass(eq=False, repr=False)
 class StructuredPredictionEstimator(BaseEstimator):
     """Kernel structured-prediction estimator with f-divergence decoding (Algorithm 2).
 
@@ -215,36 +217,19 @@ class StructuredPredictionEstimator(BaseEstimator):
     >>> means, covs = est.predict(np.linspace(0, 1, 200))                 # doctest: +SKIP
     """
 
-    def __init__(
-        self,
-        kernel: GaussianKernel | float | None = None,
-        reg: float = 1e-6,
-        mode: str | DivergenceSplit = "kl",
-        covariance: str = "full",
-        solver: str = "auto",
-        n_inducing: int | None = None,
-        max_cancellation: float = 5.0,
-        gate: float | None = None,
-        eig_margin: float = 2.0,
-        random_state: int = 0,
-        max_iter: int = 500,
-        n_alternations: int = 5,
-        kappa: float = DEFAULT_KAPPA,
-    ) -> None:
-        # hyperparameters only (validated in fit, see spil.imitation.base)
-        self.kernel = kernel
-        self.kappa = kappa
-        self.reg = reg
-        self.mode = mode
-        self.covariance = covariance
-        self.solver = solver
-        self.n_inducing = n_inducing
-        self.max_cancellation = max_cancellation
-        self.gate = gate
-        self.eig_margin = eig_margin
-        self.random_state = random_state
-        self.max_iter = max_iter
-        self.n_alternations = n_alternations
+    kernel: GaussianKernel | float | None = None
+    reg: float = 1e-6
+    mode: str | DivergenceSplit = "kl"
+    covariance: str = "full"
+    solver: str = "auto"
+    n_inducing: int | None = None
+    max_cancellation: float = 5.0
+    gate: float | None = None
+    eig_margin: float = 2.0
+    random_state: int = 0
+    max_iter: int = 500
+    n_alternations: int = 5
+    kappa: float = DEFAULT_KAPPA
 
     _fitted_attribute = "coef_"
 

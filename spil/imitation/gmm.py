@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import os
 import warnings
+from dataclasses import KW_ONLY, dataclass
 from typing import Literal, overload
 
 import numpy as np
@@ -63,6 +64,7 @@ class ConvergenceWarning(UserWarning):
     """EM stopped at ``max_iter`` before the log-likelihood change dropped below ``tol``."""
 
 
+@dataclass(eq=False, repr=False)
 class GaussianMixture(BaseEstimator):
     """Full-covariance Gaussian mixture fitted by expectation-maximisation (eqs. 2.14-2.15).
 
@@ -103,30 +105,17 @@ class GaussianMixture(BaseEstimator):
         parameters.
     """
 
-    def __init__(
-        self,
-        n_components: int = 1,
-        *,
-        tol: float = 1e-3,
-        reg_covar: float = 1e-6,
-        max_iter: int = 100,
-        n_init: int = 1,
-        init_params: str = "kmeans",
-        weights_init: ArrayLike | None = None,
-        means_init: ArrayLike | None = None,
-        covariances_init: ArrayLike | None = None,
-        random_state: int | np.random.Generator | None = None,
-    ) -> None:
-        self.n_components = n_components
-        self.tol = tol
-        self.reg_covar = reg_covar
-        self.max_iter = max_iter
-        self.n_init = n_init
-        self.init_params = init_params
-        self.weights_init = weights_init
-        self.means_init = means_init
-        self.covariances_init = covariances_init
-        self.random_state = random_state
+    n_components: int = 1
+    _: KW_ONLY
+    tol: float = 1e-3
+    reg_covar: float = 1e-6
+    max_iter: int = 100
+    n_init: int = 1
+    init_params: str = "kmeans"
+    weights_init: ArrayLike | None = None
+    means_init: ArrayLike | None = None
+    covariances_init: ArrayLike | None = None
+    random_state: int | np.random.Generator | None = None
 
     _fitted_attribute = "_chols"
 

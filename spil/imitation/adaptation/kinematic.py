@@ -41,6 +41,7 @@ Decisions on loose spots
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
@@ -65,6 +66,7 @@ __all__ = ["KinematicEstimator", "integrated_squared_jerk"]
 _DERIVATIVES = ("analytic", "finite_difference")
 
 
+@dataclass(eq=False, repr=False)
 class KinematicEstimator(BaseEstimator):
     """Structured prediction of position and velocity from time (eqs. 7.12-7.30).
 
@@ -105,25 +107,14 @@ class KinematicEstimator(BaseEstimator):
         Via-points added with :meth:`with_via_points`.
     """
 
-    def __init__(
-        self,
-        kernel: GaussianKernel | float | None = None,
-        reg: float = 1e-6,
-        velocity_weight: float = 1.0,
-        minimize_jerk: bool = False,
-        acceleration_weight: float = 1.0,
-        derivatives: str = "analytic",
-        delta: float = 1e-3,
-        kappa: float = DEFAULT_KAPPA,
-    ) -> None:
-        self.kernel = kernel
-        self.kappa = kappa
-        self.reg = reg
-        self.velocity_weight = velocity_weight
-        self.minimize_jerk = minimize_jerk
-        self.acceleration_weight = acceleration_weight
-        self.derivatives = derivatives
-        self.delta = delta
+    kernel: GaussianKernel | float | None = None
+    reg: float = 1e-6
+    velocity_weight: float = 1.0
+    minimize_jerk: bool = False
+    acceleration_weight: float = 1.0
+    derivatives: str = "analytic"
+    delta: float = 1e-3
+    kappa: float = DEFAULT_KAPPA
 
     _fitted_attribute = "coef_"
     # the learned state, all of it (with_via_points builds a new estimator from it)

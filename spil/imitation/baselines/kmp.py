@@ -54,6 +54,7 @@ The International Journal of Robotics Research 38(7), 833-852, 2019.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -75,6 +76,7 @@ _CHUNK_FLOATS = 4_000_000
 _HALF_SPACING = 0.5 * (1.0 + 1e-6)
 
 
+@dataclass(eq=False, repr=False)
 class KMP(BaseEstimator):
     """Kernelized movement primitive fitted on a probabilistic reference (Huang et al., 2019).
 
@@ -124,25 +126,14 @@ class KMP(BaseEstimator):
     >>> adapted = kmp.with_via_points([0.0, 0.5, 1.0], positions=targets)  # (3, D)
     """
 
-    def __init__(
-        self,
-        kernel_h: float = 6.0,
-        time_scale: float = 2.0,
-        lambda1: float = 1.0,
-        lambda2: float = 60.0,
-        velocity: bool = False,
-        duration: float | None = None,
-        max_system_size: int = 2000,
-        replace_tol: float | None = None,
-    ) -> None:
-        self.kernel_h = kernel_h
-        self.time_scale = time_scale
-        self.lambda1 = lambda1
-        self.lambda2 = lambda2
-        self.velocity = velocity
-        self.duration = duration
-        self.max_system_size = max_system_size
-        self.replace_tol = replace_tol
+    kernel_h: float = 6.0
+    time_scale: float = 2.0
+    lambda1: float = 1.0
+    lambda2: float = 60.0
+    velocity: bool = False
+    duration: float | None = None
+    max_system_size: int = 2000
+    replace_tol: float | None = None
 
     _fitted_attribute = "mean_coef_"
 

@@ -54,6 +54,8 @@ for dynamical system learning", Conference on Robot Learning (CoRL), PMLR 87, 20
 
 from __future__ import annotations
 
+from dataclasses import KW_ONLY, dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -81,6 +83,7 @@ def _cvxpy():
 _MIN_SPEED = 1e-6  # relative speed / distance below which a sample is ignored for P
 
 
+@dataclass(eq=False, repr=False)
 class LPVDS(BaseEstimator):
     """Stable GMM-based LPV dynamical system ``xdot = sum_k gamma_k(x) A_k (x - x*)``.
 
@@ -133,32 +136,18 @@ class LPVDS(BaseEstimator):
     >>> path = ds.predict(np.linspace(0.0, demos.duration, 200))   # (200, 2), mm
     """
 
-    def __init__(
-        self,
-        n_components: int = 5,
-        *,
-        attractor: ArrayLike | None = None,
-        lyapunov: str | ArrayLike = "learned",
-        margin: float = 1e-3,
-        cos_margin: float = 0.0,
-        p_min: float = 1e-2,
-        ridge: float = 1e-6,
-        max_points: int = 1500,
-        max_step: float = 0.01,
-        random_state: int = 0,
-        solver: str = "CLARABEL",
-    ) -> None:
-        self.n_components = n_components
-        self.attractor = attractor
-        self.lyapunov = lyapunov
-        self.margin = margin
-        self.cos_margin = cos_margin
-        self.p_min = p_min
-        self.ridge = ridge
-        self.max_points = max_points
-        self.max_step = max_step
-        self.random_state = random_state
-        self.solver = solver
+    n_components: int = 5
+    _: KW_ONLY
+    attractor: ArrayLike | None = None
+    lyapunov: str | ArrayLike = "learned"
+    margin: float = 1e-3
+    cos_margin: float = 0.0
+    p_min: float = 1e-2
+    ridge: float = 1e-6
+    max_points: int = 1500
+    max_step: float = 0.01
+    random_state: int = 0
+    solver: str = "CLARABEL"
 
     _fitted_attribute = "A_"
 

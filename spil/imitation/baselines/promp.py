@@ -39,6 +39,7 @@ Advances in Neural Information Processing Systems 26, 2013.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -59,6 +60,7 @@ __all__ = ["ProMP"]
 _OVERLAP = 0.7
 
 
+@dataclass(eq=False, repr=False)
 class ProMP(BaseEstimator):
     """Probabilistic movement primitive over normalised time (Paraschos et al., 2013).
 
@@ -96,17 +98,10 @@ class ProMP(BaseEstimator):
     >>> adapted = promp.with_via_points([0.5], positions=[[-50.0, 0.0]])
     """
 
-    def __init__(
-        self,
-        n_basis: int = 30,
-        width: float | None = None,
-        ridge: float = 1e-8,
-        cov_reg: float = 1e-6,
-    ) -> None:
-        self.n_basis = n_basis
-        self.width = width
-        self.ridge = ridge
-        self.cov_reg = cov_reg
+    n_basis: int = 30
+    width: float | None = None
+    ridge: float = 1e-8
+    cov_reg: float = 1e-6
 
     _fitted_attribute = "weight_mean_"
 

@@ -44,7 +44,7 @@ hyperparameters, as for every spil estimator (:mod:`spil.imitation.base`).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -97,6 +97,7 @@ class Rollout:
     internal_acceleration: np.ndarray
 
 
+@dataclass(eq=False, repr=False)
 class DMP(BaseEstimator):
     """Discrete DMP learned from one demonstration (Ijspeert et al., 2013), Eqs. (11.3)-(11.8).
 
@@ -155,32 +156,18 @@ class DMP(BaseEstimator):
     >>> batch = dmp.rollout(weights=dmp.get_weights() + noise)   # noise (B, n_weights)
     """
 
-    def __init__(
-        self,
-        n_basis: int = 20,
-        *,
-        alpha: float = 25.0,
-        beta: float | None = None,
-        alpha_s: float | None = None,
-        alpha_g: float | None = None,
-        overlap: float = 0.5,
-        method: str = "ridge",
-        reg: float = 1e-8,
-        amplitude_tol: float = 1e-3,
-        learn_goal: bool = False,
-        output_map: IdentityMap | TanhJointMap | None = None,
-    ) -> None:
-        self.n_basis = n_basis
-        self.alpha = alpha
-        self.beta = beta
-        self.alpha_s = alpha_s
-        self.alpha_g = alpha_g
-        self.overlap = overlap
-        self.method = method
-        self.reg = reg
-        self.amplitude_tol = amplitude_tol
-        self.learn_goal = learn_goal
-        self.output_map = output_map
+    n_basis: int = 20
+    _: KW_ONLY
+    alpha: float = 25.0
+    beta: float | None = None
+    alpha_s: float | None = None
+    alpha_g: float | None = None
+    overlap: float = 0.5
+    method: str = "ridge"
+    reg: float = 1e-8
+    amplitude_tol: float = 1e-3
+    learn_goal: bool = False
+    output_map: IdentityMap | TanhJointMap | None = None
 
     # ------------------------------------------------------------------ building blocks
     def _components(self):

@@ -74,6 +74,7 @@ class ManifoldTrajectory:
     velocities: np.ndarray
 
 
+@dataclass(eq=False, repr=False)
 class ManifoldStructuredPredictionEstimator(BaseEstimator):
     """Structured-prediction imitation with manifold outputs (Algorithm 3).
 
@@ -106,32 +107,17 @@ class ManifoldStructuredPredictionEstimator(BaseEstimator):
     Rudi, Ciliberto, Marconi & Rosasco (2018), "Manifold structured prediction", NeurIPS.
     """
 
-    def __init__(
-        self,
-        manifold: Manifold,
-        kernel: GaussianKernel | float | None = None,
-        reg: float = 1e-6,
-        solver: str = "auto",
-        n_inducing: int | None = None,
-        covariance: str = "transported",
-        tol: float = 1e-10,
-        max_iter: int = 100,
-        max_cancellation: float = 5.0,
-        eig_margin: float = 2.0,
-        kappa: float = DEFAULT_KAPPA,
-    ) -> None:
-        # hyperparameters only (validated in fit, see spil.imitation.base)
-        self.manifold = manifold
-        self.kernel = kernel
-        self.kappa = kappa
-        self.reg = reg
-        self.solver = solver
-        self.n_inducing = n_inducing
-        self.covariance = covariance
-        self.tol = tol
-        self.max_iter = max_iter
-        self.max_cancellation = max_cancellation
-        self.eig_margin = eig_margin
+    manifold: Manifold
+    kernel: GaussianKernel | float | None = None
+    reg: float = 1e-6
+    solver: str = "auto"
+    n_inducing: int | None = None
+    covariance: str = "transported"
+    tol: float = 1e-10
+    max_iter: int = 100
+    max_cancellation: float = 5.0
+    eig_margin: float = 2.0
+    kappa: float = DEFAULT_KAPPA
 
     _fitted_attribute = "reference_"
 
