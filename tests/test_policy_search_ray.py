@@ -221,29 +221,36 @@ def test_a_job_that_kills_its_worker_every_time_fails_alone(cluster, tmp_path):
     assert "error" not in results[1] and results[1]["rollouts"][-1] == 10
 
 
-def test_ray_tune_asha_full_length_trials_match_run_sweep(cluster, tmp_path):
-    pytest.importorskip("ray.tune")
-    from spil.policy_search.tune import tune_variants, variant_jobs
+RANGE_FIXED = {"weighting": {"kind": "range", "eliteness": 10.0}, "exploration": {"kind": "fixed"}}
 
-    variants = {
-        "range_fixed": {
-            "weighting": {"kind": "range", "eliteness": 10.0},
-            "exploration": {"kind": "fixed"},
-        },
-        "exp_fixed": {
-            "weighting": {"kind": "exponential", "temperature": 0.3},
-            "exploration": {"kind": "fixed"},
-        },
-    }
-    got = tune_variants(
+
+def _tune(variants, tmp_path, **options):
+    """``tune_variants`` of ``variants`` on PROBLEM, seed 0, 30 rollouts, under ``tmp_path``."""
+    from spil.policy_search.tune import tune_variants
+
+    return tune_variants(
         variants,
         PROBLEM,
         [0],
         30,
         str(tmp_path / "tune_runs"),
-        grace_updates=6,  # = the full length: no trial is stopped
         storage_path=str(tmp_path / "tune_state"),
+        **options,
     )
+
+
+def test_ray_tune_asha_full_length_trials_match_run_sweep(cluster, tmp_path):
+    pytest.importorskip("ray.tune")
+    from spil.policy_search.tune import variant_jobs
+
+    variants = {
+        "range_fixed": RANGE_FIXED,
+        "exp_fixed": {
+            "weighting": {"kind": "exponential", "temperature": 0.3},
+            "exploration": {"kind": "fixed"},
+        },
+    }
+    got = _tune(variants, tmp_path, grace_updates=6)  # = the full length: none is stopped
     jobs = variant_jobs(variants, PROBLEM, [0], 30, str(tmp_path / "sweep_runs"))
     swept = run_sweep(jobs, backend="serial", progress=False)
     for job, curve in zip(jobs, swept):
@@ -257,30 +264,15 @@ def test_ray_tune_asha_stops_a_losing_trial(cluster, tmp_path):
     # samples with standard deviation 10) is far worse at its first rung, so ASHA stops it
     # there, and its curve, read back from its checkpoint, is incomplete.
     pytest.importorskip("ray.tune")
-    from spil.policy_search.tune import tune_variants
-
     variants = {
-        "good": {
-            "weighting": {"kind": "range", "eliteness": 10.0},
-            "exploration": {"kind": "fixed"},
-        },
+        "good": RANGE_FIXED,
         "bad": {
             "covariance": 1e2,
             "weighting": {"kind": "exponential", "temperature": 1e9},
             "exploration": {"kind": "fixed"},
         },
     }
-    got = tune_variants(
-        variants,
-        PROBLEM,
-        [0],
-        30,
-        str(tmp_path / "tune_runs"),
-        grace_updates=1,
-        reduction_factor=2.0,
-        max_concurrent_trials=1,
-        storage_path=str(tmp_path / "tune_state"),
-    )
+    got = _tune(variants, tmp_path, grace_updates=1, reduction_factor=2.0, max_concurrent_trials=1)
     good, bad = got["good"][0], got["bad"][0]
     assert good["complete"] and good["rollouts"][-1] == 30
     assert not bad["complete"] and 0 < bad["rollouts"][-1] < 30

@@ -34,6 +34,15 @@ TINY_SAC = {
 }
 
 
+def _pendulum(algo, tmp_path, n_episodes, **options):
+    """``train_sb3`` on Pendulum-v1 into ``tmp_path`` (seed 0 and TINY_PPO unless given),
+    quiet and without TensorBoard."""
+    options = {"seed": 0, "hyperparams": TINY_PPO, "tensorboard": False, **options}
+    return train_sb3(
+        algo, "Pendulum-v1", n_episodes=n_episodes, out_dir=tmp_path, progress=False, **options
+    )
+
+
 def test_rl_zoo_settings_are_documented_values():
     assert HYPERPARAMS["ppo"]["learning_rate"] == 3e-5 and HYPERPARAMS["ppo"]["n_epochs"] == 20
     assert HYPERPARAMS["sac"]["tau"] == 0.02 and HYPERPARAMS["sac"]["gamma"] == 0.98
@@ -41,33 +50,12 @@ def test_rl_zoo_settings_are_documented_values():
 
 def test_ppo_budget_curve_and_resume(tmp_path):
     assert episode_length("Pendulum-v1") == 200
-    first = train_sb3(
-        "ppo",
-        "Pendulum-v1",
-        n_episodes=2,
-        seed=0,
-        out_dir=tmp_path,
-        eval_every_episodes=1,
-        hyperparams=TINY_PPO,
-        tensorboard=False,
-        progress=False,
-    )
+    first = _pendulum("ppo", tmp_path, 2, eval_every_episodes=1)
     assert first["episodes"] == [0, 1, 2] and len(first["cost"]) == 3
     assert all(c > 0 for c in first["cost"])  # Pendulum rewards are negative: cost = -return
     assert (tmp_path / "checkpoint.zip").exists() and (tmp_path / "model.zip").exists()
     # Same command with a larger budget continues from the checkpoint, when asked to.
-    more = train_sb3(
-        "ppo",
-        "Pendulum-v1",
-        n_episodes=4,
-        seed=0,
-        out_dir=tmp_path,
-        eval_every_episodes=1,
-        hyperparams=TINY_PPO,
-        tensorboard=False,
-        progress=False,
-        existing="resume",
-    )
+    more = _pendulum("ppo", tmp_path, 4, eval_every_episodes=1, existing="resume")
     assert more["episodes"] == [0, 1, 2, 3, 4]
     assert more["cost"][:3] == first["cost"]
     # The saved model loads and acts deterministically in the env's action space.
@@ -81,31 +69,11 @@ def test_ppo_budget_curve_and_resume(tmp_path):
 
 
 def test_sac_runs_and_other_seed_dir_is_refused(tmp_path):
-    res = train_sb3(
-        "sac",
-        "Pendulum-v1",
-        n_episodes=2,
-        seed=1,
-        out_dir=tmp_path,
-        eval_every_episodes=1,
-        hyperparams=TINY_SAC,
-        tensorboard=False,
-        progress=False,
-    )
+    res = _pendulum("sac", tmp_path, 2, seed=1, hyperparams=TINY_SAC, eval_every_episodes=1)
     assert res["episodes"] == [0, 1, 2] and np.isfinite(res["final_cost"])
     assert (tmp_path / "checkpoint_replay_buffer.npz").exists()
     with pytest.raises(ValueError, match="another algo/seed"):
-        train_sb3(
-            "sac",
-            "Pendulum-v1",
-            n_episodes=3,
-            seed=2,
-            out_dir=tmp_path,
-            hyperparams=TINY_SAC,
-            tensorboard=False,
-            progress=False,
-            existing="resume",
-        )
+        _pendulum("sac", tmp_path, 3, seed=2, hyperparams=TINY_SAC, existing="resume")
 
 
 def test_bad_arguments(tmp_path):

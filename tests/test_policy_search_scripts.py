@@ -108,20 +108,16 @@ def test_calibrated_exploration_backs_off_until_samples_stay_near_the_plain_cost
         calibrate_exploration(cost, (2,), tolerance=0.0)
 
 
+# the toy comparison's grid: two budgets (10 and 100 rollouts) and two seeds
+TOY_GRID = ["--env", "toy", "--methods", "pi2_thesis,pi2_best,cma", "--budget-scale", "0.1"]
+TOY_GRID += ["--max-budget", "1000", "--seeds", "2"]
+
+
 def test_compare_writes_the_documented_schema(tmp_path, monkeypatch, capsys):
     compare = _load("compare_policy_search")
     out = compare.main(
         [
-            "--env",
-            "toy",
-            "--methods",
-            "pi2_thesis,pi2_best,cma",
-            "--budget-scale",
-            "0.1",
-            "--max-budget",
-            "1000",
-            "--seeds",
-            "2",
+            *TOY_GRID,
             "--backend",
             "serial",
             "--no-progress",
@@ -154,23 +150,7 @@ def test_compare_writes_the_documented_schema(tmp_path, monkeypatch, capsys):
     (tmp_path / "cwd").mkdir()
     monkeypatch.chdir(tmp_path / "cwd")
     written = sorted(tmp_path.rglob("*"))
-    again = compare.main(
-        [
-            "--env",
-            "toy",
-            "--methods",
-            "pi2_thesis,pi2_best,cma",
-            "--budget-scale",
-            "0.1",
-            "--max-budget",
-            "1000",
-            "--seeds",
-            "2",
-            "--aggregate-only",
-            "--runs-dir",
-            str(tmp_path / "runs"),
-        ]
-    )
+    again = compare.main([*TOY_GRID, "--aggregate-only", "--runs-dir", str(tmp_path / "runs")])
     assert again["budgets"] == out["budgets"]
     assert sorted(tmp_path.rglob("*")) == written
     printed = capsys.readouterr().out
