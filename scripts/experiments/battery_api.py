@@ -210,6 +210,10 @@ def manifold_scalar_slots(w: World) -> Slots:
     wts = np.full(30, 1 / 30)
     prior = learn_manifold_prior(sphere, ph, pts, n_components=2, n_reference=20)
     ref = prior.reference_
+
+    def fit_sp(name):  # the slot of one ManifoldSP hyperparameter: fit with it set to v
+        return lambda v: ManifoldStructuredPredictionEstimator(sphere, **{name: v}).fit(ref)
+
     return {
         "learn_manifold_prior.kappa": (
             lambda v: learn_manifold_prior(sphere, ph, pts, 2, 20, kappa=v),
@@ -223,26 +227,12 @@ def manifold_scalar_slots(w: World) -> Slots:
             lambda v: learn_manifold_prior(sphere, ph, pts, 2, 20, duration=v),
             NONE,
         ),
-        "ManifoldSP.reg": (
-            lambda v: ManifoldStructuredPredictionEstimator(sphere, reg=v).fit(ref),
-            set(),
-        ),
-        "ManifoldSP.kappa": (
-            lambda v: ManifoldStructuredPredictionEstimator(sphere, kappa=v).fit(ref),
-            set(),
-        ),
-        "ManifoldSP.tol": (
-            lambda v: ManifoldStructuredPredictionEstimator(sphere, tol=v).fit(ref).predict([0.5]),
-            ZERO,
-        ),
-        "ManifoldSP.max_cancellation": (
-            lambda v: ManifoldStructuredPredictionEstimator(sphere, max_cancellation=v).fit(ref),
-            set(),
-        ),
-        "ManifoldSP.eig_margin": (
-            lambda v: ManifoldStructuredPredictionEstimator(sphere, eig_margin=v).fit(ref),
-            set(),
-        ),
+        **{f"ManifoldSP.{name}": (fit_sp(name), set()) for name in ("reg", "kappa")},
+        "ManifoldSP.tol": (lambda v: fit_sp("tol")(v).predict([0.5]), ZERO),
+        **{
+            f"ManifoldSP.{name}": (fit_sp(name), set())
+            for name in ("max_cancellation", "eig_margin")
+        },
         "RiemannianGMM.tol": (
             lambda v: RiemannianGaussianMixture(sphere, 2, tol=v).fit(pts),
             ZERO,
