@@ -63,6 +63,15 @@ def median_cpu_time(fn: Callable[[], object], repeats: int = 5, warmup: int = 1)
     return statistics.median(repeat_times(fn, repeats, warmup, clock=time.process_time))
 
 
+def check_counts(config: object, *names: str) -> None:
+    """Raise ValueError unless every field ``names`` of ``config`` (an experiment's Config)
+    is an int >= 1 (a bool is refused); the message names the field."""
+    for name in names:
+        value = getattr(config, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+
+
 def machine_notes() -> dict:
     """What the timings were measured on."""
     return {

@@ -53,6 +53,19 @@ def int_at_least(minimum: int) -> Callable[[str], int]:
     return parse
 
 
+def add_counts(
+    parser: argparse.ArgumentParser,
+    specs: tuple[tuple[str, int, str], ...],
+    minimum: int = 1,
+    show_default: bool = False,
+) -> None:
+    """Integer flags ``>= minimum``, one ``(flag, default, help)`` each; ``show_default``:
+    end each help with its default (for a parser whose formatter does not add it)."""
+    suffix = " (default: %(default)s)" if show_default else ""
+    for flag, default, text in specs:
+        parser.add_argument(flag, type=int_at_least(minimum), default=default, help=text + suffix)
+
+
 def positive_float(text: str) -> float:
     """An argparse type: a finite number ``> 0``."""
     try:
@@ -88,6 +101,17 @@ def run_parser(doc: str | None, default_env: str, env_help: str) -> argparse.Arg
     add_existing_flags(p)
     p.add_argument("--json", type=Path, default=None, help="also write the result JSON here")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    return p
+
+
+def study_parser(doc: str | None, env_help: str) -> argparse.ArgumentParser:
+    """The parser of a study CLI (defaults shown in ``--help``) with its ``--env`` flag,
+    default the iCub sequencing task (the script adds its own flags)."""
+    p = argparse.ArgumentParser(
+        description=(doc or "").split("\n\n")[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--env", default="spil/ICubSequencing-v0", help=env_help)
     return p
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
+import _bench  # (pins BLAS threads before numpy loads)
 from experiments import gmm
 
 DESCRIPTION = "EM speed of spil's GaussianMixture against scikit-learn's, interleaved."
@@ -32,20 +32,13 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument("--json", default=None, help="write the results to this JSON file")
     args = parser.parse_args(argv)
-    try:
-        config = gmm.Config(
-            repeats=args.repeats,
-            n_iter=args.n_iter,
-            sizes=tuple(args.sizes),
-            fresh=not args.no_fresh,
-        )
-    except ValueError as exc:
-        parser.error(str(exc))
-    result = gmm.run(config)
-    if args.json:
-        _bench.write_json(args.json, result)
-    print(gmm.report(result))
-    return result
+    config = {
+        "repeats": args.repeats,
+        "n_iter": args.n_iter,
+        "sizes": tuple(args.sizes),
+        "fresh": not args.no_fresh,
+    }
+    return _bench.run_experiment(parser, gmm, config, args.json, None)
 
 
 if __name__ == "__main__":

@@ -60,12 +60,18 @@ import argparse
 import time
 from pathlib import Path
 
-import _bench  # noqa: E402, F401  (the scripts' bootstrap: BLAS threads, sys.path)
+import _bench  # noqa: E402  (the scripts' bootstrap: BLAS threads, sys.path)
 import numpy as np  # noqa: E402
-from _runs import int_at_least, positive_float, problem_from_flags  # noqa: E402
+from _runs import (  # noqa: E402
+    add_counts,
+    int_at_least,
+    positive_float,
+    problem_from_flags,
+    study_parser,
+)
 
 from spil.imitation.metrics import iqr_summary, mahalanobis_to_mixture  # noqa: E402
-from spil.io import load_json, save_figure, save_json  # noqa: E402
+from spil.io import load_json, save_json  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 BLACK_BOX = ("pi2_thesis", "pi2_best", "cma", "pi2_zero", "cma_zero")
@@ -323,15 +329,7 @@ def tune(args, base_problem) -> dict:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        description=(__doc__ or "").split("\n\n")[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-    )
-    p.add_argument(
-        "--env",
-        default="spil/ICubSequencing-v0",
-        help="problem: a registered spil/ env id, or 'toy' (synthetic, no SB3)",
-    )
+    p = study_parser(__doc__, "problem: a registered spil/ env id, or 'toy' (synthetic, no SB3)")
     p.add_argument("--env-kwargs", default="", help="env options as key=value,key=value")
     p.add_argument(
         "--json",
@@ -401,8 +399,7 @@ def _budget_flags(p: argparse.ArgumentParser) -> None:
         ("--seeds-10000", 10, "black-box seeds at 10,000 (not pi2_thesis)"),
         ("--ppo-seeds-10000", 3, "PPO seeds at 10,000"),
     )
-    for flag, default, text in seed_counts:
-        p.add_argument(flag, type=int_at_least(0), default=default, help=text)
+    add_counts(p, seed_counts, minimum=0)
 
 
 def _execution_flags(p: argparse.ArgumentParser) -> None:
@@ -733,8 +730,7 @@ def figure_learning_curves(curves, plain_cost, path: Path) -> list[str]:
     axes[1].set_title("The same, J_KL 1420-1560 (linear)", fontsize=10)
     axes[0].legend(fontsize=7)
     fig.tight_layout()
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=120)
     return labels
 
 
@@ -810,8 +806,7 @@ def _draw_joints(task, plain: dict, best: dict, title: str, path: Path) -> None:
     fig.supylabel("joint angle (rad)")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    save_figure(fig, path, dpi=110)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=110)
 
 
 def main(argv: list[str] | None = None) -> dict:

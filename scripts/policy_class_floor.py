@@ -46,6 +46,7 @@ from pathlib import Path
 
 import _bench  # noqa: E402, F401  (the scripts' bootstrap: BLAS threads, sys.path)
 import numpy as np  # noqa: E402
+from _runs import study_parser  # noqa: E402
 from scipy.optimize import minimize  # noqa: E402
 
 from spil.io import load_json, save_json  # noqa: E402
@@ -177,15 +178,7 @@ def lbfgs_best_cost(
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-    )
-    p.add_argument(
-        "--env",
-        default="spil/ICubSequencing-v0",
-        help="problem: a registered spil/ env id, or 'toy'",
-    )
+    p = study_parser(__doc__, "problem: a registered spil/ env id, or 'toy'")
     p.add_argument("--n-basis", default="5,10", help="comma-separated bases per joint O")
     p.add_argument("--max-iter", type=int, default=100, help="L-BFGS-B iterations per O")
     p.add_argument(

@@ -34,9 +34,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import _bench  # noqa: F401  (the scripts' bootstrap: BLAS threads, sys.path)
+import _bench  # (the scripts' bootstrap: BLAS threads, sys.path)
 import numpy as np
 from _runs import (
+    add_counts,
     existing_mode,
     int_at_least,
     positive_float,
@@ -46,7 +47,7 @@ from _runs import (
     run_parser,
 )
 
-from spil.io import load_npz, save_figure, save_json, save_npz
+from spil.io import load_npz, save_json, save_npz
 from spil.policy_search._files import remove_orphans
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -88,18 +89,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="rollouts (episodes), a multiple of --samples (default: %(default)s, "
         "the thesis's 20 updates x 5)",
     )
-    p.add_argument(
-        "--samples",
-        type=int_at_least(1),
-        default=5,
-        help="rollouts per update, L (PI^BB) or popsize (CMA-ES, >= 2) (default: %(default)s)",
+    counts = (
+        ("--samples", 5, "rollouts per update, L (PI^BB) or popsize (CMA-ES, >= 2)"),
+        ("--workers", 1, "processes evaluating the rollouts of an update in parallel"),
     )
-    p.add_argument(
-        "--workers",
-        type=int_at_least(1),
-        default=1,
-        help="processes evaluating the rollouts of an update in parallel (default: %(default)s)",
-    )
+    add_counts(p, counts, show_default=True)
     _optimizer_flags(p)
     return p
 
@@ -196,8 +190,7 @@ def plot_curve(result, plain_cost, path: Path, title: str) -> None:
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=120)
 
 
 #: The files of a run in --out; ``--fresh`` deletes these (and ``checkpoint/``) only.

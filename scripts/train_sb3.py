@@ -43,10 +43,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import _bench  # noqa: F401  (the scripts' bootstrap: BLAS threads, sys.path)
-from _runs import existing_mode, int_at_least, parse_kwargs_flag, run_in, run_parser
+import _bench  # (the scripts' bootstrap: BLAS threads, sys.path)
+from _runs import add_counts, existing_mode, parse_kwargs_flag, run_in, run_parser
 
-from spil.io import save_figure, save_json
+from spil.io import save_json
 
 ROOT = Path(__file__).resolve().parents[1]
 ALGOS = ("ppo", "sac", "tqc", "td3", "ars")
@@ -62,24 +62,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--algo", choices=ALGOS, default="ppo", help="the learner (default: %(default)s)"
     )
-    p.add_argument(
-        "--episodes",
-        type=int_at_least(1),
-        default=100,
-        help="training budget in episodes (x T env steps) (default: %(default)s)",
+    counts = (
+        ("--episodes", 100, "training budget in episodes (x T env steps)"),
+        ("--eval-every", 10, "episodes between deterministic evaluations / checkpoints"),
+        ("--eval-episodes", 1, "episodes per evaluation"),
     )
-    p.add_argument(
-        "--eval-every",
-        type=int_at_least(1),
-        default=10,
-        help="episodes between deterministic evaluations / checkpoints (default: %(default)s)",
-    )
-    p.add_argument(
-        "--eval-episodes",
-        type=int_at_least(1),
-        default=1,
-        help="episodes per evaluation (default: %(default)s)",
-    )
+    add_counts(p, counts, show_default=True)
     p.add_argument(
         "--gsde",
         choices=("auto", "on", "off"),
@@ -135,8 +123,7 @@ def plot_curve(result: dict, path: Path) -> None:
         ax.set_yscale("log")
     ax.set_title(f"{result['algo']} on {result['env_id']}, seed {result['seed']}", fontsize=9)
     fig.tight_layout()
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
+    _bench.save_plot(fig, path, dpi=120)
 
 
 def main(argv: list[str] | None = None) -> dict:

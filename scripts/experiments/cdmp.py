@@ -29,7 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import _bench  # noqa: F401  (pins BLAS threads before numpy loads)
+import _bench  # (pins BLAS threads before numpy loads)
 import numpy as np
 
 from spil.imitation.dmp import CDMP, DMP, GaussianObstacleCoupling
@@ -204,8 +204,7 @@ class Config:
     repeats: int = 300
 
     def __post_init__(self) -> None:
-        if not isinstance(self.repeats, int) or self.repeats < 1:
-            raise ValueError(f"repeats must be an int >= 1, got {self.repeats!r}")
+        _bench.check_counts(self, "repeats")
 
 
 def run(config: Config) -> dict:

@@ -235,10 +235,7 @@ class Config:
     fresh: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("repeats", "n_iter"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+        _bench.check_counts(self, "repeats", "n_iter")
         bad = [s for s in self.sizes if s not in POINTS_PER_DEMO]
         if not self.sizes or bad:
             raise ValueError(f"sizes must be among {sorted(POINTS_PER_DEMO)}, got {self.sizes!r}")
