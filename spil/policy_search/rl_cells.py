@@ -396,26 +396,15 @@ def run_cells(
             if too_late():
                 break
             done(i, _run_cell_task(item))
-    elif backend == "process":
-        sweep._run_process(
-            items, n_workers or 2, too_late, bar, results, _run_cell_task, _failure, done
-        )
-    elif backend == "ray":
-        sweep._run_ray(
-            items,
-            n_workers,
-            too_late,
-            bar,
-            results,
-            ray_address,
-            runtime_env,
-            None,
-            3,
-            fn=_run_cell_task,
-            on_error=_failure,
-            on_done=done,
-            resources_of=lambda item: {"num_cpus": 1},
-        )
+    elif backend in ("process", "ray"):
+        dispatch = sweep.Dispatch(items, too_late, bar, results, _run_cell_task, _failure, done)
+        if backend == "process":
+            sweep._run_process(dispatch, n_workers or 2)
+        else:
+            one_cpu = sweep.RayOptions(
+                ray_address, runtime_env, resources_of=lambda item: {"num_cpus": 1}
+            )
+            sweep._run_ray(dispatch, n_workers, one_cpu)
     else:
         raise ValueError(f"backend must be 'serial', 'process' or 'ray', got {backend!r}")
     finished = set(out["ran"]) | set(out["failed"])

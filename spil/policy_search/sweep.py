@@ -24,9 +24,10 @@ from __future__ import annotations
 
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -547,10 +548,10 @@ def run_sweep(
                 results[i] = _skipped(job) if too_late() else run_job(job)
                 bar.update(1)
         elif backend == "process":
-            _run_process(jobs, n_workers or 2, too_late, bar, results)
+            _run_process(Dispatch(jobs, too_late, bar, results), n_workers or 2)
         else:
-            ray_options = (ray_address, runtime_env, resources, max_retries)
-            _run_ray(jobs, n_workers, too_late, bar, results, *ray_options)
+            ray = RayOptions(ray_address, runtime_env, resources, max_retries)
+            _run_ray(Dispatch(jobs, too_late, bar, results), n_workers, ray)
     finally:
         bar.close()
     return [r if r is not None else _skipped(job) for r, job in zip(results, jobs)]
@@ -584,35 +585,64 @@ def _skipped(job: Job) -> dict:
     return {"skipped": True, "method": job.method, "seed": job.seed}
 
 
-def _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one, on_done=None) -> None:
+@dataclass
+class Dispatch:
+    """What a backend's loop over jobs works with (one object, not a dozen arguments).
+
+    ``jobs`` in priority order; ``too_late()`` says the deadline passed; ``bar`` the
+    progress bar; ``results`` the list (one slot per job) the loop fills; ``fn(job)`` runs
+    one job (default: the backend's own, :func:`run_job`); ``on_error(job, exc, seconds)``
+    turns a lost worker into the job's result (default :func:`_error`); ``on_done(i,
+    result)`` is called as each job finishes.
+    """
+
+    jobs: list
+    too_late: Callable[[], bool]
+    bar: Any
+    results: list
+    fn: Callable[[Any], dict] | None = None
+    on_error: Callable[[Any, BaseException, float], dict] = _error
+    on_done: Callable[[int, dict], None] | None = None
+
+
+@dataclass(frozen=True)
+class RayOptions:
+    """The Ray backend's settings (:func:`run_sweep` documents them); ``resources_of(job)``
+    overrides the per-method ``resources`` lookup."""
+
+    address: str | None = None
+    runtime_env: dict | None = None
+    resources: dict | None = None
+    max_retries: int = 3
+    resources_of: Callable[[Any], dict] | None = None
+
+
+def _lazy(d: Dispatch, n_workers: int, submit: Callable, wait_one: Callable) -> None:
     """Keep ``n_workers`` jobs in flight, in priority order, none started after the deadline;
-    ``on_done(i, result)`` as each finishes."""
-    queue = list(enumerate(jobs))
+    ``d.on_done(i, result)`` as each finishes."""
+    queue = list(enumerate(d.jobs))
     running: dict = {}
     while queue or running:
-        while queue and len(running) < n_workers and not too_late():
+        while queue and len(running) < n_workers and not d.too_late():
             i, job = queue.pop(0)
             running[submit(job)] = i
         if not running:
             for i, job in queue:
-                results[i] = _skipped(job)
-                bar.update(1)
+                d.results[i] = _skipped(job)
+                d.bar.update(1)
             return
         for handle, result in wait_one(list(running)):
             i = running.pop(handle)
-            results[i] = result
-            if on_done is not None:
-                on_done(i, result)
-            bar.update(1)
+            d.results[i] = result
+            if d.on_done is not None:
+                d.on_done(i, result)
+            d.bar.update(1)
 
 
-def _run_process(
-    jobs, n_workers, too_late, bar, results, fn=None, on_error=None, on_done=None
-) -> None:
+def _run_process(d: Dispatch, n_workers: int) -> None:
     from concurrent.futures import FIRST_COMPLETED, wait
 
-    fn = run_job if fn is None else fn
-    on_error = _error if on_error is None else on_error
+    fn = run_job if d.fn is None else d.fn
     by_future: dict = {}
     with worker_pool(n_workers) as pool:
 
@@ -628,42 +658,28 @@ def _run_process(
                 try:
                     out.append((fut, fut.result()))
                 except Exception as exc:  # a worker process died (BrokenProcessPool, ...)
-                    out.append((fut, on_error(by_future[fut], exc, 0.0)))
+                    out.append((fut, d.on_error(by_future[fut], exc, 0.0)))
             return out
 
-        _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one, on_done)
+        _lazy(d, n_workers, submit, wait_one)
 
 
-def _run_ray(
-    jobs,
-    n_workers,
-    too_late,
-    bar,
-    results,
-    ray_address,
-    runtime_env,
-    resources,
-    max_retries,
-    fn=None,
-    on_error=None,
-    on_done=None,
-    resources_of=None,
-) -> None:
+def _run_ray(d: Dispatch, n_workers: int | None, options: RayOptions) -> None:
     import ray
 
-    fn = _run_job_one_blas_thread if fn is None else fn
-    on_error = _error if on_error is None else on_error
+    fn = _run_job_one_blas_thread if d.fn is None else d.fn
+    resources_of = options.resources_of
     if resources_of is None:
 
         def _by_method(job):
-            return _resources(resources, job.method)
+            return _resources(options.resources, job.method)
 
         resources_of = _by_method
 
     started = False
     if not ray.is_initialized():
-        if ray_address is not None:
-            ray.init(address=ray_address, log_to_driver=False)
+        if options.address is not None:
+            ray.init(address=options.address, log_to_driver=False)
         else:
             ray.init(num_cpus=n_workers or 2, include_dashboard=False, log_to_driver=False)
         started = True
@@ -674,10 +690,10 @@ def _run_ray(
         by_ref: dict = {}
 
         def submit(job):
-            options = {**resources_of(job), "max_retries": max_retries}
-            if runtime_env is not None:
-                options["runtime_env"] = runtime_env
-            ref = remote.options(**options).remote(job)
+            task = {**resources_of(job), "max_retries": options.max_retries}
+            if options.runtime_env is not None:
+                task["runtime_env"] = options.runtime_env
+            ref = remote.options(**task).remote(job)
             by_ref[ref] = job
             return ref
 
@@ -688,10 +704,10 @@ def _run_ray(
                 try:
                     out.append((ref, ray.get(ref)))
                 except Exception as exc:  # worker or node died on every retry, ...
-                    out.append((ref, on_error(by_ref[ref], exc, 0.0)))
+                    out.append((ref, d.on_error(by_ref[ref], exc, 0.0)))
             return out
 
-        _lazy(jobs, n_workers, too_late, bar, results, submit, wait_one, on_done)
+        _lazy(d, n_workers, submit, wait_one)
     finally:
         if started:
             ray.shutdown()
