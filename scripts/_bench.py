@@ -33,15 +33,21 @@ if str(SCRIPTS) not in sys.path:
     sys.path.insert(0, str(SCRIPTS))
 
 
-def repeat_times(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) -> list[float]:
-    """Wall-clock seconds of each of ``repeats`` runs of ``fn()`` (after ``warmup`` runs)."""
+def repeat_times(
+    fn: Callable[[], object],
+    repeats: int = 5,
+    warmup: int = 1,
+    clock: Callable[[], float] = time.perf_counter,
+) -> list[float]:
+    """Seconds of ``clock`` (default wall clock) each of ``repeats`` runs of ``fn()`` took
+    (after ``warmup`` runs)."""
     for _ in range(warmup):
         fn()
     times = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         fn()
-        times.append(time.perf_counter() - start)
+        times.append(clock() - start)
     return times
 
 
@@ -54,14 +60,16 @@ def median_cpu_time(fn: Callable[[], object], repeats: int = 5, warmup: int = 1)
     """Median CPU seconds of this process (``time.process_time``) over ``repeats`` runs of
     ``fn()``: unlike wall time it does not count the time other processes hold the cores,
     so it is the steadier figure on a loaded machine."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.process_time()
-        fn()
-        times.append(time.process_time() - start)
-    return statistics.median(times)
+    return statistics.median(repeat_times(fn, repeats, warmup, clock=time.process_time))
+
+
+def check_counts(config: object, *names: str) -> None:
+    """Raise ValueError unless every field ``names`` of ``config`` (an experiment's Config)
+    is an int >= 1 (a bool is refused); the message names the field."""
+    for name in names:
+        value = getattr(config, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be an int >= 1, got {value!r}")
 
 
 def machine_notes() -> dict:
