@@ -420,11 +420,7 @@ class RobotTaskEnv(LifecycleEnv):
             raise self._not_steppable()
         a = validate_action(action, self.action_map.space)
         self._record("step", a)  # for copies
-        if self._before_step is not None:  # a task acting on the scene (moving its surface)
-            self._before_step(self, k)
-        seg = ep.track.segments[k]
-        if not self.prior_on:
-            seg, a = self.action_map.prior_off(a, self._x, self.n_substeps / self.physics_hz)
+        seg, a = self._segment(ep, k, a)
         self.action_map.run(a, seg, self.n_substeps, self._tick)
         self.k = k = k + 1
         f = self._measure(k)
@@ -432,6 +428,16 @@ class RobotTaskEnv(LifecycleEnv):
         score = self.task.score(ep, k, f, via)
         obs = self.task.observe(ep, k, f)
         return obs, score.reward, False, k >= self.n_steps, self._info(k, f, score)
+
+    def _segment(self, ep: Episode, k: int, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The segment step ``k`` runs on and the action to run: the prior's segment and
+        ``a`` (after a task acting on the scene, e.g. moving its surface); with the prior
+        switched off, the line the action itself commands from the tool point."""
+        if self._before_step is not None:
+            self._before_step(self, k)
+        if self.prior_on:
+            return ep.track.segments[k], a
+        return self.action_map.prior_off(a, self._x, self.n_substeps / self.physics_hz)
 
     def _measure(self, k: int) -> StepFigures:
         """The step's end measured by the backend's outcome (bound at the episode's first

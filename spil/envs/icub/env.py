@@ -341,11 +341,10 @@ class ICubSequencingEnv(LifecycleEnv):
         self._record("step", a.copy())
         task = self.task
         i = self._step
-        target, null_action = self._command(a)
+        self._target, null_action = self._command(a)  # the path's target, in both modes
         if self.prior_on:
-            self._target = target
             self._z, self._q, self._x, self._jac, n_corr = task.ik.step(
-                self._z, self._x, self._jac, target, task.null_velocity(null_action), task.dt
+                self._z, self._x, self._jac, self._target, task.null_velocity(null_action), task.dt
             )
         else:  # the null-space action is the whole joint velocity; nothing tracks the target
             self._z, self._q, self._x, self._jac = task.ik.free_step(
