@@ -169,16 +169,29 @@ def test_a_killed_grid_redoes_only_the_missing_cells(tmp_path):
     assert (tmp_path / "agg.json").is_file()
 
 
-def test_cells_run_as_ray_tasks(tmp_path, monkeypatch):
-    ray = pytest.importorskip("ray")
-    # a Ray of this test's own: never a cluster another process left on the machine (which
-    # ray.init() without an address would join, with that cluster's token)
-    monkeypatch.delenv("RAY_ADDRESS", raising=False)
-    ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)
-    try:
-        cells = _cells([5])
-        status = run_cells(cells, tmp_path / "cells", tmp_path / "work", backend="ray", n_workers=1)
-    finally:
-        ray.shutdown()
-    assert status["ran"] == [cells[0].key], status
-    assert is_done(tmp_path / "cells", cells[0])
+def test_cells_run_as_ray_tasks(tmp_path):
+    """One cell as a Ray task, in a fresh interpreter: a Ray of its own on this machine
+    (``address="local"``, never a cluster another process left running), with no token an
+    earlier test's two-node cluster left cached in this process's Ray."""
+    pytest.importorskip("ray")
+    cells_dir, work_dir = str(tmp_path / "cells"), str(tmp_path / "work")
+    code = f"""
+import ray
+from spil.policy_search.rl_cells import Budget, Cell, Task, is_done, run_cells
+task = Task.of({ENV!r}, family="writing", level="varied")
+budget = Budget({BUDGET.steps}, evaluations={BUDGET.evaluations},
+                eval_episodes={BUDGET.eval_episodes})
+cell = Cell.of(task, "residual", "sac", 5, budget)
+ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)
+try:
+    status = run_cells([cell], {cells_dir!r}, {work_dir!r}, backend="ray", n_workers=1)
+finally:
+    ray.shutdown()
+assert status["ran"] == [cell.key], status
+assert is_done({cells_dir!r}, cell)
+"""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")}
+    run = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert run.returncode == 0, run.stderr[-3000:]
