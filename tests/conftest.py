@@ -100,3 +100,28 @@ def crash_on_call():
         return crashing
 
     return wrap
+
+
+@pytest.fixture(scope="session")
+def env_checkers():
+    """``check(env_id, render_mode=None, **kwargs)``: ``gym.make`` the id and run
+    Gymnasium's and SB3's env checkers on it with every warning an error (no allow-list);
+    the env is closed afterwards and returned (for further checks on its spec)."""
+    import warnings
+
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    def check(env_id, render_mode=None, **kwargs):
+        env = gym.make(env_id, render_mode=render_mode, **kwargs)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")
+                check_env(env.unwrapped, skip_render_check=render_mode is None)
+                sb3_check_env(env.unwrapped, warn=True)
+        finally:
+            env.close()
+        return env
+
+    return check

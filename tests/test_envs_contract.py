@@ -10,7 +10,6 @@ varied RL ids (ten checker runs, eight 100-120 step episodes).
 import copy
 import multiprocessing
 import pickle
-import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -34,35 +33,17 @@ RL_CONFIGS += [
 
 @pytest.mark.parametrize("render_mode", RENDER_MODES)
 @pytest.mark.parametrize(("env_id", "kwargs"), CONFIGS, ids=lambda c: str(c))
-def test_checkers_pass_at_registered_defaults(env_id, kwargs, render_mode, monkeypatch):
-    from gymnasium.utils.env_checker import check_env
-    from stable_baselines3.common.env_checker import check_env as sb3_check_env
-
+def test_checkers_pass_at_registered_defaults(
+    env_id, kwargs, render_mode, monkeypatch, env_checkers
+):
     monkeypatch.delenv("DISPLAY", raising=False)  # "human" runs headless without a display
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    env = gym.make(env_id, render_mode=render_mode, **kwargs)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")  # no allow-list
-            check_env(env.unwrapped, skip_render_check=render_mode is None)
-            sb3_check_env(env.unwrapped, warn=True)
-    finally:
-        env.close()
+    env_checkers(env_id, render_mode, **kwargs)
 
 
 @pytest.mark.parametrize(("env_id", "render_mode"), RL_CONFIGS)
-def test_checkers_pass_on_the_varied_ids(env_id, render_mode):
-    from gymnasium.utils.env_checker import check_env
-    from stable_baselines3.common.env_checker import check_env as sb3_check_env
-
-    env = gym.make(env_id, render_mode=render_mode)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            check_env(env.unwrapped, skip_render_check=render_mode is None)
-            sb3_check_env(env.unwrapped, warn=True)
-    finally:
-        env.close()
+def test_checkers_pass_on_the_varied_ids(env_id, render_mode, env_checkers):
+    env_checkers(env_id, render_mode)
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS + RL_ENV_IDS)

@@ -9,7 +9,6 @@ import copy
 import json
 import math
 import pickle
-import warnings
 from pathlib import Path
 
 import gymnasium as gym
@@ -46,19 +45,9 @@ def _spec(env_id):
 
 
 @pytest.mark.parametrize("env_id", IDS)
-def test_checkers_pass_at_the_defaults(env_id):
-    from gymnasium.utils.env_checker import check_env
-    from stable_baselines3.common.env_checker import check_env as sb3_check_env
-
-    env = gym.make(env_id)
-    try:
-        assert env.spec.max_episode_steps == env.unwrapped.n_steps
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            check_env(env.unwrapped, skip_render_check=True)
-            sb3_check_env(env.unwrapped, warn=True)
-    finally:
-        env.close()
+def test_checkers_pass_at_the_defaults(env_id, env_checkers):
+    env = env_checkers(env_id)
+    assert env.spec.max_episode_steps == env.unwrapped.n_steps
 
 
 def test_every_dense_id_has_an_entry_per_level():

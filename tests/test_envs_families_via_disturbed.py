@@ -6,12 +6,10 @@ from __future__ import annotations
 
 import copy
 import pickle
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env as gym_check_env
 
 import spil.envs  # noqa: F401  (registers the ids)
 from spil.envs.core.disturbances import MAX_VELOCITY_CHANGE
@@ -51,17 +49,8 @@ def test_the_ids_and_their_family_entries():
 
 
 @pytest.mark.parametrize("env_id", NEW_IDS)
-def test_both_env_checkers_pass_with_warnings_as_errors(env_id):
-    from stable_baselines3.common.env_checker import check_env as sb3_check_env
-
-    env = gym.make(env_id)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            gym_check_env(env.unwrapped, skip_render_check=True)
-            sb3_check_env(env.unwrapped, warn=True)
-    finally:
-        env.close()
+def test_both_env_checkers_pass_with_warnings_as_errors(env_id, env_checkers):
+    env_checkers(env_id)
 
 
 @pytest.mark.parametrize("env_id", [VIA_IDS[0], DISTURBED_IDS[2]])

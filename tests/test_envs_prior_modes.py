@@ -9,7 +9,6 @@ Budget: about 40 s (the checkers on five configurations, a few hundred held-acti
 
 import copy
 import itertools
-import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -219,18 +218,8 @@ def test_with_the_prior_off_joint_limits_hold_under_held_box_edge_actions(env_id
         (ICUB, {}),
     ],
 )
-def test_checkers_pass_with_the_prior_off(env_id, kwargs):
-    from gymnasium.utils.env_checker import check_env
-    from stable_baselines3.common.env_checker import check_env as sb3_check_env
-
-    env = gym.make(env_id, prior=None, **kwargs)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            check_env(env.unwrapped, skip_render_check=True)
-            sb3_check_env(env.unwrapped, warn=True)
-    finally:
-        env.close()
+def test_checkers_pass_with_the_prior_off(env_id, kwargs, env_checkers):
+    env_checkers(env_id, prior=None, **kwargs)
 
 
 def test_a_copy_keeps_the_mode():

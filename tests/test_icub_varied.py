@@ -10,7 +10,6 @@ import copy
 import hashlib
 import itertools
 import pickle
-import warnings
 
 import gymnasium
 import numpy as np
@@ -63,19 +62,9 @@ def test_thesis_id_is_unchanged_bit_for_bit():
 
 
 @pytest.mark.parametrize("env_id", [DENSE_ID, SPARSE_ID])
-def test_checkers_pass_at_the_defaults_with_warnings_as_errors(env_id):
-    from gymnasium.utils.env_checker import check_env
-    from stable_baselines3.common.env_checker import check_env as sb3_check_env
-
-    env = gymnasium.make(env_id)
-    try:
-        assert env.spec is not None and env.spec.max_episode_steps == env.unwrapped.n_steps
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            check_env(env.unwrapped, skip_render_check=True)
-            sb3_check_env(env.unwrapped, warn=True)
-    finally:
-        env.close()
+def test_checkers_pass_at_the_defaults_with_warnings_as_errors(env_id, env_checkers):
+    env = env_checkers(env_id)
+    assert env.spec is not None and env.spec.max_episode_steps == env.unwrapped.n_steps
 
 
 def test_family_entries_and_bad_arguments():
